@@ -1,0 +1,307 @@
+"""Physical parameters of the coupled real/virtual pendulum system.
+
+Every quantity carries SI units: damping rates in 1/s, frequencies in Hz,
+time steps in s, angles in rad. The coupling constants ``a_v`` and ``a_r``
+and the frequency ratio ``wbar`` are dimensionless.
+
+The paper's values (beta = 0.45 +- 0.2 1/s, f_r = 1.57 +- 0.01 Hz,
+dt = 35 ms, 45 s runs started from phi_0 = 0.3 rad) are in `PAPER`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+__all__ = [
+    "PAPER",
+    "PaperDefaults",
+    "DampingModel",
+    "Coupling",
+    "split_abar",
+    "LoopParameters",
+    "check_finite",
+    "check_positive",
+    "check_nonnegative",
+]
+
+
+def _fail(name: str, expected: str, found: object) -> None:
+    raise ValueError(f"{name}: expected {expected}, found {found!r}")
+
+
+def check_finite(name: str, value: float) -> float:
+    """Return ``float(value)`` or raise `ValueError` naming the argument."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected a number, found {value!r}") from exc
+    if not math.isfinite(v):
+        _fail(name, "a finite number", value)
+    return v
+
+
+def check_positive(name: str, value: float) -> float:
+    """Return ``float(value)`` if finite and > 0, else raise `ValueError`."""
+    v = check_finite(name, value)
+    if v <= 0:
+        _fail(name, "a number > 0", value)
+    return v
+
+
+def check_nonnegative(name: str, value: float) -> float:
+    """Return ``float(value)`` if finite and >= 0, else raise `ValueError`."""
+    v = check_finite(name, value)
+    if v < 0:
+        _fail(name, "a number >= 0", value)
+    return v
+
+
+@dataclass(frozen=True)
+class PaperDefaults:
+    """The values of the paper, used wherever a parameter is not given.
+
+    Attributes
+    ----------
+    beta_per_s : float
+        Linear damping rate beta [1/s] (paper: 0.45 +- 0.2).
+    sigma_beta_per_s : float
+        Its stated uncertainty [1/s].
+    f_r_hz : float
+        Natural frequency of the real pendulum [Hz] (paper: 1.57 +- 0.01;
+        printed as "omega_r = 1.57 s^-1" with omega_0 = 2 pi omega_r).
+    sigma_f_hz : float
+        Its stated uncertainty [Hz].
+    dt_s : float
+        Loop period [s] (35 ms).
+    duration_s : float
+        Length of one run [s] (45 s).
+    phi0_rad : float
+        Initial angle of the virtual pendulum [rad].
+    x_from_s : float
+        Start of the window over which the final amplitude X is taken [s].
+    """
+
+    beta_per_s: float = 0.45
+    sigma_beta_per_s: float = 0.2
+    f_r_hz: float = 1.57
+    sigma_f_hz: float = 0.01
+    dt_s: float = 0.035
+    duration_s: float = 45.0
+    phi0_rad: float = 0.3
+    x_from_s: float = 25.0
+
+
+PAPER = PaperDefaults()
+
+
+@dataclass(frozen=True)
+class DampingModel:
+    """Damping of a pendulum: linear, plus optional quadratic and Coulomb terms.
+
+    The angular acceleration due to friction is
+
+    .. math:: -2 \\beta \\dot\\theta - c_q \\dot\\theta |\\dot\\theta|
+              - c_c \\operatorname{sign}(\\dot\\theta)
+
+    which for ``quadratic = coulomb = 0`` is the linear damping of the
+    paper's eqs. (1), (3) and (4).
+
+    Parameters
+    ----------
+    beta_per_s : float
+        Linear damping rate beta [1/s], >= 0.
+    quadratic_per_rad : float
+        Quadratic (air-drag) coefficient c_q [1/rad], >= 0.
+    coulomb_rad_per_s2 : float
+        Dry-friction deceleration c_c [rad/s^2], >= 0.
+    """
+
+    beta_per_s: float = PAPER.beta_per_s
+    quadratic_per_rad: float = 0.0
+    coulomb_rad_per_s2: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "beta_per_s", check_nonnegative("beta", self.beta_per_s))
+        object.__setattr__(
+            self, "quadratic_per_rad", check_nonnegative("quadratic", self.quadratic_per_rad)
+        )
+        object.__setattr__(
+            self, "coulomb_rad_per_s2", check_nonnegative("coulomb", self.coulomb_rad_per_s2)
+        )
+
+    @property
+    def is_linear(self) -> bool:
+        """True when only the linear term is present."""
+        return self.quadratic_per_rad == 0.0 and self.coulomb_rad_per_s2 == 0.0
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """The two coupling constants and their geometric mean.
+
+    Attributes
+    ----------
+    a_v, a_r : float
+        Dimensionless coupling of the virtual and the real pendulum.
+    """
+
+    a_v: float
+    a_r: float
+
+    @property
+    def abar(self) -> float:
+        """abar = sqrt(a_v a_r), the coupling strength of the paper."""
+        return math.sqrt(self.a_v * self.a_r)
+
+
+def split_abar(
+    abar: float | None = None, a_v: float | None = None, a_r: float | None = None
+) -> Coupling:
+    """Split the coupling strength abar into a_v and a_r.
+
+    Rules (../CLI conventions): given ``a_r``, a_v = abar^2 / a_r; given
+    ``a_v``, a_r = abar^2 / a_v; given neither, a_v = a_r = abar; given both
+    and no abar, abar = sqrt(a_v a_r); a contradictory triple is refused.
+
+    Parameters
+    ----------
+    abar : float, optional
+        sqrt(a_v a_r), >= 0.
+    a_v, a_r : float, optional
+        The individual couplings, >= 0.
+
+    Returns
+    -------
+    Coupling
+
+    Raises
+    ------
+    ValueError
+        Negative or non-finite values, a zero a_r (or a_v) with abar > 0, or
+        a triple with abar^2 != a_v a_r.
+    """
+    if abar is not None:
+        abar = check_nonnegative("abar", abar)
+    if a_v is not None:
+        a_v = check_nonnegative("av", a_v)
+    if a_r is not None:
+        a_r = check_nonnegative("ar", a_r)
+    if abar is None:
+        if a_v is None or a_r is None:
+            raise ValueError("abar: expected abar, or both av and ar, found neither")
+        return Coupling(a_v, a_r)
+    if a_v is not None and a_r is not None:
+        if not math.isclose(a_v * a_r, abar * abar, rel_tol=1e-9, abs_tol=1e-15):
+            raise ValueError(
+                f"abar: expected abar^2 = av*ar, found abar={abar!r}, av={a_v!r}, ar={a_r!r}"
+            )
+        return Coupling(a_v, a_r)
+    if a_r is not None:
+        if a_r == 0.0:
+            if abar == 0.0:
+                return Coupling(0.0, 0.0)
+            raise ValueError("ar: expected a number > 0 when abar > 0, found 0.0")
+        return Coupling(abar * abar / a_r, a_r)
+    if a_v is not None:
+        if a_v == 0.0:
+            if abar == 0.0:
+                return Coupling(0.0, 0.0)
+            raise ValueError("av: expected a number > 0 when abar > 0, found 0.0")
+        return Coupling(a_v, abar * abar / a_v)
+    return Coupling(abar, abar)
+
+
+VELOCITY_MODES = ("state", "difference")
+
+
+@dataclass(frozen=True)
+class LoopParameters:
+    """Everything the loop step needs: both pendula, the coupling, the period.
+
+    Parameters
+    ----------
+    wbar : float
+        omega_v / omega_r, the frequency ratio of the virtual to the real
+        pendulum (> 0).
+    a_v, a_r : float
+        Dimensionless couplings (>= 0); abar = sqrt(a_v a_r).
+    beta_v_per_s : float
+        Linear damping rate of the virtual pendulum [1/s] (eq. 1).
+    f_r_hz : float
+        Natural frequency of the real pendulum [Hz]; omega_0 = 2 pi f_r.
+    dt_s : float
+        Loop period Delta t [s] (> 0 for the loop step; the continuous
+        theory uses dt = 0).
+    damping_r : DampingModel, optional
+        Damping of the real pendulum. Default: linear with beta_r = beta_v.
+    delay_steps : int
+        Output delay in whole loop steps: the drive applied at step n is
+        phi_{n - delay_steps} (actuator latency), >= 0.
+    velocity : {"state", "difference"}
+        How the simulated real pendulum's integrator gets its velocity at the
+        start of a step. "state" (default): it carries its own velocity, as a
+        real pendulum does. "difference": the literal reading of the paper,
+        velocity reset to (theta_n - theta_{n-1}) / dt before each step.
+    """
+
+    wbar: float = 1.0
+    a_v: float = 0.0
+    a_r: float = 0.0
+    beta_v_per_s: float = PAPER.beta_per_s
+    f_r_hz: float = PAPER.f_r_hz
+    dt_s: float = PAPER.dt_s
+    damping_r: DampingModel | None = field(default=None)
+    delay_steps: int = 0
+    velocity: str = "state"
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "wbar", check_positive("wbar", self.wbar))
+        set_(self, "a_v", check_nonnegative("av", self.a_v))
+        set_(self, "a_r", check_nonnegative("ar", self.a_r))
+        set_(self, "beta_v_per_s", check_nonnegative("beta", self.beta_v_per_s))
+        set_(self, "f_r_hz", check_positive("fr", self.f_r_hz))
+        set_(self, "dt_s", check_nonnegative("dt", self.dt_s))
+        if self.damping_r is None:
+            set_(self, "damping_r", DampingModel(self.beta_v_per_s))
+        elif not isinstance(self.damping_r, DampingModel):
+            _fail("damping_r", "a DampingModel", self.damping_r)
+        d = self.delay_steps
+        if isinstance(d, bool) or not isinstance(d, int) or d < 0:
+            if isinstance(d, float) and d.is_integer() and d >= 0:
+                set_(self, "delay_steps", int(d))
+            else:
+                _fail("delay_steps", "a whole number >= 0", d)
+        if self.velocity not in VELOCITY_MODES:
+            _fail("velocity", f"one of {VELOCITY_MODES}", self.velocity)
+
+    @classmethod
+    def from_abar(cls, wbar: float, abar: float, *, a_v=None, a_r=None, **kw) -> LoopParameters:
+        """Build from abar with the CLI split rule of `split_abar`."""
+        c = split_abar(abar, a_v=a_v, a_r=a_r)
+        return cls(wbar=wbar, a_v=c.a_v, a_r=c.a_r, **kw)
+
+    @property
+    def abar(self) -> float:
+        """sqrt(a_v a_r)."""
+        return math.sqrt(self.a_v * self.a_r)
+
+    @property
+    def beta_r_per_s(self) -> float:
+        """Linear damping rate of the real pendulum [1/s]."""
+        return self.damping_r.beta_per_s
+
+    @property
+    def omega0(self) -> float:
+        """omega_0 = 2 pi f_r [rad/s]."""
+        return 2.0 * math.pi * self.f_r_hz
+
+    @property
+    def omega_v(self) -> float:
+        """Natural angular frequency of the virtual pendulum, wbar omega_0 [rad/s]."""
+        return self.wbar * self.omega0
+
+    def replace(self, **changes) -> LoopParameters:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)

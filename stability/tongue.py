@@ -1,0 +1,395 @@
+"""The continuous-time Arnold tongue, evaluated from the symbolic closed form.
+
+The expressions come from `stability.symbolic.derive` through
+`sympy.lambdify`; nothing here re-types a formula. Cross-checks against the
+roots of the quartic and against python-control live here too, so that users
+can run them.
+
+Region I ("unstable"): the rest state theta = phi = 0 is linearly unstable
+and the pendula are expected to lock (mixed reality). Region II ("stable"):
+the rest state is asymptotically stable (dual reality).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import sympy as sp
+
+from .params import PAPER, check_nonnegative, check_positive
+from .symbolic import SYMBOLS, derive
+
+__all__ = [
+    "EDGE_REASONS",
+    "TongueTip",
+    "Classification",
+    "TongueBoundary",
+    "critical_abar",
+    "classify",
+    "critical_wbar",
+    "tongue_tip",
+    "boundary_frequency",
+    "quartic_coefficients",
+    "quartic_roots",
+    "loop_transfer_function",
+    "gain_margin_abar",
+]
+
+EDGE_REASONS = ("below_tip", "unbounded", "beyond_range")
+
+_S = SYMBOLS
+_ARGS_W = (_S["wbar"], _S["beta_v"], _S["beta_r"], _S["omega_0"])
+_ARGS_A = (_S["abar"], _S["beta_v"], _S["beta_r"], _S["omega_0"])
+_ARGS_ALL = (_S["wbar"], _S["abar"], _S["beta_v"], _S["beta_r"], _S["omega_0"])
+
+
+@functools.lru_cache(maxsize=1)
+def _compiled():
+    d = derive()
+    q2, q1, q0 = d.wbar_c2_quadratic
+    f = {
+        "abar_c2": sp.lambdify(_ARGS_W, d.abar_c2, "numpy"),
+        "q": sp.lambdify(_ARGS_A, [q2, q1, q0], "numpy"),
+        "tip_abar2": sp.lambdify(_ARGS_A[1:], d.tip_abar2, "numpy"),
+        "omega_b": sp.lambdify(_ARGS_W, d.boundary_omega, "numpy"),
+        "coeffs": sp.lambdify(_ARGS_ALL, list(d.coefficients), "numpy"),
+    }
+    return f
+
+
+def _betas(beta, beta_r):
+    bv = check_nonnegative("beta", beta)
+    br = bv if beta_r is None else check_nonnegative("beta_r", beta_r)
+    return bv, br
+
+
+def critical_abar(wbar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):
+    """Critical coupling abar_c(wbar) of the continuous linear theory.
+
+    Implements the closed form of `Derivation.abar_c2`,
+
+    .. math:: \\bar a_c^2 = \\frac{\\beta_r\\beta_v\\,[4(\\beta_r+\\beta_v)
+              (\\beta_r\\bar\\omega^2+\\beta_v) + \\omega_0^2(1-\\bar\\omega^2)^2]}
+              {\\omega_0^2(\\beta_r\\bar\\omega^2+\\beta_v)^2},
+
+    which for beta_v = beta_r = beta is
+    ((1 - wbar^2)^2 + 8 (beta/omega_0)^2 (1 + wbar^2)) / (1 + wbar^2)^2.
+
+    Parameters
+    ----------
+    wbar : array_like
+        Frequency ratio(s), > 0.
+    beta : float
+        Damping of the virtual pendulum (and of the real one unless
+        ``beta_r`` is given) [1/s].
+    f_r : float
+        Natural frequency of the real pendulum [Hz].
+    beta_r : float, optional
+        Damping of the real pendulum [1/s].
+
+    Returns
+    -------
+    ndarray
+        abar_c, same shape as ``wbar``; the rest state is unstable for
+        abar > abar_c.
+    """
+    bv, br = _betas(beta, beta_r)
+    w0 = 2.0 * math.pi * check_positive("fr", f_r)
+    w = np.asarray(wbar, dtype=float)
+    return np.sqrt(_compiled()["abar_c2"](w, bv, br, w0) * np.ones_like(w))
+
+
+@dataclass(frozen=True)
+class Classification:
+    """Linear stability of the rest state over points (wbar, abar).
+
+    Attributes
+    ----------
+    wbar, abar : ndarray
+        The points, broadcast to a common shape.
+    margin : ndarray
+        abar^2 - abar_c(wbar)^2 (> 0 in Region I).
+    unstable : ndarray of bool
+        Region I: rest state linearly unstable, locking expected.
+    """
+
+    wbar: np.ndarray
+    abar: np.ndarray
+    margin: np.ndarray
+    unstable: np.ndarray
+
+    @property
+    def region(self) -> np.ndarray:
+        """'I' (unstable rest state) or 'II' (stable), per point."""
+        return np.where(self.unstable, "I", "II")
+
+
+def classify(wbar, abar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):
+    """Classify points as Region I (unstable) or Region II (stable).
+
+    Vectorised: ``wbar`` of shape (1, n) and ``abar`` of shape (m, 1) give
+    an (m, n) grid at the cost of n evaluations of the closed form.
+
+    Parameters
+    ----------
+    wbar, abar : array_like
+        Broadcastable arrays of frequency ratios (> 0) and couplings (>= 0).
+    beta, f_r, beta_r
+        As in `critical_abar`.
+
+    Returns
+    -------
+    Classification
+    """
+    w = np.asarray(wbar, dtype=float)
+    a = np.asarray(abar, dtype=float)
+    if np.any(w <= 0) or not np.all(np.isfinite(w)):
+        raise ValueError("wbar: expected finite numbers > 0")
+    if np.any(a < 0) or not np.all(np.isfinite(a)):
+        raise ValueError("abar: expected finite numbers >= 0")
+    ac = critical_abar(w, beta, f_r, beta_r=beta_r)
+    margin = a * a - ac * ac
+    w_b, a_b = np.broadcast_arrays(w, a)
+    return Classification(w_b, a_b, margin, margin > 0)
+
+
+@dataclass(frozen=True)
+class TongueTip:
+    """The tip of the tongue: the smallest abar at which locking is possible.
+
+    Attributes
+    ----------
+    wbar : float
+        Frequency ratio at the tip.
+    abar : float
+        Coupling at the tip; for equal damping 2 b sqrt(1 - b^2), b = beta / omega_0.
+    """
+
+    wbar: float
+    abar: float
+
+
+def tongue_tip(beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None) -> TongueTip:
+    """The tip of the continuous tongue, from the zero of the discriminant.
+
+    abar_tip^2 = 4 beta_r beta_v (omega_0^2 - beta_r^2) / omega_0^4 and
+    wbar_tip^2 = -q1 / (2 q2) there (`Derivation.tip_abar2`). For equal
+    damping wbar_tip = sqrt((1 + 2 b^2) / (1 - 2 b^2)).
+
+    Returns
+    -------
+    TongueTip
+    """
+    bv, br = _betas(beta, beta_r)
+    w0 = 2.0 * math.pi * check_positive("fr", f_r)
+    f = _compiled()
+    a2 = float(f["tip_abar2"](bv, br, w0))
+    if bv == 0.0 or br == 0.0:
+        a2 = 0.0
+    q2, q1, _ = (float(v) for v in f["q"](math.sqrt(max(a2, 0.0)), bv, br, w0))
+    if q2 == 0.0:  # undamped limit: the tip is at wbar = 1
+        return TongueTip(1.0, math.sqrt(max(a2, 0.0)))
+    return TongueTip(math.sqrt(-q1 / (2.0 * q2)), math.sqrt(max(a2, 0.0)))
+
+
+@dataclass(frozen=True)
+class TongueBoundary:
+    """Edges of the tongue, one row per abar.
+
+    Attributes
+    ----------
+    abar : ndarray, shape (m,)
+    wbar_low, wbar_high : ndarray, shape (m,)
+        Critical frequency ratios; NaN where there is no edge.
+    edge : list of (str or None), length m
+        None when both edges exist in range, else the reason: "below_tip"
+        (abar under the tip: no instability), "unbounded" (the unstable
+        region extends to arbitrarily large wbar: abar^2 >= beta_v / beta_r),
+        "beyond_range" (an edge lies outside [wbar_min, wbar_max]).
+    dt : float
+        Loop period [s] the edges belong to (0: continuous theory).
+    delay_steps : int
+    wbar_min, wbar_max : float
+        The range searched.
+    """
+
+    abar: np.ndarray
+    wbar_low: np.ndarray
+    wbar_high: np.ndarray
+    edge: list
+    dt: float = 0.0
+    delay_steps: int = 0
+    wbar_min: float = 0.3
+    wbar_max: float = 3.0
+
+    def rows(self) -> list[dict]:
+        """One dict per abar, with None (JSON null) for missing edges."""
+        out = []
+        for i, a in enumerate(self.abar):
+            lo, hi = self.wbar_low[i], self.wbar_high[i]
+            out.append(
+                {
+                    "abar": float(a),
+                    "wbar_low": None if not np.isfinite(lo) else float(lo),
+                    "wbar_high": None if not np.isfinite(hi) else float(hi),
+                    "edge": self.edge[i],
+                }
+            )
+        return out
+
+
+def _edge_reason(lo, hi, unbounded, below, wmin, wmax):
+    if below:
+        return math.nan, math.nan, "below_tip"
+    reason = None
+    if unbounded:
+        hi = math.nan
+        reason = "unbounded"
+    elif not (wmin <= hi <= wmax):
+        hi = math.nan
+        reason = "beyond_range"
+    if not (wmin <= lo <= wmax):
+        lo = math.nan
+        reason = reason or "beyond_range"
+    return lo, hi, reason
+
+
+def critical_wbar(
+    abar,
+    beta=PAPER.beta_per_s,
+    f_r=PAPER.f_r_hz,
+    *,
+    beta_r=None,
+    wbar_min=0.3,
+    wbar_max=3.0,
+) -> TongueBoundary:
+    """The two critical frequency ratios wbar_c(abar) (the paper's "two values").
+
+    Delta_3 = q2 u^2 + q1 u + q0 with u = wbar^2 (`Derivation.wbar_c2_quadratic`);
+    its roots u_low < u_high bound Region I. For equal damping
+
+    .. math:: \\bar\\omega_c^2 = \\frac{1 - 4b^2 + \\bar a^2 \\mp
+              2\\sqrt{\\bar a^2 - 4b^2(1-b^2)}}{1 - \\bar a^2},\\quad b = \\beta/\\omega_0.
+
+    Parameters
+    ----------
+    abar : array_like, shape (m,)
+        Couplings, >= 0.
+    beta, f_r, beta_r
+        As in `critical_abar`.
+    wbar_min, wbar_max : float
+        Edges outside this range are reported as "beyond_range".
+
+    Returns
+    -------
+    TongueBoundary
+    """
+    bv, br = _betas(beta, beta_r)
+    w0 = 2.0 * math.pi * check_positive("fr", f_r)
+    a = np.atleast_1d(np.asarray(abar, dtype=float))
+    if np.any(a < 0) or not np.all(np.isfinite(a)):
+        raise ValueError("abar: expected finite numbers >= 0")
+    f = _compiled()
+    q2, q1, q0 = (np.broadcast_to(np.asarray(v, dtype=float), a.shape) for v in f["q"](a, bv, br, w0))
+    tip2 = tongue_tip(bv, f_r, beta_r=br).abar ** 2
+    disc = q1 * q1 - 4.0 * q2 * q0
+    lows = np.full(a.shape, np.nan)
+    highs = np.full(a.shape, np.nan)
+    reasons = []
+    for i in range(a.size):
+        below = a[i] ** 2 < tip2 or disc[i] < 0
+        unbounded = q2[i] <= 0.0
+        lo = hi = math.nan
+        if not below:
+            sq = math.sqrt(max(disc[i], 0.0))
+            # Numerically stable roots of q2 u^2 + q1 u + q0.
+            qq = -0.5 * (q1[i] + math.copysign(sq, q1[i]))
+            r1 = qq / q2[i] if q2[i] != 0.0 else math.inf
+            r2 = q0[i] / qq if qq != 0.0 else math.inf
+            if unbounded:
+                # One positive root: the lower edge; above it unstable.
+                roots = [r for r in (r1, r2) if r > 0 and math.isfinite(r)]
+                lo = math.sqrt(min(roots)) if roots else 0.0
+            else:
+                ulo, uhi = sorted((r1, r2))
+                lo = math.sqrt(ulo) if ulo > 0 else 0.0
+                hi = math.sqrt(uhi)
+        lo, hi, reason = _edge_reason(lo, hi, unbounded, below, wbar_min, wbar_max)
+        lows[i], highs[i] = lo, hi
+        reasons.append(reason)
+    return TongueBoundary(a, lows, highs, reasons, 0.0, 0, float(wbar_min), float(wbar_max))
+
+
+def boundary_frequency(wbar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):
+    """Angular frequency of the oscillation born on the boundary [rad/s].
+
+    sqrt(a1 / a3) = omega_0 sqrt((beta_r wbar^2 + beta_v) / (beta_r + beta_v));
+    for equal damping omega_0 sqrt((1 + wbar^2) / 2), independent of beta.
+    """
+    bv, br = _betas(beta, beta_r)
+    w0 = 2.0 * math.pi * check_positive("fr", f_r)
+    w = np.asarray(wbar, dtype=float)
+    return _compiled()["omega_b"](w, bv, br, w0) * np.ones_like(w)
+
+
+def quartic_coefficients(wbar, abar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):
+    """Coefficients (a4, a3, a2, a1, a0) of the characteristic polynomial.
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        Highest power of s first [units s^0 ... s^-4].
+    """
+    bv, br = _betas(beta, beta_r)
+    w0 = 2.0 * math.pi * check_positive("fr", f_r)
+    c = _compiled()["coeffs"](float(wbar), float(abar), bv, br, w0)
+    return np.array([float(x) for x in c])
+
+
+def quartic_roots(wbar, abar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):
+    """The four roots of the characteristic polynomial [1/s] (numpy.roots)."""
+    return np.roots(quartic_coefficients(wbar, abar, beta, f_r, beta_r=beta_r))
+
+
+def loop_transfer_function(wbar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):
+    """The coupling loop as a python-control transfer function.
+
+    With Theta = a_r s^2 Phi / P_r(s) and Phi = -a_v s^2 Theta / P_v(s), the
+    loop closes through a negative feedback of gain abar^2 around
+
+    .. math:: L(s) = \\frac{s^4}{(s^2 + 2\\beta_r s + \\omega_0^2)
+              (s^2 + 2\\beta_v s + \\bar\\omega^2\\omega_0^2)},
+
+    whose closed-loop characteristic polynomial P_r P_v + abar^2 s^4 is the
+    quartic of `stability.symbolic`.
+
+    Returns
+    -------
+    control.TransferFunction
+    """
+    bv, br = _betas(beta, beta_r)
+    w0 = 2.0 * math.pi * check_positive("fr", f_r)
+    pr = [1.0, 2.0 * br, w0 * w0]
+    pv = [1.0, 2.0 * bv, (float(wbar) * w0) ** 2]
+    return control.tf([1.0, 0.0, 0.0, 0.0, 0.0], np.polymul(pr, pv))
+
+
+def gain_margin_abar(wbar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None) -> float:
+    """sqrt of python-control's gain margin of `loop_transfer_function`.
+
+    The gain margin of L(s) is the loop gain abar^2 at which the closed loop
+    becomes unstable; it equals abar_c^2 of the closed form (tested).
+
+    Returns
+    -------
+    float
+        sqrt(gm); inf where python-control finds no phase crossover.
+    """
+    gm, _pm, _sm, _wpc, _wgc, _wms = control.stability_margins(
+        loop_transfer_function(wbar, beta, f_r, beta_r=beta_r)
+    )
+    return math.sqrt(gm) if np.isfinite(gm) else math.inf
