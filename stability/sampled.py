@@ -54,6 +54,7 @@ __all__ = [
     "sampled_tip",
     "sampled_critical_abar",
     "sampled_boundaries",
+    "sampled_sensitivities",
 ]
 
 _H = 1e-7
@@ -423,3 +424,50 @@ def _walk(loop: _Loop, a, centre, limit, seed, direction, xtol, step=0.01):
         return float(pts[0])
     x0, x1 = pts[k - 1], pts[k]
     return brentq(lambda w: loop.g(w, a), min(x0, x1), max(x0, x1), xtol=xtol)
+
+
+def sampled_sensitivities(
+    boundary: TongueBoundary,
+    beta=PAPER.beta_per_s,
+    f_r=PAPER.f_r_hz,
+    *,
+    velocity="state",
+    rel_step=1e-3,
+):
+    """Sensitivities of sampled edges to beta and f_r by central differences.
+
+    Parameters
+    ----------
+    boundary : TongueBoundary
+        Sampled edges (its dt and delay are reused).
+    beta, f_r : float
+        Nominal values [1/s], [Hz].
+    velocity : str
+        Velocity mode the boundary was computed with.
+    rel_step : float
+        Relative step of the differences.
+
+    Returns
+    -------
+    (Sensitivities, Sensitivities)
+        For the low and the high edges, as `boundary_band` takes them.
+    """
+    from .uncertainty import Sensitivities
+
+    def edges(b, f):
+        e = sampled_boundaries(
+            boundary.abar, b, f, boundary.dt, delay_steps=boundary.delay_steps,
+            velocity=velocity, wbar_min=boundary.wbar_min, wbar_max=boundary.wbar_max,
+        )
+        return e.wbar_low, e.wbar_high
+
+    hb, hf = rel_step * max(beta, 1e-3), rel_step * f_r
+    lo_bp, hi_bp = edges(beta + hb, f_r)
+    lo_bm, hi_bm = edges(max(beta - hb, 0.0), f_r)
+    lo_fp, hi_fp = edges(beta, f_r + hf)
+    lo_fm, hi_fm = edges(beta, f_r - hf)
+    db = (beta + hb) - max(beta - hb, 0.0)
+    return (
+        Sensitivities(boundary.wbar_low, (lo_bp - lo_bm) / db, (lo_fp - lo_fm) / (2 * hf)),
+        Sensitivities(boundary.wbar_high, (hi_bp - hi_bm) / db, (hi_fp - hi_fm) / (2 * hf)),
+    )

@@ -258,6 +258,38 @@ def _edge_reason(lo, hi, unbounded, below, wmin, wmax):
     return lo, hi, reason
 
 
+def _edges_arrays(a, bv, br, w0):
+    """Vectorised roots of Delta_3(u) = 0; all arguments broadcast.
+
+    Returns (wbar_low, wbar_high, below_tip, unbounded) as arrays; wbar_high
+    is inf where unbounded, NaN where below the tip.
+    """
+    f = _compiled()
+    a, bv, br, w0 = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (a, bv, br, w0)))
+    q2, q1, q0 = (np.asarray(v, dtype=float) * np.ones(a.shape) for v in f["q"](a, bv, br, w0))
+    tip2 = np.where((bv == 0) | (br == 0), 0.0, f["tip_abar2"](bv, br, w0) * np.ones(a.shape))
+    disc = q1 * q1 - 4.0 * q2 * q0
+    below = (a * a < tip2) | (disc < 0)
+    unbounded = (q2 <= 0.0) & ~below
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    # Numerically stable roots of q2 u^2 + q1 u + q0.
+    qq = -0.5 * (q1 + np.copysign(sq, q1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.where(q2 != 0.0, qq / q2, np.inf)
+        r2 = np.where(qq != 0.0, q0 / qq, np.inf)
+    ulo = np.minimum(r1, r2)
+    uhi = np.maximum(r1, r2)
+    # Unbounded: one positive root, the lower edge.
+    pos = np.where((r1 > 0) & np.isfinite(r1), r1, np.inf)
+    pos = np.minimum(pos, np.where((r2 > 0) & np.isfinite(r2), r2, np.inf))
+    ulo = np.where(unbounded, np.where(np.isfinite(pos), pos, 0.0), ulo)
+    lo = np.sqrt(np.maximum(ulo, 0.0))
+    hi = np.where(unbounded, np.inf, np.sqrt(np.maximum(uhi, 0.0)))
+    lo = np.where(below, np.nan, lo)
+    hi = np.where(below, np.nan, hi)
+    return lo, hi, below, unbounded
+
+
 def critical_wbar(
     abar,
     beta=PAPER.beta_per_s,
@@ -293,34 +325,13 @@ def critical_wbar(
     a = np.atleast_1d(np.asarray(abar, dtype=float))
     if np.any(a < 0) or not np.all(np.isfinite(a)):
         raise ValueError("abar: expected finite numbers >= 0")
-    f = _compiled()
-    q2, q1, q0 = (np.broadcast_to(np.asarray(v, dtype=float), a.shape) for v in f["q"](a, bv, br, w0))
-    tip2 = tongue_tip(bv, f_r, beta_r=br).abar ** 2
-    disc = q1 * q1 - 4.0 * q2 * q0
+    lo, hi, below, unbounded = _edges_arrays(a, bv, br, w0)
     lows = np.full(a.shape, np.nan)
     highs = np.full(a.shape, np.nan)
     reasons = []
     for i in range(a.size):
-        below = a[i] ** 2 < tip2 or disc[i] < 0
-        unbounded = q2[i] <= 0.0
-        lo = hi = math.nan
-        if not below:
-            sq = math.sqrt(max(disc[i], 0.0))
-            # Numerically stable roots of q2 u^2 + q1 u + q0.
-            qq = -0.5 * (q1[i] + math.copysign(sq, q1[i]))
-            r1 = qq / q2[i] if q2[i] != 0.0 else math.inf
-            r2 = q0[i] / qq if qq != 0.0 else math.inf
-            if unbounded:
-                # One positive root: the lower edge; above it unstable.
-                roots = [r for r in (r1, r2) if r > 0 and math.isfinite(r)]
-                lo = math.sqrt(min(roots)) if roots else 0.0
-            else:
-                ulo, uhi = sorted((r1, r2))
-                lo = math.sqrt(ulo) if ulo > 0 else 0.0
-                hi = math.sqrt(uhi)
-        lo, hi, reason = _edge_reason(lo, hi, unbounded, below, wbar_min, wbar_max)
-        lows[i], highs[i] = lo, hi
-        reasons.append(reason)
+        lows[i], highs[i], r = _edge_reason(lo[i], hi[i], unbounded[i], below[i], wbar_min, wbar_max)
+        reasons.append(r)
     return TongueBoundary(a, lows, highs, reasons, 0.0, 0, float(wbar_min), float(wbar_max))
 
 

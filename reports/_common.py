@@ -1,0 +1,146 @@
+"""Helpers shared by the subcommands: ranges, refusals, outputs, provenance.
+
+The rules are those of the project's command-line conventions: a refusal is
+one line naming the argument, what was found and what is accepted (exit 2);
+a runtime fault exits 1; Ctrl-C exits 130; `--json` prints exactly one JSON
+object with no NaN or Infinity.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "UsageError",
+    "parse_grid",
+    "parse_number",
+    "check_output",
+    "provenance",
+    "dump_json",
+    "software_version",
+    "sha256_file",
+]
+
+
+class UsageError(ValueError):
+    """Bad usage or bad input: exit status 2."""
+
+
+def parse_number(name: str, text: str) -> float:
+    """Parse a finite float for flag ``name`` or raise `UsageError`."""
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise UsageError(f"--{name}: expected a number, found {text!r}") from None
+    if not math.isfinite(v):
+        raise UsageError(f"--{name}: expected a finite number, found {text!r}")
+    return v
+
+
+def parse_grid(name: str, text: str) -> np.ndarray:
+    """Parse START:STOP:COUNT (inclusive, like numpy.linspace) or one number.
+
+    Returns
+    -------
+    ndarray, shape (COUNT,)
+    """
+    parts = str(text).split(":")
+    if len(parts) == 1:
+        return np.array([parse_number(name, parts[0])])
+    if len(parts) != 3:
+        raise UsageError(f"--{name}: expected START:STOP:COUNT or a number, found {text!r}")
+    start = parse_number(name, parts[0])
+    stop = parse_number(name, parts[1])
+    try:
+        count = int(parts[2])
+    except ValueError:
+        raise UsageError(f"--{name}: expected a whole COUNT >= 1 in START:STOP:COUNT, "
+                         f"found {parts[2]!r}") from None
+    if count < 1:
+        raise UsageError(f"--{name}: expected a COUNT >= 1 (an empty range has no points), "
+                         f"found {count}")
+    if count > 1 and stop < start:
+        raise UsageError(f"--{name}: expected START <= STOP, found {text!r}")
+    return np.linspace(start, stop, count)
+
+
+def check_output(path: str | os.PathLike, force: bool, flag: str) -> Path:
+    """Refuse to overwrite ``path`` without --force, and check its folder.
+
+    Returns
+    -------
+    Path
+    """
+    p = Path(path)
+    if p.exists() and not force:
+        raise UsageError(f"{flag}: {p} exists; pass --force to overwrite it")
+    parent = p.parent if str(p.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise UsageError(f"{flag}: {parent} is not a folder")
+    return p
+
+
+def software_version() -> str:
+    """The installed version of the interreality distribution."""
+    from stability import __version__
+
+    return __version__
+
+
+def sha256_file(path) -> str:
+    """SHA-256 of a file's bytes, hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def provenance(parameters: dict, sources: dict, inputs: dict | None = None) -> dict:
+    """Metadata every output file carries.
+
+    Parameters
+    ----------
+    parameters : dict
+        Parameter values used.
+    sources : dict
+        Where each came from ("flag", "calibration", "default").
+    inputs : dict, optional
+        name -> path of input files (their SHA-256 is recorded).
+    """
+    return {
+        "software": "interreality",
+        "version": software_version(),
+        "command": " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
+        "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "parameters": parameters,
+        "sources": sources,
+        "inputs": {k: {"path": str(v), "sha256": sha256_file(v)} for k, v in (inputs or {}).items()},
+    }
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def dump_json(obj: dict, stream=None) -> None:
+    """Write one JSON object (NaN and inf become null) and a newline."""
+    stream = stream or sys.stdout
+    stream.write(json.dumps(_clean(obj), allow_nan=False) + "\n")
+    stream.flush()

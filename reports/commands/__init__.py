@@ -1,0 +1,1 @@
+"""One thin module per subcommand: ``add_parser(parser)`` and ``run(args)``."""

@@ -1,0 +1,178 @@
+"""interreality tongue: the theoretical Arnold tongue (continuous and sampled).
+
+Thin layer over `stability.compute_tongue`. Defaults: the paper's beta
+(0.45 1/s) and f_r (1.57 Hz), dt = 0 (continuous theory), abar = 0:0.4:41.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+
+from stability import PAPER, TongueRequest, compute_tongue
+
+from .._common import UsageError, check_output, dump_json, parse_grid, parse_number, provenance
+
+HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty band"
+
+
+def add_parser(p) -> None:
+    """Flags of the subcommand."""
+    p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
+    p.add_argument("--fr", help=f"natural frequency of the real pendulum [Hz] "
+                                f"(default {PAPER.f_r_hz})")
+    p.add_argument("--dt", help="loop period [s]; 0 = continuous theory only (default 0)")
+    p.add_argument("--delay-steps", default="0", help="output delay of the loop [steps]")
+    p.add_argument("--velocity", default="state", choices=("state", "difference"),
+                   help="velocity of the simulated real pendulum in the sampled loop")
+    p.add_argument("--abar", default="0:0.4:41", help="START:STOP:COUNT (default 0:0.4:41)")
+    p.add_argument("--wbar-min", default="0.3", help="lowest wbar searched (default 0.3)")
+    p.add_argument("--wbar-max", default="3", help="highest wbar searched (default 3)")
+    p.add_argument("--sigma-beta", help="standard uncertainty of beta [1/s]")
+    p.add_argument("--sigma-fr", help="standard uncertainty of f_r [Hz]")
+    p.add_argument("--seed", default="0", help="seed of the Monte-Carlo check of the band")
+    p.add_argument("--derive", action="store_true", help="include the symbolic derivation")
+    p.add_argument("--latex", action="store_true", help="derivation in LaTeX (implies --derive)")
+    p.add_argument("--csv", metavar="FILE", help="write the edges as CSV")
+    p.add_argument("--plot", metavar="FILE", help="write the tongue as PNG, SVG or PDF")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def _request(args) -> tuple[TongueRequest, dict]:
+    sources = {}
+
+    def pick(name, flag, default):
+        v = getattr(args, flag)
+        if v is None:
+            sources[name] = "default"
+            return default
+        sources[name] = "flag"
+        return parse_number(flag.replace("_", "-"), v)
+
+    beta = pick("beta", "beta", PAPER.beta_per_s)
+    f_r = pick("f_r", "fr", PAPER.f_r_hz)
+    dt = pick("dt", "dt", 0.0)
+    delay = parse_number("delay-steps", args.delay_steps)
+    if delay != int(delay) or delay < 0:
+        raise UsageError(f"--delay-steps: expected a whole number >= 0, found {args.delay_steps!r}")
+    seed = parse_number("seed", args.seed)
+    if seed != int(seed):
+        raise UsageError(f"--seed: expected a whole number, found {args.seed!r}")
+    if beta < 0:
+        raise UsageError(f"--beta: expected a number >= 0, found {args.beta!r}")
+    if f_r <= 0:
+        raise UsageError(f"--fr: expected a number > 0, found {args.fr!r}")
+    if dt < 0:
+        raise UsageError(f"--dt: expected a number >= 0, found {args.dt!r}")
+    abar = parse_grid("abar", args.abar)
+    if (abar < 0).any():
+        raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
+    sb = None if args.sigma_beta is None else parse_number("sigma-beta", args.sigma_beta)
+    sf = None if args.sigma_fr is None else parse_number("sigma-fr", args.sigma_fr)
+    for flag, v in (("sigma-beta", sb), ("sigma-fr", sf)):
+        if v is not None and v < 0:
+            raise UsageError(f"--{flag}: expected a number >= 0, found {v!r}")
+    wmin = parse_number("wbar-min", args.wbar_min)
+    wmax = parse_number("wbar-max", args.wbar_max)
+    if wmin <= 0:
+        raise UsageError(f"--wbar-min: expected a number > 0, found {args.wbar_min!r}")
+    if wmax <= wmin:
+        raise UsageError(f"--wbar-max: expected a number > --wbar-min, found {args.wbar_max!r}")
+    try:
+        req = TongueRequest(beta=beta, f_r=f_r, dt=dt, delay_steps=int(delay), abar=abar,
+                            wbar_min=wmin, wbar_max=wmax, sigma_beta=sb, sigma_f=sf,
+                            velocity=args.velocity, seed=int(seed))
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
+    return req, sources
+
+
+def run(args) -> int:
+    """Compute, write the requested files, print the summary or the JSON."""
+    t0 = time.perf_counter()
+    req, sources = _request(args)
+    csv_path = check_output(args.csv, args.force, "--csv") if args.csv else None
+    plot_path = check_output(args.plot, args.force, "--plot") if args.plot else None
+    if plot_path is not None and plot_path.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise UsageError(f"--plot: expected a file ending in .png, .svg or .pdf, found "
+                         f"{str(plot_path)!r}")
+    result = compute_tongue(req, derive_=args.derive, latex=args.latex)
+    out = result.to_dict()
+    out["sources"] = sources
+    meta = provenance(
+        {k: out[k] for k in ("beta", "f_r", "dt", "delay_steps", "velocity", "wbar_min",
+                             "wbar_max")},
+        sources,
+    )
+    if csv_path is not None:
+        _write_csv(csv_path, out, meta)
+    if plot_path is not None:
+        from ..figures import plot_tongue
+
+        plot_tongue(result, plot_path, metadata=meta)
+    out["csv"] = str(csv_path) if csv_path else None
+    out["plot"] = str(plot_path) if plot_path else None
+    out["elapsed_s"] = round(time.perf_counter() - t0, 4)
+    if args.json:
+        dump_json(out)
+    else:
+        _summary(out, sys.stdout)
+    return 0
+
+
+def _write_csv(path, out, meta) -> None:
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cont = {r["abar"]: r for r in out["continuous"]}
+    with open(path, "w", newline="") as f:
+        f.write("# " + json.dumps(meta, allow_nan=False) + "\n")
+        fields = ["abar", "wbar_low", "wbar_high", "edge", "wbar_low_continuous",
+                  "wbar_high_continuous", "edge_continuous"]
+        sig = "wbar_low_sigma" in out["boundaries"][0]
+        if sig:
+            fields += ["wbar_low_sigma", "wbar_high_sigma", "sigma_linear_valid"]
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in out["boundaries"]:
+            c = cont[r["abar"]]
+            row = {k: r.get(k) for k in fields if k in r}
+            row.update(wbar_low_continuous=c["wbar_low"], wbar_high_continuous=c["wbar_high"],
+                       edge_continuous=c["edge"])
+            w.writerow({k: ("" if v is None else v) for k, v in row.items()})
+
+
+def _fmt(x):
+    return "   -   " if x is None else f"{x:7.4f}"
+
+
+def _summary(out, f) -> None:
+    kind = "continuous" if out["dt"] == 0 else f"sampled, dt = {out['dt']:g} s"
+    if out["delay_steps"]:
+        kind += f", delay {out['delay_steps']} steps"
+    f.write(f"Arnold tongue ({kind}); beta = {out['beta']:g} 1/s, f_r = {out['f_r']:g} Hz\n")
+    t = out["tip"]
+    f.write(f"tip: wbar = {_fmt(t['wbar'])}, abar = {_fmt(t['abar'])}\n")
+    sig = "wbar_low_sigma" in out["boundaries"][0]
+    f.write("  abar  wbar_low wbar_high" + ("   sigma_lo sigma_hi" if sig else "") + "  note\n")
+    for r in out["boundaries"]:
+        line = f"{r['abar']:6.3f}  {_fmt(r['wbar_low'])}  {_fmt(r['wbar_high'])}"
+        if sig:
+            line += f"  {_fmt(r.get('wbar_low_sigma'))} {_fmt(r.get('wbar_high_sigma'))}"
+        f.write(line + f"  {r['edge'] or ''}\n")
+    if "derivation" in out:
+        d = out["derivation"]
+        f.write("\ncharacteristic polynomial: " + d["polynomial"] + "\n")
+        f.write("critical abar^2 (equal damping): " + d["critical_abar2_equal_damping"] + "\n")
+        f.write("wbar_c low:  " + d["critical_wbar_low"] + "\n")
+        f.write("wbar_c high: " + d["critical_wbar_high"] + "\n")
+        f.write("tip: wbar = " + d["tip_wbar"] + ", abar = " + d["tip_abar"] + "\n")
+        f.write("frequency on the boundary: " + d["boundary_omega_equal_damping"] + "\n")
+        f.write("errata:\n")
+        for e in d["errata"]:
+            f.write(f"  - {e['where']}: printed {e['printed']}; derived {e['derived']}\n")
+    for k in ("csv", "plot"):
+        if out.get(k):
+            f.write(f"{k}: {out[k]}\n")

@@ -1,0 +1,139 @@
+"""All figures of the project, in matplotlib, with one colour per source.
+
+Colours: theory (continuous and sampled, told apart by line style),
+simulation and experiment keep the same colour in every figure.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["COLORS", "FIGURE_FORMATS", "plot_tongue", "save_figure"]
+
+COLORS = {"theory": "#1f5fa8", "simulation": "#d9731a", "experiment": "#2a9d4b"}
+FIGURE_FORMATS = (".png", ".svg", ".pdf")
+
+
+def save_figure(fig, path, metadata: dict | None = None) -> Path:
+    """Save by extension (PNG, SVG or PDF) with the provenance embedded.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+        Ending in .png, .svg or .pdf.
+    metadata : dict, optional
+        Provenance, stored as JSON text in the file's metadata.
+
+    Returns
+    -------
+    Path
+    """
+    p = Path(path)
+    ext = p.suffix.lower()
+    if ext not in FIGURE_FORMATS:
+        raise ValueError(f"plot: expected a file ending in .png, .svg or .pdf, found {str(p)!r}")
+    text = json.dumps(metadata or {}, allow_nan=False)
+    if ext == ".png":
+        md = {"Software": "interreality", "Description": text}
+    elif ext == ".svg":
+        md = {"Creator": "interreality", "Description": text}
+    else:
+        md = {"Creator": "interreality", "Subject": text}
+    if p.parent and not p.parent.exists():
+        p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, metadata=md, dpi=150 if ext == ".png" else None)
+    plt.close(fig)
+    return p
+
+
+def _edge_curve(boundary, tip):
+    """One closed-looking curve through low edges, the tip and high edges."""
+    a = np.asarray(boundary.abar)
+    lo = np.asarray(boundary.wbar_low)
+    hi = np.asarray(boundary.wbar_high)
+    ok_lo = np.isfinite(lo)
+    ok_hi = np.isfinite(hi)
+    xs = list(lo[ok_lo][::-1])
+    ys = list(a[ok_lo][::-1])
+    if tip is not None and tip.abar is not None and np.isfinite(tip.abar) and np.isfinite(tip.wbar):
+        xs.append(tip.wbar)
+        ys.append(tip.abar)
+    xs += list(hi[ok_hi])
+    ys += list(a[ok_hi])
+    order_lo = len(lo[ok_lo])
+    return np.array(xs), np.array(ys), order_lo
+
+
+def plot_tongue(result, path=None, *, metadata=None, ax=None):
+    """The tongue in the (wbar, abar) plane: continuous and sampled theory.
+
+    Parameters
+    ----------
+    result : stability.TongueResult
+    path : str or Path, optional
+        Where to save (PNG, SVG or PDF by extension); None to return the
+        figure unsaved.
+    metadata : dict, optional
+        Provenance embedded in the file.
+    ax : matplotlib.axes.Axes, optional
+        Draw into an existing axes (then nothing is saved).
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+        The saved path when ``path`` is given.
+    """
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(6.4, 4.8), constrained_layout=True)
+    else:
+        fig = ax.figure
+    c = COLORS["theory"]
+    x, y, _ = _edge_curve(result.continuous, result.continuous_tip)
+    ax.plot(x, y, color=c, lw=1.8, ls=":", label="linear theory, continuous (dt = 0)")
+    band = result.continuous_band
+    if result.sampled is not None:
+        xs, ys, _ = _edge_curve(result.sampled, result.tip)
+        label = f"linear theory, sampled (dt = {result.request.dt * 1e3:g} ms"
+        if result.request.delay_steps:
+            label += f", delay {result.request.delay_steps} steps"
+        if result.request.velocity != "state":
+            label += ", velocity from differences"
+        ax.plot(xs, ys, color=c, lw=1.8, ls="-", label=label + ")")
+        band = result.band
+    if band is not None:
+        b = band.boundary
+        a = np.asarray(b.abar)
+        for edge, sig in ((b.wbar_low, band.wbar_low_sigma), (b.wbar_high, band.wbar_high_sigma)):
+            ok = np.isfinite(edge) & np.isfinite(sig) & np.asarray(band.linear_valid)
+            ax.fill_betweenx(a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.18,
+                             lw=0)
+        lab = "+-1 sigma (beta, f_r)"
+        if np.isfinite(band.valid_above_abar):
+            lab += f", where linear propagation holds (abar >= {band.valid_above_abar:.3g})"
+        ax.fill_between([], [], color=c, alpha=0.18, label=lab)
+    ax.plot([0.98], [0.19], "o", color="k", ms=4)
+    ax.annotate("Fig. 2 mixed", (0.98, 0.19), textcoords="offset points", xytext=(5, -10),
+                fontsize=8)
+    ax.plot([0.72], [0.22], "s", color="k", ms=4)
+    ax.annotate("Fig. 2 dual", (0.72, 0.22), textcoords="offset points", xytext=(5, 4), fontsize=8)
+    r = result.request
+    ax.set_xlim(r.wbar_min, min(r.wbar_max, 2.0) if r.wbar_max > 2.0 else r.wbar_max)
+    ax.set_ylim(0.0, float(np.max(r.abar)) if np.max(r.abar) > 0 else 1.0)
+    ax.set_xlabel(r"frequency ratio $\bar\omega = \omega_v / \omega_r$")
+    ax.set_ylabel(r"coupling $\bar a = \sqrt{a_v a_r}$")
+    ax.set_title(f"Arnold tongue (beta = {r.beta:g} 1/s, f_r = {r.f_r:g} Hz): "
+                 "Region I inside", fontsize=10)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    if own and path is not None:
+        return save_figure(fig, path, metadata)
+    return fig

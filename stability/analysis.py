@@ -1,0 +1,273 @@
+"""The theoretical tongue as one job: `compute_tongue`, behind `interreality tongue`.
+
+It composes the continuous closed form (`stability.tongue`), the sampled-data
+boundary (`stability.sampled`), the uncertainty band
+(`stability.uncertainty`) and, on request, the derivation
+(`stability.symbolic`), and returns one `TongueResult` whose `to_dict` is the
+JSON contract of the command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .params import PAPER, check_nonnegative, check_positive
+from .sampled import sampled_boundaries, sampled_sensitivities, sampled_tip
+from .symbolic import ERRATA, derive
+from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
+from .uncertainty import BoundaryBand, boundary_band
+
+__all__ = ["TongueRequest", "TongueResult", "compute_tongue", "check_dt"]
+
+
+def check_dt(dt: float, f_r: float, wbar_max: float) -> float:
+    """Validate the loop period against the shortest natural period.
+
+    dt must be >= 0 and at most a quarter of the shortest natural period in
+    the request, 1 / (f_r max(1, wbar_max)).
+
+    Returns
+    -------
+    float
+        dt [s].
+    """
+    dt = check_nonnegative("dt", dt)
+    period = 1.0 / (f_r * max(1.0, wbar_max))
+    if dt > period / 4:
+        raise ValueError(
+            f"dt: expected at most a quarter of the shortest natural period "
+            f"({period / 4:.4g} s for f_r={f_r:g} Hz and wbar up to {wbar_max:g}), found {dt!r}"
+        )
+    return dt
+
+
+@dataclass(frozen=True)
+class TongueRequest:
+    """Parameters of a tongue computation, validated on construction.
+
+    Attributes
+    ----------
+    beta : float
+        Damping rate of both pendula [1/s].
+    f_r : float
+        Natural frequency of the real pendulum [Hz].
+    dt : float
+        Loop period [s]; 0 for the continuous theory only.
+    delay_steps : int
+        Output delay [steps] of the sampled loop.
+    abar : ndarray, shape (m,)
+        Couplings at which the edges are computed.
+    wbar_min, wbar_max : float
+        Range searched for edges.
+    sigma_beta, sigma_f : float or None
+        Standard uncertainties [1/s], [Hz]; None for no band.
+    velocity : {"state", "difference"}
+        Velocity mode of the simulated real pendulum in the sampled loop.
+    seed : int
+        Seed of the Monte-Carlo check of the band.
+    """
+
+    beta: float = PAPER.beta_per_s
+    f_r: float = PAPER.f_r_hz
+    dt: float = 0.0
+    delay_steps: int = 0
+    abar: np.ndarray = field(default_factory=lambda: np.linspace(0.0, 0.4, 41))
+    wbar_min: float = 0.3
+    wbar_max: float = 3.0
+    sigma_beta: float | None = None
+    sigma_f: float | None = None
+    velocity: str = "state"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "beta", check_nonnegative("beta", self.beta))
+        set_(self, "f_r", check_positive("fr", self.f_r))
+        set_(self, "wbar_min", check_positive("wbar-min", self.wbar_min))
+        set_(self, "wbar_max", check_positive("wbar-max", self.wbar_max))
+        if self.wbar_max <= self.wbar_min:
+            raise ValueError(
+                f"wbar-max: expected a number > wbar-min ({self.wbar_min!r}), found {self.wbar_max!r}"
+            )
+        set_(self, "dt", check_dt(self.dt, self.f_r, self.wbar_max))
+        d = self.delay_steps
+        if isinstance(d, bool) or int(d) != d or d < 0:
+            raise ValueError(f"delay-steps: expected a whole number >= 0, found {d!r}")
+        set_(self, "delay_steps", int(d))
+        a = np.atleast_1d(np.asarray(self.abar, dtype=float))
+        if a.size == 0:
+            raise ValueError("abar: expected at least one value, found an empty range")
+        if not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(f"abar: expected numbers >= 0, found {a.min()!r}")
+        set_(self, "abar", a)
+        for name, v in (("sigma-beta", self.sigma_beta), ("sigma-fr", self.sigma_f)):
+            if v is not None:
+                check_nonnegative(name, v)
+        if self.velocity not in ("state", "difference"):
+            raise ValueError(
+                f"velocity: expected 'state' or 'difference', found {self.velocity!r}"
+            )
+
+    @property
+    def has_band(self) -> bool:
+        """True when either uncertainty is given."""
+        return self.sigma_beta is not None or self.sigma_f is not None
+
+
+@dataclass(frozen=True)
+class TongueResult:
+    """Everything `compute_tongue` found.
+
+    Attributes
+    ----------
+    request : TongueRequest
+    continuous : TongueBoundary
+        Edges of the continuous theory (dt = 0).
+    sampled : TongueBoundary or None
+        Edges of the sampled loop (dt > 0), else None.
+    tip : TongueTip
+        Tip for the dt asked (sampled tip when dt > 0).
+    continuous_tip : TongueTip
+    band : BoundaryBand or None
+        Band on the edges for the dt asked.
+    continuous_band : BoundaryBand or None
+    derivation : dict or None
+        Plain-text (or LaTeX) derivation and errata.
+    """
+
+    request: TongueRequest
+    continuous: TongueBoundary
+    sampled: TongueBoundary | None
+    tip: TongueTip
+    continuous_tip: TongueTip
+    band: BoundaryBand | None
+    continuous_band: BoundaryBand | None
+    derivation: dict | None
+
+    @property
+    def boundaries(self) -> TongueBoundary:
+        """The edges for the dt asked."""
+        return self.sampled if self.sampled is not None else self.continuous
+
+    def to_dict(self) -> dict:
+        """The JSON object of `interreality tongue --json` (no NaN, no inf)."""
+        r = self.request
+        out = {
+            "beta": r.beta,
+            "f_r": r.f_r,
+            "dt": r.dt,
+            "delay_steps": r.delay_steps,
+            "velocity": r.velocity,
+            "wbar_min": r.wbar_min,
+            "wbar_max": r.wbar_max,
+            "tip": _tip_dict(self.tip),
+            "continuous_tip": _tip_dict(self.continuous_tip),
+            "boundaries": _rows(self.boundaries, self.band),
+            "continuous": _rows(self.continuous, self.continuous_band),
+        }
+        if r.has_band:
+            out["sigma_beta"] = r.sigma_beta or 0.0
+            out["sigma_fr"] = r.sigma_f or 0.0
+            out["sigma_valid_above_abar"] = _num(self.band.valid_above_abar)
+            out["seed"] = r.seed
+        if self.derivation is not None:
+            out["derivation"] = self.derivation
+        return out
+
+
+def _num(x):
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def _tip_dict(t: TongueTip) -> dict:
+    return {"wbar": _num(t.wbar), "abar": _num(t.abar)}
+
+
+def _rows(b: TongueBoundary, band: BoundaryBand | None) -> list[dict]:
+    rows = b.rows()
+    if band is not None:
+        for i, row in enumerate(rows):
+            row["wbar_low_sigma"] = None if row["wbar_low"] is None else _num(band.wbar_low_sigma[i])
+            row["wbar_high_sigma"] = (
+                None if row["wbar_high"] is None else _num(band.wbar_high_sigma[i])
+            )
+            row["sigma_linear_valid"] = bool(band.linear_valid[i])
+    return rows
+
+
+def derivation_dict(latex: bool = False) -> dict:
+    """The derivation's main results and the errata, as strings.
+
+    Parameters
+    ----------
+    latex : bool
+        LaTeX instead of plain text.
+
+    Returns
+    -------
+    dict
+    """
+    d = derive()
+    out = d.as_latex() if latex else d.as_text()
+    out["errata"] = [
+        {"where": e.where, "printed": e.printed, "derived": e.derived, "note": e.note}
+        for e in ERRATA
+    ]
+    return out
+
+
+def compute_tongue(request: TongueRequest | None = None, *, derive_: bool = False,
+                   latex: bool = False) -> TongueResult:
+    """Compute the theoretical Arnold tongue.
+
+    Parameters
+    ----------
+    request : TongueRequest, optional
+        Default: the paper's parameters, continuous theory, abar = 0:0.4:41.
+    derive_ : bool
+        Include the symbolic derivation and the errata.
+    latex : bool
+        Derivation in LaTeX (implies ``derive_``).
+
+    Returns
+    -------
+    TongueResult
+
+    Notes
+    -----
+    Continuous edges: `stability.tongue.critical_wbar` (closed form from
+    Delta_3 = 0). Sampled edges (dt > 0): `stability.sampled.sampled_boundaries`
+    (rho(M) = 1 of the linearised loop step). Band: `boundary_band`, with
+    analytic sensitivities for the continuous edges and central differences
+    for the sampled ones.
+    """
+    r = request or TongueRequest()
+    cont = critical_wbar(r.abar, r.beta, r.f_r, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
+    ctip = tongue_tip(r.beta, r.f_r)
+    sampled = None
+    tip = ctip
+    if r.dt > 0:
+        sampled = sampled_boundaries(
+            r.abar, r.beta, r.f_r, r.dt, delay_steps=r.delay_steps, velocity=r.velocity,
+            wbar_min=r.wbar_min, wbar_max=r.wbar_max,
+        )
+        st = sampled_tip(r.beta, r.f_r, r.dt, delay_steps=r.delay_steps, velocity=r.velocity)
+        tip = TongueTip(st.wbar, st.abar)
+    band = cband = None
+    if r.has_band:
+        sb = r.sigma_beta or 0.0
+        sf = r.sigma_f or 0.0
+        cband = boundary_band(r.abar, r.beta, r.f_r, sb, sf, boundary=cont, seed=r.seed,
+                              wbar_min=r.wbar_min, wbar_max=r.wbar_max)
+        if sampled is not None:
+            sens = sampled_sensitivities(sampled, r.beta, r.f_r, velocity=r.velocity)
+            band = boundary_band(r.abar, r.beta, r.f_r, sb, sf, boundary=sampled,
+                                 sensitivities=lambda _b: sens, seed=r.seed,
+                                 wbar_min=r.wbar_min, wbar_max=r.wbar_max)
+        else:
+            band = cband
+    deriv = derivation_dict(latex) if (derive_ or latex) else None
+    return TongueResult(r, cont, sampled, tip, ctip, band, cband, deriv)

@@ -1,0 +1,217 @@
+"""Uncertainty of the critical boundaries from uncertain beta and f_r.
+
+Linear propagation uses analytic sensitivities of the closed form: on the
+boundary abar^2 = abar_c^2(wbar; beta, omega_0), so by implicit
+differentiation
+
+.. math:: \\frac{\\partial\\bar\\omega_c}{\\partial\\beta} =
+          -\\frac{\\partial_\\beta \\bar a_c^2}{\\partial_{\\bar\\omega}\\bar a_c^2},\\qquad
+          \\frac{\\partial\\bar\\omega_c}{\\partial f_r} =
+          -2\\pi\\frac{\\partial_{\\omega_0}\\bar a_c^2}{\\partial_{\\bar\\omega}\\bar a_c^2},
+
+and sigma_w^2 = (d w/d beta sigma_beta)^2 + (d w/d f sigma_f)^2 (beta and f_r
+independent). The derivatives of abar_c^2 are sympy derivatives of
+`Derivation.abar_c2_equal`. Near the tip d abar_c^2 / d wbar -> 0 and the
+linear band diverges while the true spread stays finite; `boundary_band`
+checks the propagation against Monte-Carlo samples (beta drawn from a normal
+truncated to beta > 0) and flags the rows where the two disagree.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+from .params import PAPER, check_nonnegative, check_positive
+from .symbolic import SYMBOLS, derive
+from .tongue import TongueBoundary, _edges_arrays, critical_wbar
+
+__all__ = ["BoundaryBand", "boundary_sensitivities", "boundary_band", "Sensitivities"]
+
+
+@functools.lru_cache(maxsize=1)
+def _derivs():
+    d = derive()
+    ac2 = d.abar_c2_equal
+    w, b, w0 = SYMBOLS["wbar"], SYMBOLS["beta"], SYMBOLS["omega_0"]
+    args = (w, b, w0)
+    return (
+        sp.lambdify(args, sp.diff(ac2, w), "numpy"),
+        sp.lambdify(args, sp.diff(ac2, b), "numpy"),
+        sp.lambdify(args, sp.diff(ac2, w0), "numpy"),
+    )
+
+
+@dataclass(frozen=True)
+class Sensitivities:
+    """d wbar_c / d beta [s] and d wbar_c / d f_r [1/Hz] along given edges.
+
+    Attributes
+    ----------
+    wbar : ndarray
+        The edge positions.
+    d_beta : ndarray
+        Sensitivity to beta [s].
+    d_f : ndarray
+        Sensitivity to f_r [s] (per Hz).
+    """
+
+    wbar: np.ndarray
+    d_beta: np.ndarray
+    d_f: np.ndarray
+
+
+def boundary_sensitivities(wbar_edges, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz) -> Sensitivities:
+    """Analytic sensitivities of an edge wbar_c to beta and f_r (equal damping).
+
+    Parameters
+    ----------
+    wbar_edges : array_like
+        Edge positions (NaN allowed; gives NaN).
+    beta, f_r : float
+        [1/s], [Hz].
+
+    Returns
+    -------
+    Sensitivities
+    """
+    dw, db, dw0 = _derivs()
+    w = np.asarray(wbar_edges, dtype=float)
+    w0 = 2 * math.pi * f_r
+    gw = dw(w, beta, w0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sb = -db(w, beta, w0) / gw
+        sf = -2 * math.pi * dw0(w, beta, w0) / gw
+    return Sensitivities(w, sb * np.ones_like(w), sf * np.ones_like(w))
+
+
+@dataclass(frozen=True)
+class BoundaryBand:
+    """Edges with their standard uncertainties.
+
+    Attributes
+    ----------
+    boundary : TongueBoundary
+        The nominal edges.
+    wbar_low_sigma, wbar_high_sigma : ndarray, shape (m,)
+        Linearly propagated standard uncertainties (NaN where no edge).
+    wbar_low_sigma_sampled, wbar_high_sigma_sampled : ndarray, shape (m,)
+        Standard deviation of the edges over the samples (NaN where fewer
+        than half the samples have an edge).
+    no_edge_fraction : ndarray, shape (m,)
+        Fraction of samples whose tongue tip lies above abar.
+    linear_valid : ndarray of bool, shape (m,)
+        True where the linear and sampled sigmas agree to 20 % and every
+        sample has an edge.
+    valid_above_abar : float
+        The smallest abar of the request above which every row is valid
+        (NaN if none).
+    n_samples : int
+    seed : int
+    """
+
+    boundary: TongueBoundary
+    wbar_low_sigma: np.ndarray
+    wbar_high_sigma: np.ndarray
+    wbar_low_sigma_sampled: np.ndarray
+    wbar_high_sigma_sampled: np.ndarray
+    no_edge_fraction: np.ndarray
+    linear_valid: np.ndarray
+    valid_above_abar: float
+    n_samples: int
+    seed: int
+
+
+def boundary_band(
+    abar,
+    beta=PAPER.beta_per_s,
+    f_r=PAPER.f_r_hz,
+    sigma_beta=PAPER.sigma_beta_per_s,
+    sigma_f=PAPER.sigma_f_hz,
+    *,
+    boundary: TongueBoundary | None = None,
+    sensitivities=None,
+    wbar_min=0.3,
+    wbar_max=3.0,
+    n_samples=4000,
+    seed=0,
+) -> BoundaryBand:
+    """Band of critical boundaries for uncertain beta and f_r.
+
+    Parameters
+    ----------
+    abar : array_like, shape (m,)
+    beta, f_r : float
+        Nominal values [1/s], [Hz].
+    sigma_beta, sigma_f : float
+        Standard uncertainties [1/s], [Hz], >= 0.
+    boundary : TongueBoundary, optional
+        Nominal edges to attach the band to (default: the continuous ones).
+    sensitivities : callable, optional
+        ``f(boundary) -> (low Sensitivities, high Sensitivities)`` to use
+        instead of the analytic continuous ones (the sampled tongue passes
+        finite differences of its own edges).
+    n_samples : int
+        Monte-Carlo samples for the check (beta truncated to > 0).
+    seed : int
+        Seed of `numpy.random.default_rng`.
+
+    Returns
+    -------
+    BoundaryBand
+    """
+    sb = check_nonnegative("sigma-beta", sigma_beta)
+    sf = check_nonnegative("sigma-fr", sigma_f)
+    check_positive("fr", f_r)
+    a = np.atleast_1d(np.asarray(abar, dtype=float))
+    if boundary is None:
+        boundary = critical_wbar(a, beta, f_r, wbar_min=wbar_min, wbar_max=wbar_max)
+    if sensitivities is None:
+        lo_s = boundary_sensitivities(boundary.wbar_low, beta, f_r)
+        hi_s = boundary_sensitivities(boundary.wbar_high, beta, f_r)
+    else:
+        lo_s, hi_s = sensitivities(boundary)
+    sig_lo = np.hypot(lo_s.d_beta * sb, lo_s.d_f * sf)
+    sig_hi = np.hypot(hi_s.d_beta * sb, hi_s.d_f * sf)
+    rng = np.random.default_rng(seed)
+    betas = np.empty(0)
+    while betas.size < n_samples:
+        draw = rng.normal(beta, sb, size=2 * n_samples) if sb > 0 else np.full(n_samples, beta)
+        betas = np.concatenate([betas, draw[draw > 0]])
+    betas = betas[:n_samples]
+    fs = rng.normal(f_r, sf, size=n_samples) if sf > 0 else np.full(n_samples, f_r)
+    fs = np.clip(fs, 1e-9, None)
+    w0s = 2 * math.pi * fs[:, None]
+    lows, highs, _below, unb = _edges_arrays(a[None, :], betas[:, None], betas[:, None], w0s)
+    highs = np.where(unb, np.nan, highs)
+    none = np.mean(~np.isfinite(lows), axis=0)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mc_lo = np.where(none < 0.5, np.nanstd(np.where(np.isfinite(lows), lows, np.nan), axis=0), np.nan)
+        mc_hi = np.where(
+            np.mean(~np.isfinite(highs), axis=0) < 0.5,
+            np.nanstd(np.where(np.isfinite(highs), highs, np.nan), axis=0),
+            np.nan,
+        )
+
+    def agree(lin, mc):
+        return np.isfinite(lin) & np.isfinite(mc) & (np.abs(lin - mc) <= 0.2 * np.maximum(mc, 1e-15))
+
+    valid = (none == 0) & agree(sig_lo, mc_lo) & agree(sig_hi, mc_hi)
+    valid_above = math.nan
+    if valid.any():
+        # the smallest abar such that all larger requested abar are valid
+        order = np.argsort(a)
+        ok = valid[order]
+        if ok[-1]:
+            k = len(ok) - 1
+            while k > 0 and ok[k - 1]:
+                k -= 1
+            valid_above = float(a[order][k])
+    return BoundaryBand(boundary, sig_lo, sig_hi, mc_lo, mc_hi, none, valid, valid_above,
+                        int(n_samples), int(seed))
