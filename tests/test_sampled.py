@@ -1,0 +1,98 @@
+"""Sampled-data tongue: from the step code, against simulation and dt -> 0."""
+
+import math
+
+import numpy as np
+import pytest
+
+from stability import (
+    LoopParameters,
+    critical_wbar,
+    discrete_loop,
+    initial_state,
+    loop_matrix,
+    sampled_boundaries,
+    sampled_tip,
+    simulate_loop,
+    spectral_radius,
+)
+
+
+def test_sampled_boundary_tends_to_continuous_as_dt_shrinks():
+    a = [0.2, 0.3]
+    cont = critical_wbar(a)
+    errs = []
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        s = sampled_boundaries(a, dt=dt)
+        errs.append(max(np.abs(s.wbar_low - cont.wbar_low).max(),
+                        np.abs(s.wbar_high - cont.wbar_high).max()))
+    assert errs[-1] < 2e-3
+    # First order in dt: f''_n is the second difference centred at n - 1.
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
+    assert all(0.85 < o < 1.15 for o in orders), (errs, orders)
+
+
+def _growth(p, n=10000, amp=1e-9, win=300):
+    """Envelope growth per step of a direct simulation at tiny amplitude.
+
+    The first half lets the faster-decaying modes die out; the growth is
+    measured between two windows n/2 steps apart.
+    """
+    tr = simulate_loop(p, n, phi0_rad=amp)
+    th = np.abs(tr.theta_rad)
+    e1 = th[n // 2 - win: n // 2].max()
+    e2 = th[n - win:].max()
+    return math.log(e2 / e1) / (n // 2)
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_sampled_edges_against_direct_simulation(delay):
+    b = sampled_boundaries([0.3], dt=0.035, delay_steps=delay)
+    for edge, inward in ((b.wbar_low[0], +1), (b.wbar_high[0], -1)):
+        for side, expect_growth in ((+1, True), (-1, False)):
+            w = edge * (1 + side * inward * 3e-3)
+            p = LoopParameters.from_abar(w, 0.3, delay_steps=delay)
+            g = _growth(p)
+            assert (g > 0) == expect_growth, (edge, w, g)
+            assert g == pytest.approx(math.log(spectral_radius(p)), abs=5e-6)
+
+
+def test_python_control_interconnection_matches_step_matrix():
+    for delay, mode in ((0, "state"), (2, "state"), (1, "difference")):
+        p = LoopParameters.from_abar(1.07, 0.27, delay_steps=delay, velocity=mode)
+        dl = discrete_loop(p)
+        poles = np.sort(np.abs(dl.poles))
+        eig = np.sort(np.abs(np.linalg.eigvals(loop_matrix(p))))
+        np.testing.assert_allclose(poles, eig, atol=1e-7)
+        assert dl.closed.dt == pytest.approx(0.035)
+
+
+def test_only_abar_matters_in_the_sampled_loop():
+    r1 = spectral_radius(LoopParameters(wbar=0.9, a_v=0.5, a_r=0.08))
+    r2 = spectral_radius(LoopParameters(wbar=0.9, a_v=0.2, a_r=0.2))
+    assert r1 == pytest.approx(r2, rel=1e-9)
+
+
+def test_delay_raises_the_tip():
+    tips = [sampled_tip(delay_steps=d).abar for d in (0, 1, 2, 3)]
+    assert all(tips[i] < tips[i + 1] for i in range(3))
+    assert tips[0] > 0.0912  # above the continuous tip too
+
+
+def test_uncoupled_rest_state_decays_at_beta():
+    # Truth: the free linear damped pendulum contracts by exp(-beta dt) a step.
+    r = spectral_radius(LoopParameters.from_abar(1.0, 0.0))
+    assert r == pytest.approx(math.exp(-0.45 * 0.035), rel=1e-6)
+
+
+def test_difference_velocity_gives_a_different_tongue():
+    tip = sampled_tip(velocity="difference")
+    assert tip.wbar < 0.8 and tip.abar > 0.15
+    b = sampled_boundaries([0.3], velocity="difference")
+    assert b.wbar_high[0] < 0.9  # the tongue no longer contains wbar = 1
+
+
+def test_state_shape_validation():
+    p = LoopParameters.from_abar(1.0, 0.1, delay_steps=1)
+    with pytest.raises(ValueError, match="shape"):
+        simulate_loop(p, 10, state=initial_state(0.3))

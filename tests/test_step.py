@@ -1,0 +1,151 @@
+"""The loop step: Runge-Kutta order, histories, delay, velocity modes."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from stability import (
+    CASH_KARP,
+    LoopParameters,
+    initial_state,
+    loop_jacobian,
+    loop_step,
+    parameter_vector,
+    rk5_pendulum,
+    simulate_loop,
+    state_size,
+)
+from stability.step import STATE_DR1, STATE_DR2, STATE_PHI, STATE_TH1, STATE_TH2, pendulum_accel
+
+
+def _integrate(n, T=2.0, x0=1.2, beta=0.45, cq=0.0, omega2=40.0, forcing=3.0, every=1):
+    h = T / n
+    x, v = x0, 0.0
+    out = []
+    for i in range(n):
+        x, v = rk5_pendulum(x, v, h, beta, cq, 0.0, omega2, forcing)
+        if (i + 1) % every == 0:
+            out.append((x, v))
+    return np.array(out)
+
+
+def test_tableau_is_consistent():
+    for i, row in enumerate(CASH_KARP.a):
+        assert sum(row) == pytest.approx(CASH_KARP.c[i])
+    assert sum(CASH_KARP.b) == pytest.approx(1.0)
+
+
+def test_runge_kutta_step_is_fifth_order():
+    # Truth: DOP853 at rtol 1e-13 on the nonlinear, damped, forced pendulum
+    # (smooth: the quadratic term v|v| is only C1 at v = 0 and lowers the order).
+    def rhs(t, y):
+        return [y[1], pendulum_accel(y[0], y[1], 0.45, 0.0, 0.0, 40.0, 3.0)]
+
+    # Error: the largest over 16 common instants, so that no single instant
+    # where an error component happens to cross zero spoils the ratio.
+    t_eval = np.linspace(0, 2.0, 17)[1:]
+    ref = solve_ivp(rhs, (0, 2.0), [1.2, 0.0], method="DOP853", rtol=1e-13, atol=1e-13,
+                    t_eval=t_eval).y.T
+    ns = [32, 64, 128, 256]
+    errs = [np.abs(_integrate(n, every=n // 16) - ref).max() for n in ns]
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(ns) - 1)]
+    assert all(4.6 < o < 5.6 for o in orders), orders
+
+
+def test_initial_histories():
+    x = initial_state(0.3, delay_steps=2)
+    assert x.size == state_size(2)
+    assert x[STATE_PHI] == 0.3 and x[STATE_DR1] == 0.3 and x[STATE_DR2] == 0.3
+    assert x[STATE_TH1] == 0.0 and x[STATE_TH2] == 0.0
+
+
+def test_uncoupled_loop_is_a_free_virtual_pendulum():
+    # With a_v = a_r = 0 theta stays at rest and phi follows eq. (1) freely.
+    p = LoopParameters(wbar=1.2, a_v=0.0, a_r=0.0, dt_s=0.035)
+    tr = simulate_loop(p, 200, phi0_rad=0.3)
+    assert np.all(tr.theta_rad == 0.0)
+    w2 = (1.2 * p.omega0) ** 2
+
+    def rhs(t, y):
+        return [y[1], -2 * 0.45 * y[1] - w2 * math.sin(y[0])]
+
+    t_eval = (np.arange(200) + 1) * 0.035  # phi_n is the state after n+1 steps
+    ref = solve_ivp(rhs, (0, t_eval[-1]), [0.3, 0.0], t_eval=t_eval, method="DOP853",
+                    rtol=1e-12, atol=1e-12).y[0]
+    err = np.abs(tr.phi_rad - ref).max()
+    # Half the period: the error falls by about 2^5 (fifth-order global error).
+    half = simulate_loop(p.replace(dt_s=0.0175), 400, phi0_rad=0.3).phi_rad[1::2]
+    err_half = np.abs(half - ref).max()
+    assert err < 1e-5
+    assert 20 < err / err_half < 45
+
+
+def test_first_step_second_differences():
+    p = LoopParameters.from_abar(1.0, 0.2, dt_s=0.035)
+    tr = simulate_loop(p, 3, phi0_rad=0.3)
+    dt2 = 0.035**2
+    assert tr.fv[0] == 0.0  # theta_0 = theta_-1 = theta_-2 = 0
+    assert tr.fr[0] == pytest.approx((tr.phi_rad[0] - 0.3) / dt2)
+    assert tr.fr[1] == pytest.approx((tr.phi_rad[1] - 2 * tr.phi_rad[0] + 0.3) / dt2)
+    assert tr.fv[2] == pytest.approx(
+        (tr.theta_rad[2] - 2 * tr.theta_rad[1] + tr.theta_rad[0]) / dt2)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_output_delay_shifts_the_drive(d):
+    p = LoopParameters.from_abar(0.95, 0.25, delay_steps=d)
+    tr = simulate_loop(p, 120, phi0_rad=0.3)
+    np.testing.assert_array_equal(tr.drive_rad[:d], 0.3)
+    np.testing.assert_array_equal(tr.drive_rad[d:], tr.phi_rad[:-d])
+
+
+def test_velocity_modes_differ_and_state_mode_decays_like_exp_beta():
+    # Free real pendulum (no coupling) from theta0: with its own velocity it
+    # decays at the rate beta of eq. (3); the "difference" reset does not.
+    for mode in ("state", "difference"):
+        p = LoopParameters(wbar=1.0, a_v=0.0, a_r=0.0, velocity=mode)
+        x = initial_state(0.0, theta0_rad=0.01)
+        tr = simulate_loop(p, 1300, state=x)
+        env0 = np.abs(tr.theta_rad[:100]).max()
+        env1 = np.abs(tr.theta_rad[1200:1300]).max()
+        rate = -math.log(env1 / env0) / (1200 * 0.035)
+        if mode == "state":
+            assert rate == pytest.approx(0.45, rel=0.02)
+        else:
+            assert abs(rate - 0.45) > 0.02
+
+
+def test_fast_runs_are_deterministic_and_match_stepwise_calls():
+    p = LoopParameters.from_abar(0.98, 0.19)
+    a = simulate_loop(p, 500)
+    b = simulate_loop(p, 500)
+    np.testing.assert_array_equal(a.theta_rad, b.theta_rad)
+    x = initial_state(0.3)
+    pv = parameter_vector(p)
+    th = [loop_step(x, pv)[0] for _ in range(500)]
+    np.testing.assert_array_equal(np.array(th), a.theta_rad)
+
+
+def test_jacobian_is_the_linearisation():
+    p = LoopParameters.from_abar(1.05, 0.3, delay_steps=1)
+    pv = parameter_vector(p, linear=True)
+    n = state_size(1)
+    m = loop_jacobian(pv, n, 1e-7)
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=n) * 1e-6
+    y = x.copy()
+    loop_step(y, pv)
+    np.testing.assert_allclose(y, m @ x, rtol=1e-6, atol=1e-17)
+
+
+def test_invalid_parameters_raise():
+    with pytest.raises(ValueError, match="wbar"):
+        LoopParameters(wbar=0.0)
+    with pytest.raises(ValueError, match="delay_steps"):
+        LoopParameters(delay_steps=-1)
+    with pytest.raises(ValueError, match="velocity"):
+        LoopParameters(velocity="guess")
+    with pytest.raises(ValueError, match="dt"):
+        parameter_vector(LoopParameters(dt_s=0.0))
