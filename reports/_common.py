@@ -62,11 +62,13 @@ def parse_grid(name: str, text: str) -> np.ndarray:
     try:
         count = int(parts[2])
     except ValueError:
-        raise UsageError(f"--{name}: expected a whole COUNT >= 1 in START:STOP:COUNT, "
-                         f"found {parts[2]!r}") from None
+        raise UsageError(
+            f"--{name}: expected a whole COUNT >= 1 in START:STOP:COUNT, found {parts[2]!r}"
+        ) from None
     if count < 1:
-        raise UsageError(f"--{name}: expected a COUNT >= 1 (an empty range has no points), "
-                         f"found {count}")
+        raise UsageError(
+            f"--{name}: expected a COUNT >= 1 (an empty range has no points), found {count}"
+        )
     if count > 1 and stop < start:
         raise UsageError(f"--{name}: expected START <= STOP, found {text!r}")
     return np.linspace(start, stop, count)
@@ -123,7 +125,9 @@ def provenance(parameters: dict, sources: dict, inputs: dict | None = None) -> d
         "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "parameters": parameters,
         "sources": sources,
-        "inputs": {k: {"path": str(v), "sha256": sha256_file(v)} for k, v in (inputs or {}).items()},
+        "inputs": {
+            k: {"path": str(v), "sha256": sha256_file(v)} for k, v in (inputs or {}).items()
+        },
     }
 
 

@@ -114,15 +114,15 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
         a = np.asarray(b.abar)
         for edge, sig in ((b.wbar_low, band.wbar_low_sigma), (b.wbar_high, band.wbar_high_sigma)):
             ok = np.isfinite(edge) & np.isfinite(sig) & np.asarray(band.linear_valid)
-            ax.fill_betweenx(a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.18,
-                             lw=0)
+            ax.fill_betweenx(a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.18, lw=0)
         lab = "+-1 sigma (beta, f_r)"
         if np.isfinite(band.valid_above_abar):
             lab += f", where linear propagation holds (abar >= {band.valid_above_abar:.3g})"
         ax.fill_between([], [], color=c, alpha=0.18, label=lab)
     ax.plot([0.98], [0.19], "o", color="k", ms=4)
-    ax.annotate("Fig. 2 mixed", (0.98, 0.19), textcoords="offset points", xytext=(5, -10),
-                fontsize=8)
+    ax.annotate(
+        "Fig. 2 mixed", (0.98, 0.19), textcoords="offset points", xytext=(5, -10), fontsize=8
+    )
     ax.plot([0.72], [0.22], "s", color="k", ms=4)
     ax.annotate("Fig. 2 dual", (0.72, 0.22), textcoords="offset points", xytext=(5, 4), fontsize=8)
     r = result.request
@@ -130,8 +130,9 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
     ax.set_ylim(0.0, float(np.max(r.abar)) if np.max(r.abar) > 0 else 1.0)
     ax.set_xlabel(r"frequency ratio $\bar\omega = \omega_v / \omega_r$")
     ax.set_ylabel(r"coupling $\bar a = \sqrt{a_v a_r}$")
-    ax.set_title(f"Arnold tongue (beta = {r.beta:g} 1/s, f_r = {r.f_r:g} Hz): "
-                 "Region I inside", fontsize=10)
+    ax.set_title(
+        f"Arnold tongue (beta = {r.beta:g} 1/s, f_r = {r.f_r:g} Hz): Region I inside", fontsize=10
+    )
     ax.legend(fontsize=8, loc="upper right")
     ax.grid(alpha=0.3)
     if own and path is not None:

@@ -90,7 +90,8 @@ class TongueRequest:
         set_(self, "wbar_max", check_positive("wbar-max", self.wbar_max))
         if self.wbar_max <= self.wbar_min:
             raise ValueError(
-                f"wbar-max: expected a number > wbar-min ({self.wbar_min!r}), found {self.wbar_max!r}"
+                f"wbar-max: expected a number > wbar-min ({self.wbar_min!r}), "
+                f"found {self.wbar_max!r}"
             )
         set_(self, "dt", check_dt(self.dt, self.f_r, self.wbar_max))
         d = self.delay_steps
@@ -107,9 +108,7 @@ class TongueRequest:
             if v is not None:
                 check_nonnegative(name, v)
         if self.velocity not in ("state", "difference"):
-            raise ValueError(
-                f"velocity: expected 'state' or 'difference', found {self.velocity!r}"
-            )
+            raise ValueError(f"velocity: expected 'state' or 'difference', found {self.velocity!r}")
 
     @property
     def has_band(self) -> bool:
@@ -190,7 +189,9 @@ def _rows(b: TongueBoundary, band: BoundaryBand | None) -> list[dict]:
     rows = b.rows()
     if band is not None:
         for i, row in enumerate(rows):
-            row["wbar_low_sigma"] = None if row["wbar_low"] is None else _num(band.wbar_low_sigma[i])
+            row["wbar_low_sigma"] = (
+                None if row["wbar_low"] is None else _num(band.wbar_low_sigma[i])
+            )
             row["wbar_high_sigma"] = (
                 None if row["wbar_high"] is None else _num(band.wbar_high_sigma[i])
             )
@@ -219,8 +220,9 @@ def derivation_dict(latex: bool = False) -> dict:
     return out
 
 
-def compute_tongue(request: TongueRequest | None = None, *, derive_: bool = False,
-                   latex: bool = False) -> TongueResult:
+def compute_tongue(
+    request: TongueRequest | None = None, *, derive_: bool = False, latex: bool = False
+) -> TongueResult:
     """Compute the theoretical Arnold tongue.
 
     Parameters
@@ -251,8 +253,14 @@ def compute_tongue(request: TongueRequest | None = None, *, derive_: bool = Fals
     tip = ctip
     if r.dt > 0:
         sampled = sampled_boundaries(
-            r.abar, r.beta, r.f_r, r.dt, delay_steps=r.delay_steps, velocity=r.velocity,
-            wbar_min=r.wbar_min, wbar_max=r.wbar_max,
+            r.abar,
+            r.beta,
+            r.f_r,
+            r.dt,
+            delay_steps=r.delay_steps,
+            velocity=r.velocity,
+            wbar_min=r.wbar_min,
+            wbar_max=r.wbar_max,
         )
         st = sampled_tip(r.beta, r.f_r, r.dt, delay_steps=r.delay_steps, velocity=r.velocity)
         tip = TongueTip(st.wbar, st.abar)
@@ -260,13 +268,31 @@ def compute_tongue(request: TongueRequest | None = None, *, derive_: bool = Fals
     if r.has_band:
         sb = r.sigma_beta or 0.0
         sf = r.sigma_f or 0.0
-        cband = boundary_band(r.abar, r.beta, r.f_r, sb, sf, boundary=cont, seed=r.seed,
-                              wbar_min=r.wbar_min, wbar_max=r.wbar_max)
+        cband = boundary_band(
+            r.abar,
+            r.beta,
+            r.f_r,
+            sb,
+            sf,
+            boundary=cont,
+            seed=r.seed,
+            wbar_min=r.wbar_min,
+            wbar_max=r.wbar_max,
+        )
         if sampled is not None:
             sens = sampled_sensitivities(sampled, r.beta, r.f_r, velocity=r.velocity)
-            band = boundary_band(r.abar, r.beta, r.f_r, sb, sf, boundary=sampled,
-                                 sensitivities=lambda _b: sens, seed=r.seed,
-                                 wbar_min=r.wbar_min, wbar_max=r.wbar_max)
+            band = boundary_band(
+                r.abar,
+                r.beta,
+                r.f_r,
+                sb,
+                sf,
+                boundary=sampled,
+                sensitivities=lambda _b: sens,
+                seed=r.seed,
+                wbar_min=r.wbar_min,
+                wbar_max=r.wbar_max,
+            )
         else:
             band = cband
     deriv = derivation_dict(latex) if (derive_ or latex) else None

@@ -4,9 +4,11 @@ With f_v = theta and f_r = phi (the paper's instantaneous coupling in the
 limit dt -> 0), eqs. (3) and (4) become the implicit pair
 
 .. math::
-    \\ddot\\theta + 2\\beta_r\\dot\\theta + \\omega_0^2\\sin\\theta - a_r\\ddot\\phi\\cos\\theta = 0,
+    \\ddot\\theta + 2\\beta_r\\dot\\theta + \\omega_0^2\\sin\\theta
+    - a_r\\ddot\\phi\\cos\\theta = 0,
     \\qquad
-    \\ddot\\phi + 2\\beta_v\\dot\\phi + \\bar\\omega^2\\omega_0^2\\sin\\phi + a_v\\ddot\\theta\\cos\\phi = 0,
+    \\ddot\\phi + 2\\beta_v\\dot\\phi + \\bar\\omega^2\\omega_0^2\\sin\\phi
+    + a_v\\ddot\\theta\\cos\\phi = 0,
 
 solved here for the two accelerations (a 2x2 linear system). The
 single-pendulum acceleration is `stability.step.pendulum_accel`, the same
@@ -48,8 +50,9 @@ def nonlinear_rhs(t: float, y, params: LoopParameters) -> np.ndarray:
     th, thd, ph, phd = (float(v) for v in y)
     w0 = params.omega0
     dm = params.damping_r
-    fr = pendulum_accel(th, thd, dm.beta_per_s, dm.quadratic_per_rad, dm.coulomb_rad_per_s2,
-                        w0 * w0, 0.0)
+    fr = pendulum_accel(
+        th, thd, dm.beta_per_s, dm.quadratic_per_rad, dm.coulomb_rad_per_s2, w0 * w0, 0.0
+    )
     fv = pendulum_accel(ph, phd, params.beta_v_per_s, 0.0, 0.0, (params.wbar * w0) ** 2, 0.0)
     # theta'' - a_r cos(theta) phi'' = fr ; a_v cos(phi) theta'' + phi'' = fv
     ct, cp = np.cos(th), np.cos(ph)
@@ -65,8 +68,14 @@ def _mck():
     m = d.system_matrix
     s = SYMBOLS["s"]
     parts = [m.applyfunc(lambda e, k=k: sp.Poly(e, s).coeff_monomial(s**k)) for k in (2, 1, 0)]
-    args = (SYMBOLS["wbar"], SYMBOLS["a_v"], SYMBOLS["a_r"], SYMBOLS["beta_v"],
-            SYMBOLS["beta_r"], SYMBOLS["omega_0"])
+    args = (
+        SYMBOLS["wbar"],
+        SYMBOLS["a_v"],
+        SYMBOLS["a_r"],
+        SYMBOLS["beta_v"],
+        SYMBOLS["beta_r"],
+        SYMBOLS["omega_0"],
+    )
     return sp.lambdify(args, parts, "numpy")
 
 
@@ -80,9 +89,17 @@ def linear_state_matrix(params: LoopParameters) -> np.ndarray:
     -------
     ndarray, shape (4, 4)
     """
-    m, c, k = (np.array(x, dtype=float) for x in _mck()(
-        params.wbar, params.a_v, params.a_r, params.beta_v_per_s, params.beta_r_per_s,
-        params.omega0))
+    m, c, k = (
+        np.array(x, dtype=float)
+        for x in _mck()(
+            params.wbar,
+            params.a_v,
+            params.a_r,
+            params.beta_v_per_s,
+            params.beta_r_per_s,
+            params.omega0,
+        )
+    )
     minv = np.linalg.inv(m)
     a_q = np.zeros((4, 4))
     # reorder to (theta, theta', phi, phi')

@@ -24,8 +24,8 @@ from scipy.optimize import brentq, minimize_scalar
 
 from .params import PAPER, DampingModel, LoopParameters, check_nonnegative, check_positive
 from .step import (
-    PAR_AV,
     PAR_AR,
+    PAR_AV,
     PAR_OMEGA_V2,
     STATE_DR1,
     STATE_DR2,
@@ -293,7 +293,9 @@ def _tip(loop: _Loop, wbar_min=0.3, wbar_max=3.0, step=0.02):
     k = int(np.nanargmin(np.where(np.isfinite(ac), ac, np.nan)))
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     res = minimize_scalar(
-        lambda w: _critical_abar_at(loop, w), bounds=(a, b), method="bounded",
+        lambda w: _critical_abar_at(loop, w),
+        bounds=(a, b),
+        method="bounded",
         options={"xatol": 1e-9},
     )
     if res.fun <= ac[k]:
@@ -411,7 +413,9 @@ def _walk(loop: _Loop, a, centre, limit, seed, direction, xtol, step=0.01):
         pts += list(np.arange(centre, seed, direction * step)[1:])
         pts += [seed - direction * step, seed, seed + direction * step]
     pts += list(np.arange(pts[-1], limit, direction * step)[1:]) + [limit]
-    pts = np.array([p for p in pts if (p - centre) * direction >= 0 and (limit - p) * direction >= 0])
+    pts = np.array(
+        [p for p in pts if (p - centre) * direction >= 0 and (limit - p) * direction >= 0]
+    )
     pts = np.unique(pts)
     if direction < 0:
         pts = pts[::-1]
@@ -456,8 +460,14 @@ def sampled_sensitivities(
 
     def edges(b, f):
         e = sampled_boundaries(
-            boundary.abar, b, f, boundary.dt, delay_steps=boundary.delay_steps,
-            velocity=velocity, wbar_min=boundary.wbar_min, wbar_max=boundary.wbar_max,
+            boundary.abar,
+            b,
+            f,
+            boundary.dt,
+            delay_steps=boundary.delay_steps,
+            velocity=velocity,
+            wbar_min=boundary.wbar_min,
+            wbar_max=boundary.wbar_max,
         )
         return e.wbar_low, e.wbar_high
 

@@ -79,8 +79,7 @@ ERRATA = (
     ),
     Erratum(
         where="stability criterion after the quartic",
-        printed="if, for all i, lambda_i < 0 ... the solution is no longer bounded: "
-        "theta(t) -> 0",
+        printed="if, for all i, lambda_i < 0 ... the solution is no longer bounded: theta(t) -> 0",
         derived="stable iff Re(lambda_i) < 0 for all i; one Re(lambda_i) > 0 makes theta(t) "
         "grow without bound (it does not tend to 0)",
         note="the roots are complex; 'lambda_i < 0' must read Re(lambda_i) < 0, and the "
@@ -312,9 +311,22 @@ def derive() -> Derivation:
     # abar -> 1 (equal damping): e2 -> 0, so u_hi -> oo and u_lo -> -e0 / e1.
     lim_lo = sp.sqrt(sp.factor((-e0 / e1).subs(A, 1)))
     lim_hi = sp.oo
-    undamped = sp.factor(sp.solve(sp.Eq(sp.discriminant(
-        sp.expand(char.subs({beta_r: 0, beta_v: 0}).subs(s, sp.sqrt(sp.Symbol("z"))).subs(abar, sp.sqrt(A))),
-        sp.Symbol("z")), 0), A)[0])
+    undamped = sp.factor(
+        sp.solve(
+            sp.Eq(
+                sp.discriminant(
+                    sp.expand(
+                        char.subs({beta_r: 0, beta_v: 0})
+                        .subs(s, sp.sqrt(sp.Symbol("z")))
+                        .subs(abar, sp.sqrt(A))
+                    ),
+                    sp.Symbol("z"),
+                ),
+                0,
+            ),
+            A,
+        )[0]
+    )
     damped_limit = sp.factor(sp.limit(abar_c2_equal, beta, 0))
     gamma = omega0**2 * (1 + wbar**2)
     paper = (

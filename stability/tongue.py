@@ -330,7 +330,9 @@ def critical_wbar(
     highs = np.full(a.shape, np.nan)
     reasons = []
     for i in range(a.size):
-        lows[i], highs[i], r = _edge_reason(lo[i], hi[i], unbounded[i], below[i], wbar_min, wbar_max)
+        lows[i], highs[i], r = _edge_reason(
+            lo[i], hi[i], unbounded[i], below[i], wbar_min, wbar_max
+        )
         reasons.append(r)
     return TongueBoundary(a, lows, highs, reasons, 0.0, 0, float(wbar_min), float(wbar_max))
 

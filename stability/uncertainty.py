@@ -192,7 +192,9 @@ def boundary_band(
     none = np.mean(~np.isfinite(lows), axis=0)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        mc_lo = np.where(none < 0.5, np.nanstd(np.where(np.isfinite(lows), lows, np.nan), axis=0), np.nan)
+        mc_lo = np.where(
+            none < 0.5, np.nanstd(np.where(np.isfinite(lows), lows, np.nan), axis=0), np.nan
+        )
         mc_hi = np.where(
             np.mean(~np.isfinite(highs), axis=0) < 0.5,
             np.nanstd(np.where(np.isfinite(highs), highs, np.nan), axis=0),
@@ -200,7 +202,9 @@ def boundary_band(
         )
 
     def agree(lin, mc):
-        return np.isfinite(lin) & np.isfinite(mc) & (np.abs(lin - mc) <= 0.2 * np.maximum(mc, 1e-15))
+        return (
+            np.isfinite(lin) & np.isfinite(mc) & (np.abs(lin - mc) <= 0.2 * np.maximum(mc, 1e-15))
+        )
 
     valid = (none == 0) & agree(sig_lo, mc_lo) & agree(sig_hi, mc_hi)
     valid_above = math.nan
@@ -213,5 +217,6 @@ def boundary_band(
             while k > 0 and ok[k - 1]:
                 k -= 1
             valid_above = float(a[order][k])
-    return BoundaryBand(boundary, sig_lo, sig_hi, mc_lo, mc_hi, none, valid, valid_above,
-                        int(n_samples), int(seed))
+    return BoundaryBand(
+        boundary, sig_lo, sig_hi, mc_lo, mc_hi, none, valid, valid_above, int(n_samples), int(seed)
+    )

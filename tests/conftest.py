@@ -13,7 +13,11 @@ def random_parameter_sets(n, seed=7):
     """(beta_v, beta_r, f_r, wbar) drawn over physically sensible ranges."""
     r = np.random.default_rng(seed)
     return [
-        (float(r.uniform(0.05, 1.5)), float(r.uniform(0.05, 1.5)), float(r.uniform(0.5, 3.0)),
-         float(r.uniform(0.5, 1.8)))
+        (
+            float(r.uniform(0.05, 1.5)),
+            float(r.uniform(0.05, 1.5)),
+            float(r.uniform(0.5, 3.0)),
+            float(r.uniform(0.5, 1.8)),
+        )
         for _ in range(n)
     ]

@@ -24,8 +24,11 @@ def test_sampled_boundary_tends_to_continuous_as_dt_shrinks():
     errs = []
     for dt in (1e-3, 5e-4, 2.5e-4):
         s = sampled_boundaries(a, dt=dt)
-        errs.append(max(np.abs(s.wbar_low - cont.wbar_low).max(),
-                        np.abs(s.wbar_high - cont.wbar_high).max()))
+        errs.append(
+            max(
+                np.abs(s.wbar_low - cont.wbar_low).max(), np.abs(s.wbar_high - cont.wbar_high).max()
+            )
+        )
     assert errs[-1] < 2e-3
     # First order in dt: f''_n is the second difference centred at n - 1.
     orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
@@ -40,8 +43,8 @@ def _growth(p, n=10000, amp=1e-9, win=300):
     """
     tr = simulate_loop(p, n, phi0_rad=amp)
     th = np.abs(tr.theta_rad)
-    e1 = th[n // 2 - win: n // 2].max()
-    e2 = th[n - win:].max()
+    e1 = th[n // 2 - win : n // 2].max()
+    e2 = th[n - win :].max()
     return math.log(e2 / e1) / (n // 2)
 
 

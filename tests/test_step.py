@@ -46,8 +46,9 @@ def test_runge_kutta_step_is_fifth_order():
     # Error: the largest over 16 common instants, so that no single instant
     # where an error component happens to cross zero spoils the ratio.
     t_eval = np.linspace(0, 2.0, 17)[1:]
-    ref = solve_ivp(rhs, (0, 2.0), [1.2, 0.0], method="DOP853", rtol=1e-13, atol=1e-13,
-                    t_eval=t_eval).y.T
+    ref = solve_ivp(
+        rhs, (0, 2.0), [1.2, 0.0], method="DOP853", rtol=1e-13, atol=1e-13, t_eval=t_eval
+    ).y.T
     ns = [32, 64, 128, 256]
     errs = [np.abs(_integrate(n, every=n // 16) - ref).max() for n in ns]
     orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(ns) - 1)]
@@ -72,8 +73,9 @@ def test_uncoupled_loop_is_a_free_virtual_pendulum():
         return [y[1], -2 * 0.45 * y[1] - w2 * math.sin(y[0])]
 
     t_eval = (np.arange(200) + 1) * 0.035  # phi_n is the state after n+1 steps
-    ref = solve_ivp(rhs, (0, t_eval[-1]), [0.3, 0.0], t_eval=t_eval, method="DOP853",
-                    rtol=1e-12, atol=1e-12).y[0]
+    ref = solve_ivp(
+        rhs, (0, t_eval[-1]), [0.3, 0.0], t_eval=t_eval, method="DOP853", rtol=1e-12, atol=1e-12
+    ).y[0]
     err = np.abs(tr.phi_rad - ref).max()
     # Half the period: the error falls by about 2^5 (fifth-order global error).
     half = simulate_loop(p.replace(dt_s=0.0175), 400, phi0_rad=0.3).phi_rad[1::2]
@@ -90,7 +92,8 @@ def test_first_step_second_differences():
     assert tr.fr[0] == pytest.approx((tr.phi_rad[0] - 0.3) / dt2)
     assert tr.fr[1] == pytest.approx((tr.phi_rad[1] - 2 * tr.phi_rad[0] + 0.3) / dt2)
     assert tr.fv[2] == pytest.approx(
-        (tr.theta_rad[2] - 2 * tr.theta_rad[1] + tr.theta_rad[0]) / dt2)
+        (tr.theta_rad[2] - 2 * tr.theta_rad[1] + tr.theta_rad[0]) / dt2
+    )
 
 
 @pytest.mark.parametrize("d", [1, 2, 3])

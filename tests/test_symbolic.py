@@ -10,8 +10,8 @@ from scipy.optimize import minimize_scalar
 
 from stability import (
     ERRATA,
-    LoopParameters,
     DampingModel,
+    LoopParameters,
     boundary_frequency,
     critical_abar,
     critical_wbar,
@@ -31,8 +31,9 @@ def test_polynomial_matches_numeric_linearisation_of_eqs_3_4():
     # polynomial from numpy.poly.
     for bv, br, f, w in random_parameter_sets(12):
         av, ar = 0.13 + 0.2 * bv / 1.5, 0.05 + 0.3 * br / 1.5
-        p = LoopParameters(wbar=w, a_v=av, a_r=ar, beta_v_per_s=bv, f_r_hz=f,
-                           damping_r=DampingModel(br))
+        p = LoopParameters(
+            wbar=w, a_v=av, a_r=ar, beta_v_per_s=bv, f_r_hz=f, damping_r=DampingModel(br)
+        )
         jac = numeric_linearisation(p)
         char_num = np.poly(jac)  # monic
         c = quartic_coefficients(w, math.sqrt(av * ar), bv, f, beta_r=br)
@@ -45,10 +46,12 @@ def test_coupling_enters_only_through_abar_squared():
     d = derive()
     assert d.coupling_through_abar2
     # numerically too: same abar, different split, same roots
-    r1 = np.sort_complex(np.linalg.eigvals(linear_state_matrix(
-        LoopParameters(wbar=1.1, a_v=0.3, a_r=0.12))))
-    r2 = np.sort_complex(np.linalg.eigvals(linear_state_matrix(
-        LoopParameters(wbar=1.1, a_v=0.06, a_r=0.6))))
+    r1 = np.sort_complex(
+        np.linalg.eigvals(linear_state_matrix(LoopParameters(wbar=1.1, a_v=0.3, a_r=0.12)))
+    )
+    r2 = np.sort_complex(
+        np.linalg.eigvals(linear_state_matrix(LoopParameters(wbar=1.1, a_v=0.06, a_r=0.6)))
+    )
     np.testing.assert_allclose(r1, r2, rtol=1e-10)
 
 
@@ -65,8 +68,7 @@ def test_printed_quartic_differs_from_derived_one():
 
 def test_hurwitz_delta3_sign_matches_eigenvalues():
     d = derive()
-    f = sp.lambdify([SYMBOLS[k] for k in ("wbar", "abar", "beta_v", "beta_r", "omega_0")],
-                    d.delta3)
+    f = sp.lambdify([SYMBOLS[k] for k in ("wbar", "abar", "beta_v", "beta_r", "omega_0")], d.delta3)
     rng = np.random.default_rng(3)
     for _ in range(200):
         w, a = rng.uniform(0.4, 2.0), rng.uniform(0.0, 0.6)
@@ -80,8 +82,12 @@ def test_hurwitz_delta3_sign_matches_eigenvalues():
 def test_tip_is_the_minimum_of_the_critical_coupling():
     for bv, br, f, _ in random_parameter_sets(8, seed=11):
         tip = tongue_tip(bv, f, beta_r=br)
-        res = minimize_scalar(lambda w: critical_abar(w, bv, f, beta_r=br), bounds=(0.3, 3),
-                              method="bounded", options={"xatol": 1e-10})
+        res = minimize_scalar(
+            lambda w, bv=bv, f=f, br=br: critical_abar(w, bv, f, beta_r=br),
+            bounds=(0.3, 3),
+            method="bounded",
+            options={"xatol": 1e-10},
+        )
         assert tip.abar == pytest.approx(float(res.fun), rel=1e-7)
         assert tip.wbar == pytest.approx(float(res.x), abs=1e-4)
 
@@ -101,8 +107,9 @@ def test_boundary_frequency_is_the_imaginary_root_on_the_boundary():
         roots = quartic_roots(w, ac, bv, f, beta_r=br)
         k = np.argmin(np.abs(roots.real))
         assert abs(roots[k].real) < 1e-6 * abs(roots[k])
-        assert abs(roots[k].imag) == pytest.approx(float(boundary_frequency(w, bv, f, beta_r=br)),
-                                                   rel=1e-7)
+        assert abs(roots[k].imag) == pytest.approx(
+            float(boundary_frequency(w, bv, f, beta_r=br)), rel=1e-7
+        )
 
 
 def test_abar_to_one_limits():

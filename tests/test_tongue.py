@@ -48,7 +48,8 @@ def test_gain_margin_equals_critical_coupling():
     # python-control: abar_c^2 is the gain margin of s^4 / (P_r P_v).
     for bv, br, f, w in random_parameter_sets(15, seed=4):
         assert gain_margin_abar(w, bv, f, beta_r=br) == pytest.approx(
-            float(critical_abar(w, bv, f, beta_r=br)), rel=1e-6)
+            float(critical_abar(w, bv, f, beta_r=br)), rel=1e-6
+        )
 
 
 def test_python_control_closed_loop_poles_are_the_quartic_roots():

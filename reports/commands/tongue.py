@@ -20,12 +20,17 @@ HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty b
 def add_parser(p) -> None:
     """Flags of the subcommand."""
     p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
-    p.add_argument("--fr", help=f"natural frequency of the real pendulum [Hz] "
-                                f"(default {PAPER.f_r_hz})")
+    p.add_argument(
+        "--fr", help=f"natural frequency of the real pendulum [Hz] (default {PAPER.f_r_hz})"
+    )
     p.add_argument("--dt", help="loop period [s]; 0 = continuous theory only (default 0)")
     p.add_argument("--delay-steps", default="0", help="output delay of the loop [steps]")
-    p.add_argument("--velocity", default="state", choices=("state", "difference"),
-                   help="velocity of the simulated real pendulum in the sampled loop")
+    p.add_argument(
+        "--velocity",
+        default="state",
+        choices=("state", "difference"),
+        help="velocity of the simulated real pendulum in the sampled loop",
+    )
     p.add_argument("--abar", default="0:0.4:41", help="START:STOP:COUNT (default 0:0.4:41)")
     p.add_argument("--wbar-min", default="0.3", help="lowest wbar searched (default 0.3)")
     p.add_argument("--wbar-max", default="3", help="highest wbar searched (default 3)")
@@ -81,9 +86,19 @@ def _request(args) -> tuple[TongueRequest, dict]:
     if wmax <= wmin:
         raise UsageError(f"--wbar-max: expected a number > --wbar-min, found {args.wbar_max!r}")
     try:
-        req = TongueRequest(beta=beta, f_r=f_r, dt=dt, delay_steps=int(delay), abar=abar,
-                            wbar_min=wmin, wbar_max=wmax, sigma_beta=sb, sigma_f=sf,
-                            velocity=args.velocity, seed=int(seed))
+        req = TongueRequest(
+            beta=beta,
+            f_r=f_r,
+            dt=dt,
+            delay_steps=int(delay),
+            abar=abar,
+            wbar_min=wmin,
+            wbar_max=wmax,
+            sigma_beta=sb,
+            sigma_f=sf,
+            velocity=args.velocity,
+            seed=int(seed),
+        )
     except ValueError as exc:
         raise UsageError(f"--{exc}") from exc
     return req, sources
@@ -96,14 +111,17 @@ def run(args) -> int:
     csv_path = check_output(args.csv, args.force, "--csv") if args.csv else None
     plot_path = check_output(args.plot, args.force, "--plot") if args.plot else None
     if plot_path is not None and plot_path.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise UsageError(f"--plot: expected a file ending in .png, .svg or .pdf, found "
-                         f"{str(plot_path)!r}")
+        raise UsageError(
+            f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot_path)!r}"
+        )
     result = compute_tongue(req, derive_=args.derive, latex=args.latex)
     out = result.to_dict()
     out["sources"] = sources
     meta = provenance(
-        {k: out[k] for k in ("beta", "f_r", "dt", "delay_steps", "velocity", "wbar_min",
-                             "wbar_max")},
+        {
+            k: out[k]
+            for k in ("beta", "f_r", "dt", "delay_steps", "velocity", "wbar_min", "wbar_max")
+        },
         sources,
     )
     if csv_path is not None:
@@ -129,8 +147,15 @@ def _write_csv(path, out, meta) -> None:
     cont = {r["abar"]: r for r in out["continuous"]}
     with open(path, "w", newline="") as f:
         f.write("# " + json.dumps(meta, allow_nan=False) + "\n")
-        fields = ["abar", "wbar_low", "wbar_high", "edge", "wbar_low_continuous",
-                  "wbar_high_continuous", "edge_continuous"]
+        fields = [
+            "abar",
+            "wbar_low",
+            "wbar_high",
+            "edge",
+            "wbar_low_continuous",
+            "wbar_high_continuous",
+            "edge_continuous",
+        ]
         sig = "wbar_low_sigma" in out["boundaries"][0]
         if sig:
             fields += ["wbar_low_sigma", "wbar_high_sigma", "sigma_linear_valid"]
@@ -139,8 +164,11 @@ def _write_csv(path, out, meta) -> None:
         for r in out["boundaries"]:
             c = cont[r["abar"]]
             row = {k: r.get(k) for k in fields if k in r}
-            row.update(wbar_low_continuous=c["wbar_low"], wbar_high_continuous=c["wbar_high"],
-                       edge_continuous=c["edge"])
+            row.update(
+                wbar_low_continuous=c["wbar_low"],
+                wbar_high_continuous=c["wbar_high"],
+                edge_continuous=c["edge"],
+            )
             w.writerow({k: ("" if v is None else v) for k, v in row.items()})
 
 
