@@ -189,7 +189,10 @@ def _summary(out, f) -> None:
         line = f"{r['abar']:6.3f}  {_fmt(r['wbar_low'])}  {_fmt(r['wbar_high'])}"
         if sig:
             line += f"  {_fmt(r.get('wbar_low_sigma'))} {_fmt(r.get('wbar_high_sigma'))}"
-        f.write(line + f"  {r['edge'] or ''}\n")
+        note = r["edge"] or ""
+        if sig and r["edge"] is None and not r.get("sigma_linear_valid", True):
+            note = "sigma: linear propagation not valid here"
+        f.write(line + f"  {note}\n")
     if "derivation" in out:
         d = out["derivation"]
         f.write("\ncharacteristic polynomial: " + d["polynomial"] + "\n")
