@@ -20,7 +20,7 @@ from .symbolic import ERRATA, derive
 from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
 from .uncertainty import BoundaryBand, boundary_band
 
-__all__ = ["TongueRequest", "TongueResult", "compute_tongue", "check_dt"]
+__all__ = ["TongueRequest", "TongueResult", "compute_tongue", "check_dt", "derivation_dict"]
 
 
 def check_dt(dt: float, f_r: float, wbar_max: float) -> float:
