@@ -5,6 +5,6 @@ Figures, comparison reports, and the one console script ``interreality``
 over the documented Python functions of stability/, ident/ and rig/.
 """
 
-from .figures import plot_tongue
+from .figures import plot_run, plot_tongue, save_figure
 
-__all__ = ["plot_tongue"]
+__all__ = ["plot_tongue", "plot_run", "save_figure"]

@@ -8,8 +8,6 @@ object with no NaN or Infinity.
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
 import json
 import math
 import os
@@ -17,6 +15,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from stability.metadata import provenance, sha256_file, software_version
 
 __all__ = [
     "UsageError",
@@ -88,47 +88,6 @@ def check_output(path: str | os.PathLike, force: bool, flag: str) -> Path:
     if parent.exists() and not parent.is_dir():
         raise UsageError(f"{flag}: {parent} is not a folder")
     return p
-
-
-def software_version() -> str:
-    """The installed version of the interreality distribution."""
-    from stability import __version__
-
-    return __version__
-
-
-def sha256_file(path) -> str:
-    """SHA-256 of a file's bytes, hex."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def provenance(parameters: dict, sources: dict, inputs: dict | None = None) -> dict:
-    """Metadata every output file carries.
-
-    Parameters
-    ----------
-    parameters : dict
-        Parameter values used.
-    sources : dict
-        Where each came from ("flag", "calibration", "default").
-    inputs : dict, optional
-        name -> path of input files (their SHA-256 is recorded).
-    """
-    return {
-        "software": "interreality",
-        "version": software_version(),
-        "command": " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
-        "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "parameters": parameters,
-        "sources": sources,
-        "inputs": {
-            k: {"path": str(v), "sha256": sha256_file(v)} for k, v in (inputs or {}).items()
-        },
-    }
 
 
 def _clean(obj):

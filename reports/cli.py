@@ -12,11 +12,11 @@ import argparse
 import sys
 
 from ._common import UsageError
-from .commands import tongue
+from .commands import record_decay, run, tongue
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
-COMMANDS = {"tongue": tongue}
+COMMANDS = {"tongue": tongue, "run": run, "record-decay": record_decay}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -49,6 +49,7 @@ def main(argv=None) -> int:
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv
+    _sigterm_as_interrupt()
     try:
         args = build_parser().parse_args(argv)
         if args.version:
@@ -60,9 +61,14 @@ def main(argv=None) -> int:
             build_parser().print_help(sys.stderr)
             return 2
         return int(COMMANDS[args.command].run(args) or 0)
-    except KeyboardInterrupt:
-        print("interreality: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        rec = getattr(getattr(exc, "result", None), "record", None)
+        kept = f"; record kept: {rec}" if rec else ""
+        print(f"interreality: interrupted, drive at zero{kept}", file=sys.stderr)
         return 130
+    except FileExistsError as exc:
+        print(f"interreality: {_one_line(exc)}", file=sys.stderr)
+        return 2
     except (UsageError, ValueError) as exc:
         if debug:
             raise
@@ -71,8 +77,28 @@ def main(argv=None) -> int:
     except Exception as exc:  # a runtime fault: device, file system, solver
         if debug:
             raise
-        print(f"interreality: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
+        rec = getattr(getattr(exc, "result", None), "record", None)
+        kept = f"; drive at zero; record kept: {rec}" if rec else ""
+        name = "" if type(exc).__name__ == "RigFault" else f"{type(exc).__name__}: "
+        print(f"interreality: {name}{_one_line(exc)}{kept}", file=sys.stderr)
         return 1
+
+
+def _sigterm_as_interrupt() -> None:
+    """SIGTERM stops a run like Ctrl-C: safe state, record closed, exit 130."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):
+        pass
 
 
 def _one_line(exc: BaseException) -> str:

@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["COLORS", "FIGURE_FORMATS", "plot_tongue", "save_figure"]
+__all__ = ["COLORS", "FIGURE_FORMATS", "plot_tongue", "plot_run", "save_figure", "source_of"]
 
 COLORS = {"theory": "#1f5fa8", "simulation": "#d9731a", "experiment": "#2a9d4b"}
 FIGURE_FORMATS = (".png", ".svg", ".pdf")
@@ -137,4 +137,53 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
     ax.grid(alpha=0.3)
     if own and path is not None:
         return save_figure(fig, path, metadata)
+    return fig
+
+
+def source_of(metadata: dict) -> str:
+    """'simulation' for the sim backend, 'experiment' for hardware or an emulator."""
+    return "simulation" if metadata.get("backend", "sim") == "sim" else "experiment"
+
+
+def plot_run(data, path=None, *, ax=None):
+    """theta and phi against time, as the paper's Fig. 2.
+
+    Parameters
+    ----------
+    data : rig.RecordData
+        A run record read back (`rig.read_record`).
+    path : str or Path, optional
+        Save as PNG, SVG or PDF; the record's metadata is embedded.
+    ax : matplotlib.axes.Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(7.0, 3.2), constrained_layout=True)
+    else:
+        fig = ax.figure
+    meta = data.metadata
+    c = COLORS[source_of(meta)]
+    t = data["t_s"]
+    ax.plot(t, data["theta_rad"], color=c, lw=1.2, ls="-", label=r"$\theta$ (real)")
+    if np.isfinite(data["phi_rad"]).any():
+        ax.plot(t, data["phi_rad"], color="0.25", lw=1.0, ls="--", label=r"$\phi$ (virtual)")
+    prm = meta.get("parameters", {})
+    fs = meta.get("final_state") or {}
+    title = meta.get("kind", "run")
+    if "wbar" in prm and meta.get("kind") == "run":
+        title = (
+            f"wbar = {prm['wbar']:g}, abar = {prm['abar']:g}"
+            f" ({meta.get('backend', 'sim')}): {fs.get('state') or 'unclassified'}"
+        )
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("angle [rad]")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    if own and path is not None:
+        return save_figure(fig, path, meta)
     return fig

@@ -1,8 +1,18 @@
-"""rig: coupled runs and sweeps on simulated or real pendula.
+"""rig: coupled runs on simulated (and, through the same interface, real) pendula.
 
-Builds on stability/ (the parameters and the loop step, which it runs and
-never copies). The runs are the subject of their own issue; this package has
-no public names yet.
+Builds on stability/: the parameters, the damping model and the loop step,
+which the rig runs and never copies. `run_loop` drives
+`stability.virtual_step` against a `Backend`; `SimBackend` replaces the real
+pendulum by eq. (3) through `stability.real_step`. Records are append-only
+CSV with a JSON sidecar (`rig.record`); the final state is classified on the
+stream (`rig.classify`).
 """
 
-__all__: list[str] = []
+from . import backends, classify, loop, record, run
+from .backends import *  # noqa: F403
+from .classify import *  # noqa: F403
+from .loop import *  # noqa: F403
+from .record import *  # noqa: F403
+from .run import *  # noqa: F403
+
+__all__ = [*backends.__all__, *classify.__all__, *loop.__all__, *record.__all__, *run.__all__]

@@ -9,9 +9,20 @@ boundary of the actual loop (`sampled`), the uncertainty band
 packages of the project. Every public name of the modules is listed here.
 """
 
-from . import analysis, equations, params, sampled, step, symbolic, tongue, uncertainty
+from . import (
+    analysis,
+    equations,
+    metadata,
+    params,
+    sampled,
+    step,
+    symbolic,
+    tongue,
+    uncertainty,
+)
 from .analysis import *  # noqa: F403
 from .equations import *  # noqa: F403
+from .metadata import *  # noqa: F403
 from .params import *  # noqa: F403
 from .sampled import *  # noqa: F403
 from .step import *  # noqa: F403
@@ -19,12 +30,7 @@ from .symbolic import *  # noqa: F403
 from .tongue import *  # noqa: F403
 from .uncertainty import *  # noqa: F403
 
-try:
-    from importlib.metadata import version as _v
-
-    __version__ = _v("interreality")
-except Exception:  # not installed (running from a source tree)
-    __version__ = "0.0.0+unknown"
+__version__ = software_version()  # noqa: F405
 
 __all__ = [
     *params.__all__,
@@ -35,5 +41,6 @@ __all__ = [
     *sampled.__all__,
     *uncertainty.__all__,
     *analysis.__all__,
+    *metadata.__all__,
     "__version__",
 ]

@@ -62,6 +62,7 @@ __all__ = [
     "STATE_THP",
     "STATE_SIZE",
     "PAR_SIZE",
+    "second_difference",
     "pendulum_accel",
     "rk5_pendulum",
     "virtual_step",
@@ -152,6 +153,12 @@ PAR_VELOCITY = 10
 PAR_SIZE = 11
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@_jit
+def second_difference(x_n, x_n1, x_n2, dt):
+    """f'' of eq. (2): (x_n - 2 x_{n-1} + x_{n-2}) / dt^2 [rad/s^2]."""
+    return (x_n - 2.0 * x_n1 + x_n2) / (dt * dt)
 
 
 @_jit
@@ -258,7 +265,7 @@ def virtual_step(x, p, theta_n):
         of eq. (2).
     """
     dt = p[PAR_DT]
-    fv = (theta_n - 2.0 * x[STATE_TH1] + x[STATE_TH2]) / (dt * dt)
+    fv = second_difference(theta_n, x[STATE_TH1], x[STATE_TH2], dt)
     x[STATE_TH2] = x[STATE_TH1]
     x[STATE_TH1] = theta_n
     phi, phid = rk5_pendulum(
@@ -297,7 +304,7 @@ def real_step(x, p, drive):
         f''_{r,n} [rad/s^2], the second difference of the drive.
     """
     dt = p[PAR_DT]
-    fr = (drive - 2.0 * x[STATE_DR1] + x[STATE_DR2]) / (dt * dt)
+    fr = second_difference(drive, x[STATE_DR1], x[STATE_DR2], dt)
     x[STATE_DR2] = x[STATE_DR1]
     x[STATE_DR1] = drive
     th = x[STATE_TH]

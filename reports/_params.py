@@ -1,0 +1,169 @@
+"""The physical and realism flags shared by every command that runs the loop.
+
+The same parameter has the same flag everywhere; the precedence is an
+explicit flag over a calibration over the paper's defaults, and the sources
+are returned beside the values.
+"""
+
+from __future__ import annotations
+
+from stability import PAPER, LoopParameters, split_abar
+
+from ._common import UsageError, parse_number
+
+__all__ = [
+    "add_physics_flags",
+    "add_realism_flags",
+    "loop_parameters",
+    "sim_options",
+    "whole",
+]
+
+
+def add_physics_flags(p, *, coupling: bool = True) -> None:
+    """--wbar --abar --av --ar --beta --fr --dt --duration --phi0 --seed."""
+    if coupling:
+        p.add_argument("--wbar", help="omega_v / omega_r (required)")
+        p.add_argument("--abar", help="sqrt(a_v a_r) (required unless --av and --ar)")
+        p.add_argument("--av", help="coupling of the virtual pendulum (a_v = abar^2 / a_r)")
+        p.add_argument("--ar", help="coupling of the real pendulum (a_r = abar^2 / a_v)")
+        p.add_argument("--phi0", help=f"initial virtual angle [rad] (default {PAPER.phi0_rad})")
+    p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
+    p.add_argument(
+        "--fr", help=f"natural frequency of the real pendulum [Hz] (default {PAPER.f_r_hz})"
+    )
+    p.add_argument("--dt", help=f"loop period [s] (default {PAPER.dt_s})")
+    p.add_argument("--duration", help=f"run length [s] (default {PAPER.duration_s:g})")
+    p.add_argument("--seed", help="seed of the measurement noise")
+
+
+def add_realism_flags(p) -> None:
+    """Realism options of the simulated pendulum, off by default."""
+    g = p.add_argument_group("realism of the simulated pendulum (off by default)")
+    g.add_argument("--counts-per-rev", help="encoder quantisation [counts per revolution]")
+    g.add_argument("--noise", help="measurement noise, standard deviation [rad]")
+    g.add_argument("--actuator-delay", help="actuator delay [whole steps]")
+    g.add_argument("--drive-limit", help="clamp of |drive| [rad]")
+    g.add_argument("--quadratic", help="quadratic damping coefficient [1/rad]")
+    g.add_argument("--coulomb", help="Coulomb friction [rad/s^2]")
+    g.add_argument("--true-beta", help="damping of the simulated pendulum [1/s]")
+    g.add_argument("--true-fr", help="natural frequency of the simulated pendulum [Hz]")
+
+
+def whole(name: str, text, minimum: int = 0) -> int:
+    """Parse a whole number >= minimum for flag ``name``."""
+    v = parse_number(name, text)
+    if v != int(v) or v < minimum:
+        raise UsageError(f"--{name}: expected a whole number >= {minimum}, found {text!r}")
+    return int(v)
+
+
+def _pick(args, flag, name, default, sources, check=None):
+    v = getattr(args, flag.replace("-", "_"), None)
+    if v is None:
+        sources[name] = "default"
+        return default
+    sources[name] = "flag"
+    x = parse_number(flag, v)
+    if check is not None:
+        check(flag, x, v)
+    return x
+
+
+def _positive(flag, x, text):
+    if x <= 0:
+        raise UsageError(f"--{flag}: expected a number > 0, found {text!r}")
+
+
+def _nonneg(flag, x, text):
+    if x < 0:
+        raise UsageError(f"--{flag}: expected a number >= 0, found {text!r}")
+
+
+def loop_parameters(args, *, coupling: bool = True) -> tuple[LoopParameters, dict, dict]:
+    """LoopParameters, run settings (duration, phi0) and sources from the flags.
+
+    Returns
+    -------
+    (LoopParameters, dict, dict)
+        The parameters, {"duration_s", "phi0_rad", "seed"}, and the sources.
+    """
+    src: dict = {}
+    beta = _pick(args, "beta", "beta", PAPER.beta_per_s, src, _nonneg)
+    f_r = _pick(args, "fr", "f_r", PAPER.f_r_hz, src, _positive)
+    dt = _pick(args, "dt", "dt", PAPER.dt_s, src, _positive)
+    duration = _pick(args, "duration", "duration", PAPER.duration_s, src, _positive)
+    if dt > 1.0 / (4.0 * f_r):
+        raise UsageError(
+            f"--dt: expected at most a quarter of the natural period "
+            f"({1 / (4 * f_r):.4g} s for f_r = {f_r:g} Hz), found {dt!r}"
+        )
+    if duration < dt:
+        raise UsageError(
+            f"--duration: expected at least one step of dt = {dt:g} s, found {duration!r}"
+        )
+    seed = None if args.seed is None else whole("seed", args.seed)
+    src["seed"] = "default" if seed is None else "flag"
+    extra = {"duration_s": duration, "seed": seed, "phi0_rad": 0.0}
+    if not coupling:
+        return (
+            LoopParameters(wbar=1.0, a_v=0.0, a_r=0.0, beta_v_per_s=beta, f_r_hz=f_r, dt_s=dt),
+            extra,
+            src,
+        )
+    if args.wbar is None:
+        raise UsageError("--wbar: expected a number > 0, found nothing (it is required)")
+    wbar = parse_number("wbar", args.wbar)
+    _positive("wbar", wbar, args.wbar)
+    abar = None if args.abar is None else parse_number("abar", args.abar)
+    av = None if args.av is None else parse_number("av", args.av)
+    ar = None if args.ar is None else parse_number("ar", args.ar)
+    for flag, v, t in (("abar", abar, args.abar), ("av", av, args.av), ("ar", ar, args.ar)):
+        if v is not None:
+            _nonneg(flag, v, t)
+    try:
+        c = split_abar(abar, a_v=av, a_r=ar)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
+    src["a_v"] = "flag" if av is not None else "abar"
+    src["a_r"] = "flag" if ar is not None else "abar"
+    extra["phi0_rad"] = _pick(args, "phi0", "phi0", PAPER.phi0_rad, src)
+    return (
+        LoopParameters(wbar=wbar, a_v=c.a_v, a_r=c.a_r, beta_v_per_s=beta, f_r_hz=f_r, dt_s=dt),
+        extra,
+        src,
+    )
+
+
+def sim_options(args, seed, theta0: float = 0.0):
+    """SimOptions from the realism flags (and the drive limit, returned apart).
+
+    Returns
+    -------
+    (rig.SimOptions, float or None)
+    """
+    from rig import SimOptions
+
+    def num(flag, check=_nonneg):
+        v = getattr(args, flag.replace("-", "_"), None)
+        if v is None:
+            return None
+        x = parse_number(flag, v)
+        check(flag, x, v)
+        return x
+
+    cpr = None if args.counts_per_rev is None else whole("counts-per-rev", args.counts_per_rev, 4)
+    delay = 0 if args.actuator_delay is None else whole("actuator-delay", args.actuator_delay)
+    limit = num("drive-limit", _positive)
+    opts = SimOptions(
+        counts_per_rev=cpr,
+        noise_rad=num("noise") or 0.0,
+        actuator_delay_steps=delay,
+        quadratic_per_rad=num("quadratic") or 0.0,
+        coulomb_rad_per_s2=num("coulomb") or 0.0,
+        true_beta_per_s=num("true-beta"),
+        true_f_r_hz=num("true-fr", _positive),
+        theta0_rad=theta0,
+        seed=seed,
+    )
+    return opts, limit

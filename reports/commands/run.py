@@ -1,0 +1,115 @@
+"""interreality run: one coupled run of the paper's experiment on a simulated pendulum.
+
+Thin layer over `rig.run_experiment`. The record (CSV + JSON sidecar) is
+written as the run goes, to runs/ unless --out is given.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rig import BACKENDS, RunSpec, read_record, run_experiment
+
+from .._common import UsageError, check_output, dump_json
+from .._params import add_physics_flags, add_realism_flags, loop_parameters, sim_options, whole
+
+HELP = "one coupled run (real time or fast), recorded and classified"
+
+
+def add_parser(p) -> None:
+    """Flags of the subcommand."""
+    add_physics_flags(p)
+    p.add_argument("--backend", default="sim", help="backend (sim)")
+    add_realism_flags(p)
+    p.add_argument("--realtime", action="store_true", help="pace the loop at dt on the clock")
+    p.add_argument("--max-overruns", default="5", help="consecutive overruns tolerated")
+    p.add_argument("--out", metavar="FILE", help="record CSV (default runs/<time>-run.csv)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing record or plot")
+    p.add_argument("--plot", metavar="FILE", help="theta and phi against time (PNG, SVG, PDF)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def check_backend(spec: str) -> str:
+    """Refuse an unknown backend before anything runs."""
+    name = spec.split(":", 1)[0]
+    if name not in BACKENDS:
+        raise UsageError(
+            f"--backend: expected one of {', '.join(sorted(BACKENDS))}, found {spec!r}"
+        )
+    return spec
+
+
+def check_outputs(args):
+    """--out and --plot: refuse existing files without --force and bad paths."""
+    out = check_output(args.out, args.force, "--out") if args.out else None
+    if out is not None and out.suffix.lower() != ".csv":
+        raise UsageError(f"--out: expected a file ending in .csv, found {str(out)!r}")
+    plot = check_output(args.plot, args.force, "--plot") if args.plot else None
+    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise UsageError(
+            f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot)!r}"
+        )
+    return out, plot
+
+
+def run(args) -> int:
+    """Parse, run, print."""
+    params, extra, sources = loop_parameters(args)
+    check_backend(args.backend)
+    opts, limit = sim_options(args, extra["seed"])
+    out, plot = check_outputs(args)
+    spec = RunSpec(
+        params,
+        extra["duration_s"],
+        extra["phi0_rad"],
+        args.backend,
+        opts,
+        args.realtime,
+        limit,
+        whole("max-overruns", args.max_overruns),
+        sources,
+    )
+    outcome = run_experiment(spec, out, force=args.force)
+    d = outcome.to_dict()
+    if plot is not None:
+        from ..figures import plot_run
+
+        plot_run(read_record(outcome.record), plot)
+    d["plot"] = None if plot is None else str(plot)
+    if args.json:
+        dump_json(d)
+    else:
+        _summary(d, sys.stdout)
+    return 0
+
+
+def _g(x, fmt=".4g"):
+    return "-" if x is None else format(x, fmt)
+
+
+def _summary(d, f) -> None:
+    f.write(
+        f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
+        f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}\n"
+    )
+    if d["state"] is None:
+        f.write(f"state: - ({d['reason']})\n")
+    else:
+        f.write(
+            f"state: {d['state']}, X = {_g(d['X'])} rad, growth = {_g(d['growth_per_s'])} 1/s\n"
+        )
+    if d["state"] == "mixed":
+        f.write(
+            f"locked: {_g(d['freq_hz'])} Hz, phase(theta - phi) = {_g(d['phase_rad'])} rad, "
+            f"corr = {_g(d['corr'], '.3f')}\n"
+        )
+    t = d["timing"]
+    if t:
+        f.write(
+            f"timing: lateness p50 {t['lateness_p50_s'] * 1e3:.3f} ms, p99 "
+            f"{t['lateness_p99_s'] * 1e3:.3f} ms, max {t['lateness_max_s'] * 1e3:.3f} ms, "
+            f"overruns {t['overruns']}, drift {t['drift_s'] * 1e3:.3f} ms\n"
+        )
+    f.write(f"record: {d['record']}\n")
+    if d.get("plot"):
+        f.write(f"plot: {d['plot']}\n")

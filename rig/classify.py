@@ -1,0 +1,441 @@
+"""Final state of a coupled run, computed on the stream of samples.
+
+The classifier sees one (theta_n, phi_n) pair per loop step and keeps a
+fixed-size state (a float64 array), so that it runs inside the rig's loop as
+well as inside a compiled batch engine that keeps no time histories.
+
+What it measures, from t_from (25 s, the paper) on:
+
+* X = max |theta_n| [rad] (the paper's measure);
+* the envelope: the half peak-to-peak amplitude of theta in consecutive
+  blocks of about one second; its growth rate g [1/s] is the least-squares
+  slope of log(amplitude) over the last ``fit_blocks`` blocks, with its
+  standard error;
+* upward zero crossings of theta and phi (with a hysteresis band): the
+  frequency of theta and the phase of theta relative to phi;
+* the Pearson correlation of theta and phi.
+
+The state:
+
+======================  =====================================================
+``runaway``             |theta| reached pi at any time (over the top), or a
+                        sample was not finite
+``dual``                the last block's amplitude is below the floor
+``mixed``               above the floor, and the envelope is neither clearly
+                        growing nor clearly decaying: |g| <= g_tol or
+                        |g| <= 3 standard errors (a modulated but sustained
+                        oscillation)
+``undetermined``        above the floor and clearly growing or decaying: too
+                        close to an edge for this duration
+======================  =====================================================
+
+A decaying transient is smooth, so its slope is many standard errors from
+zero and it is never called mixed unless it decays slower than g_tol
+(default 1e-3 1/s, a 1 % change over the last 10 s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numba
+import numpy as np
+
+__all__ = [
+    "STATES",
+    "ClassifierConfig",
+    "FinalState",
+    "StreamClassifier",
+    "classifier_init",
+    "classifier_update",
+    "classifier_result",
+    "classify_series",
+]
+
+STATES = ("dual", "mixed", "undetermined", "runaway")
+
+# layout of the classifier state
+_N = 0
+_DT = 1
+_T_FROM = 2
+_BLOCK = 3
+_IN_BLOCK = 4
+_BMAX = 5
+_BMIN = 6
+_X = 7
+_RUNAWAY = 8
+_TH_PREV = 9
+_PH_PREV = 10
+_TH_ARMED = 11
+_PH_ARMED = 12
+_BAND = 13
+_TH_UPS = 14
+_TH_UP_FIRST = 15
+_TH_UP_LAST = 16
+_PH_UP_LAST = 17
+_PC = 18
+_PS = 19
+_PN = 20
+_CN = 21
+_CT = 22
+_CP = 23
+_CTT = 24
+_CPP = 25
+_CTP = 26
+_NBLOCKS = 27
+_LAST_AMP = 28
+_FIT = 29
+_RING = 32
+RING = 64
+SIZE = _RING + 2 * RING
+
+
+@dataclass(frozen=True)
+class ClassifierConfig:
+    """Settings of the final-state classifier.
+
+    Parameters
+    ----------
+    dt_s : float
+        Sample period [s].
+    t_from_s : float
+        Start of the window for X, frequency, phase and correlation [s].
+    floor_rad : float
+        Amplitude floor [rad]: below it the pendulum is at rest. Use
+        `amplitude_floor` to derive it from the encoder and the noise.
+    g_tol_per_s : float
+        Growth rates within +-g_tol [1/s] count as sustained.
+    block_s : float
+        Envelope block length [s] (at least one period of the real pendulum).
+    fit_blocks : int
+        How many of the last blocks the growth rate is fitted over.
+    """
+
+    dt_s: float = 0.035
+    t_from_s: float = 25.0
+    floor_rad: float = 1e-3
+    g_tol_per_s: float = 1e-3
+    block_s: float = 1.0
+    fit_blocks: int = 10
+
+    def __post_init__(self):
+        for name in ("dt_s", "floor_rad", "g_tol_per_s", "block_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a number > 0, found {v!r}")
+        if not (math.isfinite(self.t_from_s) and self.t_from_s >= 0):
+            raise ValueError(f"t_from_s: expected a number >= 0, found {self.t_from_s!r}")
+        if not (3 <= int(self.fit_blocks) <= RING):
+            raise ValueError(f"fit_blocks: expected 3..{RING}, found {self.fit_blocks!r}")
+
+    @staticmethod
+    def amplitude_floor(
+        resolution_rad: float | None = None, noise_rad: float = 0.0, minimum_rad: float = 1e-3
+    ) -> float:
+        """Floor [rad]: the largest of ``minimum_rad``, 2 encoder counts and 4 sigma of noise.
+
+        Parameters
+        ----------
+        resolution_rad : float, optional
+            One encoder count, 2 pi / counts per revolution [rad].
+        noise_rad : float
+            Standard deviation of the measurement noise [rad].
+        minimum_rad : float
+            Floor without quantisation or noise [rad].
+        """
+        f = minimum_rad
+        if resolution_rad:
+            f = max(f, 2.0 * resolution_rad)
+        return max(f, 4.0 * noise_rad)
+
+
+def classifier_init(cfg: ClassifierConfig) -> np.ndarray:
+    """A fresh classifier state for `classifier_update`.
+
+    Returns
+    -------
+    ndarray, shape (SIZE,)
+    """
+    cs = np.zeros(SIZE)
+    cs[_DT] = cfg.dt_s
+    cs[_T_FROM] = cfg.t_from_s
+    cs[_BLOCK] = max(1, int(round(cfg.block_s / cfg.dt_s)))
+    cs[_BMAX] = -np.inf
+    cs[_BMIN] = np.inf
+    cs[_BAND] = 0.5 * cfg.floor_rad
+    cs[_TH_UP_FIRST] = -1.0
+    cs[_TH_UP_LAST] = -1.0
+    cs[_PH_UP_LAST] = -1.0
+    cs[_FIT] = cfg.fit_blocks
+    cs[_LAST_AMP] = np.nan
+    return cs
+
+
+@numba.njit(cache=True, nogil=True)
+def classifier_update(cs, theta, phi):
+    """Feed one sample (theta_n, phi_n) [rad] at time n dt into the state ``cs``."""
+    n = cs[_N]
+    dt = cs[_DT]
+    t = n * dt
+    cs[_N] = n + 1.0
+    if not (math.isfinite(theta) and math.isfinite(phi)) or abs(theta) >= math.pi:
+        cs[_RUNAWAY] = 1.0
+    if not math.isfinite(theta):
+        return
+    inwin = t >= cs[_T_FROM] - 1e-9
+    # envelope blocks
+    if theta > cs[_BMAX]:
+        cs[_BMAX] = theta
+    if theta < cs[_BMIN]:
+        cs[_BMIN] = theta
+    cs[_IN_BLOCK] += 1.0
+    if cs[_IN_BLOCK] >= cs[_BLOCK]:
+        amp = 0.5 * (cs[_BMAX] - cs[_BMIN])
+        k = int(cs[_NBLOCKS]) % RING
+        cs[_RING + k] = amp
+        cs[_RING + RING + k] = t
+        cs[_NBLOCKS] += 1.0
+        cs[_LAST_AMP] = amp
+        cs[_IN_BLOCK] = 0.0
+        cs[_BMAX] = -np.inf
+        cs[_BMIN] = np.inf
+    band = cs[_BAND]
+    if inwin:
+        a = abs(theta)
+        if a > cs[_X]:
+            cs[_X] = a
+        cs[_CN] += 1.0
+        cs[_CT] += theta
+        cs[_CP] += phi
+        cs[_CTT] += theta * theta
+        cs[_CPP] += phi * phi
+        cs[_CTP] += theta * phi
+    # upward zero crossings with hysteresis, time interpolated linearly
+    if n > 0:
+        if theta < -band:
+            cs[_TH_ARMED] = 1.0
+        if phi < -band:
+            cs[_PH_ARMED] = 1.0
+        if cs[_PH_ARMED] == 1.0 and cs[_PH_PREV] <= 0.0 < phi:
+            cs[_PH_UP_LAST] = t - dt * phi / (phi - cs[_PH_PREV])
+            cs[_PH_ARMED] = 0.0
+        if cs[_TH_ARMED] == 1.0 and cs[_TH_PREV] <= 0.0 < theta:
+            tc = t - dt * theta / (theta - cs[_TH_PREV])
+            cs[_TH_ARMED] = 0.0
+            if inwin:
+                last = cs[_TH_UP_LAST]
+                if cs[_TH_UPS] == 0.0:
+                    cs[_TH_UP_FIRST] = tc
+                elif cs[_PH_UP_LAST] >= 0.0 and last >= 0.0:
+                    period = tc - last
+                    if period > 0.0:
+                        # theta crosses after phi by (tc - t_phi): theta lags.
+                        ph = -2.0 * math.pi * (tc - cs[_PH_UP_LAST]) / period
+                        cs[_PC] += math.cos(ph)
+                        cs[_PS] += math.sin(ph)
+                        cs[_PN] += 1.0
+                cs[_TH_UPS] += 1.0
+                cs[_TH_UP_LAST] = tc
+            else:
+                cs[_TH_UP_LAST] = tc
+    cs[_TH_PREV] = theta
+    cs[_PH_PREV] = phi
+
+
+@numba.njit(cache=True)
+def _growth(cs, floor):
+    """(g, se, n) of log(amplitude) over the last fit blocks in the window."""
+    nb = int(cs[_NBLOCKS])
+    want = int(cs[_FIT])
+    tf = cs[_T_FROM]
+    xs = np.empty(want)
+    ys = np.empty(want)
+    m = 0
+    for j in range(min(nb, RING)):
+        k = (nb - 1 - j) % RING
+        tb = cs[_RING + RING + k]
+        if tb - cs[_BLOCK] * cs[_DT] < tf - 1e-9 or m >= want:
+            break
+        xs[m] = tb
+        ys[m] = math.log(max(cs[_RING + k], 1e-300))
+        m += 1
+    if m < 3:
+        return math.nan, math.nan, m
+    xm = xs[:m].mean()
+    ym = ys[:m].mean()
+    sxx = ((xs[:m] - xm) ** 2).sum()
+    g = ((xs[:m] - xm) * (ys[:m] - ym)).sum() / sxx
+    res = ys[:m] - ym - g * (xs[:m] - xm)
+    se = math.sqrt((res * res).sum() / (m - 2) / sxx) if m > 2 else math.nan
+    return g, se, m
+
+
+@dataclass(frozen=True)
+class FinalState:
+    """The classified end of a run.
+
+    Attributes
+    ----------
+    state : str or None
+        "mixed", "dual", "undetermined" or "runaway"; None when the run is
+        too short (see ``reason``).
+    X_rad : float or None
+        max |theta| over t >= t_from [rad].
+    growth_per_s, growth_se_per_s : float or None
+        Envelope growth rate and its standard error [1/s].
+    amplitude_rad : float or None
+        Half peak-to-peak amplitude of theta in the last block [rad].
+    freq_hz : float or None
+        Frequency of theta (locked states only) [Hz].
+    phase_rad : float or None
+        Phase of theta relative to phi, in (-pi, pi] (locked states only);
+        negative when theta lags phi.
+    corr : float or None
+        Pearson correlation of theta and phi over the window (locked states only).
+    floor_rad : float
+        The amplitude floor used [rad].
+    reason : str or None
+        Why state and X are None ("too_short: ...").
+    """
+
+    state: str | None
+    X_rad: float | None
+    growth_per_s: float | None
+    growth_se_per_s: float | None
+    amplitude_rad: float | None
+    freq_hz: float | None
+    phase_rad: float | None
+    corr: float | None
+    floor_rad: float
+    reason: str | None = None
+
+    def to_dict(self) -> dict:
+        """Plain dict (None for undefined values)."""
+        return asdict(self)
+
+
+def _f(x):
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def classifier_result(cs: np.ndarray, cfg: ClassifierConfig) -> FinalState:
+    """Classify from the state of `classifier_update`.
+
+    Returns
+    -------
+    FinalState
+    """
+    n = int(cs[_N])
+    t_end = n * cfg.dt_s
+    need = cfg.t_from_s + 3 * cfg.block_s
+    has_x = cs[_CN] > 0
+    if cs[_RUNAWAY]:
+        return FinalState(
+            "runaway",
+            _f(cs[_X]) if has_x else None,
+            None,
+            None,
+            _f(cs[_LAST_AMP]),
+            None,
+            None,
+            None,
+            cfg.floor_rad,
+        )
+    if not has_x:
+        return FinalState(
+            None,
+            None,
+            None,
+            None,
+            _f(cs[_LAST_AMP]),
+            None,
+            None,
+            None,
+            cfg.floor_rad,
+            f"too_short: X needs samples at t >= {cfg.t_from_s:g} s, the run ended at {t_end:g} s",
+        )
+    if t_end < need - 1e-9:
+        return FinalState(
+            None,
+            _f(cs[_X]),
+            None,
+            None,
+            _f(cs[_LAST_AMP]),
+            None,
+            None,
+            None,
+            cfg.floor_rad,
+            f"too_short: the state needs a duration of at least {need:g} s "
+            f"(3 envelope blocks after {cfg.t_from_s:g} s), found {t_end:g} s",
+        )
+    g, se, _m = _growth(cs, cfg.floor_rad)
+    amp = cs[_LAST_AMP]
+    X = cs[_X]
+    if not (amp >= cfg.floor_rad):
+        state = "dual"
+    elif abs(g) <= cfg.g_tol_per_s or abs(g) <= 3.0 * se:
+        state = "mixed"
+    else:
+        state = "undetermined"
+    freq = phase = corr = None
+    if state == "mixed":
+        ups = cs[_TH_UPS]
+        if ups >= 2:
+            freq = (ups - 1.0) / (cs[_TH_UP_LAST] - cs[_TH_UP_FIRST])
+        if cs[_PN] > 0:
+            phase = math.atan2(cs[_PS], cs[_PC])
+        cn = cs[_CN]
+        vt = cs[_CTT] / cn - (cs[_CT] / cn) ** 2
+        vp = cs[_CPP] / cn - (cs[_CP] / cn) ** 2
+        if vt > 0 and vp > 0:
+            corr = (cs[_CTP] / cn - cs[_CT] * cs[_CP] / cn**2) / math.sqrt(vt * vp)
+    return FinalState(
+        state, _f(X), _f(g), _f(se), _f(amp), _f(freq), _f(phase), _f(corr), cfg.floor_rad
+    )
+
+
+class StreamClassifier:
+    """Object wrapper of the streaming classifier.
+
+    Parameters
+    ----------
+    config : ClassifierConfig
+
+    Examples
+    --------
+    >>> c = StreamClassifier(ClassifierConfig())
+    >>> for th, ph in samples:          # doctest: +SKIP
+    ...     c.update(th, ph)
+    >>> c.result().state                # doctest: +SKIP
+    """
+
+    def __init__(self, config: ClassifierConfig):
+        self.config = config
+        self.state = classifier_init(config)
+
+    def update(self, theta: float, phi: float) -> None:
+        """Feed one sample [rad]."""
+        classifier_update(self.state, float(theta), float(phi))
+
+    def result(self) -> FinalState:
+        """The classification so far."""
+        return classifier_result(self.state, self.config)
+
+
+def classify_series(theta, phi, config: ClassifierConfig) -> FinalState:
+    """Classify whole time series (sampled every config.dt_s from t = 0).
+
+    Parameters
+    ----------
+    theta, phi : array_like, shape (n,)
+        Angles [rad].
+
+    Returns
+    -------
+    FinalState
+    """
+    c = StreamClassifier(config)
+    for th, ph in zip(np.asarray(theta, float), np.asarray(phi, float), strict=True):
+        c.update(th, ph)
+    return c.result()

@@ -1,0 +1,225 @@
+"""The rig's jobs: one coupled run (`run_experiment`) and a free decay (`record_decay`).
+
+Both write a record (`rig.record`) as they go, into ``runs/`` under the
+current folder unless told otherwise, and return a `RunOutcome`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from stability import PAPER, LoopParameters, provenance
+
+from .backends import SimOptions, make_backend
+from .classify import ClassifierConfig
+from .loop import LoopConfig, LoopResult, run_loop
+from .record import RunRecord, sidecar_path
+
+__all__ = [
+    "RunSpec",
+    "RunOutcome",
+    "run_experiment",
+    "record_decay",
+    "default_record_path",
+    "n_steps_for",
+]
+
+
+def n_steps_for(duration_s: float, dt_s: float) -> int:
+    """round(duration / dt), the number of loop steps (at least 1)."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"duration: expected a number > 0, found {duration_s!r}")
+    return max(1, int(round(duration_s / dt_s)))
+
+
+def default_record_path(kind: str, folder: str | Path = "runs") -> Path:
+    """runs/YYYYmmdd-HHMMSS[-k]-KIND.csv, a name not yet taken."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    folder = Path(folder)
+    for k in range(1000):
+        tag = stamp if k == 0 else f"{stamp}-{k}"
+        p = folder / f"{tag}-{kind}.csv"
+        if not p.exists() and not sidecar_path(p).exists():
+            return p
+    raise FileExistsError(f"{folder}: no free record name for {stamp}")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that defines a run.
+
+    Parameters
+    ----------
+    params : LoopParameters
+        Nominal parameters (wbar, a_v, a_r, beta, f_r, dt).
+    duration_s : float
+        Run length [s]; the loop makes round(duration / dt) steps.
+    phi0_rad : float
+        Initial virtual angle [rad].
+    backend : str
+        Backend name ("sim").
+    sim : SimOptions
+        Realism options of the simulated pendulum.
+    realtime : bool
+        Pace at dt on the host clock.
+    drive_limit_rad : float or None
+        Clamp of |drive| [rad].
+    max_overruns : int
+        Consecutive overruns tolerated.
+    sources : dict
+        Where each parameter came from ("flag", "calibration", "default").
+    """
+
+    params: LoopParameters
+    duration_s: float = PAPER.duration_s
+    phi0_rad: float = PAPER.phi0_rad
+    backend: str = "sim"
+    sim: SimOptions = field(default_factory=SimOptions)
+    realtime: bool = False
+    drive_limit_rad: float | None = None
+    max_overruns: int = 5
+    sources: dict = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        """round(duration / dt)."""
+        return n_steps_for(self.duration_s, self.params.dt_s)
+
+    def metadata(self, kind: str) -> dict:
+        """The record's metadata: parameters with sources, backend, seed, version."""
+        p = self.params
+        params = {
+            "wbar": p.wbar,
+            "abar": p.abar,
+            "a_v": p.a_v,
+            "a_r": p.a_r,
+            "beta": p.beta_v_per_s,
+            "f_r": p.f_r_hz,
+            "dt": p.dt_s,
+            "duration": self.duration_s,
+            "steps": self.n_steps,
+            "phi0": self.phi0_rad,
+            "drive_limit": self.drive_limit_rad,
+            "realtime": self.realtime,
+            "max_overruns": self.max_overruns,
+        }
+        meta = provenance(params, dict(self.sources))
+        meta.update(
+            {
+                "kind": kind,
+                "backend": self.backend,
+                "backend_options": asdict(self.sim),
+                "seed": self.sim.seed,
+                "start_time": meta["time"],
+            }
+        )
+        return meta
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """A finished run: the loop's result plus the parameters it used."""
+
+    spec: RunSpec
+    result: LoopResult
+    record: str
+
+    def to_dict(self) -> dict:
+        """The JSON object of ``interreality run --json``."""
+        r = self.result
+        p = self.spec.params
+        f = r.final
+        d = {
+            "state": None if f is None else f.state,
+            "X": None if f is None else f.X_rad,
+            "reason": None if f is None else f.reason,
+            "wbar": p.wbar,
+            "abar": p.abar,
+            "a_v": p.a_v,
+            "a_r": p.a_r,
+            "beta": p.beta_v_per_s,
+            "f_r": p.f_r_hz,
+            "dt": p.dt_s,
+            "duration": self.spec.duration_s,
+            "phi0": self.spec.phi0_rad,
+            "steps": r.steps,
+            "theta_final": r.theta_final_rad,
+            "phi_final": r.phi_final_rad,
+            "freq_hz": None if f is None else f.freq_hz,
+            "phase_rad": None if f is None else f.phase_rad,
+            "corr": None if f is None else f.corr,
+            "growth_per_s": None if f is None else f.growth_per_s,
+            "amplitude_rad": None if f is None else f.amplitude_rad,
+            "floor_rad": None if f is None else f.floor_rad,
+            "backend": self.spec.backend,
+            "seed": self.spec.sim.seed,
+            "sources": dict(self.spec.sources),
+            "record": self.record,
+            "timing": None if r.timing is None else r.timing.to_dict(),
+        }
+        return d
+
+
+def _classifier_for(spec: RunSpec, backend) -> ClassifierConfig:
+    floor = ClassifierConfig.amplitude_floor(backend.resolution_rad, backend.noise_rad)
+    return ClassifierConfig(
+        dt_s=spec.params.dt_s,
+        t_from_s=PAPER.x_from_s,
+        floor_rad=floor,
+        block_s=max(1.0, 1.5 / spec.params.f_r_hz),
+    )
+
+
+def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcome:
+    """One coupled run of the paper's experiment, recorded and classified.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    out : str or Path, optional
+        The record's CSV (default: a new name under ``runs/``).
+    force : bool
+        Overwrite an existing record.
+
+    Returns
+    -------
+    RunOutcome
+
+    Raises
+    ------
+    rig.RunInterrupted, rig.RigFault
+        With the partial result; the record is closed and kept.
+    """
+    backend = make_backend(spec.backend, spec.params, spec.sim)
+    path = Path(out) if out is not None else default_record_path("run")
+    rec = RunRecord(path, spec.metadata("run"), force=force)
+    cfg = LoopConfig(
+        spec.n_steps, spec.phi0_rad, spec.realtime, spec.drive_limit_rad, spec.max_overruns
+    )
+    result = run_loop(
+        backend, spec.params, cfg, record=rec, classifier=_classifier_for(spec, backend)
+    )
+    return RunOutcome(spec, result, str(path))
+
+
+def record_decay(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcome:
+    """A free decay with zero drive, in the run-record format, for calibration.
+
+    The simulated pendulum starts at rest at ``spec.sim.theta0_rad``.
+
+    Returns
+    -------
+    RunOutcome
+        ``result.final`` is None (no classification).
+    """
+    backend = make_backend(spec.backend, spec.params, spec.sim)
+    path = Path(out) if out is not None else default_record_path("decay")
+    rec = RunRecord(path, spec.metadata("decay"), force=force)
+    cfg = LoopConfig(
+        spec.n_steps, 0.0, spec.realtime, spec.drive_limit_rad, spec.max_overruns, zero_drive=True
+    )
+    result = run_loop(backend, spec.params, cfg, record=rec)
+    return RunOutcome(spec, result, str(path))
