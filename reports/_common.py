@@ -75,7 +75,7 @@ def parse_grid(name: str, text: str) -> np.ndarray:
 
 
 def check_output(path: str | os.PathLike, force: bool, flag: str) -> Path:
-    """Refuse to overwrite ``path`` without --force, and check its folder.
+    """Refuse to overwrite ``path`` without --force, and check its folder is writable.
 
     Returns
     -------
@@ -84,9 +84,16 @@ def check_output(path: str | os.PathLike, force: bool, flag: str) -> Path:
     p = Path(path)
     if p.exists() and not force:
         raise UsageError(f"{flag}: {p} exists; pass --force to overwrite it")
+    if p.is_dir():
+        raise UsageError(f"{flag}: {p} is a folder; expected a file path")
     parent = p.parent if str(p.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise UsageError(f"{flag}: {parent} is not a folder")
+    for anc in [parent, *parent.parents]:
+        if anc.exists():
+            if not anc.is_dir():
+                raise UsageError(f"{flag}: cannot write {p}: {anc} is not a folder")
+            if not os.access(anc, os.W_OK | os.X_OK):
+                raise UsageError(f"{flag}: cannot write {p}: {anc} is not writable")
+            break
     return p
 
 

@@ -261,6 +261,14 @@ def run_loop(
             if config.realtime:
                 late[n] = ts - deadline
                 comp[n] = te - ts
+            if record is not None:
+                if config.realtime:
+                    record.append(n, n * dt, theta, phi, fv, fr, drive, late[n], comp[n])
+                else:
+                    record.append(n, n * dt, theta, phi, fv, fr, drive)
+            if cls is not None:
+                cls.update(theta, phi)
+            if config.realtime:
                 if te > deadline + dt:
                     overruns += 1
                     consecutive += 1
@@ -271,13 +279,6 @@ def run_loop(
                         )
                 else:
                     consecutive = 0
-            if record is not None:
-                if config.realtime:
-                    record.append(n, n * dt, theta, phi, fv, fr, drive, late[n], comp[n])
-                else:
-                    record.append(n, n * dt, theta, phi, fv, fr, drive)
-            if cls is not None:
-                cls.update(theta, phi)
         n = n_total
     except KeyboardInterrupt as exc:
         stopped, message, error = "interrupted", "interrupted (Ctrl-C)", exc

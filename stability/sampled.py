@@ -38,6 +38,7 @@ from .step import (
     STATE_THD,
     STATE_THP,
     loop_jacobian,
+    loop_jacobian_into,
     parameter_vector,
     real_step,
     state_size,
@@ -264,15 +265,16 @@ def _critical_abar_grid(loop: _Loop, wbars, amax=0.999, iters=48):
 
 
 def _rho_each(loop: _Loop, w, a):
-    m = _matrices_pointwise(loop.p, np.asarray(w, float), np.asarray(a, float) ** 2, loop.n, _H)
+    w = np.asarray(w, float)
+    m = np.empty((w.size, loop.n, loop.n))
+    _matrices_pointwise(loop.p, w, np.asarray(a, float) ** 2, _H, m)
     loop.calls += len(w)
     return np.max(np.abs(np.linalg.eigvals(m)), axis=-1)
 
 
 @numba.njit(cache=True)
-def _matrices_pointwise(p_base, wbars, abar2, n_state, h):
+def _matrices_pointwise(p_base, wbars, abar2, h, out):
     n = wbars.size
-    out = np.empty((n, n_state, n_state))
     p = p_base.copy()
     w2 = p_base[PAR_OMEGA_V2]
     for i in range(n):
@@ -280,8 +282,7 @@ def _matrices_pointwise(p_base, wbars, abar2, n_state, h):
         p[PAR_OMEGA_V2] = w2 * wbars[i] * wbars[i]
         p[PAR_AV] = a
         p[PAR_AR] = a
-        out[i] = loop_jacobian(p, n_state, h)
-    return out
+        loop_jacobian_into(p, h, out[i])
 
 
 def _tip(loop: _Loop, wbar_min=0.3, wbar_max=3.0, step=0.02):

@@ -22,6 +22,10 @@ phi_0, both pendula at rest.
 
 Everything here is numba-compiled over plain floats and float64 arrays, with
 no fastmath, so that one call gives the same bits wherever it is made.
+Compiled functions called from Python return floats or write into arrays they
+are given: a cached compiled function that returns a new array to Python can
+fail to box it once another cached function that inlines it has been loaded
+(numba's "NRT_adapt_ndarray_to_python: descr is NULL").
 
 State vector layout (`STATE_*` indices), length ``STATE_SIZE + delay``:
 
@@ -74,6 +78,7 @@ __all__ = [
     "LoopTrajectory",
     "simulate_loop",
     "loop_jacobian",
+    "loop_jacobian_into",
 ]
 
 
@@ -502,8 +507,8 @@ def simulate_loop(
 
 
 @_jit
-def loop_jacobian(p, n_state, h):
-    """Exact linearisation of `loop_step` about the rest state.
+def loop_jacobian_into(p, h, m):
+    """Exact linearisation of `loop_step` about the rest state, written into ``m``.
 
     Central differences of the very step code: the map is odd about x = 0
     (sin odd, cos even, everything else linear), so the O(h^2) truncation is
@@ -515,17 +520,12 @@ def loop_jacobian(p, n_state, h):
     p : ndarray, shape (PAR_SIZE,)
         Parameter vector (linear damping only: the Coulomb term has no
         linearisation at rest).
-    n_state : int
-        STATE_SIZE + delay.
     h : float
         Perturbation [rad or rad/s].
-
-    Returns
-    -------
-    ndarray, shape (n_state, n_state)
-        M with x_{n+1} = M x_n to first order.
+    m : ndarray, shape (n_state, n_state)
+        Output: M with x_{n+1} = M x_n to first order, n_state = STATE_SIZE + delay.
     """
-    m = np.empty((n_state, n_state))
+    n_state = m.shape[0]
     xp = np.empty(n_state)
     xm = np.empty(n_state)
     for j in range(n_state):
@@ -538,4 +538,15 @@ def loop_jacobian(p, n_state, h):
         loop_step(xm, p)
         for i in range(n_state):
             m[i, j] = (xp[i] - xm[i]) / (2.0 * h)
+
+
+def loop_jacobian(p, n_state, h=1e-7):
+    """M = d(loop_step)/dx at rest; see `loop_jacobian_into`.
+
+    Returns
+    -------
+    ndarray, shape (n_state, n_state)
+    """
+    m = np.empty((int(n_state), int(n_state)))
+    loop_jacobian_into(p, float(h), m)
     return m
