@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -66,6 +67,10 @@ class LoopConfig:
         In real time, sleep until this long before the deadline, then spin [s].
     zero_drive : bool
         A free decay: the virtual pendulum is not run and the drive is 0.
+    rt_priority : int
+        In real time, ask the OS for SCHED_FIFO at this priority for the
+        duration of the run (falls back to the normal scheduler where it is
+        not permitted; the result says which was used); 0 to not ask.
     """
 
     n_steps: int
@@ -75,6 +80,7 @@ class LoopConfig:
     max_overruns: int = 5
     spin_s: float = 0.002
     zero_drive: bool = False
+    rt_priority: int = 10
 
     def __post_init__(self):
         if isinstance(self.n_steps, bool) or int(self.n_steps) != self.n_steps or self.n_steps < 1:
@@ -103,6 +109,8 @@ class Timing:
         The last step's start against its deadline n dt.
     compute_p99_s : float
         99th percentile of the per-step compute time.
+    scheduler : str
+        "fifo" (real-time priority obtained) or "other".
     """
 
     lateness_p50_s: float
@@ -111,6 +119,7 @@ class Timing:
     overruns: int
     drift_s: float
     compute_p99_s: float
+    scheduler: str = "other"
 
     def to_dict(self) -> dict:
         """Plain dict."""
@@ -165,7 +174,7 @@ class RunInterrupted(KeyboardInterrupt):
         self.result = result
 
 
-def _timing(late: np.ndarray, comp: np.ndarray, overruns: int) -> Timing | None:
+def _timing(late: np.ndarray, comp: np.ndarray, overruns: int, sched: str) -> Timing | None:
     if late.size == 0:
         return None
     return Timing(
@@ -175,7 +184,28 @@ def _timing(late: np.ndarray, comp: np.ndarray, overruns: int) -> Timing | None:
         int(overruns),
         float(late[-1]),
         float(np.percentile(comp, 99)),
+        sched,
     )
+
+
+def _raise_priority(priority: int):
+    """Try SCHED_FIFO; return (name of the scheduler in use, how to restore)."""
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return "other", None
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, PermissionError):
+        return "other", None
+    return "fifo", old
+
+
+def _restore_priority(old) -> None:
+    if old is not None:
+        try:
+            os.sched_setscheduler(0, old[0], old[1])
+        except OSError:
+            pass
 
 
 def run_loop(
@@ -231,11 +261,13 @@ def run_loop(
     n = 0
     stopped, message, error = "completed", None, None
     gc_was = gc.isenabled()
+    sched, old_sched = "other", None
     try:
         backend.open(initial_drive=d1, dt_s=dt)
         _warm_up(backend, x, p, cls)
         if config.realtime:
             gc.disable()
+            sched, old_sched = _raise_priority(int(config.rt_priority))
         t0 = clock()
         for n in range(n_total):
             deadline = t0 + n * dt
@@ -287,6 +319,7 @@ def run_loop(
     except Exception as exc:  # a device or any other fault
         stopped, message, error = "fault", f"{type(exc).__name__}: {exc}", exc
     finally:
+        _restore_priority(old_sched)
         if gc_was:
             gc.enable()
         safe_error = None
@@ -295,7 +328,7 @@ def run_loop(
         except Exception as exc:  # keep the record even if the device is gone
             safe_error = exc
     steps = record.rows if record is not None else n  # steps fully done
-    timing = _timing(late[:steps], comp[:steps], overruns) if config.realtime else None
+    timing = _timing(late[:steps], comp[:steps], overruns, sched) if config.realtime else None
     final = cls.result() if cls is not None else None
     result = LoopResult(
         steps=steps,

@@ -69,6 +69,8 @@ class RunSpec:
         Clamp of |drive| [rad].
     max_overruns : int
         Consecutive overruns tolerated.
+    rt_priority : int
+        SCHED_FIFO priority asked for in real time (0: do not ask).
     sources : dict
         Where each parameter came from ("flag", "calibration", "default").
     """
@@ -82,6 +84,7 @@ class RunSpec:
     drive_limit_rad: float | None = None
     max_overruns: int = 5
     sources: dict = field(default_factory=dict)
+    rt_priority: int = 10
 
     @property
     def n_steps(self) -> int:
@@ -105,6 +108,7 @@ class RunSpec:
             "drive_limit": self.drive_limit_rad,
             "realtime": self.realtime,
             "max_overruns": self.max_overruns,
+            "rt_priority": self.rt_priority,
         }
         meta = provenance(params, dict(self.sources))
         meta.update(

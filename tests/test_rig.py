@@ -66,8 +66,12 @@ def test_paper_fig2_points(tmp_path):
 def test_states_against_the_sampled_boundary(tmp_path, abar):
     b = sampled_boundaries([abar], dt=0.035)
     lo, hi = b.wbar_low[0], b.wbar_high[0]
-    for w, expect in ((lo + 0.05, "mixed"), (hi - 0.05, "mixed"), (lo - 0.08, "dual"),
-                      (hi + 0.1, "dual")):
+    for w, expect in (
+        (lo + 0.05, "mixed"),
+        (hi - 0.05, "mixed"),
+        (lo - 0.08, "dual"),
+        (hi + 0.1, "dual"),
+    ):
         assert _run(tmp_path, f"p{w:.3f}", w, abar).to_dict()["state"] == expect, w
 
 
@@ -97,8 +101,9 @@ def test_actuator_delay_equals_the_theorys_output_delay(tmp_path):
     # A physical delay of d steps in the sim backend and the loop step's own
     # output delay of d steps are the same loop: identical samples of theta.
     for d in (1, 3):
-        o = _run(tmp_path, f"d{d}", 0.95, 0.25, duration_s=5.0,
-                 sim=SimOptions(actuator_delay_steps=d))
+        o = _run(
+            tmp_path, f"d{d}", 0.95, 0.25, duration_s=5.0, sim=SimOptions(actuator_delay_steps=d)
+        )
         tr = simulate_loop(LoopParameters.from_abar(0.95, 0.25, delay_steps=d), 143)
         np.testing.assert_array_equal(read_record(o.record)["theta_rad"], tr.theta_rad)
 
@@ -111,8 +116,11 @@ def test_drive_is_clamped(tmp_path):
 
 
 def test_true_parameters_differ_from_nominal(tmp_path):
-    spec = RunSpec(LoopParameters(beta_v_per_s=0.45), duration_s=30.0,
-                   sim=SimOptions(true_beta_per_s=0.6, true_f_r_hz=1.5, theta0_rad=0.05))
+    spec = RunSpec(
+        LoopParameters(beta_v_per_s=0.45),
+        duration_s=30.0,
+        sim=SimOptions(true_beta_per_s=0.6, true_f_r_hz=1.5, theta0_rad=0.05),
+    )
     o = record_decay(spec, tmp_path / "decay.csv")
     rec = read_record(o.record)
     th, t = rec["theta_rad"], rec["t_s"]
@@ -133,8 +141,9 @@ def test_quantised_and_noisy_measurement(tmp_path):
     assert o.to_dict()["floor_rad"] == pytest.approx(2 * q)
     a = _run(tmp_path, "n1", 0.98, 0.19, duration_s=5, sim=SimOptions(noise_rad=1e-3, seed=3))
     b = _run(tmp_path, "n2", 0.98, 0.19, duration_s=5, sim=SimOptions(noise_rad=1e-3, seed=3))
-    np.testing.assert_array_equal(read_record(a.record)["theta_rad"],
-                                  read_record(b.record)["theta_rad"])
+    np.testing.assert_array_equal(
+        read_record(a.record)["theta_rad"], read_record(b.record)["theta_rad"]
+    )
     assert read_record(a.record).metadata["seed"] == 3
 
 
@@ -143,8 +152,16 @@ def test_record_opens_with_pandas_and_carries_metadata(tmp_path):
     df = pd.read_csv(o.record)
     assert list(df.columns)[:3] == ["n", "t_s", "theta_rad"] and len(df) == 86
     meta = json.loads((tmp_path / "p.json").read_text())
-    for k in ("parameters", "sources", "backend", "backend_options", "seed", "version",
-              "start_time", "command"):
+    for k in (
+        "parameters",
+        "sources",
+        "backend",
+        "backend_options",
+        "seed",
+        "version",
+        "start_time",
+        "command",
+    ):
         assert k in meta
     assert meta["parameters"]["a_v"] == 0.19 and meta["parameters"]["a_r"] == 0.19
     assert meta["complete"] is True and meta["stopped"] == "completed"
@@ -194,15 +211,24 @@ def test_consecutive_overruns_stop_the_run(tmp_path):
     p = LoopParameters.from_abar(0.98, 0.19, dt_s=0.005)
     be = _SlowBackend(p)
     with pytest.raises(RigFault, match="consecutive overruns") as ei:
-        run_loop(be, p, LoopConfig(100, realtime=True, max_overruns=3),
-                 record=RunRecord(tmp_path / "o.csv", {}))
+        run_loop(
+            be,
+            p,
+            LoopConfig(100, realtime=True, max_overruns=3),
+            record=RunRecord(tmp_path / "o.csv", {}),
+        )
     assert ei.value.result.steps == 4 and be.safe_state
     assert ei.value.result.timing.overruns == 4
 
 
 def _cli(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "reports.cli", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "reports.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
 
 
 def _wait_rows(path, n, timeout=30.0):
@@ -217,8 +243,18 @@ def _wait_rows(path, n, timeout=30.0):
 @pytest.mark.slow
 def test_record_survives_sigkill(tmp_path):
     out = tmp_path / "k.csv"
-    proc = _cli("run", "--wbar", "0.98", "--abar", "0.19", "--realtime", "--duration", "30",
-                "--out", str(out))
+    proc = _cli(
+        "run",
+        "--wbar",
+        "0.98",
+        "--abar",
+        "0.19",
+        "--realtime",
+        "--duration",
+        "30",
+        "--out",
+        str(out),
+    )
     _wait_rows(out, 30)
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
@@ -232,8 +268,18 @@ def test_record_survives_sigkill(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_gives_safe_state_and_closed_record(tmp_path):
     out = tmp_path / "i.csv"
-    proc = _cli("run", "--wbar", "0.98", "--abar", "0.19", "--realtime", "--duration", "30",
-                "--out", str(out))
+    proc = _cli(
+        "run",
+        "--wbar",
+        "0.98",
+        "--abar",
+        "0.19",
+        "--realtime",
+        "--duration",
+        "30",
+        "--out",
+        str(out),
+    )
     _wait_rows(out, 20)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=20)

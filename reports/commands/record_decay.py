@@ -26,6 +26,11 @@ def add_parser(p) -> None:
     add_realism_flags(p)
     p.add_argument("--realtime", action="store_true", help="pace the loop at dt on the clock")
     p.add_argument("--max-overruns", default="5", help="consecutive overruns tolerated")
+    p.add_argument(
+        "--rt-priority",
+        default="10",
+        help="SCHED_FIFO priority asked for with --realtime (0: do not ask)",
+    )
     p.add_argument("--out", metavar="FILE", help="record CSV (default runs/<time>-decay.csv)")
     p.add_argument("--force", action="store_true", help="overwrite an existing record")
     p.add_argument("--plot", metavar="FILE", help="theta against time (PNG, SVG, PDF)")
@@ -51,6 +56,7 @@ def run(args) -> int:
         limit,
         whole("max-overruns", args.max_overruns),
         sources,
+        rt_priority=whole("rt-priority", args.rt_priority),
     )
     outcome = record_decay(spec, out, force=args.force)
     r = outcome.result
