@@ -12,6 +12,7 @@ from stability import PAPER, LoopParameters, split_abar
 from ._common import UsageError, parse_number
 
 __all__ = [
+    "add_loop_flags",
     "add_physics_flags",
     "add_realism_flags",
     "loop_parameters",
@@ -48,6 +49,23 @@ def add_realism_flags(p) -> None:
     g.add_argument("--coulomb", help="Coulomb friction [rad/s^2]")
     g.add_argument("--true-beta", help="damping of the simulated pendulum [1/s]")
     g.add_argument("--true-fr", help="natural frequency of the simulated pendulum [Hz]")
+
+
+def add_loop_flags(p, kind: str) -> None:
+    """Backend, realism, pacing and output flags of the commands that run the loop."""
+    p.add_argument("--backend", default="sim", help="backend (sim)")
+    add_realism_flags(p)
+    p.add_argument("--realtime", action="store_true", help="pace the loop at dt on the clock")
+    p.add_argument("--max-overruns", default="5", help="consecutive overruns tolerated")
+    p.add_argument(
+        "--rt-priority",
+        default="10",
+        help="SCHED_FIFO priority asked for with --realtime (0: do not ask)",
+    )
+    p.add_argument("--out", metavar="FILE", help=f"record CSV (default runs/<time>-{kind}.csv)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing record or plot")
+    p.add_argument("--plot", metavar="FILE", help="angles against time (PNG, SVG, PDF)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
 def whole(name: str, text, minimum: int = 0) -> int:

@@ -91,10 +91,10 @@ class RunSpec:
         """round(duration / dt)."""
         return n_steps_for(self.duration_s, self.params.dt_s)
 
-    def metadata(self, kind: str) -> dict:
-        """The record's metadata: parameters with sources, backend, seed, version."""
+    def parameter_dict(self) -> dict:
+        """The run's parameters, as records and JSON state them."""
         p = self.params
-        params = {
+        return {
             "wbar": p.wbar,
             "abar": p.abar,
             "a_v": p.a_v,
@@ -103,13 +103,19 @@ class RunSpec:
             "f_r": p.f_r_hz,
             "dt": p.dt_s,
             "duration": self.duration_s,
-            "steps": self.n_steps,
             "phi0": self.phi0_rad,
-            "drive_limit": self.drive_limit_rad,
-            "realtime": self.realtime,
-            "max_overruns": self.max_overruns,
-            "rt_priority": self.rt_priority,
         }
+
+    def metadata(self, kind: str) -> dict:
+        """The record's metadata: parameters with sources, backend, seed, version."""
+        params = self.parameter_dict()
+        params.update(
+            steps=self.n_steps,
+            drive_limit=self.drive_limit_rad,
+            realtime=self.realtime,
+            max_overruns=self.max_overruns,
+            rt_priority=self.rt_priority,
+        )
         meta = provenance(params, dict(self.sources))
         meta.update(
             {
@@ -134,21 +140,12 @@ class RunOutcome:
     def to_dict(self) -> dict:
         """The JSON object of ``interreality run --json``."""
         r = self.result
-        p = self.spec.params
         f = r.final
         d = {
             "state": None if f is None else f.state,
             "X": None if f is None else f.X_rad,
             "reason": None if f is None else f.reason,
-            "wbar": p.wbar,
-            "abar": p.abar,
-            "a_v": p.a_v,
-            "a_r": p.a_r,
-            "beta": p.beta_v_per_s,
-            "f_r": p.f_r_hz,
-            "dt": p.dt_s,
-            "duration": self.spec.duration_s,
-            "phi0": self.spec.phi0_rad,
+            **self.spec.parameter_dict(),
             "steps": r.steps,
             "theta_final": r.theta_final_rad,
             "phi_final": r.phi_final_rad,

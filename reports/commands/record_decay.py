@@ -12,7 +12,7 @@ import sys
 from rig import RunSpec, record_decay
 
 from .._common import UsageError, dump_json, parse_number
-from .._params import add_physics_flags, add_realism_flags, loop_parameters, sim_options, whole
+from .._params import add_loop_flags, add_physics_flags, loop_parameters, sim_options, whole
 from .run import check_backend, check_outputs
 
 HELP = "free decay of the (simulated) real pendulum, zero drive"
@@ -22,19 +22,7 @@ def add_parser(p) -> None:
     """Flags of the subcommand."""
     add_physics_flags(p, coupling=False)
     p.add_argument("--theta0", default="0.3", help="release angle [rad] (default 0.3)")
-    p.add_argument("--backend", default="sim", help="backend (sim)")
-    add_realism_flags(p)
-    p.add_argument("--realtime", action="store_true", help="pace the loop at dt on the clock")
-    p.add_argument("--max-overruns", default="5", help="consecutive overruns tolerated")
-    p.add_argument(
-        "--rt-priority",
-        default="10",
-        help="SCHED_FIFO priority asked for with --realtime (0: do not ask)",
-    )
-    p.add_argument("--out", metavar="FILE", help="record CSV (default runs/<time>-decay.csv)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing record")
-    p.add_argument("--plot", metavar="FILE", help="theta against time (PNG, SVG, PDF)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_loop_flags(p, "decay")
 
 
 def run(args) -> int:

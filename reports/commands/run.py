@@ -11,7 +11,7 @@ import sys
 from rig import BACKENDS, RunSpec, read_record, run_experiment
 
 from .._common import UsageError, check_output, dump_json
-from .._params import add_physics_flags, add_realism_flags, loop_parameters, sim_options, whole
+from .._params import add_loop_flags, add_physics_flags, loop_parameters, sim_options, whole
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
@@ -19,19 +19,7 @@ HELP = "one coupled run (real time or fast), recorded and classified"
 def add_parser(p) -> None:
     """Flags of the subcommand."""
     add_physics_flags(p)
-    p.add_argument("--backend", default="sim", help="backend (sim)")
-    add_realism_flags(p)
-    p.add_argument("--realtime", action="store_true", help="pace the loop at dt on the clock")
-    p.add_argument("--max-overruns", default="5", help="consecutive overruns tolerated")
-    p.add_argument(
-        "--rt-priority",
-        default="10",
-        help="SCHED_FIFO priority asked for with --realtime (0: do not ask)",
-    )
-    p.add_argument("--out", metavar="FILE", help="record CSV (default runs/<time>-run.csv)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing record or plot")
-    p.add_argument("--plot", metavar="FILE", help="theta and phi against time (PNG, SVG, PDF)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_loop_flags(p, "run")
 
 
 def check_backend(spec: str) -> str:
