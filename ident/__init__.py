@@ -1,7 +1,19 @@
-"""ident: calibration of a real pendulum (beta and f_r from free decays).
+"""ident: calibration of a real pendulum, beta and f_r from free decays.
 
-Builds on stability/ (the equations and the damping model). The estimator
-is the subject of its own issue; this package has no public names yet.
+Builds on stability/ (the equations, the damping model and the integrator).
+`calibrate` reads recordings (`ident.io`), prepares the decay
+(`ident.prepare`), fits the filterpy unscented Kalman filter with the
+parameters in the state (`ident.ukf`), selects the damping model and reports
+the classical cross-checks (`ident.methods`). `OnlineEstimator` follows a
+decay sample by sample. ident/ does not import rig/.
 """
 
-__all__: list[str] = []
+from . import calibrate as _calibrate
+from . import io, methods, prepare, ukf
+from .calibrate import *  # noqa: F403
+from .io import *  # noqa: F403
+from .methods import *  # noqa: F403
+from .prepare import *  # noqa: F403
+from .ukf import *  # noqa: F403
+
+__all__ = [*_calibrate.__all__, *io.__all__, *methods.__all__, *prepare.__all__, *ukf.__all__]

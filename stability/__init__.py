@@ -11,6 +11,7 @@ packages of the project. Every public name of the modules is listed here.
 
 from . import (
     analysis,
+    calibration,
     equations,
     metadata,
     params,
@@ -21,6 +22,7 @@ from . import (
     uncertainty,
 )
 from .analysis import *  # noqa: F403
+from .calibration import *  # noqa: F403
 from .equations import *  # noqa: F403
 from .metadata import *  # noqa: F403
 from .params import *  # noqa: F403
@@ -41,6 +43,7 @@ __all__ = [
     *sampled.__all__,
     *uncertainty.__all__,
     *analysis.__all__,
+    *calibration.__all__,
     *metadata.__all__,
     "__version__",
 ]

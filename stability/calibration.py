@@ -1,0 +1,87 @@
+"""The calibration file: its schema version and its reader.
+
+Written by ``interreality calibrate`` (ident/), read here on the ground floor
+so that every command that takes ``--calibration FILE`` (tongue, run, ...)
+can use it without importing ident/. One schema serves the file and
+``calibrate --json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from .metadata import sha256_file
+from .params import DampingModel
+
+__all__ = ["CALIBRATION_SCHEMA", "CALIBRATION_SCHEMA_VERSION", "Calibration", "read_calibration"]
+
+CALIBRATION_SCHEMA = "interreality.calibration"
+CALIBRATION_SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What a calibration file provides.
+
+    Attributes
+    ----------
+    beta, beta_sigma : float
+        Linear damping rate and its standard uncertainty [1/s].
+    f_r, f_r_sigma : float
+        Undamped small-amplitude natural frequency and its uncertainty [Hz].
+    damping : DampingModel
+        The damping model with its coefficients.
+    damping_model : str
+        "linear", "quadratic" or "coulomb".
+    path : str
+    sha256 : str
+    """
+
+    beta: float
+    beta_sigma: float
+    f_r: float
+    f_r_sigma: float
+    damping: DampingModel
+    damping_model: str
+    path: str
+    sha256: str
+
+
+def read_calibration(path) -> Calibration:
+    """Read and check a calibration file.
+
+    Raises
+    ------
+    ValueError
+        Not a calibration file, another schema version, or bad values; the
+        message names the file and what was expected.
+    """
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"calibration: {p}: no such file") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"calibration: {p}: expected a JSON calibration file ({exc})") from exc
+    if not isinstance(d, dict) or d.get("schema") != CALIBRATION_SCHEMA:
+        raise ValueError(f"calibration: {p}: expected schema {CALIBRATION_SCHEMA!r}, "
+                         f"found {d.get('schema') if isinstance(d, dict) else type(d).__name__!r}")
+    if d.get("schema_version") != CALIBRATION_SCHEMA_VERSION:
+        raise ValueError(f"calibration: {p}: expected schema_version "
+                         f"{CALIBRATION_SCHEMA_VERSION}, found {d.get('schema_version')!r}")
+    vals = {}
+    for k in ("beta", "beta_sigma", "f_r", "f_r_sigma"):
+        v = d.get(k)
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"calibration: {p}: {k}: expected a number >= 0, found {v!r}")
+        vals[k] = float(v)
+    if vals["f_r"] <= 0:
+        raise ValueError(f"calibration: {p}: f_r: expected a number > 0, found {vals['f_r']!r}")
+    c = d.get("damping_coefficients") or {}
+    dm = DampingModel(vals["beta"], float(c.get("quadratic_per_rad") or 0.0),
+                      float(c.get("coulomb_rad_per_s2") or 0.0))
+    return Calibration(vals["beta"], vals["beta_sigma"], vals["f_r"], vals["f_r_sigma"], dm,
+                       str(d.get("damping_model", "linear")), str(p), sha256_file(p))
