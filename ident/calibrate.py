@@ -152,8 +152,14 @@ def _guess(prep: PreparedDecay) -> dict:
     ld = log_decrement(prep)
     beta = max(ld.beta if ld.beta and ld.beta > 0 else 0.1, 1e-3)
     w0 = frequency_guess(prep, beta)
-    return {"theta0": float(prep.theta_rad[0] - prep.offset_rad), "omega_dot0": 0.0,
-            "beta": beta, "omega0": w0, "offset": prep.offset_rad, "c": 0.0}
+    return {
+        "theta0": float(prep.theta_rad[0] - prep.offset_rad),
+        "omega_dot0": 0.0,
+        "beta": beta,
+        "omega0": w0,
+        "offset": prep.offset_rad,
+        "c": 0.0,
+    }
 
 
 def _fit_model(prep, guess, model, noise):
@@ -165,15 +171,17 @@ def _fit_model(prep, guess, model, noise):
     from are dominated by the motion, at high rates by correlated
     quantisation.
     """
-    fit = ukf_fit(prep.t_s, prep.theta_rad, guess, model=model, noise_rad=noise,
-                  sigma_rad=prep.sigma_rad)
+    fit = ukf_fit(
+        prep.t_s, prep.theta_rad, guess, model=model, noise_rad=noise, sigma_rad=prep.sigma_rad
+    )
     rms = float(np.sqrt(np.mean(fit.residuals**2)))
     q = (prep.resolution_rad or 0.0) / math.sqrt(12.0) / math.sqrt(prep.decimation)
     new = max(rms, q, 1e-9)
     if abs(new - noise) > 0.2 * noise:
         noise = new
-        fit = ukf_fit(prep.t_s, prep.theta_rad, guess, model=model, noise_rad=noise,
-                      sigma_rad=prep.sigma_rad)
+        fit = ukf_fit(
+            prep.t_s, prep.theta_rad, guess, model=model, noise_rad=noise, sigma_rad=prep.sigma_rad
+        )
     return fit, noise
 
 
@@ -194,32 +202,55 @@ def calibrate_recording(rec: Recording, damping: str = "auto") -> FitResult:
     prep = prepare_decay(rec)
     guess = _guess(prep)
     models = DAMPING_MODELS if damping == "auto" else (damping,)
-    fits = {}
-    noise_lin = None
-    for m in models:
-        noise0 = prep.noise_rad if noise_lin is None else noise_lin
-        fit, noise = _fit_model(prep, guess, m, noise0)
-        if m == "linear":
-            noise_lin = noise
-        fits[m] = (fit, noise)
     n = prep.t_s.size
+    # The reference noise: the linear model's (re-estimated from its residuals).
+    # Every model is scored at that one noise level, so that the likelihoods compare.
+    ref_fit, ref_noise = _fit_model(
+        prep, guess, "linear" if "linear" in models else models[0], prep.noise_rad
+    )
+    scored = {}
+    for m in models:
+        fit = (
+            ref_fit
+            if m == ref_fit.model
+            else ukf_fit(
+                prep.t_s,
+                prep.theta_rad,
+                guess,
+                model=m,
+                noise_rad=ref_noise,
+                sigma_rad=prep.sigma_rad,
+            )
+        )
+        scored[m] = fit
     table = {}
-    for m, (fit, noise) in fits.items():
-        # likelihoods are comparable at a common noise level: rescore if needed
+    for m, fit in scored.items():
         ll = fit.log_likelihood
+        c = float(fit.params[3]) if fit.params.size > 3 else None
+        c_sig = float(np.sqrt(fit.cov[3, 3])) if c is not None else None
         table[m] = {
             "log_likelihood": ll,
             "bic": -2 * ll + fit.n_params * math.log(n),
             "ljung_box_p": ljung_box(fit.residuals),
             "beta": float(fit.params[0]),
             "f_r": float(fit.params[1] / (2 * math.pi)),
-            "noise_rad": noise,
+            "coefficient": c,
+            "coefficient_sigma": c_sig,
+            # an extra friction term must come out positive to be physical
+            "physical": c is None or c > -2 * c_sig,
         }
-    chosen = "linear" if "linear" in fits else models[0]
+    chosen = ref_fit.model
+    best = table[chosen]["bic"]
     for m in models:
-        if m != chosen and table[m]["bic"] < table[chosen]["bic"] - BIC_MARGIN:
-            if table[m]["bic"] < min(table[k]["bic"] for k in models if k != m) + 1e-9:
-                chosen = m
+        if m != chosen and table[m]["physical"] and table[m]["bic"] < best - BIC_MARGIN:
+            chosen, best = m, table[m]["bic"]
+    if chosen == ref_fit.model:
+        fits = {chosen: (ref_fit, ref_noise)}
+    else:
+        fits = {chosen: _fit_model(prep, guess, chosen, ref_noise)}
+        if float(fits[chosen][0].params[3]) < 0:  # unphysical after the final fit
+            chosen = ref_fit.model
+            fits = {chosen: (ref_fit, ref_noise)}
     fit, noise = fits[chosen]
     r1 = _lag1(fit.residuals)
     infl = math.sqrt((1 + r1) / (1 - r1)) if 0 < r1 < 0.999 else 1.0
@@ -228,9 +259,14 @@ def calibrate_recording(rec: Recording, damping: str = "auto") -> FitResult:
     cov = j @ cov_p[:2, :2] @ j
     beta, f_r = float(fit.params[0]), float(fit.params[1] / (2 * math.pi))
     bs, fs = float(math.sqrt(cov[0, 0])), float(math.sqrt(cov[1, 1]))
-    coeffs = {"beta_per_s": beta, "beta_per_s_sigma": bs, "quadratic_per_rad": 0.0,
-              "quadratic_per_rad_sigma": None, "coulomb_rad_per_s2": 0.0,
-              "coulomb_rad_per_s2_sigma": None}
+    coeffs = {
+        "beta_per_s": beta,
+        "beta_per_s_sigma": bs,
+        "quadratic_per_rad": 0.0,
+        "quadratic_per_rad_sigma": None,
+        "coulomb_rad_per_s2": 0.0,
+        "coulomb_rad_per_s2_sigma": None,
+    }
     if chosen == "quadratic":
         coeffs["quadratic_per_rad"] = float(fit.params[3])
         coeffs["quadratic_per_rad_sigma"] = float(math.sqrt(cov_p[3, 3]))
@@ -239,35 +275,60 @@ def calibrate_recording(rec: Recording, damping: str = "auto") -> FitResult:
         coeffs["coulomb_rad_per_s2_sigma"] = float(math.sqrt(cov_p[3, 3]))
     warnings = []
     if damping == "auto" and chosen != "linear":
-        warnings.append(f"linear damping alone does not describe this decay: the {chosen} model "
-                        f"lowers the BIC by {table['linear']['bic'] - table[chosen]['bic']:.1f}")
+        warnings.append(
+            f"linear damping alone does not describe this decay: the {chosen} model "
+            f"lowers the BIC by {table['linear']['bic'] - table[chosen]['bic']:.1f}"
+        )
     if table[chosen]["ljung_box_p"] < 0.01:
-        warnings.append(f"residuals are not white (Ljung-Box p = "
-                        f"{table[chosen]['ljung_box_p']:.2g}): unmodelled dynamics or "
-                        "correlated noise; uncertainties inflated by "
-                        f"{infl:.2f}")
-    spread = (max(v["beta"] for v in table.values()) - min(v["beta"] for v in table.values())
-              if len(table) > 1 else 0.0)
+        warnings.append(
+            f"residuals are not white (Ljung-Box p = "
+            f"{table[chosen]['ljung_box_p']:.2g}): unmodelled dynamics or "
+            "correlated noise; uncertainties inflated by "
+            f"{infl:.2f}"
+        )
+    spread = (
+        max(v["beta"] for v in table.values()) - min(v["beta"] for v in table.values())
+        if len(table) > 1
+        else 0.0
+    )
     checks = []
     for est in _cross_checks(prep, guess, chosen):
         d = est.to_dict()
-        for name, val, sig, ref, rsig in (("beta", est.beta, est.beta_sigma, beta, bs),
-                                          ("f_r", est.f_r, est.f_r_sigma, f_r, fs)):
+        for name, val, sig, ref, rsig in (
+            ("beta", est.beta, est.beta_sigma, beta, bs),
+            ("f_r", est.f_r, est.f_r_sigma, f_r, fs),
+        ):
             if val is None:
                 continue
             comb = math.hypot(sig or 0.0, rsig)
             d[f"{name}_difference"] = val - ref
             if comb > 0 and abs(val - ref) > 3 * comb:
-                warnings.append(f"{est.method} gives {name} = {val:.6g}, "
-                                f"{abs(val - ref) / comb:.1f} combined sigma from the filter's "
-                                f"{ref:.6g}")
+                warnings.append(
+                    f"{est.method} gives {name} = {val:.6g}, "
+                    f"{abs(val - ref) / comb:.1f} combined sigma from the filter's "
+                    f"{ref:.6g}"
+                )
         checks.append(d)
     return FitResult(
-        source=rec.source, beta=beta, beta_sigma=bs, f_r=f_r, f_r_sigma=fs, cov=cov,
-        damping_model=chosen, coefficients=coeffs, offset_rad=float(fit.params[2]),
-        residual_rms_rad=float(np.sqrt(np.mean(fit.residuals**2))), noise_rad=noise,
-        inflation=infl, samples=int(prep.t_s.size), models=table, beta_model_spread=spread,
-        cross_checks=checks, warnings=warnings, prep=prep, fit=fit,
+        source=rec.source,
+        beta=beta,
+        beta_sigma=bs,
+        f_r=f_r,
+        f_r_sigma=fs,
+        cov=cov,
+        damping_model=chosen,
+        coefficients=coeffs,
+        offset_rad=float(fit.params[2]),
+        residual_rms_rad=float(np.sqrt(np.mean(fit.residuals**2))),
+        noise_rad=noise,
+        inflation=infl,
+        samples=int(prep.t_s.size),
+        models=table,
+        beta_model_spread=spread,
+        cross_checks=checks,
+        warnings=warnings,
+        prep=prep,
+        fit=fit,
     )
 
 
@@ -320,14 +381,22 @@ class CalibrationResult:
     def to_dict(self, meta: dict | None = None) -> dict:
         """The calibration schema (the file and ``--json`` alike)."""
         first = self.per_file[0]
-        coeffs = dict(first.coefficients) if len(self.per_file) == 1 else {
-            "beta_per_s": self.beta, "beta_per_s_sigma": self.beta_sigma,
-            "quadratic_per_rad": float(np.mean([f.coefficients["quadratic_per_rad"]
-                                                for f in self.per_file])),
-            "quadratic_per_rad_sigma": None,
-            "coulomb_rad_per_s2": float(np.mean([f.coefficients["coulomb_rad_per_s2"]
-                                                 for f in self.per_file])),
-            "coulomb_rad_per_s2_sigma": None}
+        coeffs = (
+            dict(first.coefficients)
+            if len(self.per_file) == 1
+            else {
+                "beta_per_s": self.beta,
+                "beta_per_s_sigma": self.beta_sigma,
+                "quadratic_per_rad": float(
+                    np.mean([f.coefficients["quadratic_per_rad"] for f in self.per_file])
+                ),
+                "quadratic_per_rad_sigma": None,
+                "coulomb_rad_per_s2": float(
+                    np.mean([f.coefficients["coulomb_rad_per_s2"] for f in self.per_file])
+                ),
+                "coulomb_rad_per_s2_sigma": None,
+            }
+        )
         d = {
             "schema": CALIBRATION_SCHEMA,
             "schema_version": CALIBRATION_SCHEMA_VERSION,
@@ -336,33 +405,52 @@ class CalibrationResult:
             "f_r": self.f_r,
             "f_r_sigma": self.f_r_sigma,
             "cov": self.cov.tolist(),
-            "units": {"beta": "1/s", "f_r": "Hz", "cov": "[[1/s^2, Hz/s], [Hz/s, Hz^2]]",
-                      "quadratic_per_rad": "1/rad", "coulomb_rad_per_s2": "rad/s^2"},
+            "units": {
+                "beta": "1/s",
+                "f_r": "Hz",
+                "cov": "[[1/s^2, Hz/s], [Hz/s, Hz^2]]",
+                "quadratic_per_rad": "1/rad",
+                "coulomb_rad_per_s2": "rad/s^2",
+            },
             "damping_model": self.damping_model,
             "damping_coefficients": coeffs,
-            "residual_rms_rad": float(np.sqrt(np.mean([f.residual_rms_rad**2
-                                                       for f in self.per_file]))),
+            "residual_rms_rad": float(
+                np.sqrt(np.mean([f.residual_rms_rad**2 for f in self.per_file]))
+            ),
             "samples": int(sum(f.samples for f in self.per_file)),
             "inputs": self.inputs,
             "per_file": [f.to_dict() for f in self.per_file],
             "combined": None,
             "warnings": self.warnings,
-            "cross_checks": first.cross_checks if len(self.per_file) == 1 else
-            [{"source": f.source, "checks": f.cross_checks} for f in self.per_file],
+            "cross_checks": first.cross_checks
+            if len(self.per_file) == 1
+            else [{"source": f.source, "checks": f.cross_checks} for f in self.per_file],
         }
         if len(self.per_file) > 1:
-            d["combined"] = {"beta": self.beta, "beta_sigma": self.beta_sigma,
-                             "beta_scatter": self.beta_scatter, "f_r": self.f_r,
-                             "f_r_sigma": self.f_r_sigma, "f_r_scatter": self.f_r_scatter,
-                             "n_files": len(self.per_file)}
+            d["combined"] = {
+                "beta": self.beta,
+                "beta_sigma": self.beta_sigma,
+                "beta_scatter": self.beta_scatter,
+                "f_r": self.f_r,
+                "f_r_sigma": self.f_r_sigma,
+                "f_r_scatter": self.f_r_scatter,
+                "n_files": len(self.per_file),
+            }
         if meta:
-            d.update({"software": meta.get("software"), "version": meta.get("version"),
-                      "command": meta.get("command"), "time": meta.get("time")})
+            d.update(
+                {
+                    "software": meta.get("software"),
+                    "version": meta.get("version"),
+                    "command": meta.get("command"),
+                    "time": meta.get("time"),
+                }
+            )
         return d
 
 
-def calibrate(paths, options: ReadOptions | None = None, damping: str = "auto"
-              ) -> CalibrationResult:
+def calibrate(
+    paths, options: ReadOptions | None = None, damping: str = "auto"
+) -> CalibrationResult:
     """Calibrate beta and f_r from one or several free-decay files.
 
     Parameters
@@ -393,8 +481,19 @@ def calibrate(paths, options: ReadOptions | None = None, damping: str = "auto"
     warnings = [f"{f.source}: {w}" for f in fits for w in f.warnings]
     if len(fits) == 1:
         f = fits[0]
-        return CalibrationResult(fits, f.beta, f.beta_sigma, f.f_r, f.f_r_sigma, f.cov, None,
-                                 None, f.damping_model, inputs, warnings)
+        return CalibrationResult(
+            fits,
+            f.beta,
+            f.beta_sigma,
+            f.f_r,
+            f.f_r_sigma,
+            f.cov,
+            None,
+            None,
+            f.damping_model,
+            inputs,
+            warnings,
+        )
     b = np.array([f.beta for f in fits])
     fr = np.array([f.f_r for f in fits])
     wb = 1 / np.array([f.beta_sigma for f in fits]) ** 2
@@ -410,9 +509,11 @@ def calibrate(paths, options: ReadOptions | None = None, damping: str = "auto"
     chosen = max(set(models), key=models.count)
     chi_b = float(np.sum(wb * (b - bm) ** 2) / (n - 1))
     if chi_b > 9:
-        warnings.append(f"beta differs between recordings beyond their uncertainties "
-                        f"(scatter {sb:.4g} 1/s, reduced chi^2 {chi_b:.1f}): counted as a "
-                        "systematic uncertainty")
+        warnings.append(
+            f"beta differs between recordings beyond their uncertainties "
+            f"(scatter {sb:.4g} 1/s, reduced chi^2 {chi_b:.1f}): counted as a "
+            "systematic uncertainty"
+        )
     return CalibrationResult(fits, bm, bsig, fm, fsig, cov, sb, sf, chosen, inputs, warnings)
 
 

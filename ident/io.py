@@ -84,23 +84,29 @@ class ReadOptions:
         if self.format not in ("auto", "csv", "text", "mat"):
             raise RecordingError(f"format: expected auto, csv, text or mat, found {self.format!r}")
         if self.angle_unit not in ("rad", "deg", "counts"):
-            raise RecordingError(f"angle-unit: expected rad, deg or counts, found "
-                                 f"{self.angle_unit!r}")
+            raise RecordingError(
+                f"angle-unit: expected rad, deg or counts, found {self.angle_unit!r}"
+            )
         if self.angle_unit == "counts" and not self.counts_per_rev:
-            raise RecordingError("counts-per-rev: expected a whole number > 0 with "
-                                 "--angle-unit counts, found none")
+            raise RecordingError(
+                "counts-per-rev: expected a whole number > 0 with --angle-unit counts, found none"
+            )
         if self.counts_per_rev is not None and self.counts_per_rev <= 0:
-            raise RecordingError(f"counts-per-rev: expected a whole number > 0, found "
-                                 f"{self.counts_per_rev!r}")
+            raise RecordingError(
+                f"counts-per-rev: expected a whole number > 0, found {self.counts_per_rev!r}"
+            )
         if self.sample_rate_hz is not None and not self.sample_rate_hz > 0:
-            raise RecordingError(f"sample-rate: expected a number > 0, found "
-                                 f"{self.sample_rate_hz!r}")
+            raise RecordingError(
+                f"sample-rate: expected a number > 0, found {self.sample_rate_hz!r}"
+            )
         if not (math.isfinite(self.angle_scale) and self.angle_scale != 0):
-            raise RecordingError(f"angle-scale: expected a non-zero number, found "
-                                 f"{self.angle_scale!r}")
+            raise RecordingError(
+                f"angle-scale: expected a non-zero number, found {self.angle_scale!r}"
+            )
         if self.skip_rows < 0:
-            raise RecordingError(f"skip-rows: expected a whole number >= 0, found "
-                                 f"{self.skip_rows!r}")
+            raise RecordingError(
+                f"skip-rows: expected a whole number >= 0, found {self.skip_rows!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -176,8 +182,9 @@ def _pick(name, spec, header, ncols, defaults, path):
     if isinstance(spec, int) or (isinstance(spec, str) and spec.isdigit()):
         i = int(spec)
         if not 0 <= i < ncols:
-            raise RecordingError(f"{path}: {name} column {i} does not exist "
-                                 f"(expected 0..{ncols - 1})")
+            raise RecordingError(
+                f"{path}: {name} column {i} does not exist (expected 0..{ncols - 1})"
+            )
         return i
     if not header or spec not in header:
         have = ", ".join(header) if header else "no header"
@@ -189,10 +196,12 @@ def _read_text(path: Path, opts: ReadOptions) -> Recording:
     try:
         text = path.read_text()
     except UnicodeDecodeError as exc:
-        raise RecordingError(f"{path}: expected a text file of columns, found binary data") \
-            from exc
-    lines = [ln for ln in text.splitlines()[opts.skip_rows:] if ln.strip()
-             and not ln.lstrip().startswith("#")]
+        raise RecordingError(f"{path}: expected a text file of columns, found binary data") from exc
+    lines = [
+        ln
+        for ln in text.splitlines()[opts.skip_rows :]
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
     if not lines:
         raise RecordingError(f"{path}: no data lines after skipping {opts.skip_rows}")
     first = _split(lines[0])
@@ -208,16 +217,24 @@ def _read_text(path: Path, opts: ReadOptions) -> Recording:
         try:
             rows.append([float(c) if c != "" else math.nan for c in parts])
         except ValueError:
-            raise RecordingError(f"{path}: line {k + 1 + opts.skip_rows + (1 if header else 0)} "
-                                 f"is not numeric: {ln[:60]!r} (use --skip-rows for header "
-                                 "lines)") from None
+            raise RecordingError(
+                f"{path}: line {k + 1 + opts.skip_rows + (1 if header else 0)} "
+                f"is not numeric: {ln[:60]!r} (use --skip-rows for header "
+                "lines)"
+            ) from None
     ncols = min(len(r) for r in rows)
     if max(len(r) for r in rows) != ncols:
         raise RecordingError(f"{path}: rows have different numbers of columns")
     data = np.array(rows)
     ti = _pick("time", opts.time_column, header, ncols, ("time", "t", "t_s", "time_s"), path)
-    ai = _pick("angle", opts.angle_column, header, ncols,
-               ("theta", "theta_rad", "angle", "angle_rad", "phi"), path)
+    ai = _pick(
+        "angle",
+        opts.angle_column,
+        header,
+        ncols,
+        ("theta", "theta_rad", "angle", "angle_rad", "phi"),
+        path,
+    )
     si = _pick("sigma", opts.sigma_column, header, ncols, (), path)
     if opts.sample_rate_hz is not None and opts.time_column is None:
         ti = None
@@ -239,8 +256,15 @@ def _read_text(path: Path, opts: ReadOptions) -> Recording:
         t = data[:, ti]
     theta = _to_rad(data[:, ai], opts)
     sigma = None if si is None else np.abs(_to_rad(data[:, si], opts))
-    meta = {"format": "text", "time_column": ti, "angle_column": ai, "sigma_column": si,
-            "header": header, "angle_unit": opts.angle_unit, "angle_scale": opts.angle_scale}
+    meta = {
+        "format": "text",
+        "time_column": ti,
+        "angle_column": ai,
+        "sigma_column": si,
+        "header": header,
+        "angle_unit": opts.angle_unit,
+        "angle_scale": opts.angle_scale,
+    }
     return Recording(t, theta, sigma, _resolution(opts), str(path), meta)
 
 
@@ -257,8 +281,9 @@ def _read_rig(path: Path, opts: ReadOptions) -> Recording:
     res = opts.resolution_rad
     if side.exists():
         sc = json.loads(side.read_text())
-        meta["sidecar"] = {k: sc.get(k) for k in ("kind", "backend", "backend_options",
-                                                   "parameters")}
+        meta["sidecar"] = {
+            k: sc.get(k) for k in ("kind", "backend", "backend_options", "parameters")
+        }
         cpr = (sc.get("backend_options") or {}).get("counts_per_rev")
         if cpr and res is None:
             res = 2 * math.pi / cpr
@@ -277,16 +302,20 @@ def _read_mat(path: Path, opts: ReadOptions) -> list[Recording]:
     if var is None:
         cands = [k for k in names if m[k].dtype == object or m[k].size > 10]
         if len(cands) != 1:
-            raise RecordingError(f"{path}: choose the angle variable with --variable "
-                                 f"(variables: {', '.join(names)})")
+            raise RecordingError(
+                f"{path}: choose the angle variable with --variable (variables: {', '.join(names)})"
+            )
         var = cands[0]
     if var not in m:
-        raise RecordingError(f"{path}: variable {var!r} not found (variables: "
-                             f"{', '.join(names)})")
+        raise RecordingError(f"{path}: variable {var!r} not found (variables: {', '.join(names)})")
     tvar = opts.time_variable
     if tvar is None:
-        guess = [k for k in names if k.lower().startswith("time") and
-                 (k[4:].lower() == var[1:].lower() or len(names) <= 3)]
+        guess = [
+            k
+            for k in names
+            if k.lower().startswith("time")
+            and (k[4:].lower() == var[1:].lower() or len(names) <= 3)
+        ]
         guess = [g for g in guess if g.lower().endswith(var.split("_")[-1].lower())] or guess
         tvar = guess[0] if guess else None
     a = m[var]
@@ -297,32 +326,37 @@ def _read_mat(path: Path, opts: ReadOptions) -> list[Recording]:
     if opts.sample_rate_hz:
         dt = 1.0 / opts.sample_rate_hz
     cells = list(np.ravel(a)) if a.dtype == object else [a]
-    tcells = (list(np.ravel(tt)) if tt is not None and tt.dtype == object
-              else [tt] * len(cells))
+    tcells = list(np.ravel(tt)) if tt is not None and tt.dtype == object else [tt] * len(cells)
     segs = opts.segments if opts.segments is not None else tuple(range(len(cells)))
     out = []
     for s in segs:
         if not 0 <= s < len(cells):
-            raise RecordingError(f"{path}: segment {s} does not exist (expected 0.."
-                                 f"{len(cells) - 1})")
+            raise RecordingError(
+                f"{path}: segment {s} does not exist (expected 0..{len(cells) - 1})"
+            )
         y = np.atleast_2d(np.asarray(cells[s], dtype=float))
         if y.shape[0] > y.shape[1]:
             y = y.T
         if not 0 <= opts.row < y.shape[0]:
-            raise RecordingError(f"{path}: row {opts.row} of {var} does not exist "
-                                 f"(expected 0..{y.shape[0] - 1})")
+            raise RecordingError(
+                f"{path}: row {opts.row} of {var} does not exist (expected 0..{y.shape[0] - 1})"
+            )
         theta = _to_rad(y[opts.row], opts)
         if tcells[s] is not None:
             t = np.ravel(np.asarray(tcells[s], dtype=float))
         elif dt:
             t = np.arange(theta.size) * dt
         else:
-            raise RecordingError(f"{path}: no time variable; give --time-variable or "
-                                 "--sample-rate")
+            raise RecordingError(f"{path}: no time variable; give --time-variable or --sample-rate")
         if t.size != theta.size:
             raise RecordingError(f"{path}: segment {s}: {t.size} times for {theta.size} angles")
-        meta = {"format": "mat", "variable": var, "time_variable": tvar, "row": opts.row,
-                "segment": s}
+        meta = {
+            "format": "mat",
+            "variable": var,
+            "time_variable": tvar,
+            "row": opts.row,
+            "segment": s,
+        }
         out.append(Recording(t, theta, None, _resolution(opts), f"{path}[{s}]", meta))
     return out
 
@@ -367,31 +401,38 @@ def validate(rec: Recording, min_samples: int = 20) -> Recording:
     """
     t, th, src = rec.t_s, rec.theta_rad, rec.source
     if t.size < min_samples:
-        raise RecordingError(f"{src}: too few samples ({t.size}; expected at least "
-                             f"{min_samples})")
+        raise RecordingError(f"{src}: too few samples ({t.size}; expected at least {min_samples})")
     if not np.all(np.isfinite(t)) or not np.all(np.isfinite(th)):
         bad = int(np.sum(~np.isfinite(t)) + np.sum(~np.isfinite(th)))
         raise RecordingError(f"{src}: {bad} NaN or infinite values (expected finite numbers)")
     dt = np.diff(t)
     if np.any(dt == 0):
-        raise RecordingError(f"{src}: repeated times at sample {int(np.argmax(dt == 0)) + 1} "
-                             "(expected strictly increasing times)")
+        raise RecordingError(
+            f"{src}: repeated times at sample {int(np.argmax(dt == 0)) + 1} "
+            "(expected strictly increasing times)"
+        )
     if np.any(dt < 0):
-        raise RecordingError(f"{src}: times go backwards at sample "
-                             f"{int(np.argmax(dt < 0)) + 1} (expected strictly increasing)")
+        raise RecordingError(
+            f"{src}: times go backwards at sample "
+            f"{int(np.argmax(dt < 0)) + 1} (expected strictly increasing)"
+        )
     jumps = np.abs(np.diff(th))
     if np.any(jumps > 1.5 * math.pi):
         k = int(np.argmax(jumps > 1.5 * math.pi))
-        raise RecordingError(f"{src}: the angle jumps by {jumps[k]:.3g} rad at t = {t[k]:.4g} s "
-                             "(encoder wrap-around; expected a continuous angle)")
+        raise RecordingError(
+            f"{src}: the angle jumps by {jumps[k]:.3g} rad at t = {t[k]:.4g} s "
+            "(encoder wrap-around; expected a continuous angle)"
+        )
     # clipping: a flat run at the extreme value
     for extreme in (th.max(), th.min()):
         at = np.isclose(th, extreme, rtol=0, atol=1e-12)
         run = _longest_run(at)
         span = th.max() - th.min()
         if run >= max(5, t.size // 50) and span > 0 and _longest_run_is_not_rest(th, at):
-            raise RecordingError(f"{src}: the angle stays at its extreme {extreme:.4g} for "
-                                 f"{run} samples (clipped or saturated; expected a free swing)")
+            raise RecordingError(
+                f"{src}: the angle stays at its extreme {extreme:.4g} for "
+                f"{run} samples (clipped or saturated; expected a free swing)"
+            )
     return rec
 
 
@@ -407,4 +448,4 @@ def _longest_run_is_not_rest(th, at) -> bool:
     """A flat run at an extreme is clipping unless the pendulum is at rest there."""
     idx = np.nonzero(at)[0]
     # at rest means the extreme is also where the signal ends up (flat tail)
-    return not (idx[-1] == th.size - 1 and np.ptp(th[-max(5, th.size // 20):]) < 1e-9)
+    return not (idx[-1] == th.size - 1 and np.ptp(th[-max(5, th.size // 20) :]) < 1e-9)

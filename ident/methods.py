@@ -24,8 +24,14 @@ from scipy.special import ellipk
 from .prepare import PreparedDecay
 from .ukf import propagate
 
-__all__ = ["Estimate", "peak_exponential", "log_decrement", "frequency_guess",
-           "ode_least_squares", "simulate_decay"]
+__all__ = [
+    "Estimate",
+    "peak_exponential",
+    "log_decrement",
+    "frequency_guess",
+    "ode_least_squares",
+    "simulate_decay",
+]
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,14 @@ class Estimate:
 
     def to_dict(self) -> dict:
         """Plain dict."""
-        return {"method": self.method, "beta": self.beta, "beta_sigma": self.beta_sigma,
-                "f_r": self.f_r, "f_r_sigma": self.f_r_sigma, **(self.extra or {})}
+        return {
+            "method": self.method,
+            "beta": self.beta,
+            "beta_sigma": self.beta_sigma,
+            "f_r": self.f_r,
+            "f_r_sigma": self.f_r_sigma,
+            **(self.extra or {}),
+        }
 
 
 def peak_exponential(prep: PreparedDecay) -> Estimate:
@@ -65,8 +77,12 @@ def peak_exponential(prep: PreparedDecay) -> Estimate:
 
     b0 = log_decrement(prep).beta or 0.1
     popt, pcov = curve_fit(model, t, a, p0=(a[0], b0), maxfev=10000)
-    return Estimate("peak_exponential", float(popt[1]), float(math.sqrt(pcov[1, 1])),
-                    extra={"peaks": int(t.size)})
+    return Estimate(
+        "peak_exponential",
+        float(popt[1]),
+        float(math.sqrt(pcov[1, 1])),
+        extra={"peaks": int(t.size)},
+    )
 
 
 def log_decrement(prep: PreparedDecay) -> Estimate:
@@ -75,8 +91,12 @@ def log_decrement(prep: PreparedDecay) -> Estimate:
     r = np.log(a[:-1] / a[1:]) / np.diff(t)
     n = r.size
     sig = float(np.std(r, ddof=1) / math.sqrt(n)) if n > 1 else None
-    return Estimate("log_decrement", float(np.mean(r)), sig,
-                    extra={"delta_per_cycle": float(2 * np.mean(np.log(a[:-1] / a[1:])))})
+    return Estimate(
+        "log_decrement",
+        float(np.mean(r)),
+        sig,
+        extra={"delta_per_cycle": float(2 * np.mean(np.log(a[:-1] / a[1:])))},
+    )
 
 
 def frequency_guess(prep: PreparedDecay, beta: float) -> float:
@@ -103,8 +123,16 @@ def _simulate(t, th0, om0, beta, w0, cq, cc, out):
 def simulate_decay(t, theta0, omega_dot0, beta, omega0, cq=0.0, cc=0.0) -> np.ndarray:
     """The model's free decay theta(t) [rad] from (theta0, theta'0) at t[0]."""
     out = np.empty(len(t))
-    _simulate(np.asarray(t, float), float(theta0), float(omega_dot0), float(beta), float(omega0),
-              float(cq), float(cc), out)
+    _simulate(
+        np.asarray(t, float),
+        float(theta0),
+        float(omega_dot0),
+        float(beta),
+        float(omega0),
+        float(cq),
+        float(cc),
+        out,
+    )
     return out
 
 
@@ -116,8 +144,13 @@ def ode_least_squares(prep: PreparedDecay, guess: dict, model: str = "linear") -
     residual variance.
     """
     t, y = prep.t_s, prep.theta_rad
-    x0 = [guess["theta0"], guess.get("omega_dot0", 0.0), guess["beta"], guess["omega0"],
-          guess["offset"]]
+    x0 = [
+        guess["theta0"],
+        guess.get("omega_dot0", 0.0),
+        guess["beta"],
+        guess["omega0"],
+        guess["offset"],
+    ]
     if model != "linear":
         x0.append(guess.get("c", 0.0))
 
@@ -141,7 +174,10 @@ def ode_least_squares(prep: PreparedDecay, guess: dict, model: str = "linear") -
         float(math.sqrt(cov[2, 2])),
         float(w0 / (2 * math.pi)),
         float(math.sqrt(cov[3, 3]) / (2 * math.pi)),
-        extra={"model": model, "residual_rms_rad": float(math.sqrt(s2)),
-               "offset_rad": float(sol.x[4]),
-               "c": float(sol.x[5]) if model != "linear" else None},
+        extra={
+            "model": model,
+            "residual_rms_rad": float(math.sqrt(s2)),
+            "offset_rad": float(sol.x[4]),
+            "c": float(sol.x[5]) if model != "linear" else None,
+        },
     )

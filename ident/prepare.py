@@ -124,8 +124,13 @@ def _noise(x, res):
     return max(mad, q, 1e-9)
 
 
-def prepare_decay(rec: Recording, *, target_rate_hz: float = 100.0, min_cycles: float = 3.0,
-                  floor_counts: float = 5.0) -> PreparedDecay:
+def prepare_decay(
+    rec: Recording,
+    *,
+    target_rate_hz: float = 100.0,
+    min_cycles: float = 3.0,
+    floor_counts: float = 5.0,
+) -> PreparedDecay:
     """Find and clean the free decay in a recording.
 
     Parameters
@@ -153,10 +158,12 @@ def prepare_decay(rec: Recording, *, target_rate_hz: float = 100.0, min_cycles: 
         raise RecordingError(f"{rec.source}: no oscillation found (expected a swinging decay)")
     idx = extrema(t, x, f0)
     if idx.size < 3:
-        raise RecordingError(f"{rec.source}: too few cycles ({0.5 * max(idx.size - 1, 0):.1f}; "
-                             f"expected at least {min_cycles:g})")
+        raise RecordingError(
+            f"{rec.source}: too few cycles ({0.5 * max(idx.size - 1, 0):.1f}; "
+            f"expected at least {min_cycles:g})"
+        )
     mids = 0.5 * (x[idx[1:]] + x[idx[:-1]])
-    half = mids[mids.size // 2:] if mids.size > 4 else mids
+    half = mids[mids.size // 2 :] if mids.size > 4 else mids
     offset = float(np.median(half))
     amps = np.abs(x[idx] - offset)
     k0 = int(np.argmax(amps))
@@ -168,27 +175,30 @@ def prepare_decay(rec: Recording, *, target_rate_hz: float = 100.0, min_cycles: 
     i1 = min(x.size - 1, idx[k1] + int(0.25 / f0 / np.median(np.diff(t))))
     n_cyc = 0.5 * (k1 - k0)
     if n_cyc < min_cycles:
-        raise RecordingError(f"{rec.source}: too few cycles of free decay above the resolution "
-                             f"({n_cyc:.1f}; expected at least {min_cycles:g})")
+        raise RecordingError(
+            f"{rec.source}: too few cycles of free decay above the resolution "
+            f"({n_cyc:.1f}; expected at least {min_cycles:g})"
+        )
     a_start, a_end = amps[k0], amps[k1]
     if not a_end < 0.97 * a_start:
-        raise RecordingError(f"{rec.source}: no decay (amplitude {a_start:.4g} rad at the "
-                             f"release, {a_end:.4g} rad at the end; expected a free decay)")
-    ts, xs = t[i0:i1 + 1], x[i0:i1 + 1]
-    sig = None if rec.sigma_rad is None else rec.sigma_rad[i0:i1 + 1]
+        raise RecordingError(
+            f"{rec.source}: no decay (amplitude {a_start:.4g} rad at the "
+            f"release, {a_end:.4g} rad at the end; expected a free decay)"
+        )
+    ts, xs = t[i0 : i1 + 1], x[i0 : i1 + 1]
+    sig = None if rec.sigma_rad is None else rec.sigma_rad[i0 : i1 + 1]
     dts = np.diff(ts)
     fs = 1.0 / float(np.median(dts))
     dec = 1
     uniform = np.ptp(dts) <= 1e-6 * np.median(dts) + 1e-12
     if fs > 2 * target_rate_hz and uniform and sig is None:
         dec = int(fs // target_rate_hz)
-        pad = 10 * dec
-        lo = max(0, i0 - pad)
-        hi = min(x.size, i1 + 1 + pad)
-        xf = signal.decimate(x[lo:hi] - offset, dec, ftype="fir", zero_phase=True) + offset
-        tf = t[lo:hi][::dec]
-        sel = (tf >= t[i0] - 1e-12) & (tf <= t[i1] + 1e-12)
-        ts, xs = tf[sel], xf[sel]
+        # filter the whole recording, keep what the filter saw on both sides
+        xf = signal.decimate(x - offset, dec, ftype="fir", zero_phase=True) + offset
+        orig = np.arange(0, x.size, dec)
+        edge = 10 * dec
+        sel = (orig >= max(i0, edge)) & (orig <= min(i1, x.size - 1 - edge))
+        ts, xs = t[orig[sel]], xf[sel]
         noise = max(noise / math.sqrt(dec), 1e-9)
     return PreparedDecay(
         t_s=ts - ts[0],
@@ -197,8 +207,8 @@ def prepare_decay(rec: Recording, *, target_rate_hz: float = 100.0, min_cycles: 
         t0_s=float(ts[0]),
         offset_rad=offset,
         freq_hz=f0,
-        peak_t_s=t[idx[k0:k1 + 1]] - ts[0],
-        peak_amp_rad=amps[k0:k1 + 1],
+        peak_t_s=t[idx[k0 : k1 + 1]] - ts[0],
+        peak_amp_rad=amps[k0 : k1 + 1],
         resolution_rad=rec.resolution_rad,
         noise_rad=noise,
         decimation=dec,

@@ -130,8 +130,8 @@ def _pass(t, y, z0, p0, r, model, sig=None, smooth=False):
     dts = np.diff(t, prepend=t[0])
     ll = 0.0
     for k in range(t.size):
-        if k > 0:
-            f.predict(dt=dts[k])
+        # filterpy needs a predict before every update (dt = 0: identity)
+        f.predict(dt=dts[k])
         rk = r if sig is None else max(r, sig[k] ** 2)
         f.update(np.array([y[k]]), R=np.array([[rk]]))
         s = float(f.S[0, 0])
@@ -153,8 +153,13 @@ def _prior(guess: dict, model: str, noise: float):
     w0 = guess["omega0"]
     beta = guess["beta"]
     z = [guess["theta0"], guess.get("omega_dot0", 0.0), beta, w0, guess["offset"]]
-    sd = [3 * noise + 0.01 * amp, 0.05 * w0 * amp + 10 * noise * w0, max(0.5 * beta, 0.05),
-          0.01 * w0, 5 * noise + 0.01 * amp]
+    sd = [
+        3 * noise + 0.01 * amp,
+        0.05 * w0 * amp + 10 * noise * w0,
+        max(0.5 * beta, 0.05),
+        0.01 * w0,
+        5 * noise + 0.01 * amp,
+    ]
     if model != "linear":
         z.append(guess.get("c", 0.0))
         scale = beta / max(amp * w0, 1e-6) if model == "quadratic" else beta * amp * w0
@@ -162,8 +167,9 @@ def _prior(guess: dict, model: str, noise: float):
     return np.array(z, float), np.diag(np.array(sd) ** 2)
 
 
-def ukf_fit(t, y, guess: dict, *, model: str = "linear", noise_rad: float,
-            sigma_rad=None, passes: int = 2) -> UKFFit:
+def ukf_fit(
+    t, y, guess: dict, *, model: str = "linear", noise_rad: float, sigma_rad=None, passes: int = 2
+) -> UKFFit:
     """Fit one damping model to a prepared decay with the augmented UKF.
 
     Parameters
@@ -205,8 +211,7 @@ def ukf_fit(t, y, guess: dict, *, model: str = "linear", noise_rad: float,
     smooth = xs[:, I_TH] + xs[:, I_OFF]
     params = out["x"][-1, I_BETA:]
     cov = out["P"][-1, I_BETA:, I_BETA:]
-    return UKFFit(model, xs[0].copy(), params.copy(), cov.copy(), smooth, y - smooth, out["ll"],
-                  r)
+    return UKFFit(model, xs[0].copy(), params.copy(), cov.copy(), smooth, y - smooth, out["ll"], r)
 
 
 class OnlineEstimator:
@@ -230,8 +235,13 @@ class OnlineEstimator:
     two or three cycles.
     """
 
-    def __init__(self, beta_guess: float = 0.45, f_guess_hz: float = 1.57,
-                 noise_rad: float = 1e-3, rel_width: float = 0.05):
+    def __init__(
+        self,
+        beta_guess: float = 0.45,
+        f_guess_hz: float = 1.57,
+        noise_rad: float = 1e-3,
+        rel_width: float = 0.05,
+    ):
         self.noise = float(noise_rad)
         self.beta_guess = float(beta_guess)
         self.w0_guess = 2 * math.pi * float(f_guess_hz)
@@ -246,12 +256,19 @@ class OnlineEstimator:
             pts = MerweScaledSigmaPoints(5, alpha=1.0, beta=2.0, kappa=0.0)
             f = UnscentedKalmanFilter(5, 1, 0.01, _hx, _fx_factory("linear"), pts)
             f.x = np.array([theta_rad, 0.0, self.beta_guess, self.w0_guess, 0.0])
-            f.P = np.diag([0.1**2 + self.noise**2, (0.2 * self.w0_guess * abs(theta_rad)) ** 2
-                           + 1e-6, self.beta_guess**2 + 0.01,
-                           (self.rel_width * self.w0_guess) ** 2, 0.1**2])
+            f.P = np.diag(
+                [
+                    0.1**2 + self.noise**2,
+                    (0.2 * self.w0_guess * abs(theta_rad)) ** 2 + 1e-6,
+                    self.beta_guess**2 + 0.01,
+                    (self.rel_width * self.w0_guess) ** 2,
+                    0.1**2,
+                ]
+            )
             f.Q = np.zeros((5, 5))
             f.R = np.array([[self.noise**2]])
             self._f = f
+            f.predict(dt=0.0)
         else:
             dt = t_s - self._t
             if not dt > 0:

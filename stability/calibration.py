@@ -67,11 +67,15 @@ def read_calibration(path) -> Calibration:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"calibration: {p}: expected a JSON calibration file ({exc})") from exc
     if not isinstance(d, dict) or d.get("schema") != CALIBRATION_SCHEMA:
-        raise ValueError(f"calibration: {p}: expected schema {CALIBRATION_SCHEMA!r}, "
-                         f"found {d.get('schema') if isinstance(d, dict) else type(d).__name__!r}")
+        raise ValueError(
+            f"calibration: {p}: expected schema {CALIBRATION_SCHEMA!r}, "
+            f"found {d.get('schema') if isinstance(d, dict) else type(d).__name__!r}"
+        )
     if d.get("schema_version") != CALIBRATION_SCHEMA_VERSION:
-        raise ValueError(f"calibration: {p}: expected schema_version "
-                         f"{CALIBRATION_SCHEMA_VERSION}, found {d.get('schema_version')!r}")
+        raise ValueError(
+            f"calibration: {p}: expected schema_version "
+            f"{CALIBRATION_SCHEMA_VERSION}, found {d.get('schema_version')!r}"
+        )
     vals = {}
     for k in ("beta", "beta_sigma", "f_r", "f_r_sigma"):
         v = d.get(k)
@@ -81,7 +85,18 @@ def read_calibration(path) -> Calibration:
     if vals["f_r"] <= 0:
         raise ValueError(f"calibration: {p}: f_r: expected a number > 0, found {vals['f_r']!r}")
     c = d.get("damping_coefficients") or {}
-    dm = DampingModel(vals["beta"], float(c.get("quadratic_per_rad") or 0.0),
-                      float(c.get("coulomb_rad_per_s2") or 0.0))
-    return Calibration(vals["beta"], vals["beta_sigma"], vals["f_r"], vals["f_r_sigma"], dm,
-                       str(d.get("damping_model", "linear")), str(p), sha256_file(p))
+    dm = DampingModel(
+        vals["beta"],
+        float(c.get("quadratic_per_rad") or 0.0),
+        float(c.get("coulomb_rad_per_s2") or 0.0),
+    )
+    return Calibration(
+        vals["beta"],
+        vals["beta_sigma"],
+        vals["f_r"],
+        vals["f_r_sigma"],
+        dm,
+        str(d.get("damping_model", "linear")),
+        str(p),
+        sha256_file(p),
+    )
