@@ -12,6 +12,7 @@ from stability import PAPER, LoopParameters, split_abar
 from ._common import UsageError, parse_number
 
 __all__ = [
+    "calibration_of",
     "add_loop_flags",
     "add_physics_flags",
     "add_realism_flags",
@@ -29,6 +30,11 @@ def add_physics_flags(p, *, coupling: bool = True) -> None:
         p.add_argument("--av", help="coupling of the virtual pendulum (a_v = abar^2 / a_r)")
         p.add_argument("--ar", help="coupling of the real pendulum (a_r = abar^2 / a_v)")
         p.add_argument("--phi0", help=f"initial virtual angle [rad] (default {PAPER.phi0_rad})")
+    p.add_argument(
+        "--calibration",
+        metavar="FILE",
+        help="calibration file (beta, f_r) from interreality calibrate",
+    )
     p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
     p.add_argument(
         "--fr", help=f"natural frequency of the real pendulum [Hz] (default {PAPER.f_r_hz})"
@@ -76,9 +82,25 @@ def whole(name: str, text, minimum: int = 0) -> int:
     return int(v)
 
 
-def _pick(args, flag, name, default, sources, check=None):
+def calibration_of(args):
+    """The calibration named by --calibration, or None (a bad file is exit 2)."""
+    path = getattr(args, "calibration", None)
+    if path is None:
+        return None
+    from stability import read_calibration
+
+    try:
+        return read_calibration(path)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
+
+
+def _pick(args, flag, name, default, sources, check=None, calibrated=None):
     v = getattr(args, flag.replace("-", "_"), None)
     if v is None:
+        if calibrated is not None:
+            sources[name] = "calibration"
+            return calibrated
         sources[name] = "default"
         return default
     sources[name] = "flag"
@@ -107,8 +129,11 @@ def loop_parameters(args, *, coupling: bool = True) -> tuple[LoopParameters, dic
         The parameters, {"duration_s", "phi0_rad", "seed"}, and the sources.
     """
     src: dict = {}
-    beta = _pick(args, "beta", "beta", PAPER.beta_per_s, src, _nonneg)
-    f_r = _pick(args, "fr", "f_r", PAPER.f_r_hz, src, _positive)
+    cal = calibration_of(args)
+    beta = _pick(
+        args, "beta", "beta", PAPER.beta_per_s, src, _nonneg, None if cal is None else cal.beta
+    )
+    f_r = _pick(args, "fr", "f_r", PAPER.f_r_hz, src, _positive, None if cal is None else cal.f_r)
     dt = _pick(args, "dt", "dt", PAPER.dt_s, src, _positive)
     duration = _pick(args, "duration", "duration", PAPER.duration_s, src, _positive)
     if dt > 1.0 / (4.0 * f_r):
@@ -122,7 +147,12 @@ def loop_parameters(args, *, coupling: bool = True) -> tuple[LoopParameters, dic
         )
     seed = None if args.seed is None else whole("seed", args.seed)
     src["seed"] = "default" if seed is None else "flag"
-    extra = {"duration_s": duration, "seed": seed, "phi0_rad": 0.0}
+    extra = {
+        "duration_s": duration,
+        "seed": seed,
+        "phi0_rad": 0.0,
+        "calibration": None if cal is None else {"path": cal.path, "sha256": cal.sha256},
+    }
     if not coupling:
         return (
             LoopParameters(wbar=1.0, a_v=0.0, a_r=0.0, beta_v_per_s=beta, f_r_hz=f_r, dt_s=dt),

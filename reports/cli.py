@@ -12,11 +12,16 @@ import argparse
 import sys
 
 from ._common import UsageError
-from .commands import record_decay, run, tongue
+from .commands import calibrate, record_decay, run, tongue
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
-COMMANDS = {"tongue": tongue, "run": run, "record-decay": record_decay}
+COMMANDS = {
+    "tongue": tongue,
+    "run": run,
+    "record-decay": record_decay,
+    "calibrate": calibrate,
+}
 
 
 class _Parser(argparse.ArgumentParser):

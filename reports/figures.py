@@ -15,7 +15,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["COLORS", "FIGURE_FORMATS", "plot_tongue", "plot_run", "save_figure", "source_of"]
+__all__ = [
+    "COLORS",
+    "FIGURE_FORMATS",
+    "plot_tongue",
+    "plot_run",
+    "plot_calibration",
+    "save_figure",
+    "source_of",
+]
 
 COLORS = {"theory": "#1f5fa8", "simulation": "#d9731a", "experiment": "#2a9d4b"}
 FIGURE_FORMATS = (".png", ".svg", ".pdf")
@@ -186,4 +194,60 @@ def plot_run(data, path=None, *, ax=None):
     ax.grid(alpha=0.3)
     if own and path is not None:
         return save_figure(fig, path, meta)
+    return fig
+
+
+def plot_calibration(result, path=None, *, metadata=None):
+    """Each decay with its fitted model (top) and the residuals (bottom).
+
+    Parameters
+    ----------
+    result : ident.CalibrationResult
+    path : str or Path, optional
+        Save as PNG, SVG or PDF.
+    metadata : dict, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    fig, (ax, axr) = plt.subplots(
+        2, 1, figsize=(7.0, 5.0), sharex=True, constrained_layout=True, height_ratios=(2, 1)
+    )
+    c = COLORS["experiment"]
+    for k, r in enumerate(result.per_file):
+        t = r.prep.t_s
+        off = r.offset_rad
+        lab = Path(r.source).name
+        ax.plot(
+            t,
+            r.prep.theta_rad - off,
+            ".",
+            ms=2,
+            color=c,
+            alpha=0.5,
+            label=f"{lab}: data" if k == 0 else None,
+        )
+        ax.plot(
+            t,
+            r.fit.smoothed_theta - off,
+            "-",
+            lw=0.8,
+            color=COLORS["theory"],
+            label=f"{r.damping_model} model (UKF + RTS)" if k == 0 else None,
+        )
+        axr.plot(t, r.fit.residuals, "-", lw=0.6, color=c)
+    ax.set_ylabel("theta - offset [rad]")
+    ax.set_title(
+        f"beta = {result.beta:.4g} +- {result.beta_sigma:.2g} 1/s, "
+        f"f_r = {result.f_r:.6g} +- {result.f_r_sigma:.2g} Hz",
+        fontsize=10,
+    )
+    ax.legend(fontsize=8, loc="upper right")
+    axr.set_xlabel("time since release [s]")
+    axr.set_ylabel("residual [rad]")
+    for a in (ax, axr):
+        a.grid(alpha=0.3)
+    if path is not None:
+        return save_figure(fig, path, metadata)
     return fig

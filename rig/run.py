@@ -71,6 +71,8 @@ class RunSpec:
         Consecutive overruns tolerated.
     rt_priority : int
         SCHED_FIFO priority asked for in real time (0: do not ask).
+    inputs : dict
+        name -> path of input files (a calibration), recorded with their SHA-256.
     sources : dict
         Where each parameter came from ("flag", "calibration", "default").
     """
@@ -85,6 +87,7 @@ class RunSpec:
     max_overruns: int = 5
     sources: dict = field(default_factory=dict)
     rt_priority: int = 10
+    inputs: dict = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -116,7 +119,7 @@ class RunSpec:
             max_overruns=self.max_overruns,
             rt_priority=self.rt_priority,
         )
-        meta = provenance(params, dict(self.sources))
+        meta = provenance(params, dict(self.sources), dict(self.inputs))
         meta.update(
             {
                 "kind": kind,

@@ -45,6 +45,7 @@ def run(args) -> int:
         whole("max-overruns", args.max_overruns),
         sources,
         rt_priority=whole("rt-priority", args.rt_priority),
+        inputs={"calibration": args.calibration} if args.calibration else {},
     )
     outcome = record_decay(spec, out, force=args.force)
     r = outcome.result

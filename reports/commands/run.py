@@ -62,6 +62,7 @@ def run(args) -> int:
         whole("max-overruns", args.max_overruns),
         sources,
         rt_priority=whole("rt-priority", args.rt_priority),
+        inputs={"calibration": args.calibration} if args.calibration else {},
     )
     outcome = run_experiment(spec, out, force=args.force)
     d = outcome.to_dict()

@@ -13,12 +13,16 @@ import time
 from stability import PAPER, TongueRequest, compute_tongue
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number, provenance
+from .._params import calibration_of
 
 HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty band"
 
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
+    p.add_argument(
+        "--calibration", metavar="FILE", help="calibration file: beta, f_r and their sigmas"
+    )
     p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
     p.add_argument(
         "--fr", help=f"natural frequency of the real pendulum [Hz] (default {PAPER.f_r_hz})"
@@ -47,10 +51,15 @@ def add_parser(p) -> None:
 
 def _request(args) -> tuple[TongueRequest, dict]:
     sources = {}
+    cal = calibration_of(args)
+    from_cal = {} if cal is None else {"beta": cal.beta, "f_r": cal.f_r}
 
     def pick(name, flag, default):
         v = getattr(args, flag)
         if v is None:
+            if name in from_cal:
+                sources[name] = "calibration"
+                return from_cal[name]
             sources[name] = "default"
             return default
         sources[name] = "flag"
@@ -76,6 +85,13 @@ def _request(args) -> tuple[TongueRequest, dict]:
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
     sb = None if args.sigma_beta is None else parse_number("sigma-beta", args.sigma_beta)
     sf = None if args.sigma_fr is None else parse_number("sigma-fr", args.sigma_fr)
+    if cal is not None:
+        if sb is None:
+            sb = cal.beta_sigma
+            sources["sigma_beta"] = "calibration"
+        if sf is None:
+            sf = cal.f_r_sigma
+            sources["sigma_fr"] = "calibration"
     for flag, v in (("sigma-beta", sb), ("sigma-fr", sf)):
         if v is not None and v < 0:
             raise UsageError(f"--{flag}: expected a number >= 0, found {v!r}")
@@ -123,6 +139,7 @@ def run(args) -> int:
             for k in ("beta", "f_r", "dt", "delay_steps", "velocity", "wbar_min", "wbar_max")
         },
         sources,
+        {"calibration": args.calibration} if args.calibration else None,
     )
     if csv_path is not None:
         _write_csv(csv_path, out, meta)

@@ -1,0 +1,148 @@
+"""interreality calibrate: beta and f_r from free-decay recordings.
+
+Thin layer over `ident.calibrate`; writes the calibration file (the schema
+of `stability.read_calibration`) to calibrations/ unless --out is given.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ident import ReadOptions, RecordingError, calibrate
+from stability import provenance
+
+from .._common import UsageError, check_output, dump_json, parse_number
+from .._params import whole
+
+HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
+
+
+def add_parser(p) -> None:
+    """Flags of the subcommand."""
+    p.add_argument("files", nargs="+", metavar="FILE", help="recordings (text, CSV, MAT, records)")
+    p.add_argument("--format", default="auto", choices=("auto", "csv", "text", "mat"))
+    p.add_argument("--time-column", help="time column, NAME or INDEX (from 0)")
+    p.add_argument("--angle-column", help="angle column, NAME or INDEX (from 0)")
+    p.add_argument("--sigma-column", help="per-sample uncertainty column, NAME or INDEX")
+    p.add_argument("--angle-unit", default="rad", choices=("rad", "deg", "counts"))
+    p.add_argument("--counts-per-rev", help="encoder counts per revolution")
+    p.add_argument("--sample-rate", help="sample rate [Hz] of a file without a time column")
+    p.add_argument("--skip-rows", default="0", help="lines to skip before the data")
+    p.add_argument("--angle-scale", default="1", help="factor on the angle")
+    p.add_argument("--variable", help="MAT file: variable holding the angle")
+    p.add_argument("--time-variable", help="MAT file: variable holding the times")
+    p.add_argument("--row", default="0", help="MAT file: row of the angle (from 0)")
+    p.add_argument("--segments", help="MAT file: cells to use, e.g. 0,1,3 (default all)")
+    p.add_argument("--damping", default="auto", choices=("auto", "linear", "quadratic", "coulomb"))
+    p.add_argument("--out", metavar="FILE", help="calibration file (default calibrations/...)")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("--plot", metavar="FILE", help="fit and residuals (PNG, SVG, PDF)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def _col(v):
+    if v is None:
+        return None
+    return int(v) if v.isdigit() else v
+
+
+def read_options(args) -> ReadOptions:
+    """ReadOptions from the flags."""
+    cpr = None if args.counts_per_rev is None else whole("counts-per-rev", args.counts_per_rev, 1)
+    rate = None if args.sample_rate is None else parse_number("sample-rate", args.sample_rate)
+    segs = None
+    if args.segments:
+        try:
+            segs = tuple(int(s) for s in args.segments.split(","))
+        except ValueError:
+            raise UsageError(
+                f"--segments: expected whole numbers separated by commas, found {args.segments!r}"
+            ) from None
+    try:
+        return ReadOptions(
+            format=args.format,
+            time_column=_col(args.time_column),
+            angle_column=_col(args.angle_column),
+            sigma_column=_col(args.sigma_column),
+            angle_unit=args.angle_unit,
+            counts_per_rev=cpr,
+            sample_rate_hz=rate,
+            skip_rows=whole("skip-rows", args.skip_rows),
+            angle_scale=parse_number("angle-scale", args.angle_scale),
+            variable=args.variable,
+            time_variable=args.time_variable,
+            row=whole("row", args.row),
+            segments=segs,
+        )
+    except RecordingError as exc:
+        raise UsageError(f"--{exc}") from exc
+
+
+def default_path() -> Path:
+    """calibrations/<time>-calibration.json, not yet taken."""
+    import datetime as _dt
+
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    for k in range(1000):
+        p = Path("calibrations") / (
+            f"{stamp}-calibration.json" if k == 0 else f"{stamp}-{k}-calibration.json"
+        )
+        if not p.exists():
+            return p
+    raise FileExistsError("calibrations: no free name")
+
+
+def run(args) -> int:
+    """Parse, calibrate, write, print."""
+    opts = read_options(args)
+    out = check_output(args.out, args.force, "--out") if args.out else default_path()
+    plot = check_output(args.plot, args.force, "--plot") if args.plot else None
+    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise UsageError(
+            f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot)!r}"
+        )
+    try:
+        result = calibrate(args.files, opts, args.damping)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from exc
+    meta = provenance(
+        {"damping": args.damping, **{k: v for k, v in opts.__dict__.items()}},
+        {},
+        {f"file{i}": f for i, f in enumerate(args.files)},
+    )
+    d = result.to_dict(meta)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(d, indent=1, allow_nan=False) + "\n")
+    if plot is not None:
+        from ..figures import plot_calibration
+
+        plot_calibration(result, plot, metadata=meta)
+    d["out"] = str(out)
+    d["plot"] = None if plot is None else str(plot)
+    for w in result.warnings:
+        print(f"interreality: warning: {w}", file=sys.stderr)
+    if args.json:
+        dump_json(d)
+    else:
+        _summary(result, d, sys.stdout)
+    return 0
+
+
+def _summary(result, d, f) -> None:
+    for r in result.per_file:
+        f.write(
+            f"{r.source}: beta = {r.beta:.5g} +- {r.beta_sigma:.2g} 1/s, f_r = "
+            f"{r.f_r:.6g} +- {r.f_r_sigma:.2g} Hz ({r.damping_model} damping, "
+            f"{r.samples} samples, residual rms {r.residual_rms_rad:.3g} rad)\n"
+        )
+    if len(result.per_file) > 1:
+        f.write(
+            f"combined: beta = {result.beta:.5g} +- {result.beta_sigma:.2g} 1/s "
+            f"(scatter {result.beta_scatter:.2g}), f_r = {result.f_r:.6g} +- "
+            f"{result.f_r_sigma:.2g} Hz (scatter {result.f_r_scatter:.2g})\n"
+        )
+    f.write(f"calibration: {d['out']}\n")
+    if d.get("plot"):
+        f.write(f"plot: {d['plot']}\n")
