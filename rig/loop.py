@@ -215,6 +215,7 @@ def run_loop(
     *,
     record: RunRecord | None = None,
     classifier: ClassifierConfig | None = None,
+    on_sample=None,
     clock=time.perf_counter,
     sleep=time.sleep,
 ) -> LoopResult:
@@ -231,6 +232,9 @@ def run_loop(
         Written as the run goes and closed at the end, however it ends.
     classifier : ClassifierConfig, optional
         Classify the final state (ignored for a free decay).
+    on_sample : callable, optional
+        ``on_sample(n, t_s, theta_rad)`` after each recorded step (for example
+        a live estimator); it runs inside the loop, so keep it short.
     clock, sleep : callable
         Time source [s] and sleep function (for tests).
 
@@ -300,6 +304,8 @@ def run_loop(
                     record.append(n, n * dt, theta, phi, fv, fr, drive)
             if cls is not None:
                 cls.update(theta, phi)
+            if on_sample is not None:
+                on_sample(n, n * dt, theta)
             if config.realtime:
                 if te > deadline + dt:
                     overruns += 1

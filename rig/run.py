@@ -209,10 +209,12 @@ def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcom
     return RunOutcome(spec, result, str(path))
 
 
-def record_decay(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcome:
+def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None) -> RunOutcome:
     """A free decay with zero drive, in the run-record format, for calibration.
 
     The simulated pendulum starts at rest at ``spec.sim.theta0_rad``.
+    ``on_sample(n, t_s, theta_rad)`` is called after each step (a live
+    estimator, for example).
 
     Returns
     -------
@@ -225,5 +227,5 @@ def record_decay(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcome:
     cfg = LoopConfig(
         spec.n_steps, 0.0, spec.realtime, spec.drive_limit_rad, spec.max_overruns, zero_drive=True
     )
-    result = run_loop(backend, spec.params, cfg, record=rec)
+    result = run_loop(backend, spec.params, cfg, record=rec, on_sample=on_sample)
     return RunOutcome(spec, result, str(path))

@@ -402,3 +402,27 @@ def test_calibration_file_schema(capsys, tmp_path, good):
     bad = _write(tmp_path, "bad.json", json.dumps({"schema": "other"}))
     code, _, err = _cli(capsys, "tongue", "--calibration", bad)
     assert code == 2 and "expected schema 'interreality.calibration'" in err
+
+
+def test_gaps_and_irregular_sampling():
+    rec = synth(8, dt=0.02)
+    rng = np.random.default_rng(8)
+    keep = np.ones(rec.t_s.size, bool)
+    keep[200:260] = False  # a 1.2 s gap
+    keep &= rng.uniform(size=keep.size) > 0.2  # and irregular sampling
+    r = calibrate_recording(Recording(rec.t_s[keep], rec.theta_rad[keep], None,
+                                      rec.resolution_rad, "gappy"), "linear")
+    assert abs(r.beta - 0.45) < 3 * r.beta_sigma and abs(r.f_r - 1.57) < 3 * r.f_r_sigma
+    assert r.prep.decimation == 1
+
+
+def test_record_decay_live(capsys, tmp_path):
+    code, out, err = _cli(capsys, "record-decay", "--theta0", "0.3", "--duration", "10",
+                          "--counts-per-rev", "4096", "--true-beta", "0.5", "--true-fr", "1.6",
+                          "--live", "--out", str(tmp_path / "l.csv"), "--json")
+    assert code == 0
+    live = json.loads(out)["live"]
+    assert live["n"] == 286
+    assert abs(live["beta"] - 0.5) < 4 * live["beta_sigma"] + 0.002
+    assert abs(live["f_r"] - 1.6) < 4 * live["f_r_sigma"] + 1e-4
+    assert err.count("beta =") == 286 // 29  # one line a second (29 steps)

@@ -23,6 +23,11 @@ def add_parser(p) -> None:
     add_physics_flags(p, coupling=False)
     p.add_argument("--theta0", default="0.3", help="release angle [rad] (default 0.3)")
     add_loop_flags(p, "decay")
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="follow beta and f_r with the online estimator while recording",
+    )
 
 
 def run(args) -> int:
@@ -47,7 +52,10 @@ def run(args) -> int:
         rt_priority=whole("rt-priority", args.rt_priority),
         inputs={"calibration": args.calibration} if args.calibration else {},
     )
-    outcome = record_decay(spec, out, force=args.force)
+    live, on_sample = None, None
+    if args.live:
+        live, on_sample = _live(params, opts, theta0)
+    outcome = record_decay(spec, out, force=args.force, on_sample=on_sample)
     r = outcome.result
     d = {
         "record": outcome.record,
@@ -63,6 +71,7 @@ def run(args) -> int:
         "seed": opts.seed,
         "sources": sources,
         "timing": None if r.timing is None else r.timing.to_dict(),
+        "live": None if live is None else live.estimate(),
     }
     if plot is not None:
         from rig import read_record
@@ -80,3 +89,25 @@ def run(args) -> int:
             f"record: {outcome.record}\n"
         )
     return 0
+
+
+def _live(params, opts, theta0):
+    """ident's online estimator fed by the rig's loop (composed here, on the top floor)."""
+    from ident import OnlineEstimator
+
+    q = 0.0 if not opts.counts_per_rev else 2 * math.pi / opts.counts_per_rev
+    noise = max(q / math.sqrt(12), opts.noise_rad, 1e-4)
+    est = OnlineEstimator(params.beta_v_per_s, params.f_r_hz, noise)
+    every = max(1, int(round(1.0 / params.dt_s)))
+
+    def on_sample(n, t, theta):
+        est.update(t, theta)
+        if (n + 1) % every == 0:
+            e = est.estimate()
+            sys.stderr.write(
+                f"t = {t:6.2f} s: beta = {e['beta']:.4f} +- {e['beta_sigma']:.2g} "
+                f"1/s, f_r = {e['f_r']:.5f} +- {e['f_r_sigma']:.2g} Hz\n"
+            )
+            sys.stderr.flush()
+
+    return est, on_sample
