@@ -12,6 +12,7 @@ from stability import PAPER, LoopParameters, split_abar
 from ._common import UsageError, parse_number
 
 __all__ = [
+    "rig_of",
     "calibration_of",
     "add_loop_flags",
     "add_physics_flags",
@@ -59,7 +60,8 @@ def add_realism_flags(p) -> None:
 
 def add_loop_flags(p, kind: str) -> None:
     """Backend, realism, pacing and output flags of the commands that run the loop."""
-    p.add_argument("--backend", default="sim", help="backend (sim)")
+    p.add_argument("--backend", default="sim", help="backend: sim or serial:PORT")
+    p.add_argument("--rig", metavar="FILE", help="rig description (TOML) for hardware")
     add_realism_flags(p)
     p.add_argument("--realtime", action="store_true", help="pace the loop at dt on the clock")
     p.add_argument("--max-overruns", default="5", help="consecutive overruns tolerated")
@@ -120,7 +122,20 @@ def _nonneg(flag, x, text):
         raise UsageError(f"--{flag}: expected a number >= 0, found {text!r}")
 
 
-def loop_parameters(args, *, coupling: bool = True) -> tuple[LoopParameters, dict, dict]:
+def rig_of(args):
+    """The rig named by --rig, or None (a bad file is exit 2)."""
+    path = getattr(args, "rig", None)
+    if path is None:
+        return None
+    from rig import read_rig
+
+    try:
+        return read_rig(path)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
+
+
+def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParameters, dict, dict]:
     """LoopParameters, run settings (duration, phi0) and sources from the flags.
 
     Returns
@@ -166,6 +181,9 @@ def loop_parameters(args, *, coupling: bool = True) -> tuple[LoopParameters, dic
     abar = None if args.abar is None else parse_number("abar", args.abar)
     av = None if args.av is None else parse_number("av", args.av)
     ar = None if args.ar is None else parse_number("ar", args.ar)
+    from_rig = rig is not None and ar is None and av is None
+    if from_rig:
+        ar = rig.a_r
     for flag, v, t in (("abar", abar, args.abar), ("av", av, args.av), ("ar", ar, args.ar)):
         if v is not None:
             _nonneg(flag, v, t)
@@ -174,7 +192,7 @@ def loop_parameters(args, *, coupling: bool = True) -> tuple[LoopParameters, dic
     except ValueError as exc:
         raise UsageError(f"--{exc}") from exc
     src["a_v"] = "flag" if av is not None else "abar"
-    src["a_r"] = "flag" if ar is not None else "abar"
+    src["a_r"] = "rig" if from_rig else ("flag" if args.ar is not None else "abar")
     extra["phi0_rad"] = _pick(args, "phi0", "phi0", PAPER.phi0_rad, src)
     return (
         LoopParameters(wbar=wbar, a_v=c.a_v, a_r=c.a_r, beta_v_per_s=beta, f_r_hz=f_r, dt_s=dt),

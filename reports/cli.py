@@ -12,7 +12,7 @@ import argparse
 import sys
 
 from ._common import UsageError
-from .commands import calibrate, record_decay, run, tongue
+from .commands import calibrate, emulate, record_decay, run, tongue
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -21,6 +21,7 @@ COMMANDS = {
     "run": run,
     "record-decay": record_decay,
     "calibrate": calibrate,
+    "emulate": emulate,
 }
 
 

@@ -8,11 +8,35 @@ CSV with a JSON sidecar (`rig.record`); the final state is classified on the
 stream (`rig.classify`).
 """
 
-from . import backends, classify, loop, record, run
+from . import (
+    backends,
+    classify,
+    description,
+    emulator,
+    loop,
+    protocol,
+    record,
+    run,
+    serial_backend,
+)
 from .backends import *  # noqa: F403
 from .classify import *  # noqa: F403
+from .description import *  # noqa: F403
+from .emulator import *  # noqa: F403
 from .loop import *  # noqa: F403
+from .protocol import *  # noqa: F403
 from .record import *  # noqa: F403
 from .run import *  # noqa: F403
+from .serial_backend import *  # noqa: F403
 
-__all__ = [*backends.__all__, *classify.__all__, *loop.__all__, *record.__all__, *run.__all__]
+__all__ = [
+    *backends.__all__,
+    *classify.__all__,
+    *description.__all__,
+    *emulator.__all__,
+    *loop.__all__,
+    *protocol.__all__,
+    *record.__all__,
+    *run.__all__,
+    *serial_backend.__all__,
+]

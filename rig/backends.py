@@ -58,6 +58,12 @@ class Backend:
     """Base class of the rig's backends; see the module docstring for the rules."""
 
     name = "abstract"
+    #: True when the device's timer paces the loop (the host does not wait).
+    device_clocked = False
+    #: Device seconds per host second (an emulator may run faster).
+    clock_scale = 1.0
+    #: Replies the device saw arrive late (device-clocked backends).
+    late_replies = 0
 
     def __init__(self) -> None:
         self._opened = False
@@ -267,18 +273,36 @@ class SimBackend(Backend):
         return d
 
 
-BACKENDS = {"sim": SimBackend}
+BACKENDS = {"sim": SimBackend, "serial": None}  # serial: rig.serial_backend.SerialBackend
 
 
-def make_backend(spec: str, params: LoopParameters, options: SimOptions | None = None) -> Backend:
-    """Build a backend from its name on the command line (``sim``).
+def make_backend(
+    spec: str, params: LoopParameters, options: SimOptions | None = None, rig=None
+) -> Backend:
+    """Build a backend from its name on the command line: ``sim`` or ``serial:PORT``.
+
+    Parameters
+    ----------
+    spec : str
+    params : LoopParameters
+        For the sim backend.
+    options : SimOptions, optional
+        For the sim backend.
+    rig : rig.RigDescription, optional
+        For the serial backend (default: the example rig).
 
     Raises
     ------
     ValueError
-        Unknown backend name (the message lists the accepted ones).
+        Unknown backend name, or serial without a port.
     """
-    name = spec.split(":", 1)[0]
+    name, _, arg = spec.partition(":")
     if name not in BACKENDS:
-        raise ValueError(f"backend: expected one of {', '.join(sorted(BACKENDS))}, found {spec!r}")
-    return BACKENDS[name](params, options or SimOptions())
+        raise ValueError(f"backend: expected sim or serial:PORT, found {spec!r}")
+    if name == "serial":
+        if not arg:
+            raise ValueError(f"backend: expected serial:PORT (a device path), found {spec!r}")
+        from .serial_backend import SerialBackend
+
+        return SerialBackend(arg, rig)
+    return SimBackend(params, options or SimOptions())

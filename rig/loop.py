@@ -266,16 +266,21 @@ def run_loop(
     stopped, message, error = "completed", None, None
     gc_was = gc.isenabled()
     sched, old_sched = "other", None
+    device_paced = bool(getattr(backend, "device_clocked", False))
+    host_paced = config.realtime and not device_paced
+    timed = config.realtime or device_paced
     try:
+        _warm_up(x, p, cls)  # before the device starts its clock
         backend.open(initial_drive=d1, dt_s=dt)
-        _warm_up(backend, x, p, cls)
-        if config.realtime:
+        backend.warm_up()
+        if timed:
             gc.disable()
             sched, old_sched = _raise_priority(int(config.rt_priority))
         t0 = clock()
+        period = dt / backend.clock_scale
         for n in range(n_total):
-            deadline = t0 + n * dt
-            if config.realtime:
+            deadline = t0 + n * period
+            if host_paced:
                 now = clock()
                 if deadline - now > config.spin_s:
                     sleep(deadline - now - config.spin_s)
@@ -283,6 +288,12 @@ def run_loop(
                     pass
             ts = clock()
             theta = backend.read_angle()
+            if device_paced:
+                # the device's timer set this instant: time from its sample line
+                ts = backend.sample_arrival
+                if n == 0:
+                    t0 = ts
+                    deadline = ts
             if config.zero_drive:
                 drive, fv, phi = 0.0, math.nan, math.nan
             else:
@@ -294,11 +305,11 @@ def run_loop(
             fr = second_difference(drive, d1, d2, dt)
             d2, d1 = d1, drive
             te = clock()
-            if config.realtime:
+            if timed:
                 late[n] = ts - deadline
                 comp[n] = te - ts
             if record is not None:
-                if config.realtime:
+                if timed:
                     record.append(n, n * dt, theta, phi, fv, fr, drive, late[n], comp[n])
                 else:
                     record.append(n, n * dt, theta, phi, fv, fr, drive)
@@ -306,8 +317,10 @@ def run_loop(
                 cls.update(theta, phi)
             if on_sample is not None:
                 on_sample(n, n * dt, theta)
-            if config.realtime:
-                if te > deadline + dt:
+            if device_paced:
+                overruns = backend.late_replies
+            elif host_paced:
+                if te > deadline + period:
                     overruns += 1
                     consecutive += 1
                     if consecutive > config.max_overruns:
@@ -334,7 +347,7 @@ def run_loop(
         except Exception as exc:  # keep the record even if the device is gone
             safe_error = exc
     steps = record.rows if record is not None else n  # steps fully done
-    timing = _timing(late[:steps], comp[:steps], overruns, sched) if config.realtime else None
+    timing = _timing(late[:steps], comp[:steps], overruns, sched) if timed else None
     final = cls.result() if cls is not None else None
     result = LoopResult(
         steps=steps,
@@ -371,10 +384,9 @@ class _Overrun(RuntimeError):
     pass
 
 
-def _warm_up(backend: Backend, x, p, cls) -> None:
+def _warm_up(x, p, cls) -> None:
     """Load every compiled function once on scratch copies, before the clock starts."""
     virtual_step(x.copy(), p, 0.0)
     second_difference(0.0, 0.0, 0.0, p[0])
     if cls is not None:
         StreamClassifier(cls.config).update(0.0, 0.0)
-    backend.warm_up()

@@ -72,7 +72,9 @@ class RunSpec:
     rt_priority : int
         SCHED_FIFO priority asked for in real time (0: do not ask).
     inputs : dict
-        name -> path of input files (a calibration), recorded with their SHA-256.
+        name -> path of input files (a calibration, a rig file), recorded with their SHA-256.
+    rig : RigDescription or None
+        The rig (serial backend).
     sources : dict
         Where each parameter came from ("flag", "calibration", "default").
     """
@@ -88,6 +90,7 @@ class RunSpec:
     sources: dict = field(default_factory=dict)
     rt_priority: int = 10
     inputs: dict = field(default_factory=dict)
+    rig: object = None
 
     @property
     def n_steps(self) -> int:
@@ -197,7 +200,7 @@ def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcom
     rig.RunInterrupted, rig.RigFault
         With the partial result; the record is closed and kept.
     """
-    backend = make_backend(spec.backend, spec.params, spec.sim)
+    backend = make_backend(spec.backend, spec.params, spec.sim, spec.rig)
     path = Path(out) if out is not None else default_record_path("run")
     rec = RunRecord(path, spec.metadata("run"), force=force)
     cfg = LoopConfig(
@@ -221,7 +224,7 @@ def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None
     RunOutcome
         ``result.final`` is None (no classification).
     """
-    backend = make_backend(spec.backend, spec.params, spec.sim)
+    backend = make_backend(spec.backend, spec.params, spec.sim, spec.rig)
     path = Path(out) if out is not None else default_record_path("decay")
     rec = RunRecord(path, spec.metadata("decay"), force=force)
     cfg = LoopConfig(

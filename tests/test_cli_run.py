@@ -116,7 +116,11 @@ BAD = [
     (["--wbar", "1"], 2, "abar: expected abar, or both av and ar"),
     (["--wbar", "1", "--abar", "-0.2"], 2, "--abar: expected a number >= 0"),
     (["--wbar", "1", "--abar", "0.2", "--av", "0.1", "--ar", "0.1"], 2, "expected abar^2 = av*ar"),
-    (["--wbar", "1", "--abar", "0.2", "--backend", "usb"], 2, "--backend: expected one of sim"),
+    (
+        ["--wbar", "1", "--abar", "0.2", "--backend", "usb"],
+        2,
+        "--backend: expected sim or serial:PORT",
+    ),
     (["--wbar", "1", "--abar", "0.2", "--duration", "0"], 2, "--duration: expected a number > 0"),
     (["--wbar", "1", "--abar", "0.2", "--dt", "0.5"], 2, "--dt: expected at most a quarter"),
     (

@@ -410,16 +410,32 @@ def test_gaps_and_irregular_sampling():
     keep = np.ones(rec.t_s.size, bool)
     keep[200:260] = False  # a 1.2 s gap
     keep &= rng.uniform(size=keep.size) > 0.2  # and irregular sampling
-    r = calibrate_recording(Recording(rec.t_s[keep], rec.theta_rad[keep], None,
-                                      rec.resolution_rad, "gappy"), "linear")
+    r = calibrate_recording(
+        Recording(rec.t_s[keep], rec.theta_rad[keep], None, rec.resolution_rad, "gappy"), "linear"
+    )
     assert abs(r.beta - 0.45) < 3 * r.beta_sigma and abs(r.f_r - 1.57) < 3 * r.f_r_sigma
     assert r.prep.decimation == 1
 
 
 def test_record_decay_live(capsys, tmp_path):
-    code, out, err = _cli(capsys, "record-decay", "--theta0", "0.3", "--duration", "10",
-                          "--counts-per-rev", "4096", "--true-beta", "0.5", "--true-fr", "1.6",
-                          "--live", "--out", str(tmp_path / "l.csv"), "--json")
+    code, out, err = _cli(
+        capsys,
+        "record-decay",
+        "--theta0",
+        "0.3",
+        "--duration",
+        "10",
+        "--counts-per-rev",
+        "4096",
+        "--true-beta",
+        "0.5",
+        "--true-fr",
+        "1.6",
+        "--live",
+        "--out",
+        str(tmp_path / "l.csv"),
+        "--json",
+    )
     assert code == 0
     live = json.loads(out)["live"]
     assert live["n"] == 286

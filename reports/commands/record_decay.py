@@ -12,7 +12,7 @@ import sys
 from rig import RunSpec, record_decay
 
 from .._common import UsageError, dump_json, parse_number
-from .._params import add_loop_flags, add_physics_flags, loop_parameters, sim_options, whole
+from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
 from .run import check_backend, check_outputs
 
 HELP = "free decay of the (simulated) real pendulum, zero drive"
@@ -32,6 +32,7 @@ def add_parser(p) -> None:
 
 def run(args) -> int:
     """Parse, record, print."""
+    rig = rig_of(args)
     params, extra, sources = loop_parameters(args, coupling=False)
     check_backend(args.backend)
     theta0 = parse_number("theta0", args.theta0)
@@ -39,6 +40,9 @@ def run(args) -> int:
         raise UsageError(f"--theta0: expected |theta0| < pi, found {args.theta0!r}")
     opts, limit = sim_options(args, extra["seed"], theta0)
     out, plot = check_outputs(args)
+    if rig is not None and limit is None:
+        limit = rig.drive_limit_rad
+        sources["drive_limit"] = "rig"
     spec = RunSpec(
         params,
         extra["duration_s"],
@@ -50,7 +54,8 @@ def run(args) -> int:
         whole("max-overruns", args.max_overruns),
         sources,
         rt_priority=whole("rt-priority", args.rt_priority),
-        inputs={"calibration": args.calibration} if args.calibration else {},
+        inputs={k: v for k, v in (("calibration", args.calibration), ("rig", args.rig)) if v},
+        rig=rig,
     )
     live, on_sample = None, None
     if args.live:

@@ -11,7 +11,7 @@ import sys
 from rig import BACKENDS, RunSpec, read_record, run_experiment
 
 from .._common import UsageError, check_output, dump_json
-from .._params import add_loop_flags, add_physics_flags, loop_parameters, sim_options, whole
+from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
@@ -24,11 +24,9 @@ def add_parser(p) -> None:
 
 def check_backend(spec: str) -> str:
     """Refuse an unknown backend before anything runs."""
-    name = spec.split(":", 1)[0]
-    if name not in BACKENDS:
-        raise UsageError(
-            f"--backend: expected one of {', '.join(sorted(BACKENDS))}, found {spec!r}"
-        )
+    name, _, port = spec.partition(":")
+    if name not in BACKENDS or (name == "serial") != bool(port):
+        raise UsageError(f"--backend: expected sim or serial:PORT, found {spec!r}")
     return spec
 
 
@@ -47,10 +45,14 @@ def check_outputs(args):
 
 def run(args) -> int:
     """Parse, run, print."""
-    params, extra, sources = loop_parameters(args)
+    rig = rig_of(args)
+    params, extra, sources = loop_parameters(args, rig=rig)
     check_backend(args.backend)
     opts, limit = sim_options(args, extra["seed"])
     out, plot = check_outputs(args)
+    if rig is not None and limit is None:
+        limit = rig.drive_limit_rad
+        sources["drive_limit"] = "rig"
     spec = RunSpec(
         params,
         extra["duration_s"],
@@ -62,7 +64,8 @@ def run(args) -> int:
         whole("max-overruns", args.max_overruns),
         sources,
         rt_priority=whole("rt-priority", args.rt_priority),
-        inputs={"calibration": args.calibration} if args.calibration else {},
+        inputs={k: v for k, v in (("calibration", args.calibration), ("rig", args.rig)) if v},
+        rig=rig,
     )
     outcome = run_experiment(spec, out, force=args.force)
     d = outcome.to_dict()

@@ -1,0 +1,238 @@
+"""A device emulator: the firmware's protocol on a pseudo-terminal, a simulated
+pendulum inside.
+
+`Emulator.serve` opens a pty, reports the slave's path, and then behaves like
+the firmware: on its own clock (``speed`` times faster than real time, told
+to the host in the handshake as the clock scale) it samples the encoder every
+dt and sends ``S seq t_us count late``; a ``D seq code`` sets the DAC, held
+until the next one; between samples the simulated pendulum advances one dt
+with the drive the DAC code stands for (`stability.real_step`, the sim
+backend's physics, with its realism options). Without a ``D`` for
+``watchdog_samples`` samples the DAC goes to its zero code and sampling stops
+(``W seq``).
+
+The physical wiring can be made wrong on purpose (``sign=-1``, a true a_r
+other than the rig file's) so that bring-up can be tested.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+import tty
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stability import LoopParameters, initial_state, parameter_vector, real_step
+from stability.step import STATE_TH
+
+from .backends import SimOptions
+from .description import RigDescription
+from .protocol import ProtocolError, format_line, parse, spec
+
+__all__ = ["EmulatorConfig", "Emulator"]
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """What the emulated device and its pendulum are.
+
+    Parameters
+    ----------
+    rig : RigDescription
+        Encoder and DAC of the device (counts per rev, DAC codes).
+    params : LoopParameters
+        The simulated pendulum: beta, f_r, dt (its default period), and a_r
+        (the true coupling, which may differ from the rig file's).
+    sim : SimOptions
+        Realism options (noise, friction, true beta and f_r, theta0, seed);
+        quantisation is the rig's encoder.
+    sign : int
+        True wiring sign of the actuator (+1 matches the rig file's sign).
+    speed : float
+        Clock scale: device seconds per host second.
+    zero_offset_counts : int
+        Encoder count of the hanging position (an encoder's zero is rarely it).
+    protocol_version : int
+        Version announced (a wrong one tests the host's refusal).
+    """
+
+    rig: RigDescription = field(default_factory=RigDescription)
+    params: LoopParameters = field(default_factory=LoopParameters)
+    sim: SimOptions = field(default_factory=SimOptions)
+    sign: int = 1
+    speed: float = 1.0
+    zero_offset_counts: int = 0
+    protocol_version: int | None = None
+
+
+class Emulator:
+    """The emulated device. Call `open` then `serve` (or `serve_forever`)."""
+
+    def __init__(self, config: EmulatorConfig):
+        self.cfg = config
+        self.master = None
+        self.slave = None
+        self.path = None
+        self._buf = b""
+        self.running = False
+        self.dt_us = int(round(config.params.dt_s * 1e6))
+        o = config.sim
+        beta = config.params.beta_r_per_s if o.true_beta_per_s is None else o.true_beta_per_s
+        from stability import DampingModel
+
+        true = config.params.replace(
+            damping_r=DampingModel(beta, o.quadratic_per_rad, o.coulomb_rad_per_s2), delay_steps=0
+        )
+        self._p = parameter_vector(true, true_f_r_hz=o.true_f_r_hz)
+        self._x = initial_state(0.0, 0, theta0_rad=o.theta0_rad)
+        self._rng = np.random.default_rng(o.seed)
+        self.code = config.rig.dac_zero_code
+        self.seq = 0
+        self.late = 0
+        self.last_reply_seq = -1
+        self.stopped_by_watchdog = False
+
+    # -- pty ------------------------------------------------------------------
+    def open(self) -> str:
+        """Open the pseudo-terminal; return the device path for the host."""
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        tty.setraw(self.master)
+        self.path = os.ttyname(self.slave)
+        return self.path
+
+    def close(self) -> None:
+        """Close both ends."""
+        for fd in (self.master, self.slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self.master = self.slave = None
+
+    def _send(self, data: bytes) -> None:
+        try:
+            os.write(self.master, data)
+        except OSError:
+            pass
+
+    # -- physics ----------------------------------------------------------------
+    def _drive_of_code(self, code: int) -> float:
+        r = self.cfg.rig
+        return self.cfg.sign * r.drive_sign * (code - r.dac_zero_code) / r.codes_per_rad
+
+    def _count(self) -> int:
+        th = self._x[STATE_TH]
+        if self.cfg.sim.noise_rad > 0:
+            th = th + self._rng.normal(0.0, self.cfg.sim.noise_rad)
+        return int(round(th / self.cfg.rig.resolution_rad)) + self.cfg.zero_offset_counts
+
+    def _advance(self) -> None:
+        real_step(self._x, self._p, self._drive_of_code(self.code))
+
+    # -- protocol ---------------------------------------------------------------
+    def _handle(self, line: bytes) -> None:
+        try:
+            m = parse(line, "host_to_device")
+        except ProtocolError:
+            self._send(
+                format_line("E", 1 if b" " not in line.strip() else 2, direction="device_to_host")
+            )
+            return
+        c, f = m.command, m.fields
+        if c == "HELLO":
+            v = self.cfg.protocol_version or spec()["version"]
+            self._send(
+                format_line(
+                    "IRR",
+                    v,
+                    self.cfg.rig.counts_per_rev,
+                    self.dt_us,
+                    int(round(self.cfg.speed * 1000)),
+                    self.cfg.rig.dac_zero_code,
+                    self.cfg.rig.dac_max_code,
+                    direction="device_to_host",
+                )
+            )
+        elif c == "START":
+            self.dt_us = int(f["dt_us"])
+            self.running = True
+            self.seq = 0
+            self.late = 0
+            self.last_reply_seq = -1
+            self._t0 = time.perf_counter()
+            self._next = self._t0
+            self._send(format_line("OK", direction="device_to_host"))
+        elif c == "D":
+            code = max(self.cfg.rig.dac_min_code, min(self.cfg.rig.dac_max_code, f["code"]))
+            if f["seq"] < self.seq - 1:
+                self.late += 1
+            self.code = code
+            self.last_reply_seq = f["seq"]
+        elif c == "ZERO":
+            self.cfg = _replace(
+                self.cfg, zero_offset_counts=self.cfg.zero_offset_counts - self._count()
+            )
+            self._send(format_line("OK", direction="device_to_host"))
+        elif c == "PING":
+            self._send(format_line("PONG", f["token"], direction="device_to_host"))
+        elif c == "STOP":
+            self.running = False
+            self.code = self.cfg.rig.dac_zero_code
+            self._send(format_line("STOPPED", direction="device_to_host"))
+
+    def _tick(self) -> None:
+        if self.seq > 0:
+            # the host had until now to answer sample seq - 1
+            if self.last_reply_seq < self.seq - 1:
+                if self.seq - 1 - self.last_reply_seq >= spec()["watchdog_samples"]:
+                    self.code = self.cfg.rig.dac_zero_code
+                    self.running = False
+                    self.stopped_by_watchdog = True
+                    self._send(format_line("W", self.seq, direction="device_to_host"))
+                    return
+            self._advance()
+        t_us = self.seq * self.dt_us
+        self._send(
+            format_line("S", self.seq, t_us, self._count(), self.late, direction="device_to_host")
+        )
+        self.seq += 1
+
+    def serve(self, duration_s: float | None = None) -> None:
+        """Serve until ``duration_s`` of host time passes (None: until closed)."""
+        end = None if duration_s is None else time.perf_counter() + duration_s
+        period = lambda: self.dt_us * 1e-6 / self.cfg.speed  # noqa: E731
+        while end is None or time.perf_counter() < end:
+            timeout = 0.05
+            if self.running:
+                timeout = max(0.0, self._next - time.perf_counter())
+            try:
+                r, _, _ = select.select([self.master], [], [], timeout)
+            except (OSError, ValueError):
+                return
+            if r:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:
+                    data = b""
+                if not data:
+                    time.sleep(0.01)
+                    continue
+                self._buf += data
+                while b"\n" in self._buf:
+                    line, self._buf = self._buf.split(b"\n", 1)
+                    if line.strip():
+                        self._handle(line + b"\n")
+            if self.running and time.perf_counter() >= self._next:
+                self._tick()
+                self._next += period()
+
+
+def _replace(cfg: EmulatorConfig, **kw) -> EmulatorConfig:
+    from dataclasses import replace
+
+    return replace(cfg, **kw)

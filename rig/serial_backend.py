@@ -1,0 +1,201 @@
+"""The ``serial`` backend: a microcontroller on a serial port (pyserial).
+
+Device-clocked pacing: the device's timer sets the sample instants and sends
+``S seq t_us count late``; `read_angle` waits for that line, `write_drive`
+answers ``D seq code`` at once. A reply that reaches the device after its
+next sample is counted by the device (the ``late`` field) and reported, never
+hidden; drift is the device's clock against the host's. The handshake checks
+the protocol version and learns the counts per revolution, the default
+period, the clock scale and the DAC's zero and largest codes.
+
+Faults (port missing or busy, no or wrong handshake, malformed lines, the
+device vanishing, a silent device) raise `BackendError` with one line that
+says what happened; the loop then puts the drive at zero and keeps the
+record.
+"""
+
+from __future__ import annotations
+
+import time
+
+import serial
+
+from .backends import Backend, BackendError
+from .description import RigDescription
+from .protocol import ProtocolError, format_line, parse, spec
+
+__all__ = ["SerialBackend"]
+
+
+class SerialBackend(Backend):
+    """A serial device speaking the protocol of ``rig/protocol.json``.
+
+    Parameters
+    ----------
+    port : str
+        Device path (/dev/ttyUSB0, or the emulator's pty).
+    rig : RigDescription
+        Encoder zero and resolution, DAC codes, drive sign.
+    timeout_s : float
+        How long to wait for the handshake and for each sample beyond its
+        expected time [s].
+    """
+
+    name = "serial"
+    device_clocked = True
+
+    def __init__(self, port: str, rig: RigDescription | None = None, *, timeout_s: float = 2.0):
+        super().__init__()
+        self.port = port
+        self.rig = rig or RigDescription()
+        self.timeout_s = float(timeout_s)
+        self._ser = None
+        self.handshake = None
+        self.clock_scale = 1.0
+        self.seq = None
+        self.t_us = None
+        self.sample_arrival = None
+        self.late_replies = 0
+        self._buf = b""
+
+    # -- low level ------------------------------------------------------------
+    def connect(self) -> dict:
+        """Open the port and check the handshake; returns its fields."""
+        try:
+            self._ser = serial.Serial(self.port, spec()["baud"], timeout=0.05, exclusive=True)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            msg = str(exc).split(":")[0] if "could not open" in str(exc) else str(exc)
+            raise BackendError(
+                f"serial: cannot open {self.port} ({msg}); expected an existing, free serial device"
+            ) from exc
+        self._ser.reset_input_buffer()
+        self._send(format_line("HELLO", spec()["version"]))
+        m = self._expect("IRR", self.timeout_s, what="the handshake")
+        if m.fields["version"] != spec()["version"]:
+            raise BackendError(
+                f"serial: {self.port} speaks protocol version "
+                f"{m.fields['version']}; expected {spec()['version']}"
+            )
+        self.handshake = dict(m.fields)
+        self.clock_scale = m.fields["clock"] / 1000.0
+        if m.fields["cpr"] != self.rig.counts_per_rev:
+            raise BackendError(
+                f"serial: the device counts {m.fields['cpr']} per revolution, the "
+                f"rig file says {self.rig.counts_per_rev}"
+            )
+        return self.handshake
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self._ser.write(data)
+            self._ser.flush()
+        except (serial.SerialException, OSError) as exc:
+            raise BackendError(f"serial: {self.port} vanished ({exc})") from exc
+
+    def _line(self, deadline: float) -> bytes | None:
+        while b"\n" not in self._buf:
+            if time.perf_counter() > deadline:
+                return None
+            try:
+                chunk = self._ser.read(self._ser.in_waiting or 1)
+            except (serial.SerialException, OSError) as exc:
+                raise BackendError(f"serial: {self.port} vanished ({exc})") from exc
+            self._buf += chunk
+        line, self._buf = self._buf.split(b"\n", 1)
+        return line + b"\n"
+
+    def _expect(self, command: str, timeout: float, what: str):
+        deadline = time.perf_counter() + timeout
+        while True:
+            line = self._line(deadline)
+            if line is None:
+                raise BackendError(
+                    f"serial: no answer to {what} from {self.port} within "
+                    f"{timeout:g} s; expected a device speaking protocol "
+                    f"{spec()['name']} {spec()['version']}"
+                )
+            try:
+                m = parse(line, "device_to_host")
+            except ProtocolError as exc:
+                raise BackendError(f"serial: malformed line from {self.port}: {exc}") from exc
+            if m.command == command:
+                return m
+            if m.command == "W":
+                raise BackendError(
+                    f"serial: the device's watchdog stopped it at sample "
+                    f"{m.fields['seq']} (no drive commands)"
+                )
+            if m.command == "E":
+                raise BackendError(
+                    f"serial: the device reports error {m.fields['code']} "
+                    f"({spec()['errors'].get(str(m.fields['code']), '?')})"
+                )
+
+    def ping(self, token: int) -> float:
+        """Round-trip time of a PING [s]."""
+        t = time.perf_counter()
+        self._send(format_line("PING", token))
+        m = self._expect("PONG", self.timeout_s, what="PING")
+        if m.fields["token"] != token:
+            raise BackendError(f"serial: PONG {m.fields['token']} for PING {token}")
+        return time.perf_counter() - t
+
+    # -- Backend ----------------------------------------------------------------
+    def _open(self, *, initial_drive: float, dt_s: float) -> None:
+        if self._ser is None:
+            self.connect()
+        self._dt = dt_s
+        self._send(format_line("START", int(round(dt_s * 1e6))))
+        self._expect("OK", self.timeout_s, what="START")
+        self.seq = None
+
+    def _read(self) -> float:
+        wait = self.timeout_s + self._dt / self.clock_scale
+        m = self._expect("S", wait, what="sampling")
+        f = m.fields
+        if self.seq is not None and f["seq"] != self.seq + 1:
+            raise BackendError(f"serial: sample {f['seq']} after {self.seq} (lost samples)")
+        self.seq = f["seq"]
+        self.t_us = f["t_us"]
+        self.late_replies = f["late"]
+        self.sample_arrival = time.perf_counter()
+        if abs(f["count"] - self.rig.zero_count) > 4 * self.rig.counts_per_rev:
+            raise BackendError(f"serial: encoder count {f['count']} out of range")
+        return self.rig.angle(f["count"])
+
+    def _write(self, drive: float) -> None:
+        self._send(format_line("D", self.seq, self.rig.code(drive)))
+
+    def _safe(self) -> None:
+        if self._ser is None:
+            return
+        try:
+            if self.seq is not None:
+                self._ser.write(format_line("D", self.seq, self.rig.dac_zero_code))
+            self._ser.write(format_line("STOP"))
+            self._ser.flush()
+        except (serial.SerialException, OSError):
+            pass  # the device is gone; its watchdog zeroes the DAC
+
+    def _close(self) -> None:
+        if self._ser is not None:
+            try:
+                self._ser.close()
+            except (serial.SerialException, OSError):
+                pass
+            self._ser = None
+
+    def warm_up(self) -> None:
+        pass
+
+    @property
+    def resolution_rad(self):
+        return self.rig.resolution_rad
+
+    def info(self) -> dict:
+        return {
+            "backend": "serial",
+            "port": self.port,
+            "handshake": self.handshake,
+            "clock_scale": self.clock_scale,
+        }
