@@ -12,7 +12,7 @@ import argparse
 import sys
 
 from ._common import UsageError
-from .commands import calibrate, emulate, record_decay, run, tongue
+from .commands import calibrate, check_rig, emulate, record_decay, run, tongue
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -22,6 +22,7 @@ COMMANDS = {
     "record-decay": record_decay,
     "calibrate": calibrate,
     "emulate": emulate,
+    "check-rig": check_rig,
 }
 
 

@@ -10,6 +10,7 @@ stream (`rig.classify`).
 
 from . import (
     backends,
+    bringup,
     classify,
     description,
     emulator,
@@ -20,6 +21,7 @@ from . import (
     serial_backend,
 )
 from .backends import *  # noqa: F403
+from .bringup import *  # noqa: F403
 from .classify import *  # noqa: F403
 from .description import *  # noqa: F403
 from .emulator import *  # noqa: F403
@@ -31,6 +33,7 @@ from .serial_backend import *  # noqa: F403
 
 __all__ = [
     *backends.__all__,
+    *bringup.__all__,
     *classify.__all__,
     *description.__all__,
     *emulator.__all__,

@@ -88,6 +88,7 @@ class Emulator:
         )
         self._p = parameter_vector(true, true_f_r_hz=o.true_f_r_hz)
         self._x = initial_state(0.0, 0, theta0_rad=o.theta0_rad)
+        real_step(self._x.copy(), self._p, 0.0)  # load the compiled step before any clock
         self._rng = np.random.default_rng(o.seed)
         self.code = config.rig.dac_zero_code
         self.seq = 0
@@ -227,9 +228,11 @@ class Emulator:
                     line, self._buf = self._buf.split(b"\n", 1)
                     if line.strip():
                         self._handle(line + b"\n")
-            if self.running and time.perf_counter() >= self._next:
+            now = time.perf_counter()
+            if self.running and now >= self._next:
                 self._tick()
-                self._next += period()
+                # a timer does not burst to catch up: a late tick just starts later
+                self._next = max(self._next + period(), now)
 
 
 def _replace(cfg: EmulatorConfig, **kw) -> EmulatorConfig:

@@ -1,0 +1,67 @@
+"""interreality check-rig: bring-up of a new or changed rig.
+
+Thin layer over `rig.check_rig`: handshake, latency, encoder zero, drive sign
+and a_r from a pulse; the results are written into the rig file (--rig, in
+place, or --out). Exit status 1 when a check fails (after writing).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rig import RigDescription, check_rig, write_rig
+from stability import PAPER, LoopParameters
+
+from .._common import UsageError, check_output, dump_json, parse_number
+from .._params import calibration_of, rig_of
+
+HELP = "bring-up of a rig: handshake, latency, encoder zero, drive sign and a_r"
+
+
+def add_parser(p) -> None:
+    """Flags of the subcommand."""
+    p.add_argument("--backend", required=True, help="serial:PORT")
+    p.add_argument("--rig", metavar="FILE", help="rig description, updated in place")
+    p.add_argument("--out", metavar="FILE", help="write the updated rig here instead")
+    p.add_argument("--force", action="store_true", help="overwrite --out")
+    p.add_argument("--calibration", metavar="FILE", help="beta and f_r of the pendulum")
+    p.add_argument("--beta", help=f"damping [1/s] (default {PAPER.beta_per_s})")
+    p.add_argument("--fr", help=f"natural frequency [Hz] (default {PAPER.f_r_hz})")
+    p.add_argument("--dt", default=str(PAPER.dt_s), help="sample period [s]")
+    p.add_argument("--pulse", default="0.3", help="drive pulse [rad]")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def run(args) -> int:
+    """Check, write, print."""
+    name, _, port = args.backend.partition(":")
+    if name != "serial" or not port:
+        raise UsageError(f"--backend: expected serial:PORT, found {args.backend!r}")
+    rig = rig_of(args) or RigDescription()
+    if args.rig is None and args.out is None:
+        raise UsageError("--rig: expected a rig file to update (or --out FILE), found neither")
+    out = check_output(args.out, args.force, "--out") if args.out else None
+    cal = calibration_of(args)
+    beta = parse_number("beta", args.beta) if args.beta else (cal.beta if cal else PAPER.beta_per_s)
+    fr = parse_number("fr", args.fr) if args.fr else (cal.f_r if cal else PAPER.f_r_hz)
+    params = LoopParameters(beta_v_per_s=beta, f_r_hz=fr, dt_s=parse_number("dt", args.dt))
+    rep = check_rig(port, rig, params, pulse_rad=parse_number("pulse", args.pulse))
+    path = write_rig(rep.rig, out or args.rig)
+    d = rep.to_dict()
+    d["rig"] = str(path)
+    if args.json:
+        dump_json(d)
+    else:
+        sys.stdout.write(
+            f"handshake: protocol {rep.handshake['version']}, {rep.handshake['cpr']} counts/rev, "
+            f"clock x{rep.handshake['clock'] / 1000:g}\n"
+            f"latency: p50 {rep.latency_p50_s * 1e3:.3f} ms, p99 {rep.latency_p99_s * 1e3:.3f} ms "
+            f"(delay {rep.delay_steps} steps)\n"
+            f"encoder zero: {rep.zero_count} (still to {rep.still_counts} counts)\n"
+            f"pulse {rep.pulse_rad:g} rad: a_r = {rep.a_r_estimate:.4g} "
+            f"(rig file {rep.a_r_rig:.4g}); sign {'ok' if rep.sign_ok else 'REVERSED'}\n"
+            f"rig: {path}\n"
+        )
+    for prob in rep.problems:
+        print(f"interreality: check-rig: {prob}", file=sys.stderr)
+    return 1 if rep.problems else 0
