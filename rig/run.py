@@ -126,7 +126,9 @@ class RunSpec:
         meta.update(
             {
                 "kind": kind,
-                "backend": self.backend,
+                "backend": self.backend.partition(":")[0],
+                "port": self.backend.partition(":")[2] or None,
+                "rig": None if self.rig is None else asdict(self.rig),
                 "backend_options": asdict(self.sim),
                 "seed": self.sim.seed,
                 "start_time": meta["time"],
