@@ -210,7 +210,8 @@ class Emulator:
         while end is None or time.perf_counter() < end:
             timeout = 0.05
             if self.running:
-                timeout = max(0.0, self._next - time.perf_counter())
+                # sleep to 2 ms before the tick, then poll: a timer is punctual
+                timeout = max(0.0, self._next - time.perf_counter() - 0.002)
             try:
                 r, _, _ = select.select([self.master], [], [], timeout)
             except (OSError, ValueError):

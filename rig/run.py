@@ -11,6 +11,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from stability import PAPER, LoopParameters, provenance
 
 from .backends import SimOptions, make_backend
@@ -144,6 +146,7 @@ class RunOutcome:
     spec: RunSpec
     result: LoopResult
     record: str
+    release_s: float | None = None
 
     def to_dict(self) -> dict:
         """The JSON object of ``interreality run --json``."""
@@ -233,4 +236,36 @@ def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None
         spec.n_steps, 0.0, spec.realtime, spec.drive_limit_rad, spec.max_overruns, zero_drive=True
     )
     result = run_loop(backend, spec.params, cfg, record=rec, on_sample=on_sample)
-    return RunOutcome(spec, result, str(path))
+    release = _release_time(path, backend.resolution_rad)
+    _add_to_sidecar(path, {"release_s": release})
+    return RunOutcome(spec, result, str(path), release)
+
+
+def _release_time(path, resolution) -> float | None:
+    """First time the angle leaves its starting value by more than 3 counts [s].
+
+    On hardware the recording is armed before the hand lets go; this is when
+    it did. A pendulum started displaced (the emulator's --theta0) is released
+    at t = 0.
+    """
+    from .record import read_record
+
+    d = read_record(path)
+    th, t = d["theta_rad"], d["t_s"]
+    if th.size < 2:
+        return None
+    thr = 3 * (resolution or 1e-3)
+    moved = np.nonzero(np.abs(th - th[0]) > thr)[0]
+    return None if moved.size == 0 else float(t[max(moved[0] - 1, 0)])
+
+
+def _add_to_sidecar(path, extra: dict) -> None:
+    import json
+    import os
+
+    side = sidecar_path(path)
+    meta = json.loads(side.read_text())
+    meta.update(extra)
+    tmp = side.with_name(side.name + ".tmp")
+    tmp.write_text(json.dumps(meta, indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, side)

@@ -315,3 +315,15 @@ def test_default_record_path_in_runs(tmp_path):
         assert o2.record != o.record
     finally:
         os.chdir(cwd)
+
+
+def test_release_time_of_a_hand_held_start(tmp_path):
+    from rig.run import _release_time
+
+    rec = RunRecord(tmp_path / "h.csv", {})
+    q = 2 * math.pi / 4096
+    for n in range(60):
+        th = 0.3 if n < 20 else 0.3 * math.cos(2 * math.pi * 1.57 * (n - 19) * 0.035)
+        rec.append(n, n * 0.035, q * round(th / q), float("nan"), float("nan"), 0.0, 0.0)
+    rec.close({"stopped": "completed"})
+    assert _release_time(tmp_path / "h.csv", q) == pytest.approx(19 * 0.035)  # last held

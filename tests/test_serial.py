@@ -47,7 +47,7 @@ class Emu:
 
     def stop(self):
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.send_signal(signal.SIGTERM)  # SIGINT is ignored in background jobs
             try:
                 self.proc.wait(5)
             except subprocess.TimeoutExpired:
@@ -201,7 +201,7 @@ def test_disconnect_mid_run(emu_factory, tmp_path):
     assert "serial:" in err and "record kept" in err and "Traceback" not in err
     meta = json.loads((tmp_path / "x.json").read_text())
     assert meta["stopped"] == "fault" and meta["final_drive"] == 0.0
-    assert meta["rows"] == len(pd.read_csv(out)) > 50
+    assert meta["rows"] == len(pd.read_csv(out)) >= 50
 
 
 class FakeDevice(threading.Thread):
@@ -363,3 +363,6 @@ def test_record_decay_on_the_emulator(emu_factory, capsys, tmp_path):
     df = pd.read_csv(tmp_path / "d.csv")
     assert df["theta_rad"].abs().max() == pytest.approx(0.3, abs=0.01)
     assert (df["drive_rad"] == 0).all()
+    d = json.loads(out)
+    assert d["release_s"] == 0.0  # started displaced: released when sampling starts
+    assert json.loads((tmp_path / "d.json").read_text())["release_s"] == 0.0

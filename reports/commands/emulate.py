@@ -82,6 +82,7 @@ def run(args) -> int:
     )
     emu = Emulator(cfg)
     path = emu.open()
+    _realtime_priority()
     sys.stdout.write(
         f"emulating the interreality device (f_r {fr:g} Hz, a_r {ar:.4g}, "
         f"sign {sign:+d}, speed {speed:g}) on {path}\n"
@@ -94,3 +95,13 @@ def run(args) -> int:
     finally:
         emu.close()
     return 0
+
+
+def _realtime_priority() -> None:
+    """A device's timer is punctual: ask for SCHED_FIFO where permitted."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+    except (AttributeError, OSError):
+        pass

@@ -65,6 +65,7 @@ def run(args) -> int:
     d = {
         "record": outcome.record,
         "steps": r.steps,
+        "release_s": outcome.release_s,
         "theta0": theta0,
         "theta_final": r.theta_final_rad,
         "beta": params.beta_v_per_s,
