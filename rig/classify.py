@@ -330,42 +330,24 @@ def classifier_result(cs: np.ndarray, cfg: ClassifierConfig) -> FinalState:
     t_end = n * cfg.dt_s
     need = cfg.t_from_s + 3 * cfg.block_s
     has_x = cs[_CN] > 0
-    if cs[_RUNAWAY]:
+
+    def early(state, x, reason=None):
         return FinalState(
-            "runaway",
-            _f(cs[_X]) if has_x else None,
-            None,
-            None,
-            _f(cs[_LAST_AMP]),
-            None,
-            None,
-            None,
-            cfg.floor_rad,
+            state, x, None, None, _f(cs[_LAST_AMP]), None, None, None, cfg.floor_rad, reason
         )
+
+    if cs[_RUNAWAY]:
+        return early("runaway", _f(cs[_X]) if has_x else None)
     if not has_x:
-        return FinalState(
+        return early(
             None,
             None,
-            None,
-            None,
-            _f(cs[_LAST_AMP]),
-            None,
-            None,
-            None,
-            cfg.floor_rad,
             f"too_short: X needs samples at t >= {cfg.t_from_s:g} s, the run ended at {t_end:g} s",
         )
     if t_end < need - 1e-9:
-        return FinalState(
+        return early(
             None,
             _f(cs[_X]),
-            None,
-            None,
-            _f(cs[_LAST_AMP]),
-            None,
-            None,
-            None,
-            cfg.floor_rad,
             f"too_short: the state needs a duration of at least {need:g} s "
             f"(3 envelope blocks after {cfg.t_from_s:g} s), found {t_end:g} s",
         )

@@ -9,11 +9,11 @@ from __future__ import annotations
 import math
 import sys
 
-from rig import RunSpec, record_decay
+from rig import record_decay
 
-from .._common import UsageError, dump_json, parse_number
-from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
-from .run import check_backend, check_outputs
+from .._common import UsageError, parse_number
+from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options
+from .run import build_spec, check_backend, check_outputs, emit
 
 HELP = "free decay of the (simulated) real pendulum, zero drive"
 
@@ -43,20 +43,7 @@ def run(args) -> int:
     if rig is not None and limit is None:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
-    spec = RunSpec(
-        params,
-        extra["duration_s"],
-        0.0,
-        args.backend,
-        opts,
-        args.realtime,
-        limit,
-        whole("max-overruns", args.max_overruns),
-        sources,
-        rt_priority=whole("rt-priority", args.rt_priority),
-        inputs={k: v for k, v in (("calibration", args.calibration), ("rig", args.rig)) if v},
-        rig=rig,
-    )
+    spec = build_spec(args, params, extra, sources, opts, limit, rig, 0.0)
     live, on_sample = None, None
     if args.live:
         live, on_sample = _live(params, opts, theta0)
@@ -79,22 +66,15 @@ def run(args) -> int:
         "timing": None if r.timing is None else r.timing.to_dict(),
         "live": None if live is None else live.estimate(),
     }
-    if plot is not None:
-        from rig import read_record
+    return emit(args, d, outcome.record, plot, _summary)
 
-        from ..figures import plot_run
 
-        plot_run(read_record(outcome.record), plot)
-    d["plot"] = None if plot is None else str(plot)
-    if args.json:
-        dump_json(d)
-    else:
-        sys.stdout.write(
-            f"free decay from theta0 = {theta0:g} rad, {r.steps} steps of "
-            f"{params.dt_s:g} s; theta_final = {r.theta_final_rad:.4g} rad\n"
-            f"record: {outcome.record}\n"
-        )
-    return 0
+def _summary(d, f) -> None:
+    f.write(
+        f"free decay from theta0 = {d['theta0']:g} rad, {d['steps']} steps of "
+        f"{d['dt']:g} s; theta_final = {d['theta_final']:.4g} rad\n"
+        f"record: {d['record']}\n"
+    )
 
 
 def _live(params, opts, theta0):

@@ -53,10 +53,17 @@ def run(args) -> int:
     if rig is not None and limit is None:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
-    spec = RunSpec(
+    spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
+    outcome = run_experiment(spec, out, force=args.force)
+    return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
+
+
+def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
+    """The RunSpec of the loop commands' flags."""
+    return RunSpec(
         params,
         extra["duration_s"],
-        extra["phi0_rad"],
+        phi0,
         args.backend,
         opts,
         args.realtime,
@@ -67,17 +74,19 @@ def run(args) -> int:
         inputs={k: v for k, v in (("calibration", args.calibration), ("rig", args.rig)) if v},
         rig=rig,
     )
-    outcome = run_experiment(spec, out, force=args.force)
-    d = outcome.to_dict()
+
+
+def emit(args, d: dict, record: str, plot, summary) -> int:
+    """Draw the record if asked, then print the JSON or the summary."""
     if plot is not None:
         from ..figures import plot_run
 
-        plot_run(read_record(outcome.record), plot)
+        plot_run(read_record(record), plot)
     d["plot"] = None if plot is None else str(plot)
     if args.json:
         dump_json(d)
     else:
-        _summary(d, sys.stdout)
+        summary(d, sys.stdout)
     return 0
 
 
