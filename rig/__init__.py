@@ -10,10 +10,12 @@ stream (`rig.classify`).
 
 from . import (
     backends,
+    batch,
     bringup,
     classify,
     description,
     emulator,
+    grid,
     loop,
     protocol,
     record,
@@ -21,10 +23,12 @@ from . import (
     serial_backend,
 )
 from .backends import *  # noqa: F403
+from .batch import *  # noqa: F403
 from .bringup import *  # noqa: F403
 from .classify import *  # noqa: F403
 from .description import *  # noqa: F403
 from .emulator import *  # noqa: F403
+from .grid import *  # noqa: F403
 from .loop import *  # noqa: F403
 from .protocol import *  # noqa: F403
 from .record import *  # noqa: F403
@@ -33,10 +37,12 @@ from .serial_backend import *  # noqa: F403
 
 __all__ = [
     *backends.__all__,
+    *batch.__all__,
     *bringup.__all__,
     *classify.__all__,
     *description.__all__,
     *emulator.__all__,
+    *grid.__all__,
     *loop.__all__,
     *protocol.__all__,
     *record.__all__,

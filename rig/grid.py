@@ -1,0 +1,277 @@
+"""Grid sweeps of the simulated tongue, written tile by tile to a Zarr store.
+
+`sweep` runs the batch engine (`rig.batch`) over a (abar, wbar) grid in
+tiles; each finished tile is written into its region of a Zarr store (and
+marked done), so an interruption, even SIGKILL, loses at most the tiles in
+flight, and ``resume=True`` computes only what is not done. The store opens
+with ``xarray.open_zarr``.
+
+Dataset: coordinates wbar, abar; variables X [rad], state (int8, flag_values
+0..3 with flag_meanings "dual mixed undetermined runaway", -1 not computed),
+growth_per_s [1/s], freq_hz [Hz], phase_rad [rad], a_v(abar), a_r(abar),
+done (int8); attributes: every parameter with its source, the software
+version, the command.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from stability import PAPER, LoopParameters, provenance
+
+from .batch import STATE_CODES, run_points
+from .classify import ClassifierConfig
+from .run import n_steps_for
+
+__all__ = ["SweepSpec", "SweepResult", "sweep", "grid_edges", "open_sweep"]
+
+FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A grid sweep.
+
+    Parameters
+    ----------
+    wbar, abar : ndarray
+        Grid axes.
+    base : LoopParameters
+        beta, f_r, dt (and damping, delay) for every point.
+    a_r : float or None
+        Fixed a_r (a_v = abar^2 / a_r); None: a_v = a_r = abar.
+    duration_s, phi0_rad : float
+    tile : int
+        Points per tile (along wbar, one abar row at a time, at most).
+    sources : dict
+        Where the parameters came from.
+    """
+
+    wbar: np.ndarray
+    abar: np.ndarray
+    base: LoopParameters
+    a_r: float | None = None
+    duration_s: float = PAPER.duration_s
+    phi0_rad: float = PAPER.phi0_rad
+    tile: int = 2000
+    sources: dict | None = None
+
+    def attrs(self) -> dict:
+        """The parameters as dataset attributes (JSON-able)."""
+        b = self.base
+        return {
+            "beta": b.beta_v_per_s,
+            "f_r": b.f_r_hz,
+            "dt": b.dt_s,
+            "duration": self.duration_s,
+            "phi0": self.phi0_rad,
+            "a_r_fixed": "none" if self.a_r is None else self.a_r,
+            "delay_steps": b.delay_steps,
+            "sources": json.dumps(self.sources or {}),
+        }
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A finished (or resumed) sweep.
+
+    Attributes
+    ----------
+    dataset : xarray.Dataset
+    path : str or None
+    computed : int
+        Points computed by this call.
+    """
+
+    dataset: xr.Dataset
+    path: str | None
+    computed: int
+
+
+def _empty(spec: SweepSpec) -> xr.Dataset:
+    m, n = spec.abar.size, spec.wbar.size
+    nan = np.full((m, n), np.nan)
+    a = np.asarray(spec.abar, float)
+    if spec.a_r is None:
+        av = ar = a
+    else:
+        ar = np.full(m, float(spec.a_r))
+        av = a * a / float(spec.a_r)
+    ds = xr.Dataset(
+        {
+            "X": (
+                ("abar", "wbar"),
+                nan.copy(),
+                {"units": "rad", "long_name": "max |theta|, t >= 25 s"},
+            ),
+            "state": (
+                ("abar", "wbar"),
+                np.full((m, n), -1, np.int8),
+                {"flag_values": [0, 1, 2, 3], "flag_meanings": FLAG_MEANINGS, "comment": "-1: not computed"},
+            ),
+            "growth_per_s": (("abar", "wbar"), nan.copy(), {"units": "1/s"}),
+            "freq_hz": (("abar", "wbar"), nan.copy(), {"units": "Hz"}),
+            "phase_rad": (("abar", "wbar"), nan.copy(), {"units": "rad"}),
+            "done": (("abar", "wbar"), np.zeros((m, n), np.int8)),
+            "a_v": (("abar",), av),
+            "a_r": (("abar",), ar),
+        },
+        coords={"wbar": np.asarray(spec.wbar, float), "abar": a},
+    )
+    meta = provenance(spec.attrs(), spec.sources or {})
+    ds.attrs.update(
+        {
+            k: (json.dumps(v) if isinstance(v, (dict, list)) else v)
+            for k, v in meta.items()
+            if v is not None
+        }
+    )
+    ds.attrs.update(spec.attrs())
+    return ds
+
+
+def _tiles(spec: SweepSpec):
+    n = spec.wbar.size
+    step = max(1, min(n, spec.tile))
+    for i in range(spec.abar.size):
+        for j0 in range(0, n, step):
+            yield i, slice(j0, min(n, j0 + step))
+
+
+def open_sweep(path) -> xr.Dataset:
+    """Open a sweep store (Zarr directory) with xarray."""
+    return xr.open_zarr(path, consolidated=False)
+
+
+def sweep(
+    spec: SweepSpec, out=None, *, resume: bool = False, force: bool = False, progress=None
+) -> SweepResult:
+    """Run a grid sweep, writing each finished tile to ``out`` (a Zarr store).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    out : str or Path, optional
+        Zarr store directory; None keeps the result in memory only.
+    resume : bool
+        Continue an existing store made with the same parameters.
+    force : bool
+        Overwrite an existing store.
+    progress : callable, optional
+        ``progress(done_points, total_points)`` after each tile.
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    FileExistsError
+        ``out`` exists and neither resume nor force.
+    ValueError
+        ``resume`` against a store made with other parameters or grid.
+    """
+    n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
+    cfg = ClassifierConfig(dt_s=spec.base.dt_s, block_s=max(1.0, 1.5 / spec.base.f_r_hz))
+    path = None if out is None else Path(out)
+    ds = _empty(spec)
+    if path is not None:
+        if path.exists() and resume:
+            old = open_sweep(path)
+            for k, v in spec.attrs().items():
+                if str(old.attrs.get(k)) != str(v):
+                    raise ValueError(
+                        f"resume: {path} was made with {k} = {old.attrs.get(k)!r}, not {v!r}"
+                    )
+            if (
+                old.sizes["wbar"] != spec.wbar.size
+                or old.sizes["abar"] != spec.abar.size
+                or not np.allclose(old["wbar"], spec.wbar)
+                or not np.allclose(old["abar"], spec.abar)
+            ):
+                raise ValueError(f"resume: {path} holds another grid")
+            ds = old.load()
+        elif path.exists() and not force:
+            raise FileExistsError(f"{path} exists; pass --force to overwrite it or --resume")
+        else:
+            n = spec.wbar.size
+            enc = {
+                v: {"chunks": (1, min(n, spec.tile))}
+                for v in ("X", "state", "growth_per_s", "freq_hz", "phase_rad", "done")
+            }
+            ds.to_zarr(path, mode="w", encoding=enc, consolidated=False)
+    total = spec.abar.size * spec.wbar.size
+    computed = 0
+    done_pts = int(ds["done"].values.sum())
+    for i, js in _tiles(spec):
+        if ds["done"].values[i, js].all():
+            continue
+        w = spec.wbar[js]
+        a = np.full(w.size, spec.abar[i])
+        r = run_points(
+            spec.base, w, a, spec.a_r, n_steps=n_steps, phi0_rad=spec.phi0_rad, classifier=cfg
+        )
+        ds["X"].values[i, js] = r.X
+        ds["state"].values[i, js] = r.state
+        ds["growth_per_s"].values[i, js] = r.growth_per_s
+        ds["freq_hz"].values[i, js] = r.freq_hz
+        ds["phase_rad"].values[i, js] = r.phase_rad
+        ds["done"].values[i, js] = 1
+        if path is not None:
+            region = {"abar": slice(i, i + 1), "wbar": js}
+            _write_region(ds, ["X", "state", "growth_per_s", "freq_hz", "phase_rad"], region,
+                          path)
+            _write_region(ds, ["done"], region, path)  # after the data: resume trusts it
+        computed += w.size
+        done_pts += w.size
+        if progress is not None:
+            progress(done_pts, total)
+    return SweepResult(ds, None if path is None else str(path), computed)
+
+
+def _write_region(ds, names, region, path) -> None:
+    sub = ds[names].isel(region).drop_vars(["a_v", "a_r", "wbar", "abar"], errors="ignore")
+    sub.attrs = {}
+    for v in sub.data_vars:
+        sub[v].attrs = {}
+        sub[v].encoding = {}
+    sub.to_zarr(path, region=region, consolidated=False)
+
+
+def grid_edges(ds: xr.Dataset) -> list[dict]:
+    """Edges of the simulated tongue per abar: midpoints of the mixed run's ends.
+
+    Returns
+    -------
+    list of dict
+        abar, wbar_low, wbar_high, edge (None, "below_tip" when no point is
+        mixed, "beyond_range" when the mixed run touches the grid's end).
+    """
+    w = ds["wbar"].values
+    rows = []
+    for i, a in enumerate(ds["abar"].values):
+        st = ds["state"].values[i]
+        mixed = np.nonzero(st == STATE_CODES["mixed"])[0]
+        if mixed.size == 0:
+            rows.append(
+                {"abar": float(a), "wbar_low": None, "wbar_high": None, "edge": "below_tip"}
+            )
+            continue
+        lo, hi = mixed[0], mixed[-1]
+        reason = None
+        wl = wh = None
+        if lo == 0:
+            reason = "beyond_range"
+        else:
+            wl = float(0.5 * (w[lo - 1] + w[lo]))
+        if hi == w.size - 1:
+            reason = "beyond_range"
+        else:
+            wh = float(0.5 * (w[hi] + w[hi + 1]))
+        rows.append({"abar": float(a), "wbar_low": wl, "wbar_high": wh, "edge": reason})
+    return rows
