@@ -12,7 +12,7 @@ import argparse
 import sys
 
 from ._common import UsageError
-from .commands import calibrate, check_rig, emulate, record_decay, run, tongue
+from .commands import calibrate, check_rig, emulate, record_decay, response, run, sweep, tongue
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -23,6 +23,8 @@ COMMANDS = {
     "calibrate": calibrate,
     "emulate": emulate,
     "check-rig": check_rig,
+    "sweep": sweep,
+    "response": response,
 }
 
 

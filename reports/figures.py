@@ -21,6 +21,8 @@ __all__ = [
     "plot_tongue",
     "plot_run",
     "plot_calibration",
+    "plot_sweep",
+    "plot_response",
     "save_figure",
     "source_of",
 ]
@@ -250,4 +252,71 @@ def plot_calibration(result, path=None, *, metadata=None):
         a.grid(alpha=0.3)
     if path is not None:
         return save_figure(fig, path, metadata)
+    return fig
+
+
+def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
+    """State map of a sweep with the continuous, sampled and simulated boundaries.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sweep (`rig.sweep`).
+    path : str or Path, optional
+    continuous, sampled : stability.TongueBoundary, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    from matplotlib.colors import ListedColormap
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), constrained_layout=True)
+    w, a = ds["wbar"].values, ds["abar"].values
+    st = np.where(ds["state"].values < 0, np.nan, ds["state"].values)
+    cmap = ListedColormap(["#f2f2f2", "#f7c99a", "#d9d9d9", "#8c2d04"])
+    if w.size > 1 and a.size > 1:
+        ax.pcolormesh(w, a, st, cmap=cmap, vmin=-0.5, vmax=3.5, shading="nearest")
+    c = COLORS["theory"]
+    for b, ls, lab in (
+        (continuous, ":", "linear theory, continuous"),
+        (sampled, "-", "linear theory, sampled"),
+    ):
+        if b is not None:
+            ax.plot(b.wbar_low, b.abar, ls, color=c, label=lab)
+            ax.plot(b.wbar_high, b.abar, ls, color=c)
+    from rig import grid_edges
+
+    e = grid_edges(ds)
+    lo = [r["wbar_low"] if r["wbar_low"] is not None else np.nan for r in e]
+    hi = [r["wbar_high"] if r["wbar_high"] is not None else np.nan for r in e]
+    s = COLORS["simulation"]
+    ax.plot(lo, a, "--", color=s, lw=1.6, label="simulation (mixed edge)")
+    ax.plot(hi, a, "--", color=s, lw=1.6)
+    ax.set_xlabel(r"frequency ratio $\bar\omega$")
+    ax.set_ylabel(r"coupling $\bar a$")
+    ax.set_title("sweep: mixed (orange), undetermined (grey), runaway (brown)", fontsize=10)
+    ax.legend(fontsize=8, loc="upper right")
+    if path is not None:
+        return save_figure(fig, path, dict(ds.attrs))
+    return fig
+
+
+def plot_response(curve, path=None):
+    """X(wbar) up and down at fixed abar (the paper's Fig. 4)."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), constrained_layout=True)
+    c = COLORS["simulation"]
+    for k, ls, mk in (("up", "-", "^"), ("down", "--", "v")):
+        d = getattr(curve, k)
+        if d is None:
+            continue
+        x = [np.nan if v is None else v for v in d["X"]]
+        ax.plot(d["wbar"], x, ls, marker=mk, ms=3, color=c, label=f"simulation, sweep {k}")
+    ax.set_xlabel(r"frequency ratio $\bar\omega$")
+    ax.set_ylabel("X = max |theta|, t >= 25 s [rad]")
+    ax.set_title(f"response curve at abar = {curve.abar:g}", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    if path is not None:
+        return save_figure(fig, path, {"abar": curve.abar, "kick_rad": curve.kick_rad})
     return fig

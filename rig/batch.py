@@ -132,7 +132,9 @@ def run_points(
         av = np.where(ar > 0, a * a / np.where(ar > 0, ar, 1.0), 0.0)
     p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
     ps = np.repeat(p0[None, :], n, axis=0)
-    ps[:, PAR_OMEGA_V2] = p0[PAR_OMEGA_V2] * w * w
+    # the very formula of stability.parameter_vector, (wbar omega_0)^2, so that
+    # each point's vector is bit for bit the one a single run builds
+    ps[:, PAR_OMEGA_V2] = (w * base.omega0) ** 2
     ps[:, PAR_AV] = av
     ps[:, PAR_AR] = ar
     if states is None:

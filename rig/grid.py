@@ -28,7 +28,16 @@ from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig
 from .run import n_steps_for
 
-__all__ = ["SweepSpec", "SweepResult", "sweep", "grid_edges", "open_sweep"]
+__all__ = [
+    "SweepSpec",
+    "SweepResult",
+    "sweep",
+    "grid_edges",
+    "open_sweep",
+    "compute_tile",
+    "ResponseCurve",
+    "response_curve",
+]
 
 FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
 
@@ -112,7 +121,11 @@ def _empty(spec: SweepSpec) -> xr.Dataset:
             "state": (
                 ("abar", "wbar"),
                 np.full((m, n), -1, np.int8),
-                {"flag_values": [0, 1, 2, 3], "flag_meanings": FLAG_MEANINGS, "comment": "-1: not computed"},
+                {
+                    "flag_values": [0, 1, 2, 3],
+                    "flag_meanings": FLAG_MEANINGS,
+                    "comment": "-1: not computed",
+                },
             ),
             "growth_per_s": (("abar", "wbar"), nan.copy(), {"units": "1/s"}),
             "freq_hz": (("abar", "wbar"), nan.copy(), {"units": "Hz"}),
@@ -143,13 +156,93 @@ def _tiles(spec: SweepSpec):
             yield i, slice(j0, min(n, j0 + step))
 
 
+def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int) -> tuple:
+    """One tile (abar row i, wbar columns j0:j1): the batch engine's results.
+
+    A top-level function of picklable arguments, so that worker processes and
+    Dask workers run it as it is.
+    """
+    n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
+    cfg = ClassifierConfig(dt_s=spec.base.dt_s, block_s=max(1.0, 1.5 / spec.base.f_r_hz))
+    w = spec.wbar[j0:j1]
+    a = np.full(w.size, spec.abar[i])
+    r = run_points(
+        spec.base, w, a, spec.a_r, n_steps=n_steps, phi0_rad=spec.phi0_rad, classifier=cfg
+    )
+    return i, j0, j1, r.X, r.state, r.growth_per_s, r.freq_hz, r.phase_rad
+
+
+class _Local:
+    """Tiles in this process, one after the other."""
+
+    def map(self, fn, jobs):
+        for job in jobs:
+            yield fn(*job)
+
+    def close(self):
+        pass
+
+
+class _Processes:
+    """Tiles on local worker processes (concurrent.futures)."""
+
+    def __init__(self, workers: int):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+    def map(self, fn, jobs):
+        from concurrent.futures import as_completed
+
+        futs = [self.pool.submit(fn, *job) for job in jobs]
+        try:
+            for f in as_completed(futs):
+                yield f.result()
+        finally:
+            for f in futs:
+                f.cancel()
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Dask:
+    """Tiles on an existing Dask distributed cluster."""
+
+    def __init__(self, address: str):
+        from distributed import Client
+
+        try:
+            self.client = Client(address, timeout=10)
+        except OSError as exc:
+            raise ConnectionError(f"scheduler: cannot reach {address} ({exc})") from exc
+
+    def map(self, fn, jobs):
+        from distributed import as_completed
+
+        futs = [self.client.submit(fn, *job, pure=False) for job in jobs]
+        for f in as_completed(futs):
+            yield f.result()
+
+    def close(self):
+        self.client.close()
+
+
 def open_sweep(path) -> xr.Dataset:
     """Open a sweep store (Zarr directory) with xarray."""
     return xr.open_zarr(path, consolidated=False)
 
 
 def sweep(
-    spec: SweepSpec, out=None, *, resume: bool = False, force: bool = False, progress=None
+    spec: SweepSpec,
+    out=None,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress=None,
+    workers: int = 1,
+    scheduler: str | None = None,
 ) -> SweepResult:
     """Run a grid sweep, writing each finished tile to ``out`` (a Zarr store).
 
@@ -164,6 +257,10 @@ def sweep(
         Overwrite an existing store.
     progress : callable, optional
         ``progress(done_points, total_points)`` after each tile.
+    workers : int
+        Local worker processes (1: this process).
+    scheduler : str, optional
+        Address of a Dask distributed scheduler to run the tiles on.
 
     Returns
     -------
@@ -176,8 +273,6 @@ def sweep(
     ValueError
         ``resume`` against a store made with other parameters or grid.
     """
-    n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
-    cfg = ClassifierConfig(dt_s=spec.base.dt_s, block_s=max(1.0, 1.5 / spec.base.f_r_hz))
     path = None if out is None else Path(out)
     ds = _empty(spec)
     if path is not None:
@@ -208,29 +303,36 @@ def sweep(
     total = spec.abar.size * spec.wbar.size
     computed = 0
     done_pts = int(ds["done"].values.sum())
-    for i, js in _tiles(spec):
-        if ds["done"].values[i, js].all():
-            continue
-        w = spec.wbar[js]
-        a = np.full(w.size, spec.abar[i])
-        r = run_points(
-            spec.base, w, a, spec.a_r, n_steps=n_steps, phi0_rad=spec.phi0_rad, classifier=cfg
-        )
-        ds["X"].values[i, js] = r.X
-        ds["state"].values[i, js] = r.state
-        ds["growth_per_s"].values[i, js] = r.growth_per_s
-        ds["freq_hz"].values[i, js] = r.freq_hz
-        ds["phase_rad"].values[i, js] = r.phase_rad
-        ds["done"].values[i, js] = 1
-        if path is not None:
-            region = {"abar": slice(i, i + 1), "wbar": js}
-            _write_region(ds, ["X", "state", "growth_per_s", "freq_hz", "phase_rad"], region,
-                          path)
-            _write_region(ds, ["done"], region, path)  # after the data: resume trusts it
-        computed += w.size
-        done_pts += w.size
-        if progress is not None:
-            progress(done_pts, total)
+    jobs = [
+        (spec, i, js.start, js.stop) for i, js in _tiles(spec) if not ds["done"].values[i, js].all()
+    ]
+    if scheduler is not None:
+        ex = _Dask(scheduler)
+    elif workers > 1 and len(jobs) > 1:
+        ex = _Processes(workers)
+    else:
+        ex = _Local()
+    try:
+        for i, j0, j1, x_, st, g, f, ph in ex.map(compute_tile, jobs):
+            js = slice(j0, j1)
+            ds["X"].values[i, js] = x_
+            ds["state"].values[i, js] = st
+            ds["growth_per_s"].values[i, js] = g
+            ds["freq_hz"].values[i, js] = f
+            ds["phase_rad"].values[i, js] = ph
+            ds["done"].values[i, js] = 1
+            if path is not None:
+                region = {"abar": slice(i, i + 1), "wbar": js}
+                _write_region(
+                    ds, ["X", "state", "growth_per_s", "freq_hz", "phase_rad"], region, path
+                )
+                _write_region(ds, ["done"], region, path)  # after the data: resume trusts it
+            computed += j1 - j0
+            done_pts += j1 - j0
+            if progress is not None:
+                progress(done_pts, total)
+    finally:
+        ex.close()
     return SweepResult(ds, None if path is None else str(path), computed)
 
 
@@ -275,3 +377,111 @@ def grid_edges(ds: xr.Dataset) -> list[dict]:
             wh = float(0.5 * (w[hi] + w[hi + 1]))
         rows.append({"abar": float(a), "wbar_low": wl, "wbar_high": wh, "edge": reason})
     return rows
+
+
+@dataclass(frozen=True)
+class ResponseCurve:
+    """X(wbar) at fixed abar, swept up and down with continuation.
+
+    Attributes
+    ----------
+    abar : float
+    up, down : dict
+        {"wbar": [...], "X": [...], "state": [...]} (state names, None if undefined).
+    hysteresis : list of float
+        wbar where the up and down sweeps end in different states.
+    kick_rad : float
+        Floor to which a state at rest is kicked before the next point [rad].
+    """
+
+    abar: float
+    up: dict
+    down: dict
+    hysteresis: list
+    kick_rad: float
+
+    def to_dict(self) -> dict:
+        """The JSON object of ``interreality response --json``."""
+        return {
+            "abar": self.abar,
+            "up": self.up,
+            "down": self.down,
+            "hysteresis": self.hysteresis,
+            "kick_rad": self.kick_rad,
+        }
+
+
+_NAMES = {v: k for k, v in STATE_CODES.items()}
+
+
+def _sweep_line(spec: SweepSpec, order, kick: float):
+    from stability.step import STATE_PHI, STATE_TH
+
+    n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
+    cfg = ClassifierConfig(dt_s=spec.base.dt_s, block_s=max(1.0, 1.5 / spec.base.f_r_hz))
+    state = None
+    xs, sts = {}, {}
+    for j in order:
+        r = run_points(
+            spec.base,
+            [spec.wbar[j]],
+            [spec.abar[0]],
+            spec.a_r,
+            n_steps=n_steps,
+            phi0_rad=spec.phi0_rad,
+            classifier=cfg,
+            states=state,
+        )
+        xs[j] = None if not np.isfinite(r.X[0]) else float(r.X[0])
+        sts[j] = _NAMES.get(int(r.state[0]))
+        state = r.final_states.copy()
+        x = state[0]
+        from stability import initial_state
+
+        if sts[j] == "runaway" or not np.all(np.isfinite(x)):
+            # over the top: a spinning state is no branch to follow; start afresh
+            state[0] = initial_state(spec.phi0_rad, spec.base.delay_steps)
+        elif max(abs(x[STATE_TH]), abs(x[STATE_PHI])) < kick:
+            # at rest: kick the virtual pendulum to the floor, from rest
+            state[0] = initial_state(kick, spec.base.delay_steps)
+    idx = sorted(order)
+    return {
+        "wbar": [float(spec.wbar[j]) for j in idx],
+        "X": [xs[j] for j in idx],
+        "state": [sts[j] for j in idx],
+    }
+
+
+def response_curve(
+    spec: SweepSpec, direction: str = "both", kick_rad: float = 1e-3
+) -> ResponseCurve:
+    """Response curve X(wbar) at the single abar of ``spec`` (the paper's Fig. 4).
+
+    Each point starts from the previous point's final loop state; a state that
+    has come to rest is first kicked to ``kick_rad`` (virtual pendulum at
+    rest there), so that a locked branch can be followed and hysteresis seen.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        With one abar.
+    direction : {"up", "down", "both"}
+    kick_rad : float
+
+    Returns
+    -------
+    ResponseCurve
+    """
+    if spec.abar.size != 1:
+        raise ValueError(f"abar: expected one value for a response curve, found {spec.abar.size}")
+    if direction not in ("up", "down", "both"):
+        raise ValueError(f"direction: expected up, down or both, found {direction!r}")
+    n = spec.wbar.size
+    up = _sweep_line(spec, range(n), kick_rad) if direction in ("up", "both") else None
+    down = (
+        _sweep_line(spec, range(n - 1, -1, -1), kick_rad) if direction in ("down", "both") else None
+    )
+    hyst = []
+    if up and down:
+        hyst = [w for w, a, b in zip(up["wbar"], up["state"], down["state"], strict=True) if a != b]
+    return ResponseCurve(float(spec.abar[0]), up, down, hyst, kick_rad)

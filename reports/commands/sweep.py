@@ -1,0 +1,142 @@
+"""interreality sweep: the simulated Arnold tongue over a (wbar, abar) grid.
+
+Thin layer over `rig.sweep`: tiles of the batch engine written to a Zarr
+store as they finish (--resume continues it), on local worker processes or
+a Dask cluster (--scheduler). Output under sweeps/ unless --out is given.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import sys
+import time
+from pathlib import Path
+
+from rig import SweepSpec, grid_edges, sweep
+from stability import critical_wbar, sampled_boundaries
+
+from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
+from .._params import add_physics_flags, loop_parameters, whole
+
+HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
+
+
+def add_parser(p) -> None:
+    """Flags of the subcommand."""
+    p.add_argument("--wbar", required=True, help="START:STOP:COUNT")
+    p.add_argument("--abar", required=True, help="START:STOP:COUNT")
+    p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar")
+    add_physics_flags(p, coupling=False)
+    p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
+    p.add_argument("--backend", default="sim", help="sim (serial campaigns: not yet)")
+    p.add_argument("--out", metavar="PATH", help="Zarr store (default sweeps/<time>-sweep.zarr)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing store")
+    p.add_argument("--resume", action="store_true", help="finish an interrupted store")
+    p.add_argument("--workers", default="1", help="local worker processes")
+    p.add_argument("--scheduler", help="address of a Dask distributed scheduler")
+    p.add_argument("--plot", metavar="FILE", help="state map with the three boundaries")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def spec_from_args(args) -> SweepSpec:
+    """The SweepSpec of the flags (shared with `response`)."""
+    params, extra, sources = loop_parameters(args, coupling=False)
+    w = parse_grid("wbar", args.wbar)
+    a = parse_grid("abar", args.abar)
+    if (w <= 0).any():
+        raise UsageError(f"--wbar: expected values > 0, found {args.wbar!r}")
+    if (a < 0).any():
+        raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
+    ar = None if args.ar is None else parse_number("ar", args.ar)
+    if ar is not None and ar <= 0:
+        raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
+    sources["a_r"] = "flag" if ar is not None else "abar"
+    if args.backend != "sim":
+        raise UsageError(
+            f"--backend: expected sim (campaigns on serial:PORT are not "
+            f"available yet), found {args.backend!r}"
+        )
+    return SweepSpec(
+        w, a, params, ar, extra["duration_s"], parse_number("phi0", args.phi0), sources=sources
+    )
+
+
+def run(args) -> int:
+    """Parse, sweep, write, print."""
+    t0 = time.perf_counter()
+    spec = spec_from_args(args)
+    workers = whole("workers", args.workers, 1)
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and not (args.force or args.resume):
+            raise UsageError(f"--out: {out} exists; pass --force to overwrite or --resume")
+    else:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = Path("sweeps") / f"{stamp}-sweep.zarr"
+    plot = check_output(args.plot, args.force, "--plot") if args.plot else None
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.wbar.size * spec.abar.size, unit="pt", file=sys.stderr)
+
+    def progress(done, total):
+        if bar is not None:
+            bar.n = done
+            bar.refresh()
+
+    try:
+        res = sweep(
+            spec,
+            out,
+            resume=args.resume,
+            force=args.force,
+            progress=progress,
+            workers=workers,
+            scheduler=args.scheduler,
+        )
+    except ConnectionError as exc:
+        raise UsageError(f"--{exc}") from exc
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
+    finally:
+        if bar is not None:
+            bar.close()
+    ds = res.dataset
+    d = {
+        "points": int(spec.wbar.size * spec.abar.size),
+        "computed": res.computed,
+        "mixed": int((ds["state"].values == 1).sum()),
+        "boundaries": grid_edges(ds),
+        "a_r": None if spec.a_r is None else spec.a_r,
+        "out": res.path,
+        "elapsed_s": round(time.perf_counter() - t0, 3),
+    }
+    if plot is not None:
+        from ..figures import plot_sweep
+
+        plot_sweep(
+            ds,
+            plot,
+            continuous=critical_wbar(spec.abar, spec.base.beta_v_per_s, spec.base.f_r_hz),
+            sampled=sampled_boundaries(
+                spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar,
+                spec.base.beta_v_per_s,
+                spec.base.f_r_hz,
+                spec.base.dt_s,
+            ),
+        )
+    d["plot"] = None if plot is None else str(plot)
+    if args.json:
+        dump_json(d)
+    else:
+        sys.stdout.write(
+            f"{d['points']} points ({d['computed']} computed now), {d['mixed']} "
+            f"mixed; store: {d['out']}; {d['elapsed_s']} s\n"
+        )
+        for r in d["boundaries"]:
+            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
+            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
+            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+    return 0

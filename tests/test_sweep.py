@@ -1,0 +1,222 @@
+"""Sweeps: the batch engine against single runs, resumable stores, Dask, edges."""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from reports.cli import main
+from rig import (
+    RunSpec,
+    SweepSpec,
+    grid_edges,
+    open_sweep,
+    read_record,
+    response_curve,
+    run_experiment,
+    run_points,
+    sweep,
+)
+from stability import LoopParameters, sampled_boundaries
+
+
+def test_batch_equals_single_runs(tmp_path):
+    pts = [(0.98, 0.19), (0.72, 0.22), (1.3, 0.35), (1.0, 0.6)]
+    r = run_points(LoopParameters(), [p[0] for p in pts], [p[1] for p in pts], n_steps=1286)
+    for k, (w, a) in enumerate(pts):
+        o = run_experiment(RunSpec(LoopParameters.from_abar(w, a)), tmp_path / f"{k}.csv")
+        d = o.to_dict()
+        assert d["X"] == r.X[k] or (d["X"] is None and np.isnan(r.X[k]))  # bit for bit
+        assert {"dual": 0, "mixed": 1, "undetermined": 2, "runaway": 3}[d["state"]] == r.state[k]
+        th = read_record(o.record)["theta_rad"]
+        assert th[-1] == d["theta_final"]
+    par = run_points(
+        LoopParameters(), [p[0] for p in pts], [p[1] for p in pts], n_steps=1286, parallel=True
+    )
+    np.testing.assert_array_equal(par.X, r.X)
+
+
+def test_simulated_edges_against_the_sampled_boundary():
+    # abar from the tip + 0.02 up to 0.4, grid step 0.005 in wbar
+    a = np.array([0.15, 0.25, 0.35])
+    spec = SweepSpec(np.arange(0.6, 1.65, 0.005), a, LoopParameters(), tile=500)
+    e = grid_edges(sweep(spec).dataset)
+    s = sampled_boundaries(a)
+    for i, row in enumerate(e):
+        assert abs(row["wbar_low"] - s.wbar_low[i]) <= 0.012, (row, s.rows()[i])
+        assert abs(row["wbar_high"] - s.wbar_high[i]) <= 0.02, (row, s.rows()[i])
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
+    out = tmp_path / "s.zarr"
+    args = [
+        sys.executable,
+        "-m",
+        "reports.cli",
+        "sweep",
+        "--wbar",
+        "0.6:1.5:40",
+        "--abar",
+        "0.1:0.4:12",
+        "--out",
+        str(out),
+        "--quiet",
+        "--json",
+    ]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    t = time.time()
+    while time.time() - t < 60:
+        if out.exists() and (out / "done").exists():
+            try:
+                n = int(open_sweep(out)["done"].values.sum())
+            except Exception:
+                n = 0
+            if n >= 80:
+                break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    done = int(open_sweep(out)["done"].values.sum())
+    assert 0 < done < 480
+    r = subprocess.run(
+        args[:-2] + ["--resume", "--quiet", "--json"], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["computed"] == 480 - done
+    full = sweep(
+        SweepSpec(np.linspace(0.6, 1.5, 40), np.linspace(0.1, 0.4, 12), LoopParameters())
+    ).dataset
+    got = open_sweep(out).load()
+    np.testing.assert_array_equal(got["state"].values, full["state"].values)
+    np.testing.assert_array_equal(got["X"].values, full["X"].values)
+    assert got["done"].values.all()
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_equals_local():
+    from distributed import LocalCluster
+
+    spec = SweepSpec(np.linspace(0.6, 1.5, 30), np.array([0.2, 0.3]), LoopParameters(), tile=10)
+    local = sweep(spec).dataset
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        remote = sweep(spec, scheduler=cluster.scheduler_address).dataset
+    np.testing.assert_array_equal(remote["state"].values, local["state"].values)
+    np.testing.assert_array_equal(remote["X"].values, local["X"].values)
+
+
+def test_worker_processes_equal_local():
+    spec = SweepSpec(np.linspace(0.6, 1.5, 20), np.array([0.2, 0.3]), LoopParameters(), tile=10)
+    a = sweep(spec).dataset
+    b = sweep(spec, workers=2).dataset
+    np.testing.assert_array_equal(a["X"].values, b["X"].values)
+
+
+def test_response_curve_switches_inside_the_sampled_edges():
+    # The paper's Fig. 4: abar = 0.364
+    r = response_curve(SweepSpec(np.linspace(0.6, 1.6, 51), np.array([0.364]), LoopParameters()))
+    s = sampled_boundaries([0.364])
+    lo, hi = s.wbar_low[0], s.wbar_high[0]
+    for d in (r.up, r.down):
+        w = np.array(d["wbar"])
+        st = np.array(d["state"], dtype=object)
+        mixed = w[st == "mixed"]
+        # locked only inside the sampled edges (one grid step of 0.02 of slack) ...
+        assert mixed.min() >= lo - 0.02 and mixed.max() <= hi + 0.02
+        # ... from close to the lower edge, and at rest well outside
+        assert mixed.min() <= lo + 0.05
+        assert (st[w < lo - 0.03] == "dual").all() and (st[w > hi + 0.08] == "dual").all()
+        assert (st[(w > lo + 0.03) & (w < 1.05)] == "mixed").all()
+    # the down sweep, started at rest beyond the upper edge, locks close to it
+    dm = np.array(r.down["wbar"])[np.array(r.down["state"], dtype=object) == "mixed"]
+    assert dm.max() >= hi - 0.06
+    assert isinstance(r.hysteresis, list)
+
+
+def test_store_attrs_and_a_v_a_r(tmp_path):
+    spec = SweepSpec(np.linspace(0.8, 1.2, 5), np.array([0.2, 0.3]), LoopParameters(), a_r=0.25)
+    res = sweep(spec, tmp_path / "a.zarr")
+    ds = open_sweep(res.path)
+    assert ds.attrs["beta"] == 0.45 and ds.attrs["a_r_fixed"] == 0.25 and ds.attrs["version"]
+    np.testing.assert_allclose(ds["a_v"].values, np.array([0.2, 0.3]) ** 2 / 0.25)
+    assert ds["state"].attrs["flag_meanings"] == "dual mixed undetermined runaway"
+
+
+def _cli(capsys, *args):
+    code = main(list(args))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_sweep_json_and_bad_inputs(capsys, tmp_path):
+    out = tmp_path / "j.zarr"
+    code, so, _ = _cli(
+        capsys,
+        "sweep",
+        "--wbar",
+        "0.7:1.3:13",
+        "--abar",
+        "0.2:0.3:2",
+        "--out",
+        str(out),
+        "--plot",
+        str(tmp_path / "j.png"),
+        "--json",
+    )
+    assert code == 0
+    d = json.loads(so)
+    assert d["points"] == 26 and d["computed"] == 26 and d["out"] == str(out)
+    assert d["boundaries"][0]["wbar_low"] is not None and d["mixed"] > 0
+    bad = [
+        (["--wbar", "0.7:1.3", "--abar", "0.2"], "--wbar: expected START:STOP:COUNT"),
+        (["--wbar", "0.7:1.3:0", "--abar", "0.2"], "--wbar: expected a COUNT >= 1"),
+        (["--wbar", "0.7:1.3:5", "--abar", "x"], "--abar: expected a number"),
+        (["--wbar", "0.7:1.3:5", "--abar", "0.2", "--out", str(out)], "exists"),
+        (
+            ["--wbar", "0.7:1.3:6", "--abar", "0.2:0.3:2", "--out", str(out), "--resume"],
+            "another grid",
+        ),
+        (
+            [
+                "--wbar",
+                "0.7:1.3:13",
+                "--abar",
+                "0.2:0.3:2",
+                "--beta",
+                "0.5",
+                "--out",
+                str(out),
+                "--resume",
+            ],
+            "was made with beta",
+        ),
+        (
+            [
+                "--wbar",
+                "0.7:1.3:5",
+                "--abar",
+                "0.2",
+                "--scheduler",
+                "tcp://127.0.0.1:9",
+                "--out",
+                str(tmp_path / "s.zarr"),
+            ],
+            "cannot reach",
+        ),
+    ]
+    for args, msg in bad:
+        code, so, err = _cli(capsys, "sweep", *args)
+        assert code == 2 and msg in err, (args, err)
+        assert len(err.strip().splitlines()) == 1
+    code, so, _ = _cli(capsys, "response", "--abar", "0.364", "--wbar", "0.6:1.6:11", "--json")
+    r = json.loads(so)
+    assert set(r) >= {"up", "down", "hysteresis"} and len(r["up"]["wbar"]) == 11
+    shutil.rmtree(out)
