@@ -220,3 +220,18 @@ def test_sweep_json_and_bad_inputs(capsys, tmp_path):
     r = json.loads(so)
     assert set(r) >= {"up", "down", "hysteresis"} and len(r["up"]["wbar"]) == 11
     shutil.rmtree(out)
+
+
+@pytest.mark.slow
+def test_refined_edges_match_the_sampled_boundary_to_0005():
+    # abar from the tip + 0.02 (0.12) to 0.4 at dt = 35 ms: within max(grid, 0.005)
+    from rig import refine_edges
+
+    a = np.array([0.12, 0.2, 0.3, 0.4])
+    spec = SweepSpec(np.linspace(0.6, 1.6, 51), a, LoopParameters())
+    ref = refine_edges(spec, sweep(spec).dataset)
+    s = sampled_boundaries(a)
+    for i, row in enumerate(ref["boundaries"]):
+        assert abs(row["wbar_low"] - s.wbar_low[i]) <= 0.005, (row, s.rows()[i])
+        assert abs(row["wbar_high"] - s.wbar_high[i]) <= 0.005, (row, s.rows()[i])
+    assert ref["tolerance"] == 0.002 and ref["lengthened_runs"] >= 0

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from rig import SweepSpec, grid_edges, sweep
+from rig import SweepSpec, grid_edges, refine_edges, sweep
 from stability import critical_wbar, sampled_boundaries
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
@@ -32,6 +32,11 @@ def add_parser(p) -> None:
     p.add_argument("--out", metavar="PATH", help="Zarr store (default sweeps/<time>-sweep.zarr)")
     p.add_argument("--force", action="store_true", help="overwrite an existing store")
     p.add_argument("--resume", action="store_true", help="finish an interrupted store")
+    p.add_argument(
+        "--refine",
+        action="store_true",
+        help="bisect each edge on wbar to 0.002 (undetermined runs lengthened)",
+    )
     p.add_argument("--workers", default="1", help="local worker processes")
     p.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     p.add_argument("--plot", metavar="FILE", help="state map with the three boundaries")
@@ -109,10 +114,16 @@ def run(args) -> int:
         "computed": res.computed,
         "mixed": int((ds["state"].values == 1).sum()),
         "boundaries": grid_edges(ds),
+        "refine": None,
         "a_r": None if spec.a_r is None else spec.a_r,
         "out": res.path,
         "elapsed_s": round(time.perf_counter() - t0, 3),
     }
+    if args.refine:
+        ref = refine_edges(spec, ds)
+        d["boundaries"] = ref["boundaries"]
+        d["refine"] = {"tolerance": ref["tolerance"], "lengthened_runs": ref["lengthened_runs"]}
+    d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if plot is not None:
         from ..figures import plot_sweep
 
