@@ -231,7 +231,9 @@ class _Dask:
 
 
 def open_sweep(path) -> xr.Dataset:
-    """Open a sweep store (Zarr directory) with xarray."""
+    """Open a sweep (Zarr store, or NetCDF file ending in .nc) with xarray."""
+    if str(path).endswith(".nc"):
+        return xr.open_dataset(path, engine="scipy")
     return xr.open_zarr(path, consolidated=False)
 
 
@@ -275,6 +277,15 @@ def sweep(
         ``resume`` against a store made with other parameters or grid.
     """
     path = None if out is None else Path(out)
+    final_nc = None
+    if path is not None and path.suffix == ".nc":
+        # NetCDF is written whole at the end; the tiles go to a Zarr store beside it
+        final_nc = path
+        if final_nc.exists() and not (force or resume):
+            raise FileExistsError(f"{final_nc} exists; pass --force to overwrite it")
+        path = path.with_name(path.name + ".partial.zarr")
+        if not path.exists() and resume and final_nc.exists():
+            raise ValueError(f"resume: {final_nc} is already complete")
     ds = _empty(spec)
     if path is not None:
         if path.exists() and resume:
@@ -334,6 +345,16 @@ def sweep(
                 progress(done_pts, total)
     finally:
         ex.close()
+    if final_nc is not None:
+        nc = ds.copy()
+        nc.attrs = {
+            k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in ds.attrs.items()
+        }
+        nc.to_netcdf(final_nc, engine="scipy")
+        import shutil
+
+        shutil.rmtree(path)
+        return SweepResult(ds, str(final_nc), computed)
     return SweepResult(ds, None if path is None else str(path), computed)
 
 

@@ -235,3 +235,14 @@ def test_refined_edges_match_the_sampled_boundary_to_0005():
         assert abs(row["wbar_low"] - s.wbar_low[i]) <= 0.005, (row, s.rows()[i])
         assert abs(row["wbar_high"] - s.wbar_high[i]) <= 0.005, (row, s.rows()[i])
     assert ref["tolerance"] == 0.002 and ref["lengthened_runs"] >= 0
+
+
+def test_netcdf_output(tmp_path):
+    import xarray as xr
+
+    spec = SweepSpec(np.linspace(0.8, 1.2, 5), np.array([0.2, 0.3]), LoopParameters())
+    res = sweep(spec, tmp_path / "s.nc")
+    assert res.path.endswith("s.nc") and not (tmp_path / "s.nc.partial.zarr").exists()
+    ds = xr.open_dataset(tmp_path / "s.nc")  # the project's dependencies (scipy) suffice
+    np.testing.assert_array_equal(ds["state"].values, res.dataset["state"].values)
+    assert ds.attrs["beta"] == 0.45
