@@ -56,16 +56,20 @@ def main() -> None:
     run_points(LoopParameters(), [1.0], [0.2], n_steps=10, parallel=True)  # warm the caches
     sweep(SweepSpec(np.array([1.0, 1.1]), np.array([0.2]), LoopParameters()), workers=2)
     t = time.perf_counter()
-    sweep(spec, workers=2)
+    sweep(spec, workers=2, processes=True)
     tw = time.perf_counter() - t
+    t = time.perf_counter()
+    sweep(spec, workers=2)
+    tsw = time.perf_counter() - t
     w, ab = np.meshgrid(spec.wbar, spec.abar)
     t = time.perf_counter()
     run_points(LoopParameters(), w.ravel(), ab.ravel(), n_steps=1286, parallel=True)
     tt = time.perf_counter() - t
     print(
-        f"200 x 200 grid of 45 s runs: {tw:.2f} s on 2 worker processes "
-        f"({steps / tw / 1e6:.1f} M point-steps/s); {tt:.2f} s on numba threads "
-        f"({steps / tt / 1e6:.1f} M point-steps/s) (targets <= 4 s, >= 13 M/s)"
+        f"200 x 200 grid of 45 s runs (targets <= 4 s, >= 13 M point-steps/s): sweep on 2 "
+        f"threads {tsw:.2f} s ({steps / tsw / 1e6:.1f} M/s), on 2 worker processes "
+        f"{tw:.2f} s ({steps / tw / 1e6:.1f} M/s); bare batch engine on 2 threads {tt:.2f} s "
+        f"({steps / tt / 1e6:.1f} M/s)"
     )
     pts = [
         (0.98, 0.19),
@@ -95,7 +99,7 @@ def main() -> None:
                 tile=5000,
             )
             t = time.perf_counter()
-            sweep(big, Path(d) / "big.zarr", workers=2)
+            sweep(big, Path(d) / "big.zarr", workers=2, processes=True)
             el = time.perf_counter() - t
         me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         ch = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024

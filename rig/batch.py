@@ -27,25 +27,43 @@ STATE_CODES = {"dual": 0, "mixed": 1, "undetermined": 2, "runaway": 3}
 
 
 @numba.njit(cache=True, nogil=True)
+def _advance_pair(xs, ps, cs, i, j, n_steps):
+    # Two independent points stepped in the same iteration: each point's
+    # arithmetic is unchanged (bit for bit), but the processor overlaps the two
+    # dependency chains of sin evaluations (about 20 % faster).
+    x1, p1, c1 = xs[i], ps[i], cs[i]
+    x2, p2, c2 = xs[j], ps[j], cs[j]
+    for _ in range(n_steps):
+        t1 = loop_step(x1, p1)[0]
+        t2 = loop_step(x2, p2)[0]
+        classifier_update(c1, t1, x1[STATE_PHI])
+        classifier_update(c2, t2, x2[STATE_PHI])
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance_one(xs, ps, cs, i, n_steps):
+    x, p, c = xs[i], ps[i], cs[i]
+    for _ in range(n_steps):
+        th = loop_step(x, p)[0]
+        classifier_update(c, th, x[STATE_PHI])
+
+
+@numba.njit(cache=True, nogil=True)
 def _advance(xs, ps, cs, n_steps):
-    for i in range(xs.shape[0]):
-        x = xs[i]
-        p = ps[i]
-        c = cs[i]
-        for _ in range(n_steps):
-            th = loop_step(x, p)[0]
-            classifier_update(c, th, x[STATE_PHI])
+    m = xs.shape[0]
+    for k in range(m // 2):
+        _advance_pair(xs, ps, cs, 2 * k, 2 * k + 1, n_steps)
+    if m % 2:
+        _advance_one(xs, ps, cs, m - 1, n_steps)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _advance_parallel(xs, ps, cs, n_steps):
-    for i in numba.prange(xs.shape[0]):
-        x = xs[i]
-        p = ps[i]
-        c = cs[i]
-        for _ in range(n_steps):
-            th = loop_step(x, p)[0]
-            classifier_update(c, th, x[STATE_PHI])
+    m = xs.shape[0]
+    for k in numba.prange(m // 2):
+        _advance_pair(xs, ps, cs, 2 * k, 2 * k + 1, n_steps)
+    if m % 2:
+        _advance_one(xs, ps, cs, m - 1, n_steps)
 
 
 def advance_batch(xs, ps, cs, n_steps: int, *, parallel: bool = False) -> None:

@@ -157,7 +157,7 @@ def _tiles(spec: SweepSpec):
             yield i, slice(j0, min(n, j0 + step))
 
 
-def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int) -> tuple:
+def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int, parallel: bool = False) -> tuple:
     """One tile (abar row i, wbar columns j0:j1): the batch engine's results.
 
     A top-level function of picklable arguments, so that worker processes and
@@ -174,14 +174,23 @@ def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int) -> tuple:
 
 
 class _Local:
-    """Tiles in this process, one after the other."""
+    """Tiles in this process, one after the other, each on ``threads`` numba threads."""
+
+    def __init__(self, threads: int = 1):
+        import numba
+
+        self.threads = max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
+        self._old = numba.get_num_threads()
+        numba.set_num_threads(self.threads)
 
     def map(self, fn, jobs):
         for job in jobs:
-            yield fn(*job)
+            yield fn(*job, self.threads > 1)
 
     def close(self):
-        pass
+        import numba
+
+        numba.set_num_threads(self._old)
 
 
 class _Processes:
@@ -246,6 +255,7 @@ def sweep(
     progress=None,
     workers: int = 1,
     scheduler: str | None = None,
+    processes: bool = False,
 ) -> SweepResult:
     """Run a grid sweep, writing each finished tile to ``out`` (a Zarr store).
 
@@ -261,9 +271,13 @@ def sweep(
     progress : callable, optional
         ``progress(done_points, total_points)`` after each tile.
     workers : int
-        Local worker processes (1: this process).
+        Local cores to use: numba threads in this process (the faster way on
+        one machine: no start-up, compiled code loaded once), or worker
+        processes with ``processes=True``.
     scheduler : str, optional
         Address of a Dask distributed scheduler to run the tiles on.
+    processes : bool
+        Use ``workers`` local processes instead of threads.
 
     Returns
     -------
@@ -320,10 +334,10 @@ def sweep(
     ]
     if scheduler is not None:
         ex = _Dask(scheduler)
-    elif workers > 1 and len(jobs) > 1:
+    elif processes and workers > 1 and len(jobs) > 1:
         ex = _Processes(workers)
     else:
-        ex = _Local()
+        ex = _Local(workers)
     try:
         for i, j0, j1, x_, st, g, f, ph in ex.map(compute_tile, jobs):
             js = slice(j0, j1)

@@ -113,11 +113,13 @@ def test_dask_local_cluster_equals_local():
     np.testing.assert_array_equal(remote["X"].values, local["X"].values)
 
 
-def test_worker_processes_equal_local():
+def test_threads_and_worker_processes_equal_local():
     spec = SweepSpec(np.linspace(0.6, 1.5, 20), np.array([0.2, 0.3]), LoopParameters(), tile=10)
     a = sweep(spec).dataset
     b = sweep(spec, workers=2).dataset
+    c = sweep(spec, workers=2, processes=True).dataset
     np.testing.assert_array_equal(a["X"].values, b["X"].values)
+    np.testing.assert_array_equal(a["X"].values, c["X"].values)
 
 
 def test_response_curve_switches_inside_the_sampled_edges():

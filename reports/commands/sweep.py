@@ -37,7 +37,12 @@ def add_parser(p) -> None:
         action="store_true",
         help="bisect each edge on wbar to 0.002 (undetermined runs lengthened)",
     )
-    p.add_argument("--workers", default="1", help="local worker processes")
+    p.add_argument("--workers", help="local cores to use (default: all)")
+    p.add_argument(
+        "--processes",
+        action="store_true",
+        help="run the workers as processes instead of numba threads",
+    )
     p.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     p.add_argument("--plot", metavar="FILE", help="state map with the three boundaries")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -71,7 +76,9 @@ def run(args) -> int:
     """Parse, sweep, write, print."""
     t0 = time.perf_counter()
     spec = spec_from_args(args)
-    workers = whole("workers", args.workers, 1)
+    import os
+
+    workers = os.cpu_count() or 1 if args.workers is None else whole("workers", args.workers, 1)
     if args.out:
         out = Path(args.out)
         if out.exists() and not (args.force or args.resume):
