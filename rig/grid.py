@@ -168,7 +168,14 @@ def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int, parallel: bool = Fal
     w = spec.wbar[j0:j1]
     a = np.full(w.size, spec.abar[i])
     r = run_points(
-        spec.base, w, a, spec.a_r, n_steps=n_steps, phi0_rad=spec.phi0_rad, classifier=cfg
+        spec.base,
+        w,
+        a,
+        spec.a_r,
+        n_steps=n_steps,
+        phi0_rad=spec.phi0_rad,
+        classifier=cfg,
+        parallel=parallel,
     )
     return i, j0, j1, r.X, r.state, r.growth_per_s, r.freq_hz, r.phase_rad
 
