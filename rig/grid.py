@@ -38,6 +38,7 @@ __all__ = [
     "ResponseCurve",
     "response_curve",
     "refine_edges",
+    "campaign",
 ]
 
 FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
@@ -605,3 +606,139 @@ def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
                     outside = mid
             row[key] = 0.5 * (inside + outside)
     return {"boundaries": rows, "tolerance": tol, "lengthened_runs": counter["lengthened"]}
+
+
+def _wait_for_rest(
+    port: str,
+    rig,
+    dt_s: float,
+    still_counts: int = 1,
+    window_s: float = 1.0,
+    timeout_s: float = 120.0,
+) -> float:
+    """Sample at zero drive until the encoder is still; returns the device time waited [s]."""
+    from .serial_backend import SerialBackend
+
+    be = SerialBackend(port, rig)
+    try:
+        be.open(dt_s=dt_s)
+        n = max(3, int(round(window_s / dt_s)))
+        counts = []
+        k = 0
+        while k * dt_s < timeout_s:
+            counts.append(round(be.read_angle() / rig.resolution_rad))
+            be.write_drive(0.0)
+            k += 1
+            if len(counts) >= n and max(counts[-n:]) - min(counts[-n:]) <= still_counts:
+                return k * dt_s
+        raise TimeoutError(f"the pendulum did not come to rest within {timeout_s:g} s")
+    finally:
+        be.close()
+
+
+def campaign(
+    spec: SweepSpec,
+    port: str,
+    rig,
+    out,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress=None,
+    log=None,
+) -> SweepResult:
+    """An experimental sweep: one real-time run per grid point on a serial device.
+
+    a_r is fixed by the lever (``spec.a_r``, or the rig file's), a_v = abar^2 / a_r
+    per point; before each run the loop waits until the pendulum is at rest
+    (the encoder still to one count over a second); every run's record is kept
+    in ``<out>.runs/``; the store has the format of `sweep` (resumable point by
+    point), so reports treat simulated and experimental sweeps alike.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    port : str
+        Serial device.
+    rig : RigDescription
+    out : str or Path
+        Zarr store.
+    log : callable, optional
+        ``log(message)`` for the estimated duration and progress.
+
+    Returns
+    -------
+    SweepResult
+    """
+    from dataclasses import replace as _replace
+
+    from .run import RunSpec, run_experiment
+    from .serial_backend import SerialBackend
+
+    a_r = spec.a_r if spec.a_r is not None else rig.a_r
+    spec = _replace(spec, a_r=a_r, tile=1)
+    path = Path(out)
+    runs = path.with_name(path.name + ".runs")
+    runs.mkdir(parents=True, exist_ok=True)
+    ds = _empty(spec)
+    ds.attrs["backend"] = f"serial:{port}"
+    if path.exists() and resume:
+        ds = open_sweep(path).load()
+    elif path.exists() and not force:
+        raise FileExistsError(f"{path} exists; pass --force to overwrite it or --resume")
+    else:
+        enc = {
+            v: {"chunks": (1, 1)}
+            for v in ("X", "state", "growth_per_s", "freq_hz", "phase_rad", "done")
+        }
+        ds.to_zarr(path, mode="w", encoding=enc, consolidated=False)
+    probe = SerialBackend(port, rig)
+    clock = probe.connect()["clock"] / 1000.0
+    probe.close()
+    todo = [
+        (i, j)
+        for i in range(spec.abar.size)
+        for j in range(spec.wbar.size)
+        if not ds["done"].values[i, j]
+    ]
+    est = len(todo) * (spec.duration_s + 15.0) / clock
+    if log is not None:
+        log(
+            f"campaign of {len(todo)} runs of {spec.duration_s:g} s on {port} (clock x{clock:g}):"
+            f" about {est / 60:.1f} min"
+        )
+    computed = 0
+    codes = STATE_CODES
+    for i, j in todo:
+        _wait_for_rest(port, rig, spec.base.dt_s)
+        a = float(spec.abar[i])
+        params = spec.base.replace(wbar=float(spec.wbar[j]), a_v=a * a / a_r, a_r=a_r)
+        o = run_experiment(
+            RunSpec(
+                params,
+                spec.duration_s,
+                spec.phi0_rad,
+                backend=f"serial:{port}",
+                rig=rig,
+                sources=spec.sources or {},
+            ),
+            runs / f"a{i:03d}-w{j:03d}.csv",
+            force=True,
+        )
+        f = o.result.final
+        ds["X"].values[i, j] = np.nan if f.X_rad is None else f.X_rad
+        ds["state"].values[i, j] = -1 if f.state is None else codes[f.state]
+        for name, v in (
+            ("growth_per_s", f.growth_per_s),
+            ("freq_hz", f.freq_hz),
+            ("phase_rad", f.phase_rad),
+        ):
+            ds[name].values[i, j] = np.nan if v is None else v
+        ds["done"].values[i, j] = 1
+        region = {"abar": slice(i, i + 1), "wbar": slice(j, j + 1)}
+        _write_region(ds, ["X", "state", "growth_per_s", "freq_hz", "phase_rad"], region, path)
+        _write_region(ds, ["done"], region, path)
+        computed += 1
+        if progress is not None:
+            progress(int(ds["done"].values.sum()), ds["done"].size)
+    return SweepResult(ds, str(path), computed)

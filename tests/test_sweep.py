@@ -248,3 +248,50 @@ def test_netcdf_output(tmp_path):
     ds = xr.open_dataset(tmp_path / "s.nc")  # the project's dependencies (scipy) suffice
     np.testing.assert_array_equal(ds["state"].values, res.dataset["state"].values)
     assert ds.attrs["beta"] == 0.45
+
+
+@pytest.mark.slow
+def test_experimental_campaign_against_the_emulator(capsys, tmp_path):
+    from rig import RigDescription, write_rig
+
+    rig = write_rig(RigDescription(), tmp_path / "rig.toml")
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "reports.cli", "emulate", "--speed", "16", "--rig", str(rig)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    port = emu.stdout.readline().split()[-1]
+    try:
+        out = tmp_path / "c.zarr"
+        code, so, err = _cli(
+            capsys,
+            "sweep",
+            "--backend",
+            f"serial:{port}",
+            "--rig",
+            str(rig),
+            "--wbar",
+            "0.9:1.6:2",
+            "--abar",
+            "0.3",
+            "--duration",
+            "30",
+            "--out",
+            str(out),
+            "--json",
+        )
+        assert code == 0, err
+        assert "campaign of 2 runs" in err
+        d = json.loads(so)
+        ds = open_sweep(out)
+        assert ds["done"].values.all() and ds.attrs["backend"] == f"serial:{port}"
+        np.testing.assert_allclose(ds["a_r"].values, RigDescription().a_r)
+        # wbar = 0.9 lies inside the tongue at abar = 0.3 (locked, or still settling
+        # after 45 s with the DAC's 12 bits and its clamp), 1.6 far outside it
+        st = list(ds["state"].values[0])
+        assert st[0] in (1, 2) and ds["X"].values[0, 0] > 0.1 and st[1] == 0
+        assert len(list((tmp_path / "c.zarr.runs").glob("*.csv"))) == 2
+        assert d["points"] == 2 and d["computed"] == 2
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        emu.wait(10)

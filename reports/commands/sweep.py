@@ -16,7 +16,7 @@ from rig import SweepSpec, grid_edges, refine_edges, sweep
 from stability import critical_wbar, sampled_boundaries
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
-from .._params import add_physics_flags, loop_parameters, whole
+from .._params import add_physics_flags, loop_parameters, rig_of, whole
 
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
 
@@ -28,7 +28,8 @@ def add_parser(p) -> None:
     p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar")
     add_physics_flags(p, coupling=False)
     p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
-    p.add_argument("--backend", default="sim", help="sim (serial campaigns: not yet)")
+    p.add_argument("--backend", default="sim", help="sim, or serial:PORT for a campaign")
+    p.add_argument("--rig", metavar="FILE", help="rig description (a campaign's a_r, limits)")
     p.add_argument("--out", metavar="PATH", help="Zarr store (default sweeps/<time>-sweep.zarr)")
     p.add_argument("--force", action="store_true", help="overwrite an existing store")
     p.add_argument("--resume", action="store_true", help="finish an interrupted store")
@@ -62,11 +63,9 @@ def spec_from_args(args) -> SweepSpec:
     if ar is not None and ar <= 0:
         raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
     sources["a_r"] = "flag" if ar is not None else "abar"
-    if args.backend != "sim":
-        raise UsageError(
-            f"--backend: expected sim (campaigns on serial:PORT are not "
-            f"available yet), found {args.backend!r}"
-        )
+    name, _, port = args.backend.partition(":")
+    if name not in ("sim", "serial") or (name == "serial") != bool(port):
+        raise UsageError(f"--backend: expected sim or serial:PORT, found {args.backend!r}")
     return SweepSpec(
         w, a, params, ar, extra["duration_s"], parse_number("phi0", args.phi0), sources=sources
     )
@@ -99,15 +98,31 @@ def run(args) -> int:
             bar.refresh()
 
     try:
-        res = sweep(
-            spec,
-            out,
-            resume=args.resume,
-            force=args.force,
-            progress=progress,
-            workers=workers,
-            scheduler=args.scheduler,
-        )
+        if args.backend.startswith("serial:"):
+            from rig import RigDescription, campaign
+
+            rig = rig_of(args) or RigDescription()
+            res = campaign(
+                spec,
+                args.backend.partition(":")[2],
+                rig,
+                out,
+                resume=args.resume,
+                force=args.force,
+                progress=progress,
+                log=lambda m: print(f"interreality: {m}", file=sys.stderr),
+            )
+        else:
+            res = sweep(
+                spec,
+                out,
+                resume=args.resume,
+                force=args.force,
+                progress=progress,
+                workers=workers,
+                scheduler=args.scheduler,
+                processes=args.processes,
+            )
     except ConnectionError as exc:
         raise UsageError(f"--{exc}") from exc
     except ValueError as exc:
