@@ -21,6 +21,7 @@ HELP = "emulate the rig's device on a pseudo-terminal (for tests and rehearsal)"
 def add_parser(p) -> None:
     """Flags of the subcommand."""
     p.add_argument("--rig", metavar="FILE", help="rig description (encoder, DAC, a_r)")
+    p.add_argument("--counts-per-rev", help="encoder counts per revolution (default: the rig's)")
     p.add_argument("--beta", default=str(PAPER.beta_per_s), help="pendulum's damping [1/s]")
     p.add_argument("--fr", default=str(PAPER.f_r_hz), help="pendulum's frequency [Hz]")
     p.add_argument("--dt", default=str(PAPER.dt_s), help="default sample period [s]")
@@ -43,6 +44,8 @@ def run(args) -> int:
     from rig import RigDescription
 
     rig = rig or RigDescription()
+    if args.counts_per_rev is not None:
+        rig = rig.replace(counts_per_rev=whole("counts-per-rev", args.counts_per_rev, 4))
     beta = parse_number("beta", args.beta)
     fr = parse_number("fr", args.fr)
     dt = parse_number("dt", args.dt)
