@@ -21,3 +21,12 @@ def random_parameter_sets(n, seed=7):
         )
         for _ in range(n)
     ]
+
+
+def cli(capsys, *args):
+    """Run the command line in-process: (exit status, stdout, stderr)."""
+    from reports.cli import main
+
+    code = main(list(args))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err

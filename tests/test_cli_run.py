@@ -4,14 +4,7 @@ import json
 
 import pandas as pd
 import pytest
-
-from reports.cli import main
-
-
-def run(capsys, *args):
-    code = main(list(args))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
+from conftest import cli as run
 
 
 def test_run_json_contract(capsys, tmp_path):

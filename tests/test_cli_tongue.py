@@ -5,15 +5,9 @@ import subprocess
 import sys
 
 import pytest
+from conftest import cli as run
 
-from reports.cli import main
 from stability import critical_wbar, sampled_boundaries
-
-
-def run(capsys, *args):
-    code = main(list(args))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 def test_json_contract_continuous(capsys):

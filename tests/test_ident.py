@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import cli as _cli
 from scipy.integrate import solve_ivp
 
 from ident import (
@@ -18,7 +19,6 @@ from ident import (
     calibrate_recording,
     read_recording,
 )
-from reports.cli import main
 from stability import read_calibration
 
 # shared/ lies beside the repository (here and in CI)
@@ -180,12 +180,6 @@ def test_online_estimator_converges():
     assert e["n"] == rec.t_s.size
     assert e["f_r"] == pytest.approx(1.57, rel=1e-3)
     assert e["beta"] == pytest.approx(0.45, rel=0.05)
-
-
-def _cli(capsys, *args):
-    code = main(list(args))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 JB = [

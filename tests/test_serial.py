@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import cli as _cli
 
-from reports.cli import main
 from rig import (
     BackendError,
     RigDescription,
@@ -71,12 +71,6 @@ def emu_factory():
 @pytest.fixture
 def rigfile(tmp_path):
     return str(write_rig(RigDescription(), tmp_path / "rig.toml"))
-
-
-def _cli(capsys, *args):
-    code = main(list(args))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 def test_handshake(emu_factory):

@@ -9,8 +9,8 @@ import time
 
 import numpy as np
 import pytest
+from conftest import cli as _cli
 
-from reports.cli import main
 from rig import (
     RunSpec,
     SweepSpec,
@@ -150,12 +150,6 @@ def test_store_attrs_and_a_v_a_r(tmp_path):
     assert ds.attrs["beta"] == 0.45 and ds.attrs["a_r_fixed"] == 0.25 and ds.attrs["version"]
     np.testing.assert_allclose(ds["a_v"].values, np.array([0.2, 0.3]) ** 2 / 0.25)
     assert ds["state"].attrs["flag_meanings"] == "dual mixed undetermined runaway"
-
-
-def _cli(capsys, *args):
-    code = main(list(args))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 def test_sweep_json_and_bad_inputs(capsys, tmp_path):
