@@ -175,6 +175,7 @@ def test_sweep_json_and_bad_inputs(capsys, tmp_path):
         (["--wbar", "0.7:1.3", "--abar", "0.2"], "--wbar: expected START:STOP:COUNT"),
         (["--wbar", "0.7:1.3:0", "--abar", "0.2"], "--wbar: expected a COUNT >= 1"),
         (["--wbar", "0.7:1.3:5", "--abar", "x"], "--abar: expected a number"),
+        (["--wbar", "0.5:1.5:100000", "--abar", "0:0.4:100000"], "does not fit in memory"),
         (["--wbar", "0.7:1.3:5", "--abar", "0.2", "--out", str(out)], "exists"),
         (
             ["--wbar", "0.7:1.3:6", "--abar", "0.2:0.3:2", "--out", str(out), "--resume"],

@@ -59,6 +59,13 @@ def spec_from_args(args) -> SweepSpec:
         raise UsageError(f"--wbar: expected values > 0, found {args.wbar!r}")
     if (a < 0).any():
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
+    points = w.size * a.size
+    if points * 48 > 4 * 2**30:  # the dataset is held in memory as well as written
+        raise UsageError(
+            f"--wbar/--abar: a grid of {points} points does not fit in memory "
+            f"(about {points * 48 / 2**30:.0f} GiB); expected at most "
+            f"{4 * 2**30 // 48} points"
+        )
     ar = None if args.ar is None else parse_number("ar", args.ar)
     if ar is not None and ar <= 0:
         raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
