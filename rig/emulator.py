@@ -91,6 +91,7 @@ class Emulator:
         real_step(self._x.copy(), self._p, 0.0)  # load the compiled step before any clock
         self._rng = np.random.default_rng(o.seed)
         self.code = config.rig.dac_zero_code
+        self._delay = [0.0] * config.sim.actuator_delay_steps
         self.seq = 0
         self.late = 0
         self.last_reply_seq = -1
@@ -133,7 +134,13 @@ class Emulator:
         return int(round(th / self.cfg.rig.resolution_rad)) + self.cfg.zero_offset_counts
 
     def _advance(self) -> None:
-        real_step(self._x, self._p, self._drive_of_code(self.code))
+        drive = self._drive_of_code(self.code)
+        d = self.cfg.sim.actuator_delay_steps
+        if d:
+            # the actuator follows the DAC d samples late (its latency)
+            self._delay.append(drive)
+            drive = self._delay.pop(0)
+        real_step(self._x, self._p, drive)
 
     # -- protocol ---------------------------------------------------------------
     def _handle(self, line: bytes) -> None:

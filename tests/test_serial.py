@@ -11,6 +11,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from conftest import cli as _cli
@@ -360,3 +361,22 @@ def test_record_decay_on_the_emulator(emu_factory, capsys, tmp_path):
     d = json.loads(out)
     assert d["release_s"] == 0.0  # started displaced: released when sampling starts
     assert json.loads((tmp_path / "d.json").read_text())["release_s"] == 0.0
+
+
+def _first_response(path, n=30, k0=5):
+    """Send a drive step at sample k0; return the first sample where theta moved."""
+    be = SerialBackend(path, RigDescription(), timeout_s=1.0)
+    be.open(dt_s=0.035)
+    th = []
+    for k in range(n):
+        th.append(be.read_angle())
+        be.write_drive(0.3 if k >= k0 else 0.0)
+    be.close()
+    return int(np.nonzero(np.abs(np.array(th)) > 0)[0][0])
+
+
+def test_emulator_actuator_delay(emu_factory):
+    # The actuator follows the DAC d samples late: the response starts d samples later.
+    k_now = _first_response(emu_factory("--speed", "8").path)
+    k_late = _first_response(emu_factory("--speed", "8", "--actuator-delay", "2").path)
+    assert k_late - k_now == 2

@@ -30,6 +30,7 @@ def add_parser(p) -> None:
     p.add_argument("--noise", default="0", help="encoder noise, standard deviation [rad]")
     p.add_argument("--quadratic", default="0", help="quadratic damping [1/rad]")
     p.add_argument("--coulomb", default="0", help="Coulomb friction [rad/s^2]")
+    p.add_argument("--actuator-delay", default="0", help="actuator latency [whole samples]")
     p.add_argument("--theta0", default="0", help="initial angle, at rest [rad]")
     p.add_argument("--zero-offset", default="0", help="encoder count at the hanging position")
     p.add_argument("--speed", default="1", help="clock K times faster than real time")
@@ -70,6 +71,7 @@ def run(args) -> int:
         quadratic_per_rad=parse_number("quadratic", args.quadratic),
         coulomb_rad_per_s2=parse_number("coulomb", args.coulomb),
         theta0_rad=parse_number("theta0", args.theta0),
+        actuator_delay_steps=whole("actuator-delay", args.actuator_delay),
         seed=None if args.seed is None else whole("seed", args.seed),
     )
     cfg = EmulatorConfig(
