@@ -148,6 +148,43 @@ class SerialBackend(Backend):
         self._send(format_line("START", int(round(dt_s * 1e6))))
         self._expect("OK", self.timeout_s, what="START")
         self.seq = None
+        if initial_drive != 0.0:
+            self._preposition(initial_drive)
+
+    def _preposition(
+        self, drive: float, ramp_s: float = 1.0, still_s: float = 1.0, timeout_s: float = 60.0
+    ) -> None:
+        """Ramp the actuator to the loop's initial drive and wait for rest.
+
+        The loop starts from the history drive_-1 = drive_-2 = phi_0 (the
+        actuator already at phi_0, the paper's convention); a real actuator
+        starts at zero, so it is moved there first, smoothly (raised cosine
+        over ``ramp_s``), and the run starts once the encoder has been still
+        to one count for ``still_s`` (device time).
+        """
+        import math as _m
+
+        n_ramp = max(1, int(round(ramp_s / self._dt)))
+        n_still = max(3, int(round(still_s / self._dt)))
+        counts = []
+        k = 0
+        while True:
+            th = self._read()
+            frac = min(1.0, k / n_ramp)
+            self._write(drive * 0.5 * (1.0 - _m.cos(_m.pi * frac)))
+            counts.append(round(th / self.rig.resolution_rad))
+            k += 1
+            if (
+                k > n_ramp
+                and len(counts) >= n_still
+                and max(counts[-n_still:]) - min(counts[-n_still:]) <= 1
+            ):
+                return
+            if k * self._dt > timeout_s:
+                raise BackendError(
+                    f"serial: the pendulum did not come to rest within "
+                    f"{timeout_s:g} s after positioning the actuator"
+                )
 
     def _read(self) -> float:
         wait = self.timeout_s + self._dt / self.clock_scale
