@@ -387,14 +387,33 @@ def test_emulated_transient_matches_the_sim_backend(emu_factory, capsys, tmp_pat
     # run follows the simulated one from its first sample (same realism: encoder
     # counts and actuator delay); only the DAC's 12 bits differ.
     e = emu_factory("--speed", "8", "--actuator-delay", "1", "--ar", "0.25")
-    code, out, err = _cli(capsys, "run", "--backend", f"serial:{e.path}", "--wbar", "1.0",
-                          "--abar", "0.25", "--ar", "0.25", "--duration", "6",
-                          "--out", str(tmp_path / "e.csv"), "--json")
+    code, out, err = _cli(
+        capsys,
+        "run",
+        "--backend",
+        f"serial:{e.path}",
+        "--wbar",
+        "1.0",
+        "--abar",
+        "0.25",
+        "--ar",
+        "0.25",
+        "--duration",
+        "6",
+        "--out",
+        str(tmp_path / "e.csv"),
+        "--json",
+    )
     assert code == 0, err
     d = json.loads(out)
-    sim = run_experiment(RunSpec(LoopParameters.from_abar(1.0, 0.25, a_r=0.25), duration_s=6.0,
-                                 sim=SimOptions(counts_per_rev=4096, actuator_delay_steps=1)),
-                         tmp_path / "s.csv")
+    sim = run_experiment(
+        RunSpec(
+            LoopParameters.from_abar(1.0, 0.25, a_r=0.25),
+            duration_s=6.0,
+            sim=SimOptions(counts_per_rev=4096, actuator_delay_steps=1),
+        ),
+        tmp_path / "s.csv",
+    )
     a = read_record(d["record"])["theta_rad"][:100]
     b = read_record(sim.record)["theta_rad"][:100]
     # the first 3.5 s (the growing transient) agree to the encoder's counts; later the
