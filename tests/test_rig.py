@@ -240,10 +240,9 @@ def _wait_rows(path, n, timeout=30.0):
     raise AssertionError(f"{path} did not reach {n} rows")
 
 
-@pytest.mark.slow
-def test_record_survives_sigkill(tmp_path):
-    out = tmp_path / "k.csv"
-    proc = _cli(
+def _realtime_run(out):
+    """`interreality run` at (0.98, 0.19), 30 s in real time, as a subprocess."""
+    return _cli(
         "run",
         "--wbar",
         "0.98",
@@ -255,6 +254,12 @@ def test_record_survives_sigkill(tmp_path):
         "--out",
         str(out),
     )
+
+
+@pytest.mark.slow
+def test_record_survives_sigkill(tmp_path):
+    out = tmp_path / "k.csv"
+    proc = _realtime_run(out)
     _wait_rows(out, 30)
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
@@ -268,18 +273,7 @@ def test_record_survives_sigkill(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_gives_safe_state_and_closed_record(tmp_path):
     out = tmp_path / "i.csv"
-    proc = _cli(
-        "run",
-        "--wbar",
-        "0.98",
-        "--abar",
-        "0.19",
-        "--realtime",
-        "--duration",
-        "30",
-        "--out",
-        str(out),
-    )
+    proc = _realtime_run(out)
     _wait_rows(out, 20)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=20)
