@@ -19,8 +19,8 @@ Rules for implementers:
 5. ``info()`` returns a JSON-able dict of the backend's settings for the
    record's metadata.
 
-A registry maps names to classes (`BACKENDS`, `make_backend`), and any
-`Backend` subclass instance is accepted by the loop.
+`make_backend` builds one from its command-line name (`BACKENDS`,
+`parse_backend`), and any `Backend` subclass instance is accepted by the loop.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ __all__ = [
     "SimOptions",
     "SimBackend",
     "BACKENDS",
+    "parse_backend",
     "make_backend",
 ]
 
@@ -273,7 +274,21 @@ class SimBackend(Backend):
         return d
 
 
-BACKENDS = {"sim": SimBackend, "serial": None}  # serial: rig.serial_backend.SerialBackend
+BACKENDS = ("sim", "serial")
+
+
+def parse_backend(spec: str) -> tuple[str, str]:
+    """Split ``sim`` or ``serial:PORT`` into (name, port).
+
+    Raises
+    ------
+    ValueError
+        Unknown name, serial without a port, or a port after sim.
+    """
+    name, _, port = spec.partition(":")
+    if name not in BACKENDS or (name == "serial") != bool(port):
+        raise ValueError(f"backend: expected sim or serial:PORT, found {spec!r}")
+    return name, port
 
 
 def make_backend(
@@ -294,15 +309,11 @@ def make_backend(
     Raises
     ------
     ValueError
-        Unknown backend name, or serial without a port.
+        See `parse_backend`.
     """
-    name, _, arg = spec.partition(":")
-    if name not in BACKENDS:
-        raise ValueError(f"backend: expected sim or serial:PORT, found {spec!r}")
+    name, port = parse_backend(spec)
     if name == "serial":
-        if not arg:
-            raise ValueError(f"backend: expected serial:PORT (a device path), found {spec!r}")
         from .serial_backend import SerialBackend
 
-        return SerialBackend(arg, rig)
+        return SerialBackend(port, rig)
     return SimBackend(params, options or SimOptions())

@@ -160,7 +160,7 @@ def run_points(
     else:
         xs = np.array(states, dtype=float, copy=True)
         assert xs.shape == (n, state_size(base.delay_steps))
-    cfg = classifier or ClassifierConfig(dt_s=base.dt_s)
+    cfg = classifier or ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
     cs = np.repeat(classifier_init(cfg)[None, :], n, axis=0)
     advance_batch(xs, ps, cs, n_steps, parallel=parallel)
     out = {k: np.full(n, np.nan) for k in ("X", "g", "f", "ph")}

@@ -42,6 +42,8 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
+from stability import PAPER
+
 __all__ = [
     "STATES",
     "ClassifierConfig",
@@ -112,8 +114,8 @@ class ClassifierConfig:
         How many of the last blocks the growth rate is fitted over.
     """
 
-    dt_s: float = 0.035
-    t_from_s: float = 25.0
+    dt_s: float = PAPER.dt_s
+    t_from_s: float = PAPER.x_from_s
     floor_rad: float = 1e-3
     g_tol_per_s: float = 1e-3
     block_s: float = 1.0
@@ -128,6 +130,11 @@ class ClassifierConfig:
             raise ValueError(f"t_from_s: expected a number >= 0, found {self.t_from_s!r}")
         if not (3 <= int(self.fit_blocks) <= RING):
             raise ValueError(f"fit_blocks: expected 3..{RING}, found {self.fit_blocks!r}")
+
+    @classmethod
+    def for_loop(cls, dt_s: float, f_r_hz: float, floor_rad: float = 1e-3) -> ClassifierConfig:
+        """The settings every run and sweep uses: blocks of max(1 s, 1.5 periods)."""
+        return cls(dt_s=dt_s, floor_rad=floor_rad, block_s=max(1.0, 1.5 / f_r_hz))
 
     @staticmethod
     def amplitude_floor(

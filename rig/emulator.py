@@ -21,11 +21,11 @@ import os
 import select
 import time
 import tty
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from stability import LoopParameters, initial_state, parameter_vector, real_step
+from stability import DampingModel, LoopParameters, initial_state, parameter_vector, real_step
 from stability.step import STATE_TH
 
 from .backends import SimOptions
@@ -81,8 +81,6 @@ class Emulator:
         self.dt_us = int(round(config.params.dt_s * 1e6))
         o = config.sim
         beta = config.params.beta_r_per_s if o.true_beta_per_s is None else o.true_beta_per_s
-        from stability import DampingModel
-
         true = config.params.replace(
             damping_r=DampingModel(beta, o.quadratic_per_rad, o.coulomb_rad_per_s2), delay_steps=0
         )
@@ -182,7 +180,7 @@ class Emulator:
             self.code = code
             self.last_reply_seq = f["seq"]
         elif c == "ZERO":
-            self.cfg = _replace(
+            self.cfg = replace(
                 self.cfg, zero_offset_counts=self.cfg.zero_offset_counts - self._count()
             )
             self._send(format_line("OK", direction="device_to_host"))
@@ -241,9 +239,3 @@ class Emulator:
                 self._tick()
                 # a timer does not burst to catch up: a late tick just starts later
                 self._next = max(self._next + period(), now)
-
-
-def _replace(cfg: EmulatorConfig, **kw) -> EmulatorConfig:
-    from dataclasses import replace
-
-    return replace(cfg, **kw)

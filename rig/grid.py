@@ -165,7 +165,7 @@ def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int, parallel: bool = Fal
     Dask workers run it as it is.
     """
     n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
-    cfg = ClassifierConfig(dt_s=spec.base.dt_s, block_s=max(1.0, 1.5 / spec.base.f_r_hz))
+    cfg = ClassifierConfig.for_loop(spec.base.dt_s, spec.base.f_r_hz)
     w = spec.wbar[j0:j1]
     a = np.full(w.size, spec.abar[i])
     r = run_points(
@@ -308,32 +308,7 @@ def sweep(
         path = path.with_name(path.name + ".partial.zarr")
         if not path.exists() and resume and final_nc.exists():
             raise ValueError(f"resume: {final_nc} is already complete")
-    ds = _empty(spec)
-    if path is not None:
-        if path.exists() and resume:
-            old = open_sweep(path)
-            for k, v in spec.attrs().items():
-                if str(old.attrs.get(k)) != str(v):
-                    raise ValueError(
-                        f"resume: {path} was made with {k} = {old.attrs.get(k)!r}, not {v!r}"
-                    )
-            if (
-                old.sizes["wbar"] != spec.wbar.size
-                or old.sizes["abar"] != spec.abar.size
-                or not np.allclose(old["wbar"], spec.wbar)
-                or not np.allclose(old["abar"], spec.abar)
-            ):
-                raise ValueError(f"resume: {path} holds another grid")
-            ds = old.load()
-        elif path.exists() and not force:
-            raise FileExistsError(f"{path} exists; pass --force to overwrite it or --resume")
-        else:
-            n = spec.wbar.size
-            enc = {
-                v: {"chunks": (1, min(n, spec.tile))}
-                for v in ("X", "state", "growth_per_s", "freq_hz", "phase_rad", "done")
-            }
-            ds.to_zarr(path, mode="w", encoding=enc, consolidated=False)
+    ds = _empty(spec) if path is None else _prepare_store(spec, _empty(spec), path, resume, force)
     total = spec.abar.size * spec.wbar.size
     computed = 0
     done_pts = int(ds["done"].values.sum())
@@ -348,19 +323,7 @@ def sweep(
         ex = _Local(workers)
     try:
         for i, j0, j1, x_, st, g, f, ph in ex.map(compute_tile, jobs):
-            js = slice(j0, j1)
-            ds["X"].values[i, js] = x_
-            ds["state"].values[i, js] = st
-            ds["growth_per_s"].values[i, js] = g
-            ds["freq_hz"].values[i, js] = f
-            ds["phase_rad"].values[i, js] = ph
-            ds["done"].values[i, js] = 1
-            if path is not None:
-                region = {"abar": slice(i, i + 1), "wbar": js}
-                _write_region(
-                    ds, ["X", "state", "growth_per_s", "freq_hz", "phase_rad"], region, path
-                )
-                _write_region(ds, ["done"], region, path)  # after the data: resume trusts it
+            _store(ds, path, i, slice(j0, j1), x_, st, g, f, ph)
             computed += j1 - j0
             done_pts += j1 - j0
             if progress is not None:
@@ -378,6 +341,53 @@ def sweep(
         shutil.rmtree(path)
         return SweepResult(ds, str(final_nc), computed)
     return SweepResult(ds, None if path is None else str(path), computed)
+
+
+_RESULTS = ("X", "state", "growth_per_s", "freq_hz", "phase_rad")
+
+
+def _prepare_store(
+    spec: SweepSpec, ds: xr.Dataset, path: Path, resume: bool, force: bool
+) -> xr.Dataset:
+    """Create the Zarr store for ``ds``, or reopen it to resume (same parameters and grid).
+
+    Returns the dataset to fill: ``ds`` itself, or the stored one when resuming.
+    """
+    if path.exists() and resume:
+        old = open_sweep(path)
+        for k, v in spec.attrs().items():
+            if str(old.attrs.get(k)) != str(v):
+                raise ValueError(
+                    f"resume: {path} was made with {k} = {old.attrs.get(k)!r}, not {v!r}"
+                )
+        if (
+            old.sizes["wbar"] != spec.wbar.size
+            or old.sizes["abar"] != spec.abar.size
+            or not np.allclose(old["wbar"], spec.wbar)
+            or not np.allclose(old["abar"], spec.abar)
+        ):
+            raise ValueError(f"resume: {path} holds another grid")
+        return old.load()
+    if path.exists() and not force:
+        raise FileExistsError(f"{path} exists; pass --force to overwrite it or --resume")
+    chunks = (1, min(spec.wbar.size, spec.tile))
+    enc = {v: {"chunks": chunks} for v in (*_RESULTS, "done")}
+    ds.to_zarr(path, mode="w", encoding=enc, consolidated=False)
+    return ds
+
+
+def _store(ds, path, i, js, *values) -> None:
+    """Put finished points (row i, columns js) in the dataset and, if any, the store.
+
+    The results are written first, then ``done``: resume trusts ``done``.
+    """
+    for name, v in zip(_RESULTS, values, strict=True):
+        ds[name].values[i, js] = v
+    ds["done"].values[i, js] = 1
+    if path is not None:
+        region = {"abar": slice(i, i + 1), "wbar": js}
+        _write_region(ds, list(_RESULTS), region, path)
+        _write_region(ds, ["done"], region, path)
 
 
 def _write_region(ds, names, region, path) -> None:
@@ -462,7 +472,7 @@ def _sweep_line(spec: SweepSpec, order, kick: float):
     from stability.step import STATE_PHI, STATE_TH
 
     n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
-    cfg = ClassifierConfig(dt_s=spec.base.dt_s, block_s=max(1.0, 1.5 / spec.base.f_r_hz))
+    cfg = ClassifierConfig.for_loop(spec.base.dt_s, spec.base.f_r_hz)
     state = None
     xs, sts = {}, {}
     for j in order:
@@ -533,7 +543,7 @@ def response_curve(
 
 def _mixed_at(spec: SweepSpec, w: float, a: float, counter: dict) -> bool:
     """Is (w, a) mixed? Undetermined runs are lengthened (x2, up to x4) first."""
-    cfg = ClassifierConfig(dt_s=spec.base.dt_s, block_s=max(1.0, 1.5 / spec.base.f_r_hz))
+    cfg = ClassifierConfig.for_loop(spec.base.dt_s, spec.base.f_r_hz)
     for factor in (1, 2, 4):
         n = n_steps_for(spec.duration_s * factor, spec.base.dt_s)
         r = run_points(
@@ -679,19 +689,10 @@ def campaign(
     spec = _replace(spec, a_r=a_r, tile=1)
     path = Path(out)
     runs = path.with_name(path.name + ".runs")
-    runs.mkdir(parents=True, exist_ok=True)
     ds = _empty(spec)
     ds.attrs["backend"] = f"serial:{port}"
-    if path.exists() and resume:
-        ds = open_sweep(path).load()
-    elif path.exists() and not force:
-        raise FileExistsError(f"{path} exists; pass --force to overwrite it or --resume")
-    else:
-        enc = {
-            v: {"chunks": (1, 1)}
-            for v in ("X", "state", "growth_per_s", "freq_hz", "phase_rad", "done")
-        }
-        ds.to_zarr(path, mode="w", encoding=enc, consolidated=False)
+    ds = _prepare_store(spec, ds, path, resume, force)
+    runs.mkdir(parents=True, exist_ok=True)
     probe = SerialBackend(port, rig)
     clock = probe.connect()["clock"] / 1000.0
     probe.close()
@@ -726,18 +727,21 @@ def campaign(
             force=True,
         )
         f = o.result.final
-        ds["X"].values[i, j] = np.nan if f.X_rad is None else f.X_rad
-        ds["state"].values[i, j] = -1 if f.state is None else codes[f.state]
-        for name, v in (
-            ("growth_per_s", f.growth_per_s),
-            ("freq_hz", f.freq_hz),
-            ("phase_rad", f.phase_rad),
-        ):
-            ds[name].values[i, j] = np.nan if v is None else v
-        ds["done"].values[i, j] = 1
-        region = {"abar": slice(i, i + 1), "wbar": slice(j, j + 1)}
-        _write_region(ds, ["X", "state", "growth_per_s", "freq_hz", "phase_rad"], region, path)
-        _write_region(ds, ["done"], region, path)
+
+        def num(v):
+            return np.nan if v is None else v
+
+        _store(
+            ds,
+            path,
+            i,
+            slice(j, j + 1),
+            num(f.X_rad),
+            -1 if f.state is None else codes[f.state],
+            num(f.growth_per_s),
+            num(f.freq_hz),
+            num(f.phase_rad),
+        )
         computed += 1
         if progress is not None:
             progress(int(ds["done"].values.sum()), ds["done"].size)

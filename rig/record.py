@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["COLUMNS", "RunRecord", "RecordData", "read_record", "sidecar_path"]
+__all__ = ["COLUMNS", "RunRecord", "RecordData", "read_record", "sidecar_path", "update_sidecar"]
 
 COLUMNS = (
     "n",
@@ -73,6 +73,14 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def update_sidecar(csv_path, extra: dict) -> None:
+    """Add fields to a closed record's sidecar (replaced atomically)."""
+    side = sidecar_path(csv_path)
+    meta = json.loads(side.read_text())
+    meta.update(extra)
+    _write_json_atomic(side, meta)
 
 
 class RunRecord:

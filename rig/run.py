@@ -6,19 +6,18 @@ current folder unless told otherwise, and return a `RunOutcome`.
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from stability import PAPER, LoopParameters, provenance
+from stability import PAPER, LoopParameters, default_output_path, provenance
 
 from .backends import SimOptions, make_backend
 from .classify import ClassifierConfig
 from .loop import LoopConfig, LoopResult, run_loop
-from .record import RunRecord, sidecar_path
+from .record import RunRecord, sidecar_path, update_sidecar
 
 __all__ = [
     "RunSpec",
@@ -38,15 +37,8 @@ def n_steps_for(duration_s: float, dt_s: float) -> int:
 
 
 def default_record_path(kind: str, folder: str | Path = "runs") -> Path:
-    """runs/YYYYmmdd-HHMMSS[-k]-KIND.csv, a name not yet taken."""
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    folder = Path(folder)
-    for k in range(1000):
-        tag = stamp if k == 0 else f"{stamp}-{k}"
-        p = folder / f"{tag}-{kind}.csv"
-        if not p.exists() and not sidecar_path(p).exists():
-            return p
-    raise FileExistsError(f"{folder}: no free record name for {stamp}")
+    """runs/YYYYmmdd-HHMMSS[-k]-KIND.csv, a name not yet taken (nor its sidecar)."""
+    return default_output_path(folder, kind, ".csv", companions=(sidecar_path,))
 
 
 @dataclass(frozen=True)
@@ -177,12 +169,7 @@ class RunOutcome:
 
 def _classifier_for(spec: RunSpec, backend) -> ClassifierConfig:
     floor = ClassifierConfig.amplitude_floor(backend.resolution_rad, backend.noise_rad)
-    return ClassifierConfig(
-        dt_s=spec.params.dt_s,
-        t_from_s=PAPER.x_from_s,
-        floor_rad=floor,
-        block_s=max(1.0, 1.5 / spec.params.f_r_hz),
-    )
+    return ClassifierConfig.for_loop(spec.params.dt_s, spec.params.f_r_hz, floor)
 
 
 def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcome:
@@ -237,7 +224,7 @@ def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None
     )
     result = run_loop(backend, spec.params, cfg, record=rec, on_sample=on_sample)
     release = _release_time(path, backend.resolution_rad)
-    _add_to_sidecar(path, {"release_s": release})
+    update_sidecar(path, {"release_s": release})
     return RunOutcome(spec, result, str(path), release)
 
 
@@ -257,15 +244,3 @@ def _release_time(path, resolution) -> float | None:
     thr = 3 * (resolution or 1e-3)
     moved = np.nonzero(np.abs(th - th[0]) > thr)[0]
     return None if moved.size == 0 else float(t[max(moved[0] - 1, 0)])
-
-
-def _add_to_sidecar(path, extra: dict) -> None:
-    import json
-    import os
-
-    side = sidecar_path(path)
-    meta = json.loads(side.read_text())
-    meta.update(extra)
-    tmp = side.with_name(side.name + ".tmp")
-    tmp.write_text(json.dumps(meta, indent=1, allow_nan=False) + "\n")
-    os.replace(tmp, side)

@@ -11,7 +11,7 @@ import hashlib
 import sys
 from pathlib import Path
 
-__all__ = ["software_version", "sha256_file", "provenance", "utc_now"]
+__all__ = ["software_version", "sha256_file", "provenance", "utc_now", "default_output_path"]
 
 
 def software_version() -> str:
@@ -66,3 +66,28 @@ def provenance(parameters: dict, sources: dict, inputs: dict | None = None) -> d
             k: {"path": str(v), "sha256": sha256_file(v)} for k, v in (inputs or {}).items()
         },
     }
+
+
+def default_output_path(folder, kind: str, suffix: str, companions=()) -> Path:
+    """FOLDER/YYYYmmdd-HHMMSS[-k]-KIND.SUFFIX, a name not yet taken.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Under the current folder (runs/, sweeps/, calibrations/, ...).
+    kind : str
+        What the file holds (run, decay, sweep, calibration).
+    suffix : str
+        ".csv", ".zarr", ".json".
+    companions : sequence of callable
+        ``f(path) -> Path`` of files that go with it (a record's sidecar);
+        a name is free only if they are free too.
+    """
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    folder = Path(folder)
+    for k in range(1000):
+        tag = stamp if k == 0 else f"{stamp}-{k}"
+        p = folder / f"{tag}-{kind}{suffix}"
+        if not p.exists() and not any(c(p).exists() for c in companions):
+            return p
+    raise FileExistsError(f"{folder}: no free name for {kind} at {stamp}")

@@ -290,3 +290,30 @@ def test_experimental_campaign_against_the_emulator(capsys, tmp_path):
     finally:
         emu.send_signal(signal.SIGTERM)
         emu.wait(10)
+
+
+def test_workers_flag_reaches_the_sweep(capsys, tmp_path, monkeypatch):
+    import reports.commands.sweep as cmd
+
+    seen = {}
+
+    def fake(spec, out, **kw):
+        seen.update(kw)
+        return sweep(spec)
+
+    monkeypatch.setattr(cmd, "sweep", fake)
+    code, _, err = _cli(
+        capsys,
+        "sweep",
+        "--wbar",
+        "0.9:1.1:3",
+        "--abar",
+        "0.2",
+        "--workers",
+        "1",
+        "--out",
+        str(tmp_path / "w.zarr"),
+        "--json",
+    )
+    assert code == 0, err
+    assert seen["workers"] == 1

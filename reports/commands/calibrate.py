@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 from ident import ReadOptions, RecordingError, calibrate
-from stability import provenance
+from stability import default_output_path, provenance
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
@@ -80,24 +79,14 @@ def read_options(args) -> ReadOptions:
         raise UsageError(f"--{exc}") from exc
 
 
-def default_path() -> Path:
-    """calibrations/<time>-calibration.json, not yet taken."""
-    import datetime as _dt
-
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    for k in range(1000):
-        p = Path("calibrations") / (
-            f"{stamp}-calibration.json" if k == 0 else f"{stamp}-{k}-calibration.json"
-        )
-        if not p.exists():
-            return p
-    raise FileExistsError("calibrations: no free name")
-
-
 def run(args) -> int:
     """Parse, calibrate, write, print."""
     opts = read_options(args)
-    out = check_output(args.out, args.force, "--out") if args.out else default_path()
+    out = (
+        check_output(args.out, args.force, "--out")
+        if args.out
+        else default_output_path("calibrations", "calibration", ".json")
+    )
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
     if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise UsageError(

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from rig import BACKENDS, RunSpec, read_record, run_experiment
+from rig import RunSpec, parse_backend, read_record, run_experiment
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
@@ -24,9 +24,10 @@ def add_parser(p) -> None:
 
 def check_backend(spec: str) -> str:
     """Refuse an unknown backend before anything runs."""
-    name, _, port = spec.partition(":")
-    if name not in BACKENDS or (name == "serial") != bool(port):
-        raise UsageError(f"--backend: expected sim or serial:PORT, found {spec!r}")
+    try:
+        parse_backend(spec)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
     return spec
 
 

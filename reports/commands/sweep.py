@@ -7,16 +7,16 @@ a Dask cluster (--scheduler). Output under sweeps/ unless --out is given.
 
 from __future__ import annotations
 
-import datetime as _dt
 import sys
 import time
 from pathlib import Path
 
 from rig import SweepSpec, grid_edges, refine_edges, sweep
-from stability import critical_wbar, sampled_boundaries
+from stability import critical_wbar, default_output_path, sampled_boundaries
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import add_physics_flags, loop_parameters, rig_of, whole
+from .run import check_backend
 
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
 
@@ -70,9 +70,7 @@ def spec_from_args(args) -> SweepSpec:
     if ar is not None and ar <= 0:
         raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
     sources["a_r"] = "flag" if ar is not None else "abar"
-    name, _, port = args.backend.partition(":")
-    if name not in ("sim", "serial") or (name == "serial") != bool(port):
-        raise UsageError(f"--backend: expected sim or serial:PORT, found {args.backend!r}")
+    check_backend(args.backend)
     return SweepSpec(
         w, a, params, ar, extra["duration_s"], parse_number("phi0", args.phi0), sources=sources
     )
@@ -84,14 +82,13 @@ def run(args) -> int:
     spec = spec_from_args(args)
     import os
 
-    workers = os.cpu_count() or 1 if args.workers is None else whole("workers", args.workers, 1)
+    workers = (os.cpu_count() or 1) if args.workers is None else whole("workers", args.workers, 1)
     if args.out:
         out = Path(args.out)
         if out.exists() and not (args.force or args.resume):
             raise UsageError(f"--out: {out} exists; pass --force to overwrite or --resume")
     else:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        out = Path("sweeps") / f"{stamp}-sweep.zarr"
+        out = default_output_path("sweeps", "sweep", ".zarr")
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
     bar = None
     if not args.quiet and sys.stderr.isatty():
