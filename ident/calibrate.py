@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from stability import CALIBRATION_SCHEMA, CALIBRATION_SCHEMA_VERSION, provenance, sha256_file
+from stability import CALIBRATION_SCHEMA, CALIBRATION_SCHEMA_VERSION, sha256_file
 
 from .io import ReadOptions, Recording, read_recording
 from .methods import (
@@ -515,8 +515,3 @@ def calibrate(
             "systematic uncertainty"
         )
     return CalibrationResult(fits, bm, bsig, fm, fsig, cov, sb, sf, chosen, inputs, warnings)
-
-
-def calibration_metadata(parameters: dict) -> dict:
-    """Provenance for a calibration file."""
-    return provenance(parameters, {})

@@ -16,17 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from stability.metadata import provenance, sha256_file, software_version
-
 __all__ = [
     "UsageError",
     "parse_grid",
     "parse_number",
     "check_output",
-    "provenance",
     "dump_json",
-    "software_version",
-    "sha256_file",
 ]
 
 

@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.version:
-            from ._common import software_version
+            from stability import software_version
 
             print(software_version())
             return 0

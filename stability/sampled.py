@@ -104,7 +104,6 @@ class _Loop:
         self.base = _params(1.0, 0.0, beta, f_r, dt, delay_steps, velocity, beta_r)
         self.p = parameter_vector(self.base, linear=True)
         self.n = state_size(delay_steps)
-        self.calls = 0
 
     def rho(self, wbars, abar):
         w = np.atleast_1d(np.asarray(wbars, dtype=float))
@@ -268,7 +267,6 @@ def _rho_each(loop: _Loop, w, a):
     w = np.asarray(w, float)
     m = np.empty((w.size, loop.n, loop.n))
     _matrices_pointwise(loop.p, w, np.asarray(a, float) ** 2, _H, m)
-    loop.calls += len(w)
     return np.max(np.abs(np.linalg.eigvals(m)), axis=-1)
 
 

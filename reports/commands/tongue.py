@@ -10,9 +10,9 @@ import csv
 import sys
 import time
 
-from stability import PAPER, TongueRequest, compute_tongue
+from stability import PAPER, TongueRequest, compute_tongue, provenance
 
-from .._common import UsageError, check_output, dump_json, parse_grid, parse_number, provenance
+from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import calibration_of
 
 HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty band"
