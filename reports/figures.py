@@ -23,6 +23,8 @@ __all__ = [
     "plot_calibration",
     "plot_sweep",
     "plot_response",
+    "plot_phase_diagram",
+    "plot_time_series",
     "save_figure",
     "source_of",
 ]
@@ -302,8 +304,22 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
     return fig
 
 
-def plot_response(curve, path=None):
-    """X(wbar) up and down at fixed abar (the paper's Fig. 4)."""
+def plot_response(curve, path=None, *, experiment=()):
+    """X(wbar) up and down at fixed abar (the paper's Fig. 4).
+
+    Parameters
+    ----------
+    curve : rig.ResponseCurve
+        The simulated curve.
+    path : str or Path, optional
+    experiment : sequence of dict
+        Experimental points: {"label", "wbar", "X", "state"} (lists), drawn
+        filled where mixed and open where at rest.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
     fig, ax = plt.subplots(figsize=(6.4, 3.6), constrained_layout=True)
     c = COLORS["simulation"]
     for k, ls, mk in (("up", "-", "^"), ("down", "--", "v")):
@@ -312,11 +328,125 @@ def plot_response(curve, path=None):
             continue
         x = [np.nan if v is None else v for v in d["X"]]
         ax.plot(d["wbar"], x, ls, marker=mk, ms=3, color=c, label=f"simulation, sweep {k}")
+    e = COLORS["experiment"]
+    for d in experiment:
+        w = np.asarray(d["wbar"], float)
+        x = np.array([np.nan if v is None else v for v in d["X"]], float)
+        mixed = np.array([s == "mixed" for s in d["state"]])
+        ax.plot(w, x, "-", color=e, lw=0.8, alpha=0.6)
+        ax.plot(w[mixed], x[mixed], "o", color=e, ms=5, label=d["label"] + " (mixed)")
+        ax.plot(
+            w[~mixed],
+            x[~mixed],
+            "o",
+            mfc="white",
+            color=e,
+            ms=5,
+            label=d["label"] + " (not locked)",
+        )
     ax.set_xlabel(r"frequency ratio $\bar\omega$")
     ax.set_ylabel("X = max |theta|, t >= 25 s [rad]")
     ax.set_title(f"response curve at abar = {curve.abar:g}", fontsize=10)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     if path is not None:
         return save_figure(fig, path, {"abar": curve.abar, "kick_rad": curve.kick_rad})
+    return fig
+
+
+def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=()):
+    """The phase diagram (the paper's Fig. 3): theory, simulation and experiment.
+
+    Parameters
+    ----------
+    theory : stability.TongueResult
+        Continuous and sampled linear theory with the band.
+    path : str or Path, optional
+    simulation : list of dict, optional
+        Simulated edges, rows {"abar", "wbar_low", "wbar_high"} (None where undefined).
+    experiments : sequence of dict
+        {"label", "edges": rows as ``simulation`` or None, "points": list of
+        (wbar, abar, state)} per experimental input.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    fig, ax = plt.subplots(figsize=(7.0, 5.2), constrained_layout=True)
+    plot_tongue(theory, ax=ax)
+
+    def edges(rows):
+        a = np.array([r["abar"] for r in rows], float)
+        lo = np.array([np.nan if r["wbar_low"] is None else r["wbar_low"] for r in rows])
+        hi = np.array([np.nan if r["wbar_high"] is None else r["wbar_high"] for r in rows])
+        return a, lo, hi
+
+    if simulation:
+        a, lo, hi = edges(simulation)
+        s = COLORS["simulation"]
+        ax.plot(lo, a, "--", marker=".", ms=4, color=s, lw=1.4, label="simulation (batch engine)")
+        ax.plot(hi, a, "--", marker=".", ms=4, color=s, lw=1.4)
+    e = COLORS["experiment"]
+    for k, ex in enumerate(experiments):
+        mk = "^v<>Ds"[k % 6]
+        if ex.get("edges"):
+            a, lo, hi = edges(ex["edges"])
+            ax.plot(lo, a, mk, color=e, ms=5, label=ex["label"] + " (edges)")
+            ax.plot(hi, a, mk, color=e, ms=5)
+        pts = ex.get("points") or []
+        if pts:
+            w = np.array([p[0] for p in pts], float)
+            aa = np.array([p[1] for p in pts], float)
+            mixed = np.array([p[2] == "mixed" for p in pts])
+            ax.plot(w[mixed], aa[mixed], "o", color=e, ms=6, label=ex["label"] + " (mixed runs)")
+            ax.plot(
+                w[~mixed],
+                aa[~mixed],
+                "o",
+                mfc="white",
+                color=e,
+                ms=6,
+                label=ex["label"] + " (runs not locked)",
+            )
+    ax.legend(fontsize=7, loc="upper right")
+    if path is not None:
+        return save_figure(fig, path, {"figure": "phase diagram"})
+    return fig
+
+
+def plot_time_series(panels, path=None):
+    """theta and phi against time at a mixed and a dual point (the paper's Fig. 2).
+
+    Parameters
+    ----------
+    panels : sequence of dict
+        {"title", "simulation": rig.RecordData, "experiment": rig.RecordData
+        or None, "experiment_label": str}, one panel each.
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    n = len(panels)
+    fig, axes = plt.subplots(n, 1, figsize=(7.0, 2.6 * n), constrained_layout=True, squeeze=False)
+    for ax, pnl in zip(axes[:, 0], panels, strict=True):
+        for key, color in (
+            ("simulation", COLORS["simulation"]),
+            ("experiment", COLORS["experiment"]),
+        ):
+            d = pnl.get(key)
+            if d is None:
+                continue
+            lab = "simulation" if key == "simulation" else pnl.get("experiment_label", key)
+            ax.plot(d["t_s"], d["theta_rad"], "-", color=color, lw=1.1, label=lab + r": $\theta$")
+            if np.isfinite(d["phi_rad"]).any():
+                ax.plot(d["t_s"], d["phi_rad"], ":", color=color, lw=1.0, label=lab + r": $\phi$")
+        ax.set_title(pnl["title"], fontsize=10)
+        ax.set_ylabel("angle [rad]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right", ncol=2)
+    axes[-1, 0].set_xlabel("time t [s]")
+    if path is not None:
+        return save_figure(fig, path, {"figure": "time series"})
     return fig

@@ -39,6 +39,8 @@ __all__ = [
     "response_curve",
     "refine_edges",
     "campaign",
+    "wait_for_rest",
+    "sweep_summary",
 ]
 
 FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
@@ -618,7 +620,7 @@ def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
     return {"boundaries": rows, "tolerance": tol, "lengthened_runs": counter["lengthened"]}
 
 
-def _wait_for_rest(
+def wait_for_rest(
     port: str,
     rig,
     dt_s: float,
@@ -626,7 +628,32 @@ def _wait_for_rest(
     window_s: float = 1.0,
     timeout_s: float = 120.0,
 ) -> float:
-    """Sample at zero drive until the encoder is still; returns the device time waited [s]."""
+    """Sample a serial device at zero drive until its encoder is still.
+
+    Parameters
+    ----------
+    port : str
+        Serial device.
+    rig : RigDescription
+    dt_s : float
+        Sample period [s].
+    still_counts : int
+        Largest spread of the encoder over the window [counts].
+    window_s : float
+        How long the encoder must stay within ``still_counts`` [s, device time].
+    timeout_s : float
+        Give up after this much device time [s].
+
+    Returns
+    -------
+    float
+        Device time waited [s].
+
+    Raises
+    ------
+    TimeoutError
+        The pendulum did not come to rest within ``timeout_s``.
+    """
     from .serial_backend import SerialBackend
 
     be = SerialBackend(port, rig)
@@ -648,62 +675,84 @@ def _wait_for_rest(
 
 def campaign(
     spec: SweepSpec,
-    port: str,
+    backend: str,
     rig,
     out,
     *,
+    sim=None,
     resume: bool = False,
     force: bool = False,
     progress=None,
     log=None,
 ) -> SweepResult:
-    """An experimental sweep: one real-time run per grid point on a serial device.
+    """An experimental sweep: one run of the rig per grid point, every record kept.
 
-    a_r is fixed by the lever (``spec.a_r``, or the rig file's), a_v = abar^2 / a_r
-    per point; before each run the loop waits until the pendulum is at rest
-    (the encoder still to one count over a second); every run's record is kept
-    in ``<out>.runs/``; the store has the format of `sweep` (resumable point by
-    point), so reports treat simulated and experimental sweeps alike.
+    On a serial device (``backend="serial:PORT"``) each run is a real-time
+    run, and before it the loop waits until the pendulum is at rest (the
+    encoder still to one count over a second). With ``backend="sim"`` the
+    runs are fast runs of the sim backend with the realism options ``sim``
+    (quantisation, noise, actuator delay, friction, a true beta and f_r): an
+    emulated experiment, labelled so in the store's attributes. a_r is fixed
+    by the lever (``spec.a_r``, or the rig file's), a_v = abar^2 / a_r per
+    point, and the drive is clamped at the rig's limit. Every run's record is
+    kept in ``<out>.runs/``; the store has the format of `sweep` (resumable
+    point by point), so reports treat simulated and experimental sweeps alike.
 
     Parameters
     ----------
     spec : SweepSpec
-    port : str
-        Serial device.
+    backend : str
+        "serial:PORT" or "sim".
     rig : RigDescription
     out : str or Path
         Zarr store.
+    sim : SimOptions, optional
+        Realism options of the sim backend (ignored on a serial device).
+    resume, force : bool
+        As for `sweep`.
+    progress : callable, optional
+        ``progress(done_points, total_points)`` after each run.
     log : callable, optional
-        ``log(message)`` for the estimated duration and progress.
+        ``log(message)`` for the estimated duration.
 
     Returns
     -------
     SweepResult
     """
+    from dataclasses import asdict
     from dataclasses import replace as _replace
 
+    from .backends import SimOptions, parse_backend
     from .run import RunSpec, run_experiment
     from .serial_backend import SerialBackend
 
+    kind, port = parse_backend(backend)
+    serial = kind == "serial"
+    sim = SimOptions() if sim is None else sim
     a_r = spec.a_r if spec.a_r is not None else rig.a_r
     spec = _replace(spec, a_r=a_r, tile=1)
     path = Path(out)
     runs = path.with_name(path.name + ".runs")
     ds = _empty(spec)
-    ds.attrs["backend"] = f"serial:{port}"
+    ds.attrs["backend"] = backend
+    if not serial:
+        ds.attrs["realism"] = json.dumps(asdict(sim))
+    ds.attrs["drive_limit"] = rig.drive_limit_rad
     ds = _prepare_store(spec, ds, path, resume, force)
     runs.mkdir(parents=True, exist_ok=True)
-    probe = SerialBackend(port, rig)
-    clock = probe.connect()["clock"] / 1000.0
-    probe.close()
+    clock = None
+    if serial:
+        probe = SerialBackend(port, rig)
+        clock = probe.connect()["clock"] / 1000.0
+        probe.close()
     todo = [
         (i, j)
         for i in range(spec.abar.size)
         for j in range(spec.wbar.size)
         if not ds["done"].values[i, j]
     ]
-    est = len(todo) * (spec.duration_s + 15.0) / clock
-    if log is not None:
+    if log is not None and serial:
+        est = len(todo) * (spec.duration_s + 15.0) / clock
         log(
             f"campaign of {len(todo)} runs of {spec.duration_s:g} s on {port} (clock x{clock:g}):"
             f" about {est / 60:.1f} min"
@@ -711,7 +760,8 @@ def campaign(
     computed = 0
     codes = STATE_CODES
     for i, j in todo:
-        _wait_for_rest(port, rig, spec.base.dt_s)
+        if serial:
+            wait_for_rest(port, rig, spec.base.dt_s)
         a = float(spec.abar[i])
         params = spec.base.replace(wbar=float(spec.wbar[j]), a_v=a * a / a_r, a_r=a_r)
         o = run_experiment(
@@ -719,7 +769,9 @@ def campaign(
                 params,
                 spec.duration_s,
                 spec.phi0_rad,
-                backend=f"serial:{port}",
+                backend=backend,
+                sim=sim if not serial else SimOptions(),
+                drive_limit_rad=rig.drive_limit_rad,
                 rig=rig,
                 sources=spec.sources or {},
             ),
@@ -746,3 +798,35 @@ def campaign(
         if progress is not None:
             progress(int(ds["done"].values.sum()), ds["done"].size)
     return SweepResult(ds, str(path), computed)
+
+
+def sweep_summary(spec: SweepSpec, result: SweepResult, refine: bool = False) -> dict:
+    """The JSON object of ``interreality sweep --json`` (without elapsed_s and plot).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    result : SweepResult
+    refine : bool
+        Bisect the edges (`refine_edges`) instead of the grid's midpoints.
+
+    Returns
+    -------
+    dict
+        points, computed, mixed, boundaries, refine, a_r, out.
+    """
+    ds = result.dataset
+    d = {
+        "points": int(spec.wbar.size * spec.abar.size),
+        "computed": result.computed,
+        "mixed": int((ds["state"].values == STATE_CODES["mixed"]).sum()),
+        "boundaries": grid_edges(ds),
+        "refine": None,
+        "a_r": spec.a_r,
+        "out": result.path,
+    }
+    if refine:
+        ref = refine_edges(spec, ds)
+        d["boundaries"] = ref["boundaries"]
+        d["refine"] = {"tolerance": ref["tolerance"], "lengthened_runs": ref["lengthened_runs"]}
+    return d

@@ -3,6 +3,9 @@
 Thin layer over `rig.sweep`: tiles of the batch engine written to a Zarr
 store as they finish (--resume continues it), on local worker processes or
 a Dask cluster (--scheduler). Output under sweeps/ unless --out is given.
+With ``--backend serial:PORT``, or with realism flags on the sim backend
+(an emulated experiment), the grid runs as a campaign (`rig.campaign`): one
+recorded run per point, a_r fixed by the rig.
 """
 
 from __future__ import annotations
@@ -11,11 +14,18 @@ import sys
 import time
 from pathlib import Path
 
-from rig import SweepSpec, grid_edges, refine_edges, sweep
+from rig import SweepSpec, sweep, sweep_summary
 from stability import critical_wbar, default_output_path, sampled_boundaries
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
-from .._params import add_physics_flags, loop_parameters, rig_of, whole
+from .._params import (
+    add_physics_flags,
+    add_realism_flags,
+    loop_parameters,
+    rig_of,
+    sim_options,
+    whole,
+)
 from .run import check_backend
 
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
@@ -29,6 +39,7 @@ def add_parser(p) -> None:
     add_physics_flags(p, coupling=False)
     p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
     p.add_argument("--backend", default="sim", help="sim, or serial:PORT for a campaign")
+    add_realism_flags(p)
     p.add_argument("--rig", metavar="FILE", help="rig description (a campaign's a_r, limits)")
     p.add_argument("--out", metavar="PATH", help="Zarr store (default sweeps/<time>-sweep.zarr)")
     p.add_argument("--force", action="store_true", help="overwrite an existing store")
@@ -76,6 +87,32 @@ def spec_from_args(args) -> SweepSpec:
     )
 
 
+_REALISM = (
+    "counts_per_rev",
+    "noise",
+    "actuator_delay",
+    "quadratic",
+    "coulomb",
+    "true_beta",
+    "true_fr",
+)
+
+
+def _realism(args):
+    """SimOptions when a realism flag is given (a campaign on the sim backend), else None."""
+    if not any(getattr(args, k) is not None for k in _REALISM):
+        return None
+    if args.drive_limit is not None:
+        raise UsageError("--drive-limit: not used by a sweep; the rig file's limit applies")
+    if args.backend.startswith("serial:"):
+        raise UsageError(
+            "--backend: realism flags describe the sim backend's pendulum; "
+            "found them with a serial device"
+        )
+    seed = None if args.seed is None else whole("seed", args.seed)
+    return sim_options(args, seed)[0]
+
+
 def run(args) -> int:
     """Parse, sweep, write, print."""
     t0 = time.perf_counter()
@@ -101,16 +138,18 @@ def run(args) -> int:
             bar.n = done
             bar.refresh()
 
+    realism = _realism(args)
     try:
-        if args.backend.startswith("serial:"):
+        if args.backend.startswith("serial:") or realism is not None:
             from rig import RigDescription, campaign
 
             rig = rig_of(args) or RigDescription()
             res = campaign(
                 spec,
-                args.backend.partition(":")[2],
+                args.backend,
                 rig,
                 out,
+                sim=realism,
                 resume=args.resume,
                 force=args.force,
                 progress=progress,
@@ -135,20 +174,7 @@ def run(args) -> int:
         if bar is not None:
             bar.close()
     ds = res.dataset
-    d = {
-        "points": int(spec.wbar.size * spec.abar.size),
-        "computed": res.computed,
-        "mixed": int((ds["state"].values == 1).sum()),
-        "boundaries": grid_edges(ds),
-        "refine": None,
-        "a_r": None if spec.a_r is None else spec.a_r,
-        "out": res.path,
-        "elapsed_s": round(time.perf_counter() - t0, 3),
-    }
-    if args.refine:
-        ref = refine_edges(spec, ds)
-        d["boundaries"] = ref["boundaries"]
-        d["refine"] = {"tolerance": ref["tolerance"], "lengthened_runs": ref["lengthened_runs"]}
+    d = sweep_summary(spec, res, refine=args.refine)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if plot is not None:
         from ..figures import plot_sweep
