@@ -12,7 +12,17 @@ import argparse
 import sys
 
 from ._common import UsageError
-from .commands import calibrate, check_rig, emulate, record_decay, response, run, sweep, tongue
+from .commands import (
+    calibrate,
+    check_rig,
+    emulate,
+    record_decay,
+    report,
+    response,
+    run,
+    sweep,
+    tongue,
+)
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -25,6 +35,7 @@ COMMANDS = {
     "check-rig": check_rig,
     "sweep": sweep,
     "response": response,
+    "report": report,
 }
 
 

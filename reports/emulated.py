@@ -15,10 +15,24 @@ import signal
 import subprocess
 import sys
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
-from rig import RigDescription, SimOptions, write_rig
+import numpy as np
 
-__all__ = ["EmulatedRig", "EmulatorProcess"]
+from rig import (
+    RigDescription,
+    RunSpec,
+    SimOptions,
+    SweepSpec,
+    campaign,
+    record_decay,
+    run_experiment,
+    wait_for_rest,
+    write_rig,
+)
+from stability import LoopParameters
+
+__all__ = ["EmulatedRig", "EmulatorProcess", "EmulatedExperiment", "run_emulated_experiment"]
 
 
 def _lever_for(a_r: float) -> RigDescription:
@@ -61,7 +75,7 @@ class EmulatedRig:
     true_f_r_hz: float = 1.55
     quadratic_per_rad: float = 0.02
     coulomb_rad_per_s2: float = 0.005
-    noise_rad: float = 7e-4
+    noise_rad: float = 2.5e-4
     actuator_delay_steps: int = 1
     a_r: float = 0.364
     speed: float = 16.0
@@ -110,7 +124,11 @@ class EmulatedRig:
     def to_dict(self) -> dict:
         """The truth, as the report states it."""
         d = asdict(self)
-        d["rig"] = {"a_r": self.rig.a_r, "drive_limit_rad": self.rig.drive_limit_rad}
+        d["rig"] = {
+            "a_r": self.rig.a_r,
+            "drive_limit_rad": self.rig.drive_limit_rad,
+            "counts_per_rev": self.rig.counts_per_rev,
+        }
         return d
 
 
@@ -165,3 +183,168 @@ class EmulatorProcess:
     def __exit__(self, *exc):
         self.stop()
         return False
+
+
+@dataclass(frozen=True)
+class EmulatedExperiment:
+    """What `run_emulated_experiment` recorded (paths), and the commands that redo it.
+
+    Attributes
+    ----------
+    decay : str
+        Free-decay record through the serial backend.
+    runs : list of str
+        Coupled-run records through the serial backend (the Fig. 2 points).
+    response : str
+        Campaign store along the response line (serial backend).
+    tongue : str
+        Campaign store over a grid on the sim backend with the same realism.
+    commands : dict
+        name -> the ``interreality`` command line of each step.
+    """
+
+    decay: str
+    runs: list
+    response: str
+    tongue: str
+    commands: dict
+
+
+def _grid_text(g) -> str:
+    return f"{g[0]:g}:{g[1]:g}:{g[2]}"
+
+
+def run_emulated_experiment(
+    emulated: EmulatedRig,
+    base: LoopParameters,
+    folder,
+    *,
+    points,
+    response_abar: float,
+    response_wbar,
+    tongue_wbar,
+    tongue_abar,
+    decay_s: float,
+    duration_s: float,
+    phi0_rad: float,
+    log=None,
+) -> EmulatedExperiment:
+    """The experiment of the main job, as hardware would run it, on the emulator.
+
+    A free decay, coupled runs at ``points`` and a response campaign go
+    through the serial backend to the emulator (a subprocess on a
+    pseudo-terminal at ``emulated.speed`` times real time); the grid
+    campaign runs on the sim backend with the same realism options.
+
+    Parameters
+    ----------
+    emulated : EmulatedRig
+    base : LoopParameters
+        Nominal beta, f_r, dt of the loop (the virtual pendulum's and the
+        theory's); the emulated pendulum's truth is ``emulated``'s.
+    folder : str or Path
+        Where the records, stores and the rig file go.
+    points : sequence of (wbar, abar)
+        Coupled runs through the serial backend.
+    response_abar : float
+    response_wbar, tongue_wbar, tongue_abar : (start, stop, count)
+        Grids of the two campaigns.
+    decay_s, duration_s, phi0_rad : float
+        Length of the decay [s], of each coupled run [s], initial virtual angle [rad].
+    log : callable, optional
+        ``log(message)`` before each step.
+
+    Returns
+    -------
+    EmulatedExperiment
+    """
+    say = log or (lambda m: None)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rig = emulated.rig
+    a_r = rig.a_r
+    rig_file = folder / "rig.toml"
+    emu = EmulatorProcess(emulated, rig_file)
+    cmds = {"emulate": " ".join(emu.args) + " &  # prints its device, PORT"}
+    runs = []
+    with emu:
+        port = emu.path
+        backend = f"serial:{port}"
+        common = f"--backend serial:PORT --rig {rig_file}"
+        say(f"emulated decay ({decay_s:g} s at x{emulated.speed:g}) on {port}")
+        decay = folder / "decay.csv"
+        record_decay(
+            RunSpec(
+                base.replace(wbar=1.0, a_v=0.0, a_r=0.0),
+                decay_s,
+                0.0,
+                backend=backend,
+                rig=rig,
+                drive_limit_rad=rig.drive_limit_rad,
+                sources={"backend": "emulator"},
+            ),
+            decay,
+            force=True,
+        )
+        cmds["decay"] = (
+            f"interreality record-decay {common} --duration {decay_s:g} --out {decay} --json"
+        )
+        for w, a in points:
+            say(f"emulated run at wbar = {w:g}, abar = {a:g}")
+            wait_for_rest(port, rig, base.dt_s)
+            path = folder / f"run-w{w:g}-a{a:g}.csv"
+            run_experiment(
+                RunSpec(
+                    base.replace(wbar=float(w), a_v=a * a / a_r, a_r=a_r),
+                    duration_s,
+                    phi0_rad,
+                    backend=backend,
+                    rig=rig,
+                    drive_limit_rad=rig.drive_limit_rad,
+                    sources={"a_r": "rig"},
+                ),
+                path,
+                force=True,
+            )
+            runs.append(str(path))
+            cmds[f"run w{w:g} a{a:g}"] = (
+                f"interreality run {common} --wbar {w:g} --abar {a:g} --out {path} --json"
+            )
+        resp = folder / "response.zarr"
+        say(f"emulated response campaign at abar = {response_abar:g}, wbar {response_wbar}")
+        spec = SweepSpec(
+            np.linspace(*response_wbar[:2], int(response_wbar[2])),
+            np.array([response_abar]),
+            base,
+            a_r,
+            duration_s,
+            phi0_rad,
+            sources={"a_r": "rig"},
+        )
+        campaign(spec, backend, rig, resp, force=True)
+        cmds["response"] = (
+            f"interreality sweep {common} --wbar {_grid_text(response_wbar)} "
+            f"--abar {response_abar:g} --out {resp} --force --json"
+        )
+    tongue = folder / "tongue.zarr"
+    say(f"emulated tongue on the sim backend with the same realism, {tongue_wbar} x {tongue_abar}")
+    spec = SweepSpec(
+        np.linspace(*tongue_wbar[:2], int(tongue_wbar[2])),
+        np.linspace(*tongue_abar[:2], int(tongue_abar[2])),
+        base,
+        a_r,
+        duration_s,
+        phi0_rad,
+        sources={"a_r": "rig"},
+    )
+    o = emulated.sim_options()
+    campaign(spec, "sim", rig, tongue, sim=o, force=True)
+    cmds["tongue"] = (
+        f"interreality sweep --rig {rig_file} --wbar {_grid_text(tongue_wbar)} "
+        f"--abar {_grid_text(tongue_abar)} --counts-per-rev {o.counts_per_rev} "
+        f"--noise {o.noise_rad!r} --actuator-delay {o.actuator_delay_steps} "
+        f"--quadratic {o.quadratic_per_rad!r} --coulomb {o.coulomb_rad_per_s2!r} "
+        f"--true-beta {o.true_beta_per_s!r} --true-fr {o.true_f_r_hz!r} --seed {o.seed} "
+        f"--out {tongue} --force --json"
+    )
+    return EmulatedExperiment(str(decay), runs, str(resp), str(tongue), cmds)

@@ -33,7 +33,7 @@ COLORS = {"theory": "#1f5fa8", "simulation": "#d9731a", "experiment": "#2a9d4b"}
 FIGURE_FORMATS = (".png", ".svg", ".pdf")
 
 
-def save_figure(fig, path, metadata: dict | None = None) -> Path:
+def save_figure(fig, path, metadata: dict | None = None, *, close: bool = True) -> Path:
     """Save by extension (PNG, SVG or PDF) with the provenance embedded.
 
     Parameters
@@ -43,6 +43,8 @@ def save_figure(fig, path, metadata: dict | None = None) -> Path:
         Ending in .png, .svg or .pdf.
     metadata : dict, optional
         Provenance, stored as JSON text in the file's metadata.
+    close : bool
+        Close the figure once saved.
 
     Returns
     -------
@@ -62,7 +64,8 @@ def save_figure(fig, path, metadata: dict | None = None) -> Path:
     if p.parent and not p.parent.exists():
         p.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(p, metadata=md, dpi=150 if ext == ".png" else None)
-    plt.close(fig)
+    if close:
+        plt.close(fig)
     return p
 
 

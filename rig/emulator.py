@@ -9,7 +9,10 @@ until the next one; between samples the simulated pendulum advances one dt
 with the drive the DAC code stands for (`stability.real_step`, the sim
 backend's physics, with its realism options). Without a ``D`` for
 ``watchdog_samples`` samples the DAC goes to its zero code and sampling stops
-(``W seq``).
+(``W seq``). At an accelerated clock those samples would last only
+``watchdog_samples * dt / speed`` of host time, shorter than the host
+machine's scheduling jitter; the emulator's watchdog therefore also waits
+at least ``WATCHDOG_FLOOR_S`` of host time since the last drive command.
 
 The physical wiring can be made wrong on purpose (``sign=-1``, a true a_r
 other than the rig file's) so that bring-up can be tested.
@@ -32,7 +35,10 @@ from .backends import SimOptions
 from .description import RigDescription
 from .protocol import ProtocolError, format_line, parse, spec
 
-__all__ = ["EmulatorConfig", "Emulator"]
+__all__ = ["EmulatorConfig", "Emulator", "WATCHDOG_FLOOR_S"]
+
+#: Shortest host time [s] without a drive command before the emulated watchdog trips.
+WATCHDOG_FLOOR_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -92,6 +98,7 @@ class Emulator:
         self._delay = [0.0] * config.sim.actuator_delay_steps
         self.seq = 0
         self.late = 0
+        self._last_reply_t = 0.0
         self.last_reply_seq = -1
         self.stopped_by_watchdog = False
 
@@ -172,6 +179,7 @@ class Emulator:
             self.last_reply_seq = -1
             self._t0 = time.perf_counter()
             self._next = self._t0
+            self._last_reply_t = self._t0
             self._send(format_line("OK", direction="device_to_host"))
         elif c == "D":
             code = max(self.cfg.rig.dac_min_code, min(self.cfg.rig.dac_max_code, f["code"]))
@@ -179,6 +187,7 @@ class Emulator:
                 self.late += 1
             self.code = code
             self.last_reply_seq = f["seq"]
+            self._last_reply_t = time.perf_counter()
         elif c == "ZERO":
             self.cfg = replace(
                 self.cfg, zero_offset_counts=self.cfg.zero_offset_counts - self._count()
@@ -195,7 +204,10 @@ class Emulator:
         if self.seq > 0:
             # the host had until now to answer sample seq - 1
             if self.last_reply_seq < self.seq - 1:
-                if self.seq - 1 - self.last_reply_seq >= spec()["watchdog_samples"]:
+                if (
+                    self.seq - 1 - self.last_reply_seq >= spec()["watchdog_samples"]
+                    and time.perf_counter() - self._last_reply_t >= WATCHDOG_FLOOR_S
+                ):
                     self.code = self.cfg.rig.dac_zero_code
                     self.running = False
                     self.stopped_by_watchdog = True

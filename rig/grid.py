@@ -656,7 +656,12 @@ def wait_for_rest(
     """
     from .serial_backend import SerialBackend
 
+    import gc
+
     be = SerialBackend(port, rig)
+    gc_was = gc.isenabled()
+    gc.collect()
+    gc.disable()  # a collector pause would starve the device's watchdog
     try:
         be.open(dt_s=dt_s)
         n = max(3, int(round(window_s / dt_s)))
@@ -671,6 +676,8 @@ def wait_for_rest(
         raise TimeoutError(f"the pendulum did not come to rest within {timeout_s:g} s")
     finally:
         be.close()
+        if gc_was:
+            gc.enable()
 
 
 def campaign(

@@ -271,11 +271,14 @@ def run_loop(
     timed = config.realtime or device_paced
     try:
         _warm_up(x, p, cls)  # before the device starts its clock
-        backend.open(initial_drive=d1, dt_s=dt)
-        backend.warm_up()
         if timed:
+            # no collector pause once a clock runs: not in the actuator's
+            # positioning (device-paced too), not in the loop
+            gc.collect()
             gc.disable()
             sched, old_sched = _raise_priority(int(config.rt_priority))
+        backend.open(initial_drive=d1, dt_s=dt)
+        backend.warm_up()
         t0 = clock()
         period = dt / backend.clock_scale
         for n in range(n_total):

@@ -1,0 +1,73 @@
+"""interreality report: theory, simulation and experiment side by side.
+
+Thin layer over `reports.report.make_report`. With no inputs it runs the
+whole pipeline on the paper's parameters, with an emulated experiment
+(clearly labelled); with inputs it compares them. Writes report.html
+(self-contained), report.pdf, report.json and the figures (PNG, SVG) into
+--out (default report/<time>-report).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from .._common import UsageError, dump_json
+
+HELP = "comparison report (HTML, PDF, JSON): theory, simulation, experiment"
+
+
+def add_parser(p) -> None:
+    """Flags of the subcommand."""
+    p.add_argument("--calibration", metavar="FILE", help="calibration file (beta, f_r, sigmas)")
+    p.add_argument(
+        "--decay", metavar="FILE", nargs="+", default=[], help="free-decay recordings to calibrate"
+    )
+    p.add_argument(
+        "--experiment",
+        metavar="PATH",
+        nargs="+",
+        default=[],
+        help="run records (.csv) and sweep stores (.zarr, .nc) made on the rig or the emulator",
+    )
+    p.add_argument("--sweep", metavar="PATH", help="a simulated sweep store to use")
+    p.add_argument("--out", metavar="DIR", help="report folder (default report/<time>-report)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing report")
+    p.add_argument("--quick", action="store_true", help="coarser grids (a quick look)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def run(args) -> int:
+    """Compose the report, print where it is."""
+    from ..inputs import InputError
+    from ..report import ReportRequest, make_report
+
+    req = ReportRequest(
+        calibration=args.calibration,
+        decays=tuple(args.decay),
+        experiments=tuple(args.experiment),
+        sweep=args.sweep,
+        out=args.out,
+        force=args.force,
+        quick=args.quick,
+    )
+
+    def log(message):
+        print(f"interreality: {message}", file=sys.stderr, flush=True)
+
+    try:
+        res = make_report(req, log=log)
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
+    d = res.to_dict()
+    if args.json:
+        dump_json(d)
+    else:
+        c = res.content
+        sys.stdout.write(f"report: {d['report']}\npdf: {d['pdf']}\ndata: {d['data']}\n")
+        sys.stdout.write(f"figures: {len(d['figures'])} files in {res.html.parent / 'figures'}\n")
+        for m in c["missing"]:
+            sys.stdout.write(f"missing: {m}\n")
+        for s in c["set_aside"]:
+            sys.stdout.write(f"set aside: {s['path']}: {s['why']}\n")
+        sys.stdout.write(f"{d['elapsed_s']} s\n")
+    return 0

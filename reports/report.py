@@ -1,0 +1,753 @@
+"""The comparison report: theory, simulation and experiment side by side.
+
+`make_report` is the job behind ``interreality report``. It settles the
+parameters (a calibration's, or the paper's), computes the theory
+(`stability.compute_tongue`), the simulated tongue, response curves and the
+paper's two time series (`rig`), reads or runs the experiment (records and
+stores made on a serial device or the emulator; with no inputs, the
+emulated experiment of `reports.emulated`), calibrates decays (`ident`),
+and writes report.html (self-contained), report.pdf, report.json and every
+figure as PNG and SVG into one folder. Each number of the report is the
+output of the function behind one ``interreality`` command, and the report
+names that command.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ident import RecordingError, calibrate
+from rig import (
+    RunSpec,
+    SweepResult,
+    SweepSpec,
+    grid_edges,
+    read_record,
+    response_curve,
+    run_experiment,
+    sweep,
+    sweep_summary,
+)
+from stability import (
+    PAPER,
+    LoopParameters,
+    TongueRequest,
+    compute_tongue,
+    critical_wbar,
+    default_output_path,
+    read_calibration,
+    sampled_boundaries,
+    sha256_file,
+    software_version,
+    utc_now,
+)
+
+from .emulated import EmulatedRig, run_emulated_experiment
+from .inputs import InputError, ReportInput, load_input, parameter_mismatch
+
+__all__ = [
+    "ReportRequest",
+    "ReportResult",
+    "ReportGrids",
+    "FULL",
+    "QUICK",
+    "make_report",
+    "FIG2_POINTS",
+    "RESPONSE_ABAR",
+]
+
+#: The paper's Fig. 2 points: (wbar, abar) of the mixed and the dual example.
+FIG2_POINTS = ((0.98, 0.19), (0.72, 0.22))
+#: The paper's Fig. 4 response line.
+RESPONSE_ABAR = 0.364
+
+
+@dataclass(frozen=True)
+class ReportGrids:
+    """Grids of the report, each (start, stop, count) as ``START:STOP:COUNT``.
+
+    Attributes
+    ----------
+    theory_abar : tuple
+        Couplings of the theory's edges.
+    sweep_wbar, sweep_abar : tuple
+        Grid of the simulated sweep.
+    response_wbar : tuple
+        Simulated response line at abar = 0.364.
+    experiment_response_wbar : tuple
+        Emulated response campaign (serial backend).
+    experiment_tongue_wbar, experiment_tongue_abar : tuple
+        Emulated tongue (sim backend with realism options).
+    decay_s : float
+        Length of the emulated decay [s].
+    """
+
+    theory_abar: tuple = (0.0, 0.4, 41)
+    sweep_wbar: tuple = (0.5, 1.7, 241)
+    sweep_abar: tuple = (0.0, 0.4, 41)
+    response_wbar: tuple = (0.5, 1.7, 121)
+    experiment_response_wbar: tuple = (0.5, 1.7, 13)
+    experiment_tongue_wbar: tuple = (0.5, 1.7, 25)
+    experiment_tongue_abar: tuple = (0.1, 0.4, 7)
+    decay_s: float = 30.0
+
+
+FULL = ReportGrids()
+QUICK = ReportGrids(
+    theory_abar=(0.0, 0.4, 21),
+    sweep_wbar=(0.5, 1.7, 61),
+    sweep_abar=(0.0, 0.4, 21),
+    response_wbar=(0.5, 1.7, 41),
+    experiment_response_wbar=(0.7, 1.3, 2),
+    experiment_tongue_wbar=(0.5, 1.7, 13),
+    experiment_tongue_abar=(0.1, 0.4, 4),
+    decay_s=12.0,
+)
+
+
+def _lin(g) -> np.ndarray:
+    return np.linspace(float(g[0]), float(g[1]), int(g[2]))
+
+
+def _gtext(g) -> str:
+    return f"{g[0]:g}:{g[1]:g}:{int(g[2])}"
+
+
+@dataclass(frozen=True)
+class ReportRequest:
+    """What to report on.
+
+    Attributes
+    ----------
+    calibration : str or None
+        Calibration file (its beta, f_r and uncertainties become the report's).
+    decays : tuple of str
+        Free-decay recordings to calibrate and show (their calibration is the
+        report's when no calibration file is given).
+    experiments : tuple of str
+        Run records and sweep stores made on a serial device or the emulator.
+    sweep : str or None
+        A simulated sweep store to use instead of computing one.
+    out : str or None
+        Folder of the report (default report/<time>-report).
+    force : bool
+        Overwrite an existing report folder's files.
+    quick : bool
+        Coarser grids (`QUICK`).
+    emulate : bool or None
+        Run the emulated experiment; None: when no input is given.
+    emulated : EmulatedRig
+        The emulated rig and its pendulum's truth.
+    command : str or None
+        The command line to record (default: this process's).
+    """
+
+    calibration: str | None = None
+    decays: tuple = ()
+    experiments: tuple = ()
+    sweep: str | None = None
+    out: str | None = None
+    force: bool = False
+    quick: bool = False
+    emulate: bool | None = None
+    emulated: EmulatedRig = field(default_factory=EmulatedRig)
+    command: str | None = None
+
+    @property
+    def has_inputs(self) -> bool:
+        """True when any input file is given."""
+        return bool(self.calibration or self.decays or self.experiments or self.sweep)
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """A written report.
+
+    Attributes
+    ----------
+    html, pdf, data : Path
+        report.html, report.pdf, report.json.
+    figures : list of Path
+        Every figure file (PNG and SVG).
+    elapsed_s : float
+        Wall time [s].
+    content : dict
+        report.json's content.
+    """
+
+    html: Path
+    pdf: Path
+    data: Path
+    figures: list
+    elapsed_s: float
+    content: dict
+
+    def to_dict(self) -> dict:
+        """The JSON object of ``interreality report --json``."""
+        return {
+            "report": str(self.html),
+            "pdf": str(self.pdf),
+            "data": str(self.data),
+            "figures": [str(p) for p in self.figures],
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+_OUTPUTS = ("report.html", "report.pdf", "report.json", "figures", "data", "experiment")
+
+
+def _prepare_out(req: ReportRequest) -> Path:
+    out = Path(req.out) if req.out else default_output_path("report", "report", "")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: is a file; expected a folder for the report")
+    taken = [n for n in _OUTPUTS if (out / n).exists()]
+    if taken and not req.force:
+        raise FileExistsError(
+            f"--out {out}: holds a report ({', '.join(taken)}); pass --force to overwrite it"
+        )
+    for n in taken:
+        p = out / n
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    (out / "data").mkdir(exist_ok=True)
+    return out
+
+
+class _Steps:
+    """Progress: one line on stderr per step, ``[k/n] what``."""
+
+    def __init__(self, total: int, log):
+        self.k, self.total, self.log = 0, total, log
+
+    def __call__(self, message: str) -> None:
+        self.k += 1
+        if self.log is not None:
+            self.log(f"[{min(self.k, self.total)}/{self.total}] {message}")
+
+
+def make_report(req: ReportRequest, log=None) -> ReportResult:
+    """Compute, compare and write the report.
+
+    Parameters
+    ----------
+    req : ReportRequest
+    log : callable, optional
+        ``log(message)`` for progress (the command line prints to stderr).
+
+    Returns
+    -------
+    ReportResult
+
+    Raises
+    ------
+    reports.inputs.InputError
+        An input that cannot be used (missing, corrupt, an empty sweep).
+    FileExistsError
+        The report folder holds a report and ``force`` is not set.
+    """
+    t0 = time.perf_counter()
+    grids = QUICK if req.quick else FULL
+    emulate = (not req.has_inputs) if req.emulate is None else req.emulate
+    step = _Steps(9 if emulate else 7, log)
+    command = req.command or " ".join(["interreality", *sys.argv[1:]])
+    notes: list[str] = []
+
+    # -- inputs, all read and checked before anything is computed -------------
+    cal = None
+    if req.calibration:
+        try:
+            cal = read_calibration(req.calibration)
+        except ValueError as exc:
+            raise InputError(f"--{exc}") from None
+    exps = [load_input(p, "--experiment") for p in req.experiments]
+    given_sweep = load_input(req.sweep, "--sweep") if req.sweep else None
+    if given_sweep is not None and given_sweep.kind != "store":
+        raise InputError(f"--sweep {req.sweep}: expected a sweep store, found a run record")
+    decays = list(req.decays)
+    for e in list(exps):
+        if e.kind == "decay":
+            decays.append(e.path)
+            exps.remove(e)
+            notes.append(f"{Path(e.path).name}: a decay record, used for the calibration")
+    for d in req.decays:
+        if not Path(d).exists():
+            raise InputError(f"--decay {d}: no such file")
+    out = _prepare_out(req)
+    step("inputs read" if req.has_inputs else "no inputs: the whole pipeline, emulated experiment")
+
+    # -- the emulated experiment (its emulator starts first, in its own process)
+    emulated = None
+    if emulate:
+        nominal = LoopParameters(
+            beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s
+        )
+        emulated = run_emulated_experiment(
+            req.emulated,
+            nominal,
+            out / "experiment",
+            points=FIG2_POINTS,
+            response_abar=RESPONSE_ABAR,
+            response_wbar=grids.experiment_response_wbar,
+            tongue_wbar=grids.experiment_tongue_wbar,
+            tongue_abar=grids.experiment_tongue_abar,
+            decay_s=grids.decay_s,
+            duration_s=PAPER.duration_s,
+            phi0_rad=PAPER.phi0_rad,
+            log=(lambda m: log(f"      {m}")) if log else None,
+        )
+        decays.append(emulated.decay)
+        exps += [load_input(p, "--experiment") for p in (*emulated.runs, emulated.response)]
+        exps.append(load_input(emulated.tongue, "--experiment"))
+        step("emulated experiment recorded")
+
+    # -- calibration of the decays ----------------------------------------------
+    decay_cal = None
+    if decays:
+        try:
+            decay_cal = calibrate(decays)
+        except (RecordingError, ValueError) as exc:
+            raise InputError(f"--decay: {' '.join(str(exc).split())}") from None
+        cal_file = out / "data" / "calibration.json"
+        cal_file.write_text(json.dumps(decay_cal.to_dict(), indent=1, allow_nan=False) + "\n")
+        step("decays calibrated")
+
+    # -- the parameters ------------------------------------------------------------
+    if cal is not None:
+        prm = {"beta": cal.beta, "f_r": cal.f_r, "sigma_beta": cal.beta_sigma}
+        prm["sigma_fr"] = cal.f_r_sigma
+        src = dict.fromkeys(prm, f"calibration {cal.path}")
+        cal_flag = f"--calibration {cal.path}"
+    elif decay_cal is not None and not emulate:
+        prm = {"beta": decay_cal.beta, "f_r": decay_cal.f_r, "sigma_beta": decay_cal.beta_sigma}
+        prm["sigma_fr"] = decay_cal.f_r_sigma
+        src = dict.fromkeys(prm, "calibration of the decays")
+        cal_flag = f"--calibration {out / 'data' / 'calibration.json'}"
+    else:
+        prm = {"beta": PAPER.beta_per_s, "f_r": PAPER.f_r_hz}
+        prm.update(sigma_beta=PAPER.sigma_beta_per_s, sigma_fr=PAPER.sigma_f_hz)
+        src = dict.fromkeys(prm, "paper")
+        cal_flag = None
+    prm.update(dt=PAPER.dt_s, duration=PAPER.duration_s, phi0=PAPER.phi0_rad)
+    src.update(dt="paper", duration="paper", phi0="paper")
+    phys_flags = cal_flag or f"--beta {prm['beta']!r} --fr {prm['f_r']!r}"
+    band_flags = (
+        "" if cal_flag else (f" --sigma-beta {prm['sigma_beta']!r} --sigma-fr {prm['sigma_fr']!r}")
+    )
+
+    # -- inputs against the parameters -------------------------------------------
+    set_aside = []
+    used_exps: list[ReportInput] = []
+    for e in exps:
+        mism = parameter_mismatch(e, prm)
+        if e.role != "experiment":
+            set_aside.append(
+                {"path": e.path, "why": f"{e.label}: not an experiment (pass it with --sweep)"}
+            )
+        elif mism:
+            set_aside.append({"path": e.path, "why": "made with " + "; ".join(mism)})
+        else:
+            used_exps.append(e)
+            notes += e.notes
+    sweep_input = None
+    if given_sweep is not None:
+        mism = parameter_mismatch(given_sweep, prm)
+        if given_sweep.role == "experiment":
+            if mism:
+                set_aside.append({"path": given_sweep.path, "why": "made with " + "; ".join(mism)})
+            else:
+                used_exps.append(given_sweep)
+                notes.append(
+                    f"--sweep {given_sweep.path}: {given_sweep.label}; shown as experiment"
+                )
+        elif mism:
+            set_aside.append(
+                {
+                    "path": given_sweep.path,
+                    "why": "made with " + "; ".join(mism) + "; the simulated sweep was recomputed",
+                }
+            )
+        else:
+            sweep_input = given_sweep
+            notes += given_sweep.notes
+    a_rs = {round(e.a_r, 12) for e in used_exps if e.a_r is not None}
+    a_r = next(iter(a_rs)) if len(a_rs) == 1 else None
+    if len(a_rs) > 1:
+        notes.append(
+            "the experiments use different fixed a_r ("
+            + ", ".join(f"{v:.4g}" for v in sorted(a_rs))
+            + "); the simulation splits a_v = a_r = abar"
+        )
+
+    # -- theory ------------------------------------------------------------------------
+    treq = TongueRequest(
+        beta=prm["beta"],
+        f_r=prm["f_r"],
+        dt=prm["dt"],
+        abar=_lin(grids.theory_abar),
+        sigma_beta=prm["sigma_beta"],
+        sigma_f=prm["sigma_fr"],
+    )
+    theory = compute_tongue(treq, derive_=True)
+    theory_d = theory.to_dict()
+    commands = {
+        "theory": f"interreality tongue {phys_flags} --dt {prm['dt']:g} --abar "
+        f"{_gtext(grids.theory_abar)}{band_flags} --derive --json"
+    }
+    step("theory: closed form, sampled-data boundary, band, derivation")
+
+    # -- simulation ----------------------------------------------------------------------
+    base = LoopParameters(
+        wbar=1.0, a_v=0.0, a_r=0.0, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
+    )
+    ar_flag = "" if a_r is None else f" --ar {a_r!r}"
+    sources = {"beta": src["beta"], "f_r": src["f_r"], "dt": "paper", "a_r": "experiment"}
+    if sweep_input is not None:
+        ds = sweep_input.data
+        sspec = _spec_of_store(ds, base)
+        sres = SweepResult(ds, sweep_input.path, 0)
+        sim_sweep = sweep_summary(sspec, sres, refine=True)
+        commands["simulation"] = (
+            f"interreality sweep --wbar {_axis_text(ds['wbar'].values)} --abar "
+            f"{_axis_text(ds['abar'].values)} --resume --out {sweep_input.path} --refine --json"
+        )
+    else:
+        sspec = SweepSpec(
+            _lin(grids.sweep_wbar),
+            _lin(grids.sweep_abar),
+            base,
+            a_r,
+            prm["duration"],
+            prm["phi0"],
+            sources=sources,
+        )
+        store = out / "data" / "sweep.zarr"
+        sres = sweep(sspec, store, force=True, workers=os.cpu_count() or 1)
+        sim_sweep = sweep_summary(sspec, sres, refine=True)
+        commands["simulation"] = (
+            f"interreality sweep --wbar {_gtext(grids.sweep_wbar)} --abar "
+            f"{_gtext(grids.sweep_abar)} {phys_flags}{ar_flag} --refine --out {store} "
+            "--force --json"
+        )
+    sim_sweep["label"] = "simulation (batch engine)"
+    step(f"simulated tongue: {sim_sweep['points']} points, edges refined to 0.002")
+
+    rspec = SweepSpec(
+        _lin(grids.response_wbar),
+        np.array([RESPONSE_ABAR]),
+        base,
+        a_r,
+        prm["duration"],
+        prm["phi0"],
+        sources=sources,
+    )
+    curve = response_curve(rspec, "both", 1e-3)
+    commands["response"] = (
+        f"interreality response --abar {RESPONSE_ABAR:g} --wbar {_gtext(grids.response_wbar)} "
+        f"{phys_flags}{ar_flag} --json"
+    )
+    sim_runs = []
+    for w, a in FIG2_POINTS:
+        path = out / "data" / f"run-w{w:g}-a{a:g}.csv"
+        o = run_experiment(
+            RunSpec(
+                LoopParameters.from_abar(
+                    w, a, a_r=a_r, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
+                ),
+                prm["duration"],
+                prm["phi0"],
+                sources=sources,
+            ),
+            path,
+            force=True,
+        )
+        sim_runs.append(o)
+        commands[f"simulation run w{w:g} a{a:g}"] = (
+            f"interreality run --wbar {w:g} --abar {a:g} {phys_flags}{ar_flag} --out {path} "
+            "--force --json"
+        )
+    step("simulated response curves (up and down) and the Fig. 2 time series")
+
+    # -- experiment ------------------------------------------------------------------------
+    exp_sets = _experiment_sets(used_exps)
+    if emulated is not None:
+        commands.update({f"experiment {k}": v for k, v in emulated.commands.items()})
+    if decay_cal is not None:
+        commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
+
+    # -- the comparison table ----------------------------------------------------------
+    table = _critical_table(theory, sim_sweep["boundaries"], exp_sets, prm)
+    step("comparison table")
+
+    content = {
+        "schema": "interreality.report",
+        "schema_version": 1,
+        "title": "Arnold tongue of the mixed-reality pendulum: theory, simulation, experiment",
+        "parameters": {**prm, "a_r": a_r, "sources": src},
+        "calibration": None if decay_cal is None else decay_cal.to_dict(),
+        "calibration_file": None
+        if cal is None
+        else {
+            "path": cal.path,
+            "sha256": cal.sha256,
+            "beta": cal.beta,
+            "beta_sigma": cal.beta_sigma,
+            "f_r": cal.f_r,
+            "f_r_sigma": cal.f_r_sigma,
+            "damping_model": cal.damping_model,
+        },
+        "theory": theory_d,
+        "simulation": {
+            "sweep": sim_sweep,
+            "response": curve.to_dict(),
+            "runs": [o.to_dict() for o in sim_runs],
+        },
+        "experiment": {
+            "emulated": None
+            if emulated is None
+            else {
+                "truth": req.emulated.to_dict(),
+                "nominal": {"beta": PAPER.beta_per_s, "f_r": PAPER.f_r_hz},
+                "note": "emulated: a serial device emulator on a pseudo-terminal at an "
+                "accelerated clock, and a sim backend with the same realism options; "
+                "not a real pendulum",
+            },
+            "inputs": [_describe(e) for e in used_exps],
+            "edges": [
+                {"label": s["label"], "path": s["path"], "boundaries": s["edges"]}
+                for s in exp_sets["stores"]
+                if s["edges"]
+            ],
+            "response": exp_sets["response"],
+            "runs": [r["summary"] for r in exp_sets["runs"]],
+        },
+        "table": table,
+        "set_aside": set_aside,
+        "notes": notes,
+        "missing": _missing(req, emulate, used_exps, decay_cal, cal, exp_sets),
+        "provenance": {
+            "software": "interreality",
+            "version": software_version(),
+            "command": command,
+            "date": utc_now(),
+            "inputs": [
+                {"path": str(p), "sha256": sha256_file(p) if Path(p).is_file() else None}
+                for p in _input_paths(req)
+            ],
+            "commands": commands,
+        },
+    }
+
+    # -- figures and the documents --------------------------------------------------------
+    from .compose import write_documents
+
+    figures = write_documents(
+        out,
+        content,
+        theory=theory,
+        curve=curve,
+        sim_runs=[read_record(o.record) for o in sim_runs],
+        exp_sets=exp_sets,
+        calibration=decay_cal,
+    )
+    step("figures, report.html, report.pdf, report.json written")
+    elapsed = round(time.perf_counter() - t0, 3)
+    content["provenance"]["elapsed_s"] = elapsed
+    data = out / "report.json"
+    data.write_text(json.dumps(_clean(content), indent=1, allow_nan=False) + "\n")
+    return ReportResult(out / "report.html", out / "report.pdf", data, figures, elapsed, content)
+
+
+# -- helpers ------------------------------------------------------------------------------
+
+
+def _axis_text(v) -> str:
+    v = np.asarray(v, float)
+    if v.size == 1:
+        return f"{v[0]!r}"
+    return f"{v[0]!r}:{v[-1]!r}:{v.size}"
+
+
+def _spec_of_store(ds, base: LoopParameters) -> SweepSpec:
+    """The SweepSpec a stored sweep was made with (for refining its edges)."""
+    a = ds.attrs
+    ar = a.get("a_r_fixed", "none")
+    return SweepSpec(
+        np.asarray(ds["wbar"].values, float),
+        np.asarray(ds["abar"].values, float),
+        base.replace(delay_steps=int(a.get("delay_steps", 0))),
+        None if ar in ("none", None) else float(ar),
+        float(a.get("duration", PAPER.duration_s)),
+        float(a.get("phi0", PAPER.phi0_rad)),
+        sources=json.loads(a.get("sources", "{}")),
+    )
+
+
+def _describe(e: ReportInput) -> dict:
+    return {
+        "path": e.path,
+        "kind": e.kind,
+        "label": e.label,
+        "parameters": e.parameters,
+        "a_r": e.a_r,
+        "notes": e.notes,
+    }
+
+
+def _experiment_sets(exps) -> dict:
+    """Experimental edges (stores), response points (stores with abar 0.364), runs."""
+    stores, runs, response = [], [], []
+    for e in exps:
+        if e.kind == "store":
+            ds = e.data
+            edges = grid_edges(ds) if ds.sizes["wbar"] > 1 else []
+            stores.append({"label": e.label, "path": e.path, "edges": edges, "data": ds})
+            ab = ds["abar"].values
+            k = np.nonzero(np.isclose(ab, RESPONSE_ABAR, atol=1e-9))[0]
+            if k.size:
+                i = int(k[0])
+                st = ds["state"].values[i]
+                done = ds["done"].values[i].astype(bool)
+                names = {0: "dual", 1: "mixed", 2: "undetermined", 3: "runaway"}
+                response.append(
+                    {
+                        "label": e.label,
+                        "path": e.path,
+                        "wbar": [float(w) for w in ds["wbar"].values[done]],
+                        "X": [_f(x) for x in ds["X"].values[i][done]],
+                        "state": [names.get(int(s)) for s in st[done]],
+                    }
+                )
+        elif e.kind == "run":
+            md = e.data.metadata
+            p = md.get("parameters", {})
+            fs = md.get("final_state") or {}
+            runs.append(
+                {
+                    "label": e.label,
+                    "path": e.path,
+                    "data": e.data,
+                    "summary": {
+                        "path": e.path,
+                        "label": e.label,
+                        "wbar": p.get("wbar"),
+                        "abar": p.get("abar"),
+                        "a_v": p.get("a_v"),
+                        "a_r": p.get("a_r"),
+                        "state": fs.get("state"),
+                        "X": fs.get("X_rad"),
+                        "freq_hz": fs.get("freq_hz"),
+                        "phase_rad": fs.get("phase_rad"),
+                        "timing": md.get("timing"),
+                    },
+                }
+            )
+    return {"stores": stores, "runs": runs, "response": response}
+
+
+def _f(x):
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+def _critical_table(theory, sim_rows, exp_sets, prm) -> list[dict]:
+    """wbar_c per abar: continuous, sampled, simulation, experiment, and differences."""
+    sim = {round(r["abar"], 9): r for r in sim_rows}
+    exp = {}
+    for s in exp_sets["stores"]:
+        for r in s["edges"]:
+            exp.setdefault(round(r["abar"], 9), (r, s["label"]))
+    abars = sorted({*sim, *exp})
+    abars = [a for a in abars if a > 0]
+    if not abars:
+        return []
+    a = np.array(abars)
+    cont = critical_wbar(a, prm["beta"], prm["f_r"])
+    samp = sampled_boundaries(a, prm["beta"], prm["f_r"], prm["dt"])
+    rows = []
+    for k, ab in enumerate(abars):
+        row = {"abar": ab}
+        for side in ("low", "high"):
+            c = _f(getattr(cont, f"wbar_{side}")[k])
+            s = _f(getattr(samp, f"wbar_{side}")[k])
+            m = sim.get(ab, {}).get(f"wbar_{side}")
+            e = exp.get(ab, ({}, None))[0].get(f"wbar_{side}")
+            row.update(
+                {
+                    f"continuous_{side}": c,
+                    f"sampled_{side}": s,
+                    f"simulation_{side}": m,
+                    f"experiment_{side}": e,
+                    f"sampled_minus_continuous_{side}": _diff(s, c),
+                    f"simulation_minus_sampled_{side}": _diff(m, s),
+                    f"experiment_minus_sampled_{side}": _diff(e, s),
+                    f"experiment_minus_simulation_{side}": _diff(e, m),
+                }
+            )
+        row["experiment_source"] = exp.get(ab, ({}, None))[1]
+        row["simulation_edge"] = sim.get(ab, {}).get("edge")
+        rows.append(row)
+    return rows
+
+
+def _diff(a, b):
+    return None if a is None or b is None else float(a - b)
+
+
+def _missing(req, emulate, exps, decay_cal, cal, exp_sets) -> list[str]:
+    out = []
+    if not exps:
+        out.append(
+            "no experiment: pass run records or sweep stores made on the rig with --experiment"
+        )
+    else:
+        if not exp_sets["stores"] or not any(s["edges"] for s in exp_sets["stores"]):
+            out.append("no experimental sweep over wbar: no experimental edges in the table")
+        if not exp_sets["response"]:
+            out.append(f"no experimental response curve at abar = {RESPONSE_ABAR:g}")
+        have = {
+            (round(r["summary"]["wbar"] or -1, 9), round(r["summary"]["abar"] or -1, 9))
+            for r in exp_sets["runs"]
+        }
+        for w, a in FIG2_POINTS:
+            if (round(w, 9), round(a, 9)) not in have:
+                out.append(f"no experimental run at (wbar, abar) = ({w:g}, {a:g}) for Fig. 2")
+    if decay_cal is None:
+        out.append(
+            "no decay: the calibration fit and its residuals need --decay FILE"
+            + ("" if cal is None else " (the calibration file's numbers are shown)")
+        )
+    return out
+
+
+def _input_paths(req) -> list:
+    ps = []
+    if req.calibration:
+        ps.append(req.calibration)
+    ps += list(req.decays) + list(req.experiments)
+    if req.sweep:
+        ps.append(req.sweep)
+    return ps
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
