@@ -624,8 +624,6 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
     list of Path
         The figure files.
     """
-    import io
-
     out = Path(out)
     figs = _figures(content, theory, curve, sim_runs, exp_sets, calibration)
     paths, images = [], {}
@@ -633,9 +631,7 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
     for name, (fig, _) in figs.items():
         for ext in (".png", ".svg"):
             paths.append(save_figure(fig, out / "figures" / f"{name}{ext}", meta, close=False))
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        images[name] = buf.getvalue()
+        images[name] = paths[-2].read_bytes()  # the PNG, embedded in the HTML as it is
     sections = build_sections(content)
     captions = {k: v[1] for k, v in figs.items()}
     (out / "report.html").write_text(

@@ -228,6 +228,7 @@ def run_emulated_experiment(
     duration_s: float,
     phi0_rad: float,
     log=None,
+    emulator: EmulatorProcess | None = None,
 ) -> EmulatedExperiment:
     """The experiment of the main job, as hardware would run it, on the emulator.
 
@@ -253,6 +254,9 @@ def run_emulated_experiment(
         Length of the decay [s], of each coupled run [s], initial virtual angle [rad].
     log : callable, optional
         ``log(message)`` before each step.
+    emulator : EmulatorProcess, optional
+        One already started (its rig file in ``folder``), so that its
+        start-up overlaps other work; it is stopped here either way.
 
     Returns
     -------
@@ -264,7 +268,8 @@ def run_emulated_experiment(
     rig = emulated.rig
     a_r = rig.a_r
     rig_file = folder / "rig.toml"
-    emu = EmulatorProcess(emulated, rig_file)
+    emu = emulator if emulator is not None else EmulatorProcess(emulated, rig_file)
+    rig_file = emu.rig_file
     cmds = {"emulate": " ".join(emu.args) + " &  # prints its device, PORT"}
     runs = []
     with emu:

@@ -127,13 +127,33 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
     if band is not None:
         b = band.boundary
         a = np.asarray(b.abar)
-        for edge, sig in ((b.wbar_low, band.wbar_low_sigma), (b.wbar_high, band.wbar_high_sigma)):
-            ok = np.isfinite(edge) & np.isfinite(sig) & np.asarray(band.linear_valid)
-            ax.fill_betweenx(a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.18, lw=0)
-        lab = "+-1 sigma (beta, f_r)"
-        if np.isfinite(band.valid_above_abar):
-            lab += f", where linear propagation holds (abar >= {band.valid_above_abar:.3g})"
-        ax.fill_between([], [], color=c, alpha=0.18, label=lab)
+        valid = np.asarray(band.linear_valid, bool)
+        drawn_lin = drawn_mc = False
+        for edge, sig, sig_mc in (
+            (b.wbar_low, band.wbar_low_sigma, band.wbar_low_sigma_sampled),
+            (b.wbar_high, band.wbar_high_sigma, band.wbar_high_sigma_sampled),
+        ):
+            edge = np.asarray(edge, float)
+            ok = np.isfinite(edge) & np.isfinite(sig) & valid
+            if ok.any():
+                ax.fill_betweenx(
+                    a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.18, lw=0
+                )
+                drawn_lin = True
+            # where linear propagation fails, the Monte-Carlo spread of the edges
+            mc = np.isfinite(edge) & np.isfinite(sig_mc) & ~valid
+            if mc.any():
+                ax.fill_betweenx(
+                    a[mc], (edge - sig_mc)[mc], (edge + sig_mc)[mc], color=c, alpha=0.08, lw=0
+                )
+                drawn_mc = True
+        if drawn_lin:
+            lab = "+-1 sigma (beta, f_r), linear propagation"
+            if np.isfinite(band.valid_above_abar):
+                lab += f" (valid for abar >= {band.valid_above_abar:.3g})"
+            ax.fill_between([], [], color=c, alpha=0.18, label=lab)
+        if drawn_mc:
+            ax.fill_between([], [], color=c, alpha=0.08, label="+-1 sigma (beta, f_r), Monte Carlo")
     ax.plot([0.98], [0.19], "o", color="k", ms=4)
     ax.annotate(
         "Fig. 2 mixed", (0.98, 0.19), textcoords="offset points", xytext=(5, -10), fontsize=8

@@ -20,7 +20,7 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +51,7 @@ from stability import (
     utc_now,
 )
 
-from .emulated import EmulatedRig, run_emulated_experiment
+from .emulated import EmulatedRig, EmulatorProcess, run_emulated_experiment
 from .inputs import InputError, ReportInput, load_input, parameter_mismatch
 
 __all__ = [
@@ -89,6 +89,11 @@ class ReportGrids:
         Emulated tongue (sim backend with realism options).
     decay_s : float
         Length of the emulated decay [s].
+    experiment_duration_s : float
+        Length of each emulated coupled run [s] (the paper's 45 s; shorter
+        in a quick look, since the emulator's clock sets the pace).
+    emulator_speed : float
+        Clock scale of the emulator (device seconds per host second).
     """
 
     theory_abar: tuple = (0.0, 0.4, 41)
@@ -99,6 +104,8 @@ class ReportGrids:
     experiment_tongue_wbar: tuple = (0.5, 1.7, 25)
     experiment_tongue_abar: tuple = (0.1, 0.4, 7)
     decay_s: float = 30.0
+    experiment_duration_s: float = PAPER.duration_s
+    emulator_speed: float = 16.0
 
 
 FULL = ReportGrids()
@@ -108,9 +115,11 @@ QUICK = ReportGrids(
     sweep_abar=(0.0, 0.4, 21),
     response_wbar=(0.5, 1.7, 41),
     experiment_response_wbar=(0.7, 1.3, 2),
-    experiment_tongue_wbar=(0.5, 1.7, 13),
+    experiment_tongue_wbar=(0.6, 1.6, 11),
     experiment_tongue_abar=(0.1, 0.4, 4),
     decay_s=12.0,
+    experiment_duration_s=30.0,
+    emulator_speed=24.0,
 )
 
 
@@ -227,11 +236,13 @@ class _Steps:
 
     def __init__(self, total: int, log):
         self.k, self.total, self.log = 0, total, log
+        self.t0 = time.perf_counter()
 
     def __call__(self, message: str) -> None:
         self.k += 1
         if self.log is not None:
-            self.log(f"[{min(self.k, self.total)}/{self.total}] {message}")
+            t = time.perf_counter() - self.t0
+            self.log(f"[{min(self.k, self.total)}/{self.total}] {message} ({t:.1f} s)")
 
 
 def make_report(req: ReportRequest, log=None) -> ReportResult:
@@ -257,7 +268,6 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
     t0 = time.perf_counter()
     grids = QUICK if req.quick else FULL
     emulate = (not req.has_inputs) if req.emulate is None else req.emulate
-    step = _Steps(9 if emulate else 7, log)
     command = req.command or " ".join(["interreality", *sys.argv[1:]])
     notes: list[str] = []
 
@@ -282,43 +292,31 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
         if not Path(d).exists():
             raise InputError(f"--decay {d}: no such file")
     out = _prepare_out(req)
+    step = _Steps(6 + int(emulate) + int(bool(decays) or emulate), log)
     step("inputs read" if req.has_inputs else "no inputs: the whole pipeline, emulated experiment")
 
-    # -- the emulated experiment (its emulator starts first, in its own process)
-    emulated = None
+    # -- the emulator starts now, in its own process, while the theory is computed
+    emulator = None
     if emulate:
-        nominal = LoopParameters(
-            beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s
+        (out / "experiment").mkdir(parents=True, exist_ok=True)
+        emulator = EmulatorProcess(
+            replace(req.emulated, speed=grids.emulator_speed), out / "experiment" / "rig.toml"
         )
-        emulated = run_emulated_experiment(
-            req.emulated,
-            nominal,
-            out / "experiment",
-            points=FIG2_POINTS,
-            response_abar=RESPONSE_ABAR,
-            response_wbar=grids.experiment_response_wbar,
-            tongue_wbar=grids.experiment_tongue_wbar,
-            tongue_abar=grids.experiment_tongue_abar,
-            decay_s=grids.decay_s,
-            duration_s=PAPER.duration_s,
-            phi0_rad=PAPER.phi0_rad,
-            log=(lambda m: log(f"      {m}")) if log else None,
+    try:
+        return _report(
+            req, grids, out, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
         )
-        decays.append(emulated.decay)
-        exps += [load_input(p, "--experiment") for p in (*emulated.runs, emulated.response)]
-        exps.append(load_input(emulated.tongue, "--experiment"))
-        step("emulated experiment recorded")
+    finally:
+        if emulator is not None:
+            emulator.stop()
 
-    # -- calibration of the decays ----------------------------------------------
-    decay_cal = None
-    if decays:
-        try:
-            decay_cal = calibrate(decays)
-        except (RecordingError, ValueError) as exc:
-            raise InputError(f"--decay: {' '.join(str(exc).split())}") from None
-        cal_file = out / "data" / "calibration.json"
-        cal_file.write_text(json.dumps(decay_cal.to_dict(), indent=1, allow_nan=False) + "\n")
-        step("decays calibrated")
+
+def _report(
+    req, grids, out, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
+):
+    """The body of `make_report` once the inputs are read."""
+    emulate = emulator is not None
+    decay_cal = None if emulate else _calibrate_decays(decays, out, step)
 
     # -- the parameters ------------------------------------------------------------
     if cal is not None:
@@ -326,7 +324,7 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
         prm["sigma_fr"] = cal.f_r_sigma
         src = dict.fromkeys(prm, f"calibration {cal.path}")
         cal_flag = f"--calibration {cal.path}"
-    elif decay_cal is not None and not emulate:
+    elif decay_cal is not None:
         prm = {"beta": decay_cal.beta, "f_r": decay_cal.f_r, "sigma_beta": decay_cal.beta_sigma}
         prm["sigma_fr"] = decay_cal.f_r_sigma
         src = dict.fromkeys(prm, "calibration of the decays")
@@ -343,20 +341,10 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
         "" if cal_flag else (f" --sigma-beta {prm['sigma_beta']!r} --sigma-fr {prm['sigma_fr']!r}")
     )
 
-    # -- inputs against the parameters -------------------------------------------
+    a_r = req.emulated.a_r if emulate else _common_a_r(exps, prm, notes)
+
     set_aside = []
     used_exps: list[ReportInput] = []
-    for e in exps:
-        mism = parameter_mismatch(e, prm)
-        if e.role != "experiment":
-            set_aside.append(
-                {"path": e.path, "why": f"{e.label}: not an experiment (pass it with --sweep)"}
-            )
-        elif mism:
-            set_aside.append({"path": e.path, "why": "made with " + "; ".join(mism)})
-        else:
-            used_exps.append(e)
-            notes += e.notes
     sweep_input = None
     if given_sweep is not None:
         mism = parameter_mismatch(given_sweep, prm)
@@ -378,14 +366,6 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
         else:
             sweep_input = given_sweep
             notes += given_sweep.notes
-    a_rs = {round(e.a_r, 12) for e in used_exps if e.a_r is not None}
-    a_r = next(iter(a_rs)) if len(a_rs) == 1 else None
-    if len(a_rs) > 1:
-        notes.append(
-            "the experiments use different fixed a_r ("
-            + ", ".join(f"{v:.4g}" for v in sorted(a_rs))
-            + "); the simulation splits a_v = a_r = abar"
-        )
 
     # -- theory ------------------------------------------------------------------------
     treq = TongueRequest(
@@ -476,6 +456,54 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
         )
     step("simulated response curves (up and down) and the Fig. 2 time series")
 
+    # -- the emulated experiment, through the emulator started at the beginning
+    emulated = None
+    if emulate:
+        nominal = LoopParameters(
+            beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s
+        )
+        emulated = run_emulated_experiment(
+            emulator.emulated,
+            nominal,
+            out / "experiment",
+            points=FIG2_POINTS[::-1],  # the dual point first: no wait for rest after it
+            response_abar=RESPONSE_ABAR,
+            response_wbar=grids.experiment_response_wbar,
+            tongue_wbar=grids.experiment_tongue_wbar,
+            tongue_abar=grids.experiment_tongue_abar,
+            decay_s=grids.decay_s,
+            duration_s=grids.experiment_duration_s,
+            phi0_rad=PAPER.phi0_rad,
+            log=(lambda m: log(f"      {m}")) if log else None,
+            emulator=emulator,
+        )
+        decays.append(emulated.decay)
+        serial_label = (
+            f"emulated experiment (serial backend, emulator x{emulator.emulated.speed:g})"
+        )
+        for p in (*emulated.runs, emulated.response):
+            exps.append(replace(load_input(p, "--experiment"), label=serial_label))
+        exps.append(
+            replace(
+                load_input(emulated.tongue, "--experiment"),
+                label="emulated experiment (sim backend, same realism)",
+            )
+        )
+        step("emulated experiment recorded")
+        decay_cal = _calibrate_decays(decays, out, step)
+
+    # -- inputs against the parameters -------------------------------------------
+    for e in exps:
+        mism = parameter_mismatch(e, prm)
+        if e.role != "experiment":
+            set_aside.append(
+                {"path": e.path, "why": f"{e.label}: not an experiment (pass it with --sweep)"}
+            )
+        elif mism:
+            set_aside.append({"path": e.path, "why": "made with " + "; ".join(mism)})
+        else:
+            used_exps.append(e)
+            notes += e.notes
     # -- experiment ------------------------------------------------------------------------
     exp_sets = _experiment_sets(used_exps)
     if emulated is not None:
@@ -514,7 +542,7 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
             "emulated": None
             if emulated is None
             else {
-                "truth": req.emulated.to_dict(),
+                "truth": emulator.emulated.to_dict(),
                 "nominal": {"beta": PAPER.beta_per_s, "f_r": PAPER.f_r_hz},
                 "note": "emulated: a serial device emulator on a pseudo-terminal at an "
                 "accelerated clock, and a sim backend with the same realism options; "
@@ -567,6 +595,33 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
 
 
 # -- helpers ------------------------------------------------------------------------------
+
+
+def _calibrate_decays(decays, out, step):
+    """Calibrate the decays (ident.calibrate); write data/calibration.json."""
+    if not decays:
+        return None
+    try:
+        decay_cal = calibrate(decays)
+    except (RecordingError, ValueError) as exc:
+        raise InputError(f"--decay: {' '.join(str(exc).split())}") from None
+    cal_file = out / "data" / "calibration.json"
+    cal_file.write_text(json.dumps(decay_cal.to_dict(), indent=1, allow_nan=False) + "\n")
+    step("decays calibrated")
+    return decay_cal
+
+
+def _common_a_r(exps, prm, notes):
+    """The fixed a_r shared by the usable experiments (None: a_v = a_r = abar)."""
+    usable = [e for e in exps if e.role == "experiment" and not parameter_mismatch(e, prm)]
+    a_rs = {round(e.a_r, 12) for e in usable if e.a_r is not None}
+    if len(a_rs) > 1:
+        notes.append(
+            "the experiments use different fixed a_r ("
+            + ", ".join(f"{v:.4g}" for v in sorted(a_rs))
+            + "); the simulation splits a_v = a_r = abar"
+        )
+    return next(iter(a_rs)) if len(a_rs) == 1 else None
 
 
 def _axis_text(v) -> str:
