@@ -285,6 +285,8 @@ def _read_rig(path: Path, opts: ReadOptions) -> Recording:
             k: sc.get(k) for k in ("kind", "backend", "backend_options", "parameters")
         }
         cpr = (sc.get("backend_options") or {}).get("counts_per_rev")
+        if not cpr and sc.get("backend") == "serial":
+            cpr = (sc.get("rig") or {}).get("counts_per_rev")  # the device's encoder
         if cpr and res is None:
             res = 2 * math.pi / cpr
     return Recording(t, theta, None, res, str(path), meta)

@@ -88,6 +88,8 @@ def peak_exponential(prep: PreparedDecay) -> Estimate:
 def log_decrement(prep: PreparedDecay) -> Estimate:
     """beta from ln(A_k / A_{k+1}) / (t_{k+1} - t_k) over successive extrema."""
     t, a = prep.peak_t_s, prep.peak_amp_rad
+    keep = a > 0  # an extremum on the offset (a quantised tail) has no logarithm
+    t, a = t[keep], a[keep]
     r = np.log(a[:-1] / a[1:]) / np.diff(t)
     n = r.size
     sig = float(np.std(r, ddof=1) / math.sqrt(n)) if n > 1 else None

@@ -72,6 +72,7 @@ def main(argv=None) -> int:
     _sigterm_as_interrupt()
     try:
         args = build_parser().parse_args(argv)
+        args.argv = argv  # the command line as given, for the provenance of what it writes
         if args.version:
             from stability import software_version
 

@@ -227,6 +227,7 @@ def run_emulated_experiment(
     decay_s: float,
     duration_s: float,
     phi0_rad: float,
+    campaign_duration_s: float | None = None,
     log=None,
     emulator: EmulatorProcess | None = None,
 ) -> EmulatedExperiment:
@@ -252,6 +253,8 @@ def run_emulated_experiment(
         Grids of the two campaigns.
     decay_s, duration_s, phi0_rad : float
         Length of the decay [s], of each coupled run [s], initial virtual angle [rad].
+    campaign_duration_s : float, optional
+        Length of each run of the two campaigns [s] (default ``duration_s``).
     log : callable, optional
         ``log(message)`` before each step.
     emulator : EmulatorProcess, optional
@@ -263,6 +266,7 @@ def run_emulated_experiment(
     EmulatedExperiment
     """
     say = log or (lambda m: None)
+    run_s = duration_s if campaign_duration_s is None else campaign_duration_s
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     rig = emulated.rig
@@ -322,14 +326,14 @@ def run_emulated_experiment(
             np.array([response_abar]),
             base,
             a_r,
-            duration_s,
+            run_s,
             phi0_rad,
             sources={"a_r": "rig"},
         )
         campaign(spec, backend, rig, resp, force=True)
         cmds["response"] = (
             f"interreality sweep {common} --wbar {_grid_text(response_wbar)} "
-            f"--abar {response_abar:g} --out {resp} --force --json"
+            f"--abar {response_abar:g} --duration {run_s:g} --out {resp} --force --json"
         )
     tongue = folder / "tongue.zarr"
     say(f"emulated tongue on the sim backend with the same realism, {tongue_wbar} x {tongue_abar}")
@@ -338,7 +342,7 @@ def run_emulated_experiment(
         np.linspace(*tongue_abar[:2], int(tongue_abar[2])),
         base,
         a_r,
-        duration_s,
+        run_s,
         phi0_rad,
         sources={"a_r": "rig"},
     )
@@ -346,7 +350,8 @@ def run_emulated_experiment(
     campaign(spec, "sim", rig, tongue, sim=o, force=True)
     cmds["tongue"] = (
         f"interreality sweep --rig {rig_file} --wbar {_grid_text(tongue_wbar)} "
-        f"--abar {_grid_text(tongue_abar)} --counts-per-rev {o.counts_per_rev} "
+        f"--abar {_grid_text(tongue_abar)} --duration {run_s:g} "
+        f"--counts-per-rev {o.counts_per_rev} "
         f"--noise {o.noise_rad!r} --actuator-delay {o.actuator_delay_steps} "
         f"--quadratic {o.quadratic_per_rad!r} --coulomb {o.coulomb_rad_per_s2!r} "
         f"--true-beta {o.true_beta_per_s!r} --true-fr {o.true_f_r_hz!r} --seed {o.seed} "

@@ -69,6 +69,8 @@ __all__ = [
 FIG2_POINTS = ((0.98, 0.19), (0.72, 0.22))
 #: The paper's Fig. 4 response line.
 RESPONSE_ABAR = 0.364
+#: Fewest wbar points of an experimental store whose edges enter the table.
+MIN_EDGE_POINTS = 5
 
 
 @dataclass(frozen=True)
@@ -90,8 +92,9 @@ class ReportGrids:
     decay_s : float
         Length of the emulated decay [s].
     experiment_duration_s : float
-        Length of each emulated coupled run [s] (the paper's 45 s; shorter
-        in a quick look, since the emulator's clock sets the pace).
+        Length of each run of the emulated campaigns [s] (the paper's 45 s;
+        shorter in a quick look, since the emulator's clock sets the pace;
+        the Fig. 2 runs always last 45 s).
     emulator_speed : float
         Clock scale of the emulator (device seconds per host second).
     """
@@ -472,8 +475,9 @@ def _report(
             tongue_wbar=grids.experiment_tongue_wbar,
             tongue_abar=grids.experiment_tongue_abar,
             decay_s=grids.decay_s,
-            duration_s=grids.experiment_duration_s,
+            duration_s=PAPER.duration_s,
             phi0_rad=PAPER.phi0_rad,
+            campaign_duration_s=grids.experiment_duration_s,
             log=(lambda m: log(f"      {m}")) if log else None,
             emulator=emulator,
         )
@@ -663,7 +667,8 @@ def _experiment_sets(exps) -> dict:
     for e in exps:
         if e.kind == "store":
             ds = e.data
-            edges = grid_edges(ds) if ds.sizes["wbar"] > 1 else []
+            # edges only from a sweep over wbar; a few points on a line are response points
+            edges = grid_edges(ds) if ds.sizes["wbar"] >= MIN_EDGE_POINTS else []
             stores.append({"label": e.label, "path": e.path, "edges": edges, "data": ds})
             ab = ds["abar"].values
             k = np.nonzero(np.isclose(ab, RESPONSE_ABAR, atol=1e-9))[0]

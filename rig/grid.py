@@ -660,7 +660,6 @@ def wait_for_rest(
 
     be = SerialBackend(port, rig)
     gc_was = gc.isenabled()
-    gc.collect()
     gc.disable()  # a collector pause would starve the device's watchdog
     try:
         be.open(dt_s=dt_s)

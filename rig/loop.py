@@ -274,7 +274,6 @@ def run_loop(
         if timed:
             # no collector pause once a clock runs: not in the actuator's
             # positioning (device-paced too), not in the loop
-            gc.collect()
             gc.disable()
             sched, old_sched = _raise_priority(int(config.rt_priority))
         backend.open(initial_drive=d1, dt_s=dt)

@@ -38,6 +38,8 @@ def add_parser(p) -> None:
 
 def run(args) -> int:
     """Compose the report, print where it is."""
+    import shlex
+
     from ..inputs import InputError
     from ..report import ReportRequest, make_report
 
@@ -49,6 +51,7 @@ def run(args) -> int:
         out=args.out,
         force=args.force,
         quick=args.quick,
+        command=shlex.join(["interreality", *getattr(args, "argv", sys.argv[1:])]),
     )
 
     def log(message):

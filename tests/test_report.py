@@ -1,0 +1,336 @@
+"""interreality report: the end-to-end main job, its documents, its numbers, its refusals.
+
+The quick report (no inputs: the whole pipeline with the emulated experiment)
+is made once for the module. Its numbers are checked against the JSON of the
+`tongue`, `sweep` and `calibrate` commands it names as their recompute
+commands; its HTML is rendered in headless Chromium and its PDF turned into
+PNG pages by poppler, and the figures are looked for by their colours.
+"""
+
+import json
+import re
+import shlex
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import cli as _cli
+
+from reports.figures import COLORS
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+PDFTOPPM = shutil.which("pdftoppm")
+
+
+def _run_cli(*args):
+    """The command line in-process, without capsys (module-scoped fixtures)."""
+    import contextlib
+    import io
+
+    from reports.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report") / "r"
+    code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json")
+    assert code == 0, err
+    d = json.loads(so)
+    return d, json.loads(Path(d["data"]).read_text()), err
+
+
+def _command(cmdline: str) -> list[str]:
+    argv = shlex.split(cmdline)
+    assert argv[0] == "interreality"
+    return argv[1:]
+
+
+@pytest.mark.slow
+def test_report_writes_every_document_and_figure(quick):
+    d, c, err = quick
+    assert set(d) == {"report", "pdf", "data", "figures", "elapsed_s"}
+    for k in ("report", "pdf", "data"):
+        assert Path(d[k]).is_file() and Path(d[k]).stat().st_size > 1000
+    names = {Path(p).name for p in d["figures"]}
+    for fig in ("phase_diagram", "response", "time_series", "calibration"):
+        assert {f"{fig}.png", f"{fig}.svg"} <= names
+    assert all(Path(p).stat().st_size > 5000 for p in d["figures"])
+    # progress is shown on stderr, step by step
+    assert "[1/8]" in err and "[8/8]" in err
+    # clearly labelled as emulated, with the truth it was emulated from
+    emu = c["experiment"]["emulated"]
+    assert emu is not None and "emulat" in emu["note"]
+    assert emu["truth"]["true_f_r_hz"] != c["parameters"]["f_r"]
+    assert all("emulated" in i["label"] for i in c["experiment"]["inputs"])
+    html = Path(d["report"]).read_text()
+    assert "EMULATED EXPERIMENT" in html and "EMULATED EXPERIMENT" in _pdf_text(d["pdf"])
+    # the sections the report holds
+    for title in (
+        "Parameters and their sources",
+        "Derivation in brief",
+        "Phase diagram",
+        "Critical frequency ratio per coupling",
+        "Response curves at abar = 0.364",
+        "Time series (Fig. 2 points)",
+        "Calibration",
+        "Provenance",
+    ):
+        assert f"<h2>{title}</h2>" in html
+    pv = c["provenance"]
+    assert pv["version"] and pv["date"] and "report --quick" in pv["command"]
+    assert {"theory", "simulation", "response", "calibration"} <= set(pv["commands"])
+    # the experiment reached both Fig. 2 points through the serial backend
+    runs = {(r["wbar"], r["abar"]): r for r in c["experiment"]["runs"]}
+    assert runs[(0.98, 0.19)]["state"] == "mixed"
+    assert runs[(0.72, 0.22)]["state"] == "dual"
+    assert c["missing"] == [] and c["set_aside"] == []
+
+
+def _pdf_text(path) -> str:
+    # the PDF's text as matplotlib wrote it (Type 3/42 fonts keep ASCII runs)
+    if shutil.which("pdftotext"):
+        r = subprocess.run(["pdftotext", str(path), "-"], capture_output=True, text=True)
+        return r.stdout
+    return Path(path).read_bytes().decode("latin-1")
+
+
+@pytest.mark.slow
+def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys):
+    _, c, _ = quick
+    cmds = c["provenance"]["commands"]
+    # theory: `interreality tongue ... --json`
+    code, so, err = _cli(capsys, *_command(cmds["theory"]))
+    assert code == 0, err
+    t = json.loads(so)
+    for k in ("boundaries", "continuous", "tip", "continuous_tip", "derivation"):
+        assert c["theory"][k] == t[k], k
+    # simulation: `interreality sweep ... --refine --json`, into another store
+    argv = _command(cmds["simulation"])
+    argv[argv.index("--out") + 1] = str(tmp_path / "again.zarr")
+    code, so, err = _cli(capsys, *argv)
+    assert code == 0, err
+    s = json.loads(so)
+    for k in ("points", "mixed", "boundaries", "refine", "a_r"):
+        assert c["simulation"]["sweep"][k] == s[k], k
+    # response: `interreality response ... --json`
+    code, so, err = _cli(capsys, *_command(cmds["response"]))
+    assert code == 0, err
+    r = json.loads(so)
+    for k in ("up", "down", "hysteresis", "abar"):
+        assert c["simulation"]["response"][k] == r[k], k
+    # calibration: `interreality calibrate DECAY --json`
+    argv = _command(cmds["calibration"]) + ["--out", str(tmp_path / "cal.json")]
+    code, so, err = _cli(capsys, *argv)
+    assert code == 0, err
+    k = json.loads(so)
+    for key in ("beta", "beta_sigma", "f_r", "f_r_sigma", "damping_model", "per_file"):
+        assert c["calibration"][key] == k[key], key
+    # the table's theory columns are the theory's edges at the same abar
+    by_abar = {round(b["abar"], 9): b for b in t["boundaries"]}
+    for row in c["table"]:
+        b = by_abar.get(round(row["abar"], 9))
+        if b is not None:
+            assert row["sampled_low"] == b["wbar_low"] and row["sampled_high"] == b["wbar_high"]
+
+
+@pytest.mark.slow
+def test_emulated_experiment_agrees_with_theory_where_it_should(quick):
+    _, c, _ = quick
+    # the emulated pendulum is 1.3 % slower than nominal, its calibration finds it
+    cal = c["calibration"]
+    truth = c["experiment"]["emulated"]["truth"]
+    assert cal["f_r"] == pytest.approx(truth["true_f_r_hz"], abs=5 * cal["f_r_sigma"] + 1e-3)
+    assert abs(cal["f_r"] - c["parameters"]["f_r"]) > 10 * cal["f_r_sigma"]
+    # simulated edges against the sampled theory, in the table (grid step 0.02, refined 0.002)
+    rows = [r for r in c["table"] if r["abar"] >= 0.15 and r["simulation_low"] is not None]
+    assert rows
+    for r in rows:
+        assert abs(r["simulation_minus_sampled_low"]) < 0.01
+    # the experimental tongue brackets the theory's within its grid step (0.1 in wbar)
+    exp_rows = [r for r in c["table"] if r["experiment_low"] is not None]
+    assert exp_rows
+    for r in exp_rows:
+        assert abs(r["experiment_minus_sampled_low"]) < 0.15
+
+
+def _colour_fraction(png: Path, hex_colour: str, tol: int = 40) -> float:
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(png)[..., :3]
+    if img.dtype != np.uint8:
+        img = (img * 255).astype(int)
+    rgb = np.array([int(hex_colour[i : i + 2], 16) for i in (1, 3, 5)])
+    close = np.all(np.abs(img.astype(int) - rgb) < tol, axis=-1)
+    return float(close.mean())
+
+
+def _chromium(*args, timeout=60):
+    base = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--hide-scrollbars",
+    ]
+    return subprocess.run([*base, *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is installed by .ci/run")
+def test_html_renders_offline_in_headless_chromium(quick, tmp_path):
+    d, _, _ = quick
+    html = Path(d["report"]).read_text()
+    # self-contained: nothing to fetch
+    refs = re.findall(r'(?:src|href)="([^"]*)"', html)
+    assert refs and all(r.startswith("data:image/png;base64,") for r in refs)
+    assert "http://" not in html and "https://" not in html
+    # every figure decodes in the browser: the page reports its images' sizes
+    probe = tmp_path / "probe.html"
+    probe.write_text(
+        html.replace(
+            "</body>",
+            "<script>document.title = JSON.stringify([...document.images].map("
+            "i => [i.alt, i.complete, i.naturalWidth, i.naturalHeight]));</script></body>",
+        )
+    )
+    r = _chromium(f"--user-data-dir={tmp_path / 'u1'}", "--dump-dom", probe.as_uri())
+    title = re.search(r"<title>(.*?)</title>", r.stdout, re.S).group(1)
+    images = json.loads(title.replace("&quot;", '"'))
+    assert {i[0] for i in images} == {"phase_diagram", "response", "time_series", "calibration"}
+    assert all(i[1] and i[2] > 500 and i[3] > 300 for i in images)
+    # the rendered page is not blank: each source's colour is on it
+    shot = tmp_path / "page.png"
+    r = _chromium(
+        f"--user-data-dir={tmp_path / 'u2'}",
+        "--window-size=1100,9000",
+        f"--screenshot={shot}",
+        Path(d["report"]).as_uri(),
+    )
+    assert shot.exists(), r.stderr[-500:]
+    for source, colour in COLORS.items():
+        assert _colour_fraction(shot, colour) > 2e-4, source
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(PDFTOPPM is None, reason="poppler-utils is installed by .ci/run")
+def test_pdf_pages_carry_the_figures(quick, tmp_path):
+    d, _, _ = quick
+    subprocess.run([PDFTOPPM, "-png", "-r", "50", d["pdf"], str(tmp_path / "p")], check=True)
+    pages = sorted(tmp_path.glob("p-*.png"))
+    assert len(pages) >= 6
+    found = {s: max(_colour_fraction(p, c) for p in pages) for s, c in COLORS.items()}
+    assert all(v > 1e-3 for v in found.values()), found
+    # and the text pages are not blank either
+    dark = [(1 - _colour_fraction(p, "#ffffff", tol=30)) for p in pages]
+    assert min(dark) > 0.002
+
+
+# -- bad input -----------------------------------------------------------------------
+
+
+def _one_line(err):
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith("interreality: [")]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def test_missing_and_corrupt_inputs_are_refused(capsys, tmp_path):
+    code, out, err = _cli(capsys, "report", "--experiment", str(tmp_path / "nope.csv"))
+    assert code == 2 and "nope.csv: no such file" in _one_line(err)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("this,is\nnot,a record\n")
+    code, out, err = _cli(capsys, "report", "--experiment", str(bad), "--out", str(tmp_path / "r"))
+    assert code == 2 and "cannot be read as a run record" in _one_line(err)
+    cal = tmp_path / "cal.json"
+    cal.write_text("{not json")
+    code, out, err = _cli(capsys, "report", "--calibration", str(cal))
+    assert code == 2 and "expected a JSON calibration file" in _one_line(err)
+    code, out, err = _cli(capsys, "report", "--experiment", str(tmp_path / "x.txt"))
+    assert code == 2
+    (tmp_path / "x.txt").write_text("1 2\n")
+    code, out, err = _cli(capsys, "report", "--experiment", str(tmp_path / "x.txt"))
+    assert code == 2 and "expected a run record" in _one_line(err)
+    # nothing was written for a refused report
+    assert not (tmp_path / "r").exists()
+
+
+def test_an_empty_sweep_is_refused(capsys, tmp_path):
+    import xarray as xr
+
+    from rig import SweepSpec, sweep
+    from stability import LoopParameters
+
+    store = tmp_path / "s.zarr"
+    sweep(SweepSpec(np.linspace(0.9, 1.1, 3), np.array([0.3]), LoopParameters()), store)
+    ds = xr.open_zarr(store, consolidated=False).load()
+    ds["done"][:] = 0
+    ds.to_zarr(store, mode="w", consolidated=False)
+    code, out, err = _cli(capsys, "report", "--sweep", str(store))
+    line = _one_line(err)
+    assert code == 2 and "no computed points (0 of 3)" in line and "--resume" in line
+
+
+def test_existing_report_is_not_overwritten(capsys, tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "report.html").write_text("mine")
+    code, so, err = _cli(capsys, "report", "--quick", "--out", str(out))
+    assert code == 2 and "--force" in _one_line(err)
+    assert (out / "report.html").read_text() == "mine"
+
+
+@pytest.mark.slow
+def test_inputs_from_another_parameter_set_are_set_aside(capsys, tmp_path):
+    # an emulated experiment (sim backend with realism) made with beta = 0.6, and
+    # a plain simulation: neither is mixed into a report on the paper's parameters
+    other = tmp_path / "other.csv"
+    code, so, err = _cli(
+        capsys,
+        *("run", "--wbar", "1.0", "--abar", "0.3", "--beta", "0.6", "--noise", "1e-3"),
+        *("--counts-per-rev", "4096", "--out", str(other), "--json"),
+    )
+    assert code == 0, err
+    plain = tmp_path / "plain.csv"
+    code, so, err = _cli(
+        capsys, "run", "--wbar", "0.98", "--abar", "0.19", "--out", str(plain), "--json"
+    )
+    assert code == 0, err
+    same = tmp_path / "same.csv"
+    code, so, err = _cli(
+        capsys,
+        *("run", "--wbar", "0.98", "--abar", "0.19", "--noise", "1e-3"),
+        *("--counts-per-rev", "4096", "--out", str(same), "--json"),
+    )
+    assert code == 0, err
+    code, so, err = _cli(
+        capsys,
+        *("report", "--quick", "--experiment", str(other), str(plain), str(same)),
+        *("--out", str(tmp_path / "r"), "--json"),
+    )
+    assert code == 0, err
+    c = json.loads(Path(json.loads(so)["data"]).read_text())
+    why = {Path(s["path"]).name: s["why"] for s in c["set_aside"]}
+    assert "beta = 0.6 1/s (the report's: 0.45)" in why["other.csv"]
+    assert "not an experiment" in why["plain.csv"]
+    used = [Path(i["path"]).name for i in c["experiment"]["inputs"]]
+    assert used == ["same.csv"]
+    assert c["experiment"]["emulated"] is None  # inputs given: no emulation
+    html = Path(json.loads(so)["report"]).read_text()
+    assert "Set aside" in html and "other.csv" in html
+    # and the report says plainly what is missing
+    assert any("no decay" in m for m in c["missing"])
+    assert any("response curve" in m for m in c["missing"])
+    assert any("(0.72, 0.22)" in m for m in c["missing"])
