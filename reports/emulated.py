@@ -282,18 +282,20 @@ def run_emulated_experiment(
         common = f"--backend serial:PORT --rig {rig_file}"
         say(f"emulated decay ({decay_s:g} s at x{emulated.speed:g}) on {port}")
         decay = folder / "decay.csv"
-        record_decay(
-            RunSpec(
-                base.replace(wbar=1.0, a_v=0.0, a_r=0.0),
-                decay_s,
-                0.0,
+
+        def serial_spec(params, seconds, phi0):
+            return RunSpec(
+                params,
+                seconds,
+                phi0,
                 backend=backend,
                 rig=rig,
                 drive_limit_rad=rig.drive_limit_rad,
-                sources={"backend": "emulator"},
-            ),
-            decay,
-            force=True,
+                sources={"a_r": "rig"},
+            )
+
+        record_decay(
+            serial_spec(base.replace(wbar=1.0, a_v=0.0, a_r=0.0), decay_s, 0.0), decay, force=True
         )
         cmds["decay"] = (
             f"interreality record-decay {common} --duration {decay_s:g} --out {decay} --json"
@@ -302,19 +304,8 @@ def run_emulated_experiment(
             say(f"emulated run at wbar = {w:g}, abar = {a:g}")
             wait_for_rest(port, rig, base.dt_s)
             path = folder / f"run-w{w:g}-a{a:g}.csv"
-            run_experiment(
-                RunSpec(
-                    base.replace(wbar=float(w), a_v=a * a / a_r, a_r=a_r),
-                    duration_s,
-                    phi0_rad,
-                    backend=backend,
-                    rig=rig,
-                    drive_limit_rad=rig.drive_limit_rad,
-                    sources={"a_r": "rig"},
-                ),
-                path,
-                force=True,
-            )
+            params = base.replace(wbar=float(w), a_v=a * a / a_r, a_r=a_r)
+            run_experiment(serial_spec(params, duration_s, phi0_rad), path, force=True)
             runs.append(str(path))
             cmds[f"run w{w:g} a{a:g}"] = (
                 f"interreality run {common} --wbar {w:g} --abar {a:g} --out {path} --json"

@@ -327,6 +327,15 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
     return fig
 
 
+def _state_markers(ax, x, y, states, label, names, ms) -> None:
+    """Experimental points: filled where mixed, open where not locked."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    mixed = np.array([s == "mixed" for s in states], bool)
+    e = COLORS["experiment"]
+    ax.plot(x[mixed], y[mixed], "o", color=e, ms=ms, label=f"{label} ({names[0]})")
+    ax.plot(x[~mixed], y[~mixed], "o", mfc="white", color=e, ms=ms, label=f"{label} ({names[1]})")
+
+
 def plot_response(curve, path=None, *, experiment=()):
     """X(wbar) up and down at fixed abar (the paper's Fig. 4).
 
@@ -355,18 +364,8 @@ def plot_response(curve, path=None, *, experiment=()):
     for d in experiment:
         w = np.asarray(d["wbar"], float)
         x = np.array([np.nan if v is None else v for v in d["X"]], float)
-        mixed = np.array([s == "mixed" for s in d["state"]])
         ax.plot(w, x, "-", color=e, lw=0.8, alpha=0.6)
-        ax.plot(w[mixed], x[mixed], "o", color=e, ms=5, label=d["label"] + " (mixed)")
-        ax.plot(
-            w[~mixed],
-            x[~mixed],
-            "o",
-            mfc="white",
-            color=e,
-            ms=5,
-            label=d["label"] + " (not locked)",
-        )
+        _state_markers(ax, w, x, d["state"], d["label"], ("mixed", "not locked"), 5)
     ax.set_xlabel(r"frequency ratio $\bar\omega$")
     ax.set_ylabel("X = max |theta|, t >= 25 s [rad]")
     ax.set_title(f"response curve at abar = {curve.abar:g}", fontsize=10)
@@ -420,17 +419,8 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=()):
         if pts:
             w = np.array([p[0] for p in pts], float)
             aa = np.array([p[1] for p in pts], float)
-            mixed = np.array([p[2] == "mixed" for p in pts])
-            ax.plot(w[mixed], aa[mixed], "o", color=e, ms=6, label=ex["label"] + " (mixed runs)")
-            ax.plot(
-                w[~mixed],
-                aa[~mixed],
-                "o",
-                mfc="white",
-                color=e,
-                ms=6,
-                label=ex["label"] + " (runs not locked)",
-            )
+            states = [p[2] for p in pts]
+            _state_markers(ax, w, aa, states, ex["label"], ("mixed runs", "runs not locked"), 6)
     ax.legend(fontsize=7, loc="upper right")
     if path is not None:
         return save_figure(fig, path, {"figure": "phase diagram"})

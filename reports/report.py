@@ -400,7 +400,10 @@ def _report(
         sim_sweep = sweep_summary(sspec, sres, refine=True)
         commands["simulation"] = (
             f"interreality sweep --wbar {_axis_text(ds['wbar'].values)} --abar "
-            f"{_axis_text(ds['abar'].values)} --resume --out {sweep_input.path} --refine --json"
+            f"{_axis_text(ds['abar'].values)} {phys_flags}"
+            + ("" if sspec.a_r is None else f" --ar {sspec.a_r!r}")
+            + f" --duration {sspec.duration_s:g} --phi0 {sspec.phi0_rad:g}"
+            f" --resume --out {sweep_input.path} --refine --json"
         )
     else:
         sspec = SweepSpec(

@@ -654,9 +654,9 @@ def wait_for_rest(
     TimeoutError
         The pendulum did not come to rest within ``timeout_s``.
     """
-    from .serial_backend import SerialBackend
-
     import gc
+
+    from .serial_backend import SerialBackend
 
     be = SerialBackend(port, rig)
     gc_was = gc.isenabled()

@@ -27,6 +27,10 @@ from .protocol import ProtocolError, format_line, parse, spec
 __all__ = ["SerialBackend"]
 
 
+#: Whole turns of encoder history accepted when sampling starts (beyond: a bad count).
+MAX_TURNS = 256
+
+
 class SerialBackend(Backend):
     """A serial device speaking the protocol of ``rig/protocol.json``.
 
@@ -57,6 +61,7 @@ class SerialBackend(Backend):
         self.sample_arrival = None
         self.late_replies = 0
         self._buf = b""
+        self._turns = None
 
     # -- low level ------------------------------------------------------------
     def connect(self) -> dict:
@@ -148,6 +153,7 @@ class SerialBackend(Backend):
         self._send(format_line("START", int(round(dt_s * 1e6))))
         self._expect("OK", self.timeout_s, what="START")
         self.seq = None
+        self._turns = None
         if initial_drive != 0.0:
             self._preposition(initial_drive)
 
@@ -196,9 +202,18 @@ class SerialBackend(Backend):
         self.t_us = f["t_us"]
         self.late_replies = f["late"]
         self.sample_arrival = time.perf_counter()
-        if abs(f["count"] - self.rig.zero_count) > 4 * self.rig.counts_per_rev:
+        cpr = self.rig.counts_per_rev
+        if self._turns is None:
+            # the pendulum hangs at rest when sampling starts: whole turns counted by the
+            # encoder before (a run that went over the top) are history, not angle
+            turns = round((f["count"] - self.rig.zero_count) / cpr)
+            if abs(turns) > MAX_TURNS:
+                raise BackendError(f"serial: encoder count {f['count']} out of range")
+            self._turns = turns
+        count = f["count"] - self._turns * cpr
+        if abs(count - self.rig.zero_count) > 4 * cpr:
             raise BackendError(f"serial: encoder count {f['count']} out of range")
-        return self.rig.angle(f["count"])
+        return self.rig.angle(count)
 
     def _write(self, drive: float) -> None:
         self._send(format_line("D", self.seq, self.rig.code(drive)))

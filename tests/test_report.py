@@ -334,3 +334,28 @@ def test_inputs_from_another_parameter_set_are_set_aside(capsys, tmp_path):
     assert any("no decay" in m for m in c["missing"])
     assert any("response curve" in m for m in c["missing"])
     assert any("(0.72, 0.22)" in m for m in c["missing"])
+
+
+@pytest.mark.slow
+def test_a_given_sweep_is_used_and_a_partial_one_said_so(capsys, tmp_path):
+    import xarray as xr
+
+    store = tmp_path / "s.zarr"
+    code, so, err = _cli(
+        capsys, "sweep", "--wbar", "0.6:1.6:21", "--abar", "0.1:0.4:4", "--out", str(store), "--json"
+    )
+    assert code == 0, err
+    ds = xr.open_zarr(store, consolidated=False).load()
+    ds["done"][0, :] = 0  # the first abar row not done: an interrupted sweep
+    ds["state"][0, :] = -1
+    ds.to_zarr(store, mode="w", consolidated=False)
+    code, so, err = _cli(
+        capsys, "report", "--quick", "--sweep", str(store), "--out", str(tmp_path / "r"), "--json"
+    )
+    assert code == 0, err
+    c = json.loads(Path(json.loads(so)["data"]).read_text())
+    sw = c["simulation"]["sweep"]
+    assert sw["points"] == 84 and sw["out"] == str(store)
+    assert [round(b["abar"], 3) for b in sw["boundaries"]] == [0.1, 0.2, 0.3, 0.4]
+    assert any("63 of 84 points computed" in n for n in c["notes"])
+    assert "--resume" in c["provenance"]["commands"]["simulation"]

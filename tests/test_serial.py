@@ -257,6 +257,22 @@ def test_fault_table_device_lines(tmp_path, hello, then, message):
     dev.stop = True
 
 
+def test_whole_turns_before_a_run_are_history_not_angle(tmp_path):
+    # a run that went over the top leaves the encoder two turns on; the next run
+    # starts with the pendulum hanging at rest, at angle 0 (plus 5 counts), not 4 pi
+    dev = FakeDevice(HELLO, [b"S 0 0 8197 0\n", b"S 1 35000 8200 0\n"])
+    dev.start()
+    be = SerialBackend(dev.path, RigDescription(), timeout_s=0.5)
+    be.open(dt_s=0.035)
+    a0 = be.read_angle()
+    be.write_drive(0.0)
+    a1 = be.read_angle()
+    be.close()
+    dev.stop = True
+    q = 2 * np.pi / 4096
+    assert a0 == pytest.approx(5 * q) and a1 == pytest.approx(8 * q)
+
+
 def test_fault_table_ports(capsys, tmp_path, emu_factory):
     code, _, err = _cli(
         capsys,
