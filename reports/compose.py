@@ -16,6 +16,7 @@ import textwrap
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 
 from .figures import (
     COLORS,
@@ -117,7 +118,7 @@ def build_sections(content: dict) -> list[dict]:
     # summary
     b = []
     if ex["emulated"] is not None:
-        b.append(("p", "EMULATED EXPERIMENT. " + ex["emulated"]["note"] + "."))
+        b.append(("p", "EMULATED EXPERIMENT: " + ex["emulated"]["note"] + "."))
     tip, ctip = th["tip"], th["continuous_tip"]
     b.append(
         (
@@ -127,6 +128,22 @@ def build_sections(content: dict) -> list[dict]:
             f"abar = {_g(tip['abar'])}.",
         )
     )
+    for who in ("simulation", "experiment"):
+        diffs = [
+            abs(r[f"{who}_minus_sampled_{side}"])
+            for r in c["table"]
+            for side in ("low", "high")
+            if r[f"{who}_minus_sampled_{side}"] is not None
+        ]
+        if diffs:
+            b.append(
+                (
+                    "p",
+                    f"{who.capitalize()} against the sampled theory: edges within "
+                    f"{max(diffs):.4f} in wbar (median {np.median(diffs):.4f}) over "
+                    f"{len(diffs)} edges of the table.",
+                )
+            )
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(

@@ -352,24 +352,66 @@ def plot_response(curve, path=None, *, experiment=()):
     -------
     matplotlib.figure.Figure or Path
     """
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(10.0, 4.0), constrained_layout=True)
+    # a run that went over the top (state runaway, X > pi) is marked at the top of the
+    # axes, which ends at pi: the locked branch stays readable
+    top = np.pi
     c = COLORS["simulation"]
     for k, ls, mk in (("up", "-", "^"), ("down", "--", "v")):
         d = getattr(curve, k)
         if d is None:
             continue
-        x = [np.nan if v is None else v for v in d["X"]]
-        ax.plot(d["wbar"], x, ls, marker=mk, ms=3, color=c, label=f"simulation, sweep {k}")
+        x = np.array([np.nan if v is None else v for v in d["X"]], float)
+        over = np.array([s == "runaway" for s in d["state"]], bool)
+        w = np.asarray(d["wbar"], float)
+        ax.plot(
+            w,
+            np.where(over, np.nan, x),
+            ls,
+            marker=mk,
+            ms=3,
+            color=c,
+            label=f"simulation, sweep {k}",
+        )
+        if over.any():
+            ax.plot(
+                w[over],
+                np.full(over.sum(), top),
+                "x",
+                color=c,
+                ms=6,
+                label=f"simulation, sweep {k}: over the top",
+            )
     e = COLORS["experiment"]
     for d in experiment:
         w = np.asarray(d["wbar"], float)
         x = np.array([np.nan if v is None else v for v in d["X"]], float)
-        ax.plot(w, x, "-", color=e, lw=0.8, alpha=0.6)
-        _state_markers(ax, w, x, d["state"], d["label"], ("mixed", "not locked"), 5)
+        over = np.array([s == "runaway" for s in d["state"]], bool)
+        ax.plot(w, np.where(over, np.nan, x), "-", color=e, lw=0.8, alpha=0.6)
+        keep = ~over
+        _state_markers(
+            ax,
+            w[keep],
+            x[keep],
+            [s for s, k in zip(d["state"], keep, strict=True) if k],
+            d["label"],
+            ("mixed", "not locked"),
+            5,
+        )
+        if over.any():
+            ax.plot(
+                w[over],
+                np.full(over.sum(), top),
+                "x",
+                color=e,
+                ms=7,
+                label=d["label"] + " (over the top)",
+            )
+    ax.set_ylim(-0.05 * top, 1.05 * top)
     ax.set_xlabel(r"frequency ratio $\bar\omega$")
     ax.set_ylabel("X = max |theta|, t >= 25 s [rad]")
     ax.set_title(f"response curve at abar = {curve.abar:g}", fontsize=10)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     if path is not None:
         return save_figure(fig, path, {"abar": curve.abar, "kick_rad": curve.kick_rad})
@@ -394,7 +436,7 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=()):
     -------
     matplotlib.figure.Figure or Path
     """
-    fig, ax = plt.subplots(figsize=(7.0, 5.2), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(10.0, 5.2), constrained_layout=True)
     plot_tongue(theory, ax=ax)
 
     def edges(rows):
@@ -421,7 +463,7 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=()):
             aa = np.array([p[1] for p in pts], float)
             states = [p[2] for p in pts]
             _state_markers(ax, w, aa, states, ex["label"], ("mixed runs", "runs not locked"), 6)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     if path is not None:
         return save_figure(fig, path, {"figure": "phase diagram"})
     return fig

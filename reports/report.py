@@ -551,8 +551,8 @@ def _report(
             else {
                 "truth": emulator.emulated.to_dict(),
                 "nominal": {"beta": PAPER.beta_per_s, "f_r": PAPER.f_r_hz},
-                "note": "emulated: a serial device emulator on a pseudo-terminal at an "
-                "accelerated clock, and a sim backend with the same realism options; "
+                "note": "the experiment is a serial device emulator on a pseudo-terminal at "
+                "an accelerated clock, and a sim backend with the same realism options; "
                 "not a real pendulum",
             },
             "inputs": [_describe(e) for e in used_exps],
