@@ -586,21 +586,34 @@ def _text_lines(sections_part) -> list[tuple[str, str]]:
 
 
 def _text_pages(pdf, lines, title=None) -> None:
+    """Lay ``lines`` out on A4 pages; a run of lines of one style is one text object."""
     per_page = 62
+    step = 0.0145  # line height, fraction of the page
+    styles = {
+        "h": {"fontsize": 11, "weight": "bold"},
+        "pre": {"fontsize": 6.5, "family": "monospace"},
+        "tt": {"fontsize": 6.5, "family": "monospace"},
+    }
     for k in range(0, max(1, len(lines)), per_page):
         fig = plt.figure(figsize=_PAGE)
         y = 0.96
         if title and k == 0:
-            fig.text(0.07, y, title, fontsize=13, weight="bold")
-            y -= 0.03
-        for style, text in lines[k : k + per_page]:
-            kw = {"fontsize": 8}
-            if style == "h":
-                kw = {"fontsize": 11, "weight": "bold"}
-            elif style in ("pre", "tt"):
-                kw = {"fontsize": 6.5, "family": "monospace"}
-            fig.text(0.07, y, text, va="top", **kw)
-            y -= 0.0145 if style != "h" else 0.02
+            head = textwrap.wrap(title, 72)
+            fig.text(0.07, y, "\n".join(head), fontsize=12, weight="bold", va="top")
+            y -= 0.022 * len(head) + 0.01
+        page = lines[k : k + per_page]
+        j = 0
+        while j < len(page):
+            style = page[j][0]
+            n = 1
+            while j + n < len(page) and page[j + n][0] == style and style != "h":
+                n += 1
+            kw = styles.get(style, {"fontsize": 8})
+            spacing = step * _PAGE[1] * 72 / kw["fontsize"]
+            text = "\n".join(t for _, t in page[j : j + n])
+            fig.text(0.07, y, text, va="top", linespacing=spacing, **kw)
+            y -= n * step if style != "h" else 0.02
+            j += n
         pdf.savefig(fig)
         plt.close(fig)
 

@@ -12,7 +12,9 @@ backend's physics, with its realism options). Without a ``D`` for
 (``W seq``). At an accelerated clock those samples would last only
 ``watchdog_samples * dt / speed`` of host time, shorter than the host
 machine's scheduling jitter; the emulator's watchdog therefore also waits
-at least ``WATCHDOG_FLOOR_S`` of host time since the last drive command.
+the real device's time, ``watchdog_samples * dt`` of host time, since the
+last drive command (a host that stalls for less is late, and counted late,
+as it would be with the real device).
 
 The physical wiring can be made wrong on purpose (``sign=-1``, a true a_r
 other than the rig file's) so that bring-up can be tested.
@@ -35,10 +37,7 @@ from .backends import SimOptions
 from .description import RigDescription
 from .protocol import ProtocolError, format_line, parse, spec
 
-__all__ = ["EmulatorConfig", "Emulator", "WATCHDOG_FLOOR_S"]
-
-#: Shortest host time [s] without a drive command before the emulated watchdog trips.
-WATCHDOG_FLOOR_S = 0.05
+__all__ = ["EmulatorConfig", "Emulator"]
 
 
 @dataclass(frozen=True)
@@ -206,7 +205,8 @@ class Emulator:
             if self.last_reply_seq < self.seq - 1:
                 if (
                     self.seq - 1 - self.last_reply_seq >= spec()["watchdog_samples"]
-                    and time.perf_counter() - self._last_reply_t >= WATCHDOG_FLOOR_S
+                    and time.perf_counter() - self._last_reply_t
+                    >= spec()["watchdog_samples"] * self.dt_us * 1e-6
                 ):
                     self.code = self.cfg.rig.dac_zero_code
                     self.running = False

@@ -378,14 +378,21 @@ def _prepare_store(
     return ds
 
 
-def _store(ds, path, i, js, *values) -> None:
+def _store(ds, path, i, js, *values, write: bool = True) -> None:
     """Put finished points (row i, columns js) in the dataset and, if any, the store.
 
     The results are written first, then ``done``: resume trusts ``done``.
+    With ``write=False`` only the dataset is updated (`_flush` writes later).
     """
     for name, v in zip(_RESULTS, values, strict=True):
         ds[name].values[i, js] = v
     ds["done"].values[i, js] = 1
+    if write:
+        _flush(ds, path, i, js)
+
+
+def _flush(ds, path, i, js) -> None:
+    """Write row i, columns js (a slice) of the dataset into the store, results then done."""
     if path is not None:
         region = {"abar": slice(i, i + 1), "wbar": js}
         _write_region(ds, list(_RESULTS), region, path)
@@ -702,7 +709,9 @@ def campaign(
     by the lever (``spec.a_r``, or the rig file's), a_v = abar^2 / a_r per
     point, and the drive is clamped at the rig's limit. Every run's record is
     kept in ``<out>.runs/``; the store has the format of `sweep` (resumable
-    point by point), so reports treat simulated and experimental sweeps alike.
+    point by point on a device, row by row on the sim backend, whose runs
+    take milliseconds), so reports treat simulated and experimental sweeps
+    alike.
 
     Parameters
     ----------
@@ -765,7 +774,16 @@ def campaign(
         )
     computed = 0
     codes = STATE_CODES
+    row = []  # sim backend: points of the current row, written to the store together
+
+    def flush_row():
+        if row:
+            _flush(ds, path, row[0][0], slice(min(j for _, j in row), max(j for _, j in row) + 1))
+            row.clear()
+
     for i, j in todo:
+        if row and row[0][0] != i:
+            flush_row()
         if serial:
             wait_for_rest(port, rig, spec.base.dt_s)
         a = float(spec.abar[i])
@@ -799,10 +817,14 @@ def campaign(
             num(f.growth_per_s),
             num(f.freq_hz),
             num(f.phase_rad),
+            write=serial,  # a real-time run is written at once; fast runs a row at a time
         )
+        if not serial:
+            row.append((i, j))
         computed += 1
         if progress is not None:
             progress(int(ds["done"].values.sum()), ds["done"].size)
+    flush_row()
     return SweepResult(ds, str(path), computed)
 
 

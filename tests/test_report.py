@@ -342,7 +342,15 @@ def test_a_given_sweep_is_used_and_a_partial_one_said_so(capsys, tmp_path):
 
     store = tmp_path / "s.zarr"
     code, so, err = _cli(
-        capsys, "sweep", "--wbar", "0.6:1.6:21", "--abar", "0.1:0.4:4", "--out", str(store), "--json"
+        capsys,
+        "sweep",
+        "--wbar",
+        "0.6:1.6:21",
+        "--abar",
+        "0.1:0.4:4",
+        "--out",
+        str(store),
+        "--json",
     )
     assert code == 0, err
     ds = xr.open_zarr(store, consolidated=False).load()

@@ -140,7 +140,9 @@ def test_watchdog(emu_factory):
         be.read_angle()
         be.write_drive(0.1)
     with pytest.raises(BackendError, match="watchdog"):
-        for _ in range(20):  # keep reading, stop answering
+        # keep reading, stop answering: the emulated watchdog trips after 5 samples and
+        # the real device's 5 dt of host time (175 ms), 40 samples at a clock 8x faster
+        for _ in range(80):
             be.read_angle()
     be.close()
 
