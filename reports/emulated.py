@@ -32,7 +32,14 @@ from rig import (
 )
 from stability import LoopParameters
 
-__all__ = ["EmulatedRig", "EmulatorProcess", "EmulatedExperiment", "run_emulated_experiment"]
+__all__ = [
+    "EmulatedRig",
+    "EmulatorProcess",
+    "EmulatedExperiment",
+    "EmulatedTongue",
+    "run_emulated_experiment",
+    "emulated_tongue",
+]
 
 
 def _lever_for(a_r: float) -> RigDescription:
@@ -197,8 +204,6 @@ class EmulatedExperiment:
         Coupled-run records through the serial backend (the Fig. 2 points).
     response : str
         Campaign store along the response line (serial backend).
-    tongue : str
-        Campaign store over a grid on the sim backend with the same realism.
     commands : dict
         name -> the ``interreality`` command line of each step.
     """
@@ -206,7 +211,6 @@ class EmulatedExperiment:
     decay: str
     runs: list
     response: str
-    tongue: str
     commands: dict
 
 
@@ -222,8 +226,6 @@ def run_emulated_experiment(
     points,
     response_abar: float,
     response_wbar,
-    tongue_wbar,
-    tongue_abar,
     decay_s: float,
     duration_s: float,
     phi0_rad: float,
@@ -235,8 +237,8 @@ def run_emulated_experiment(
 
     A free decay, coupled runs at ``points`` and a response campaign go
     through the serial backend to the emulator (a subprocess on a
-    pseudo-terminal at ``emulated.speed`` times real time); the grid
-    campaign runs on the sim backend with the same realism options.
+    pseudo-terminal at ``emulated.speed`` times real time). The grid
+    campaign on the sim backend with the same realism is `emulated_tongue`.
 
     Parameters
     ----------
@@ -249,12 +251,12 @@ def run_emulated_experiment(
     points : sequence of (wbar, abar)
         Coupled runs through the serial backend.
     response_abar : float
-    response_wbar, tongue_wbar, tongue_abar : (start, stop, count)
-        Grids of the two campaigns.
+    response_wbar : (start, stop, count)
+        Grid of the response campaign.
     decay_s, duration_s, phi0_rad : float
         Length of the decay [s], of each coupled run [s], initial virtual angle [rad].
     campaign_duration_s : float, optional
-        Length of each run of the two campaigns [s] (default ``duration_s``).
+        Length of each run of the response campaign [s] (default ``duration_s``).
     log : callable, optional
         ``log(message)`` before each step.
     emulator : EmulatorProcess, optional
@@ -326,26 +328,55 @@ def run_emulated_experiment(
             f"interreality sweep {common} --wbar {_grid_text(response_wbar)} "
             f"--abar {response_abar:g} --duration {run_s:g} --out {resp} --force --json"
         )
+    return EmulatedExperiment(str(decay), runs, str(resp), cmds)
+
+
+@dataclass(frozen=True)
+class EmulatedTongue:
+    """The emulated tongue's store and the command that redoes it."""
+
+    path: str
+    command: str
+
+
+def emulated_tongue(
+    emulated: EmulatedRig, base: LoopParameters, folder, *, wbar, abar, duration_s, phi0_rad
+) -> EmulatedTongue:
+    """The experimental tongue on the sim backend with the emulated pendulum's realism.
+
+    A campaign (`rig.campaign`) over the grid ``wbar`` x ``abar`` (each
+    (start, stop, count)) with a_r fixed by the emulated rig's lever; every
+    run's record is kept. It needs no emulator, so it may run beside one.
+
+    Returns
+    -------
+    EmulatedTongue
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rig = emulated.rig
+    rig_file = folder / "rig.toml"
+    if not rig_file.exists():
+        write_rig(rig, rig_file)
     tongue = folder / "tongue.zarr"
-    say(f"emulated tongue on the sim backend with the same realism, {tongue_wbar} x {tongue_abar}")
     spec = SweepSpec(
-        np.linspace(*tongue_wbar[:2], int(tongue_wbar[2])),
-        np.linspace(*tongue_abar[:2], int(tongue_abar[2])),
+        np.linspace(*wbar[:2], int(wbar[2])),
+        np.linspace(*abar[:2], int(abar[2])),
         base,
-        a_r,
-        run_s,
+        rig.a_r,
+        duration_s,
         phi0_rad,
         sources={"a_r": "rig"},
     )
     o = emulated.sim_options()
     campaign(spec, "sim", rig, tongue, sim=o, force=True)
-    cmds["tongue"] = (
-        f"interreality sweep --rig {rig_file} --wbar {_grid_text(tongue_wbar)} "
-        f"--abar {_grid_text(tongue_abar)} --duration {run_s:g} "
+    cmd = (
+        f"interreality sweep --rig {rig_file} --wbar {_grid_text(wbar)} "
+        f"--abar {_grid_text(abar)} --duration {duration_s:g} "
         f"--counts-per-rev {o.counts_per_rev} "
         f"--noise {o.noise_rad!r} --actuator-delay {o.actuator_delay_steps} "
         f"--quadratic {o.quadratic_per_rad!r} --coulomb {o.coulomb_rad_per_s2!r} "
         f"--true-beta {o.true_beta_per_s!r} --true-fr {o.true_f_r_hz!r} --seed {o.seed} "
         f"--out {tongue} --force --json"
     )
-    return EmulatedExperiment(str(decay), runs, str(resp), str(tongue), cmds)
+    return EmulatedTongue(str(tongue), cmd)

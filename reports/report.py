@@ -51,7 +51,7 @@ from stability import (
     utc_now,
 )
 
-from .emulated import EmulatedRig, EmulatorProcess, run_emulated_experiment
+from .emulated import EmulatedRig, EmulatorProcess, emulated_tongue, run_emulated_experiment
 from .inputs import InputError, ReportInput, load_input, parameter_mismatch
 
 __all__ = [
@@ -114,13 +114,13 @@ class ReportGrids:
 FULL = ReportGrids()
 QUICK = ReportGrids(
     theory_abar=(0.0, 0.4, 21),
-    sweep_wbar=(0.5, 1.7, 61),
-    sweep_abar=(0.0, 0.4, 21),
+    sweep_wbar=(0.5, 1.7, 49),
+    sweep_abar=(0.0, 0.4, 11),
     response_wbar=(0.5, 1.7, 41),
     experiment_response_wbar=(0.7, 1.3, 2),
-    experiment_tongue_wbar=(0.6, 1.6, 11),
-    experiment_tongue_abar=(0.1, 0.4, 4),
-    decay_s=12.0,
+    experiment_tongue_wbar=(0.6, 1.4, 9),
+    experiment_tongue_abar=(0.2, 0.4, 2),
+    decay_s=8.0,
     experiment_duration_s=30.0,
     emulator_speed=24.0,
 )
@@ -295,7 +295,7 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
         if not Path(d).exists():
             raise InputError(f"--decay {d}: no such file")
     out = _prepare_out(req)
-    step = _Steps(6 + int(emulate) + int(bool(decays) or emulate), log)
+    step = _Steps(6 if emulate else 4 + int(bool(decays)), log)
     step("inputs read" if req.has_inputs else "no inputs: the whole pipeline, emulated experiment")
 
     # -- the emulator starts now, in its own process, while the theory is computed
@@ -370,97 +370,36 @@ def _report(
             sweep_input = given_sweep
             notes += given_sweep.notes
 
-    # -- theory ------------------------------------------------------------------------
-    treq = TongueRequest(
-        beta=prm["beta"],
-        f_r=prm["f_r"],
-        dt=prm["dt"],
-        abar=_lin(grids.theory_abar),
-        sigma_beta=prm["sigma_beta"],
-        sigma_f=prm["sigma_fr"],
-    )
-    theory = compute_tongue(treq, derive_=True)
-    theory_d = theory.to_dict()
-    commands = {
-        "theory": f"interreality tongue {phys_flags} --dt {prm['dt']:g} --abar "
-        f"{_gtext(grids.theory_abar)}{band_flags} --derive --json"
-    }
-    step("theory: closed form, sampled-data boundary, band, derivation")
-
-    # -- simulation ----------------------------------------------------------------------
-    base = LoopParameters(
-        wbar=1.0, a_v=0.0, a_r=0.0, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
-    )
-    ar_flag = "" if a_r is None else f" --ar {a_r!r}"
-    sources = {"beta": src["beta"], "f_r": src["f_r"], "dt": "paper", "a_r": "experiment"}
-    if sweep_input is not None:
-        ds = sweep_input.data
-        sspec = _spec_of_store(ds, base)
-        sres = SweepResult(ds, sweep_input.path, 0)
-        sim_sweep = sweep_summary(sspec, sres, refine=True)
-        commands["simulation"] = (
-            f"interreality sweep --wbar {_axis_text(ds['wbar'].values)} --abar "
-            f"{_axis_text(ds['abar'].values)} {phys_flags}"
-            + ("" if sspec.a_r is None else f" --ar {sspec.a_r!r}")
-            + f" --duration {sspec.duration_s:g} --phi0 {sspec.phi0_rad:g}"
-            f" --resume --out {sweep_input.path} --refine --json"
-        )
-    else:
-        sspec = SweepSpec(
-            _lin(grids.sweep_wbar),
-            _lin(grids.sweep_abar),
-            base,
-            a_r,
-            prm["duration"],
-            prm["phi0"],
-            sources=sources,
-        )
-        store = out / "data" / "sweep.zarr"
-        sres = sweep(sspec, store, force=True, workers=os.cpu_count() or 1)
-        sim_sweep = sweep_summary(sspec, sres, refine=True)
-        commands["simulation"] = (
-            f"interreality sweep --wbar {_gtext(grids.sweep_wbar)} --abar "
-            f"{_gtext(grids.sweep_abar)} {phys_flags}{ar_flag} --refine --out {store} "
-            "--force --json"
-        )
-    sim_sweep["label"] = "simulation (batch engine)"
-    step(f"simulated tongue: {sim_sweep['points']} points, edges refined to 0.002")
-
-    rspec = SweepSpec(
-        _lin(grids.response_wbar),
-        np.array([RESPONSE_ABAR]),
-        base,
-        a_r,
-        prm["duration"],
-        prm["phi0"],
-        sources=sources,
-    )
-    curve = response_curve(rspec, "both", 1e-3)
-    commands["response"] = (
-        f"interreality response --abar {RESPONSE_ABAR:g} --wbar {_gtext(grids.response_wbar)} "
-        f"{phys_flags}{ar_flag} --json"
-    )
-    sim_runs = []
-    for w, a in FIG2_POINTS:
-        path = out / "data" / f"run-w{w:g}-a{a:g}.csv"
-        o = run_experiment(
-            RunSpec(
-                LoopParameters.from_abar(
-                    w, a, a_r=a_r, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
-                ),
-                prm["duration"],
-                prm["phi0"],
-                sources=sources,
+    # -- theory and simulation, while the emulator starts up in its own process (a
+    #    worker process beside the real-time experiment was tried: it delayed the
+    #    loop's replies by 15-45 ms even with the loop at SCHED_FIFO)
+    job = {
+        "prm": prm,
+        "grids": grids,
+        "a_r": a_r,
+        "out": str(out),
+        "src": src,
+        "phys_flags": phys_flags,
+        "band_flags": band_flags,
+        "sweep_input": sweep_input,
+        # the experiment's couplings off the theory's grid (the response line)
+        "extra_abar": [RESPONSE_ABAR] if emulate else [],
+        "emulated_tongue": None
+        if not emulate
+        else {
+            "emulated": emulator.emulated,
+            "base": LoopParameters(
+                beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s
             ),
-            path,
-            force=True,
-        )
-        sim_runs.append(o)
-        commands[f"simulation run w{w:g} a{a:g}"] = (
-            f"interreality run --wbar {w:g} --abar {a:g} {phys_flags}{ar_flag} --out {path} "
-            "--force --json"
-        )
-    step("simulated response curves (up and down) and the Fig. 2 time series")
+            "folder": str(out / "experiment"),
+            "wbar": grids.experiment_tongue_wbar,
+            "abar": grids.experiment_tongue_abar,
+            "duration_s": grids.experiment_duration_s,
+            "phi0_rad": PAPER.phi0_rad,
+        },
+    }
+    sim = _theory_and_simulation(job)
+    step(f"theory and simulation computed ({sim['seconds']:.1f} s)")
 
     # -- the emulated experiment, through the emulator started at the beginning
     emulated = None
@@ -475,8 +414,6 @@ def _report(
             points=FIG2_POINTS[::-1],  # the dual point first: no wait for rest after it
             response_abar=RESPONSE_ABAR,
             response_wbar=grids.experiment_response_wbar,
-            tongue_wbar=grids.experiment_tongue_wbar,
-            tongue_abar=grids.experiment_tongue_abar,
             decay_s=grids.decay_s,
             duration_s=PAPER.duration_s,
             phi0_rad=PAPER.phi0_rad,
@@ -490,14 +427,20 @@ def _report(
         )
         for p in (*emulated.runs, emulated.response):
             exps.append(replace(load_input(p, "--experiment"), label=serial_label))
+        step("emulated experiment recorded")
+        decay_cal = _calibrate_decays(decays, out, step)
+
+    theory, sim_sweep, curve = sim["theory"], sim["sim_sweep"], sim["curve"]
+    sim_runs, commands = sim["sim_runs"], sim["commands"]
+    if sim["tongue"] is not None:
         exps.append(
             replace(
-                load_input(emulated.tongue, "--experiment"),
+                load_input(sim["tongue"].path, "--experiment"),
                 label="emulated experiment (sim backend, same realism)",
             )
         )
-        step("emulated experiment recorded")
-        decay_cal = _calibrate_decays(decays, out, step)
+        emulated.commands["tongue"] = sim["tongue"].command
+    theory_d = theory.to_dict()
 
     # -- inputs against the parameters -------------------------------------------
     for e in exps:
@@ -519,7 +462,7 @@ def _report(
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
     # -- the comparison table ----------------------------------------------------------
-    table = _critical_table(theory, sim_sweep["boundaries"], exp_sets, prm)
+    table = _critical_table(theory_d, sim_sweep["boundaries"], exp_sets, prm, sim["extra_theory"])
     step("comparison table")
 
     content = {
@@ -599,6 +542,127 @@ def _report(
     data = out / "report.json"
     data.write_text(json.dumps(_clean(content), indent=1, allow_nan=False) + "\n")
     return ReportResult(out / "report.html", out / "report.pdf", data, figures, elapsed, content)
+
+
+def _theory_and_simulation(job: dict) -> dict:
+    """Theory, simulated sweep, response curves and Fig. 2 runs (and the emulated tongue).
+
+    One job of plain data: theory and simulation depend on the parameters
+    only, never on the experiment.
+
+    Returns
+    -------
+    dict
+        theory (TongueResult), sim_sweep, curve, sim_runs, commands, tongue
+        (EmulatedTongue or None), seconds.
+    """
+    t0 = time.perf_counter()
+    workers = os.cpu_count() or 1
+    prm, grids, a_r, out = job["prm"], job["grids"], job["a_r"], Path(job["out"])
+    src, phys_flags, band_flags = job["src"], job["phys_flags"], job["band_flags"]
+    sweep_input = job["sweep_input"]
+    # -- theory ------------------------------------------------------------------------
+    treq = TongueRequest(
+        beta=prm["beta"],
+        f_r=prm["f_r"],
+        dt=prm["dt"],
+        abar=_lin(grids.theory_abar),
+        sigma_beta=prm["sigma_beta"],
+        sigma_f=prm["sigma_fr"],
+    )
+    theory = compute_tongue(treq, derive_=True)
+    commands = {
+        "theory": f"interreality tongue {phys_flags} --dt {prm['dt']:g} --abar "
+        f"{_gtext(grids.theory_abar)}{band_flags} --derive --json"
+    }
+
+    # -- simulation ----------------------------------------------------------------------
+    base = LoopParameters(
+        wbar=1.0, a_v=0.0, a_r=0.0, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
+    )
+    ar_flag = "" if a_r is None else f" --ar {a_r!r}"
+    sources = {"beta": src["beta"], "f_r": src["f_r"], "dt": "paper", "a_r": "experiment"}
+    if sweep_input is not None:
+        ds = sweep_input.data
+        sspec = _spec_of_store(ds, base)
+        sres = SweepResult(ds, sweep_input.path, 0)
+        sim_sweep = sweep_summary(sspec, sres, refine=True)
+        commands["simulation"] = (
+            f"interreality sweep --wbar {_axis_text(ds['wbar'].values)} --abar "
+            f"{_axis_text(ds['abar'].values)} {phys_flags}"
+            + ("" if sspec.a_r is None else f" --ar {sspec.a_r!r}")
+            + f" --duration {sspec.duration_s:g} --phi0 {sspec.phi0_rad:g}"
+            f" --resume --out {sweep_input.path} --refine --json"
+        )
+    else:
+        sspec = SweepSpec(
+            _lin(grids.sweep_wbar),
+            _lin(grids.sweep_abar),
+            base,
+            a_r,
+            prm["duration"],
+            prm["phi0"],
+            sources=sources,
+        )
+        store = out / "data" / "sweep.zarr"
+        sres = sweep(sspec, store, force=True, workers=workers)
+        sim_sweep = sweep_summary(sspec, sres, refine=True)
+        commands["simulation"] = (
+            f"interreality sweep --wbar {_gtext(grids.sweep_wbar)} --abar "
+            f"{_gtext(grids.sweep_abar)} {phys_flags}{ar_flag} --refine --out {store} "
+            "--force --json"
+        )
+    sim_sweep["label"] = "simulation (batch engine)"
+
+    rspec = SweepSpec(
+        _lin(grids.response_wbar),
+        np.array([RESPONSE_ABAR]),
+        base,
+        a_r,
+        prm["duration"],
+        prm["phi0"],
+        sources=sources,
+    )
+    curve = response_curve(rspec, "both", 1e-3)
+    commands["response"] = (
+        f"interreality response --abar {RESPONSE_ABAR:g} --wbar {_gtext(grids.response_wbar)} "
+        f"{phys_flags}{ar_flag} --json"
+    )
+    sim_runs = []
+    for w, a in FIG2_POINTS:
+        path = out / "data" / f"run-w{w:g}-a{a:g}.csv"
+        o = run_experiment(
+            RunSpec(
+                LoopParameters.from_abar(
+                    w, a, a_r=a_r, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
+                ),
+                prm["duration"],
+                prm["phi0"],
+                sources=sources,
+            ),
+            path,
+            force=True,
+        )
+        sim_runs.append(o)
+        commands[f"simulation run w{w:g} a{a:g}"] = (
+            f"interreality run --wbar {w:g} --abar {a:g} {phys_flags}{ar_flag} --out {path} "
+            "--force --json"
+        )
+
+    tongue = None
+    extra = _theory_edges(job.get("extra_abar", ()), prm)
+    if job["emulated_tongue"] is not None:
+        tongue = emulated_tongue(**job["emulated_tongue"])
+    return {
+        "theory": theory,
+        "sim_sweep": sim_sweep,
+        "curve": curve,
+        "sim_runs": sim_runs,
+        "commands": commands,
+        "tongue": tongue,
+        "extra_theory": extra,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 # -- helpers ------------------------------------------------------------------------------
@@ -720,8 +784,30 @@ def _f(x):
     return None if x is None or not np.isfinite(x) else float(x)
 
 
-def _critical_table(theory, sim_rows, exp_sets, prm) -> list[dict]:
-    """wbar_c per abar: continuous, sampled, simulation, experiment, and differences."""
+def _theory_edges(abars, prm) -> dict:
+    """abar -> (continuous low, high, sampled low, high) at the report's parameters."""
+    if len(abars) == 0:
+        return {}
+    a = np.asarray(sorted(abars), float)
+    cont = critical_wbar(a, prm["beta"], prm["f_r"])
+    samp = sampled_boundaries(a, prm["beta"], prm["f_r"], prm["dt"])
+    return {
+        round(float(x), 9): (
+            _f(cont.wbar_low[k]),
+            _f(cont.wbar_high[k]),
+            _f(samp.wbar_low[k]),
+            _f(samp.wbar_high[k]),
+        )
+        for k, x in enumerate(a)
+    }
+
+
+def _critical_table(theory_d, sim_rows, exp_sets, prm, extra=None) -> list[dict]:
+    """wbar_c per abar: continuous, sampled, simulation, experiment, and differences.
+
+    The theory's columns are the theory's own rows where its grid has the abar
+    (``extra``, then a computation here, for the others).
+    """
     sim = {round(r["abar"], 9): r for r in sim_rows}
     exp = {}
     for s in exp_sets["stores"]:
@@ -731,15 +817,16 @@ def _critical_table(theory, sim_rows, exp_sets, prm) -> list[dict]:
     abars = [a for a in abars if a > 0]
     if not abars:
         return []
-    a = np.array(abars)
-    cont = critical_wbar(a, prm["beta"], prm["f_r"])
-    samp = sampled_boundaries(a, prm["beta"], prm["f_r"], prm["dt"])
+    known = dict(extra or {})
+    for c, b in zip(theory_d["continuous"], theory_d["boundaries"], strict=True):
+        known[round(b["abar"], 9)] = (c["wbar_low"], c["wbar_high"], b["wbar_low"], b["wbar_high"])
+    known.update(_theory_edges([a for a in abars if a not in known], prm))
     rows = []
-    for k, ab in enumerate(abars):
+    for ab in abars:
         row = {"abar": ab}
-        for side in ("low", "high"):
-            c = _f(getattr(cont, f"wbar_{side}")[k])
-            s = _f(getattr(samp, f"wbar_{side}")[k])
+        for k, side in enumerate(("low", "high")):
+            c = known[ab][k]
+            s = known[ab][2 + k]
             m = sim.get(ab, {}).get(f"wbar_{side}")
             e = exp.get(ab, ({}, None))[0].get(f"wbar_{side}")
             row.update(

@@ -63,7 +63,7 @@ def test_report_writes_every_document_and_figure(quick):
         assert {f"{fig}.png", f"{fig}.svg"} <= names
     assert all(Path(p).stat().st_size > 5000 for p in d["figures"])
     # progress is shown on stderr, step by step
-    assert "[1/8]" in err and "[8/8]" in err
+    assert "[1/6]" in err and "[6/6]" in err
     # clearly labelled as emulated, with the truth it was emulated from
     emu = c["experiment"]["emulated"]
     assert emu is not None and "emulat" in emu["note"]
