@@ -49,7 +49,9 @@ def main() -> None:
             for k in range(a.runs):
                 wall, steps = _once(args, d / f"{name.strip('-')}{k}")
                 walls.append(wall)
-            print(f"report {name}: wall {min(walls):.1f}-{max(walls):.1f} s (target < {target:g} s)")
+            print(
+                f"report {name}: wall {min(walls):.1f}-{max(walls):.1f} s (target < {target:g} s)"
+            )
             for s in steps:
                 print("   ", s.removeprefix("interreality: "))
 

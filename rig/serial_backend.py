@@ -27,7 +27,7 @@ from .protocol import ProtocolError, format_line, parse, spec
 __all__ = ["SerialBackend"]
 
 
-#: Whole turns of encoder history accepted when sampling starts (beyond: a bad count).
+#: Whole turns from the zero accepted (beyond: a bad count, not a pendulum).
 MAX_TURNS = 256
 
 
@@ -62,6 +62,7 @@ class SerialBackend(Backend):
         self.late_replies = 0
         self._buf = b""
         self._turns = None
+        self._last_count = None
 
     # -- low level ------------------------------------------------------------
     def connect(self) -> dict:
@@ -154,6 +155,7 @@ class SerialBackend(Backend):
         self._expect("OK", self.timeout_s, what="START")
         self.seq = None
         self._turns = None
+        self._last_count = None
         if initial_drive != 0.0:
             self._preposition(initial_drive)
 
@@ -211,8 +213,12 @@ class SerialBackend(Backend):
                 raise BackendError(f"serial: encoder count {f['count']} out of range")
             self._turns = turns
         count = f["count"] - self._turns * cpr
-        if abs(count - self.rig.zero_count) > 4 * cpr:
+        jump = None if self._last_count is None else abs(count - self._last_count)
+        if abs(count - self.rig.zero_count) > MAX_TURNS * cpr or (jump or 0) > cpr // 4:
+            # a pendulum may spin (a runaway goes over the top, turn after turn),
+            # but it cannot move a quarter turn in one sample
             raise BackendError(f"serial: encoder count {f['count']} out of range")
+        self._last_count = count
         return self.rig.angle(count)
 
     def _write(self, drive: float) -> None:

@@ -275,6 +275,33 @@ def test_whole_turns_before_a_run_are_history_not_angle(tmp_path):
     assert a0 == pytest.approx(5 * q) and a1 == pytest.approx(8 * q)
 
 
+def test_a_spinning_pendulum_is_not_a_bad_count(tmp_path):
+    # over the top, turn after turn (200 counts a sample, five turns in all): angles;
+    # a jump of a quarter turn in one sample: not a pendulum, a bad count
+    spin = [f"S {k} {k * 35000} {200 * k} 0\n".encode() for k in range(110)]
+    dev = FakeDevice(HELLO, spin)
+    dev.start()
+    be = SerialBackend(dev.path, RigDescription(), timeout_s=0.5)
+    be.open(dt_s=0.035)
+    angles = []
+    for _ in range(110):
+        angles.append(be.read_angle())
+        be.write_drive(0.0)
+    be.close()
+    dev.stop = True
+    assert angles[-1] == pytest.approx(109 * 200 * 2 * np.pi / 4096)
+    dev = FakeDevice(HELLO, [b"S 0 0 0 0\n", b"S 1 35000 1100 0\n"])
+    dev.start()
+    be = SerialBackend(dev.path, RigDescription(), timeout_s=0.5)
+    be.open(dt_s=0.035)
+    be.read_angle()
+    be.write_drive(0.0)
+    with pytest.raises(BackendError, match="out of range"):
+        be.read_angle()
+    be.close()
+    dev.stop = True
+
+
 def test_fault_table_ports(capsys, tmp_path, emu_factory):
     code, _, err = _cli(
         capsys,
