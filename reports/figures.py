@@ -336,6 +336,12 @@ def _state_markers(ax, x, y, states, label, names, ms) -> None:
     ax.plot(x[~mixed], y[~mixed], "o", mfc="white", color=e, ms=ms, label=f"{label} ({names[1]})")
 
 
+def _over_the_top(ax, w, top, color, label) -> None:
+    """Runs that went over the top (X > pi), marked at the top of the axes."""
+    if len(w):
+        ax.plot(w, np.full(len(w), top), "x", color=color, ms=6, label=label)
+
+
 def plot_response(curve, path=None, *, experiment=()):
     """X(wbar) up and down at fixed abar (the paper's Fig. 4).
 
@@ -373,15 +379,7 @@ def plot_response(curve, path=None, *, experiment=()):
             color=c,
             label=f"simulation, sweep {k}",
         )
-        if over.any():
-            ax.plot(
-                w[over],
-                np.full(over.sum(), top),
-                "x",
-                color=c,
-                ms=6,
-                label=f"simulation, sweep {k}: over the top",
-            )
+        _over_the_top(ax, w[over], top, c, f"simulation, sweep {k}: over the top")
     e = COLORS["experiment"]
     for d in experiment:
         w = np.asarray(d["wbar"], float)
@@ -398,15 +396,7 @@ def plot_response(curve, path=None, *, experiment=()):
             ("mixed", "not locked"),
             5,
         )
-        if over.any():
-            ax.plot(
-                w[over],
-                np.full(over.sum(), top),
-                "x",
-                color=e,
-                ms=7,
-                label=d["label"] + " (over the top)",
-            )
+        _over_the_top(ax, w[over], top, e, d["label"] + " (over the top)")
     ax.set_ylim(-0.05 * top, 1.05 * top)
     ax.set_xlabel(r"frequency ratio $\bar\omega$")
     ax.set_ylabel("X = max |theta|, t >= 25 s [rad]")
