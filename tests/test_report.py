@@ -367,3 +367,34 @@ def test_a_given_sweep_is_used_and_a_partial_one_said_so(capsys, tmp_path):
     assert [round(b["abar"], 3) for b in sw["boundaries"]] == [0.1, 0.2, 0.3, 0.4]
     assert any("63 of 84 points computed" in n for n in c["notes"])
     assert "--resume" in c["provenance"]["commands"]["simulation"]
+
+
+@pytest.mark.slow
+def test_a_decay_becomes_the_reports_calibration(capsys, tmp_path):
+    # a free decay of a pendulum slower and more damped than the paper's, recorded
+    # through the sim backend with quantisation and noise
+    decay = tmp_path / "d.csv"
+    code, so, err = _cli(
+        capsys,
+        *("record-decay", "--beta", "0.5", "--fr", "1.6", "--duration", "15"),
+        *("--counts-per-rev", "4096", "--noise", "2e-4", "--seed", "3"),
+        *("--out", str(decay), "--json"),
+    )
+    assert code == 0, err
+    code, so, err = _cli(
+        capsys, "report", "--quick", "--decay", str(decay), "--out", str(tmp_path / "r"), "--json"
+    )
+    assert code == 0, err
+    c = json.loads(Path(json.loads(so)["data"]).read_text())
+    p = c["parameters"]
+    assert p["sources"]["beta"] == "calibration of the decays"
+    assert p["beta"] == pytest.approx(0.5, abs=0.01) and p["f_r"] == pytest.approx(1.6, abs=1e-3)
+    assert p["sigma_beta"] == c["calibration"]["beta_sigma"] < 0.01
+    # the theory is the tongue of that calibration, as `tongue --calibration` computes it
+    assert "--calibration" in c["provenance"]["commands"]["theory"]
+    code, so, err = _cli(capsys, *_command(c["provenance"]["commands"]["theory"]))
+    assert code == 0, err
+    t = json.loads(so)
+    assert c["theory"]["boundaries"] == t["boundaries"] and t["f_r"] == p["f_r"]
+    assert c["experiment"]["emulated"] is None
+    assert any("no experiment" in m for m in c["missing"])
