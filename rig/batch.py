@@ -1,6 +1,7 @@
 """The batch engine: many points of the loop at once, with the very step code.
 
-`advance_batch` runs `stability.loop_step` and the streaming classifier
+`advance_batch` runs `stability.loop_lanes` (the loop step, `LANES` points
+at a time, stage by stage) and the streaming classifier
 (`rig.classify.classifier_update`) for every point, compiled by numba
 without fastmath, so each point's samples are bit for bit those of
 ``interreality run`` on the sim backend (tested). Only the loop state and the
@@ -15,10 +16,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from stability import LoopParameters, initial_state, loop_step, parameter_vector, state_size
-from stability.step import PAR_AR, PAR_AV, PAR_OMEGA_V2, STATE_PHI
+from stability import LoopParameters, initial_state, loop_lanes, parameter_vector, state_size
+from stability.step import PAR_AR, PAR_AV, PAR_OMEGA_V2, STATE_PHI, W_ROWS, W_THETA
 
-from .classify import ClassifierConfig, classifier_init, classifier_result, classifier_update
+from .classify import ClassifierConfig, classifier_init, classifier_result, classifier_update_row
 
 __all__ = ["STATE_CODES", "BatchResult", "advance_batch", "run_points"]
 
@@ -26,44 +27,44 @@ __all__ = ["STATE_CODES", "BatchResult", "advance_batch", "run_points"]
 STATE_CODES = {"dual": 0, "mixed": 1, "undetermined": 2, "runaway": 3}
 
 
-@numba.njit(cache=True, nogil=True)
-def _advance_pair(xs, ps, cs, i, j, n_steps):
-    # Two independent points stepped in the same iteration: each point's
-    # arithmetic is unchanged (bit for bit), but the processor overlaps the two
-    # dependency chains of sin evaluations (about 20 % faster).
-    x1, p1, c1 = xs[i], ps[i], cs[i]
-    x2, p2, c2 = xs[j], ps[j], cs[j]
-    for _ in range(n_steps):
-        t1 = loop_step(x1, p1)[0]
-        t2 = loop_step(x2, p2)[0]
-        classifier_update(c1, t1, x1[STATE_PHI])
-        classifier_update(c2, t2, x2[STATE_PHI])
+#: Points stepped together, stage by stage (`stability.loop_lanes`).
+LANES = 32
 
 
 @numba.njit(cache=True, nogil=True)
-def _advance_one(xs, ps, cs, i, n_steps):
-    x, p, c = xs[i], ps[i], cs[i]
+def _advance_block(xs, ps, cs, i0, i1, n_steps):
+    # Points i0..i1-1 stepped as lanes of one loop step: each Runge-Kutta stage is
+    # evaluated for all of them before the next, so their chains of sin and cos
+    # evaluations overlap in the processor; each point's arithmetic is the one
+    # of a single run (one lane), bit for bit.
+    x, p = xs[i0:i1], ps[i0:i1]
+    w = np.empty((W_ROWS, i1 - i0))
     for _ in range(n_steps):
-        th = loop_step(x, p)[0]
-        classifier_update(c, th, x[STATE_PHI])
+        loop_lanes(x, p, w)
+        for k in range(i1 - i0):
+            classifier_update_row(cs, i0 + k, w[W_THETA, k], x[k, STATE_PHI])
 
 
 @numba.njit(cache=True, nogil=True)
 def _advance(xs, ps, cs, n_steps):
     m = xs.shape[0]
-    for k in range(m // 2):
-        _advance_pair(xs, ps, cs, 2 * k, 2 * k + 1, n_steps)
-    if m % 2:
-        _advance_one(xs, ps, cs, m - 1, n_steps)
+    for b in range((m + LANES - 1) // LANES):
+        _advance_block(xs, ps, cs, b * LANES, min(m, (b + 1) * LANES), n_steps)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _advance_parallel(xs, ps, cs, n_steps):
+def _advance_parallel(xs, ps, cs, n_steps, t):
+    # blocks of at most LANES points, as many as a multiple of the t threads, of
+    # near-equal size: no thread waits for another's last, partly filled block
     m = xs.shape[0]
-    for k in numba.prange(m // 2):
-        _advance_pair(xs, ps, cs, 2 * k, 2 * k + 1, n_steps)
-    if m % 2:
-        _advance_one(xs, ps, cs, m - 1, n_steps)
+    nb = (m + LANES - 1) // LANES
+    nb = ((nb + t - 1) // t) * t
+    size = (m + nb - 1) // nb
+    for b in numba.prange(nb):
+        i0 = min(m, b * size)
+        i1 = min(m, (b + 1) * size)
+        if i1 > i0:
+            _advance_block(xs, ps, cs, i0, i1, n_steps)
 
 
 def advance_batch(xs, ps, cs, n_steps: int, *, parallel: bool = False) -> None:
@@ -81,7 +82,10 @@ def advance_batch(xs, ps, cs, n_steps: int, *, parallel: bool = False) -> None:
     parallel : bool
         Use numba's threads over points.
     """
-    (_advance_parallel if parallel else _advance)(xs, ps, cs, int(n_steps))
+    if parallel:
+        _advance_parallel(xs, ps, cs, int(n_steps), numba.get_num_threads())
+    else:
+        _advance(xs, ps, cs, int(n_steps))
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ __all__ = [
     "StreamClassifier",
     "classifier_init",
     "classifier_update",
+    "classifier_update_row",
     "classifier_result",
     "classify_series",
 ]
@@ -180,74 +181,84 @@ def classifier_init(cfg: ClassifierConfig) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def classifier_update(cs, theta, phi):
-    """Feed one sample (theta_n, phi_n) [rad] at time n dt into the state ``cs``."""
-    n = cs[_N]
-    dt = cs[_DT]
+def classifier_update_row(cs, r, theta, phi):
+    """Feed one sample (theta_n, phi_n) [rad] at time n dt into row ``r`` of ``cs``.
+
+    ``cs`` has shape (N, SIZE): the states of many points (the batch engine
+    indexes its block in two dimensions rather than take a row view a sample).
+    """
+    n = cs[r, _N]
+    dt = cs[r, _DT]
     t = n * dt
-    cs[_N] = n + 1.0
+    cs[r, _N] = n + 1.0
     if not (math.isfinite(theta) and math.isfinite(phi)) or abs(theta) >= math.pi:
-        cs[_RUNAWAY] = 1.0
+        cs[r, _RUNAWAY] = 1.0
     if not math.isfinite(theta):
         return
-    inwin = t >= cs[_T_FROM] - 1e-9
+    inwin = t >= cs[r, _T_FROM] - 1e-9
     # envelope blocks
-    if theta > cs[_BMAX]:
-        cs[_BMAX] = theta
-    if theta < cs[_BMIN]:
-        cs[_BMIN] = theta
-    cs[_IN_BLOCK] += 1.0
-    if cs[_IN_BLOCK] >= cs[_BLOCK]:
-        amp = 0.5 * (cs[_BMAX] - cs[_BMIN])
-        k = int(cs[_NBLOCKS]) % RING
-        cs[_RING + k] = amp
-        cs[_RING + RING + k] = t
-        cs[_NBLOCKS] += 1.0
-        cs[_LAST_AMP] = amp
-        cs[_IN_BLOCK] = 0.0
-        cs[_BMAX] = -np.inf
-        cs[_BMIN] = np.inf
-    band = cs[_BAND]
+    if theta > cs[r, _BMAX]:
+        cs[r, _BMAX] = theta
+    if theta < cs[r, _BMIN]:
+        cs[r, _BMIN] = theta
+    cs[r, _IN_BLOCK] += 1.0
+    if cs[r, _IN_BLOCK] >= cs[r, _BLOCK]:
+        amp = 0.5 * (cs[r, _BMAX] - cs[r, _BMIN])
+        k = int(cs[r, _NBLOCKS]) % RING
+        cs[r, _RING + k] = amp
+        cs[r, _RING + RING + k] = t
+        cs[r, _NBLOCKS] += 1.0
+        cs[r, _LAST_AMP] = amp
+        cs[r, _IN_BLOCK] = 0.0
+        cs[r, _BMAX] = -np.inf
+        cs[r, _BMIN] = np.inf
+    band = cs[r, _BAND]
     if inwin:
         a = abs(theta)
-        if a > cs[_X]:
-            cs[_X] = a
-        cs[_CN] += 1.0
-        cs[_CT] += theta
-        cs[_CP] += phi
-        cs[_CTT] += theta * theta
-        cs[_CPP] += phi * phi
-        cs[_CTP] += theta * phi
+        if a > cs[r, _X]:
+            cs[r, _X] = a
+        cs[r, _CN] += 1.0
+        cs[r, _CT] += theta
+        cs[r, _CP] += phi
+        cs[r, _CTT] += theta * theta
+        cs[r, _CPP] += phi * phi
+        cs[r, _CTP] += theta * phi
     # upward zero crossings with hysteresis, time interpolated linearly
     if n > 0:
         if theta < -band:
-            cs[_TH_ARMED] = 1.0
+            cs[r, _TH_ARMED] = 1.0
         if phi < -band:
-            cs[_PH_ARMED] = 1.0
-        if cs[_PH_ARMED] == 1.0 and cs[_PH_PREV] <= 0.0 < phi:
-            cs[_PH_UP_LAST] = t - dt * phi / (phi - cs[_PH_PREV])
-            cs[_PH_ARMED] = 0.0
-        if cs[_TH_ARMED] == 1.0 and cs[_TH_PREV] <= 0.0 < theta:
-            tc = t - dt * theta / (theta - cs[_TH_PREV])
-            cs[_TH_ARMED] = 0.0
+            cs[r, _PH_ARMED] = 1.0
+        if cs[r, _PH_ARMED] == 1.0 and cs[r, _PH_PREV] <= 0.0 < phi:
+            cs[r, _PH_UP_LAST] = t - dt * phi / (phi - cs[r, _PH_PREV])
+            cs[r, _PH_ARMED] = 0.0
+        if cs[r, _TH_ARMED] == 1.0 and cs[r, _TH_PREV] <= 0.0 < theta:
+            tc = t - dt * theta / (theta - cs[r, _TH_PREV])
+            cs[r, _TH_ARMED] = 0.0
             if inwin:
-                last = cs[_TH_UP_LAST]
-                if cs[_TH_UPS] == 0.0:
-                    cs[_TH_UP_FIRST] = tc
-                elif cs[_PH_UP_LAST] >= 0.0 and last >= 0.0:
+                last = cs[r, _TH_UP_LAST]
+                if cs[r, _TH_UPS] == 0.0:
+                    cs[r, _TH_UP_FIRST] = tc
+                elif cs[r, _PH_UP_LAST] >= 0.0 and last >= 0.0:
                     period = tc - last
                     if period > 0.0:
                         # theta crosses after phi by (tc - t_phi): theta lags.
-                        ph = -2.0 * math.pi * (tc - cs[_PH_UP_LAST]) / period
-                        cs[_PC] += math.cos(ph)
-                        cs[_PS] += math.sin(ph)
-                        cs[_PN] += 1.0
-                cs[_TH_UPS] += 1.0
-                cs[_TH_UP_LAST] = tc
+                        ph = -2.0 * math.pi * (tc - cs[r, _PH_UP_LAST]) / period
+                        cs[r, _PC] += math.cos(ph)
+                        cs[r, _PS] += math.sin(ph)
+                        cs[r, _PN] += 1.0
+                cs[r, _TH_UPS] += 1.0
+                cs[r, _TH_UP_LAST] = tc
             else:
-                cs[_TH_UP_LAST] = tc
-    cs[_TH_PREV] = theta
-    cs[_PH_PREV] = phi
+                cs[r, _TH_UP_LAST] = tc
+    cs[r, _TH_PREV] = theta
+    cs[r, _PH_PREV] = phi
+
+
+@numba.njit(cache=True, nogil=True)
+def classifier_update(cs, theta, phi):
+    """Feed one sample (theta_n, phi_n) [rad] at time n dt into the state ``cs`` (1-D)."""
+    classifier_update_row(cs.reshape((1, cs.size)), 0, theta, phi)
 
 
 @numba.njit(cache=True)

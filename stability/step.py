@@ -55,6 +55,15 @@ from .params import LoopParameters
 __all__ = [
     "ButcherTableau",
     "CASH_KARP",
+    "rk5_lanes",
+    "virtual_lanes",
+    "real_lanes",
+    "loop_lanes",
+    "W_ROWS",
+    "W_THETA",
+    "W_DRIVE",
+    "W_FV",
+    "W_FR",
     "STATE_PHI",
     "STATE_PHID",
     "STATE_TH",
@@ -210,54 +219,230 @@ def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     return acc
 
 
+# Rows of the lane scratch array ``w`` (shape (W_ROWS, L)) of the lane functions:
+# 0..11 the Runge-Kutta stages k1x, k1v, ..., k6x, k6v; then the inputs of one
+# pendulum's step; then what a loop step hands back.
+_W_X, _W_V, _W_H, _W_BETA, _W_CQ, _W_CC, _W_OM2, _W_F = range(12, 20)
+W_THETA, W_DRIVE, W_FV, W_FR = range(20, 24)
+W_ROWS = 24
+
+
 @_jit
-def rk5_pendulum(x, v, h, beta, cq, cc, omega2, forcing):
-    """Advance one pendulum by h with the Cash-Karp fifth-order step.
+def rk5_lanes(w):
+    """Advance L independent pendula by one Cash-Karp fifth-order step, stage by stage.
 
     Integrates y = (x, v), y' = (v, `pendulum_accel`) with the tableau
-    `CASH_KARP` and the forcing held constant.
+    `CASH_KARP` and the forcing held constant, for every lane (column) of the
+    scratch array: each stage is evaluated for all lanes before the next, so
+    the lanes' dependency chains (each stage needs the previous one's sin and
+    cos) overlap in the processor. Each lane's arithmetic is the same, in the
+    same order, whatever the number of lanes: one lane gives the same bits as
+    the same lane among many.
+
+    Parameters
+    ----------
+    w : ndarray, shape (W_ROWS, L)
+        Rows x, v (updated in place), h [s], beta [1/s], cq [1/rad],
+        cc [rad/s^2], omega2 [rad^2/s^2], forcing [rad/s^2]; rows 0..11 are
+        scratch for the stages.
+    """
+    # w is indexed in two dimensions throughout: a row view per name would cost
+    # a reference count update each, more than the arithmetic
+    n = w.shape[1]
+    for i in range(n):
+        w[0, i] = w[_W_V, i]
+        w[1, i] = pendulum_accel(
+            w[_W_X, i],
+            w[_W_V, i],
+            w[_W_BETA, i],
+            w[_W_CQ, i],
+            w[_W_CC, i],
+            w[_W_OM2, i],
+            w[_W_F, i],
+        )
+    for i in range(n):
+        x2 = w[_W_X, i] + w[_W_H, i] * (A21 * w[0, i])
+        v2 = w[_W_V, i] + w[_W_H, i] * (A21 * w[1, i])
+        w[2, i] = v2
+        w[3, i] = pendulum_accel(
+            x2, v2, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
+        )
+    for i in range(n):
+        x3 = w[_W_X, i] + w[_W_H, i] * (A31 * w[0, i] + A32 * w[2, i])
+        v3 = w[_W_V, i] + w[_W_H, i] * (A31 * w[1, i] + A32 * w[3, i])
+        w[4, i] = v3
+        w[5, i] = pendulum_accel(
+            x3, v3, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
+        )
+    for i in range(n):
+        x4 = w[_W_X, i] + w[_W_H, i] * (A41 * w[0, i] + A42 * w[2, i] + A43 * w[4, i])
+        v4 = w[_W_V, i] + w[_W_H, i] * (A41 * w[1, i] + A42 * w[3, i] + A43 * w[5, i])
+        w[6, i] = v4
+        w[7, i] = pendulum_accel(
+            x4, v4, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
+        )
+    for i in range(n):
+        x5 = w[_W_X, i] + w[_W_H, i] * (
+            A51 * w[0, i] + A52 * w[2, i] + A53 * w[4, i] + A54 * w[6, i]
+        )
+        v5 = w[_W_V, i] + w[_W_H, i] * (
+            A51 * w[1, i] + A52 * w[3, i] + A53 * w[5, i] + A54 * w[7, i]
+        )
+        w[8, i] = v5
+        w[9, i] = pendulum_accel(
+            x5, v5, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
+        )
+    for i in range(n):
+        x6 = w[_W_X, i] + w[_W_H, i] * (
+            A61 * w[0, i] + A62 * w[2, i] + A63 * w[4, i] + A64 * w[6, i] + A65 * w[8, i]
+        )
+        v6 = w[_W_V, i] + w[_W_H, i] * (
+            A61 * w[1, i] + A62 * w[3, i] + A63 * w[5, i] + A64 * w[7, i] + A65 * w[9, i]
+        )
+        w[10, i] = v6
+        w[11, i] = pendulum_accel(
+            x6, v6, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
+        )
+    for i in range(n):
+        xn = w[_W_X, i] + w[_W_H, i] * (B1 * w[0, i] + B3 * w[4, i] + B4 * w[6, i] + B6 * w[10, i])
+        vn = w[_W_V, i] + w[_W_H, i] * (B1 * w[1, i] + B3 * w[5, i] + B4 * w[7, i] + B6 * w[11, i])
+        w[_W_X, i] = xn
+        w[_W_V, i] = vn
+
+
+@_jit
+def rk5_pendulum(x, v, h, beta, cq, cc, omega2, forcing):
+    """Advance one pendulum by h with the Cash-Karp fifth-order step (`rk5_lanes`, one lane).
 
     Returns
     -------
     (float, float)
         Angle [rad] and angular velocity [rad/s] after the step.
     """
-    k1x = v
-    k1v = pendulum_accel(x, v, beta, cq, cc, omega2, forcing)
-    x2 = x + h * (A21 * k1x)
-    v2 = v + h * (A21 * k1v)
-    k2x = v2
-    k2v = pendulum_accel(x2, v2, beta, cq, cc, omega2, forcing)
-    x3 = x + h * (A31 * k1x + A32 * k2x)
-    v3 = v + h * (A31 * k1v + A32 * k2v)
-    k3x = v3
-    k3v = pendulum_accel(x3, v3, beta, cq, cc, omega2, forcing)
-    x4 = x + h * (A41 * k1x + A42 * k2x + A43 * k3x)
-    v4 = v + h * (A41 * k1v + A42 * k2v + A43 * k3v)
-    k4x = v4
-    k4v = pendulum_accel(x4, v4, beta, cq, cc, omega2, forcing)
-    x5 = x + h * (A51 * k1x + A52 * k2x + A53 * k3x + A54 * k4x)
-    v5 = v + h * (A51 * k1v + A52 * k2v + A53 * k3v + A54 * k4v)
-    k5x = v5
-    k5v = pendulum_accel(x5, v5, beta, cq, cc, omega2, forcing)
-    x6 = x + h * (A61 * k1x + A62 * k2x + A63 * k3x + A64 * k4x + A65 * k5x)
-    v6 = v + h * (A61 * k1v + A62 * k2v + A63 * k3v + A64 * k4v + A65 * k5v)
-    k6x = v6
-    k6v = pendulum_accel(x6, v6, beta, cq, cc, omega2, forcing)
-    xn = x + h * (B1 * k1x + B3 * k3x + B4 * k4x + B6 * k6x)
-    vn = v + h * (B1 * k1v + B3 * k3v + B4 * k4v + B6 * k6v)
-    return xn, vn
+    w = np.empty((W_ROWS, 1))
+    w[_W_X, 0] = x
+    w[_W_V, 0] = v
+    w[_W_H, 0] = h
+    w[_W_BETA, 0] = beta
+    w[_W_CQ, 0] = cq
+    w[_W_CC, 0] = cc
+    w[_W_OM2, 0] = omega2
+    w[_W_F, 0] = forcing
+    rk5_lanes(w)
+    return w[_W_X, 0], w[_W_V, 0]
+
+
+@_jit
+def virtual_lanes(xs, ps, w):
+    """Steps 1-4 of the loop for L points: from measured theta_n to drive_n.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (L, STATE_SIZE + delay)
+        Loop states, updated in place (virtual pendulum, theta history,
+        delay line).
+    ps : ndarray, shape (L, PAR_SIZE)
+        Parameter vectors of `parameter_vector`.
+    w : ndarray, shape (W_ROWS, L)
+        Scratch; on entry row W_THETA holds theta_n [rad]; on exit rows
+        W_DRIVE and W_FV hold drive_n [rad] (the actuator command f_{r,n})
+        and f''_{v,n} [rad/s^2] of eq. (2).
+    """
+    n = xs.shape[0]
+    for i in range(n):
+        dt = ps[i, PAR_DT]
+        theta_n = w[W_THETA, i]
+        fv = second_difference(theta_n, xs[i, STATE_TH1], xs[i, STATE_TH2], dt)
+        xs[i, STATE_TH2] = xs[i, STATE_TH1]
+        xs[i, STATE_TH1] = theta_n
+        w[W_FV, i] = fv
+        w[_W_X, i] = xs[i, STATE_PHI]
+        w[_W_V, i] = xs[i, STATE_PHID]
+        w[_W_H, i] = dt
+        w[_W_BETA, i] = ps[i, PAR_BETA_V]
+        w[_W_CQ, i] = 0.0
+        w[_W_CC, i] = 0.0
+        w[_W_OM2, i] = ps[i, PAR_OMEGA_V2]
+        w[_W_F, i] = ps[i, PAR_AV] * fv
+    rk5_lanes(w)
+    for i in range(n):
+        phi = w[_W_X, i]
+        xs[i, STATE_PHI] = phi
+        xs[i, STATE_PHID] = w[_W_V, i]
+        d = int(ps[i, PAR_DELAY])
+        if d == 0:
+            drive = phi
+        else:
+            drive = xs[i, STATE_SIZE + d - 1]
+            for k in range(d - 1, 0, -1):
+                xs[i, STATE_SIZE + k] = xs[i, STATE_SIZE + k - 1]
+            xs[i, STATE_SIZE] = phi
+        w[W_DRIVE, i] = drive
+
+
+@_jit
+def real_lanes(xs, ps, w):
+    """Step 5 of the loop for L points: the simulated real pendulum, eq. (3), one dt on.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (L, STATE_SIZE + delay)
+        Loop states, updated in place (real pendulum, drive history).
+    ps : ndarray, shape (L, PAR_SIZE)
+        Parameter vectors; the real pendulum's entries may differ from the
+        nominal ones the virtual pendulum is given.
+    w : ndarray, shape (W_ROWS, L)
+        Scratch; on entry row W_DRIVE holds drive_n [rad]; on exit row W_FR
+        holds f''_{r,n} [rad/s^2], the second difference of the drive.
+    """
+    n = xs.shape[0]
+    for i in range(n):
+        dt = ps[i, PAR_DT]
+        drive = w[W_DRIVE, i]
+        fr = second_difference(drive, xs[i, STATE_DR1], xs[i, STATE_DR2], dt)
+        xs[i, STATE_DR2] = xs[i, STATE_DR1]
+        xs[i, STATE_DR1] = drive
+        th = xs[i, STATE_TH]
+        thd = xs[i, STATE_THD]
+        if ps[i, PAR_VELOCITY] != 0.0:
+            thd = (th - xs[i, STATE_THP]) / dt
+        xs[i, STATE_THP] = th
+        w[W_FR, i] = fr
+        w[_W_X, i] = th
+        w[_W_V, i] = thd
+        w[_W_H, i] = dt
+        w[_W_BETA, i] = ps[i, PAR_BETA_R]
+        w[_W_CQ, i] = ps[i, PAR_CQ_R]
+        w[_W_CC, i] = ps[i, PAR_CC_R]
+        w[_W_OM2, i] = ps[i, PAR_OMEGA_R2]
+        w[_W_F, i] = -ps[i, PAR_AR] * fr
+    rk5_lanes(w)
+    for i in range(n):
+        xs[i, STATE_TH] = w[_W_X, i]
+        xs[i, STATE_THD] = w[_W_V, i]
+
+
+@_jit
+def loop_lanes(xs, ps, w):
+    """One whole loop step in simulation for L points: `virtual_lanes` then `real_lanes`.
+
+    On exit the rows W_THETA, W_DRIVE, W_FV, W_FR of ``w`` hold theta_n
+    (before the step), drive_n, f''_v,n and f''_r,n of every lane.
+    """
+    for i in range(xs.shape[0]):
+        w[W_THETA, i] = xs[i, STATE_TH]
+    virtual_lanes(xs, ps, w)
+    real_lanes(xs, ps, w)
 
 
 @_jit
 def virtual_step(x, p, theta_n):
-    """Steps 1-4 of the loop: from a measured theta_n to drive_n.
+    """Steps 1-4 of the loop for one point (`virtual_lanes`, one lane).
 
     Parameters
     ----------
     x : ndarray, shape (STATE_SIZE + delay,)
-        Loop state, updated in place (virtual pendulum, theta history,
-        delay line).
+        Loop state, updated in place.
     p : ndarray, shape (PAR_SIZE,)
         Parameter vector of `parameter_vector`.
     theta_n : float
@@ -266,68 +451,32 @@ def virtual_step(x, p, theta_n):
     Returns
     -------
     (float, float)
-        drive_n [rad] (the actuator command f_{r,n}) and f''_{v,n} [rad/s^2]
-        of eq. (2).
+        drive_n [rad] and f''_{v,n} [rad/s^2] of eq. (2).
     """
-    dt = p[PAR_DT]
-    fv = second_difference(theta_n, x[STATE_TH1], x[STATE_TH2], dt)
-    x[STATE_TH2] = x[STATE_TH1]
-    x[STATE_TH1] = theta_n
-    phi, phid = rk5_pendulum(
-        x[STATE_PHI], x[STATE_PHID], dt, p[PAR_BETA_V], 0.0, 0.0, p[PAR_OMEGA_V2], p[PAR_AV] * fv
-    )
-    x[STATE_PHI] = phi
-    x[STATE_PHID] = phid
-    d = int(p[PAR_DELAY])
-    if d == 0:
-        drive = phi
-    else:
-        drive = x[STATE_SIZE + d - 1]
-        for k in range(d - 1, 0, -1):
-            x[STATE_SIZE + k] = x[STATE_SIZE + k - 1]
-        x[STATE_SIZE] = phi
-    return drive, fv
+    w = np.empty((W_ROWS, 1))
+    w[W_THETA, 0] = theta_n
+    virtual_lanes(x.reshape((1, x.size)), p.reshape((1, p.size)), w)
+    return w[W_DRIVE, 0], w[W_FV, 0]
 
 
 @_jit
 def real_step(x, p, drive):
-    """Step 5 of the loop: the simulated real pendulum, eq. (3), one dt on.
-
-    Parameters
-    ----------
-    x : ndarray, shape (STATE_SIZE + delay,)
-        Loop state, updated in place (real pendulum, drive history).
-    p : ndarray, shape (PAR_SIZE,)
-        Parameter vector; the real pendulum's entries may differ from the
-        nominal ones the virtual pendulum is given.
-    drive : float
-        drive_n, the actuator command [rad].
+    """Step 5 of the loop for one point (`real_lanes`, one lane).
 
     Returns
     -------
     float
         f''_{r,n} [rad/s^2], the second difference of the drive.
     """
-    dt = p[PAR_DT]
-    fr = second_difference(drive, x[STATE_DR1], x[STATE_DR2], dt)
-    x[STATE_DR2] = x[STATE_DR1]
-    x[STATE_DR1] = drive
-    th = x[STATE_TH]
-    thd = x[STATE_THD]
-    if p[PAR_VELOCITY] != 0.0:
-        thd = (th - x[STATE_THP]) / dt
-    x[STATE_THP] = th
-    th, thd = rk5_pendulum(
-        th, thd, dt, p[PAR_BETA_R], p[PAR_CQ_R], p[PAR_CC_R], p[PAR_OMEGA_R2], -p[PAR_AR] * fr
-    )
-    x[STATE_TH] = th
-    x[STATE_THD] = thd
-    return fr
+    w = np.empty((W_ROWS, 1))
+    w[W_DRIVE, 0] = drive
+    real_lanes(x.reshape((1, x.size)), p.reshape((1, p.size)), w)
+    return w[W_FR, 0]
 
 
 @_jit
 def loop_step(x, p):
-    """One whole loop step in simulation: `virtual_step` then `real_step`.
+    """One whole loop step in simulation for one point (`loop_lanes`, one lane).
 
     Parameters
     ----------
@@ -340,10 +489,9 @@ def loop_step(x, p):
     (float, float, float, float)
         theta_n [rad], drive_n [rad], f''_v,n and f''_r,n [rad/s^2].
     """
-    theta_n = x[STATE_TH]
-    drive, fv = virtual_step(x, p, theta_n)
-    fr = real_step(x, p, drive)
-    return theta_n, drive, fv, fr
+    w = np.empty((W_ROWS, 1))
+    loop_lanes(x.reshape((1, x.size)), p.reshape((1, p.size)), w)
+    return w[W_THETA, 0], w[W_DRIVE, 0], w[W_FV, 0], w[W_FR, 0]
 
 
 def parameter_vector(
