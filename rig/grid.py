@@ -35,6 +35,7 @@ __all__ = [
     "grid_edges",
     "open_sweep",
     "compute_tile",
+    "compute_tiles",
     "ResponseCurve",
     "response_curve",
     "refine_edges",
@@ -183,8 +184,42 @@ def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int, parallel: bool = Fal
     return i, j0, j1, r.X, r.state, r.growth_per_s, r.freq_hz, r.phase_rad
 
 
+def compute_tiles(spec: SweepSpec, tiles, parallel: bool = False) -> list:
+    """Several tiles ((i, j0, j1) each) in one call of the batch engine; their results.
+
+    Points are independent, so grouping changes no bit; one call for many
+    short rows spares the threads a start and a wait per row.
+    """
+    n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
+    cfg = ClassifierConfig.for_loop(spec.base.dt_s, spec.base.f_r_hz)
+    w = np.concatenate([spec.wbar[j0:j1] for _, j0, j1 in tiles])
+    a = np.concatenate([np.full(j1 - j0, spec.abar[i]) for i, j0, j1 in tiles])
+    r = run_points(
+        spec.base,
+        w,
+        a,
+        spec.a_r,
+        n_steps=n_steps,
+        phi0_rad=spec.phi0_rad,
+        classifier=cfg,
+        parallel=parallel,
+    )
+    out, k = [], 0
+    for i, j0, j1 in tiles:
+        sl = slice(k, k + j1 - j0)
+        out.append(
+            (i, j0, j1, r.X[sl], r.state[sl], r.growth_per_s[sl], r.freq_hz[sl], r.phase_rad[sl])
+        )
+        k += j1 - j0
+    return out
+
+
+#: Points computed together by the local executor (several short rows at once).
+GROUP_POINTS = 4096
+
+
 class _Local:
-    """Tiles in this process, one after the other, each on ``threads`` numba threads."""
+    """Tiles in this process on ``threads`` numba threads, short rows grouped."""
 
     def __init__(self, threads: int = 1):
         import numba
@@ -194,8 +229,19 @@ class _Local:
         numba.set_num_threads(self.threads)
 
     def map(self, fn, jobs):
-        for job in jobs:
-            yield fn(*job, self.threads > 1)
+        if fn is not compute_tile:
+            for job in jobs:
+                yield fn(*job, self.threads > 1)
+            return
+        group, size = [], 0
+        for spec, i, j0, j1 in jobs:
+            group.append((i, j0, j1))
+            size += j1 - j0
+            if size >= GROUP_POINTS:
+                yield from compute_tiles(spec, group, self.threads > 1)
+                group, size = [], 0
+        if group:
+            yield from compute_tiles(spec, group, self.threads > 1)
 
     def close(self):
         import numba

@@ -61,7 +61,7 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
         "reports.cli",
         "sweep",
         "--wbar",
-        "0.6:1.5:40",
+        "0.6:1.5:400",
         "--abar",
         "0.1:0.4:12",
         "--out",
@@ -69,6 +69,9 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
         "--quiet",
         "--json",
     ]
+    # rows of 400 points: the local executor computes eleven rows at a time
+    # (rig.grid.GROUP_POINTS) and writes them tile by tile, so a kill after the
+    # first tile lands while rows are still to be computed
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     t = time.time()
     while time.time() - t < 60:
@@ -77,21 +80,22 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
                 n = int(open_sweep(out)["done"].values.sum())
             except Exception:
                 n = 0
-            if n >= 80:
+            if n >= 400:
                 break
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
     done = int(open_sweep(out)["done"].values.sum())
-    assert 0 < done < 480
+    assert 0 < done < 4800
     r = subprocess.run(
         args[:-2] + ["--resume", "--quiet", "--json"], capture_output=True, text=True
     )
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["computed"] == 480 - done
+    assert d["computed"] == 4800 - done
     full = sweep(
-        SweepSpec(np.linspace(0.6, 1.5, 40), np.linspace(0.1, 0.4, 12), LoopParameters())
+        SweepSpec(np.linspace(0.6, 1.5, 400), np.linspace(0.1, 0.4, 12), LoopParameters()),
+        workers=2,
     ).dataset
     got = open_sweep(out).load()
     np.testing.assert_array_equal(got["state"].values, full["state"].values)
