@@ -167,21 +167,7 @@ def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int, parallel: bool = Fal
     A top-level function of picklable arguments, so that worker processes and
     Dask workers run it as it is.
     """
-    n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
-    cfg = ClassifierConfig.for_loop(spec.base.dt_s, spec.base.f_r_hz)
-    w = spec.wbar[j0:j1]
-    a = np.full(w.size, spec.abar[i])
-    r = run_points(
-        spec.base,
-        w,
-        a,
-        spec.a_r,
-        n_steps=n_steps,
-        phi0_rad=spec.phi0_rad,
-        classifier=cfg,
-        parallel=parallel,
-    )
-    return i, j0, j1, r.X, r.state, r.growth_per_s, r.freq_hz, r.phase_rad
+    return compute_tiles(spec, [(i, j0, j1)], parallel)[0]
 
 
 def compute_tiles(spec: SweepSpec, tiles, parallel: bool = False) -> list:

@@ -20,6 +20,14 @@ step"; see the errata in docs/theory.md).
 Histories at the start: theta_{-1} = theta_{-2} = 0, phi_{-1} = phi_{-2} =
 phi_0, both pendula at rest.
 
+The step is written in lanes (`rk5_lanes`, `virtual_lanes`, `real_lanes`,
+`loop_lanes`): a block of points advances together, each Runge-Kutta stage
+evaluated for all of them before the next, so that their chains of sin and
+cos evaluations overlap in the processor (the batch engine's speed). One
+point is one lane of the same code (`rk5_pendulum`, `virtual_step`,
+`real_step`, `loop_step`): each lane's arithmetic is the same in the same
+order, so a point gives the same bits alone or in a block.
+
 Everything here is numba-compiled over plain floats and float64 arrays, with
 no fastmath, so that one call gives the same bits wherever it is made.
 Compiled functions called from Python return floats or write into arrays they
