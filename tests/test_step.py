@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 
 from stability import (
     CASH_KARP,
+    DampingModel,
     LoopParameters,
     initial_state,
     loop_jacobian,
@@ -152,3 +153,32 @@ def test_invalid_parameters_raise():
         LoopParameters(velocity="guess")
     with pytest.raises(ValueError, match="dt"):
         parameter_vector(LoopParameters(dt_s=0.0))
+
+
+def test_a_point_gives_the_same_bits_alone_and_among_lanes():
+    # five different points (frequency, coupling split, delay, damping model, velocity
+    # mode) stepped together as lanes and one by one: identical to the last bit
+    from stability import loop_lanes
+    from stability.step import W_DRIVE, W_FR, W_FV, W_ROWS, W_THETA
+
+    cases = [
+        LoopParameters.from_abar(0.98, 0.19),
+        LoopParameters.from_abar(0.72, 0.22, a_r=0.364),
+        LoopParameters.from_abar(1.10, 0.30, delay_steps=2),
+        LoopParameters.from_abar(1.00, 0.25, damping_r=DampingModel(0.5, 0.02, 0.005)),
+        LoopParameters.from_abar(0.90, 0.20, velocity="difference"),
+    ]
+    d = max(c.delay_steps for c in cases)
+    ps = np.array([parameter_vector(c) for c in cases])
+    xs = np.array(
+        [np.pad(initial_state(0.3, c.delay_steps), (0, d - c.delay_steps)) for c in cases]
+    )
+    singles = [initial_state(0.3, c.delay_steps) for c in cases]
+    w = np.empty((W_ROWS, len(cases)))
+    for _ in range(400):
+        loop_lanes(xs, ps, w)
+        for k, (x, p) in enumerate(zip(singles, ps, strict=True)):
+            out = loop_step(x, p)
+            assert out == (w[W_THETA, k], w[W_DRIVE, k], w[W_FV, k], w[W_FR, k])
+    for k, x in enumerate(singles):
+        assert np.array_equal(xs[k, : x.size], x)
