@@ -77,7 +77,7 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
         e = by_point.get((round(p["wbar"], 9), round(p["abar"], 9)))
         title = f"wbar = {p['wbar']:g}, abar = {p['abar']:g}: simulation {fs.get('state')}"
         if e is not None:
-            title += f", {e['label']} {e['summary']['state']}"
+            title += f"; experiment {e['summary']['state']}"
         panels.append(
             {
                 "title": title,
