@@ -22,6 +22,7 @@ __all__ = [
     "parse_number",
     "check_output",
     "dump_json",
+    "json_ready",
 ]
 
 
@@ -92,13 +93,18 @@ def check_output(path: str | os.PathLike, force: bool, flag: str) -> Path:
     return p
 
 
-def _clean(obj):
+def json_ready(obj):
+    """``obj`` for JSON: numpy values as Python ones, paths as text, NaN and inf as None."""
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {str(k): json_ready(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_ready(obj.tolist())
     if isinstance(obj, np.generic):
         obj = obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
@@ -107,5 +113,5 @@ def _clean(obj):
 def dump_json(obj: dict, stream=None) -> None:
     """Write one JSON object (NaN and inf become null) and a newline."""
     stream = stream or sys.stdout
-    stream.write(json.dumps(_clean(obj), allow_nan=False) + "\n")
+    stream.write(json.dumps(json_ready(obj), allow_nan=False) + "\n")
     stream.flush()

@@ -17,6 +17,7 @@ __all__ = [
     "add_loop_flags",
     "add_physics_flags",
     "add_realism_flags",
+    "realism_given",
     "loop_parameters",
     "sim_options",
     "whole",
@@ -43,6 +44,23 @@ def add_physics_flags(p, *, coupling: bool = True) -> None:
     p.add_argument("--dt", help=f"loop period [s] (default {PAPER.dt_s})")
     p.add_argument("--duration", help=f"run length [s] (default {PAPER.duration_s:g})")
     p.add_argument("--seed", help="seed of the measurement noise")
+
+
+#: Realism flags describing the simulated pendulum (their argparse names).
+PENDULUM_REALISM = (
+    "counts_per_rev",
+    "noise",
+    "actuator_delay",
+    "quadratic",
+    "coulomb",
+    "true_beta",
+    "true_fr",
+)
+
+
+def realism_given(args) -> bool:
+    """True when any realism flag of the simulated pendulum was given."""
+    return any(getattr(args, k, None) is not None for k in PENDULUM_REALISM)
 
 
 def add_realism_flags(p) -> None:

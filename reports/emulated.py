@@ -42,6 +42,11 @@ __all__ = [
 ]
 
 
+#: Clock scale of the emulator when none is asked: the fastest with no late
+#: reply in a 20 s run on this machine (benchmarks/bench_serial.py).
+DEFAULT_SPEED = 16.0
+
+
 def _lever_for(a_r: float) -> RigDescription:
     """The default rig with its pendulum arm lengthened to give coupling a_r."""
     base = RigDescription()
@@ -68,8 +73,9 @@ class EmulatedRig:
         The actuator follows the DAC this many samples late.
     a_r : float
         Coupling of the lever (the rig file's arm is chosen to give it).
-    speed : float
-        Clock scale of the emulator (device seconds per host second).
+    speed : float or None
+        Clock scale of the emulator (device seconds per host second); None:
+        `DEFAULT_SPEED` (the report uses its grids' speed then).
     theta0_rad : float
         Angle from which the pendulum is released for the decay [rad].
     seed : int
@@ -85,10 +91,15 @@ class EmulatedRig:
     noise_rad: float = 2.5e-4
     actuator_delay_steps: int = 1
     a_r: float = 0.364
-    speed: float = 16.0
+    speed: float | None = None
     theta0_rad: float = 0.3
     seed: int = 1
     rig: RigDescription = field(default_factory=lambda: _lever_for(0.364))
+
+    @property
+    def clock_speed(self) -> float:
+        """The emulator's clock scale: ``speed``, or `DEFAULT_SPEED`."""
+        return DEFAULT_SPEED if self.speed is None else float(self.speed)
 
     def sim_options(self) -> SimOptions:
         """The same pendulum as realism options of the sim backend."""
@@ -123,7 +134,7 @@ class EmulatedRig:
             "--theta0",
             repr(self.theta0_rad),
             "--speed",
-            repr(self.speed),
+            repr(self.clock_speed),
             "--seed",
             str(self.seed),
         ]
@@ -237,7 +248,7 @@ def run_emulated_experiment(
 
     A free decay, coupled runs at ``points`` and a response campaign go
     through the serial backend to the emulator (a subprocess on a
-    pseudo-terminal at ``emulated.speed`` times real time). The grid
+    pseudo-terminal at ``emulated.clock_speed`` times real time). The grid
     campaign on the sim backend with the same realism is `emulated_tongue`.
 
     Parameters
@@ -282,7 +293,7 @@ def run_emulated_experiment(
         port = emu.path
         backend = f"serial:{port}"
         common = f"--backend serial:PORT --rig {rig_file}"
-        say(f"emulated decay ({decay_s:g} s at x{emulated.speed:g}) on {port}")
+        say(f"emulated decay ({decay_s:g} s at x{emulated.clock_speed:g}) on {port}")
         decay = folder / "decay.csv"
 
         def serial_spec(params, seconds, phi0):

@@ -76,14 +76,6 @@ class ReportInput:
             return None
         return float(p["a_r"])
 
-    def point(self) -> tuple | None:
-        """(wbar, abar, state) of a run record, None otherwise."""
-        if self.kind != "run":
-            return None
-        p = self.data.metadata.get("parameters", {})
-        fs = self.data.metadata.get("final_state") or {}
-        return (p.get("wbar"), p.get("abar"), fs.get("state"))
-
 
 def _label(backend: str, port: str | None, realism: bool) -> tuple[str, str]:
     if backend == "serial":

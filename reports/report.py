@@ -15,7 +15,6 @@ names that command.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import sys
@@ -51,6 +50,7 @@ from stability import (
     utc_now,
 )
 
+from ._common import json_ready
 from .emulated import EmulatedRig, EmulatorProcess, emulated_tongue, run_emulated_experiment
 from .inputs import InputError, ReportInput, load_input, parameter_mismatch
 
@@ -158,7 +158,8 @@ class ReportRequest:
     emulate : bool or None
         Run the emulated experiment; None: when no input is given.
     emulated : EmulatedRig
-        The emulated rig and its pendulum's truth.
+        The emulated rig and its pendulum's truth (its speed, when None, is
+        the grids' `ReportGrids.emulator_speed`).
     command : str or None
         The command line to record (default: this process's).
     """
@@ -303,7 +304,8 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
     if emulate:
         (out / "experiment").mkdir(parents=True, exist_ok=True)
         emulator = EmulatorProcess(
-            replace(req.emulated, speed=grids.emulator_speed), out / "experiment" / "rig.toml"
+            replace(req.emulated, speed=req.emulated.speed or grids.emulator_speed),
+            out / "experiment" / "rig.toml",
         )
     try:
         return _report(
@@ -373,33 +375,20 @@ def _report(
     # -- theory and simulation, while the emulator starts up in its own process (a
     #    worker process beside the real-time experiment was tried: it delayed the
     #    loop's replies by 15-45 ms even with the loop at SCHED_FIFO)
-    job = {
-        "prm": prm,
-        "grids": grids,
-        "a_r": a_r,
-        "out": str(out),
-        "src": src,
-        "phys_flags": phys_flags,
-        "band_flags": band_flags,
-        "sweep_input": sweep_input,
-        # the experiment's couplings off the theory's grid (the response line)
-        "extra_abar": [RESPONSE_ABAR] if emulate else [],
-        "emulated_tongue": None
-        if not emulate
-        else {
-            "emulated": emulator.emulated,
-            "base": LoopParameters(
-                beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s
-            ),
-            "folder": str(out / "experiment"),
-            "wbar": grids.experiment_tongue_wbar,
-            "abar": grids.experiment_tongue_abar,
-            "duration_s": grids.experiment_duration_s,
-            "phi0_rad": PAPER.phi0_rad,
-        },
-    }
-    sim = _theory_and_simulation(job)
+    sim = _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input)
     step(f"theory and simulation computed ({sim['seconds']:.1f} s)")
+    tongue = None
+    if emulate:
+        # the emulated tongue needs no emulator: it runs while the emulator starts
+        tongue = emulated_tongue(
+            emulator.emulated,
+            LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s),
+            out / "experiment",
+            wbar=grids.experiment_tongue_wbar,
+            abar=grids.experiment_tongue_abar,
+            duration_s=grids.experiment_duration_s,
+            phi0_rad=PAPER.phi0_rad,
+        )
 
     # -- the emulated experiment, through the emulator started at the beginning
     emulated = None
@@ -423,7 +412,7 @@ def _report(
         )
         decays.append(emulated.decay)
         serial_label = (
-            f"emulated experiment (serial backend, emulator x{emulator.emulated.speed:g})"
+            f"emulated experiment (serial backend, emulator x{emulator.emulated.clock_speed:g})"
         )
         for p in (*emulated.runs, emulated.response):
             exps.append(replace(load_input(p, "--experiment"), label=serial_label))
@@ -432,14 +421,14 @@ def _report(
 
     theory, sim_sweep, curve = sim["theory"], sim["sim_sweep"], sim["curve"]
     sim_runs, commands = sim["sim_runs"], sim["commands"]
-    if sim["tongue"] is not None:
+    if tongue is not None:
         exps.append(
             replace(
-                load_input(sim["tongue"].path, "--experiment"),
+                load_input(tongue.path, "--experiment"),
                 label="emulated experiment (sim backend, same realism)",
             )
         )
-        emulated.commands["tongue"] = sim["tongue"].command
+        commands["experiment tongue"] = tongue.command
     theory_d = theory.to_dict()
 
     # -- inputs against the parameters -------------------------------------------
@@ -462,7 +451,7 @@ def _report(
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
     # -- the comparison table ----------------------------------------------------------
-    table = _critical_table(theory_d, sim_sweep["boundaries"], exp_sets, prm, sim["extra_theory"])
+    table = _critical_table(theory_d, sim_sweep["boundaries"], exp_sets, prm)
     step("comparison table")
 
     content = {
@@ -540,27 +529,22 @@ def _report(
     elapsed = round(time.perf_counter() - t0, 3)
     content["provenance"]["elapsed_s"] = elapsed
     data = out / "report.json"
-    data.write_text(json.dumps(_clean(content), indent=1, allow_nan=False) + "\n")
+    data.write_text(json.dumps(json_ready(content), indent=1, allow_nan=False) + "\n")
     return ReportResult(out / "report.html", out / "report.pdf", data, figures, elapsed, content)
 
 
-def _theory_and_simulation(job: dict) -> dict:
-    """Theory, simulated sweep, response curves and Fig. 2 runs (and the emulated tongue).
+def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input) -> dict:
+    """Theory, simulated sweep, response curves and Fig. 2 runs at the report's parameters.
 
-    One job of plain data: theory and simulation depend on the parameters
-    only, never on the experiment.
+    They depend on the parameters only, never on the experiment.
 
     Returns
     -------
     dict
-        theory (TongueResult), sim_sweep, curve, sim_runs, commands, tongue
-        (EmulatedTongue or None), seconds.
+        theory (TongueResult), sim_sweep, curve, sim_runs, commands, seconds.
     """
     t0 = time.perf_counter()
     workers = os.cpu_count() or 1
-    prm, grids, a_r, out = job["prm"], job["grids"], job["a_r"], Path(job["out"])
-    src, phys_flags, band_flags = job["src"], job["phys_flags"], job["band_flags"]
-    sweep_input = job["sweep_input"]
     # -- theory ------------------------------------------------------------------------
     treq = TongueRequest(
         beta=prm["beta"],
@@ -649,18 +633,12 @@ def _theory_and_simulation(job: dict) -> dict:
             "--force --json"
         )
 
-    tongue = None
-    extra = _theory_edges(job.get("extra_abar", ()), prm)
-    if job["emulated_tongue"] is not None:
-        tongue = emulated_tongue(**job["emulated_tongue"])
     return {
         "theory": theory,
         "sim_sweep": sim_sweep,
         "curve": curve,
         "sim_runs": sim_runs,
         "commands": commands,
-        "tongue": tongue,
-        "extra_theory": extra,
         "seconds": time.perf_counter() - t0,
     }
 
@@ -802,11 +780,11 @@ def _theory_edges(abars, prm) -> dict:
     }
 
 
-def _critical_table(theory_d, sim_rows, exp_sets, prm, extra=None) -> list[dict]:
+def _critical_table(theory_d, sim_rows, exp_sets, prm) -> list[dict]:
     """wbar_c per abar: continuous, sampled, simulation, experiment, and differences.
 
     The theory's columns are the theory's own rows where its grid has the abar
-    (``extra``, then a computation here, for the others).
+    (a computation here for the others).
     """
     sim = {round(r["abar"], 9): r for r in sim_rows}
     exp = {}
@@ -817,7 +795,7 @@ def _critical_table(theory_d, sim_rows, exp_sets, prm, extra=None) -> list[dict]
     abars = [a for a in abars if a > 0]
     if not abars:
         return []
-    known = dict(extra or {})
+    known = {}
     for c, b in zip(theory_d["continuous"], theory_d["boundaries"], strict=True):
         known[round(b["abar"], 9)] = (c["wbar_low"], c["wbar_high"], b["wbar_low"], b["wbar_high"])
     known.update(_theory_edges([a for a in abars if a not in known], prm))
@@ -885,19 +863,3 @@ def _input_paths(req) -> list:
     if req.sweep:
         ps.append(req.sweep)
     return ps
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj

@@ -34,7 +34,6 @@ __all__ = [
     "sweep",
     "grid_edges",
     "open_sweep",
-    "compute_tile",
     "compute_tiles",
     "ResponseCurve",
     "response_curve",
@@ -161,20 +160,18 @@ def _tiles(spec: SweepSpec):
             yield i, slice(j0, min(n, j0 + step))
 
 
-def compute_tile(spec: SweepSpec, i: int, j0: int, j1: int, parallel: bool = False) -> tuple:
-    """One tile (abar row i, wbar columns j0:j1): the batch engine's results.
+def compute_tiles(spec: SweepSpec, tiles, parallel: bool = False) -> list:
+    """Tiles ((i, j0, j1) each: abar row i, wbar columns j0:j1) in one call of the batch engine.
 
     A top-level function of picklable arguments, so that worker processes and
-    Dask workers run it as it is.
-    """
-    return compute_tiles(spec, [(i, j0, j1)], parallel)[0]
+    Dask workers run it as it is. Points are independent, so grouping tiles
+    changes no bit; one call for many short rows spares the threads a start
+    and a wait per row.
 
-
-def compute_tiles(spec: SweepSpec, tiles, parallel: bool = False) -> list:
-    """Several tiles ((i, j0, j1) each) in one call of the batch engine; their results.
-
-    Points are independent, so grouping changes no bit; one call for many
-    short rows spares the threads a start and a wait per row.
+    Returns
+    -------
+    list of tuple
+        (i, j0, j1, X, state, growth_per_s, freq_hz, phase_rad) per tile.
     """
     n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
     cfg = ClassifierConfig.for_loop(spec.base.dt_s, spec.base.f_r_hz)
@@ -200,12 +197,28 @@ def compute_tiles(spec: SweepSpec, tiles, parallel: bool = False) -> list:
     return out
 
 
-#: Points computed together by the local executor (several short rows at once).
+#: Points computed together in this process (several short rows at once).
 GROUP_POINTS = 4096
 
 
+def _groups(tiles, points: int) -> list:
+    """Consecutive tiles gathered until a group holds ``points`` points (0: one tile each)."""
+    groups, group, size = [], [], 0
+    for t in tiles:
+        group.append(t)
+        size += t[2] - t[1]
+        if size >= points:
+            groups.append(group)
+            group, size = [], 0
+    if group:
+        groups.append(group)
+    return groups
+
+
 class _Local:
-    """Tiles in this process on ``threads`` numba threads, short rows grouped."""
+    """Tiles in this process, one group after the other, each on ``threads`` numba threads."""
+
+    group_points = GROUP_POINTS
 
     def __init__(self, threads: int = 1):
         import numba
@@ -215,19 +228,8 @@ class _Local:
         numba.set_num_threads(self.threads)
 
     def map(self, fn, jobs):
-        if fn is not compute_tile:
-            for job in jobs:
-                yield fn(*job, self.threads > 1)
-            return
-        group, size = [], 0
-        for spec, i, j0, j1 in jobs:
-            group.append((i, j0, j1))
-            size += j1 - j0
-            if size >= GROUP_POINTS:
-                yield from compute_tiles(spec, group, self.threads > 1)
-                group, size = [], 0
-        if group:
-            yield from compute_tiles(spec, group, self.threads > 1)
+        for job in jobs:
+            yield fn(*job, self.threads > 1)
 
     def close(self):
         import numba
@@ -236,7 +238,9 @@ class _Local:
 
 
 class _Processes:
-    """Tiles on local worker processes (concurrent.futures)."""
+    """Tiles on local worker processes (concurrent.futures), one tile a job."""
+
+    group_points = 0
 
     def __init__(self, workers: int):
         import multiprocessing as mp
@@ -260,7 +264,9 @@ class _Processes:
 
 
 class _Dask:
-    """Tiles on an existing Dask distributed cluster."""
+    """Tiles on an existing Dask distributed cluster, one tile a job."""
+
+    group_points = 0
 
     def __init__(self, address: str):
         from distributed import Client
@@ -346,22 +352,22 @@ def sweep(
     total = spec.abar.size * spec.wbar.size
     computed = 0
     done_pts = int(ds["done"].values.sum())
-    jobs = [
-        (spec, i, js.start, js.stop) for i, js in _tiles(spec) if not ds["done"].values[i, js].all()
-    ]
+    tiles = [(i, js.start, js.stop) for i, js in _tiles(spec) if not ds["done"].values[i, js].all()]
     if scheduler is not None:
         ex = _Dask(scheduler)
-    elif processes and workers > 1 and len(jobs) > 1:
+    elif processes and workers > 1 and len(tiles) > 1:
         ex = _Processes(workers)
     else:
         ex = _Local(workers)
+    jobs = [(spec, g) for g in _groups(tiles, ex.group_points)]
     try:
-        for i, j0, j1, x_, st, g, f, ph in ex.map(compute_tile, jobs):
-            _store(ds, path, i, slice(j0, j1), x_, st, g, f, ph)
-            computed += j1 - j0
-            done_pts += j1 - j0
-            if progress is not None:
-                progress(done_pts, total)
+        for results in ex.map(compute_tiles, jobs):
+            for i, j0, j1, x_, st, g, f, ph in results:
+                _store(ds, path, i, slice(j0, j1), x_, st, g, f, ph)
+                computed += j1 - j0
+                done_pts += j1 - j0
+                if progress is not None:
+                    progress(done_pts, total)
     finally:
         ex.close()
     if final_nc is not None:

@@ -22,6 +22,7 @@ from .._params import (
     add_physics_flags,
     add_realism_flags,
     loop_parameters,
+    realism_given,
     rig_of,
     sim_options,
     whole,
@@ -87,20 +88,9 @@ def spec_from_args(args) -> SweepSpec:
     )
 
 
-_REALISM = (
-    "counts_per_rev",
-    "noise",
-    "actuator_delay",
-    "quadratic",
-    "coulomb",
-    "true_beta",
-    "true_fr",
-)
-
-
 def _realism(args):
     """SimOptions when a realism flag is given (a campaign on the sim backend), else None."""
-    if not any(getattr(args, k) is not None for k in _REALISM):
+    if not realism_given(args):
         return None
     if args.drive_limit is not None:
         raise UsageError("--drive-limit: not used by a sweep; the rig file's limit applies")
