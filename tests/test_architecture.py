@@ -52,3 +52,26 @@ def test_loop_step_defined_once():
         tree = ast.parse(f.read_text())
         names = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
         assert not names & {"loop_step", "pendulum_accel", "rk5_pendulum"}, f
+
+
+def test_repository_stands_alone():
+    # Nothing tracked may point outside the repository: a user clones only this.
+    import subprocess
+
+    outside = "../" + "shared"
+    files = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()
+    checked = 0
+    for name in files:
+        path = ROOT / name
+        if not path.is_file() or path.suffix in {".mat", ".png", ".pdf"}:
+            continue
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            continue
+        checked += 1
+        assert outside not in text, f"{name} refers to a path outside the repository"
+    assert checked > 50

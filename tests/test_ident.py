@@ -21,8 +21,8 @@ from ident import (
 )
 from stability import read_calibration
 
-# shared/ lies beside the repository (here and in CI)
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+# real recordings shipped with the repository (data/real, each folder with its LICENSE)
+REAL = Path(__file__).resolve().parents[1] / "data" / "real"
 
 
 def truth(t, beta, f, th0, cq=0.0):
