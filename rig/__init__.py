@@ -4,7 +4,8 @@ Builds on stability/: the parameters, the damping model and the loop step,
 which the rig runs and never copies. `run_loop` drives
 `stability.virtual_step` against a `Backend`; `SimBackend` replaces the real
 pendulum by eq. (3) through `stability.real_step`. Records are append-only
-CSV with a JSON sidecar (`rig.record`); the final state is classified on the
+CSV with a JSON sidecar (`rig.record`), followed while they grow by
+`RecordFollower` (`rig.follow`); the final state is classified on the
 stream (`rig.classify`).
 """
 
@@ -15,6 +16,7 @@ from . import (
     classify,
     description,
     emulator,
+    follow,
     grid,
     loop,
     protocol,
@@ -28,6 +30,7 @@ from .bringup import *  # noqa: F403
 from .classify import *  # noqa: F403
 from .description import *  # noqa: F403
 from .emulator import *  # noqa: F403
+from .follow import *  # noqa: F403
 from .grid import *  # noqa: F403
 from .loop import *  # noqa: F403
 from .protocol import *  # noqa: F403
@@ -42,6 +45,7 @@ __all__ = [
     *classify.__all__,
     *description.__all__,
     *emulator.__all__,
+    *follow.__all__,
     *grid.__all__,
     *loop.__all__,
     *protocol.__all__,

@@ -10,8 +10,10 @@ bits the loop computed. It opens without custom code::
     xarray.Dataset.from_dataframe(pandas.read_csv("run.csv", index_col="n"))
 
 The sidecar ``run.json`` (same stem) is written before the first sample with
-the metadata and ``"complete": false`` and replaced atomically at the end
-with the summary (final state, timing, how the run stopped).
+the metadata, ``"complete": false`` and ``"closed": false``, and replaced
+atomically at the end, after the CSV is synced, with the summary (final
+state, timing, how the run stopped) and ``"closed": true``. `rig.follow`
+reads a record while it grows.
 
 Columns
 -------
@@ -108,7 +110,7 @@ class RunRecord:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.metadata = dict(metadata)
         self.metadata.update(
-            {"record": self.path.name, "columns": list(COLUMNS), "complete": False}
+            {"record": self.path.name, "columns": list(COLUMNS), "complete": False, "closed": False}
         )
         _write_json_atomic(self.sidecar, self.metadata)
         self._f = open(self.path, "w", newline="")
@@ -138,6 +140,7 @@ class RunRecord:
         meta = dict(self.metadata)
         meta.update(summary)
         meta["rows"] = self.rows
+        meta["closed"] = True
         meta["complete"] = summary.get("stopped") == "completed"
         _write_json_atomic(self.sidecar, meta)
 
