@@ -27,23 +27,53 @@ __all__ = [
 def add_physics_flags(p, *, coupling: bool = True) -> None:
     """--wbar --abar --av --ar --beta --fr --dt --duration --phi0 --seed."""
     if coupling:
-        p.add_argument("--wbar", help="omega_v / omega_r (required)")
-        p.add_argument("--abar", help="sqrt(a_v a_r) (required unless --av and --ar)")
-        p.add_argument("--av", help="coupling of the virtual pendulum (a_v = abar^2 / a_r)")
-        p.add_argument("--ar", help="coupling of the real pendulum (a_r = abar^2 / a_v)")
-        p.add_argument("--phi0", help=f"initial virtual angle [rad] (default {PAPER.phi0_rad})")
+        p.add_argument(
+            "--wbar",
+            required=True,
+            help="frequency ratio omega_v / omega_r of the virtual to the real pendulum "
+            "[dimensionless]",
+        )
+        p.add_argument(
+            "--abar",
+            help="coupling strength sqrt(a_v a_r) [dimensionless] (default: none; "
+            "required unless --av and --ar are given)",
+        )
+        p.add_argument(
+            "--av",
+            help="coupling of the virtual pendulum [dimensionless] (default: abar^2 / a_r, "
+            "or abar when --ar is not given either)",
+        )
+        p.add_argument(
+            "--ar",
+            help="coupling of the real pendulum [dimensionless] (default: the rig file's "
+            "a_r, else abar^2 / a_v, else abar)",
+        )
+        p.add_argument("--phi0", help=f"initial virtual angle [rad] (default: {PAPER.phi0_rad})")
     p.add_argument(
         "--calibration",
         metavar="FILE",
-        help="calibration file (beta, f_r) from interreality calibrate",
+        help="calibration file (beta, f_r) written by interreality calibrate (default: none)",
     )
-    p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
     p.add_argument(
-        "--fr", help=f"natural frequency of the real pendulum [Hz] (default {PAPER.f_r_hz})"
+        "--beta",
+        help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})",
     )
-    p.add_argument("--dt", help=f"loop period [s] (default {PAPER.dt_s})")
-    p.add_argument("--duration", help=f"run length [s] (default {PAPER.duration_s:g})")
-    p.add_argument("--seed", help="seed of the measurement noise")
+    p.add_argument(
+        "--fr",
+        help="natural frequency of the real pendulum [Hz] (default: the calibration's, "
+        f"else {PAPER.f_r_hz})",
+    )
+    p.add_argument("--dt", help=f"loop period [s] (default: {PAPER.dt_s})")
+    p.add_argument(
+        "--duration",
+        help=f"run length [s]; the loop makes round(duration / dt) steps "
+        f"(default: {PAPER.duration_s:g})",
+    )
+    p.add_argument(
+        "--seed",
+        help="seed of the measurement noise, a whole number (default: none, fresh "
+        "randomness, recorded)",
+    )
 
 
 #: Realism flags describing the simulated pendulum (their argparse names).
@@ -65,33 +95,74 @@ def realism_given(args) -> bool:
 
 def add_realism_flags(p) -> None:
     """Realism options of the simulated pendulum, off by default."""
-    g = p.add_argument_group("realism of the simulated pendulum (off by default)")
-    g.add_argument("--counts-per-rev", help="encoder quantisation [counts per revolution]")
-    g.add_argument("--noise", help="measurement noise, standard deviation [rad]")
-    g.add_argument("--actuator-delay", help="actuator delay [whole steps]")
-    g.add_argument("--drive-limit", help="clamp of |drive| [rad]")
-    g.add_argument("--quadratic", help="quadratic damping coefficient [1/rad]")
-    g.add_argument("--coulomb", help="Coulomb friction [rad/s^2]")
-    g.add_argument("--true-beta", help="damping of the simulated pendulum [1/s]")
-    g.add_argument("--true-fr", help="natural frequency of the simulated pendulum [Hz]")
+    g = p.add_argument_group("realism of the simulated pendulum (each off by default)")
+    g.add_argument(
+        "--counts-per-rev",
+        help="encoder quantisation [counts per revolution] (default: none, exact angles)",
+    )
+    g.add_argument("--noise", help="measurement noise, standard deviation [rad] (default: 0)")
+    g.add_argument("--actuator-delay", help="actuator delay [whole steps] (default: 0)")
+    g.add_argument(
+        "--drive-limit",
+        help="clamp of |drive| [rad] (default: the rig file's limit, else none)",
+    )
+    g.add_argument("--quadratic", help="quadratic damping coefficient [1/rad] (default: 0)")
+    g.add_argument("--coulomb", help="Coulomb friction [rad/s^2] (default: 0)")
+    g.add_argument(
+        "--true-beta",
+        help="damping of the simulated pendulum when it differs from --beta [1/s] "
+        "(default: --beta)",
+    )
+    g.add_argument(
+        "--true-fr",
+        help="natural frequency of the simulated pendulum when it differs from --fr [Hz] "
+        "(default: --fr)",
+    )
 
 
 def add_loop_flags(p, kind: str) -> None:
     """Backend, realism, pacing and output flags of the commands that run the loop."""
-    p.add_argument("--backend", default="sim", help="backend: sim or serial:PORT")
-    p.add_argument("--rig", metavar="FILE", help="rig description (TOML) for hardware")
+    p.add_argument(
+        "--backend",
+        default="sim",
+        help="the real pendulum: sim (simulated) or serial:PORT (a device or the emulator)",
+    )
+    p.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="rig description (TOML) of the hardware; interreality check-rig --init writes "
+        "a template (default: none)",
+    )
     add_realism_flags(p)
-    p.add_argument("--realtime", action="store_true", help="pace the loop at dt on the clock")
-    p.add_argument("--max-overruns", default="5", help="consecutive overruns tolerated")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace the loop at dt on the host clock (a serial device paces itself)",
+    )
+    p.add_argument(
+        "--max-overruns",
+        default="5",
+        help="consecutive late steps tolerated before the run stops as a fault [steps]",
+    )
     p.add_argument(
         "--rt-priority",
         default="10",
-        help="SCHED_FIFO priority asked for with --realtime (0: do not ask)",
+        help="SCHED_FIFO priority asked for with --realtime, 0 to not ask [1-99]",
     )
-    p.add_argument("--out", metavar="FILE", help=f"record CSV (default runs/<time>-{kind}.csv)")
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help=f"record CSV, its JSON sidecar beside it (default: runs/<time>-{kind}.csv)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing record or plot")
-    p.add_argument("--plot", metavar="FILE", help="angles against time (PNG, SVG, PDF)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="angles against time, PNG, SVG or PDF (default: none)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def whole(name: str, text, minimum: int = 0) -> int:

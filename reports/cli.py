@@ -1,14 +1,18 @@
 """The console script ``interreality``: one subcommand per job.
 
-Each subcommand is a module of `reports.commands` with ``add_parser`` (its
-flags) and ``run`` (a thin call into the packages' functions). Exit status:
-0 done, 1 runtime fault, 2 bad usage or input, 130 interrupted. No
-traceback unless ``--debug``.
+Each subcommand is a module of `reports.commands` with ``HELP`` (one line),
+``DESCRIPTION`` and ``EXAMPLES`` (the text of its help), ``add_parser`` (its
+flags) and ``run`` (a call into the packages' functions). Exit status: 0
+done, 1 runtime fault, 2 bad usage or input, 130 interrupted. No traceback
+unless ``--debug``. Every subcommand takes ``-q/--quiet`` and
+``-v/--verbose``, which set the level of the standard `logging` module
+(messages on stderr) and switch the progress display off and on.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from ._common import UsageError
@@ -24,7 +28,7 @@ from .commands import (
     tongue,
 )
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "build_parser", "COMMANDS", "HelpFormatter", "configure_logging"]
 
 COMMANDS = {
     "tongue": tongue,
@@ -39,23 +43,113 @@ COMMANDS = {
 }
 
 
+DESCRIPTION = "Interreality experiments: a simulated and a real pendulum coupled in real time."
+
+EXAMPLES = """examples:
+  interreality tongue --plot tongue.png
+  interreality run --wbar 1.1 --abar 0.25 --realtime
+  interreality report --quick
+"""
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, via main()
+        prefix = "the following arguments are required: "
+        if message.startswith(prefix):
+            names = message[len(prefix) :]
+            raise UsageError(f"{names}: expected a value, found nothing (required)")
         raise UsageError(message)
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Help that shows every option's default and marks the required ones.
+
+    An option whose help text does not already say its default gets
+    ``(default: VALUE)`` from its argparse default; a required option gets
+    ``(required)``; a flag (no value) gets nothing. Descriptions and example
+    epilogs keep their line breaks.
+    """
+
+    def __init__(self, prog, indent_increment=2, max_help_position=30, width=None):
+        super().__init__(prog, indent_increment, max_help_position, width)
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default is argparse.SUPPRESS or action.nargs == 0:
+            return text
+        if action.required and action.option_strings:
+            return text if "required" in text else f"{text} (required)"
+        if "default" in text or action.default in (None, []) or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def add_verbosity_flags(p) -> None:
+    """-q/--quiet and -v/--verbose of every subcommand."""
+    g = p.add_argument_group("messages")
+    g.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="only errors on stderr: no progress display, no notes or warnings",
+    )
+    g.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="more on stderr: -v notes of each step, -vv debugging detail (default: 0, "
+        "warnings and a progress display on a terminal)",
+    )
+
+
+def configure_logging(quiet: bool = False, verbose: int = 0) -> None:
+    """Messages of the ``interreality`` loggers on stderr at the level asked for.
+
+    Parameters
+    ----------
+    quiet : bool
+        Errors only.
+    verbose : int
+        0 warnings, 1 notes (INFO), 2 or more debugging detail (DEBUG).
+    """
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO)[min(verbose, 1)]
+    if verbose >= 2 and not quiet:
+        level = logging.DEBUG
+    root = logging.getLogger("interreality")
+    root.setLevel(level)
+    if not any(getattr(h, "_interreality", False) for h in root.handlers):
+        h = logging.StreamHandler()  # sys.stderr at the time of each message
+        h.setFormatter(logging.Formatter("interreality: %(message)s"))
+        h._interreality = True
+        root.addHandler(h)
+    root.propagate = False
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
-    p = _Parser(prog="interreality", description=__doc__.splitlines()[0])
+    p = _Parser(
+        prog="interreality",
+        description=DESCRIPTION,
+        epilog=EXAMPLES,
+        formatter_class=HelpFormatter,
+    )
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, mod in COMMANDS.items():
-        sp = sub.add_parser(name, help=mod.HELP, description=mod.__doc__)
+        sp = sub.add_parser(
+            name,
+            help=mod.HELP,
+            description=getattr(mod, "DESCRIPTION", None),
+            epilog=getattr(mod, "EXAMPLES", None),
+            formatter_class=HelpFormatter,
+        )
         sp.add_argument(
             "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks"
         )
         mod.add_parser(sp)
+        add_verbosity_flags(sp)
     return p
 
 
@@ -81,6 +175,7 @@ def main(argv=None) -> int:
         if args.command is None:
             build_parser().print_help(sys.stderr)
             return 2
+        configure_logging(args.quiet, args.verbose)
         return int(COMMANDS[args.command].run(args) or 0)
     except KeyboardInterrupt as exc:
         rec = getattr(getattr(exc, "result", None), "record", None)

@@ -104,7 +104,7 @@ def test_human_summary(capsys, tmp_path):
 
 
 BAD = [
-    (["--abar", "0.2"], 2, "--wbar: expected a number > 0, found nothing"),
+    (["--abar", "0.2"], 2, "--wbar: expected a value, found nothing (required)"),
     (["--wbar", "-1", "--abar", "0.2"], 2, "--wbar: expected a number > 0"),
     (["--wbar", "1"], 2, "abar: expected abar, or both av and ar"),
     (["--wbar", "1", "--abar", "-0.2"], 2, "--abar: expected a number >= 0"),

@@ -1,6 +1,6 @@
 """interreality calibrate: beta and f_r from free-decay recordings.
 
-Thin layer over `ident.calibrate`; writes the calibration file (the schema
+The command over `ident.calibrate`; writes the calibration file (the schema
 of `stability.read_calibration`) to calibrations/ unless --out is given.
 """
 
@@ -17,28 +17,99 @@ from .._params import whole
 
 HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
 
+DESCRIPTION = """\
+The damping rate beta and natural frequency f_r of the real pendulum, with
+standard uncertainties, fitted to one or more free-decay recordings (records
+of interreality record-decay, or any text, CSV or MAT file of time and
+angle). The damping model (linear, quadratic or Coulomb) is chosen by the
+data unless --damping names one. The calibration file is written to
+calibrations/ unless --out is given; --calibration FILE of the other
+commands reads it."""
+
+EXAMPLES = """\
+examples:
+  interreality calibrate runs/20260101-120000-decay.csv
+  interreality calibrate data/real/jensen-benard/pendulum_free_swing_data_0*.txt --plot fit.png
+  interreality calibrate trial.txt --time-column 0 --angle-column 2 --angle-unit deg --json
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("files", nargs="+", metavar="FILE", help="recordings (text, CSV, MAT, records)")
-    p.add_argument("--format", default="auto", choices=("auto", "csv", "text", "mat"))
-    p.add_argument("--time-column", help="time column, NAME or INDEX (from 0)")
-    p.add_argument("--angle-column", help="angle column, NAME or INDEX (from 0)")
-    p.add_argument("--sigma-column", help="per-sample uncertainty column, NAME or INDEX")
-    p.add_argument("--angle-unit", default="rad", choices=("rad", "deg", "counts"))
-    p.add_argument("--counts-per-rev", help="encoder counts per revolution")
-    p.add_argument("--sample-rate", help="sample rate [Hz] of a file without a time column")
-    p.add_argument("--skip-rows", default="0", help="lines to skip before the data")
-    p.add_argument("--angle-scale", default="1", help="factor on the angle")
-    p.add_argument("--variable", help="MAT file: variable holding the angle")
-    p.add_argument("--time-variable", help="MAT file: variable holding the times")
-    p.add_argument("--row", default="0", help="MAT file: row of the angle (from 0)")
-    p.add_argument("--segments", help="MAT file: cells to use, e.g. 0,1,3 (default all)")
-    p.add_argument("--damping", default="auto", choices=("auto", "linear", "quadratic", "coulomb"))
-    p.add_argument("--out", metavar="FILE", help="calibration file (default calibrations/...)")
+    p.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help="recordings: records of record-decay, text, CSV or MAT files (required)",
+    )
+    p.add_argument(
+        "--format",
+        default="auto",
+        choices=("auto", "csv", "text", "mat"),
+        help="file format; auto decides by the suffix and the content",
+    )
+    p.add_argument(
+        "--time-column",
+        help="time column [s], NAME or INDEX from 0 (default: one named like time, t or "
+        "t_s, else column 0)",
+    )
+    p.add_argument(
+        "--angle-column",
+        help="angle column, NAME or INDEX from 0 (default: one named like theta or angle, "
+        "else column 1)",
+    )
+    p.add_argument(
+        "--sigma-column",
+        help="per-sample standard uncertainty of the angle, NAME or INDEX from 0, in the "
+        "angle's unit (default: none)",
+    )
+    p.add_argument(
+        "--angle-unit",
+        default="rad",
+        choices=("rad", "deg", "counts"),
+        help="unit of the angle column (counts needs --counts-per-rev)",
+    )
+    p.add_argument(
+        "--counts-per-rev",
+        help="encoder counts per revolution; also sets the resolution (default: none)",
+    )
+    p.add_argument(
+        "--sample-rate",
+        help="sample rate [Hz] of a file without a time column (default: none)",
+    )
+    p.add_argument("--skip-rows", default="0", help="lines to skip before the data [lines]")
+    p.add_argument(
+        "--angle-scale",
+        default="1",
+        help="factor on the angle after the unit conversion [dimensionless]",
+    )
+    p.add_argument(
+        "--variable", help="MAT file: variable holding the angle (default: the only large one)"
+    )
+    p.add_argument(
+        "--time-variable",
+        help="MAT file: variable holding the times [s] (default: one named time...)",
+    )
+    p.add_argument("--row", default="0", help="MAT file: row of the angle, from 0")
+    p.add_argument("--segments", help="MAT file: cells to use, e.g. 0,1,3 (default: all)")
+    p.add_argument(
+        "--damping",
+        default="auto",
+        choices=("auto", "linear", "quadratic", "coulomb"),
+        help="damping model; auto selects it by the data (information criterion)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="calibration file, JSON (default: calibrations/<time>-calibration.json)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.add_argument("--plot", metavar="FILE", help="fit and residuals (PNG, SVG, PDF)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--plot", metavar="FILE", help="fit and residuals, PNG, SVG or PDF (default: none)"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def _col(v):

@@ -1,6 +1,6 @@
 """interreality check-rig: bring-up of a new or changed rig.
 
-Thin layer over `rig.check_rig`: handshake, latency, encoder zero, drive sign
+The command over `rig.check_rig`: handshake, latency, encoder zero, drive sign
 and a_r from a pulse; the results are written into the rig file (--rig, in
 place, or --out). Exit status 1 when a check fails (after writing).
 """
@@ -17,19 +17,54 @@ from .._params import calibration_of, rig_of
 
 HELP = "bring-up of a rig: handshake, latency, encoder zero, drive sign and a_r"
 
+DESCRIPTION = """\
+Bring-up of a new or changed rig on a serial device (or the emulator):
+the handshake, the loop's latency, the encoder zero at rest, the sign of the
+drive and a_r from a pulse. The results are written into the rig file (--rig,
+in place, or --out). Exit status 1 when a check fails (after writing)."""
+
+EXAMPLES = """\
+examples:
+  interreality check-rig --backend serial:/dev/ttyACM0 --rig rig.toml
+  interreality check-rig --backend serial:/dev/pts/5 --out rig-checked.toml --json
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--backend", required=True, help="serial:PORT")
-    p.add_argument("--rig", metavar="FILE", help="rig description, updated in place")
-    p.add_argument("--out", metavar="FILE", help="write the updated rig here instead")
+    p.add_argument(
+        "--backend",
+        required=True,
+        help="the device, serial:PORT (a port such as /dev/ttyACM0, or the emulator's)",
+    )
+    p.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="rig description (TOML), updated in place (default: none, the built-in rig)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="write the updated rig here instead of into --rig (default: none)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite --out")
-    p.add_argument("--calibration", metavar="FILE", help="beta and f_r of the pendulum")
-    p.add_argument("--beta", help=f"damping [1/s] (default {PAPER.beta_per_s})")
-    p.add_argument("--fr", help=f"natural frequency [Hz] (default {PAPER.f_r_hz})")
+    p.add_argument(
+        "--calibration",
+        metavar="FILE",
+        help="calibration file: beta and f_r of the pendulum (default: none)",
+    )
+    p.add_argument(
+        "--beta", help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})"
+    )
+    p.add_argument(
+        "--fr",
+        help=f"natural frequency [Hz] (default: the calibration's, else {PAPER.f_r_hz})",
+    )
     p.add_argument("--dt", default=str(PAPER.dt_s), help="sample period [s]")
-    p.add_argument("--pulse", default="0.3", help="drive pulse [rad]")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--pulse", default="0.3", help="drive pulse for the sign and a_r [rad]")
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def run(args) -> int:

@@ -2,7 +2,7 @@
 
 Prints the device path as the last word of its first line on stdout, then
 behaves like the firmware, with a simulated pendulum inside, until
-interrupted. Thin layer over `rig.Emulator`.
+interrupted. The command over `rig.Emulator`.
 """
 
 from __future__ import annotations
@@ -17,26 +17,59 @@ from .._params import rig_of, whole
 
 HELP = "emulate the rig's device on a pseudo-terminal (for tests and rehearsal)"
 
+DESCRIPTION = """\
+A device emulator on a pseudo-terminal: it speaks the firmware's serial
+protocol, with a simulated pendulum inside, so that run, record-decay,
+check-rig and sweep --backend serial:PORT can be tried without hardware.
+The device path is the last word of the first line printed on stdout; it
+serves until interrupted (Ctrl-C) or for --serve-for seconds."""
+
+EXAMPLES = """\
+examples:
+  interreality emulate
+  interreality emulate --rig rig.toml --noise 0.002 --zero-offset 37
+  interreality emulate --speed 10 --serve-for 60
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--rig", metavar="FILE", help="rig description (encoder, DAC, a_r)")
-    p.add_argument("--counts-per-rev", help="encoder counts per revolution (default: the rig's)")
-    p.add_argument("--beta", default=str(PAPER.beta_per_s), help="pendulum's damping [1/s]")
-    p.add_argument("--fr", default=str(PAPER.f_r_hz), help="pendulum's frequency [Hz]")
-    p.add_argument("--dt", default=str(PAPER.dt_s), help="default sample period [s]")
-    p.add_argument("--ar", help="the pendulum's true a_r (default: the rig file's)")
+    p.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="rig description: encoder, DAC, a_r (default: none, the built-in rig)",
+    )
+    p.add_argument(
+        "--counts-per-rev",
+        help="encoder counts per revolution (default: the rig file's)",
+    )
+    p.add_argument("--beta", default=str(PAPER.beta_per_s), help="pendulum's damping rate [1/s]")
+    p.add_argument("--fr", default=str(PAPER.f_r_hz), help="pendulum's natural frequency [Hz]")
+    p.add_argument(
+        "--dt", default=str(PAPER.dt_s), help="sample period until the host sets one [s]"
+    )
+    p.add_argument("--ar", help="the pendulum's true a_r [dimensionless] (default: the rig file's)")
     p.add_argument("--sign", default="1", help="true wiring sign of the actuator, 1 or -1")
     p.add_argument("--noise", default="0", help="encoder noise, standard deviation [rad]")
     p.add_argument("--quadratic", default="0", help="quadratic damping [1/rad]")
     p.add_argument("--coulomb", default="0", help="Coulomb friction [rad/s^2]")
     p.add_argument("--actuator-delay", default="0", help="actuator latency [whole samples]")
     p.add_argument("--theta0", default="0", help="initial angle, at rest [rad]")
-    p.add_argument("--zero-offset", default="0", help="encoder count at the hanging position")
-    p.add_argument("--speed", default="1", help="clock K times faster than real time")
-    p.add_argument("--seed", help="seed of the noise")
-    p.add_argument("--protocol-version", help="announce another version (for tests)")
-    p.add_argument("--serve-for", help="stop after this many seconds (default: never)")
+    p.add_argument(
+        "--zero-offset",
+        default="0",
+        help="encoder count at the hanging position [counts]",
+    )
+    p.add_argument(
+        "--speed", default="1", help="clock K times faster than real time [dimensionless]"
+    )
+    p.add_argument("--seed", help="seed of the noise, a whole number (default: none)")
+    p.add_argument(
+        "--protocol-version",
+        help="announce another protocol version, to test the host's refusal (default: the "
+        "current one)",
+    )
+    p.add_argument("--serve-for", help="stop after this long [s] (default: never)")
 
 
 def run(args) -> int:

@@ -1,6 +1,6 @@
 """interreality record-decay: a free decay with zero drive, for calibration.
 
-Thin layer over `rig.record_decay`; the record has the format of a run's
+The command over `rig.record_decay`; the record has the format of a run's
 (phi and f''_v empty).
 """
 
@@ -17,16 +17,36 @@ from .run import build_spec, check_backend, check_outputs, emit
 
 HELP = "free decay of the (simulated) real pendulum, zero drive"
 
+DESCRIPTION = """\
+A free decay of the real pendulum with zero drive, recorded for
+calibration (interreality calibrate reads the record). The simulated
+pendulum is released from --theta0; on a serial device, release the
+pendulum by hand: the record says where it started. The record has the
+format of a run's, with phi and f''_v empty."""
+
+EXAMPLES = """\
+examples:
+  interreality record-decay --duration 30 --noise 0.002 --seed 1
+  interreality record-decay --backend serial:/dev/ttyACM0 --rig rig.toml --realtime
+  interreality record-decay --true-beta 0.5 --live
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
     add_physics_flags(p, coupling=False)
-    p.add_argument("--theta0", default="0.3", help="release angle [rad] (default 0.3)")
+    p.add_argument(
+        "--theta0",
+        default="0.3",
+        help="release angle of the simulated pendulum [rad]; a serial device starts where "
+        "the pendulum is",
+    )
     add_loop_flags(p, "decay")
     p.add_argument(
         "--live",
         action="store_true",
-        help="follow beta and f_r with the online estimator while recording",
+        help="follow beta and f_r with the online estimator while recording (printed "
+        "on stderr once a second)",
     )
 
 

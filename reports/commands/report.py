@@ -1,6 +1,6 @@
 """interreality report: theory, simulation and experiment side by side.
 
-Thin layer over `reports.report.make_report`. With no inputs it runs the
+The command over `reports.report.make_report`. With no inputs it runs the
 whole pipeline on the paper's parameters, with an emulated experiment
 (clearly labelled); with inputs it compares them. Writes report.html
 (self-contained), report.pdf, report.json and the figures (PNG, SVG) into
@@ -15,25 +15,58 @@ from .._common import UsageError, dump_json
 
 HELP = "comparison report (HTML, PDF, JSON): theory, simulation, experiment"
 
+DESCRIPTION = """\
+Theory, simulation and experiment side by side, in one self-contained
+HTML page, a PDF and a JSON of every number. With no inputs it runs the
+whole pipeline on the paper's parameters with an emulated experiment
+(labelled as such); with a calibration, free decays, run records or sweep
+stores it compares those. Everything goes into --out: report.html,
+report.pdf, report.json and the figures (PNG, SVG)."""
+
+EXAMPLES = """\
+examples:
+  interreality report --quick
+  interreality report --decay runs/*-decay.csv --experiment runs/*-run.csv
+  interreality report --calibration calibrations/cal.json --sweep sweeps/s.zarr --out rep
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--calibration", metavar="FILE", help="calibration file (beta, f_r, sigmas)")
     p.add_argument(
-        "--decay", metavar="FILE", nargs="+", default=[], help="free-decay recordings to calibrate"
+        "--calibration",
+        metavar="FILE",
+        help="calibration file: beta, f_r and their uncertainties (default: none; the "
+        "decays' if --decay, else the paper's values)",
+    )
+    p.add_argument(
+        "--decay",
+        metavar="FILE",
+        nargs="+",
+        default=[],
+        help="free-decay recordings to calibrate (default: none)",
     )
     p.add_argument(
         "--experiment",
         metavar="PATH",
         nargs="+",
         default=[],
-        help="run records (.csv) and sweep stores (.zarr, .nc) made on the rig or the emulator",
+        help="run records (.csv) and sweep stores (.zarr, .nc) made on the rig or the "
+        "emulator (default: none, an emulated experiment)",
     )
-    p.add_argument("--sweep", metavar="PATH", help="a simulated sweep store to use")
-    p.add_argument("--out", metavar="DIR", help="report folder (default report/<time>-report)")
+    p.add_argument(
+        "--sweep",
+        metavar="PATH",
+        help="a simulated sweep store to use (default: none, swept here)",
+    )
+    p.add_argument("--out", metavar="DIR", help="report folder (default: report/<time>-report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report")
-    p.add_argument("--quick", action="store_true", help="coarser grids (a quick look)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--quick", action="store_true", help="coarser grids and shorter runs (a quick look)"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def run(args) -> int:

@@ -1,6 +1,6 @@
 """interreality response: X(wbar) at fixed abar, swept up and down (the paper's Fig. 4).
 
-Thin layer over `rig.response_curve`.
+The command over `rig.response_curve`.
 """
 
 from __future__ import annotations
@@ -15,20 +15,49 @@ from .sweep import spec_from_args
 
 HELP = "response curve X(wbar) at fixed abar, up and down, with continuation"
 
+DESCRIPTION = """\
+The response curve of the paper's Fig. 4: the amplitude X of the final
+state against wbar at one abar, swept up and down with continuation (each
+run starts from the state the previous one ended in, so that hysteresis
+shows). A state that has come to rest is first kicked to --kick."""
+
+EXAMPLES = """\
+examples:
+  interreality response --abar 0.2 --wbar 0.6:1.4:41
+  interreality response --abar 0.3 --wbar 0.8:1.2:21 --direction up --plot fig4.png
+  interreality response --abar 0.2 --wbar 0.6:1.4:41 --json
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--abar", required=True, help="one value")
-    p.add_argument("--wbar", required=True, help="START:STOP:COUNT")
-    p.add_argument("--direction", default="both", choices=("up", "down", "both"))
-    p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r)")
+    p.add_argument("--abar", required=True, help="coupling strength [dimensionless], one value")
+    p.add_argument(
+        "--wbar",
+        required=True,
+        help="frequency ratios [dimensionless], START:STOP:COUNT inclusive",
+    )
+    p.add_argument(
+        "--direction",
+        default="both",
+        choices=("up", "down", "both"),
+        help="sweep wbar upwards, downwards or both ways",
+    )
+    p.add_argument(
+        "--ar",
+        help="fixed a_r, a_v = abar^2 / a_r [dimensionless] (default: a_v = a_r = abar)",
+    )
     add_physics_flags(p, coupling=False)
-    p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
-    p.add_argument("--backend", default="sim", help="sim")
-    p.add_argument("--kick", default="1e-3", help="floor a state at rest is kicked to [rad]")
-    p.add_argument("--plot", metavar="FILE", help="the curves (PNG, SVG, PDF)")
-    p.add_argument("--force", action="store_true", help="overwrite the plot")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--phi0", default="0.3", help="initial virtual angle of the first run [rad]")
+    p.add_argument("--backend", default="sim", help="the simulated pendulum, sim (the only one)")
+    p.add_argument(
+        "--kick", default="1e-3", help="angle a state at rest is kicked to before a run [rad]"
+    )
+    p.add_argument("--plot", metavar="FILE", help="the curves, PNG, SVG or PDF (default: none)")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def run(args) -> int:

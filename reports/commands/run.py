@@ -1,6 +1,6 @@
-"""interreality run: one coupled run of the paper's experiment on a simulated pendulum.
+"""interreality run: one coupled run of the paper's experiment.
 
-Thin layer over `rig.run_experiment`. The record (CSV + JSON sidecar) is
+The command over `rig.run_experiment`. The record (CSV + JSON sidecar) is
 written as the run goes, to runs/ unless --out is given.
 """
 
@@ -14,6 +14,22 @@ from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
 
 HELP = "one coupled run (real time or fast), recorded and classified"
+
+DESCRIPTION = """\
+One coupled run of the paper's experiment: the virtual pendulum of eq. (2)
+driven by the measured angle of the real one, which the drive moves in
+turn. The real pendulum is simulated (--backend sim, with optional realism)
+or a device on a serial port (--backend serial:PORT with --rig). The record
+(CSV of every step and a JSON sidecar) is written as the run goes; at the
+end the final state (rest, mixed or runaway) is classified. On a terminal
+a progress line shows the time, theta, phi and the state so far."""
+
+EXAMPLES = """\
+examples:
+  interreality run --wbar 1.1 --abar 0.25
+  interreality run --wbar 0.9 --abar 0.3 --realtime --plot run.png
+  interreality run --wbar 1.0 --abar 0.2 --backend serial:/dev/ttyACM0 --rig rig.toml
+"""
 
 
 def add_parser(p) -> None:

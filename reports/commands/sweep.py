@@ -1,6 +1,6 @@
 """interreality sweep: the simulated Arnold tongue over a (wbar, abar) grid.
 
-Thin layer over `rig.sweep`: tiles of the batch engine written to a Zarr
+The command over `rig.sweep`: tiles of the batch engine written to a Zarr
 store as they finish (--resume continues it), on local worker processes or
 a Dask cluster (--scheduler). Output under sweeps/ unless --out is given.
 With ``--backend serial:PORT``, or with realism flags on the sim backend
@@ -31,18 +31,58 @@ from .run import check_backend
 
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
 
+DESCRIPTION = """\
+The simulated Arnold tongue: one coupled run per point of a (wbar, abar)
+grid, each classified (rest, mixed, runaway), written to a Zarr store tile by
+tile as the tiles finish, so that an interrupted sweep continues with
+--resume. Runs on the local cores or a Dask cluster (--scheduler). With
+--backend serial:PORT, or with realism flags on the sim backend (an
+emulated experiment), the grid runs as a campaign: one recorded run per
+point, a_r fixed by the rig. Output under sweeps/ unless --out is given."""
+
+EXAMPLES = """\
+examples:
+  interreality sweep --wbar 0.5:1.5:41 --abar 0:0.4:21 --plot tongue.png
+  interreality sweep --wbar 0.5:1.5:81 --abar 0:0.4:41 --refine --out big.zarr
+  interreality sweep --wbar 0.8:1.2:5 --abar 0.2:0.3:3 --backend serial:/dev/ttyACM0 --rig rig.toml
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--wbar", required=True, help="START:STOP:COUNT")
-    p.add_argument("--abar", required=True, help="START:STOP:COUNT")
-    p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar")
+    p.add_argument(
+        "--wbar",
+        required=True,
+        help="frequency ratios [dimensionless], START:STOP:COUNT inclusive or one number",
+    )
+    p.add_argument(
+        "--abar",
+        required=True,
+        help="coupling strengths [dimensionless], START:STOP:COUNT inclusive or one number",
+    )
+    p.add_argument(
+        "--ar",
+        help="fixed a_r, a_v = abar^2 / a_r [dimensionless] (default: a_v = a_r = abar; "
+        "a campaign: the rig file's a_r)",
+    )
     add_physics_flags(p, coupling=False)
     p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
-    p.add_argument("--backend", default="sim", help="sim, or serial:PORT for a campaign")
+    p.add_argument(
+        "--backend",
+        default="sim",
+        help="sim (simulated), or serial:PORT for a campaign on a device",
+    )
     add_realism_flags(p)
-    p.add_argument("--rig", metavar="FILE", help="rig description (a campaign's a_r, limits)")
-    p.add_argument("--out", metavar="PATH", help="Zarr store (default sweeps/<time>-sweep.zarr)")
+    p.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="rig description: a campaign's a_r and limits (default: none)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="PATH",
+        help="Zarr store (default: sweeps/<time>-sweep.zarr)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing store")
     p.add_argument("--resume", action="store_true", help="finish an interrupted store")
     p.add_argument(
@@ -50,16 +90,24 @@ def add_parser(p) -> None:
         action="store_true",
         help="bisect each edge on wbar to 0.002 (undetermined runs lengthened)",
     )
-    p.add_argument("--workers", help="local cores to use (default: all)")
+    p.add_argument("--workers", help="local cores to use, a whole number >= 1 (default: all cores)")
     p.add_argument(
         "--processes",
         action="store_true",
-        help="run the workers as processes instead of numba threads",
+        help="run the workers as processes instead of threads",
     )
-    p.add_argument("--scheduler", help="address of a Dask distributed scheduler")
-    p.add_argument("--plot", metavar="FILE", help="state map with the three boundaries")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--scheduler",
+        help="address of a Dask distributed scheduler, HOST:PORT (default: none, local cores)",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="state map with the three boundaries, PNG, SVG or PDF (default: none)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def spec_from_args(args) -> SweepSpec:

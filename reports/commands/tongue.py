@@ -1,6 +1,6 @@
 """interreality tongue: the theoretical Arnold tongue (continuous and sampled).
 
-Thin layer over `stability.compute_tongue`. Defaults: the paper's beta
+The command over `stability.compute_tongue`. Defaults: the paper's beta
 (0.45 1/s) and f_r (1.57 Hz), dt = 0 (continuous theory), abar = 0:0.4:41.
 """
 
@@ -17,36 +17,81 @@ from .._params import calibration_of
 
 HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty band"
 
+DESCRIPTION = """\
+The theoretical Arnold tongue: for each abar, the band of wbar in which the
+coupled pendula lock into a mixed state (the paper's eq. (6) and Fig. 3), in
+closed form and, with --dt, for the sampled loop with its delay; with the
+standard uncertainties of beta and f_r (a calibration gives them), the band
+of the edges. The paper's beta and f_r unless told otherwise."""
+
+EXAMPLES = """\
+examples:
+  interreality tongue
+  interreality tongue --dt 0.035 --abar 0:0.4:9 --plot tongue.png
+  interreality tongue --calibration calibrations/cal.json --json
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
     p.add_argument(
-        "--calibration", metavar="FILE", help="calibration file: beta, f_r and their sigmas"
+        "--calibration",
+        metavar="FILE",
+        help="calibration file (beta, f_r and their standard uncertainties) written by "
+        "interreality calibrate (default: none)",
     )
-    p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
     p.add_argument(
-        "--fr", help=f"natural frequency of the real pendulum [Hz] (default {PAPER.f_r_hz})"
+        "--beta",
+        help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})",
     )
-    p.add_argument("--dt", help="loop period [s]; 0 = continuous theory only (default 0)")
-    p.add_argument("--delay-steps", default="0", help="output delay of the loop [steps]")
+    p.add_argument(
+        "--fr",
+        help="natural frequency of the real pendulum [Hz] (default: the calibration's, "
+        f"else {PAPER.f_r_hz})",
+    )
+    p.add_argument("--dt", help="loop period [s]; 0 gives the continuous theory only (default: 0)")
+    p.add_argument("--delay-steps", default="0", help="output delay of the loop [whole steps]")
     p.add_argument(
         "--velocity",
         default="state",
         choices=("state", "difference"),
-        help="velocity of the simulated real pendulum in the sampled loop",
+        help="velocity of the simulated real pendulum in the sampled loop: its state, or "
+        "the difference of the last two angles",
     )
-    p.add_argument("--abar", default="0:0.4:41", help="START:STOP:COUNT (default 0:0.4:41)")
-    p.add_argument("--wbar-min", default="0.3", help="lowest wbar searched (default 0.3)")
-    p.add_argument("--wbar-max", default="3", help="highest wbar searched (default 3)")
-    p.add_argument("--sigma-beta", help="standard uncertainty of beta [1/s]")
-    p.add_argument("--sigma-fr", help="standard uncertainty of f_r [Hz]")
-    p.add_argument("--seed", default="0", help="seed of the Monte-Carlo check of the band")
+    p.add_argument(
+        "--abar",
+        default="0:0.4:41",
+        help="coupling strengths [dimensionless], START:STOP:COUNT inclusive or one number",
+    )
+    p.add_argument(
+        "--wbar-min", default="0.3", help="lowest wbar searched for an edge [dimensionless]"
+    )
+    p.add_argument(
+        "--wbar-max", default="3", help="highest wbar searched for an edge [dimensionless]"
+    )
+    p.add_argument(
+        "--sigma-beta",
+        help="standard uncertainty of beta [1/s] (default: the calibration's, else none: no band)",
+    )
+    p.add_argument(
+        "--sigma-fr",
+        help="standard uncertainty of f_r [Hz] (default: the calibration's, else none: no band)",
+    )
+    p.add_argument(
+        "--seed", default="0", help="seed of the Monte-Carlo check of the band, a whole number"
+    )
     p.add_argument("--derive", action="store_true", help="include the symbolic derivation")
     p.add_argument("--latex", action="store_true", help="derivation in LaTeX (implies --derive)")
-    p.add_argument("--csv", metavar="FILE", help="write the edges as CSV")
-    p.add_argument("--plot", metavar="FILE", help="write the tongue as PNG, SVG or PDF")
+    p.add_argument(
+        "--csv", metavar="FILE", help="write the edges as CSV, one row per abar (default: none)"
+    )
+    p.add_argument(
+        "--plot", metavar="FILE", help="write the tongue as PNG, SVG or PDF (default: none)"
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def _request(args) -> tuple[TongueRequest, dict]:
