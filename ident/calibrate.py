@@ -449,7 +449,7 @@ class CalibrationResult:
 
 
 def calibrate(
-    paths, options: ReadOptions | None = None, damping: str = "auto"
+    paths, options: ReadOptions | None = None, damping: str = "auto", *, progress=None
 ) -> CalibrationResult:
     """Calibrate beta and f_r from one or several free-decay files.
 
@@ -459,6 +459,8 @@ def calibrate(
     options : ReadOptions, optional
         How to read every file.
     damping : {"auto", "linear", "quadratic", "coulomb"}
+    progress : callable, optional
+        ``progress(done, total, path)`` after each file [files].
 
     Returns
     -------
@@ -474,10 +476,12 @@ def calibrate(
         raise ValueError("FILE: expected at least one recording, found none")
     fits = []
     inputs = []
-    for p in paths:
+    for k, p in enumerate(paths):
         recs = read_recording(p, options)
         inputs.append({"path": str(p), "sha256": sha256_file(p)})
         fits.extend(calibrate_recording(r, damping) for r in recs)
+        if progress is not None:
+            progress(k + 1, len(paths), p)
     warnings = [f"{f.source}: {w}" for f in fits for w in f.warnings]
     if len(fits) == 1:
         f = fits[0]

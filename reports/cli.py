@@ -118,12 +118,23 @@ def configure_logging(quiet: bool = False, verbose: int = 0) -> None:
         level = logging.DEBUG
     root = logging.getLogger("interreality")
     root.setLevel(level)
-    if not any(getattr(h, "_interreality", False) for h in root.handlers):
-        h = logging.StreamHandler()  # sys.stderr at the time of each message
+    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+        h = _StderrHandler()
         h.setFormatter(logging.Formatter("interreality: %(message)s"))
-        h._interreality = True
         root.addHandler(h)
     root.propagate = False
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A handler writing to whatever sys.stderr is when a message comes."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
 
 
 def build_parser() -> argparse.ArgumentParser:

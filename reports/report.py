@@ -376,7 +376,7 @@ def _report(
     #    worker process beside the real-time experiment was tried: it delayed the
     #    loop's replies by 15-45 ms even with the loop at SCHED_FIFO)
     sim = _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input)
-    step(f"theory and simulation computed ({sim['seconds']:.1f} s)")
+    step("theory and simulation computed")
     tongue = None
     if emulate:
         # the emulated tongue needs no emulator: it runs while the emulator starts

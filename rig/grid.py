@@ -515,7 +515,7 @@ class ResponseCurve:
 _NAMES = {v: k for k, v in STATE_CODES.items()}
 
 
-def _sweep_line(spec: SweepSpec, order, kick: float):
+def _sweep_line(spec: SweepSpec, order, kick: float, tick=None):
     from stability.step import STATE_PHI, STATE_TH
 
     n_steps = n_steps_for(spec.duration_s, spec.base.dt_s)
@@ -545,6 +545,8 @@ def _sweep_line(spec: SweepSpec, order, kick: float):
         elif max(abs(x[STATE_TH]), abs(x[STATE_PHI])) < kick:
             # at rest: kick the virtual pendulum to the floor, from rest
             state[0] = initial_state(kick, spec.base.delay_steps)
+        if tick is not None:
+            tick()
     idx = sorted(order)
     return {
         "wbar": [float(spec.wbar[j]) for j in idx],
@@ -554,7 +556,7 @@ def _sweep_line(spec: SweepSpec, order, kick: float):
 
 
 def response_curve(
-    spec: SweepSpec, direction: str = "both", kick_rad: float = 1e-3
+    spec: SweepSpec, direction: str = "both", kick_rad: float = 1e-3, *, progress=None
 ) -> ResponseCurve:
     """Response curve X(wbar) at the single abar of ``spec`` (the paper's Fig. 4).
 
@@ -568,6 +570,8 @@ def response_curve(
         With one abar.
     direction : {"up", "down", "both"}
     kick_rad : float
+    progress : callable, optional
+        ``progress(done, total)`` after each point [runs].
 
     Returns
     -------
@@ -578,9 +582,19 @@ def response_curve(
     if direction not in ("up", "down", "both"):
         raise ValueError(f"direction: expected up, down or both, found {direction!r}")
     n = spec.wbar.size
-    up = _sweep_line(spec, range(n), kick_rad) if direction in ("up", "both") else None
+    total = n * (2 if direction == "both" else 1)
+    done = [0]
+
+    def tick():
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total)
+
+    up = _sweep_line(spec, range(n), kick_rad, tick) if direction in ("up", "both") else None
     down = (
-        _sweep_line(spec, range(n - 1, -1, -1), kick_rad) if direction in ("down", "both") else None
+        _sweep_line(spec, range(n - 1, -1, -1), kick_rad, tick)
+        if direction in ("down", "both")
+        else None
     )
     hyst = []
     if up and down:

@@ -40,7 +40,7 @@ def _run_cli(*args):
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("report") / "r"
-    code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json")
+    code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json", "-v")
     assert code == 0, err
     d = json.loads(so)
     return d, json.loads(Path(d["data"]).read_text()), err
@@ -62,8 +62,10 @@ def test_report_writes_every_document_and_figure(quick):
     for fig in ("phase_diagram", "response", "time_series", "calibration"):
         assert {f"{fig}.png", f"{fig}.svg"} <= names
     assert all(Path(p).stat().st_size > 5000 for p in d["figures"])
-    # progress is shown on stderr, step by step
+    # progress on stderr step by step (with --json in a pipe only with -v), each
+    # step's elapsed time said once
     assert "[1/6]" in err and "[6/6]" in err
+    assert "s) (" not in err and err.count("computed (") == 1
     # clearly labelled as emulated, with the truth it was emulated from
     emu = c["experiment"]["emulated"]
     assert emu is not None and "emulat" in emu["note"]

@@ -14,6 +14,7 @@ from stability import default_output_path, provenance
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
+from .._progress import log, progress_bar
 
 HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
 
@@ -163,10 +164,20 @@ def run(args) -> int:
         raise UsageError(
             f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot)!r}"
         )
+    bar = progress_bar(args, len(args.files), "file", "calibrate") if len(args.files) > 1 else None
+
+    def progress(done, total, path):
+        log.info("calibrated %s (%d/%d)", path, done, total)
+        if bar is not None:
+            bar.update(1)
+
     try:
-        result = calibrate(args.files, opts, args.damping)
+        result = calibrate(args.files, opts, args.damping, progress=progress)
     except RecordingError as exc:
         raise UsageError(str(exc)) from exc
+    finally:
+        if bar is not None:
+            bar.close()
     meta = provenance(
         {"damping": args.damping, **{k: v for k, v in opts.__dict__.items()}},
         {},

@@ -9,11 +9,11 @@ from __future__ import annotations
 import math
 import sys
 
-from rig import record_decay
+from rig import default_record_path, record_decay
 
 from .._common import UsageError, parse_number
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options
-from .run import build_spec, check_backend, check_outputs, emit
+from .run import build_spec, check_backend, check_outputs, emit, progress_of
 
 HELP = "free decay of the (simulated) real pendulum, zero drive"
 
@@ -67,7 +67,11 @@ def run(args) -> int:
     live, on_sample = None, None
     if args.live:
         live, on_sample = _live(params, opts, theta0)
-    outcome = record_decay(spec, out, force=args.force, on_sample=on_sample)
+    path = out if out is not None else default_record_path("decay")
+    display = progress_of(args, spec, path, "decay", coupled=False)
+    display.enabled = display.enabled and not args.live  # --live prints its own lines
+    with display:
+        outcome = record_decay(spec, path, force=args.force, on_sample=on_sample)
     r = outcome.result
     d = {
         "record": outcome.record,

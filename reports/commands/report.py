@@ -12,6 +12,8 @@ from __future__ import annotations
 import sys
 
 from .._common import UsageError, dump_json
+from .._progress import log as logger
+from .._progress import progress_wanted
 
 HELP = "comparison report (HTML, PDF, JSON): theory, simulation, experiment"
 
@@ -87,8 +89,14 @@ def run(args) -> int:
         command=shlex.join(["interreality", *getattr(args, "argv", sys.argv[1:])]),
     )
 
+    shown = progress_wanted(args)
+
     def log(message):
-        print(f"interreality: {message}", file=sys.stderr, flush=True)
+        # the steps on a terminal; in a pipe or with --json only with -v
+        if shown:
+            print(f"interreality: {message}", file=sys.stderr, flush=True)
+        else:
+            logger.info(message)
 
     try:
         res = make_report(req, log=log)

@@ -11,6 +11,7 @@ from rig import response_curve
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_physics_flags
+from .._progress import progress_bar
 from .sweep import spec_from_args
 
 HELP = "response curve X(wbar) at fixed abar, up and down, with continuation"
@@ -68,7 +69,19 @@ def run(args) -> int:
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
     from .._common import parse_number
 
-    r = response_curve(spec, args.direction, parse_number("kick", args.kick))
+    kick = parse_number("kick", args.kick)
+    total = spec.wbar.size * (2 if args.direction == "both" else 1)
+    bar = progress_bar(args, total, "run", "response")
+
+    def progress(done, total):
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    try:
+        r = response_curve(spec, args.direction, kick, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
     d = r.to_dict()
     if plot is not None:
         from ..figures import plot_response

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import sys
 
-from rig import RunSpec, parse_backend, read_record, run_experiment
+from rig import RunSpec, default_record_path, parse_backend, read_record, run_experiment
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
+from .._progress import RecordProgress, progress_wanted
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
@@ -71,8 +72,33 @@ def run(args) -> int:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
     spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
-    outcome = run_experiment(spec, out, force=args.force)
+    path = out if out is not None else default_record_path("run")
+    with progress_of(args, spec, path, "run"):
+        outcome = run_experiment(spec, path, force=args.force)
     return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
+
+
+def progress_of(args, spec: RunSpec, path, desc: str, coupled: bool = True) -> RecordProgress:
+    """The progress display of a real-time or serial run (off in pipes, --json, -q)."""
+    import math
+
+    from rig import ClassifierConfig
+
+    timed = spec.realtime or spec.backend.startswith("serial:")
+    cls = None
+    if coupled:
+        cpr = spec.rig.counts_per_rev if spec.rig is not None else spec.sim.counts_per_rev
+        res = None if not cpr else 2 * math.pi / cpr
+        floor = ClassifierConfig.amplitude_floor(res, spec.sim.noise_rad)
+        cls = ClassifierConfig.for_loop(spec.params.dt_s, spec.params.f_r_hz, floor)
+    return RecordProgress(
+        path,
+        spec.n_steps,
+        spec.params.dt_s,
+        desc,
+        cls,
+        enabled=timed and progress_wanted(args),
+    )
 
 
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:

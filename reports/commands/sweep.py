@@ -27,6 +27,7 @@ from .._params import (
     sim_options,
     whole,
 )
+from .._progress import log, progress_bar
 from .run import check_backend
 
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
@@ -165,11 +166,7 @@ def run(args) -> int:
     else:
         out = default_output_path("sweeps", "sweep", ".zarr")
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
-    bar = None
-    if not args.quiet and sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=spec.wbar.size * spec.abar.size, unit="pt", file=sys.stderr)
+    bar = progress_bar(args, spec.wbar.size * spec.abar.size, "pt", "sweep")
 
     def progress(done, total):
         if bar is not None:
@@ -191,7 +188,7 @@ def run(args) -> int:
                 resume=args.resume,
                 force=args.force,
                 progress=progress,
-                log=lambda m: print(f"interreality: {m}", file=sys.stderr),
+                log=log.warning,
             )
         else:
             res = sweep(
