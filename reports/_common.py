@@ -70,18 +70,23 @@ def parse_grid(name: str, text: str) -> np.ndarray:
     return np.linspace(start, stop, count)
 
 
-def check_output(path: str | os.PathLike, force: bool, flag: str) -> Path:
-    """Refuse to overwrite ``path`` without --force, and check its folder is writable.
+def check_output(path: str | os.PathLike, force: bool, flag: str, recognise=None) -> Path:
+    """Refuse an existing ``path`` without --force, or one this toolkit did not write.
+
+    With --force an existing file is replaced only when it is an output of
+    interreality (`stability.written_by_us`, or ``recognise(path)``); the
+    folder must be writable. Writers then replace it atomically.
 
     Returns
     -------
     Path
     """
+    from stability import check_replace
+
     p = Path(path)
-    if p.exists() and not force:
-        raise UsageError(f"{flag}: {p} exists; pass --force to overwrite it")
     if p.is_dir():
         raise UsageError(f"{flag}: {p} is a folder; expected a file path")
+    check_replace(p, force, flag, recognise)
     parent = p.parent if str(p.parent) else Path(".")
     for anc in [parent, *parent.parents]:
         if anc.exists():

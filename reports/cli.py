@@ -9,6 +9,7 @@ traceback unless ``--debug``.
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 
 from ._common import UsageError
@@ -98,6 +99,10 @@ def main(argv=None) -> int:
     except Exception as exc:  # a runtime fault: device, file system, solver
         if debug:
             raise
+        full = _no_space(exc)
+        if full is not None:
+            print(f"interreality: {full}", file=sys.stderr)
+            return 1
         rec = getattr(getattr(exc, "result", None), "record", None)
         kept = f"; drive at zero; record kept: {rec}" if rec else ""
         name = "" if type(exc).__name__ == "RigFault" else f"{type(exc).__name__}: "
@@ -120,6 +125,21 @@ def _sigterm_as_interrupt() -> None:
         signal.signal(signal.SIGTERM, handler)
     except (ValueError, OSError):
         pass
+
+
+def _no_space(exc: BaseException) -> str | None:
+    """The message "no space left on device writing PATH" when a full disk caused ``exc``."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+            msg = str(exc.strerror or "")
+            if "writing" in msg:
+                return msg
+            where = exc.filename or "a file"
+            return f"no space left on device writing {where}"
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _one_line(exc: BaseException) -> str:

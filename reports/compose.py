@@ -18,6 +18,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from stability import atomic_write_text, written_beside
+
 from .figures import (
     COLORS,
     plot_calibration,
@@ -664,10 +666,11 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
         images[name] = paths[-2].read_bytes()  # the PNG, embedded in the HTML as it is
     sections = build_sections(content)
     captions = {k: v[1] for k, v in figs.items()}
-    (out / "report.html").write_text(
-        render_html(content["title"], sections, images, captions), encoding="utf-8"
+    atomic_write_text(
+        out / "report.html", render_html(content["title"], sections, images, captions)
     )
-    render_pdf(out / "report.pdf", content["title"], sections, figs)
+    with written_beside(out / "report.pdf") as tmp:
+        render_pdf(tmp, content["title"], sections, figs)
     for fig, _ in figs.values():
         plt.close(fig)
     content["figures"] = {k: [str(p) for p in paths if p.stem == k] for k in figs}

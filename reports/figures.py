@@ -61,9 +61,10 @@ def save_figure(fig, path, metadata: dict | None = None, *, close: bool = True) 
         md = {"Creator": "interreality", "Description": text}
     else:
         md = {"Creator": "interreality", "Subject": text}
-    if p.parent and not p.parent.exists():
-        p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, metadata=md, dpi=150 if ext == ".png" else None)
+    from stability import written_beside
+
+    with written_beside(p) as tmp:  # a failed or killed save leaves the old file whole
+        fig.savefig(tmp, metadata=md, dpi=150 if ext == ".png" else None, format=ext[1:])
     if close:
         plt.close(fig)
     return p

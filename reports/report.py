@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -38,8 +37,11 @@ from rig import (
 )
 from stability import (
     PAPER,
+    FolderOutputs,
+    ForeignOutputError,
     LoopParameters,
     TongueRequest,
+    atomic_write_json,
     compute_tongue,
     critical_wbar,
     default_output_path,
@@ -48,6 +50,7 @@ from stability import (
     sha256_file,
     software_version,
     utc_now,
+    written_by_us,
 )
 
 from ._common import json_ready
@@ -218,21 +221,54 @@ class ReportResult:
 _OUTPUTS = ("report.html", "report.pdf", "report.json", "figures", "data", "experiment")
 
 
-def _prepare_out(req: ReportRequest) -> Path:
+def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
+    """The report folder, its existing outputs set aside (`stability.FolderOutputs`).
+
+    Only a report of interreality is replaced (its report.json says so), each
+    output on its own; the folder's other files are never touched, and an
+    input inside an output that would be replaced is refused.
+    """
     out = Path(req.out) if req.out else default_output_path("report", "report", "")
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: is a file; expected a folder for the report")
-    taken = [n for n in _OUTPUTS if (out / n).exists()]
+    outputs = FolderOutputs(out, _OUTPUTS)
+    taken = outputs.existing()
     if taken and not req.force:
         raise FileExistsError(
-            f"--out {out}: holds a report ({', '.join(taken)}); pass --force to overwrite it"
+            f"--out {out}: holds a report ({', '.join(taken)}); pass --force to replace it"
         )
-    for n in taken:
-        p = out / n
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    if taken and not written_by_us(out / "report.json"):
+        raise ForeignOutputError(
+            f"--out {out}: holds {', '.join(taken)} but no report.json of interreality; "
+            "--force replaces only a report interreality wrote, so it is left as it is"
+        )
+    for flag, p in _flagged_inputs(req):
+        for n in taken:
+            if _inside(p, out / n):
+                raise InputError(
+                    f"{flag} {p}: lies inside {out / n}, which --force replaces; move it "
+                    "out of the report folder or choose another --out"
+                )
+    outputs.begin()
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "data").mkdir(exist_ok=True)
-    return out
+    return out, outputs
+
+
+def _flagged_inputs(req) -> list:
+    ps = [("--calibration", req.calibration)] if req.calibration else []
+    ps += [("--decay", d) for d in req.decays] + [("--experiment", e) for e in req.experiments]
+    if req.sweep:
+        ps.append(("--sweep", req.sweep))
+    return ps
+
+
+def _inside(path, folder) -> bool:
+    try:
+        Path(os.path.realpath(path)).relative_to(os.path.realpath(folder))
+    except ValueError:
+        return False
+    return True
 
 
 class _Steps:
@@ -295,25 +331,30 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
     for d in req.decays:
         if not Path(d).exists():
             raise InputError(f"--decay {d}: no such file")
-    out = _prepare_out(req)
+    out, outputs = _prepare_out(req)
     step = _Steps(6 if emulate else 4 + int(bool(decays)), log)
     step("inputs read" if req.has_inputs else "no inputs: the whole pipeline, emulated experiment")
 
     # -- the emulator starts now, in its own process, while the theory is computed
     emulator = None
-    if emulate:
-        (out / "experiment").mkdir(parents=True, exist_ok=True)
-        emulator = EmulatorProcess(
-            replace(req.emulated, speed=req.emulated.speed or grids.emulator_speed),
-            out / "experiment" / "rig.toml",
-        )
     try:
-        return _report(
+        if emulate:
+            (out / "experiment").mkdir(parents=True, exist_ok=True)
+            emulator = EmulatorProcess(
+                replace(req.emulated, speed=req.emulated.speed or grids.emulator_speed),
+                out / "experiment" / "rig.toml",
+            )
+        result = _report(
             req, grids, out, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
         )
+    except BaseException:
+        outputs.rollback()  # the old report comes back whole; the failed one goes to .failed/
+        raise
     finally:
         if emulator is not None:
             emulator.stop()
+    outputs.commit()
+    return result
 
 
 def _report(
@@ -529,7 +570,7 @@ def _report(
     elapsed = round(time.perf_counter() - t0, 3)
     content["provenance"]["elapsed_s"] = elapsed
     data = out / "report.json"
-    data.write_text(json.dumps(json_ready(content), indent=1, allow_nan=False) + "\n")
+    atomic_write_json(data, json_ready(content))
     return ReportResult(out / "report.html", out / "report.pdf", data, figures, elapsed, content)
 
 
@@ -655,7 +696,7 @@ def _calibrate_decays(decays, out, step):
     except (RecordingError, ValueError) as exc:
         raise InputError(f"--decay: {' '.join(str(exc).split())}") from None
     cal_file = out / "data" / "calibration.json"
-    cal_file.write_text(json.dumps(decay_cal.to_dict(), indent=1, allow_nan=False) + "\n")
+    atomic_write_json(cal_file, decay_cal.to_dict())
     step("decays calibrated")
     return decay_cal
 

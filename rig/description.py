@@ -30,6 +30,8 @@ from pathlib import Path
 
 import tomli_w
 
+from stability.outputs import atomic_write_text, read_input_text
+
 __all__ = ["RigDescription", "read_rig", "write_rig", "EXAMPLE_RIG"]
 
 
@@ -170,23 +172,61 @@ _SECTIONS = {
 }
 
 
+_INT_FIELDS = (
+    "counts_per_rev",
+    "zero_count",
+    "dac_zero_code",
+    "dac_max_code",
+    "dac_min_code",
+    "drive_sign",
+)
+
+
+def _check_value(p, sec: str, key: str, attr: str, v):
+    """A value of the rig file of the right type, or ValueError naming the file and the field."""
+    where = f"rig: {p}: {sec}.{key}"
+    if attr in _INT_FIELDS:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(f"{where}: expected a whole number, found {v!r}")
+        if abs(v) > 2**31:
+            raise ValueError(f"{where}: expected a whole number below 2**31, found {v!r}")
+        return v
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"{where}: expected a number, found {v!r}")
+    if not math.isfinite(v):
+        raise ValueError(f"{where}: expected a finite number, found {v!r}")
+    return float(v)
+
+
+_FIELD_KEYS = {
+    attr: f"{sec}.{key}" for sec, keys in _SECTIONS.items() for key, attr in keys.items()
+}
+
+
 def read_rig(path) -> RigDescription:
     """Read a rig file; missing keys take the defaults of `RigDescription`.
+
+    The file is refused above `stability.MAX_INPUT_BYTES` or when it is not
+    a regular file, and every value is checked for its type (a whole number
+    or a finite number), its section for being a table, and the pendulum's
+    inertia for being possible (parallel-axis theorem: I >= m l_c^2).
 
     Raises
     ------
     ValueError
-        Not TOML, unknown sections or keys, or bad values (naming the file).
+        Not TOML, unknown sections or keys, or bad values (naming the file and the field).
     """
     p = Path(path)
+    text = read_input_text(p, "rig")
     try:
-        d = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"rig: {p}: no such file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"rig: {p}: expected a TOML rig description ({exc})") from exc
     kw = {}
     for sec, body in d.items():
+        if sec in _SECTIONS or sec in ("bringup", "derived"):
+            if not isinstance(body, dict):
+                raise ValueError(f"rig: {p}: [{sec}]: expected a table, found {body!r}")
         if sec == "bringup":
             kw["bringup"] = dict(body)
             continue
@@ -202,11 +242,22 @@ def read_rig(path) -> RigDescription:
                 raise ValueError(
                     f"rig: {p}: unknown key {sec}.{k} (expected {', '.join(_SECTIONS[sec])})"
                 )
-            kw[_SECTIONS[sec][k]] = v
+            kw[_SECTIONS[sec][k]] = _check_value(p, sec, k, _SECTIONS[sec][k], v)
     try:
-        return RigDescription(**kw)
+        rig = RigDescription(**kw)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"rig: {p}: {exc}".replace("rig: rig:", "rig:")) from exc
+        msg = str(exc).removeprefix("rig: ")
+        for attr, key in _FIELD_KEYS.items():  # the file's names for the fields
+            if msg.startswith(attr + ":"):
+                msg = key + msg[len(attr) :]
+        raise ValueError(f"rig: {p}: {msg}") from exc
+    least = rig.mass_kg * rig.com_m**2
+    if rig.inertia_kg_m2 < least * (1 - 1e-9):
+        raise ValueError(
+            f"rig: {p}: pendulum.inertia_kg_m2: expected at least mass_kg * com_m^2 = "
+            f"{least:.4g} kg m^2 (parallel-axis theorem), found {rig.inertia_kg_m2!r}"
+        )
+    return rig
 
 
 def write_rig(rig: RigDescription, path) -> Path:
@@ -221,10 +272,9 @@ def write_rig(rig: RigDescription, path) -> Path:
     if rig.bringup:
         out["bringup"] = rig.bringup
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     text = tomli_w.dumps(out)
-    p.write_text(
-        "# interreality rig description (SI units); [derived] is recomputed on read\n" + text
+    atomic_write_text(
+        p, "# interreality rig description (SI units); [derived] is recomputed on read\n" + text
     )
     return p
 

@@ -16,6 +16,7 @@ version, the command.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +24,7 @@ import numpy as np
 import xarray as xr
 
 from stability import PAPER, LoopParameters, provenance
+from stability.outputs import check_replace, no_space, remove_ours, swap_in, written_beside
 
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig
@@ -41,6 +43,10 @@ __all__ = [
     "campaign",
     "wait_for_rest",
     "sweep_summary",
+    "partial_store_path",
+    "store_target",
+    "create_store",
+    "open_for_resume",
 ]
 
 FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
@@ -338,16 +344,16 @@ def sweep(
     ValueError
         ``resume`` against a store made with other parameters or grid.
     """
-    path = None if out is None else Path(out)
+    final = None if out is None else Path(out)
     final_nc = None
-    if path is not None and path.suffix == ".nc":
+    if final is not None and final.suffix == ".nc":
         # NetCDF is written whole at the end; the tiles go to a Zarr store beside it
-        final_nc = path
-        if final_nc.exists() and not (force or resume):
-            raise FileExistsError(f"{final_nc} exists; pass --force to overwrite it")
-        path = path.with_name(path.name + ".partial.zarr")
-        if not path.exists() and resume and final_nc.exists():
+        final_nc = final
+        if not partial_store_path(final).exists() and resume and final_nc.exists():
             raise ValueError(f"resume: {final_nc} is already complete")
+    path = None if final is None else store_target(final, resume, force)
+    if final_nc is not None:
+        path = partial_store_path(final_nc)
     ds = _empty(spec) if path is None else _prepare_store(spec, _empty(spec), path, resume, force)
     total = spec.abar.size * spec.wbar.size
     computed = 0
@@ -375,12 +381,15 @@ def sweep(
         nc.attrs = {
             k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in ds.attrs.items()
         }
-        nc.to_netcdf(final_nc, engine="scipy")
+        with written_beside(final_nc) as tmp:
+            nc.to_netcdf(tmp, engine="scipy")
         import shutil
 
         shutil.rmtree(path)
         return SweepResult(ds, str(final_nc), computed)
-    return SweepResult(ds, None if path is None else str(path), computed)
+    if path is not None and path != final:
+        swap_in(path, final)
+    return SweepResult(ds, None if path is None else str(final), computed)
 
 
 _RESULTS = ("X", "state", "growth_per_s", "freq_hz", "phase_rad")
@@ -394,7 +403,7 @@ def _prepare_store(
     Returns the dataset to fill: ``ds`` itself, or the stored one when resuming.
     """
     if path.exists() and resume:
-        old = open_sweep(path)
+        old = open_for_resume(path)
         for k, v in spec.attrs().items():
             if str(old.attrs.get(k)) != str(v):
                 raise ValueError(
@@ -407,13 +416,121 @@ def _prepare_store(
             or not np.allclose(old["abar"], spec.abar)
         ):
             raise ValueError(f"resume: {path} holds another grid")
-        return old.load()
-    if path.exists() and not force:
-        raise FileExistsError(f"{path} exists; pass --force to overwrite it or --resume")
+        return old
     chunks = (1, min(spec.wbar.size, spec.tile))
     enc = {v: {"chunks": chunks} for v in (*_RESULTS, "done")}
-    ds.to_zarr(path, mode="w", encoding=enc, consolidated=False)
+    create_store(ds, path, enc)
     return ds
+
+
+# -- how a store is opened, replaced and checked (the rules of safe outputs) ----------------
+
+
+def partial_store_path(path) -> Path:
+    """Where a sweep that replaces ``path`` (--force) builds its store: ``PATH.partial.zarr``.
+
+    The old store stays whole until the new one is complete and renamed
+    over it; a sweep killed before that leaves this store beside the old
+    one, and ``--resume`` continues it. (A NetCDF output is always built
+    here, then written whole.)
+    """
+    p = Path(path)
+    return p.with_name(p.name + ".partial.zarr")
+
+
+def store_target(path, resume: bool, force: bool) -> Path:
+    """The store a sweep (or campaign) writes: ``path`` itself or its partial replacement.
+
+    - ``resume``: the partial replacement if one is there, else ``path``;
+    - ``path`` exists and ``force``: only a store (or NetCDF file) this
+      toolkit wrote is replaced; it is left whole and the new one goes to
+      `partial_store_path` (an earlier partial one, ours, is started afresh);
+    - ``path`` exists otherwise: `FileExistsError`.
+
+    Raises
+    ------
+    FileExistsError, stability.ForeignOutputError
+    """
+    p = Path(path)
+    part = partial_store_path(p)
+    if resume:
+        return part if part.exists() else p
+    if not (p.exists() or p.is_symlink()):
+        return p
+    if not force:
+        raise FileExistsError(f"--out {p}: exists; pass --force to replace it or --resume")
+    check_replace(p, True, "--out")
+    if part.exists() or part.is_symlink():
+        remove_ours(part)
+        runs = part.with_name(part.name + ".runs")
+        if runs.is_dir() and not runs.is_symlink():
+            import shutil
+
+            shutil.rmtree(runs)
+    return part
+
+
+def create_store(ds: xr.Dataset, path: Path, encoding: dict) -> None:
+    """Write the empty store whole beside ``path``, then rename it into place.
+
+    A store is never seen with its coordinates or attributes missing: a
+    failure (a full disk) removes the half-written copy.
+    """
+    import secrets
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        ds.to_zarr(tmp, mode="w-", encoding=encoding, consolidated=False)
+        if path.exists():  # an empty folder given with --force, or ours
+            remove_ours(path)
+        os.rename(tmp, path)
+    except BaseException as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        full = _enospc(exc)
+        if full:
+            raise no_space(path, exc) from exc
+        raise
+
+
+def open_for_resume(path) -> xr.Dataset:
+    """Open a store to resume it, loaded; a store that cannot be read is refused as damaged.
+
+    Raises
+    ------
+    ValueError
+        "resume: PATH is damaged (...)": missing coordinates, variables or
+        attributes, or chunks that cannot be read (a full disk, a copy cut).
+    """
+    need = ("wbar", "abar", *_RESULTS, "done")
+    try:
+        ds = open_sweep(path)
+        missing = [k for k in need if k not in ds.variables]
+        if missing:
+            raise ValueError(f"{', '.join(missing)} missing")
+        if ds.attrs.get("software") != "interreality":
+            raise ValueError("no interreality attributes")
+        return ds.load()
+    except Exception as exc:
+        reason = " ".join(str(exc).split())[:200] or type(exc).__name__
+        raise ValueError(
+            f"resume: {path} is damaged ({reason}); it cannot be resumed: pass --force to "
+            "compute it afresh"
+        ) from exc
+
+
+def _enospc(exc) -> bool:
+    import errno
+
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _store(ds, path, i, js, *values, write: bool = True) -> None:
@@ -443,7 +560,12 @@ def _write_region(ds, names, region, path) -> None:
     for v in sub.data_vars:
         sub[v].attrs = {}
         sub[v].encoding = {}
-    sub.to_zarr(path, region=region, consolidated=False)
+    try:
+        sub.to_zarr(path, region=region, consolidated=False)
+    except Exception as exc:
+        if _enospc(exc):
+            raise no_space(path, exc) from exc
+        raise
 
 
 def grid_edges(ds: xr.Dataset) -> list[dict]:
@@ -784,7 +906,8 @@ def campaign(
     sim = SimOptions() if sim is None else sim
     a_r = spec.a_r if spec.a_r is not None else rig.a_r
     spec = _replace(spec, a_r=a_r, tile=1)
-    path = Path(out)
+    final = Path(out)
+    path = store_target(final, resume, force)
     runs = path.with_name(path.name + ".runs")
     ds = _empty(spec)
     ds.attrs["backend"] = backend
@@ -863,7 +986,10 @@ def campaign(
         if progress is not None:
             progress(int(ds["done"].values.sum()), ds["done"].size)
     flush_row()
-    return SweepResult(ds, str(path), computed)
+    if path != final:
+        swap_in(path, final)
+        swap_in(runs, final.with_name(final.name + ".runs"))
+    return SweepResult(ds, str(final), computed)
 
 
 def sweep_summary(spec: SweepSpec, result: SweepResult, refine: bool = False) -> dict:

@@ -22,6 +22,7 @@ in its safe state (zero drive) and closed, the record is closed and kept, and
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import os
@@ -373,6 +374,8 @@ def run_loop(
                 "timing": None if timing is None else timing.to_dict(),
             }
         )
+        if result.record != str(record.path):  # a completed replacement renamed into place
+            result = dataclasses.replace(result, record=str(record.path))
     if stopped == "interrupted":
         raise RunInterrupted(result) from error
     if stopped == "fault":

@@ -14,6 +14,7 @@ from . import (
     calibration,
     equations,
     metadata,
+    outputs,
     params,
     sampled,
     step,
@@ -25,6 +26,7 @@ from .analysis import *  # noqa: F403
 from .calibration import *  # noqa: F403
 from .equations import *  # noqa: F403
 from .metadata import *  # noqa: F403
+from .outputs import *  # noqa: F403
 from .params import *  # noqa: F403
 from .sampled import *  # noqa: F403
 from .step import *  # noqa: F403
@@ -45,5 +47,6 @@ __all__ = [
     *analysis.__all__,
     *calibration.__all__,
     *metadata.__all__,
+    *outputs.__all__,
     "__version__",
 ]

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .metadata import sha256_file
+from .outputs import read_input_text
 from .params import DampingModel
 
 __all__ = ["CALIBRATION_SCHEMA", "CALIBRATION_SCHEMA_VERSION", "Calibration", "read_calibration"]
@@ -60,11 +61,10 @@ def read_calibration(path) -> Calibration:
         message names the file and what was expected.
     """
     p = Path(path)
+    text = read_input_text(p, "calibration")  # at most MAX_INPUT_BYTES, a regular file
     try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"calibration: {p}: no such file") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise ValueError(f"calibration: {p}: expected a JSON calibration file ({exc})") from exc
     if not isinstance(d, dict) or d.get("schema") != CALIBRATION_SCHEMA:
         raise ValueError(

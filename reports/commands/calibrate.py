@@ -6,11 +6,10 @@ of `stability.read_calibration`) to calibrations/ unless --out is given.
 
 from __future__ import annotations
 
-import json
 import sys
 
 from ident import ReadOptions, RecordingError, calibrate
-from stability import default_output_path, provenance
+from stability import atomic_write_json, default_output_path, provenance
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
@@ -102,8 +101,7 @@ def run(args) -> int:
         {f"file{i}": f for i, f in enumerate(args.files)},
     )
     d = result.to_dict(meta)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(d, indent=1, allow_nan=False) + "\n")
+    atomic_write_json(out, d)
     if plot is not None:
         from ..figures import plot_calibration
 

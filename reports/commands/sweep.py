@@ -159,7 +159,8 @@ def run(args) -> int:
     except ConnectionError as exc:
         raise UsageError(f"--{exc}") from exc
     except ValueError as exc:
-        raise UsageError(f"--{exc}") from exc
+        msg = str(exc)
+        raise UsageError(msg if msg.startswith("--") else f"--{msg}") from exc
     finally:
         if bar is not None:
             bar.close()

@@ -158,11 +158,13 @@ def run(args) -> int:
 
 
 def _write_csv(path, out, meta) -> None:
+    import io
     import json
 
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from stability import atomic_write_text
+
     cont = {r["abar"]: r for r in out["continuous"]}
-    with open(path, "w", newline="") as f:
+    with io.StringIO(newline="") as f:
         f.write("# " + json.dumps(meta, allow_nan=False) + "\n")
         fields = [
             "abar",
@@ -187,6 +189,7 @@ def _write_csv(path, out, meta) -> None:
                 edge_continuous=c["edge"],
             )
             w.writerow({k: ("" if v is None else v) for k, v in row.items()})
+        atomic_write_text(path, f.getvalue())
 
 
 def _fmt(x):
