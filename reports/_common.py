@@ -30,14 +30,50 @@ class UsageError(ValueError):
     """Bad usage or bad input: exit status 2."""
 
 
+#: Largest magnitude of each physical flag, in its unit: far beyond any pendulum, and small
+#: enough that no power of it in the theory or the loop overflows (``--beta 1e308`` is refused).
+MAGNITUDE_LIMITS = {
+    "beta": 1e6,
+    "fr": 1e6,
+    "dt": 1e3,
+    "phi0": 1e3,
+    "theta0": 1e3,
+    "wbar": 1e6,
+    "abar": 1e6,
+    "av": 1e6,
+    "ar": 1e6,
+    "wbar-min": 1e6,
+    "wbar-max": 1e6,
+    "sigma-beta": 1e6,
+    "sigma-fr": 1e6,
+    "true-beta": 1e6,
+    "true-fr": 1e6,
+    "noise": 1e3,
+    "quadratic": 1e6,
+    "coulomb": 1e9,
+    "drive-limit": 1e3,
+    "kick": 1e3,
+    "pulse": 1e3,
+    "angle-scale": 1e12,
+}
+
+
 def parse_number(name: str, text: str) -> float:
-    """Parse a finite float for flag ``name`` or raise `UsageError`."""
+    """Parse a finite float for flag ``name`` or raise `UsageError`.
+
+    Physical flags are also bounded in magnitude (`MAGNITUDE_LIMITS`).
+    """
     try:
         v = float(text)
     except (TypeError, ValueError):
         raise UsageError(f"--{name}: expected a number, found {text!r}") from None
     if not math.isfinite(v):
         raise UsageError(f"--{name}: expected a finite number, found {text!r}")
+    lim = MAGNITUDE_LIMITS.get(name)
+    if lim is not None and abs(v) > lim:
+        raise UsageError(
+            f"--{name}: expected a number of magnitude at most {lim:g}, found {text!r}"
+        )
     return v
 
 
@@ -67,6 +103,9 @@ def parse_grid(name: str, text: str) -> np.ndarray:
         )
     if count > 1 and stop < start:
         raise UsageError(f"--{name}: expected START <= STOP, found {text!r}")
+    from stability import check_memory
+
+    check_memory(f"--{name}", 8.0 * count, f"an axis of {count} values")
     return np.linspace(start, stop, count)
 
 

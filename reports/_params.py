@@ -178,6 +178,12 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
         raise UsageError(
             f"--duration: expected at least one step of dt = {dt:g} s, found {duration!r}"
         )
+    from rig import n_steps_for
+
+    try:
+        n_steps_for(duration, dt)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from None
     seed = None if args.seed is None else whole("seed", args.seed)
     src["seed"] = "default" if seed is None else "flag"
     extra = {
@@ -238,6 +244,9 @@ def sim_options(args, seed, theta0: float = 0.0):
 
     cpr = None if args.counts_per_rev is None else whole("counts-per-rev", args.counts_per_rev, 4)
     delay = 0 if args.actuator_delay is None else whole("actuator-delay", args.actuator_delay)
+    from stability import check_memory
+
+    check_memory("--actuator-delay", 16.0 * delay, f"an actuator delay of {delay} steps")
     limit = num("drive-limit", _positive)
     opts = SimOptions(
         counts_per_rev=cpr,

@@ -150,6 +150,17 @@ class EmulatedRig:
         return d
 
 
+def child_command(module: str, *args: str) -> list:
+    """The command line of a child Python running ``module`` of the installed toolkit.
+
+    ``-P`` (Python >= 3.11) keeps the current folder off the child's
+    ``sys.path``: a folder holding a ``reports/`` package of its own does not
+    get its code run. (``-I`` would also drop PYTHONPATH and user site
+    packages, which an installation may need.)
+    """
+    return [sys.executable, "-P", "-m", module, *args]
+
+
 class EmulatorProcess:
     """``interreality emulate`` as a subprocess; ``path`` is its device.
 
@@ -167,7 +178,7 @@ class EmulatorProcess:
         self.rig_file = write_rig(emulated.rig, rig_file)
         self.args = ["interreality", "emulate", *emulated.emulate_args(self.rig_file)]
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "reports.cli", *self.args[1:]],
+            child_command("reports.cli", *self.args[1:]),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -252,6 +252,8 @@ class _Processes:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
+        # spawned workers start as ``python -c``: keep the current folder off their sys.path
+        os.environ["PYTHONSAFEPATH"] = "1"
         self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
 
     def map(self, fn, jobs):

@@ -33,7 +33,17 @@ def n_steps_for(duration_s: float, dt_s: float) -> int:
     """round(duration / dt), the number of loop steps (at least 1)."""
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration: expected a number > 0, found {duration_s!r}")
-    return max(1, int(round(duration_s / dt_s)))
+    steps = duration_s / dt_s
+    if not steps <= MAX_STEPS:
+        raise ValueError(
+            f"duration: {duration_s!r} s is {steps:.3g} steps of {dt_s:g} s; expected at most "
+            f"{MAX_STEPS} steps"
+        )
+    return max(1, int(round(steps)))
+
+
+#: Most loop steps of one run (2**31: 2.4 years at dt = 35 ms).
+MAX_STEPS = 2**31
 
 
 def default_record_path(kind: str, folder: str | Path = "runs") -> Path:

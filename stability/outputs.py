@@ -481,11 +481,10 @@ def check_memory(flag: str, planned_bytes: float, what: str = "") -> None:
     limit = memory_limit_bytes()
     if not (planned_bytes <= limit):
         planned = "more than 1e6 TiB" if not planned_bytes < 2**60 else format_bytes(planned_bytes)
-        detail = f" ({what})" if what else ""
         raise MemoryLimitError(
-            f"{flag}: the request plans {planned} of memory{detail}, above the limit of "
-            f"{format_bytes(limit)}; expected a smaller value (raise the limit with "
-            f"{MEMORY_ENV}=SIZE)"
+            f"{flag}: {what or 'the request'} does not fit in memory: it plans {planned}, above "
+            f"the limit of {format_bytes(limit)}; expected a smaller value (or raise the limit "
+            f"with {MEMORY_ENV}=SIZE)"
         )
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from rig import Emulator, EmulatorConfig, SimOptions
-from stability import PAPER, DampingModel, LoopParameters
+from stability import PAPER, DampingModel, LoopParameters, check_memory
 
 from .._common import UsageError, parse_number
 from .._params import rig_of, whole
@@ -66,12 +66,14 @@ def run(args) -> int:
         dt_s=dt,
         damping_r=DampingModel(beta),
     )
+    delay = whole("actuator-delay", args.actuator_delay)
+    check_memory("--actuator-delay", 16.0 * delay, f"an actuator delay of {delay} steps")
     sim = SimOptions(
         noise_rad=parse_number("noise", args.noise),
         quadratic_per_rad=parse_number("quadratic", args.quadratic),
         coulomb_rad_per_s2=parse_number("coulomb", args.coulomb),
         theta0_rad=parse_number("theta0", args.theta0),
-        actuator_delay_steps=whole("actuator-delay", args.actuator_delay),
+        actuator_delay_steps=delay,
         seed=None if args.seed is None else whole("seed", args.seed),
     )
     cfg = EmulatorConfig(

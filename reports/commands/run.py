@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 
 from rig import RunSpec, parse_backend, read_record, run_experiment
+from stability import check_memory
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
@@ -59,8 +60,29 @@ def run(args) -> int:
     return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
 
 
+#: Planned memory per loop step of a run [bytes]: the loop's timing arrays (16) and the
+#: record read back for the summary and the plot (text, frame and arrays, about 300).
+BYTES_PER_STEP = 320
+
+#: Planned memory per step of actuator delay [bytes] (the delay line of the sim backend).
+BYTES_PER_DELAY_STEP = 16
+
+
+def check_run_memory(n_steps: int, actuator_delay: int) -> None:
+    """Refuse a run whose duration or actuator delay would not fit in memory."""
+    check_memory("--duration", n_steps * BYTES_PER_STEP, f"a run of {n_steps} steps")
+    check_memory(
+        "--actuator-delay",
+        actuator_delay * BYTES_PER_DELAY_STEP,
+        f"an actuator delay of {actuator_delay} steps",
+    )
+
+
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
-    """The RunSpec of the loop commands' flags."""
+    """The RunSpec of the loop commands' flags (its size checked against the memory limit)."""
+    from rig import n_steps_for
+
+    check_run_memory(n_steps_for(extra["duration_s"], params.dt_s), opts.actuator_delay_steps)
     return RunSpec(
         params,
         extra["duration_s"],

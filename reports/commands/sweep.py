@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from rig import SweepSpec, sweep, sweep_summary
-from stability import critical_wbar, default_output_path, sampled_boundaries
+from stability import check_memory, critical_wbar, default_output_path, sampled_boundaries
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import (
@@ -28,6 +28,10 @@ from .._params import (
     whole,
 )
 from .run import check_backend
+
+#: Planned memory of one grid point of a sweep [bytes]: X, growth, freq, phase (float64),
+#: state, done (int8), and the batch engine's working copy.
+BYTES_PER_POINT = 48
 
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
 
@@ -72,12 +76,8 @@ def spec_from_args(args) -> SweepSpec:
     if (a < 0).any():
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
     points = w.size * a.size
-    if points * 48 > 4 * 2**30:  # the dataset is held in memory as well as written
-        raise UsageError(
-            f"--wbar/--abar: a grid of {points} points does not fit in memory "
-            f"(about {points * 48 / 2**30:.0f} GiB); expected at most "
-            f"{4 * 2**30 // 48} points"
-        )
+    # the dataset is held in memory as well as written: 5 float64 results, state and done
+    check_memory("--wbar/--abar", points * BYTES_PER_POINT, f"a grid of {points} points")
     ar = None if args.ar is None else parse_number("ar", args.ar)
     if ar is not None and ar <= 0:
         raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")

@@ -101,6 +101,7 @@ def _request(args) -> tuple[TongueRequest, dict]:
         raise UsageError(f"--wbar-min: expected a number > 0, found {args.wbar_min!r}")
     if wmax <= wmin:
         raise UsageError(f"--wbar-max: expected a number > --wbar-min, found {args.wbar_max!r}")
+    _check_tongue_memory(abar.size, int(delay), dt > 0, sb is not None or sf is not None)
     try:
         req = TongueRequest(
             beta=beta,
@@ -118,6 +119,27 @@ def _request(args) -> tuple[TongueRequest, dict]:
     except ValueError as exc:
         raise UsageError(f"--{exc}") from exc
     return req, sources
+
+
+#: Planned memory per abar row [bytes]: edges, reasons and the JSON rows of both tongues.
+BYTES_PER_ROW = 4096
+
+#: Monte-Carlo samples of the band per abar row (`stability.uncertainty_band`) and the
+#: float64 arrays each sample holds there.
+BAND_SAMPLES, BAND_ARRAYS = 4000, 12
+
+
+def _check_tongue_memory(rows: int, delay: int, sampled: bool, band: bool) -> None:
+    """Refuse an --abar grid or --delay-steps whose planned memory exceeds the limit."""
+    from stability import check_memory
+    from stability.step import state_size
+
+    per_row = BYTES_PER_ROW + (BAND_SAMPLES * BAND_ARRAYS * 8 if band else 0)
+    check_memory("--abar", rows * per_row, f"a tongue of {rows} abar rows")
+    if sampled:
+        n = state_size(delay)
+        # the loop's Jacobian (n x n) and the eigenvalue solver's complex work arrays
+        check_memory("--delay-steps", 6.0 * 8 * n * n, f"a loop state of {n} values")
 
 
 def run(args) -> int:
