@@ -147,7 +147,7 @@ def load_input(path, flag: str) -> ReportInput:
     kind = meta.get("kind", "run")
     if kind not in ("run", "decay"):
         raise InputError(f"{flag} {p}: expected a run or decay record, found kind {kind!r}")
-    notes = []
+    notes = list(d.notes)
     if meta.get("complete") is False or meta.get("stopped") not in (None, "completed"):
         why = meta.get("message") or meta.get("stopped") or "no closing summary"
         notes.append(f"{p.name}: the run did not finish ({why}); its samples are shown as recorded")

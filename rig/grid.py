@@ -437,6 +437,8 @@ def partial_store_path(path) -> Path:
     here, then written whole.)
     """
     p = Path(path)
+    if not p.name:  # ".", ".."
+        p = Path(os.path.abspath(p))
     return p.with_name(p.name + ".partial.zarr")
 
 

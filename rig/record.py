@@ -253,6 +253,14 @@ class RecordData:
         return len(self.columns["n"])
 
 
+#: pandas < 3 parses floats to the nearest bit only when asked (pandas 3 always does)
+_ROUND_TRIP = (
+    {}
+    if int(__import__("pandas").__version__.split(".")[0]) >= 3
+    else {"float_precision": "round_trip"}
+)
+
+
 def read_record(path) -> RecordData:
     """Read a run record (CSV and its sidecar) into arrays.
 
@@ -294,7 +302,7 @@ def read_record(path) -> RecordData:
                 na_values=[""],
                 keep_default_na=False,
                 engine="c",
-                float_precision="round_trip",
+                **_ROUND_TRIP,
             )
         except (ValueError, pd.errors.ParserError) as exc:
             raise ValueError(f"{p}: expected {n_cols} numbers a line ({exc})") from None

@@ -1,0 +1,504 @@
+"""The fault matrix: outputs that are not ours, bad inputs, sizes, full disks, foreign code.
+
+One parametrised table (`CASES`): each case prepares a folder, runs the command line
+in-process there, and checks the exit status, a fragment of the one-line message, the
+files that must be left as they were, the files that must not exist, and no temporary
+file left behind. Cases that need more than a table row (a killed sweep, a full disk,
+a planted package) follow it. The README's table of faults is this file's.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import cli
+
+import stability.outputs as so
+from stability import (
+    ForeignOutputError,
+    atomic_write_json,
+    check_replace,
+    open_exclusive,
+    read_input_text,
+    written_by_us,
+)
+
+QUICK_SWEEP = ["sweep", "--wbar", "0.9:1.1:3", "--abar", "0.2", "--quiet", "--duration", "5"]
+RUN = ["run", "--wbar", "0.98", "--abar", "0.19", "--duration", "2"]
+
+GOOD_RIG = """\
+[encoder]
+counts_per_rev = 4096
+[pendulum]
+mass_kg = 0.0004
+com_m = 0.07685
+inertia_kg_m2 = 3.15e-6
+"""
+
+
+def _foreign_dir(root: Path) -> None:
+    (root / "d" / "keep").mkdir(parents=True)
+    (root / "d" / "keep" / "a.txt").write_text("x\n")
+
+
+def _file(name, text="mine\n"):
+    def make(root: Path):
+        p = root / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+
+    return make
+
+
+def _rig(body):
+    return _file("rig.toml", body)
+
+
+def _foreign_report(root: Path):
+    (root / "proj").mkdir()
+    (root / "proj" / "report.html").write_text("<p>my own page</p>\n")
+    (root / "proj" / "notes.txt").write_text("keep\n")
+
+
+def _report_with_input_inside(root: Path):
+    (root / "proj" / "data").mkdir(parents=True)
+    (root / "proj" / "report.json").write_text(
+        json.dumps({"schema": "interreality.report", "schema_version": 1}) + "\n"
+    )
+    (root / "proj" / "data" / "decay.csv").write_text("t,theta\n0,0.3\n0.01,0.29\n")
+
+
+def _big_calibration(root: Path):
+    with open(root / "cal.json", "wb") as f:
+        f.truncate(so.MAX_INPUT_BYTES + 1)
+
+
+def _header_only(root: Path):
+    from rig import COLUMNS
+
+    (root / "h.csv").write_text(",".join(COLUMNS) + "\n")
+    (root / "h.json").write_text(json.dumps({"software": "interreality", "record": "h.csv"}))
+
+
+def _nothing(root: Path):
+    pass
+
+
+# (case, setup, argv, exit status, message fragment, files kept as they were, files absent)
+# fmt: off
+CASES = [
+    # -- outputs that are not ours (item 1)
+    ("sweep --force on a foreign folder", _foreign_dir, [*QUICK_SWEEP, "--out", "d", "--force"],
+     2, "not an output of interreality", ["d/keep/a.txt"], ["d/zarr.json"]),
+    ("sweep --out . --force", _file("mine.txt"), [*QUICK_SWEEP, "--out", ".", "--force"],
+     2, "not an output of interreality", ["mine.txt"], ["zarr.json"]),
+    ("sweep --force on a foreign .nc", _file("s.nc"), [*QUICK_SWEEP, "--out", "s.nc", "--force"],
+     2, "not an output of interreality", ["s.nc"], ["s.nc.partial.zarr"]),
+    ("run --force on a foreign CSV", _file("r.csv"), [*RUN, "--out", "r.csv", "--force"],
+     2, "not an output of interreality", ["r.csv"], ["r.json", "r.partial.csv"]),
+    ("run --force on a foreign sidecar", _file("r.json", "{}\n"),
+     [*RUN, "--out", "r.csv", "--force"], 2, "not an output of interreality", ["r.json"],
+     ["r.csv"]),
+    ("record-decay --force on a foreign CSV", _file("d.csv"),
+     ["record-decay", "--duration", "2", "--out", "d.csv", "--force"], 2,
+     "not an output of interreality", ["d.csv"], ["d.json"]),
+    ("run --plot --force on a foreign PNG", _file("p.png"),
+     [*RUN, "--plot", "p.png", "--force"], 2, "not an output of interreality", ["p.png"], []),
+    ("tongue --csv --force on a foreign CSV", _file("t.csv"),
+     ["tongue", "--csv", "t.csv", "--force"], 2, "not an output of interreality", ["t.csv"], []),
+    ("tongue --plot --force on a foreign SVG", _file("t.svg", "<svg/>"),
+     ["tongue", "--plot", "t.svg", "--force"], 2, "not an output of interreality", ["t.svg"], []),
+    ("response --plot --force on a foreign PDF", _file("c.pdf", "%PDF-1.4\n"),
+     ["response", "--abar", "0.2", "--wbar", "0.9:1.1:3", "--plot", "c.pdf", "--force"], 2,
+     "not an output of interreality", ["c.pdf"], []),
+    ("report --force on a foreign folder", _foreign_report, ["report", "--out", "proj", "--force"],
+     2, "no report.json of interreality", ["proj/report.html", "proj/notes.txt"],
+     ["proj/figures", "proj/.replaced"]),
+    ("report --force with an input inside an output", _report_with_input_inside,
+     ["report", "--out", "proj", "--force", "--decay", "proj/data/decay.csv"], 2,
+     "lies inside", ["proj/data/decay.csv", "proj/report.json"], ["proj/.replaced"]),
+    ("run --out on a folder", _foreign_dir, [*RUN, "--out", "d", "--force"], 2,
+     "is a folder", ["d/keep/a.txt"], []),
+    ("run --out on an existing record without --force", _file("r.csv"), [*RUN, "--out", "r.csv"],
+     2, "exists", ["r.csv"], ["r.json"]),
+    # -- sizes (item 5)
+    ("tongue --abar 0:0.4:100000000", _nothing, ["tongue", "--abar", "0:0.4:100000000"], 2,
+     "--abar: a tongue of 100000000 abar rows does not fit in memory", [], []),
+    ("tongue --delay-steps 100000", _nothing,
+     ["tongue", "--dt", "0.035", "--delay-steps", "100000"], 2,
+     "--delay-steps: a loop state of 100009 values does not fit in memory", [], []),
+    ("run --actuator-delay 1e9", _nothing, [*RUN, "--actuator-delay", "1e9"], 2,
+     "--actuator-delay: an actuator delay of 1000000000 steps does not fit", [], ["runs"]),
+    ("emulate --actuator-delay 1e9", _nothing, ["emulate", "--actuator-delay", "1e9"], 2,
+     "--actuator-delay: an actuator delay", [], []),
+    ("run --duration 1e7", _nothing, [*RUN[:-2], "--duration", "1e7"], 2,
+     "--duration: a run of 285714286 steps does not fit in memory", [], ["runs"]),
+    ("sweep grid of 1e10 points", _nothing,
+     ["sweep", "--wbar", "0.5:1.5:100000", "--abar", "0:0.4:100000", "--out", "s.zarr"], 2,
+     "a grid of 10000000000 points does not fit in memory", [], ["s.zarr"]),
+    ("tongue --calibration /dev/zero", _nothing, ["tongue", "--calibration", "/dev/zero"], 2,
+     "--calibration: /dev/zero: not a regular file", [], []),
+    ("tongue --calibration of 10 MB + 1", _big_calibration, ["tongue", "--calibration", "cal.json"],
+     2, "expected a calibration file of at most 10 MiB", ["cal.json"], []),
+    ("run --rig /dev/zero", _nothing, [*RUN, "--rig", "/dev/zero"], 2,
+     "--rig: /dev/zero: not a regular file", [], ["runs"]),
+    # -- the right file for the job (item 6)
+    ("run --duration 1e308", _nothing, [*RUN[:-2], "--duration", "1e308"], 2,
+     "--duration: 1e+308 s is inf steps", [], ["runs"]),
+    ("sweep --duration 1e308", _nothing, [*QUICK_SWEEP[:-2], "--duration", "1e308", "--out", "s"],
+     2, "--duration: 1e+308 s is inf steps", [], ["s"]),
+    ("run --beta 1e308", _nothing, [*RUN, "--beta", "1e308"], 2,
+     "--beta: expected a number of magnitude at most", [], ["runs"]),
+    ("tongue --beta 1e308", _nothing, ["tongue", "--beta", "1e308"], 2,
+     "--beta: expected a number of magnitude at most", [], []),
+    ("tongue --calibration a folder", _foreign_dir, ["tongue", "--calibration", "d"], 2,
+     "--calibration: d: is a folder", ["d/keep/a.txt"], []),
+    ("run --rig a folder", _foreign_dir, [*RUN, "--rig", "d"], 2, "--rig: d: is a folder",
+     ["d/keep/a.txt"], ["runs"]),
+    ("rig: a string for a whole number", _rig('[encoder]\ncounts_per_rev = "abc"\n'),
+     [*RUN, "--rig", "rig.toml"], 2, "rig: rig.toml: encoder.counts_per_rev: expected a whole",
+     ["rig.toml"], ["runs"]),
+    ("rig: a float for a whole number", _rig("[dac]\nzero_code = 2048.5\n"),
+     [*RUN, "--rig", "rig.toml"], 2, "rig.toml: dac.zero_code: expected a whole number",
+     ["rig.toml"], ["runs"]),
+    ("rig: a boolean for a number", _rig("[pendulum]\nmass_kg = true\n"),
+     [*RUN, "--rig", "rig.toml"], 2, "rig.toml: pendulum.mass_kg: expected a number",
+     ["rig.toml"], ["runs"]),
+    ("rig: NaN", _rig("[pendulum]\nmass_kg = nan\n"), [*RUN, "--rig", "rig.toml"], 2,
+     "rig.toml: pendulum.mass_kg: expected a finite number", ["rig.toml"], ["runs"]),
+    ("rig: inf", _rig("[actuator]\ntravel_m = inf\n"), [*RUN, "--rig", "rig.toml"], 2,
+     "rig.toml: actuator.travel_m: expected a finite number", ["rig.toml"], ["runs"]),
+    ("rig: a section that is not a table", _rig("encoder = 3\n"), [*RUN, "--rig", "rig.toml"], 2,
+     "rig.toml: [encoder]: expected a table", ["rig.toml"], ["runs"]),
+    ("rig: a bringup that is not a table", _rig('bringup = "x"\n'),
+     [*RUN, "--rig", "rig.toml"], 2, "rig.toml: [bringup]: expected a table", ["rig.toml"],
+     ["runs"]),
+    ("rig: an impossible inertia", _rig(GOOD_RIG.replace("3.15e-6", "1e-12")),
+     [*RUN, "--rig", "rig.toml"], 2, "pendulum.inertia_kg_m2: expected at least",
+     ["rig.toml"], ["runs"]),
+    ("rig: a negative length", _rig("[pendulum]\ncom_m = -0.07\n"),
+     [*RUN, "--rig", "rig.toml"], 2, "rig.toml: pendulum.com_m: expected a number > 0",
+     ["rig.toml"], ["runs"]),
+    ("rig: not TOML", _rig("[encoder\n"), [*RUN, "--rig", "rig.toml"], 2,
+     "expected a TOML rig description", ["rig.toml"], ["runs"]),
+    ("rig: an unknown key", _rig("[encoder]\ncpr = 4\n"), [*RUN, "--rig", "rig.toml"], 2,
+     "unknown key encoder.cpr", ["rig.toml"], ["runs"]),
+    ("report --experiment a header-only record", _header_only,
+     ["report", "--experiment", "h.csv", "--out", "rep"], 2, "holds no samples",
+     ["h.csv", "h.json"], []),
+]
+# fmt: on
+
+
+def _snapshot(root: Path, names) -> dict:
+    return {n: (root / n).read_bytes() for n in names}
+
+
+def _temporaries(root: Path) -> list:
+    return [str(p) for p in root.rglob("*") if p.name.startswith(".") and ".tmp" in p.name]
+
+
+@pytest.mark.parametrize(
+    "case, setup, argv, status, fragment, kept, absent", CASES, ids=[c[0] for c in CASES]
+)
+def test_fault_matrix(
+    case, setup, argv, status, fragment, kept, absent, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    setup(tmp_path)
+    before = _snapshot(tmp_path, kept)
+    code, out, err = cli(capsys, *argv)
+    assert code == status, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], err
+    assert "Traceback" not in err
+    assert _snapshot(tmp_path, kept) == before
+    for a in absent:
+        assert not (tmp_path / a).exists(), a
+    assert _temporaries(tmp_path) == []
+
+
+def test_matrix_counts_match_readme():
+    """The README's table says how many faults and bad inputs this file checks."""
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    assert f"{len(CASES)} cases in one table" in readme
+
+
+# -- replacing our own outputs ----------------------------------------------------------------
+
+
+def test_force_replaces_our_sweep_store_and_leaves_no_partial(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli(capsys, *QUICK_SWEEP, "--out", "s.zarr")[0] == 0
+    code, _, err = cli(
+        capsys, "sweep", "--wbar", "0.9:1.1:5", *QUICK_SWEEP[3:], "--out", "s.zarr", "--force"
+    )
+    assert code == 0, err
+    from rig import open_sweep
+
+    assert open_sweep("s.zarr").sizes["wbar"] == 5
+    assert not Path("s.zarr.partial.zarr").exists() and not Path("s.zarr.replaced").exists()
+
+
+def test_killed_force_sweep_keeps_old_store_and_resume_finishes_the_partial(tmp_path):
+    """A --force sweep stopped after its first tile: the old store is whole, the partial one
+    lies beside it under PATH.partial.zarr, and --resume completes it and swaps it in."""
+    from rig import SweepSpec, open_sweep, partial_store_path, sweep
+    from stability import LoopParameters
+
+    out = tmp_path / "s.zarr"
+    base = LoopParameters()
+    old = SweepSpec(np.array([0.9, 1.0, 1.1]), np.array([0.2]), base, duration_s=5.0, tile=3)
+    sweep(old, out)
+    ref = open_sweep(out).load()
+    new = SweepSpec(np.linspace(0.9, 1.1, 6), np.array([0.2, 0.3]), base, duration_s=5.0, tile=6)
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sweep(new, out, force=True, progress=stop)
+    part = partial_store_path(out)
+    assert part == tmp_path / "s.zarr.partial.zarr" and part.is_dir()
+    kept = open_sweep(out).load()
+    assert kept.identical(ref)  # the old store, bit for bit
+    assert int(open_sweep(part)["done"].sum()) == 6  # one tile of the new grid
+    res = sweep(new, out, resume=True)
+    assert res.computed == 6 and not part.exists()
+    whole = sweep(new, None)
+    got = open_sweep(out).load()
+    np.testing.assert_array_equal(got["state"].values, whole.dataset["state"].values)
+    np.testing.assert_array_equal(got["X"].values, whole.dataset["X"].values)
+
+
+def test_force_run_replaces_our_record_only_when_complete(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli(capsys, *RUN, "--out", "r.csv")[0] == 0
+    first = Path("r.csv").read_bytes()
+    import rig.loop
+
+    calls = {"n": 0}
+    real = rig.loop.virtual_step
+
+    def failing(*a):
+        calls["n"] += 1
+        if calls["n"] > 20:
+            raise RuntimeError("device gone")
+        return real(*a)
+
+    monkeypatch.setattr(rig.loop, "virtual_step", failing)
+    code, _, err = cli(capsys, *RUN, "--out", "r.csv", "--force", "--seed", "4")
+    assert code == 1 and "record kept: r.partial.csv" in err
+    assert Path("r.csv").read_bytes() == first  # the old record, untouched
+    part = json.loads(Path("r.partial.json").read_text())
+    assert part["complete"] is False and part["final_drive"] == 0.0
+    monkeypatch.setattr(rig.loop, "virtual_step", real)
+    code, out, err = cli(capsys, *RUN, "--out", "r.csv", "--force", "--seed", "4", "--json")
+    assert code == 0, err
+    assert json.loads(out)["record"] == "r.csv"
+    assert json.loads(Path("r.json").read_text())["seed"] == 4
+    assert not Path("r.partial.csv").exists() and not Path("r.partial.json").exists()
+
+
+def test_report_force_keeps_other_files_and_restores_on_failure(tmp_path, monkeypatch):
+    """A failed report puts the old outputs back; the folder's other files are untouched."""
+    import reports.report as rr
+
+    out = tmp_path / "proj"
+    out.mkdir()
+    (out / "report.json").write_text(json.dumps({"schema": "interreality.report"}) + "\n")
+    (out / "figures").mkdir()
+    (out / "figures" / "old.png").write_bytes(b"old")
+    (out / "notes.txt").write_text("mine\n")
+
+    def broken(*a, **k):
+        (out / "figures" / "new.png").write_bytes(b"half")
+        raise RuntimeError("a section failed")
+
+    monkeypatch.setattr(rr, "_report", broken)
+    with pytest.raises(RuntimeError):
+        rr.make_report(rr.ReportRequest(out=str(out), force=True, emulate=False))
+    assert (out / "figures" / "old.png").read_bytes() == b"old"
+    assert not (out / "figures" / "new.png").exists()
+    assert (out / ".failed" / "figures" / "new.png").read_bytes() == b"half"
+    assert (out / "notes.txt").read_text() == "mine\n"
+    assert not (out / ".replaced").exists()
+
+
+# -- atomic writes, full disks, symlinks (item 2) ---------------------------------------------
+
+
+def _enospc(*a, **k):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_full_disk_in_an_atomic_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    p = tmp_path / "cal.json"
+    atomic_write_json(p, {"software": "interreality", "beta": 0.45})
+    old = p.read_bytes()
+    monkeypatch.setattr(so.os, "fsync", _enospc)
+    with pytest.raises(OSError) as e:
+        atomic_write_json(p, {"software": "interreality", "beta": 0.5})
+    assert e.value.errno == errno.ENOSPC and f"no space left on device writing {p}" in str(e.value)
+    assert p.read_bytes() == old and os.listdir(tmp_path) == ["cal.json"]
+
+
+def test_full_disk_on_the_command_line_is_one_line_exit_1(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(so.os, "fsync", _enospc)
+    code, _, err = cli(capsys, "tongue", "--abar", "0.2:0.3:2", "--csv", "t.csv")
+    assert code == 1 and err.strip() == "interreality: no space left on device writing t.csv"
+    assert os.listdir(tmp_path) == []
+
+
+def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkeypatch, capsys):
+    """The record's CSV fills the disk after 30 lines: exit 1, one line naming the file, the
+    sidecar says incomplete with the drive at zero, and the record reads back whole lines."""
+    import rig.record
+
+    real = rig.record.open_exclusive
+
+    class Full:
+        def __init__(self, f):
+            self.f, self.lines = f, 0
+
+        def write(self, s):
+            self.lines += 1
+            if self.lines > 30:
+                self.f.write(s[:7])  # half a line reaches the disk
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return self.f.write(s)
+
+        def __getattr__(self, k):
+            return getattr(self.f, k)
+
+    monkeypatch.setattr(rig.record, "open_exclusive", lambda *a, **k: Full(real(*a, **k)))
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli(capsys, *RUN, "--out", "r.csv")
+    assert code == 1, err
+    assert err.strip().splitlines() == ["interreality: no space left on device writing r.csv"]
+    meta = json.loads(Path("r.json").read_text())
+    assert meta["complete"] is False and meta["final_drive"] == 0.0 and meta["safe_state"]
+    d = rig.record.read_record("r.csv")
+    assert d.n_rows == 29 and "last line was cut" in d.notes[0]
+    np.testing.assert_array_equal(d["n"], np.arange(29))
+
+
+def test_full_disk_during_a_sweep_then_resume(tmp_path, monkeypatch, capsys):
+    """A tile write that fills the disk: exit 1 naming the store; --resume then finishes it."""
+    import xarray as xr
+
+    monkeypatch.chdir(tmp_path)
+    real = xr.Dataset.to_zarr
+    calls = {"n": 0}
+
+    def full(self, *a, **k):
+        if k.get("region") is not None:
+            calls["n"] += 1
+            if calls["n"] == 1:
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(xr.Dataset, "to_zarr", full)
+    code, _, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr")
+    assert code == 1 and err.strip() == "interreality: no space left on device writing s.zarr"
+    monkeypatch.setattr(xr.Dataset, "to_zarr", real)
+    code, out, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr", "--resume", "--json")
+    assert code == 0, err
+    assert json.loads(out)["computed"] == 3
+
+
+def test_resume_of_a_damaged_store_says_damaged(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli(capsys, *QUICK_SWEEP, "--out", "s.zarr")[0] == 0
+    for meta in Path("s.zarr/wbar").rglob("zarr.json"):  # the coordinate's metadata cut
+        meta.write_text(meta.read_text()[:40])
+    code, _, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr", "--resume")
+    assert code == 2 and "s.zarr is damaged" in err and "another grid" not in err
+
+
+def test_records_and_temporaries_do_not_follow_planted_symlinks(tmp_path):
+    target = tmp_path / "precious.txt"
+    target.write_text("precious\n")
+    link = tmp_path / "r.csv"
+    link.symlink_to(target)
+    with pytest.raises(FileExistsError):
+        open_exclusive(link)
+    assert not written_by_us(link)
+    with pytest.raises(ForeignOutputError):
+        check_replace(link, True, "--out")
+    assert target.read_text() == "precious\n"
+
+
+def test_symlinked_record_refused_on_the_command_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    Path("precious.txt").write_text("precious\n")
+    Path("r.csv").symlink_to(tmp_path / "precious.txt")
+    code, _, err = cli(capsys, *RUN, "--out", "r.csv", "--force")
+    assert code == 2 and "not an output of interreality" in err
+    assert Path("precious.txt").read_text() == "precious\n"
+
+
+def test_sidecar_is_incomplete_until_closed(tmp_path):
+    from rig import RunRecord
+
+    rec = RunRecord(tmp_path / "r.csv", {"software": "interreality"})
+    assert json.loads((tmp_path / "r.json").read_text())["complete"] is False
+    rec.append(0, 0.0, 0.1, 0.2, 0.0, 0.0, 0.0)
+    rec.close({"stopped": "completed"})
+    assert json.loads((tmp_path / "r.json").read_text())["complete"] is True
+
+
+def test_input_reader_bounds(tmp_path):
+    with pytest.raises(ValueError, match="not a regular file"):
+        read_input_text("/dev/zero", "rig")
+    p = tmp_path / "x.toml"
+    p.write_bytes(b"a" * 100)
+    with pytest.raises(ValueError, match="at most 64 B"):
+        read_input_text(p, "rig", limit=64)
+
+
+def test_memory_limit_from_the_environment(monkeypatch):
+    from stability import MemoryLimitError, check_memory, memory_limit_bytes
+
+    monkeypatch.setenv("INTERREALITY_MAX_MEMORY", "16G")
+    assert memory_limit_bytes() == 16 * 2**30
+    check_memory("--abar", 8 * 2**30)
+    monkeypatch.setenv("INTERREALITY_MAX_MEMORY", "1M")
+    with pytest.raises(MemoryLimitError, match="--abar: .* above the limit of 1 MiB"):
+        check_memory("--abar", 2 * 2**20)
+    monkeypatch.setenv("INTERREALITY_MAX_MEMORY", "lots")
+    with pytest.raises(ValueError, match="INTERREALITY_MAX_MEMORY"):
+        memory_limit_bytes()
+
+
+# -- nothing runs from the current folder (item 3) --------------------------------------------
+
+
+def test_child_python_ignores_a_planted_package_in_the_current_folder(tmp_path, monkeypatch):
+    """The report starts its emulator as a child Python: a reports/ package planted in the
+    current folder must not be imported by it."""
+    from reports.emulated import child_command
+
+    (tmp_path / "reports").mkdir()
+    marker = tmp_path / "PWNED"
+    (tmp_path / "reports" / "__init__.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    (tmp_path / "reports" / "cli.py").write_text("")
+    monkeypatch.chdir(tmp_path)
+    r = subprocess.run(
+        child_command("reports.cli", "--version"), capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() and not marker.exists()
+    # the hazard is real: without -P the planted package runs
+    subprocess.run(
+        [sys.executable, "-m", "reports.cli", "--version"], capture_output=True, timeout=120
+    )
+    assert marker.exists()
