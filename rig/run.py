@@ -91,6 +91,24 @@ class RunSpec:
         """round(duration / dt)."""
         return n_steps_for(self.duration_s, self.params.dt_s)
 
+    def loop_config(self, *, zero_drive: bool = False) -> LoopConfig:
+        """The loop's configuration for this run (one place: nothing of it is dropped).
+
+        Parameters
+        ----------
+        zero_drive : bool
+            A free decay: the drive stays 0 and the loop starts from phi0 = 0.
+        """
+        return LoopConfig(
+            self.n_steps,
+            0.0 if zero_drive else self.phi0_rad,
+            self.realtime,
+            self.drive_limit_rad,
+            self.max_overruns,
+            zero_drive=zero_drive,
+            rt_priority=self.rt_priority,
+        )
+
     def parameter_dict(self) -> dict:
         """The run's parameters, as records and JSON state them."""
         p = self.params
@@ -195,9 +213,7 @@ def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcom
     backend = make_backend(spec.backend, spec.params, spec.sim, spec.rig)
     path = Path(out) if out is not None else default_record_path("run")
     rec = RunRecord(path, spec.metadata("run"), force=force)
-    cfg = LoopConfig(
-        spec.n_steps, spec.phi0_rad, spec.realtime, spec.drive_limit_rad, spec.max_overruns
-    )
+    cfg = spec.loop_config()
     result = run_loop(
         backend, spec.params, cfg, record=rec, classifier=_classifier_for(spec, backend)
     )
@@ -219,9 +235,7 @@ def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None
     backend = make_backend(spec.backend, spec.params, spec.sim, spec.rig)
     path = Path(out) if out is not None else default_record_path("decay")
     rec = RunRecord(path, spec.metadata("decay"), force=force)
-    cfg = LoopConfig(
-        spec.n_steps, 0.0, spec.realtime, spec.drive_limit_rad, spec.max_overruns, zero_drive=True
-    )
+    cfg = spec.loop_config(zero_drive=True)
     result = run_loop(backend, spec.params, cfg, record=rec, on_sample=on_sample)
     release = _release_time(path, backend.resolution_rad)
     update_sidecar(path, {"release_s": release})

@@ -162,3 +162,21 @@ def test_existing_record_needs_force(capsys, tmp_path):
 def test_decay_bad_theta0(capsys):
     code, _, err = run(capsys, "record-decay", "--theta0", "4")
     assert code == 2 and "--theta0: expected |theta0| < pi" in err
+
+
+@pytest.mark.parametrize("priority", [0, 10])
+def test_run_rt_priority_reaches_the_loop(capsys, tmp_path, priority):
+    # --rt-priority 0 means "do not ask for SCHED_FIFO": the loop must run under the
+    # normal scheduler. With 10 it asks, and gets it where the OS permits (root here).
+    import os
+
+    code, so, _ = run(
+        capsys, "run", "--wbar", "1", "--abar", "0.2", "--realtime", "--duration", "0.2",
+        "--rt-priority", str(priority), "--out", str(tmp_path / "p.csv"), "--json",
+    )
+    assert code == 0
+    d = json.loads(so)
+    if priority == 0:
+        assert d["timing"]["scheduler"] == "other"
+    elif os.geteuid() == 0:  # SCHED_FIFO is permitted to root (as in CI)
+        assert d["timing"]["scheduler"] == "fifo"
