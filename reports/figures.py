@@ -280,7 +280,7 @@ def plot_calibration(result, path=None, *, metadata=None):
     return fig
 
 
-def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
+def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
     """State map of a sweep with the continuous, sampled and simulated boundaries.
 
     Parameters
@@ -289,6 +289,10 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
         A sweep (`rig.sweep`).
     path : str or Path, optional
     continuous, sampled : stability.TongueBoundary, optional
+    edges : list of dict, optional
+        The simulated edges to draw (rows with ``abar``, ``wbar_low``, ``wbar_high``, as
+        in the sweep's JSON ``boundaries``; refined ones with ``--refine``); default: the
+        grid's own edges (`rig.grid_edges`).
 
     Returns
     -------
@@ -310,14 +314,16 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
         if b is not None:
             ax.plot(b.wbar_low, b.abar, ls, color=c, label=lab)
             ax.plot(b.wbar_high, b.abar, ls, color=c)
-    from rig import grid_edges
+    if edges is None:
+        from rig import grid_edges
 
-    e = grid_edges(ds)
-    lo = [r["wbar_low"] if r["wbar_low"] is not None else np.nan for r in e]
-    hi = [r["wbar_high"] if r["wbar_high"] is not None else np.nan for r in e]
+        edges = grid_edges(ds)
+    ea = [r["abar"] for r in edges]
+    lo = [r["wbar_low"] if r["wbar_low"] is not None else np.nan for r in edges]
+    hi = [r["wbar_high"] if r["wbar_high"] is not None else np.nan for r in edges]
     s = COLORS["simulation"]
-    ax.plot(lo, a, "--", color=s, lw=1.6, label="simulation (mixed edge)")
-    ax.plot(hi, a, "--", color=s, lw=1.6)
+    ax.plot(lo, ea, "--", color=s, lw=1.6, label="simulation (mixed edge)")
+    ax.plot(hi, ea, "--", color=s, lw=1.6)
     ax.set_xlabel(r"frequency ratio $\bar\omega$")
     ax.set_ylabel(r"coupling $\bar a$")
     ax.set_title("sweep: mixed (orange), undetermined (grey), runaway (brown)", fontsize=10)

@@ -330,3 +330,31 @@ def test_workers_flag_reaches_the_sweep(capsys, tmp_path, monkeypatch):
     )
     assert code == 0, err
     assert seen["workers"] == 1
+
+
+def test_refined_sweep_plot_draws_the_edges_its_json_holds(capsys, tmp_path, monkeypatch):
+    # sweep --refine --plot: the figure's simulated edges are the refined ones of the JSON,
+    # not the grid's midpoints recomputed.
+    import reports.figures as figures
+
+    drawn = {}
+    real = figures.plot_sweep
+
+    def spy(ds, path=None, **kw):
+        fig = real(ds, None, **kw)
+        drawn["lines"] = [(ln.get_xdata(), ln.get_ydata()) for ln in fig.axes[0].lines
+                          if ln.get_label().startswith("simulation")]
+        return real(ds, path, **kw)
+
+    monkeypatch.setattr(figures, "plot_sweep", spy)
+    code, so, _ = _cli(
+        capsys, "sweep", "--wbar", "0.7:1.5:5", "--abar", "0.3", "--refine",
+        "--out", str(tmp_path / "s.zarr"), "--plot", str(tmp_path / "s.png"), "--json",
+    )
+    assert code == 0
+    rows = json.loads(so)["boundaries"]
+    lo_x, lo_y = drawn["lines"][0]
+    assert list(lo_y) == [r["abar"] for r in rows]
+    assert list(lo_x) == [r["wbar_low"] for r in rows]
+    grid = grid_edges(open_sweep(tmp_path / "s.zarr"))
+    assert [r["wbar_low"] for r in grid] != [r["wbar_low"] for r in rows]  # refining moved them

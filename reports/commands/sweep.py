@@ -179,6 +179,7 @@ def run(args) -> int:
                 spec.base.f_r_hz,
                 spec.base.dt_s,
             ),
+            edges=d["boundaries"],
         )
     d["plot"] = None if plot is None else str(plot)
     if args.json:
