@@ -141,7 +141,7 @@ static void handle(char *s) {
         uart_puts(out);
     } else if (!strcmp(s, "START") && arg1) {
         uint32_t d = strtoul(arg1, NULL, 10);
-        if (d < 1000UL || d > 250000UL) { reply_error(IRR_E_BAD_FIELD); return; }
+        if (d < IRR_DT_US_MIN || d > IRR_DT_US_MAX) { reply_error(IRR_E_BAD_FIELD); return; }
         dt_us = d;
         seq = 0;
         late = 0;

@@ -25,6 +25,7 @@ from rig import (
     SimOptions,
     SweepSpec,
     campaign,
+    late_reply_limit,
     record_decay,
     run_experiment,
     wait_for_rest,
@@ -292,7 +293,9 @@ def run_emulated_experiment(
     with emu:
         port = emu.path
         backend = f"serial:{port}"
+        late = late_reply_limit(emulated.clock_speed)  # the host's stalls, scaled to the clock
         common = f"--backend serial:PORT --rig {rig_file}"
+        limits = f"--max-overruns {late}"
         say(f"emulated decay ({decay_s:g} s at x{emulated.clock_speed:g}) on {port}")
         decay = folder / "decay.csv"
 
@@ -304,6 +307,7 @@ def run_emulated_experiment(
                 backend=backend,
                 rig=rig,
                 drive_limit_rad=rig.drive_limit_rad,
+                max_overruns=late,
                 sources={"a_r": "rig"},
             )
 
@@ -311,7 +315,8 @@ def run_emulated_experiment(
             serial_spec(base.replace(wbar=1.0, a_v=0.0, a_r=0.0), decay_s, 0.0), decay, force=True
         )
         cmds["decay"] = (
-            f"interreality record-decay {common} --duration {decay_s:g} --out {decay} --json"
+            f"interreality record-decay {common} {limits} --duration {decay_s:g} --out {decay}"
+            " --json"
         )
         for w, a in points:
             say(f"emulated run at wbar = {w:g}, abar = {a:g}")
@@ -321,7 +326,7 @@ def run_emulated_experiment(
             run_experiment(serial_spec(params, duration_s, phi0_rad), path, force=True)
             runs.append(str(path))
             cmds[f"run w{w:g} a{a:g}"] = (
-                f"interreality run {common} --wbar {w:g} --abar {a:g} --out {path} --json"
+                f"interreality run {common} {limits} --wbar {w:g} --abar {a:g} --out {path} --json"
             )
         resp = folder / "response.zarr"
         say(f"emulated response campaign at abar = {response_abar:g}, wbar {response_wbar}")
@@ -334,9 +339,9 @@ def run_emulated_experiment(
             phi0_rad,
             sources={"a_r": "rig"},
         )
-        campaign(spec, backend, rig, resp, force=True)
+        campaign(spec, backend, rig, resp, force=True, max_overruns=late)
         cmds["response"] = (
-            f"interreality sweep {common} --wbar {_grid_text(response_wbar)} "
+            f"interreality sweep {common} {limits} --wbar {_grid_text(response_wbar)} "
             f"--abar {response_abar:g} --duration {run_s:g} --out {resp} --force --json"
         )
     return EmulatedExperiment(str(decay), runs, str(resp), cmds)

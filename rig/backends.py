@@ -123,6 +123,11 @@ class Backend:
         """Standard deviation of the angle measurement noise [rad]."""
         return 0.0
 
+    @property
+    def drive_limit_rad(self) -> float | None:
+        """The device's own largest |drive| [rad], or None; the loop never exceeds it."""
+        return None
+
     # to implement ------------------------------------------------------------
     def _open(self, *, initial_drive: float, dt_s: float) -> None:
         raise NotImplementedError

@@ -22,6 +22,7 @@ other than the rig file's) so that bring-up can be tested.
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import time
@@ -37,7 +38,31 @@ from .backends import SimOptions
 from .description import RigDescription
 from .protocol import ProtocolError, format_line, parse, spec
 
-__all__ = ["EmulatorConfig", "Emulator"]
+__all__ = ["EmulatorConfig", "Emulator", "late_reply_limit"]
+
+
+def late_reply_limit(clock_scale: float) -> int:
+    """Consecutive late replies that suit a device clocked ``clock_scale`` times real time.
+
+    The real device's watchdog tolerates a host silent for ``watchdog_samples``
+    samples, and so does the default ``max_overruns``; the emulator's watchdog
+    waits that long in host time (``watchdog_samples * dt``), which at an
+    accelerated clock is ``watchdog_samples * clock_scale`` samples. A host stall
+    the real device would survive is then tolerated, a longer one is a fault.
+
+    Parameters
+    ----------
+    clock_scale : float
+        Device seconds per host second (> 0).
+
+    Returns
+    -------
+    int
+        ceil(watchdog_samples * max(1, clock_scale)).
+    """
+    if not (math.isfinite(clock_scale) and clock_scale > 0):
+        raise ValueError(f"clock_scale: expected a number > 0, found {clock_scale!r}")
+    return int(math.ceil(spec()["watchdog_samples"] * max(1.0, clock_scale)))
 
 
 @dataclass(frozen=True)
@@ -171,6 +196,11 @@ class Emulator:
                 )
             )
         elif c == "START":
+            lo, hi = spec()["dt_us_range"]
+            if not lo <= f["dt_us"] <= hi:
+                # as the firmware: a period its timer cannot hold is a bad field
+                self._send(format_line("E", 2, direction="device_to_host"))
+                return
             self.dt_us = int(f["dt_us"])
             self.running = True
             self.seq = 0
@@ -181,6 +211,12 @@ class Emulator:
             self._last_reply_t = self._t0
             self._send(format_line("OK", direction="device_to_host"))
         elif c == "D":
+            if not 0 <= f["code"] <= self.cfg.rig.dac_max_code:
+                self._send(format_line("E", 2, direction="device_to_host"))
+                return
+            if not self.running:
+                self._send(format_line("E", 3, direction="device_to_host"))
+                return
             code = max(self.cfg.rig.dac_min_code, min(self.cfg.rig.dac_max_code, f["code"]))
             if f["seq"] < self.seq - 1:
                 self.late += 1

@@ -735,6 +735,8 @@ def campaign(
     force: bool = False,
     progress=None,
     log=None,
+    drive_limit_rad: float | None = None,
+    max_overruns: int = 5,
 ) -> SweepResult:
     """An experimental sweep: one run of the rig per grid point, every record kept.
 
@@ -767,6 +769,12 @@ def campaign(
         ``progress(done_points, total_points)`` after each run.
     log : callable, optional
         ``log(message)`` for the estimated duration.
+    drive_limit_rad : float, optional
+        Clamp of |drive| [rad] (default: the rig's limit; a serial device is
+        never driven past the rig's limit either way).
+    max_overruns : int
+        Consecutive late replies tolerated in each run on a serial device
+        (`rig.LoopConfig`); a run that exceeds it stops the campaign as a fault.
 
     Returns
     -------
@@ -790,7 +798,8 @@ def campaign(
     ds.attrs["backend"] = backend
     if not serial:
         ds.attrs["realism"] = json.dumps(asdict(sim))
-    ds.attrs["drive_limit"] = rig.drive_limit_rad
+    limit = rig.drive_limit_rad if drive_limit_rad is None else float(drive_limit_rad)
+    ds.attrs["drive_limit"] = limit
     ds = _prepare_store(spec, ds, path, resume, force)
     runs.mkdir(parents=True, exist_ok=True)
     clock = None
@@ -833,7 +842,8 @@ def campaign(
                 spec.phi0_rad,
                 backend=backend,
                 sim=sim if not serial else SimOptions(),
-                drive_limit_rad=rig.drive_limit_rad,
+                drive_limit_rad=limit,
+                max_overruns=max_overruns,
                 rig=rig,
                 sources=spec.sources or {},
             ),

@@ -15,7 +15,9 @@ counted. Without it the loop does not wait and produces exactly the same
 samples (only the timing columns differ).
 
 Safety: on Ctrl-C, any exception, or more than ``max_overruns`` consecutive
-overruns (a step whose work ends after the next deadline), the backend is put
+overruns (a step whose work ends after the next deadline; on a device-clocked
+backend, a reply the device received after its next sample, counted from the
+increments of the device's running total), the backend is put
 in its safe state (zero drive) and closed, the record is closed and kept, and
 `RunInterrupted` (Ctrl-C) or `RigFault` is raised carrying the partial result.
 """
@@ -60,9 +62,12 @@ class LoopConfig:
     realtime : bool
         Host pacing at absolute deadlines n dt.
     drive_limit_rad : float or None
-        |drive| is clamped to this [rad]; None for no limit.
+        |drive| is clamped to this [rad]; None for no limit. A backend with a
+        limit of its own (`Backend.drive_limit_rad`, a rig's DAC range and
+        actuator travel) is clamped at the smaller of the two.
     max_overruns : int
-        Consecutive overruns tolerated before the run is stopped as a fault.
+        Consecutive overruns tolerated before the run is stopped as a fault
+        (on a device-clocked backend: consecutive late replies).
     spin_s : float
         In real time, sleep until this long before the deadline, then spin [s].
     zero_drive : bool
@@ -278,6 +283,10 @@ def run_loop(
             sched, old_sched = _raise_priority(int(config.rt_priority))
         backend.open(initial_drive=d1, dt_s=dt)
         backend.warm_up()
+        late_seen = backend.late_replies  # late before the first step (positioning)
+        dev_lim = backend.drive_limit_rad
+        if dev_lim is not None:
+            lim = dev_lim if lim is None else min(lim, dev_lim)
         t0 = clock()
         period = dt / backend.clock_scale
         for n in range(n_total):
@@ -320,7 +329,20 @@ def run_loop(
             if on_sample is not None:
                 on_sample(n, n * dt, theta)
             if device_paced:
-                overruns = backend.late_replies
+                # the device counts late replies in a running total: each increment
+                # is one more reply that reached it after its next sample
+                late_now = backend.late_replies
+                if late_now > late_seen:
+                    consecutive += late_now - late_seen
+                    if consecutive > config.max_overruns:
+                        overruns = late_now
+                        raise _Overrun(
+                            f"{consecutive} consecutive late replies to the device (more "
+                            f"than the {config.max_overruns} allowed) at step {n}"
+                        )
+                else:
+                    consecutive = 0
+                late_seen = overruns = late_now
             elif host_paced:
                 if te > deadline + period:
                     overruns += 1

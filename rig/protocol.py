@@ -89,6 +89,8 @@ def firmware_header() -> str:
         f"#define IRR_BAUD {s['baud']}UL",
         f"#define IRR_MAX_LINE {s['max_line']}",
         f"#define IRR_WATCHDOG_SAMPLES {s['watchdog_samples']}",
+        f"#define IRR_DT_US_MIN {s['dt_us_range'][0]}UL",
+        f"#define IRR_DT_US_MAX {s['dt_us_range'][1]}UL",
     ]
     for code, text in s["errors"].items():
         lines.append(f"#define IRR_E_{text.upper().replace(' ', '_')} {code}")

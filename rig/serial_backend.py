@@ -27,6 +27,10 @@ from .protocol import ProtocolError, format_line, parse, spec
 __all__ = ["SerialBackend"]
 
 
+class _Silent(BackendError):
+    """No line from the device within the time allowed."""
+
+
 #: Whole turns from the zero accepted (beyond: a bad count, not a pendulum).
 MAX_TURNS = 256
 
@@ -75,21 +79,65 @@ class SerialBackend(Backend):
                 f"serial: cannot open {self.port} ({msg}); expected an existing, free serial device"
             ) from exc
         self._ser.reset_input_buffer()
-        self._send(format_line("HELLO", spec()["version"]))
-        m = self._expect("IRR", self.timeout_s, what="the handshake")
-        if m.fields["version"] != spec()["version"]:
+        m = self._hello()
+        f = m.fields
+        if f["version"] != spec()["version"]:
             raise BackendError(
                 f"serial: {self.port} speaks protocol version "
-                f"{m.fields['version']}; expected {spec()['version']}"
+                f"{f['version']}; expected {spec()['version']}"
             )
-        self.handshake = dict(m.fields)
-        self.clock_scale = m.fields["clock"] / 1000.0
-        if m.fields["cpr"] != self.rig.counts_per_rev:
+        self._check_handshake(f)
+        self.handshake = dict(f)
+        self.clock_scale = f["clock"] / 1000.0
+        return self.handshake
+
+    def _hello(self):
+        """Send HELLO until the device answers, within ``timeout_s``.
+
+        A board that resets when its port is opened (an Arduino's DTR line)
+        misses what arrives while it boots; HELLO has no effect on the device's
+        state, so it is repeated (every 0.25 s) rather than waited for once.
+        """
+        deadline = time.perf_counter() + self.timeout_s
+        while True:
+            self._send(format_line("HELLO", spec()["version"]))
+            wait = min(0.25, max(0.0, deadline - time.perf_counter()))
+            try:
+                return self._expect("IRR", wait, what="the handshake")
+            except _Silent:
+                if time.perf_counter() >= deadline:
+                    raise BackendError(
+                        f"serial: no answer to the handshake from {self.port} within "
+                        f"{self.timeout_s:g} s; expected a device speaking protocol "
+                        f"{spec()['name']} {spec()['version']}"
+                    ) from None
+
+    def _check_handshake(self, f: dict) -> None:
+        """Refuse a handshake whose values the host cannot run with safely."""
+        lo, hi = spec()["clock_range"]
+        if not lo <= f["clock"] <= hi:
             raise BackendError(
-                f"serial: the device counts {m.fields['cpr']} per revolution, the "
+                f"serial: {self.port} announces a clock scale of {f['clock']} (x1000); "
+                f"expected {lo} to {hi} (x{lo / 1000:g} to x{hi / 1000:g} real time)"
+            )
+        lo, hi = spec()["dt_us_range"]
+        if not lo <= f["dt_us"] <= hi:
+            raise BackendError(
+                f"serial: {self.port} announces a default period of {f['dt_us']} us; "
+                f"expected {lo} to {hi} us"
+            )
+        if f["cpr"] != self.rig.counts_per_rev:
+            raise BackendError(
+                f"serial: the device counts {f['cpr']} per revolution, the "
                 f"rig file says {self.rig.counts_per_rev}"
             )
-        return self.handshake
+        if (f["dac_zero"], f["dac_max"]) != (self.rig.dac_zero_code, self.rig.dac_max_code):
+            # the zero-drive code is what the watchdog and every safe state send
+            raise BackendError(
+                f"serial: the device's DAC has zero code {f['dac_zero']} and largest code "
+                f"{f['dac_max']}, the rig file says {self.rig.dac_zero_code} and "
+                f"{self.rig.dac_max_code}"
+            )
 
     def _send(self, data: bytes) -> None:
         try:
@@ -115,7 +163,7 @@ class SerialBackend(Backend):
         while True:
             line = self._line(deadline)
             if line is None:
-                raise BackendError(
+                raise _Silent(
                     f"serial: no answer to {what} from {self.port} within "
                     f"{timeout:g} s; expected a device speaking protocol "
                     f"{spec()['name']} {spec()['version']}"
@@ -148,10 +196,17 @@ class SerialBackend(Backend):
 
     # -- Backend ----------------------------------------------------------------
     def _open(self, *, initial_drive: float, dt_s: float) -> None:
+        dt_us = int(round(dt_s * 1e6))
+        lo, hi = spec()["dt_us_range"]
+        if not lo <= dt_us <= hi:
+            raise BackendError(
+                f"serial: a loop period of {dt_s:g} s is outside what the device accepts "
+                f"({lo / 1e6:g} to {hi / 1e6:g} s)"
+            )
         if self._ser is None:
             self.connect()
         self._dt = dt_s
-        self._send(format_line("START", int(round(dt_s * 1e6))))
+        self._send(format_line("START", dt_us))
         self._expect("OK", self.timeout_s, what="START")
         self.seq = None
         self._turns = None
@@ -223,6 +278,11 @@ class SerialBackend(Backend):
 
     def _write(self, drive: float) -> None:
         self._send(format_line("D", self.seq, self.rig.code(drive)))
+
+    @property
+    def drive_limit_rad(self) -> float:
+        """The rig's largest |drive| [rad] (its DAC range and actuator travel)."""
+        return self.rig.drive_limit_rad
 
     def _safe(self) -> None:
         if self._ser is None:

@@ -213,8 +213,8 @@ def test_sweep_json_and_bad_inputs(capsys, tmp_path):
             "cannot reach",
         ),
         (
-            ["--wbar", "0.7:1.3:5", "--abar", "0.2", "--noise", "1e-3", "--drive-limit", "1"],
-            "--drive-limit: not used by a sweep",
+            ["--wbar", "0.7:1.3:5", "--abar", "0.2", "--noise", "1e-3", "--drive-limit", "abc"],
+            "--drive-limit: expected a number",
         ),
         (
             ["--wbar", "0.7:1.3:5", "--abar", "0.2", "--noise", "1e-3"]

@@ -51,8 +51,12 @@ def run(args) -> int:
     fr = parse_number("fr", args.fr)
     dt = parse_number("dt", args.dt)
     speed = parse_number("speed", args.speed)
-    if speed <= 0:
-        raise UsageError(f"--speed: expected a number > 0, found {args.speed!r}")
+    from rig import spec
+
+    lo, hi = (c / 1000 for c in spec()["clock_range"])
+    if not lo <= speed <= hi:
+        # the handshake announces round(speed * 1000); the host accepts clock_range
+        raise UsageError(f"--speed: expected {lo:g} to {hi:g}, found {args.speed!r}")
     sign = whole("sign", args.sign.lstrip("-")) * (-1 if args.sign.startswith("-") else 1)
     if sign not in (1, -1):
         raise UsageError(f"--sign: expected 1 or -1, found {args.sign!r}")

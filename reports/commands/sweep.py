@@ -3,9 +3,10 @@
 Thin layer over `rig.sweep`: tiles of the batch engine written to a Zarr
 store as they finish (--resume continues it), on local worker processes or
 a Dask cluster (--scheduler). Output under sweeps/ unless --out is given.
-With ``--backend serial:PORT``, or with realism flags on the sim backend
-(an emulated experiment), the grid runs as a campaign (`rig.campaign`): one
-recorded run per point, a_r fixed by the rig.
+With ``--backend serial:PORT``, or with realism flags or ``--drive-limit``
+on the sim backend (an emulated experiment), the grid runs as a campaign
+(`rig.campaign`): one recorded run per point, a_r fixed by the rig, the drive
+clamped at ``--drive-limit`` (default: the rig's limit).
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ def add_parser(p) -> None:
     p.add_argument("--backend", default="sim", help="sim, or serial:PORT for a campaign")
     add_realism_flags(p)
     p.add_argument("--rig", metavar="FILE", help="rig description (a campaign's a_r, limits)")
+    p.add_argument(
+        "--max-overruns",
+        help="consecutive late replies tolerated in each run on a serial device (default 5)",
+    )
     p.add_argument("--out", metavar="PATH", help="Zarr store (default sweeps/<time>-sweep.zarr)")
     p.add_argument("--force", action="store_true", help="overwrite an existing store")
     p.add_argument("--resume", action="store_true", help="finish an interrupted store")
@@ -88,12 +93,33 @@ def spec_from_args(args) -> SweepSpec:
     )
 
 
+def _drive_limit(args) -> float | None:
+    """--drive-limit [rad], checked (> 0), or None."""
+    if args.drive_limit is None:
+        return None
+    v = parse_number("drive-limit", args.drive_limit)
+    if v <= 0:
+        raise UsageError(f"--drive-limit: expected a number > 0, found {args.drive_limit!r}")
+    return v
+
+
+def _max_overruns(args) -> int:
+    """--max-overruns: only a campaign on a serial device has a real-time loop to limit."""
+    if args.max_overruns is None:
+        return 5
+    n = whole("max-overruns", args.max_overruns)
+    if not args.backend.startswith("serial:"):
+        raise UsageError(
+            "--max-overruns: applies to a campaign on a serial device (--backend serial:PORT); "
+            "a simulated sweep has no real-time loop"
+        )
+    return n
+
+
 def _realism(args):
     """SimOptions when a realism flag is given (a campaign on the sim backend), else None."""
     if not realism_given(args):
         return None
-    if args.drive_limit is not None:
-        raise UsageError("--drive-limit: not used by a sweep; the rig file's limit applies")
     if args.backend.startswith("serial:"):
         raise UsageError(
             "--backend: realism flags describe the sim backend's pendulum; "
@@ -107,6 +133,9 @@ def run(args) -> int:
     """Parse, sweep, write, print."""
     t0 = time.perf_counter()
     spec = spec_from_args(args)
+    realism = _realism(args)
+    limit = _drive_limit(args)
+    max_overruns = _max_overruns(args)
     import os
 
     workers = (os.cpu_count() or 1) if args.workers is None else whole("workers", args.workers, 1)
@@ -128,9 +157,10 @@ def run(args) -> int:
             bar.n = done
             bar.refresh()
 
-    realism = _realism(args)
     try:
-        if args.backend.startswith("serial:") or realism is not None:
+        if args.backend.startswith("serial:") or realism is not None or limit is not None:
+            # the batch engine does not clamp: a drive limit makes the sweep a campaign
+            # of recorded runs on the sim backend, whose loop clamps
             from rig import RigDescription, campaign
 
             rig = rig_of(args) or RigDescription()
@@ -144,6 +174,8 @@ def run(args) -> int:
                 force=args.force,
                 progress=progress,
                 log=lambda m: print(f"interreality: {m}", file=sys.stderr),
+                drive_limit_rad=limit,
+                max_overruns=max_overruns,
             )
         else:
             res = sweep(
