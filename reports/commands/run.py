@@ -61,6 +61,14 @@ def run(args) -> int:
 
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
     """The RunSpec of the loop commands' flags."""
+    if args.backend.startswith("serial:"):
+        from rig import spec as protocol
+
+        lo, hi = (v / 1e6 for v in protocol()["dt_us_range"])
+        if not lo <= params.dt_s <= hi:
+            raise UsageError(
+                f"--dt: a serial device samples every {lo:g} to {hi:g} s, found {params.dt_s:g}"
+            )
     return RunSpec(
         params,
         extra["duration_s"],
