@@ -5,13 +5,15 @@ in `step` and `equations`, their linearisation 5, 6 in `symbolic`), the loop
 step of the rig (`step`), and the theory of the Arnold tongue: symbolic
 (`symbolic`), the continuous closed form (`tongue`), the sampled-data
 boundary of the actual loop (`sampled`), the uncertainty band
-(`uncertainty`) and the whole job (`analysis`). Imports nothing of the other
-packages of the project. Every public name of the modules is listed here.
+(`uncertainty`), the criticality of its edges (`criticality`) and the
+whole job (`analysis`). Imports nothing of the other packages of the
+project. Every public name of the modules is listed here.
 """
 
 from . import (
     analysis,
     calibration,
+    criticality,
     equations,
     metadata,
     params,
@@ -23,6 +25,7 @@ from . import (
 )
 from .analysis import *  # noqa: F403
 from .calibration import *  # noqa: F403
+from .criticality import *  # noqa: F403
 from .equations import *  # noqa: F403
 from .metadata import *  # noqa: F403
 from .params import *  # noqa: F403
@@ -43,6 +46,7 @@ __all__ = [
     *sampled.__all__,
     *uncertainty.__all__,
     *analysis.__all__,
+    *criticality.__all__,
     *calibration.__all__,
     *metadata.__all__,
     "__version__",
