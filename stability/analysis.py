@@ -68,6 +68,13 @@ class TongueRequest:
         Velocity mode of the simulated real pendulum in the sampled loop.
     seed : int
         Seed of the Monte-Carlo check of the band.
+    a_r, a_v : float or None
+        Split of abar (CLI.md's rule, at most one): fixed a_r (a_v = abar^2 / a_r)
+        or fixed a_v; neither: a_v = a_r = abar. The linear edges do not
+        depend on it; the criticality does.
+    criticality : bool
+        Add the first Lyapunov coefficient along the edges
+        (`stability.criticality.tongue_criticality`).
     """
 
     beta: float = PAPER.beta_per_s
@@ -81,9 +88,18 @@ class TongueRequest:
     sigma_f: float | None = None
     velocity: str = "state"
     seed: int = 0
+    a_r: float | None = None
+    a_v: float | None = None
+    criticality: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        if self.a_r is not None and self.a_v is not None:
+            raise ValueError("ar: expected at most one of ar and av, found both")
+        for name in ("a_r", "a_v"):
+            v = getattr(self, name)
+            if v is not None:
+                set_(self, name, check_positive(name.replace("_", ""), v))
         set_(self, "beta", check_nonnegative("beta", self.beta))
         set_(self, "f_r", check_positive("fr", self.f_r))
         set_(self, "wbar_min", check_positive("wbar-min", self.wbar_min))
@@ -111,6 +127,13 @@ class TongueRequest:
             raise ValueError(f"velocity: expected 'state' or 'difference', found {self.velocity!r}")
 
     @property
+    def split(self):
+        """The `stability.criticality.CouplingSplit` of the request."""
+        from .criticality import CouplingSplit
+
+        return CouplingSplit(a_r=self.a_r, a_v=self.a_v)
+
+    @property
     def has_band(self) -> bool:
         """True when either uncertainty is given."""
         return self.sigma_beta is not None or self.sigma_f is not None
@@ -135,6 +158,10 @@ class TongueResult:
     continuous_band : BoundaryBand or None
     derivation : dict or None
         Plain-text (or LaTeX) derivation and errata.
+    criticality : CriticalityResult or None
+        l1 along the edges for the dt asked (with ``request.criticality``).
+    continuous_criticality : CriticalityResult or None
+        The same for the continuous tongue.
     """
 
     request: TongueRequest
@@ -145,6 +172,8 @@ class TongueResult:
     band: BoundaryBand | None
     continuous_band: BoundaryBand | None
     derivation: dict | None
+    criticality: object | None = None
+    continuous_criticality: object | None = None
 
     @property
     def boundaries(self) -> TongueBoundary:
@@ -164,9 +193,15 @@ class TongueResult:
             "wbar_max": r.wbar_max,
             "tip": _tip_dict(self.tip),
             "continuous_tip": _tip_dict(self.continuous_tip),
-            "boundaries": _rows(self.boundaries, self.band),
-            "continuous": _rows(self.continuous, self.continuous_band),
+            "split": r.split.to_dict(),
+            "boundaries": _rows(self.boundaries, self.band, self.criticality, r),
+            "continuous": _rows(
+                self.continuous, self.continuous_band, self.continuous_criticality, r
+            ),
         }
+        if self.criticality is not None:
+            out["bautin"] = [b.to_dict() for b in self.criticality.bautin]
+            out["continuous_bautin"] = [b.to_dict() for b in self.continuous_criticality.bautin]
         if r.has_band:
             out["sigma_beta"] = r.sigma_beta or 0.0
             out["sigma_fr"] = r.sigma_f or 0.0
@@ -185,8 +220,15 @@ def _tip_dict(t: TongueTip) -> dict:
     return {"wbar": _num(t.wbar), "abar": _num(t.abar)}
 
 
-def _rows(b: TongueBoundary, band: BoundaryBand | None) -> list[dict]:
+def _rows(b: TongueBoundary, band: BoundaryBand | None, crit, request) -> list[dict]:
     rows = b.rows()
+    av, ar = request.split.couplings(b.abar)
+    for i, row in enumerate(rows):
+        row["a_v"] = float(av[i])
+        row["a_r"] = float(ar[i])
+    if crit is not None:
+        for row, c in zip(rows, crit.rows(), strict=True):
+            row.update({k: c[k] for k in ("l1_low", "l1_high", "amp_low", "amp_high")})
     if band is not None:
         for i, row in enumerate(rows):
             row["wbar_low_sigma"] = (
@@ -296,4 +338,22 @@ def compute_tongue(
         else:
             band = cband
     deriv = derivation_dict(latex) if (derive_ or latex) else None
-    return TongueResult(r, cont, sampled, tip, ctip, band, cband, deriv)
+    crit = ccrit = None
+    if r.criticality:
+        from .criticality import tongue_criticality
+
+        kw = dict(split=r.split, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
+        ccrit = tongue_criticality(r.abar, r.beta, r.f_r, 0.0, boundary=cont, **kw)
+        crit = ccrit
+        if sampled is not None:
+            crit = tongue_criticality(
+                r.abar,
+                r.beta,
+                r.f_r,
+                r.dt,
+                boundary=sampled,
+                delay_steps=r.delay_steps,
+                velocity=r.velocity,
+                **kw,
+            )
+    return TongueResult(r, cont, sampled, tip, ctip, band, cband, deriv, crit, ccrit)

@@ -20,7 +20,11 @@ def test_json_contract_continuous(capsys):
     assert d["sources"] == {"beta": "default", "f_r": "default", "dt": "default"}
     assert len(d["boundaries"]) == 41 and d["boundaries"] == d["continuous"]
     row = d["boundaries"][30]
-    assert set(row) == {"abar", "wbar_low", "wbar_high", "edge"}
+    assert set(row) == {"abar", "wbar_low", "wbar_high", "edge", "a_v", "a_r"}
+    assert row["a_v"] == row["a_r"] == row["abar"] and d["split"] == {
+        "rule": "equal",
+        "value": None,
+    }
     ref = critical_wbar([row["abar"]])
     assert row["wbar_low"] == pytest.approx(ref.wbar_low[0])
     assert d["boundaries"][0]["edge"] == "below_tip" and d["boundaries"][0]["wbar_low"] is None
@@ -52,6 +56,29 @@ def test_json_sampled_with_band_and_derivation(capsys):
     assert d["sigma_beta"] == 0.2 and d["sigma_fr"] == 0.01
     assert "polynomial" in d["derivation"] and len(d["derivation"]["errata"]) >= 3
     assert d["tip"]["abar"] > d["continuous_tip"]["abar"]  # sampling raises the tip
+
+
+def test_criticality_with_a_split(capsys):
+    from stability.criticality import CouplingSplit, tongue_criticality
+
+    code, out, _ = run(
+        capsys, "tongue", "--criticality", "--ar", "0.6", "--abar", "0.1:0.4:7", "--json"
+    )
+    assert code == 0
+    d = json.loads(out)
+    assert d["split"] == {"rule": "ar", "value": 0.6}
+    ref = tongue_criticality([0.2], split=CouplingSplit(a_r=0.6))
+    row = d["boundaries"][2]
+    assert row["a_r"] == 0.6 and row["a_v"] == pytest.approx(0.2**2 / 0.6)
+    assert row["l1_low"] == pytest.approx(ref.low.l1[0]) and row["amp_high"] > 0
+    # the linear edges do not depend on the split
+    assert row["wbar_low"] == pytest.approx(critical_wbar([0.2]).wbar_low[0])
+    # with a_r = 0.6 the lower edge turns from hard (near the tip) to soft
+    assert d["boundaries"][1]["l1_low"] > 0 > d["boundaries"][6]["l1_low"]
+    (b,) = [b for b in d["bautin"] if b["edge"] == "low"]
+    assert 0.15 < b["abar"] < 0.4 and set(b) == {"edge", "abar", "wbar"}
+    code, _, err = run(capsys, "tongue", "--criticality", "--ar", "0.6", "--av", "0.3")
+    assert code == 2 and "--ar" in err and "Traceback" not in err
 
 
 def test_latex_derivation(capsys):

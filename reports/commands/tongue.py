@@ -41,6 +41,13 @@ def add_parser(p) -> None:
     p.add_argument("--sigma-beta", help="standard uncertainty of beta [1/s]")
     p.add_argument("--sigma-fr", help="standard uncertainty of f_r [Hz]")
     p.add_argument("--seed", default="0", help="seed of the Monte-Carlo check of the band")
+    p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar")
+    p.add_argument("--av", help="fixed a_v (a_r = abar^2 / a_v)")
+    p.add_argument(
+        "--criticality",
+        action="store_true",
+        help="first Lyapunov coefficient l1 and amplitude coefficient along both edges",
+    )
     p.add_argument("--derive", action="store_true", help="include the symbolic derivation")
     p.add_argument("--latex", action="store_true", help="derivation in LaTeX (implies --derive)")
     p.add_argument("--csv", metavar="FILE", help="write the edges as CSV")
@@ -95,6 +102,16 @@ def _request(args) -> tuple[TongueRequest, dict]:
     for flag, v in (("sigma-beta", sb), ("sigma-fr", sf)):
         if v is not None and v < 0:
             raise UsageError(f"--{flag}: expected a number >= 0, found {v!r}")
+    split = {}
+    for flag in ("ar", "av"):
+        v = getattr(args, flag, None)
+        if v is not None:
+            x = parse_number(flag, v)
+            if x <= 0:
+                raise UsageError(f"--{flag}: expected a number > 0, found {v!r}")
+            split["a_" + flag[1]] = x
+    if len(split) > 1:
+        raise UsageError("--ar: expected at most one of --ar and --av, found both")
     wmin = parse_number("wbar-min", args.wbar_min)
     wmax = parse_number("wbar-max", args.wbar_max)
     if wmin <= 0:
@@ -114,6 +131,8 @@ def _request(args) -> tuple[TongueRequest, dict]:
             sigma_f=sf,
             velocity=args.velocity,
             seed=int(seed),
+            criticality=bool(getattr(args, "criticality", False)),
+            **split,
         )
     except ValueError as exc:
         raise UsageError(f"--{exc}") from exc
@@ -201,15 +220,36 @@ def _summary(out, f) -> None:
     t = out["tip"]
     f.write(f"tip: wbar = {_fmt(t['wbar'])}, abar = {_fmt(t['abar'])}\n")
     sig = "wbar_low_sigma" in out["boundaries"][0]
-    f.write("  abar  wbar_low wbar_high" + ("   sigma_lo sigma_hi" if sig else "") + "  note\n")
+    crit = "l1_low" in out["boundaries"][0]
+    if crit:
+        sp = out["split"]
+        f.write(
+            "split: "
+            + ("a_v = a_r = abar" if sp["rule"] == "equal" else f"{sp['rule']} = {sp['value']:g}")
+            + "; l1 [1/rad^2] < 0: soft onset (supercritical), > 0: hard (subcritical); "
+            "amp [rad/sqrt(dwbar)]\n"
+        )
+    f.write(
+        "  abar  wbar_low wbar_high"
+        + ("   sigma_lo sigma_hi" if sig else "")
+        + ("   l1_low  l1_high  amp_low amp_high" if crit else "")
+        + "  note\n"
+    )
     for r in out["boundaries"]:
         line = f"{r['abar']:6.3f}  {_fmt(r['wbar_low'])}  {_fmt(r['wbar_high'])}"
         if sig:
             line += f"  {_fmt(r.get('wbar_low_sigma'))} {_fmt(r.get('wbar_high_sigma'))}"
+        if crit:
+            line += "  " + " ".join(
+                _fmt(r.get(k)) for k in ("l1_low", "l1_high", "amp_low", "amp_high")
+            )
         note = r["edge"] or ""
         if sig and r["edge"] is None and not r.get("sigma_linear_valid", True):
             note = "sigma: linear propagation not valid here"
         f.write(line + f"  {note}\n")
+    if "bautin" in out:
+        pts = ", ".join(f"{b['edge']} edge at abar = {b['abar']:.4f}" for b in out["bautin"])
+        f.write("Bautin points (l1 changes sign): " + (pts or "none in the rows asked") + "\n")
     if "derivation" in out:
         d = out["derivation"]
         f.write("\ncharacteristic polynomial: " + d["polynomial"] + "\n")
