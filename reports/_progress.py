@@ -158,4 +158,5 @@ class RecordProgress:
                 if follower.closed or stopping:
                     break
         finally:
+            follower.close()
             bar.close()
