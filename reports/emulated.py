@@ -325,10 +325,7 @@ def run_emulated_experiment(
         record_decay(
             serial_spec(base.replace(wbar=1.0, a_v=0.0, a_r=0.0), decay_s, 0.0), decay, force=True
         )
-        cmds["decay"] = (
-            f"interreality record-decay {common} {limits} --duration {decay_s:g} --out {decay}"
-            " --json"
-        )
+        cmds["decay"] = f"interreality record-decay {common} {limits} --duration {decay_s:g} --json"
         for w, a in points:
             say(f"emulated run at wbar = {w:g}, abar = {a:g}")
             wait_for_rest(port, rig, base.dt_s)
@@ -337,7 +334,7 @@ def run_emulated_experiment(
             run_experiment(serial_spec(params, duration_s, phi0_rad), path, force=True)
             runs.append(str(path))
             cmds[f"run w{w:g} a{a:g}"] = (
-                f"interreality run {common} {limits} --wbar {w:g} --abar {a:g} --out {path} --json"
+                f"interreality run {common} {limits} --wbar {w:g} --abar {a:g} --json"
             )
         resp = folder / "response.zarr"
         say(f"emulated response campaign at abar = {response_abar:g}, wbar {response_wbar}")
@@ -353,7 +350,7 @@ def run_emulated_experiment(
         campaign(spec, backend, rig, resp, force=True, max_overruns=late)
         cmds["response"] = (
             f"interreality sweep {common} {limits} --wbar {_grid_text(response_wbar)} "
-            f"--abar {response_abar:g} --duration {run_s:g} --out {resp} --force --json"
+            f"--abar {response_abar:g} --duration {run_s:g} --json"
         )
     return EmulatedExperiment(str(decay), runs, str(resp), cmds)
 
@@ -404,6 +401,6 @@ def emulated_tongue(
         f"--noise {o.noise_rad!r} --actuator-delay {o.actuator_delay_steps} "
         f"--quadratic {o.quadratic_per_rad!r} --coulomb {o.coulomb_rad_per_s2!r} "
         f"--true-beta {o.true_beta_per_s!r} --true-fr {o.true_f_r_hz!r} --seed {o.seed} "
-        f"--out {tongue} --force --json"
+        "--json"
     )
     return EmulatedTongue(str(tongue), cmd)

@@ -634,8 +634,7 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
         sim_sweep = sweep_summary(sspec, sres, refine=True)
         commands["simulation"] = (
             f"interreality sweep --wbar {_gtext(grids.sweep_wbar)} --abar "
-            f"{_gtext(grids.sweep_abar)} {phys_flags}{ar_flag} --refine --out {store} "
-            "--force --json"
+            f"{_gtext(grids.sweep_abar)} {phys_flags}{ar_flag} --refine --json"
         )
     sim_sweep["label"] = "simulation (batch engine)"
 
@@ -670,8 +669,7 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
         )
         sim_runs.append(o)
         commands[f"simulation run w{w:g} a{a:g}"] = (
-            f"interreality run --wbar {w:g} --abar {a:g} {phys_flags}{ar_flag} --out {path} "
-            "--force --json"
+            f"interreality run --wbar {w:g} --abar {a:g} {phys_flags}{ar_flag} --json"
         )
 
     return {

@@ -104,9 +104,14 @@ def _pdf_text(path) -> str:
 
 
 @pytest.mark.slow
-def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys):
-    _, c, _ = quick
+def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys, monkeypatch):
+    d, c, _ = quick
     cmds = c["provenance"]["commands"]
+    # no command printed in the report writes into the report's own folder
+    folder = str(Path(d["report"]).parent)
+    for name, cmd in cmds.items():
+        assert folder not in cmd, (name, cmd)
+    monkeypatch.chdir(tmp_path)  # the commands write to their default places here
     # theory: `interreality tongue ... --json`
     code, so, err = _cli(capsys, *_command(cmds["theory"]))
     assert code == 0, err
@@ -114,9 +119,7 @@ def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys):
     for k in ("boundaries", "continuous", "tip", "continuous_tip", "derivation"):
         assert c["theory"][k] == t[k], k
     # simulation: `interreality sweep ... --refine --json`, into another store
-    argv = _command(cmds["simulation"])
-    argv[argv.index("--out") + 1] = str(tmp_path / "again.zarr")
-    code, so, err = _cli(capsys, *argv)
+    code, so, err = _cli(capsys, *_command(cmds["simulation"]))
     assert code == 0, err
     s = json.loads(so)
     for k in ("points", "mixed", "boundaries", "refine", "a_r"):
@@ -127,6 +130,11 @@ def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys):
     r = json.loads(so)
     for k in ("up", "down", "hysteresis", "abar"):
         assert c["simulation"]["response"][k] == r[k], k
+    # and the curve is kept in its file (the CLI.md Files rule)
+    kept = json.loads(Path(r["out"]).read_text())
+    assert Path(r["out"]).parent.name == "responses" and kept["software"] == "interreality"
+    for k in ("up", "down", "hysteresis", "abar"):
+        assert kept[k] == r[k], k
     # calibration: `interreality calibrate DECAY --json`
     argv = _command(cmds["calibration"]) + ["--out", str(tmp_path / "cal.json")]
     code, so, err = _cli(capsys, *argv)

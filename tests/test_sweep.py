@@ -226,7 +226,17 @@ def test_sweep_json_and_bad_inputs(capsys, tmp_path):
         code, so, err = _cli(capsys, "sweep", *args)
         assert code == 2 and msg in err, (args, err)
         assert len(err.strip().splitlines()) == 1
-    code, so, _ = _cli(capsys, "response", "--abar", "0.364", "--wbar", "0.6:1.6:11", "--json")
+    code, so, _ = _cli(
+        capsys,
+        "response",
+        "--abar",
+        "0.364",
+        "--wbar",
+        "0.6:1.6:11",
+        "--json",
+        "--out",
+        str(tmp_path / "resp.json"),
+    )
     r = json.loads(so)
     assert set(r) >= {"up", "down", "hysteresis"} and len(r["up"]["wbar"]) == 11
     shutil.rmtree(out)
@@ -342,14 +352,27 @@ def test_refined_sweep_plot_draws_the_edges_its_json_holds(capsys, tmp_path, mon
 
     def spy(ds, path=None, **kw):
         fig = real(ds, None, **kw)
-        drawn["lines"] = [(ln.get_xdata(), ln.get_ydata()) for ln in fig.axes[0].lines
-                          if ln.get_label().startswith("simulation")]
+        drawn["lines"] = [
+            (ln.get_xdata(), ln.get_ydata())
+            for ln in fig.axes[0].lines
+            if ln.get_label().startswith("simulation")
+        ]
         return real(ds, path, **kw)
 
     monkeypatch.setattr(figures, "plot_sweep", spy)
     code, so, _ = _cli(
-        capsys, "sweep", "--wbar", "0.7:1.5:5", "--abar", "0.3", "--refine",
-        "--out", str(tmp_path / "s.zarr"), "--plot", str(tmp_path / "s.png"), "--json",
+        capsys,
+        "sweep",
+        "--wbar",
+        "0.7:1.5:5",
+        "--abar",
+        "0.3",
+        "--refine",
+        "--out",
+        str(tmp_path / "s.zarr"),
+        "--plot",
+        str(tmp_path / "s.png"),
+        "--json",
     )
     assert code == 0
     rows = json.loads(so)["boundaries"]

@@ -8,8 +8,9 @@ from __future__ import annotations
 import sys
 
 from rig import response_curve
+from stability import atomic_write_json, default_output_path, provenance
 
-from .._common import UsageError, check_output, dump_json
+from .._common import UsageError, check_output, dump_json, json_ready
 from .._params import add_physics_flags
 from .._progress import progress_bar
 from .sweep import spec_from_args
@@ -54,6 +55,12 @@ def add_parser(p) -> None:
     p.add_argument(
         "--kick", default="1e-3", help="angle a state at rest is kicked to before a run [rad]"
     )
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="the curve, JSON: both directions, each point's state and X, with the "
+        "parameters (default: responses/<time>-response.json)",
+    )
     p.add_argument("--plot", metavar="FILE", help="the curves, PNG, SVG or PDF (default: none)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.add_argument(
@@ -67,6 +74,12 @@ def run(args) -> int:
     if spec.abar.size != 1:
         raise UsageError(f"--abar: expected one value, found {args.abar!r}")
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
+    if args.out:
+        out = check_output(args.out, args.force, "--out")
+        if out.suffix.lower() != ".json":
+            raise UsageError(f"--out: expected a file ending in .json, found {str(out)!r}")
+    else:
+        out = default_output_path("responses", "response", ".json")
     from .._common import parse_number
 
     kick = parse_number("kick", args.kick)
@@ -83,6 +96,13 @@ def run(args) -> int:
         if bar is not None:
             bar.close()
     d = r.to_dict()
+    meta = provenance(
+        {**spec.attrs(), "abar": float(spec.abar[0]), "a_r": spec.a_r, "kick_rad": kick},
+        spec.sources or {},
+        {"calibration": args.calibration} if args.calibration else None,
+    )
+    atomic_write_json(out, json_ready({**meta, "kind": "response", **d}))
+    d["out"] = str(out)
     if plot is not None:
         from ..figures import plot_response
 
@@ -98,4 +118,5 @@ def run(args) -> int:
             span = f"{mixed[0]:.3f} .. {mixed[-1]:.3f}" if mixed else "none"
             sys.stdout.write(f"{k}: mixed for wbar in {span}\n")
         sys.stdout.write(f"hysteresis at wbar: {d['hysteresis'] or 'none'}\n")
+        sys.stdout.write(f"curve: {out}\n")
     return 0
