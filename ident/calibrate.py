@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from stability import CALIBRATION_SCHEMA, CALIBRATION_SCHEMA_VERSION, sha256_file
+from stability import CALIBRATION_SCHEMA, CALIBRATION_SCHEMA_VERSION, ResultDisplay, sha256_file
 
 from .io import ReadOptions, Recording, read_recording
 from .methods import (
@@ -347,8 +347,8 @@ def _cross_checks(prep, guess, model) -> list[Estimate]:
     return out
 
 
-@dataclass(frozen=True)
-class CalibrationResult:
+@dataclass(frozen=True, repr=False)
+class CalibrationResult(ResultDisplay):
     """Calibration from one or several recordings (the schema's content).
 
     Attributes
@@ -377,6 +377,30 @@ class CalibrationResult:
     damping_model: str
     inputs: list
     warnings: list
+
+    def summary(self) -> str:
+        """The facts ``interreality calibrate`` prints: each file's fit, the combination."""
+        lines = [
+            f"{r.source}: beta = {r.beta:.5g} +- {r.beta_sigma:.2g} 1/s, f_r = "
+            f"{r.f_r:.6g} +- {r.f_r_sigma:.2g} Hz ({r.damping_model} damping, "
+            f"{r.samples} samples, residual rms {r.residual_rms_rad:.3g} rad)"
+            for r in self.per_file
+        ]
+        if len(self.per_file) > 1:
+            lines.append(
+                f"combined: beta = {self.beta:.5g} +- {self.beta_sigma:.2g} 1/s "
+                f"(scatter {self.beta_scatter:.2g}), f_r = {self.f_r:.6g} +- "
+                f"{self.f_r_sigma:.2g} Hz (scatter {self.f_r_scatter:.2g})"
+            )
+        lines += [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines) + "\n"
+
+    def _facts(self) -> str:
+        return (
+            f"beta = {self.beta:.5g} +- {self.beta_sigma:.2g} 1/s, f_r = {self.f_r:.6g} +- "
+            f"{self.f_r_sigma:.2g} Hz, {self.damping_model} damping, "
+            f"{len(self.per_file)} recording(s)"
+        )
 
     def to_dict(self, meta: dict | None = None) -> dict:
         """The calibration schema (the file and ``--json`` alike)."""

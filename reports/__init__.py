@@ -18,9 +18,11 @@ from .figures import (
     save_figure,
 )
 from .inputs import InputError, ReportInput, load_input
+from .plotting import plot
 from .report import FULL, QUICK, ReportGrids, ReportRequest, ReportResult, make_report
 
 __all__ = [
+    "plot",
     "make_report",
     "ReportRequest",
     "ReportResult",

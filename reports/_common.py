@@ -106,7 +106,9 @@ def parse_grid(name: str, text: str) -> np.ndarray:
     from stability import check_memory
 
     check_memory(f"--{name}", 8.0 * count, f"an axis of {count} values")
-    return np.linspace(start, stop, count)
+    from stability import grid_axis
+
+    return grid_axis(start, stop, count)
 
 
 def check_output(path: str | os.PathLike, force: bool, flag: str, recognise=None) -> Path:

@@ -120,6 +120,38 @@ def add_realism_flags(p) -> None:
     )
 
 
+def add_rig_ar_flag(p) -> None:
+    """--rig-ar: which of the rig file's a_r to use."""
+    p.add_argument(
+        "--rig-ar",
+        default="measured",
+        choices=("measured", "geometric"),
+        help="with --rig and no --ar: the a_r check-rig measured (when the file has one) "
+        "or the geometric one from the lever and the pendulum",
+    )
+
+
+def rig_coupling(args, rig) -> float:
+    """The rig file's a_r that --rig-ar asks for, said on stderr when the file has both."""
+    ar, which = rig.coupling_a_r(getattr(args, "rig_ar", "measured"))
+    from ._progress import log
+
+    other = rig.a_r if which == "measured" else rig.a_r_measured
+    if other is not None:
+        alt = "geometric" if which == "measured" else "measured"
+        log.warning(
+            "a_r = %.4g, the %s one of the rig file (the %s one is %.4g; --rig-ar %s to use it)",
+            ar,
+            which,
+            alt,
+            other,
+            alt,
+        )
+    else:
+        log.info("a_r = %.4g, the %s one of the rig file", ar, which)
+    return ar
+
+
 def add_loop_flags(p, kind: str) -> None:
     """Backend, realism, pacing and output flags of the commands that run the loop."""
     p.add_argument(
@@ -133,6 +165,7 @@ def add_loop_flags(p, kind: str) -> None:
         help="rig description (TOML) of the hardware; interreality check-rig --init writes "
         "a template (default: none)",
     )
+    add_rig_ar_flag(p)
     add_realism_flags(p)
     p.add_argument(
         "--realtime",
@@ -278,7 +311,8 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
     ar = None if args.ar is None else parse_number("ar", args.ar)
     from_rig = rig is not None and ar is None and av is None
     if from_rig:
-        ar = rig.a_r
+        ar = rig_coupling(args, rig)
+        src["a_r_rig"] = rig.coupling_a_r(getattr(args, "rig_ar", "measured"))[1]
     for flag, v, t in (("abar", abar, args.abar), ("av", av, args.av), ("ar", ar, args.ar)):
         if v is not None:
             _nonneg(flag, v, t)

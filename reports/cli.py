@@ -211,7 +211,8 @@ def main(argv=None) -> int:
             return 1
         rec = getattr(getattr(exc, "result", None), "record", None)
         kept = f"; drive at zero; record kept: {rec}" if rec else ""
-        name = "" if type(exc).__name__ == "RigFault" else f"{type(exc).__name__}: "
+        plain = ("RigFault", "BackendError", "ProtocolError")  # their messages say it all
+        name = "" if type(exc).__name__ in plain else f"{type(exc).__name__}: "
         print(f"interreality: {name}{_one_line(exc)}{kept}", file=sys.stderr)
         return 1
 

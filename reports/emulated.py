@@ -31,7 +31,7 @@ from rig import (
     wait_for_rest,
     write_rig,
 )
-from stability import LoopParameters
+from stability import LoopParameters, grid_axis
 
 __all__ = [
     "EmulatedRig",
@@ -339,7 +339,7 @@ def run_emulated_experiment(
         resp = folder / "response.zarr"
         say(f"emulated response campaign at abar = {response_abar:g}, wbar {response_wbar}")
         spec = SweepSpec(
-            np.linspace(*response_wbar[:2], int(response_wbar[2])),
+            grid_axis(*response_wbar[:2], int(response_wbar[2])),
             np.array([response_abar]),
             base,
             a_r,
@@ -384,8 +384,8 @@ def emulated_tongue(
         write_rig(rig, rig_file)
     tongue = folder / "tongue.zarr"
     spec = SweepSpec(
-        np.linspace(*wbar[:2], int(wbar[2])),
-        np.linspace(*abar[:2], int(abar[2])),
+        grid_axis(*wbar[:2], int(wbar[2])),
+        grid_axis(*abar[:2], int(abar[2])),
         base,
         rig.a_r,
         duration_s,

@@ -225,7 +225,7 @@ def plot_run(data, path=None, *, ax=None):
     return fig
 
 
-def plot_calibration(result, path=None, *, metadata=None):
+def plot_calibration(result, path=None, *, metadata=None, ax=None):
     """Each decay with its fitted model (top) and the residuals (bottom).
 
     Parameters
@@ -234,14 +234,21 @@ def plot_calibration(result, path=None, *, metadata=None):
     path : str or Path, optional
         Save as PNG, SVG or PDF.
     metadata : dict, optional
+    ax : matplotlib.axes.Axes, optional
+        Draw the decays and the fit into these axes, without the residual
+        panel (then nothing is saved).
 
     Returns
     -------
     matplotlib.figure.Figure or Path
     """
-    fig, (ax, axr) = plt.subplots(
-        2, 1, figsize=(7.0, 5.0), sharex=True, constrained_layout=True, height_ratios=(2, 1)
-    )
+    own = ax is None
+    if own:
+        fig, (ax, axr) = plt.subplots(
+            2, 1, figsize=(7.0, 5.0), sharex=True, constrained_layout=True, height_ratios=(2, 1)
+        )
+    else:
+        fig, axr = ax.figure, None
     c = COLORS["experiment"]
     for k, r in enumerate(result.per_file):
         t = r.prep.t_s
@@ -264,7 +271,8 @@ def plot_calibration(result, path=None, *, metadata=None):
             color=COLORS["theory"],
             label=f"{r.damping_model} model (UKF + RTS)" if k == 0 else None,
         )
-        axr.plot(t, r.fit.residuals, "-", lw=0.6, color=c)
+        if axr is not None:
+            axr.plot(t, r.fit.residuals, "-", lw=0.6, color=c)
     ax.set_ylabel("theta - offset [rad]")
     ax.set_title(
         f"beta = {result.beta:.4g} +- {result.beta_sigma:.2g} 1/s, "
@@ -272,16 +280,20 @@ def plot_calibration(result, path=None, *, metadata=None):
         fontsize=10,
     )
     ax.legend(fontsize=8, loc="upper right")
-    axr.set_xlabel("time since release [s]")
-    axr.set_ylabel("residual [rad]")
+    if axr is None:
+        ax.set_xlabel("time since release [s]")
+    else:
+        axr.set_xlabel("time since release [s]")
+        axr.set_ylabel("residual [rad]")
     for a in (ax, axr):
-        a.grid(alpha=0.3)
-    if path is not None:
+        if a is not None:
+            a.grid(alpha=0.3)
+    if own and path is not None:
         return save_figure(fig, path, metadata)
     return fig
 
 
-def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
+def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=None):
     """State map of a sweep with the continuous, sampled and simulated boundaries.
 
     Parameters
@@ -294,6 +306,8 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
         The simulated edges to draw (rows with ``abar``, ``wbar_low``, ``wbar_high``, as
         in the sweep's JSON ``boundaries``; refined ones with ``--refine``); default: the
         grid's own edges (`rig.grid_edges`).
+    ax : matplotlib.axes.Axes, optional
+        Draw into these axes (then nothing is saved).
 
     Returns
     -------
@@ -301,7 +315,11 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
     """
     from matplotlib.colors import ListedColormap
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), constrained_layout=True)
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(6.4, 4.8), constrained_layout=True)
+    else:
+        fig = ax.figure
     w, a = ds["wbar"].values, ds["abar"].values
     st = np.where(ds["state"].values < 0, np.nan, ds["state"].values)
     cmap = ListedColormap(["#f2f2f2", "#f7c99a", "#d9d9d9", "#8c2d04"])
@@ -329,7 +347,7 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
     ax.set_ylabel(r"coupling $\bar a$")
     ax.set_title("sweep: mixed (orange), undetermined (grey), runaway (brown)", fontsize=10)
     ax.legend(fontsize=8, loc="upper right")
-    if path is not None:
+    if own and path is not None:
         return save_figure(fig, path, dict(ds.attrs))
     return fig
 
@@ -349,7 +367,7 @@ def _over_the_top(ax, w, top, color, label) -> None:
         ax.plot(w, np.full(len(w), top), "x", color=color, ms=6, label=label)
 
 
-def plot_response(curve, path=None, *, experiment=()):
+def plot_response(curve, path=None, *, experiment=(), ax=None):
     """X(wbar) up and down at fixed abar (the paper's Fig. 4).
 
     Parameters
@@ -360,12 +378,18 @@ def plot_response(curve, path=None, *, experiment=()):
     experiment : sequence of dict
         Experimental points: {"label", "wbar", "X", "state"} (lists), drawn
         filled where mixed and open where at rest.
+    ax : matplotlib.axes.Axes, optional
+        Draw into these axes (then nothing is saved).
 
     Returns
     -------
     matplotlib.figure.Figure or Path
     """
-    fig, ax = plt.subplots(figsize=(10.0, 4.0), constrained_layout=True)
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(10.0, 4.0), constrained_layout=True)
+    else:
+        fig = ax.figure
     # a run that went over the top (state runaway, X > pi) is marked at the top of the
     # axes, which ends at pi: the locked branch stays readable
     top = np.pi
@@ -410,7 +434,7 @@ def plot_response(curve, path=None, *, experiment=()):
     ax.set_title(f"response curve at abar = {curve.abar:g}", fontsize=10)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
-    if path is not None:
+    if own and path is not None:
         return save_figure(fig, path, {"abar": curve.abar, "kick_rad": curve.kick_rad})
     return fig
 

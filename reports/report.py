@@ -40,11 +40,13 @@ from stability import (
     FolderOutputs,
     ForeignOutputError,
     LoopParameters,
+    ResultDisplay,
     TongueRequest,
     atomic_write_json,
     compute_tongue,
     critical_wbar,
     default_output_path,
+    grid_axis,
     read_calibration,
     sampled_boundaries,
     sha256_file,
@@ -130,7 +132,7 @@ QUICK = ReportGrids(
 
 
 def _lin(g) -> np.ndarray:
-    return np.linspace(float(g[0]), float(g[1]), int(g[2]))
+    return grid_axis(float(g[0]), float(g[1]), int(g[2]))
 
 
 def _gtext(g) -> str:
@@ -184,8 +186,8 @@ class ReportRequest:
         return bool(self.calibration or self.decays or self.experiments or self.sweep)
 
 
-@dataclass(frozen=True)
-class ReportResult:
+@dataclass(frozen=True, repr=False)
+class ReportResult(ResultDisplay):
     """A written report.
 
     Attributes
@@ -206,6 +208,23 @@ class ReportResult:
     figures: list
     elapsed_s: float
     content: dict
+
+    def summary(self) -> str:
+        """The facts ``interreality report`` prints: where it is, what is missing."""
+        c = self.content
+        lines = [
+            f"report: {self.html}",
+            f"pdf: {self.pdf}",
+            f"data: {self.data}",
+            f"figures: {len(self.figures)} files in {self.html.parent / 'figures'}",
+        ]
+        lines += [f"missing: {m}" for m in c.get("missing", [])]
+        lines += [f"set aside: {s['path']}: {s['why']}" for s in c.get("set_aside", [])]
+        lines.append(f"{self.elapsed_s} s")
+        return "\n".join(lines) + "\n"
+
+    def _facts(self) -> str:
+        return f"{self.html}, {len(self.figures)} figures, {self.elapsed_s} s"
 
     def to_dict(self) -> dict:
         """The JSON object of ``interreality report --json``."""

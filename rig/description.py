@@ -32,7 +32,7 @@ import tomli_w
 
 from stability.outputs import atomic_write_text, read_input_text
 
-__all__ = ["RigDescription", "read_rig", "write_rig", "EXAMPLE_RIG"]
+__all__ = ["RigDescription", "read_rig", "write_rig", "rig_template", "EXAMPLE_RIG"]
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,33 @@ class RigDescription:
     def resolution_rad(self) -> float:
         """One encoder count [rad]."""
         return 2 * math.pi / self.counts_per_rev
+
+    @property
+    def a_r_measured(self) -> float | None:
+        """a_r measured by check-rig from a drive pulse (``[bringup] a_r_measured``), or None."""
+        v = self.bringup.get("a_r_measured")
+        return float(v) if isinstance(v, (int, float)) and math.isfinite(v) and v > 0 else None
+
+    def coupling_a_r(self, prefer: str = "measured") -> tuple[float, str]:
+        """The a_r a run uses, and which one it is.
+
+        Parameters
+        ----------
+        prefer : {"measured", "geometric"}
+            The measured a_r (check-rig's, when the file has one) or the
+            geometric one (`a_r`, from the lever and the pendulum).
+
+        Returns
+        -------
+        (float, str)
+            a_r [dimensionless] and "measured" or "geometric".
+        """
+        if prefer not in ("measured", "geometric"):
+            raise ValueError(f"rig-ar: expected measured or geometric, found {prefer!r}")
+        m = self.a_r_measured
+        if prefer == "measured" and m is not None:
+            return m, "measured"
+        return self.a_r, "geometric"
 
     def code(self, drive: float) -> int:
         """DAC code for a drive [rad], clamped to the allowed codes."""
@@ -280,3 +307,77 @@ def write_rig(rig: RigDescription, path) -> Path:
 
 
 EXAMPLE_RIG = RigDescription()
+
+
+#: How to measure each field of the rig file: (section, key, unit, how).
+_HOW = {
+    ("encoder", "counts_per_rev"): (
+        "counts per revolution",
+        "the encoder's data sheet (4 x lines for a quadrature encoder)",
+    ),
+    ("encoder", "zero_count"): (
+        "counts",
+        "the count with the pendulum hanging still; check-rig measures and writes it",
+    ),
+    ("dac", "zero_code"): ("DAC code", "the code that gives 0 V at the amplifier's output"),
+    ("dac", "max_code"): ("DAC code", "largest code allowed (2^bits - 1 for the full range)"),
+    ("dac", "min_code"): ("DAC code", "smallest code allowed"),
+    ("dac", "volts_span"): ("V", "output voltage from code 0 to max_code, with a voltmeter"),
+    ("drive", "volts_per_rad"): (
+        "V per rad of drive",
+        "the amplifier's volts per rad of the drive the loop sends (a design choice)",
+    ),
+    ("drive", "sign"): (
+        "+1 or -1",
+        "the sign that moves the pendulum as eq. (3) assumes; check-rig sets it",
+    ),
+    ("actuator", "metres_per_volt"): (
+        "m/V",
+        "actuator displacement per volt: apply a known voltage, measure the travel",
+    ),
+    ("actuator", "travel_m"): ("m", "largest displacement either way, from the data sheet"),
+    ("lever", "actuator_arm_m"): ("m", "lever pivot to the actuator's point of contact, ruler"),
+    ("lever", "pendulum_arm_m"): ("m", "lever pivot to the pendulum's pivot, ruler"),
+    ("pendulum", "mass_kg"): ("kg", "weigh the pendulum"),
+    ("pendulum", "com_m"): (
+        "m",
+        "pivot to the centre of mass: balance the pendulum on an edge",
+    ),
+    ("pendulum", "inertia_kg_m2"): (
+        "kg m^2",
+        "about the pivot; from the small-swing period T: I = m g com T^2 / (4 pi^2), "
+        "at least m com^2",
+    ),
+}
+
+
+def rig_template() -> str:
+    """A commented rig file: every field with its unit, how to measure it, and its default.
+
+    ``interreality check-rig --init FILE`` writes it; `read_rig` reads it
+    unchanged as `RigDescription` () (the built-in rig), so that it can be
+    edited field by field.
+
+    Returns
+    -------
+    str
+        TOML text.
+    """
+    d = asdict(RigDescription())
+    lines = [
+        "# interreality rig description (SI units). Edit each value for your rig, then run",
+        "#   interreality check-rig --backend serial:PORT --rig THIS_FILE",
+        "# which measures the encoder zero, the drive sign, the latency and a_r and writes them",
+        "# here. The coupling follows from the geometry (the paper: a = m l x_drive / I):",
+        "#   a_r = mass_kg * com_m * x_per_drive / inertia_kg_m2,",
+        "#   x_per_drive = volts_per_rad * metres_per_volt * pendulum_arm_m / actuator_arm_m.",
+        "# run, record-decay and sweep use the a_r check-rig measured once there is one",
+        "# (--rig-ar geometric: the one from the geometry).",
+    ]
+    for sec, keys in _SECTIONS.items():
+        lines += ["", f"[{sec}]"]
+        for key, attr in keys.items():
+            unit, how = _HOW[(sec, key)]
+            lines.append(f"# [{unit}] {how}")
+            lines.append(f"{key} = {tomli_w.dumps({'v': d[attr]}).split('=', 1)[1].strip()}")
+    return "\n".join(lines) + "\n"

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from stability import PAPER, LoopParameters, provenance
+from stability import PAPER, LoopParameters, ResultDisplay, provenance
 from stability.outputs import check_replace, no_space, remove_ours, swap_in, written_beside
 
 from .batch import STATE_CODES, run_points
@@ -95,8 +95,8 @@ class SweepSpec:
         }
 
 
-@dataclass(frozen=True)
-class SweepResult:
+@dataclass(frozen=True, repr=False)
+class SweepResult(ResultDisplay):
     """A finished (or resumed) sweep.
 
     Attributes
@@ -110,6 +110,30 @@ class SweepResult:
     dataset: xr.Dataset
     path: str | None
     computed: int
+
+    def summary(self) -> str:
+        """The facts of the sweep: grid, states counted, the edges of the mixed region."""
+        ds = self.dataset
+        w, a = ds["wbar"].values, ds["abar"].values
+        st = ds["state"].values
+        lines = [
+            f"sweep of {w.size} wbar x {a.size} abar = {w.size * a.size} points "
+            f"(wbar {w.min():g} .. {w.max():g}, abar {a.min():g} .. {a.max():g}), "
+            f"{self.computed} computed by this call",
+        ]
+        counts = ", ".join(
+            f"{name} {int((st == code).sum())}"
+            for name, code in STATE_CODES.items()
+            if int((st == code).sum())
+        )
+        lines.append(f"states: {counts or 'none yet'}")
+        mixed = STATE_CODES["mixed"]
+        for i, ab in enumerate(a):
+            ws = w[st[i] == mixed]
+            if ws.size:
+                lines.append(f"  abar {ab:.3f}: mixed for wbar {ws.min():.4f} .. {ws.max():.4f}")
+        lines.append(f"store: {self.path or '-'}")
+        return "\n".join(lines) + "\n"
 
 
 def _empty(spec: SweepSpec) -> xr.Dataset:
@@ -126,25 +150,58 @@ def _empty(spec: SweepSpec) -> xr.Dataset:
             "X": (
                 ("abar", "wbar"),
                 nan.copy(),
-                {"units": "rad", "long_name": "max |theta|, t >= 25 s"},
+                {"units": "rad", "long_name": "amplitude X: max |theta| for t >= 25 s"},
             ),
             "state": (
                 ("abar", "wbar"),
                 np.full((m, n), -1, np.int8),
                 {
+                    "long_name": "final state of the coupled pendula",
+                    "units": "1",
                     "flag_values": [0, 1, 2, 3],
                     "flag_meanings": FLAG_MEANINGS,
                     "comment": "-1: not computed",
                 },
             ),
-            "growth_per_s": (("abar", "wbar"), nan.copy(), {"units": "1/s"}),
-            "freq_hz": (("abar", "wbar"), nan.copy(), {"units": "Hz"}),
-            "phase_rad": (("abar", "wbar"), nan.copy(), {"units": "rad"}),
-            "done": (("abar", "wbar"), np.zeros((m, n), np.int8)),
-            "a_v": (("abar",), av),
-            "a_r": (("abar",), ar),
+            "growth_per_s": (
+                ("abar", "wbar"),
+                nan.copy(),
+                {"units": "1/s", "long_name": "growth rate of the envelope of theta"},
+            ),
+            "freq_hz": (
+                ("abar", "wbar"),
+                nan.copy(),
+                {"units": "Hz", "long_name": "frequency of the locked motion"},
+            ),
+            "phase_rad": (
+                ("abar", "wbar"),
+                nan.copy(),
+                {"units": "rad", "long_name": "phase of theta - phi in the locked motion"},
+            ),
+            "done": (
+                ("abar", "wbar"),
+                np.zeros((m, n), np.int8),
+                {"units": "1", "long_name": "point computed (1) or not yet (0)"},
+            ),
+            "a_v": (
+                ("abar",),
+                av,
+                {"units": "1", "long_name": "coupling a_v of the virtual pendulum"},
+            ),
+            "a_r": (
+                ("abar",),
+                ar,
+                {"units": "1", "long_name": "coupling a_r of the real pendulum"},
+            ),
         },
-        coords={"wbar": np.asarray(spec.wbar, float), "abar": a},
+        coords={
+            "wbar": (
+                "wbar",
+                np.asarray(spec.wbar, float),
+                {"units": "1", "long_name": "frequency ratio omega_v / omega_r"},
+            ),
+            "abar": ("abar", a, {"units": "1", "long_name": "coupling strength sqrt(a_v a_r)"}),
+        },
     )
     meta = provenance(spec.attrs(), spec.sources or {})
     ds.attrs.update(
@@ -299,7 +356,10 @@ def open_sweep(path) -> xr.Dataset:
     """Open a sweep (Zarr store, or NetCDF file ending in .nc) with xarray."""
     if str(path).endswith(".nc"):
         return xr.open_dataset(path, engine="scipy")
-    return xr.open_zarr(path, consolidated=False)
+    try:
+        return xr.open_zarr(path, consolidated=True)
+    except (KeyError, FileNotFoundError, ValueError):  # a store without consolidated metadata
+        return xr.open_zarr(path, consolidated=False)
 
 
 def sweep(
@@ -487,7 +547,10 @@ def create_store(ds: xr.Dataset, path: Path, encoding: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
     try:
-        ds.to_zarr(tmp, mode="w-", encoding=encoding, consolidated=False)
+        # Zarr format 2 with consolidated metadata: xarray.open_zarr reads it without a
+        # warning (format 3 has no consolidated metadata in its specification yet); the
+        # region writes that follow change data only, never the metadata
+        ds.to_zarr(tmp, mode="w-", encoding=encoding, consolidated=True, zarr_format=2)
         if path.exists():  # an empty folder given with --force, or ours
             remove_ours(path)
         os.rename(tmp, path)
@@ -606,8 +669,8 @@ def grid_edges(ds: xr.Dataset) -> list[dict]:
     return rows
 
 
-@dataclass(frozen=True)
-class ResponseCurve:
+@dataclass(frozen=True, repr=False)
+class ResponseCurve(ResultDisplay):
     """X(wbar) at fixed abar, swept up and down with continuation.
 
     Attributes
@@ -626,6 +689,23 @@ class ResponseCurve:
     down: dict
     hysteresis: list
     kick_rad: float
+
+    def summary(self) -> str:
+        """The facts ``interreality response`` prints: where each sweep is mixed, hysteresis."""
+        lines = [f"response curve at abar = {self.abar:g}"]
+        for k, line in (("up", self.up), ("down", self.down)):
+            if line is None:
+                continue
+            mixed = [w for w, s in zip(line["wbar"], line["state"], strict=True) if s == "mixed"]
+            span = f"{mixed[0]:.3f} .. {mixed[-1]:.3f}" if mixed else "none"
+            lines.append(f"{k}: mixed for wbar in {span}")
+        lines.append(f"hysteresis at wbar: {self.hysteresis or 'none'}")
+        return "\n".join(lines) + "\n"
+
+    def _facts(self) -> str:
+        n = len((self.up or self.down)["wbar"])
+        dirs = "+".join(k for k in ("up", "down") if getattr(self, k) is not None)
+        return f"abar = {self.abar:g}, {n} wbar ({dirs}), hysteresis at {len(self.hysteresis)}"
 
     def to_dict(self) -> dict:
         """The JSON object of ``interreality response --json``."""
@@ -930,7 +1010,7 @@ def campaign(
     kind, port = parse_backend(backend)
     serial = kind == "serial"
     sim = SimOptions() if sim is None else sim
-    a_r = spec.a_r if spec.a_r is not None else rig.a_r
+    a_r = spec.a_r if spec.a_r is not None else rig.coupling_a_r()[0]
     spec = _replace(spec, a_r=a_r, tile=1)
     final = Path(out)
     path = store_target(final, resume, force)

@@ -361,7 +361,11 @@ def run_loop(
     except _Overrun as exc:
         stopped, message, error = "fault", str(exc), exc
     except Exception as exc:  # a device or any other fault
-        stopped, message, error = "fault", f"{type(exc).__name__}: {exc}", exc
+        # a device's own fault says what happened; anything else is named by its kind
+        from .backends import BackendError
+
+        said = str(exc) if isinstance(exc, BackendError) else f"{type(exc).__name__}: {exc}"
+        stopped, message, error = "fault", said, exc
     finally:
         _restore_priority(old_sched)
         if gc_was:

@@ -1,7 +1,10 @@
 """The rig's jobs: one coupled run (`run_experiment`) and a free decay (`record_decay`).
 
-Both write a record (`rig.record`) as they go, into ``runs/`` under the
-current folder unless told otherwise, and return a `RunOutcome`.
+Both write a record (`rig.record`) as they go, to the file given as ``out``
+(the command line gives ``runs/<time>-run.csv``, `default_record_path`),
+and return a `RunOutcome`. Without ``out`` nothing is left on disk: the
+record is written to a temporary folder, read back into
+``RunOutcome.data`` and removed.
 """
 
 from __future__ import annotations
@@ -12,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from stability import PAPER, LoopParameters, default_output_path, provenance
+from stability import PAPER, LoopParameters, ResultDisplay, default_output_path, provenance
 
 from .backends import SimOptions, make_backend
 from .classify import ClassifierConfig
-from .loop import LoopConfig, LoopResult, run_loop
-from .record import RunRecord, sidecar_path, update_sidecar
+from .loop import LoopConfig, LoopResult, RigFault, run_loop
+from .record import RecordData, RunRecord, read_record, sidecar_path, update_sidecar
 
 __all__ = [
     "RunSpec",
@@ -26,6 +29,7 @@ __all__ = [
     "record_decay",
     "default_record_path",
     "n_steps_for",
+    "run_text",
 ]
 
 
@@ -159,14 +163,33 @@ class RunSpec:
         return meta
 
 
-@dataclass(frozen=True)
-class RunOutcome:
+@dataclass(frozen=True, repr=False)
+class RunOutcome(ResultDisplay):
     """A finished run: the loop's result plus the parameters it used."""
 
     spec: RunSpec
     result: LoopResult
-    record: str
+    record: str | None
     release_s: float | None = None
+    data: RecordData | None = None
+    theta_start_rad: float | None = None
+
+    def samples(self) -> RecordData:
+        """The run's samples: ``data``, or the record read back from its file."""
+        return self.data if self.data is not None else read_record(self.record)
+
+    def summary(self) -> str:
+        """The facts ``interreality run`` prints: parameters, state, timing, record."""
+        return run_text(self.to_dict())
+
+    def _facts(self) -> str:
+        d = self.to_dict()
+        st = d["state"] or "-"
+        x = "" if d["X"] is None else f", X = {d['X']:.4g} rad"
+        return (
+            f"wbar = {d['wbar']:g}, abar = {d['abar']:g}, {d['steps']} steps on "
+            f"{d['backend']}: {st}{x}"
+        )
 
     def to_dict(self) -> dict:
         """The JSON object of ``interreality run --json``."""
@@ -195,6 +218,38 @@ class RunOutcome:
         return d
 
 
+def _g(x, fmt=".4g"):
+    return "-" if x is None else format(x, fmt)
+
+
+def run_text(d: dict) -> str:
+    """The human summary of a run from its JSON object (`RunOutcome.to_dict`)."""
+    lines = [
+        f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
+        f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}"
+    ]
+    if d["state"] is None:
+        lines.append(f"state: - ({d['reason']})")
+    else:
+        lines.append(
+            f"state: {d['state']}, X = {_g(d['X'])} rad, growth = {_g(d['growth_per_s'])} 1/s"
+        )
+    if d["state"] == "mixed":
+        lines.append(
+            f"locked: {_g(d['freq_hz'])} Hz, phase(theta - phi) = {_g(d['phase_rad'])} rad, "
+            f"corr = {_g(d['corr'], '.3f')}"
+        )
+    t = d["timing"]
+    if t:
+        lines.append(
+            f"timing: lateness p50 {t['lateness_p50_s'] * 1e3:.3f} ms, p99 "
+            f"{t['lateness_p99_s'] * 1e3:.3f} ms, max {t['lateness_max_s'] * 1e3:.3f} ms, "
+            f"overruns {t['overruns']}, drift {t['drift_s'] * 1e3:.3f} ms"
+        )
+    lines.append(f"record: {d['record']}")
+    return "\n".join(lines) + "\n"
+
+
 def _classifier_for(spec: RunSpec, backend) -> ClassifierConfig:
     floor = ClassifierConfig.amplitude_floor(backend.resolution_rad, backend.noise_rad)
     return ClassifierConfig.for_loop(spec.params.dt_s, spec.params.f_r_hz, floor)
@@ -207,7 +262,9 @@ def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcom
     ----------
     spec : RunSpec
     out : str or Path, optional
-        The record's CSV (default: a new name under ``runs/``).
+        The record's CSV (`default_record_path` gives a new name under
+        ``runs/``). None: no file is kept; the samples are in
+        ``RunOutcome.data`` and ``RunOutcome.record`` is None.
     force : bool
         Overwrite an existing record.
 
@@ -218,16 +275,58 @@ def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcom
     Raises
     ------
     rig.RunInterrupted, rig.RigFault
-        With the partial result; the record is closed and kept.
+        With the partial result; the record (with ``out``) is closed and kept.
     """
+    if out is None:
+        return _in_memory(run_experiment, spec, "run")
     backend = make_backend(spec.backend, spec.params, spec.sim, spec.rig)
-    path = Path(out) if out is not None else default_record_path("run")
+    if hasattr(backend, "zero_check_rad"):  # a device: the pendulum hangs at rest now
+        from .serial_backend import ZERO_TOLERANCE_RAD
+
+        backend.zero_check_rad = ZERO_TOLERANCE_RAD
+    path = Path(out)
     rec = RunRecord(path, spec.metadata("run"), force=force)
     cfg = spec.loop_config()
-    result = run_loop(
-        backend, spec.params, cfg, record=rec, classifier=_classifier_for(spec, backend)
-    )
+    with _no_empty_record(rec):
+        result = run_loop(
+            backend, spec.params, cfg, record=rec, classifier=_classifier_for(spec, backend)
+        )
     return RunOutcome(spec, result, str(path))
+
+
+class _no_empty_record:
+    """A run that faults before its first sample (a port that does not open) leaves no record.
+
+    The record's files, just created and holding only a header, are removed
+    and the fault re-raised without a record; a record with samples is kept.
+    """
+
+    def __init__(self, rec: RunRecord):
+        self.rec = rec
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if isinstance(exc, RigFault) and exc.result.steps == 0 and self.rec.rows == 0:
+            import dataclasses
+
+            for p in (self.rec.path, self.rec.sidecar):
+                if p.exists():
+                    p.unlink()
+            bare = dataclasses.replace(exc.result, record=None)
+            raise RigFault(str(exc), bare) from exc.__cause__
+        return False
+
+
+def _in_memory(job, spec, kind, **kw) -> RunOutcome:
+    """Run ``job`` with its record in a temporary folder, kept only in memory."""
+    import dataclasses
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="interreality-") as d:
+        o = job(spec, Path(d) / f"{kind}.csv", **kw)
+        return dataclasses.replace(o, record=None, data=read_record(o.record))
 
 
 def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None) -> RunOutcome:
@@ -237,19 +336,34 @@ def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None
     ``on_sample(n, t_s, theta_rad)`` is called after each step (a live
     estimator, for example).
 
+    Parameters
+    ----------
+    spec : RunSpec
+    out : str or Path, optional
+        The record's CSV; None: no file is kept (``RunOutcome.data``).
+    force : bool
+        Overwrite an existing record.
+    on_sample : callable, optional
+
     Returns
     -------
     RunOutcome
         ``result.final`` is None (no classification).
     """
+    if out is None:
+        return _in_memory(record_decay, spec, "decay", on_sample=on_sample)
     backend = make_backend(spec.backend, spec.params, spec.sim, spec.rig)
-    path = Path(out) if out is not None else default_record_path("decay")
+    path = Path(out)
     rec = RunRecord(path, spec.metadata("decay"), force=force)
     cfg = spec.loop_config(zero_drive=True)
-    result = run_loop(backend, spec.params, cfg, record=rec, on_sample=on_sample)
+    with _no_empty_record(rec):
+        result = run_loop(backend, spec.params, cfg, record=rec, on_sample=on_sample)
     release = _release_time(path, backend.resolution_rad)
-    update_sidecar(path, {"release_s": release})
-    return RunOutcome(spec, result, str(path), release)
+    th = read_record(path)["theta_rad"]
+    start = float(th[0]) if th.size and np.isfinite(th[0]) else None
+    # where the pendulum really started: a serial device cannot be set to theta0
+    update_sidecar(path, {"release_s": release, "theta_start_rad": start})
+    return RunOutcome(spec, result, str(path), release, theta_start_rad=start)
 
 
 def _release_time(path, resolution) -> float | None:

@@ -34,6 +34,10 @@ class _Silent(BackendError):
 #: Whole turns from the zero accepted (beyond: a bad count, not a pendulum).
 MAX_TURNS = 256
 
+#: A coupled run starts with the pendulum hanging at rest: an encoder count further
+#: than this from the rig file's zero_count (whole turns aside) is a stale zero [rad].
+ZERO_TOLERANCE_RAD = 0.05
+
 
 class SerialBackend(Backend):
     """A serial device speaking the protocol of ``rig/protocol.json``.
@@ -56,6 +60,9 @@ class SerialBackend(Backend):
         super().__init__()
         self.port = port
         self.rig = rig or RigDescription()
+        #: Check the first sample against the rig's zero_count (`ZERO_TOLERANCE_RAD`);
+        #: set by a coupled run, whose pendulum hangs at rest when it starts [rad], or None.
+        self.zero_check_rad: float | None = None
         self.timeout_s = float(timeout_s)
         self._ser = None
         self.handshake = None
@@ -266,6 +273,16 @@ class SerialBackend(Backend):
             turns = round((f["count"] - self.rig.zero_count) / cpr)
             if abs(turns) > MAX_TURNS:
                 raise BackendError(f"serial: encoder count {f['count']} out of range")
+            off = f["count"] - turns * cpr - self.rig.zero_count
+            tol = self.zero_check_rad
+            if tol is not None and abs(off) * self.rig.resolution_rad > tol:
+                raise BackendError(
+                    f"serial: stale encoder zero: at rest the device reads {f['count']} "
+                    f"counts, {off} from the rig file's zero_count {self.rig.zero_count} "
+                    f"({off * self.rig.resolution_rad:.3g} rad, more than {tol:g}); let the "
+                    "pendulum hang still and run interreality check-rig --rig FILE to "
+                    "measure the zero again"
+                )
             self._turns = turns
         count = f["count"] - self._turns * cpr
         jump = None if self._last_count is None else abs(count - self._last_count)

@@ -14,6 +14,7 @@ from . import (
     analysis,
     calibration,
     criticality,
+    display,
     equations,
     metadata,
     outputs,
@@ -27,6 +28,7 @@ from . import (
 from .analysis import *  # noqa: F403
 from .calibration import *  # noqa: F403
 from .criticality import *  # noqa: F403
+from .display import *  # noqa: F403
 from .equations import *  # noqa: F403
 from .metadata import *  # noqa: F403
 from .outputs import *  # noqa: F403
@@ -49,6 +51,7 @@ __all__ = [
     *uncertainty.__all__,
     *analysis.__all__,
     *criticality.__all__,
+    *display.__all__,
     *calibration.__all__,
     *metadata.__all__,
     *outputs.__all__,

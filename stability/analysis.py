@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .params import PAPER, check_nonnegative, check_positive
+from .display import ResultDisplay, tongue_text
+from .params import PAPER, check_nonnegative, check_positive, grid_axis
 from .sampled import sampled_boundaries, sampled_sensitivities, sampled_tip
 from .symbolic import ERRATA, derive
 from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
@@ -81,7 +82,7 @@ class TongueRequest:
     f_r: float = PAPER.f_r_hz
     dt: float = 0.0
     delay_steps: int = 0
-    abar: np.ndarray = field(default_factory=lambda: np.linspace(0.0, 0.4, 41))
+    abar: np.ndarray = field(default_factory=lambda: grid_axis(0.0, 0.4, 41))
     wbar_min: float = 0.3
     wbar_max: float = 3.0
     sigma_beta: float | None = None
@@ -139,8 +140,8 @@ class TongueRequest:
         return self.sigma_beta is not None or self.sigma_f is not None
 
 
-@dataclass(frozen=True)
-class TongueResult:
+@dataclass(frozen=True, repr=False)
+class TongueResult(ResultDisplay):
     """Everything `compute_tongue` found.
 
     Attributes
@@ -179,6 +180,18 @@ class TongueResult:
     def boundaries(self) -> TongueBoundary:
         """The edges for the dt asked."""
         return self.sampled if self.sampled is not None else self.continuous
+
+    def summary(self) -> str:
+        """The table ``interreality tongue`` prints: tip, edges per abar, notes."""
+        return tongue_text(self.to_dict())
+
+    def _facts(self) -> str:
+        r, t = self.request, self.tip
+        kind = "continuous" if r.dt == 0 else f"dt = {r.dt:g} s"
+        return (
+            f"{kind}, beta = {r.beta:g} 1/s, f_r = {r.f_r:g} Hz, {len(self.boundaries.abar)} "
+            f"abar, tip at abar = {t.abar:.4g}, wbar = {t.wbar:.4g}"
+        )
 
     def to_dict(self) -> dict:
         """The JSON object of `interreality tongue --json` (no NaN, no inf)."""

@@ -13,7 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 __all__ = [
+    "grid_axis",
     "PAPER",
     "PaperDefaults",
     "DampingModel",
@@ -305,3 +308,28 @@ class LoopParameters:
     def replace(self, **changes) -> LoopParameters:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+
+def grid_axis(start: float, stop: float, count: int) -> np.ndarray:
+    """The grid axis START:STOP:COUNT, inclusive of both ends, as the user wrote it.
+
+    Point i is start + i (stop - start) / (count - 1), rounded to 12
+    significant digits, so that 0:0.4:41 holds 0.3 rather than
+    0.30000000000000004 (the values of `numpy.linspace` otherwise).
+
+    Parameters
+    ----------
+    start, stop : float
+        The ends (included).
+    count : int
+        Number of points, at least 1 (one point: ``start``).
+
+    Returns
+    -------
+    ndarray, shape (count,)
+    """
+    count = int(count)
+    if count < 1:
+        raise ValueError(f"count: expected a whole number >= 1, found {count}")
+    raw = np.linspace(float(start), float(stop), count)
+    return np.array([float(f"{v:.12g}") for v in raw])

@@ -299,14 +299,28 @@ def test_backend_interface_is_a_template():
         b.open(dt_s=0.035)
 
 
-def test_default_record_path_in_runs(tmp_path):
+def test_a_library_run_leaves_nothing_on_disk_unless_asked(tmp_path, monkeypatch):
+    import tempfile
+
+    from rig import default_record_path
+
     cwd = os.getcwd()
-    os.chdir(tmp_path)
+    work, tmp = tmp_path / "work", tmp_path / "tmp"
+    work.mkdir()
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    os.chdir(work)
     try:
-        o = run_experiment(RunSpec(LoopParameters.from_abar(0.98, 0.19), duration_s=1.0))
-        assert o.record.startswith("runs/") and o.record.endswith("-run.csv")
-        o2 = run_experiment(RunSpec(LoopParameters.from_abar(0.98, 0.19), duration_s=1.0))
-        assert o2.record != o.record
+        spec = RunSpec(LoopParameters.from_abar(0.98, 0.19), duration_s=1.0)
+        o = run_experiment(spec)
+        assert o.record is None and list(work.iterdir()) == []
+        assert list(tmp.iterdir()) == []  # its temporary folder is gone
+        # the samples are the same as a recorded run's, bit for bit
+        kept = run_experiment(spec, default_record_path("run"))
+        assert kept.record.startswith("runs/") and kept.record.endswith("-run.csv")
+        for col in ("theta_rad", "phi_rad", "drive_rad"):
+            np.testing.assert_array_equal(o.data[col], read_record(kept.record)[col])
+        assert o.data.n_rows == round(1.0 / 0.035) and o.to_dict()["record"] is None
     finally:
         os.chdir(cwd)
 

@@ -317,6 +317,9 @@ def test_fault_table_ports(capsys, tmp_path, emu_factory):
     )
     assert code == 1 and "cannot open /dev/does-not-exist" in err
     assert len(err.strip().splitlines()) == 1
+    # the message names the port, not a class, and no empty record is left behind
+    assert err.startswith("interreality: serial: cannot open") and "Error:" not in err
+    assert not (tmp_path / "p.csv").exists() and not (tmp_path / "p.json").exists()
     e = emu_factory()
     hold = SerialBackend(e.path, RigDescription())
     hold.connect()
@@ -464,3 +467,20 @@ def test_emulated_transient_matches_the_sim_backend(emu_factory, capsys, tmp_pat
     # the first 3.5 s (the growing transient) agree to the encoder's counts; later the
     # DAC's quantisation, amplified by the instability, makes them drift apart
     assert np.abs(a - b).max() < 0.02 * np.abs(b).max()
+
+
+def test_a_stale_encoder_zero_is_caught_at_start(emu_factory, capsys, tmp_path):
+    # the emulator's pendulum hangs at count 300 (0.46 rad of a 4096-count encoder from 0)
+    e = emu_factory("--speed", "8", "--zero-offset", "300")
+    stale = tmp_path / "stale.toml"
+    write_rig(RigDescription(), stale)  # zero_count 0: stale
+    args = ["run", "--backend", f"serial:{e.path}", "--wbar", "1", "--abar", "0.2"]
+    code, _, err = _cli(capsys, *args, "--rig", str(stale), "--out", str(tmp_path / "s.csv"))
+    assert code == 1 and "stale encoder zero" in err and "300 counts" in err
+    assert not (tmp_path / "s.csv").exists()  # nothing recorded, no empty record left
+    fresh = tmp_path / "fresh.toml"
+    write_rig(RigDescription(zero_count=300), fresh)
+    code, out, err = _cli(
+        capsys, *args, "--rig", str(fresh), "--duration", "2", "--out", str(tmp_path / "f.csv")
+    )
+    assert code == 0, err

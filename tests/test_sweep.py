@@ -22,7 +22,7 @@ from rig import (
     run_points,
     sweep,
 )
-from stability import LoopParameters, sampled_boundaries
+from stability import LoopParameters, grid_axis, sampled_boundaries
 
 
 def test_batch_equals_single_runs(tmp_path):
@@ -94,7 +94,8 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     d = json.loads(r.stdout)
     assert d["computed"] == 4800 - done
     full = sweep(
-        SweepSpec(np.linspace(0.6, 1.5, 400), np.linspace(0.1, 0.4, 12), LoopParameters()),
+        # the command line's grid (START:STOP:COUNT to 12 significant digits)
+        SweepSpec(grid_axis(0.6, 1.5, 400), grid_axis(0.1, 0.4, 12), LoopParameters()),
         workers=2,
     ).dataset
     got = open_sweep(out).load()

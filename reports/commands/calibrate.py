@@ -200,18 +200,9 @@ def run(args) -> int:
 
 
 def _summary(result, d, f) -> None:
-    for r in result.per_file:
-        f.write(
-            f"{r.source}: beta = {r.beta:.5g} +- {r.beta_sigma:.2g} 1/s, f_r = "
-            f"{r.f_r:.6g} +- {r.f_r_sigma:.2g} Hz ({r.damping_model} damping, "
-            f"{r.samples} samples, residual rms {r.residual_rms_rad:.3g} rad)\n"
-        )
-    if len(result.per_file) > 1:
-        f.write(
-            f"combined: beta = {result.beta:.5g} +- {result.beta_sigma:.2g} 1/s "
-            f"(scatter {result.beta_scatter:.2g}), f_r = {result.f_r:.6g} +- "
-            f"{result.f_r_sigma:.2g} Hz (scatter {result.f_r_scatter:.2g})\n"
-        )
+    f.write(
+        "".join(ln + "\n" for ln in result.summary().splitlines() if not ln.startswith("warning: "))
+    )
     f.write(f"calibration: {d['out']}\n")
     if d.get("plot"):
         f.write(f"plot: {d['plot']}\n")

@@ -25,6 +25,7 @@ in place, or --out). Exit status 1 when a check fails (after writing)."""
 
 EXAMPLES = """\
 examples:
+  interreality check-rig --init rig.toml
   interreality check-rig --backend serial:/dev/ttyACM0 --rig rig.toml
   interreality check-rig --backend serial:/dev/pts/5 --out rig-checked.toml --json
 """
@@ -34,8 +35,14 @@ def add_parser(p) -> None:
     """Flags of the subcommand."""
     p.add_argument(
         "--backend",
-        required=True,
-        help="the device, serial:PORT (a port such as /dev/ttyACM0, or the emulator's)",
+        help="the device, serial:PORT (a port such as /dev/ttyACM0, or the emulator's) "
+        "(required unless --init)",
+    )
+    p.add_argument(
+        "--init",
+        metavar="FILE",
+        help="write a commented template of the rig file (every field, its unit, how to "
+        "measure it) and stop (default: none)",
     )
     p.add_argument(
         "--rig",
@@ -69,6 +76,22 @@ def add_parser(p) -> None:
 
 def run(args) -> int:
     """Check, write, print."""
+    if args.init is not None:
+        from rig import rig_template
+        from stability import atomic_write_text
+
+        out = check_output(args.init, args.force, "--init")
+        atomic_write_text(out, rig_template())
+        if args.json:
+            dump_json({"rig": str(out), "template": True})
+        else:
+            sys.stdout.write(
+                f"rig template: {out}\nedit it, then: interreality check-rig --backend "
+                f"serial:PORT --rig {out}\n"
+            )
+        return 0
+    if args.backend is None:
+        raise UsageError("--backend: expected serial:PORT, found nothing (required unless --init)")
     name, _, port = args.backend.partition(":")
     if name != "serial" or not port:
         raise UsageError(f"--backend: expected serial:PORT, found {args.backend!r}")

@@ -13,6 +13,7 @@ from rig import default_record_path, record_decay
 
 from .._common import UsageError, parse_number
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options
+from .._progress import log
 from .run import build_spec, check_backend, check_outputs, emit, progress_of
 
 HELP = "free decay of the (simulated) real pendulum, zero drive"
@@ -37,9 +38,8 @@ def add_parser(p) -> None:
     add_physics_flags(p, coupling=False)
     p.add_argument(
         "--theta0",
-        default="0.3",
-        help="release angle of the simulated pendulum [rad]; a serial device starts where "
-        "the pendulum is",
+        help="release angle of the simulated pendulum [rad]; a serial device cannot set it: "
+        "the pendulum starts where the hand releases it (default: 0.3)",
     )
     add_loop_flags(p, "decay")
     p.add_argument(
@@ -55,7 +55,14 @@ def run(args) -> int:
     rig = rig_of(args)
     params, extra, sources = loop_parameters(args, coupling=False)
     check_backend(args.backend)
-    theta0 = parse_number("theta0", args.theta0)
+    serial = args.backend.startswith("serial:")
+    if serial:
+        log.warning(
+            "a serial device cannot set theta0%s: release the pendulum by hand; the record "
+            "says where it started (theta_start_rad)",
+            f" (--theta0 {args.theta0} not used)" if args.theta0 is not None else "",
+        )
+    theta0 = 0.3 if args.theta0 is None else parse_number("theta0", args.theta0)
     if not abs(theta0) < math.pi:
         raise UsageError(f"--theta0: expected |theta0| < pi, found {args.theta0!r}")
     opts, limit = sim_options(args, extra["seed"], theta0)
@@ -78,6 +85,8 @@ def run(args) -> int:
         "steps": r.steps,
         "release_s": outcome.release_s,
         "theta0": theta0,
+        "theta0_set": not serial,
+        "theta_start": outcome.theta_start_rad,
         "theta_final": r.theta_final_rad,
         "beta": params.beta_v_per_s,
         "f_r": params.f_r_hz,
@@ -94,8 +103,9 @@ def run(args) -> int:
 
 
 def _summary(d, f) -> None:
+    start = d["theta_start"] if d["theta_start"] is not None else d["theta0"]
     f.write(
-        f"free decay from theta0 = {d['theta0']:g} rad, {d['steps']} steps of "
+        f"free decay from theta = {start:.4g} rad, {d['steps']} steps of "
         f"{d['dt']:g} s; theta_final = {d['theta_final']:.4g} rad\n"
         f"record: {d['record']}\n"
     )

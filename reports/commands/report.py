@@ -106,12 +106,5 @@ def run(args) -> int:
     if args.json:
         dump_json(d)
     else:
-        c = res.content
-        sys.stdout.write(f"report: {d['report']}\npdf: {d['pdf']}\ndata: {d['data']}\n")
-        sys.stdout.write(f"figures: {len(d['figures'])} files in {res.html.parent / 'figures'}\n")
-        for m in c["missing"]:
-            sys.stdout.write(f"missing: {m}\n")
-        for s in c["set_aside"]:
-            sys.stdout.write(f"set aside: {s['path']}: {s['why']}\n")
-        sys.stdout.write(f"{d['elapsed_s']} s\n")
+        sys.stdout.write(res.summary())
     return 0

@@ -111,12 +111,6 @@ def run(args) -> int:
     if args.json:
         dump_json(d)
     else:
-        for k in ("up", "down"):
-            if d[k] is None:
-                continue
-            mixed = [w for w, s in zip(d[k]["wbar"], d[k]["state"], strict=True) if s == "mixed"]
-            span = f"{mixed[0]:.3f} .. {mixed[-1]:.3f}" if mixed else "none"
-            sys.stdout.write(f"{k}: mixed for wbar in {span}\n")
-        sys.stdout.write(f"hysteresis at wbar: {d['hysteresis'] or 'none'}\n")
+        sys.stdout.write(r.summary())
         sys.stdout.write(f"curve: {out}\n")
     return 0

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from rig import RunSpec, default_record_path, parse_backend, read_record, run_experiment
+from rig import RunSpec, default_record_path, parse_backend, read_record, run_experiment, run_text
 from stability import check_memory
 
 from .._common import UsageError, check_output, dump_json
@@ -163,33 +163,7 @@ def emit(args, d: dict, record: str, plot, summary) -> int:
     return 0
 
 
-def _g(x, fmt=".4g"):
-    return "-" if x is None else format(x, fmt)
-
-
 def _summary(d, f) -> None:
-    f.write(
-        f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
-        f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}\n"
-    )
-    if d["state"] is None:
-        f.write(f"state: - ({d['reason']})\n")
-    else:
-        f.write(
-            f"state: {d['state']}, X = {_g(d['X'])} rad, growth = {_g(d['growth_per_s'])} 1/s\n"
-        )
-    if d["state"] == "mixed":
-        f.write(
-            f"locked: {_g(d['freq_hz'])} Hz, phase(theta - phi) = {_g(d['phase_rad'])} rad, "
-            f"corr = {_g(d['corr'], '.3f')}\n"
-        )
-    t = d["timing"]
-    if t:
-        f.write(
-            f"timing: lateness p50 {t['lateness_p50_s'] * 1e3:.3f} ms, p99 "
-            f"{t['lateness_p99_s'] * 1e3:.3f} ms, max {t['lateness_max_s'] * 1e3:.3f} ms, "
-            f"overruns {t['overruns']}, drift {t['drift_s'] * 1e3:.3f} ms\n"
-        )
-    f.write(f"record: {d['record']}\n")
+    f.write(run_text(d))
     if d.get("plot"):
         f.write(f"plot: {d['plot']}\n")

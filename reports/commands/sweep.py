@@ -11,6 +11,7 @@ clamped at ``--drive-limit`` (default: the rig's limit).
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -22,8 +23,10 @@ from .._common import UsageError, check_output, dump_json, parse_grid, parse_num
 from .._params import (
     add_physics_flags,
     add_realism_flags,
+    add_rig_ar_flag,
     loop_parameters,
     realism_given,
+    rig_coupling,
     rig_of,
     sim_options,
     whole,
@@ -84,6 +87,7 @@ def add_parser(p) -> None:
         metavar="FILE",
         help="rig description: a campaign's a_r and limits (default: none)",
     )
+    add_rig_ar_flag(p)
     p.add_argument(
         "--out",
         metavar="PATH",
@@ -210,6 +214,8 @@ def run(args) -> int:
             from rig import RigDescription, campaign
 
             rig = rig_of(args) or RigDescription()
+            if spec.a_r is None and args.rig is not None:
+                spec = dataclasses.replace(spec, a_r=rig_coupling(args, rig))
             res = campaign(
                 spec,
                 args.backend,

@@ -10,7 +10,7 @@ import csv
 import sys
 import time
 
-from stability import PAPER, TongueRequest, compute_tongue, provenance
+from stability import PAPER, TongueRequest, compute_tongue, provenance, tongue_text
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import calibration_of
@@ -284,59 +284,8 @@ def _write_csv(path, out, meta) -> None:
         atomic_write_text(path, f.getvalue())
 
 
-def _fmt(x):
-    return "   -   " if x is None else f"{x:7.4f}"
-
-
 def _summary(out, f) -> None:
-    kind = "continuous" if out["dt"] == 0 else f"sampled, dt = {out['dt']:g} s"
-    if out["delay_steps"]:
-        kind += f", delay {out['delay_steps']} steps"
-    f.write(f"Arnold tongue ({kind}); beta = {out['beta']:g} 1/s, f_r = {out['f_r']:g} Hz\n")
-    t = out["tip"]
-    f.write(f"tip: wbar = {_fmt(t['wbar'])}, abar = {_fmt(t['abar'])}\n")
-    sig = "wbar_low_sigma" in out["boundaries"][0]
-    crit = "l1_low" in out["boundaries"][0]
-    if crit:
-        sp = out["split"]
-        f.write(
-            "split: "
-            + ("a_v = a_r = abar" if sp["rule"] == "equal" else f"{sp['rule']} = {sp['value']:g}")
-            + "; l1 [1/rad^2] < 0: soft onset (supercritical), > 0: hard (subcritical); "
-            "amp [rad/sqrt(dwbar)]\n"
-        )
-    f.write(
-        "  abar  wbar_low wbar_high"
-        + ("   sigma_lo sigma_hi" if sig else "")
-        + ("   l1_low  l1_high  amp_low amp_high" if crit else "")
-        + "  note\n"
-    )
-    for r in out["boundaries"]:
-        line = f"{r['abar']:6.3f}  {_fmt(r['wbar_low'])}  {_fmt(r['wbar_high'])}"
-        if sig:
-            line += f"  {_fmt(r.get('wbar_low_sigma'))} {_fmt(r.get('wbar_high_sigma'))}"
-        if crit:
-            line += "  " + " ".join(
-                _fmt(r.get(k)) for k in ("l1_low", "l1_high", "amp_low", "amp_high")
-            )
-        note = r["edge"] or ""
-        if sig and r["edge"] is None and not r.get("sigma_linear_valid", True):
-            note = "sigma: linear propagation not valid here"
-        f.write(line + f"  {note}\n")
-    if "bautin" in out:
-        pts = ", ".join(f"{b['edge']} edge at abar = {b['abar']:.4f}" for b in out["bautin"])
-        f.write("Bautin points (l1 changes sign): " + (pts or "none in the rows asked") + "\n")
-    if "derivation" in out:
-        d = out["derivation"]
-        f.write("\ncharacteristic polynomial: " + d["polynomial"] + "\n")
-        f.write("critical abar^2 (equal damping): " + d["critical_abar2_equal_damping"] + "\n")
-        f.write("wbar_c low:  " + d["critical_wbar_low"] + "\n")
-        f.write("wbar_c high: " + d["critical_wbar_high"] + "\n")
-        f.write("tip: wbar = " + d["tip_wbar"] + ", abar = " + d["tip_abar"] + "\n")
-        f.write("frequency on the boundary: " + d["boundary_omega_equal_damping"] + "\n")
-        f.write("errata:\n")
-        for e in d["errata"]:
-            f.write(f"  - {e['where']}: printed {e['printed']}; derived {e['derived']}\n")
+    f.write(tongue_text(out))
     for k in ("csv", "plot"):
         if out.get(k):
             f.write(f"{k}: {out[k]}\n")
