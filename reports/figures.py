@@ -7,11 +7,13 @@ simulation and experiment keep the same colour in every figure.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import matplotlib
 
-matplotlib.use("Agg")
+if not os.environ.get("MPLBACKEND"):  # a notebook's kernel names its inline backend there
+    matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 

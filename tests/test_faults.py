@@ -418,7 +418,11 @@ def test_full_disk_during_a_sweep_then_resume(tmp_path, monkeypatch, capsys):
 def test_resume_of_a_damaged_store_says_damaged(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert cli(capsys, *QUICK_SWEEP, "--out", "s.zarr")[0] == 0
-    for meta in Path("s.zarr/wbar").rglob("zarr.json"):  # the coordinate's metadata cut
+    # the coordinate's metadata cut (Zarr 2: .zarray, and the consolidated copy)
+    cut = [*Path("s.zarr/wbar").rglob("zarr.json"), *Path("s.zarr/wbar").rglob(".zarray")]
+    cut += list(Path("s.zarr").glob(".zmetadata"))
+    assert cut
+    for meta in cut:
         meta.write_text(meta.read_text()[:40])
     code, _, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr", "--resume")
     assert code == 2 and "s.zarr is damaged" in err and "another grid" not in err
