@@ -119,6 +119,14 @@ def build_sections(content: dict) -> list[dict]:
 
     # summary
     b = []
+    for f in c.get("failed", []):
+        b.append(
+            (
+                "p",
+                f"FAILED SECTION: {f['section']}: {f['reason']}. It is missing from this "
+                f"report; recompute it with: {f['recompute']}",
+            )
+        )
     if ex["emulated"] is not None:
         b.append(("p", "EMULATED EXPERIMENT: " + ex["emulated"]["note"] + "."))
     tip, ctip = th["tip"], th["continuous_tip"]

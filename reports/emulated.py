@@ -14,7 +14,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -228,16 +228,89 @@ class EmulatedExperiment:
         Campaign store along the response line (serial backend).
     commands : dict
         name -> the ``interreality`` command line of each step.
+    clock_speed : float
+        The emulator's clock scale at the end (lower than asked when the host
+        did not keep up).
+    slowdowns : list of str
+        Each time the clock was slowed, and why.
     """
 
     decay: str
     runs: list
     response: str
     commands: dict
+    clock_speed: float = DEFAULT_SPEED
+    slowdowns: list = field(default_factory=list)
 
 
 def _grid_text(g) -> str:
     return f"{g[0]:g}:{g[1]:g}:{g[2]}"
+
+
+#: Slowest emulator clock the main job falls back to (real time).
+MIN_SPEED = 1.0
+
+#: Fraction of late replies in a step above which the next steps run at half the clock.
+LATE_FRACTION = 0.02
+
+
+class _AdaptiveEmulator:
+    """The emulator of the main job, restarted at half its clock when the host falls behind.
+
+    Each serial step runs through `step`: a step that fails (the device's
+    watchdog, too many late replies, no reply) is retried on an emulator at
+    half the clock, down to `MIN_SPEED`; a step that succeeds with more than
+    `LATE_FRACTION` late replies slows the clock for the steps after it.
+    """
+
+    def __init__(self, emulated: EmulatedRig, rig_file, emulator=None, say=None):
+        self.emulated = emulated
+        self.rig_file = rig_file
+        self.emu = emulator if emulator is not None else EmulatorProcess(emulated, rig_file)
+        self.say = say or (lambda m: None)
+        self.slowdowns: list[str] = []
+
+    @property
+    def speed(self) -> float:
+        return self.emu.emulated.clock_speed
+
+    @property
+    def port(self) -> str:
+        return self.emu.path
+
+    def slow_down(self, why: str) -> bool:
+        """Restart the emulator at half the clock; False when already at `MIN_SPEED`."""
+        old = self.speed
+        if old <= MIN_SPEED:
+            return False
+        new = max(MIN_SPEED, old / 2)
+        note = f"the host did not keep up at x{old:g} ({why}); clock slowed to x{new:g}"
+        self.slowdowns.append(note)
+        self.say(note)
+        self.emu.stop()
+        self.emu = EmulatorProcess(replace(self.emu.emulated, speed=new), self.rig_file)
+        return True
+
+    def step(self, fn):
+        """``fn(port)`` with retries at slower clocks; its result."""
+        from rig import RigFault
+
+        while True:
+            try:
+                out = fn(self.port)
+            except (RigFault, TimeoutError, RuntimeError, ConnectionError) as exc:
+                why = " ".join(str(exc).split())[:160]
+                if not self.slow_down(why):
+                    raise
+                continue
+            timing = getattr(getattr(out, "result", None), "timing", None)
+            steps = getattr(getattr(out, "result", None), "steps", 0) or 0
+            if timing is not None and steps and timing.overruns > LATE_FRACTION * steps:
+                self.slow_down(f"{timing.overruns} late replies in {steps} samples")
+            return out
+
+    def stop(self) -> None:
+        self.emu.stop()
 
 
 def run_emulated_experiment(
@@ -261,6 +334,10 @@ def run_emulated_experiment(
     through the serial backend to the emulator (a subprocess on a
     pseudo-terminal at ``emulated.clock_speed`` times real time). The grid
     campaign on the sim backend with the same realism is `emulated_tongue`.
+    The host is watched as it goes: a step the host could not keep up with
+    (a device fault, a watchdog stop) is redone on an emulator at half the
+    clock, and a step with many late replies slows the clock for the rest
+    (`_AdaptiveEmulator`), down to real time before giving up.
 
     Parameters
     ----------
@@ -288,6 +365,11 @@ def run_emulated_experiment(
     Returns
     -------
     EmulatedExperiment
+
+    Raises
+    ------
+    rig.RigFault, TimeoutError, RuntimeError
+        A step still failed with the emulator at real time.
     """
     say = log or (lambda m: None)
     run_s = duration_s if campaign_duration_s is None else campaign_duration_s
@@ -296,46 +378,52 @@ def run_emulated_experiment(
     rig = emulated.rig
     a_r = rig.a_r
     rig_file = folder / "rig.toml"
-    emu = emulator if emulator is not None else EmulatorProcess(emulated, rig_file)
-    rig_file = emu.rig_file
-    cmds = {"emulate": " ".join(emu.args) + " &  # prints its device, PORT"}
+    ad = _AdaptiveEmulator(emulated, rig_file, emulator, say)
+    rig_file = ad.emu.rig_file
+    cmds = {}
     runs = []
-    with emu:
-        port = emu.path
-        backend = f"serial:{port}"
-        common = f"--backend serial:PORT --rig {rig_file}"
-        say(f"emulated decay ({decay_s:g} s at x{emulated.clock_speed:g}) on {port}")
-        decay = folder / "decay.csv"
+    common = f"--backend serial:PORT --rig {rig_file}"
 
-        def serial_spec(params, seconds, phi0):
-            return RunSpec(
-                params,
-                seconds,
-                phi0,
-                backend=backend,
-                rig=rig,
-                drive_limit_rad=rig.drive_limit_rad,
-                sources={"a_r": "rig"},
-            )
-
-        record_decay(
-            serial_spec(base.replace(wbar=1.0, a_v=0.0, a_r=0.0), decay_s, 0.0), decay, force=True
+    def serial_spec(port, params, seconds, phi0):
+        return RunSpec(
+            params,
+            seconds,
+            phi0,
+            backend=f"serial:{port}",
+            rig=rig,
+            drive_limit_rad=rig.drive_limit_rad,
+            sources={"a_r": "rig"},
         )
+
+    try:
+        say(f"emulated decay ({decay_s:g} s at x{ad.speed:g}) on {ad.port}")
+        decay = folder / "decay.csv"
+        free = base.replace(wbar=1.0, a_v=0.0, a_r=0.0)
+        ad.step(lambda port: record_decay(serial_spec(port, free, decay_s, 0.0), decay, force=True))
         cmds["decay"] = (
             f"interreality record-decay {common} --duration {decay_s:g} --out {decay} --json"
         )
         for w, a in points:
-            say(f"emulated run at wbar = {w:g}, abar = {a:g}")
-            wait_for_rest(port, rig, base.dt_s)
+            say(f"emulated run at wbar = {w:g}, abar = {a:g} (x{ad.speed:g})")
             path = folder / f"run-w{w:g}-a{a:g}.csv"
             params = base.replace(wbar=float(w), a_v=a * a / a_r, a_r=a_r)
-            run_experiment(serial_spec(params, duration_s, phi0_rad), path, force=True)
+
+            def one_run(port, params=params, path=path):
+                wait_for_rest(port, rig, base.dt_s)
+                return run_experiment(
+                    serial_spec(port, params, duration_s, phi0_rad), path, force=True
+                )
+
+            ad.step(one_run)
             runs.append(str(path))
             cmds[f"run w{w:g} a{a:g}"] = (
                 f"interreality run {common} --wbar {w:g} --abar {a:g} --out {path} --json"
             )
         resp = folder / "response.zarr"
-        say(f"emulated response campaign at abar = {response_abar:g}, wbar {response_wbar}")
+        say(
+            f"emulated response campaign at abar = {response_abar:g}, wbar {response_wbar} "
+            f"(x{ad.speed:g})"
+        )
         spec = SweepSpec(
             np.linspace(*response_wbar[:2], int(response_wbar[2])),
             np.array([response_abar]),
@@ -345,12 +433,15 @@ def run_emulated_experiment(
             phi0_rad,
             sources={"a_r": "rig"},
         )
-        campaign(spec, backend, rig, resp, force=True)
+        ad.step(lambda port: campaign(spec, f"serial:{port}", rig, resp, force=True))
         cmds["response"] = (
             f"interreality sweep {common} --wbar {_grid_text(response_wbar)} "
             f"--abar {response_abar:g} --duration {run_s:g} --out {resp} --force --json"
         )
-    return EmulatedExperiment(str(decay), runs, str(resp), cmds)
+        cmds = {"emulate": " ".join(ad.emu.args) + " &  # prints its device, PORT", **cmds}
+    finally:
+        ad.stop()
+    return EmulatedExperiment(str(decay), runs, str(resp), cmds, ad.speed, ad.slowdowns)
 
 
 @dataclass(frozen=True)

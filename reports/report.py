@@ -215,6 +215,7 @@ class ReportResult:
             "data": str(self.data),
             "figures": [str(p) for p in self.figures],
             "elapsed_s": self.elapsed_s,
+            "failed": list(self.content.get("failed", [])),
         }
 
 
@@ -362,6 +363,7 @@ def _report(
 ):
     """The body of `make_report` once the inputs are read."""
     emulate = emulator is not None
+    failed: list[dict] = []  # sections that could not be made: reason and recompute command
     decay_cal = None if emulate else _calibrate_decays(decays, out, step)
 
     # -- the parameters ------------------------------------------------------------
@@ -421,14 +423,20 @@ def _report(
     tongue = None
     if emulate:
         # the emulated tongue needs no emulator: it runs while the emulator starts
-        tongue = emulated_tongue(
-            emulator.emulated,
-            LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s),
-            out / "experiment",
-            wbar=grids.experiment_tongue_wbar,
-            abar=grids.experiment_tongue_abar,
-            duration_s=grids.experiment_duration_s,
-            phi0_rad=PAPER.phi0_rad,
+        tongue = _section(
+            failed,
+            "emulated tongue (sim backend)",
+            command,
+            log,
+            lambda: emulated_tongue(
+                emulator.emulated,
+                LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s),
+                out / "experiment",
+                wbar=grids.experiment_tongue_wbar,
+                abar=grids.experiment_tongue_abar,
+                duration_s=grids.experiment_duration_s,
+                phi0_rad=PAPER.phi0_rad,
+            ),
         )
 
     # -- the emulated experiment, through the emulator started at the beginning
@@ -437,27 +445,37 @@ def _report(
         nominal = LoopParameters(
             beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s
         )
-        emulated = run_emulated_experiment(
-            emulator.emulated,
-            nominal,
-            out / "experiment",
-            points=FIG2_POINTS[::-1],  # the dual point first: no wait for rest after it
-            response_abar=RESPONSE_ABAR,
-            response_wbar=grids.experiment_response_wbar,
-            decay_s=grids.decay_s,
-            duration_s=PAPER.duration_s,
-            phi0_rad=PAPER.phi0_rad,
-            campaign_duration_s=grids.experiment_duration_s,
-            log=(lambda m: log(f"      {m}")) if log else None,
-            emulator=emulator,
+        emulated = _section(
+            failed,
+            "emulated experiment (serial backend)",
+            command,
+            log,
+            lambda: run_emulated_experiment(
+                emulator.emulated,
+                nominal,
+                out / "experiment",
+                points=FIG2_POINTS[::-1],  # the dual point first: no wait for rest after it
+                response_abar=RESPONSE_ABAR,
+                response_wbar=grids.experiment_response_wbar,
+                decay_s=grids.decay_s,
+                duration_s=PAPER.duration_s,
+                phi0_rad=PAPER.phi0_rad,
+                campaign_duration_s=grids.experiment_duration_s,
+                log=(lambda m: log(f"      {m}")) if log else None,
+                emulator=emulator,
+            ),
         )
-        decays.append(emulated.decay)
-        serial_label = (
-            f"emulated experiment (serial backend, emulator x{emulator.emulated.clock_speed:g})"
-        )
-        for p in (*emulated.runs, emulated.response):
-            exps.append(replace(load_input(p, "--experiment"), label=serial_label))
-        step("emulated experiment recorded")
+        if emulated is not None:
+            decays.append(emulated.decay)
+            serial_label = (
+                f"emulated experiment (serial backend, emulator x{emulated.clock_speed:g})"
+            )
+            for p in (*emulated.runs, emulated.response):
+                exps.append(replace(load_input(p, "--experiment"), label=serial_label))
+            notes.extend(emulated.slowdowns)
+            step("emulated experiment recorded")
+        else:
+            step("emulated experiment failed")
         decay_cal = _calibrate_decays(decays, out, step)
 
     theory, sim_sweep, curve = sim["theory"], sim["sim_sweep"], sim["curve"]
@@ -538,6 +556,7 @@ def _report(
             "runs": [r["summary"] for r in exp_sets["runs"]],
         },
         "table": table,
+        "failed": failed,
         "set_aside": set_aside,
         "notes": notes,
         "missing": _missing(req, emulate, used_exps, decay_cal, cal, exp_sets),
@@ -685,6 +704,31 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
 
 
 # -- helpers ------------------------------------------------------------------------------
+
+
+def _section(failed: list, name: str, recompute: str, log, make):
+    """``make()``, or None with the failure noted in ``failed`` (the report goes on without it).
+
+    A device fault, a timeout or a solver that fails ends only this section:
+    the report says it failed, why, and the command that recomputes it. A
+    full disk and Ctrl-C still end the whole report.
+    """
+    import errno
+
+    try:
+        return make()
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except OSError as exc:
+        if exc.errno == errno.ENOSPC:
+            raise
+        reason = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    except Exception as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        if type(exc).__name__ != "RigFault":
+            reason = f"{type(exc).__name__}: {reason}"
+    failed.append({"section": name, "reason": reason, "recompute": recompute})
+    return None
 
 
 def _calibrate_decays(decays, out, step):

@@ -502,3 +502,69 @@ def test_child_python_ignores_a_planted_package_in_the_current_folder(tmp_path, 
         [sys.executable, "-m", "reports.cli", "--version"], capture_output=True, timeout=120
     )
     assert marker.exists()
+
+
+# -- the main job on a busy machine (item 7) --------------------------------------------------
+
+
+class _FakeEmulator:
+    """Stands for EmulatorProcess: a device whose host keeps up only at x4 or slower."""
+
+    started: list = []
+
+    def __init__(self, emulated, rig_file):
+        self.emulated, self.rig_file, self.args = emulated, rig_file, ["interreality", "emulate"]
+        self.path = f"/dev/fake-x{emulated.clock_speed:g}"
+        self.stopped = False
+        _FakeEmulator.started.append(emulated.clock_speed)
+
+    def stop(self):
+        self.stopped = True
+
+
+def test_a_host_that_falls_behind_slows_the_emulator_clock(monkeypatch, tmp_path):
+    import reports.emulated as em
+    from rig import RigFault
+
+    _FakeEmulator.started = []
+    monkeypatch.setattr(em, "EmulatorProcess", _FakeEmulator)
+    ad = em._AdaptiveEmulator(em.EmulatedRig(speed=16.0), tmp_path / "rig.toml")
+
+    def step(port):
+        if ad.speed > 4:
+            raise RigFault(f"the device's watchdog stopped it at sample 120 ({port})", None)
+        return port
+
+    assert ad.step(step) == "/dev/fake-x4"
+    assert _FakeEmulator.started == [16.0, 8.0, 4.0]
+    assert len(ad.slowdowns) == 2 and "watchdog" in ad.slowdowns[0]
+
+    def never(port):
+        raise RigFault("no reply", None)
+
+    with pytest.raises(RigFault):
+        ad.step(never)
+    assert _FakeEmulator.started[-1] == em.MIN_SPEED
+
+
+@pytest.mark.slow
+def test_a_failed_section_is_reported_and_the_rest_produced(tmp_path, monkeypatch, capsys):
+    import reports.report as rr
+    from rig import RigFault
+
+    def busy(*a, **k):
+        raise RigFault("the device's watchdog stopped it at sample 120 (no drive commands)", None)
+
+    monkeypatch.setattr(rr, "run_emulated_experiment", busy)
+    out = tmp_path / "r"
+    code, so_, err = cli(capsys, "report", "--quick", "--out", str(out), "--json")
+    assert code == 1
+    d = json.loads(so_)
+    assert [f["section"] for f in d["failed"]] == ["emulated experiment (serial backend)"]
+    f = d["failed"][0]
+    assert "watchdog" in f["reason"] and f["recompute"].startswith("interreality report")
+    c = json.loads((out / "report.json").read_text())
+    assert c["failed"] == d["failed"] and c["theory"]["tip"]["wbar"] is not None
+    assert "FAILED SECTION: emulated experiment" in (out / "report.html").read_text()
+    assert (out / "report.pdf").stat().st_size > 10000
+    assert "section failed: emulated experiment (serial backend)" in err

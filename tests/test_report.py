@@ -55,7 +55,8 @@ def _command(cmdline: str) -> list[str]:
 @pytest.mark.slow
 def test_report_writes_every_document_and_figure(quick):
     d, c, err = quick
-    assert set(d) == {"report", "pdf", "data", "figures", "elapsed_s"}
+    assert set(d) == {"report", "pdf", "data", "figures", "elapsed_s", "failed"}
+    assert d["failed"] == []
     for k in ("report", "pdf", "data"):
         assert Path(d[k]).is_file() and Path(d[k]).stat().st_size > 1000
     names = {Path(p).name for p in d["figures"]}

@@ -4,7 +4,10 @@ Thin layer over `reports.report.make_report`. With no inputs it runs the
 whole pipeline on the paper's parameters, with an emulated experiment
 (clearly labelled); with inputs it compares them. Writes report.html
 (self-contained), report.pdf, report.json and the figures (PNG, SVG) into
---out (default report/<time>-report).
+--out (default report/<time>-report). A section that cannot be made (the
+emulated experiment on a machine too busy even at real time) is reported as
+failed, with its reason and recompute command, in the HTML, the PDF and
+report.json, while every other section is written; the exit status is then 1.
 """
 
 from __future__ import annotations
@@ -62,6 +65,8 @@ def run(args) -> int:
     except InputError as exc:
         raise UsageError(str(exc)) from None
     d = res.to_dict()
+    for f in d["failed"]:
+        log(f"section failed: {f['section']}: {f['reason']}; recompute: {f['recompute']}")
     if args.json:
         dump_json(d)
     else:
@@ -73,4 +78,4 @@ def run(args) -> int:
         for s in c["set_aside"]:
             sys.stdout.write(f"set aside: {s['path']}: {s['why']}\n")
         sys.stdout.write(f"{d['elapsed_s']} s\n")
-    return 0
+    return 1 if d["failed"] else 0
