@@ -518,6 +518,7 @@ def render_html(title: str, sections, images: dict, captions: dict) -> str:
     out = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="generator" content="interreality">',
         f"<title>{e(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{e(title)}</h1>",
         '<p class="legend">Colours: <span class="theory"></span>theory '

@@ -45,6 +45,7 @@ from stability import (
     compute_tongue,
     critical_wbar,
     default_output_path,
+    foreign_files,
     read_calibration,
     sampled_boundaries,
     sha256_file,
@@ -250,6 +251,13 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
                     f"{flag} {p}: lies inside {out / n}, which --force replaces; move it "
                     "out of the report folder or choose another --out"
                 )
+    for n in taken:
+        bad = foreign_files(out / n)
+        if bad:
+            raise ForeignOutputError(
+                f"--out {out}: {bad[0]} was not written by interreality and --force would "
+                f"replace {out / n}; nothing is touched"
+            )
     outputs.begin()
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "data").mkdir(exist_ok=True)

@@ -44,6 +44,7 @@ __all__ = [
     "InputTooLargeError",
     "MemoryLimitError",
     "written_by_us",
+    "foreign_files",
     "check_replace",
     "atomic_write_text",
     "atomic_write_json",
@@ -161,6 +162,33 @@ def written_by_us(path) -> bool:
     if p.is_file():
         return p.stat().st_size == 0 or _ours_file(p)
     return False
+
+
+def _our_temporary(p: Path) -> bool:
+    """A temporary file or folder of `atomic_write_text` / `written_beside` / a store's creation."""
+    return p.name.startswith(".") and ".tmp" in p.name
+
+
+def foreign_files(path) -> list[Path]:
+    """Files under ``path`` that this toolkit did not write (empty: all of it is ours).
+
+    A folder is walked: a Zarr store of ours counts as one output, a record's
+    CSV is ours through its sidecar, a temporary file of ours by its name.
+    A symbolic link is never ours.
+    """
+    p = Path(path)
+    if p.is_symlink():
+        return [p]
+    if p.is_dir():
+        if _ours_store(p):
+            return []
+        out: list[Path] = []
+        for c in sorted(p.iterdir()):
+            out += foreign_files(c)
+        return out
+    if p.is_file():
+        return [] if (written_by_us(p) or _our_temporary(p)) else [p]
+    return [p] if p.exists() else []
 
 
 def check_replace(path, force: bool, flag: str, recognise=None) -> Path:

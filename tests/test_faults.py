@@ -315,7 +315,8 @@ def test_report_force_keeps_other_files_and_restores_on_failure(tmp_path, monkey
     out.mkdir()
     (out / "report.json").write_text(json.dumps({"schema": "interreality.report"}) + "\n")
     (out / "figures").mkdir()
-    (out / "figures" / "old.png").write_bytes(b"old")
+    old_png = b"\x89PNG\r\n\x1a\n....tEXtSoftware\x00interreality"  # our figure's metadata
+    (out / "figures" / "old.png").write_bytes(old_png)
     (out / "notes.txt").write_text("mine\n")
 
     def broken(*a, **k):
@@ -325,7 +326,7 @@ def test_report_force_keeps_other_files_and_restores_on_failure(tmp_path, monkey
     monkeypatch.setattr(rr, "_report", broken)
     with pytest.raises(RuntimeError):
         rr.make_report(rr.ReportRequest(out=str(out), force=True, emulate=False))
-    assert (out / "figures" / "old.png").read_bytes() == b"old"
+    assert (out / "figures" / "old.png").read_bytes() == old_png
     assert not (out / "figures" / "new.png").exists()
     assert (out / ".failed" / "figures" / "new.png").read_bytes() == b"half"
     assert (out / "notes.txt").read_text() == "mine\n"
@@ -568,3 +569,33 @@ def test_a_failed_section_is_reported_and_the_rest_produced(tmp_path, monkeypatc
     assert "FAILED SECTION: emulated experiment" in (out / "report.html").read_text()
     assert (out / "report.pdf").stat().st_size > 10000
     assert "section failed: emulated experiment (serial backend)" in err
+
+
+def test_report_force_refuses_a_foreign_file_inside_its_outputs(tmp_path, monkeypatch, capsys):
+    """Our report.json, but a file of the user's inside data/: nothing is touched."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "proj" / "data").mkdir(parents=True)
+    (tmp_path / "proj" / "report.json").write_text(json.dumps({"schema": "interreality.report"}))
+    (tmp_path / "proj" / "data" / "mine.txt").write_text("mine\n")
+    code, _, err = cli(capsys, "report", "--out", "proj", "--force")
+    assert code == 2 and "proj/data/mine.txt was not written by interreality" in err
+    assert (tmp_path / "proj" / "data" / "mine.txt").read_text() == "mine\n"
+    assert not (tmp_path / "proj" / ".replaced").exists()
+
+
+def test_our_outputs_are_recognised_and_others_not(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from reports.figures import save_figure
+    from stability import foreign_files
+
+    for ext in (".png", ".svg", ".pdf"):
+        fig = plt.figure()
+        p = save_figure(fig, tmp_path / f"f{ext}", {"software": "interreality"})
+        assert written_by_us(p), ext
+        (tmp_path / f"g{ext}").write_bytes(b"not ours")
+        assert not written_by_us(tmp_path / f"g{ext}")
+    assert foreign_files(tmp_path) == [tmp_path / f"g{e}" for e in (".pdf", ".png", ".svg")]

@@ -33,6 +33,9 @@ from .run import check_backend
 #: state, done (int8), and the batch engine's working copy.
 BYTES_PER_POINT = 48
 
+#: Most local workers a sweep starts (threads or processes).
+MAX_WORKERS = 1024
+
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
 
 
@@ -110,6 +113,8 @@ def run(args) -> int:
     import os
 
     workers = (os.cpu_count() or 1) if args.workers is None else whole("workers", args.workers, 1)
+    if workers > MAX_WORKERS:  # each local worker is a thread or a process of its own
+        raise UsageError(f"--workers: expected at most {MAX_WORKERS}, found {args.workers!r}")
     if args.out:
         out = Path(args.out)
         if out.exists() and not (args.force or args.resume):
