@@ -25,6 +25,7 @@ from rig import (
     SimOptions,
     SweepSpec,
     campaign,
+    late_reply_limit,
     record_decay,
     run_experiment,
     wait_for_rest,
@@ -384,6 +385,12 @@ def run_emulated_experiment(
     runs = []
     common = f"--backend serial:PORT --rig {rig_file}"
 
+    def late() -> int:  # the host's stalls, scaled to the clock the emulator runs at now
+        return late_reply_limit(ad.speed)
+
+    def limits() -> str:
+        return f"--max-overruns {late()}"
+
     def serial_spec(port, params, seconds, phi0):
         return RunSpec(
             params,
@@ -392,6 +399,7 @@ def run_emulated_experiment(
             backend=f"serial:{port}",
             rig=rig,
             drive_limit_rad=rig.drive_limit_rad,
+            max_overruns=late(),
             sources={"a_r": "rig"},
         )
 
@@ -401,7 +409,8 @@ def run_emulated_experiment(
         free = base.replace(wbar=1.0, a_v=0.0, a_r=0.0)
         ad.step(lambda port: record_decay(serial_spec(port, free, decay_s, 0.0), decay, force=True))
         cmds["decay"] = (
-            f"interreality record-decay {common} --duration {decay_s:g} --out {decay} --json"
+            f"interreality record-decay {common} {limits()} --duration {decay_s:g} --out {decay}"
+            " --json"
         )
         for w, a in points:
             say(f"emulated run at wbar = {w:g}, abar = {a:g} (x{ad.speed:g})")
@@ -417,7 +426,8 @@ def run_emulated_experiment(
             ad.step(one_run)
             runs.append(str(path))
             cmds[f"run w{w:g} a{a:g}"] = (
-                f"interreality run {common} --wbar {w:g} --abar {a:g} --out {path} --json"
+                f"interreality run {common} {limits()} --wbar {w:g} --abar {a:g} --out {path}"
+                " --json"
             )
         resp = folder / "response.zarr"
         say(
@@ -433,9 +443,13 @@ def run_emulated_experiment(
             phi0_rad,
             sources={"a_r": "rig"},
         )
-        ad.step(lambda port: campaign(spec, f"serial:{port}", rig, resp, force=True))
+        ad.step(
+            lambda port: campaign(
+                spec, f"serial:{port}", rig, resp, force=True, max_overruns=late()
+            )
+        )
         cmds["response"] = (
-            f"interreality sweep {common} --wbar {_grid_text(response_wbar)} "
+            f"interreality sweep {common} {limits()} --wbar {_grid_text(response_wbar)} "
             f"--abar {response_abar:g} --duration {run_s:g} --out {resp} --force --json"
         )
         cmds = {"emulate": " ".join(ad.emu.args) + " &  # prints its device, PORT", **cmds}
