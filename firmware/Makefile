@@ -7,6 +7,9 @@ CC = avr-gcc
 OBJCOPY = avr-objcopy
 CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=c99 -Wall -Wextra -Werror
 OUT ?= build
+# the simavr board (sim/irr_board.c) is a host program: Debian's simavr, libsimavr-dev
+HOSTCC ?= gcc
+SIMAVR_INC ?= /usr/include/simavr
 
 all: $(OUT)/interreality.hex
 
@@ -17,10 +20,17 @@ $(OUT)/interreality.elf: interreality.c protocol.h
 $(OUT)/interreality.hex: $(OUT)/interreality.elf
 	$(OBJCOPY) -O ihex -R .eeprom $< $@
 
+# the firmware and the board that runs it under simavr (tests/test_firmware_sim.py)
+sim: $(OUT)/interreality.elf $(OUT)/irr_board
+
+$(OUT)/irr_board: sim/irr_board.c
+	mkdir -p $(OUT)
+	$(HOSTCC) -O2 -std=gnu11 -Wall -Wextra -Werror -I$(SIMAVR_INC) -o $@ $< -lsimavr -lm
+
 flash: $(OUT)/interreality.hex
 	avrdude -p $(MCU) -c arduino -P $(PORT) -b 115200 -U flash:w:$<:i
 
 clean:
 	rm -rf $(OUT)
 
-.PHONY: all flash clean
+.PHONY: all sim flash clean

@@ -204,6 +204,10 @@ int main(void) {
     uart_init();
     twi_init();
     dac_write(DAC_ZERO);
+    /* the decoder's history starts from the lines as they are (both high at rest with
+       the pull-ups), not from 00: else the first edges are decoded backwards */
+    enc_state = (PIND >> 2) & 0x03;
+    EIFR = (1 << INTF0) | (1 << INTF1); /* edges of the pull-ups' rise are not motion */
     sei();
     for (;;) {
         int ch = uart_getc_nb();

@@ -72,6 +72,7 @@ static avr_cycle_count_t script_t0 = 0;
 static long enc_pos = 0, enc_base = 0;
 static avr_cycle_count_t last_edge = 0;
 static avr_irq_t *pin_a, *pin_b;
+static void set_pins(long pos, int force);
 
 /* DAC */
 static int dac_selected = 0, dac_index = 0;
@@ -103,6 +104,7 @@ static void watch_host_byte(uint8_t c) {
             scripting = 1;
             script_t0 = avr->cycle;
             enc_base = enc_pos;
+            set_pins(enc_pos, 1);
         }
         line_len = 0;
     } else if (line_len < sizeof line - 1) {
@@ -135,12 +137,13 @@ static void pump_device(void) {
 }
 
 /* ---- encoder ----------------------------------------------------------------- */
-/* x4 Gray sequence of (A, B) that the firmware's table counts upwards: 00, 01, 11, 10;
-   only the pin that changes is driven */
+/* x4 Gray sequence of (A, B) that the firmware's table counts upwards: 00, 01, 11, 10.
+   Count 0 is (1, 1), the lines' idle state with the firmware's pull-ups (simavr pulls
+   an undriven input with PORT set high); only the pin that changes is driven. */
 static void set_pins(long pos, int force) {
     static const uint8_t A[4] = {0, 0, 1, 1}, B[4] = {0, 1, 1, 0};
     static int last = -1;
-    int k = (int)(((pos % 4) + 4) % 4);
+    int k = (int)((((pos + 2) % 4) + 4) % 4);
     if (force || last < 0 || A[k] != A[last]) avr_raise_irq(pin_a, A[k]);
     if (force || last < 0 || B[k] != B[last]) avr_raise_irq(pin_b, B[k]);
     last = k;
