@@ -177,6 +177,8 @@ def test_disconnect_mid_run(emu_factory, tmp_path):
             "run",
             "--backend",
             f"serial:{e.path}",
+            "--max-overruns",
+            "20",  # rig.late_reply_limit(4): the fault asserted is the device vanishing
             "--wbar",
             "0.98",
             "--abar",
@@ -393,6 +395,8 @@ def test_record_decay_on_the_emulator(emu_factory, capsys, tmp_path):
         "record-decay",
         "--backend",
         f"serial:{e.path}",
+        "--max-overruns",
+        "40",  # rig.late_reply_limit(8): the emulator's clock is 8 times real time
         "--duration",
         "8",
         "--out",
@@ -408,22 +412,34 @@ def test_record_decay_on_the_emulator(emu_factory, capsys, tmp_path):
     assert json.loads((tmp_path / "d.json").read_text())["release_s"] == 0.0
 
 
-def _first_response(path, n=30, k0=5):
-    """Send a drive step at sample k0; return the first sample where theta moved."""
-    be = SerialBackend(path, RigDescription(), timeout_s=1.0)
-    be.open(dt_s=0.035)
-    th = []
-    for k in range(n):
-        th.append(be.read_angle())
-        be.write_drive(0.3 if k >= k0 else 0.0)
-    be.close()
+def _first_response(make, n=30, k0=5, tries=3):
+    """Send a drive step at sample k0; return the first sample where theta moved.
+
+    ``make()`` starts an emulator at rest and returns its path. A reply the device
+    counted late was applied a sample later than sent, which shifts the response
+    by one: on a loaded machine such a measurement is repeated on a fresh
+    emulator (at most ``tries`` times) rather than trusted.
+    """
+    for _ in range(tries):
+        be = SerialBackend(make(), RigDescription(), timeout_s=1.0)
+        be.open(dt_s=0.035)
+        th = []
+        for k in range(n):
+            th.append(be.read_angle())
+            be.write_drive(0.3 if k >= k0 else 0.0)
+        late = be.late_replies
+        be.close()
+        if late == 0:
+            break
+    assert late == 0, "every measurement had a late reply"
     return int(np.nonzero(np.abs(np.array(th)) > 0)[0][0])
 
 
 def test_emulator_actuator_delay(emu_factory):
     # The actuator follows the DAC d samples late: the response starts d samples later.
-    k_now = _first_response(emu_factory("--speed", "8").path)
-    k_late = _first_response(emu_factory("--speed", "8", "--actuator-delay", "2").path)
+    # At twice real time (17.5 ms a sample) a loaded machine still answers in time.
+    k_now = _first_response(lambda: emu_factory("--speed", "2").path)
+    k_late = _first_response(lambda: emu_factory("--speed", "2", "--actuator-delay", "2").path)
     assert k_late - k_now == 2
 
 
@@ -437,6 +453,8 @@ def test_emulated_transient_matches_the_sim_backend(emu_factory, capsys, tmp_pat
         "run",
         "--backend",
         f"serial:{e.path}",
+        "--max-overruns",
+        "40",  # rig.late_reply_limit(8)
         "--wbar",
         "1.0",
         "--abar",
