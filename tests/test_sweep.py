@@ -276,6 +276,8 @@ def test_experimental_campaign_against_the_emulator(capsys, tmp_path):
             "sweep",
             "--backend",
             f"serial:{port}",
+            "--max-overruns",
+            "80",  # rig.late_reply_limit(16): the emulator runs 16 times real time
             "--rig",
             str(rig),
             "--wbar",
