@@ -259,3 +259,48 @@ def test_consecutive_late_replies_are_counted_from_increments(
     assert r.stopped == "fault" and r.steps == stop_step + 1  # the step that saw it is kept
     assert f"{consecutive} consecutive late replies" in r.message
     assert f"at step {stop_step}" in r.message and r.timing.overruns == late[stop_step]
+
+
+@pytest.mark.parametrize(
+    "line,reply",
+    [
+        # the firmware's answers (firmware/interreality.c handle(); the same lines are
+        # checked against the executed firmware in test_firmware_sim.py)
+        (b"START 0\n", b"E 2\n"),  # a zero period: no busy loop, no dead emulator
+        (b"START 999\n", b"E 2\n"),
+        (b"START 250001\n", b"E 2\n"),
+        (b"START -35000\n", b"E 2\n"),
+        (b"D 0 2048\n", b"E 3\n"),  # not started
+        (b"START 1000\n", b"OK\n"),  # the shortest period accepted
+    ],
+)
+def test_emulator_refuses_what_the_firmware_refuses(line, reply):
+    from rig import Emulator, EmulatorConfig
+
+    emu = Emulator(EmulatorConfig())
+    path = emu.open()
+    t = threading.Thread(target=emu.serve, args=(1.0,), daemon=True)
+    t.start()
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+    try:
+        tty.setraw(fd)
+
+        def ask(data):
+            os.write(fd, data)
+            buf = b""
+            while not buf.endswith(b"\n"):
+                buf += os.read(fd, 1)
+            return buf
+
+        assert ask(line) == reply
+        if reply == b"OK\n":  # sampling every 1 ms: S lines, then STOPPED
+            got = [ask(b"STOP\n")]
+            while got[-1] != b"STOPPED\n" and len(got) < 10000:
+                got.append(ask(b""))
+            assert got[-1] == b"STOPPED\n" and all(g.startswith(b"S ") for g in got[:-1])
+        else:  # still alive and answering
+            assert ask(b"PING 7\n") == b"PONG 7\n"
+    finally:
+        t.join(5)  # serve() returns after its 1 s
+        os.close(fd)
+        emu.close()
