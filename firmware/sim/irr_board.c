@@ -21,8 +21,8 @@
  * runs slower than real time, which the protocol tolerates (the device sets
  * the pace). Stops on SIGTERM or SIGINT, or after --seconds of device time.
  *
- * Build: gcc -O2 -I/usr/include/simavr irr_board.c -lsimavr -lelf -o irr_board
- * (the Makefile's `sim` target; Debian packages simavr, libsimavr-dev).
+ * Build: `make sim` in firmware/ (gcc -std=gnu11 -I/usr/include/simavr ... -lsimavr -lm;
+ * Debian packages simavr, libsimavr-dev). Written against simavr 1.6.
  */
 #define _GNU_SOURCE
 #include <errno.h>
