@@ -4,9 +4,12 @@ Device-clocked pacing: the device's timer sets the sample instants and sends
 ``S seq t_us count late``; `read_angle` waits for that line, `write_drive`
 answers ``D seq code`` at once. A reply that reaches the device after its
 next sample is counted by the device (the ``late`` field) and reported, never
-hidden; drift is the device's clock against the host's. The handshake checks
-the protocol version and learns the counts per revolution, the default
-period, the clock scale and the DAC's zero and largest codes.
+hidden; the loop stops a run with more consecutive ones than its
+``max_overruns``. Drift is the device's clock against the host's. The
+handshake (HELLO repeated while a board boots) checks the protocol version,
+the clock scale and default period against the protocol's ranges
+(``clock_range``, ``dt_us_range``), and the counts per revolution and the
+DAC's zero and largest codes against the rig file.
 
 Faults (port missing or busy, no or wrong handshake, malformed lines, the
 device vanishing, a silent device) raise `BackendError` with one line that
