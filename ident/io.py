@@ -4,36 +4,79 @@ Formats:
 
 * ``csv`` / ``text``: delimited columns (comma, semicolon, tab or white
   space), with a header line of names or none; columns chosen by name or by
-  position (INDEX counts from 0); columns other than time, angle and the
-  optional per-sample uncertainty are ignored. A single-column angle file
-  with ``sample_rate_hz`` needs no time column.
+  position (INDEX counts from 0); columns other than time, angle, the
+  optional per-sample uncertainty and the optional group column are
+  ignored. A single-column angle file with ``sample_rate_hz`` needs no time
+  column. Read by pandas' C parser (a 1e7-line file in seconds).
 * ``mat``: MATLAB v5 files (scipy.io.loadmat): a variable, a row of it, and
   for a cell array the segments to use (their times from ``time_variable``).
 * the rig's own decay records (`rig.record` format), recognised by their
-  header; read without importing rig/.
+  header; read without importing rig/. A record of a coupled run (drive not
+  zero, or a sidecar of kind ``run``) is refused.
 
-Angles in rad, deg, or encoder counts (with counts per revolution), times
-a scale factor. Validation raises `RecordingError` (a ValueError) naming the
-file, what was found and what is accepted.
+What loggers write, handled here and said in ``Recording.metadata``:
+
+* times in any unit (``time_unit`` s, ms, us, ns, or ``time_scale`` seconds
+  per unit); ``start_s``/``stop_s`` select a window (seconds, the file's
+  clock after scaling);
+* runs or packets in one file (``group_column``, ``groups``): one
+  recording per group;
+* a last line without its line end (a record cut by a crash, or still being
+  written) is dropped, and the metadata says so;
+* whole-turn jumps between consecutive samples (an angle wrapped to one
+  turn) and whole-turn offsets between packets separated by a gap are
+  unwrapped; gaps in time are listed (the estimator predicts across them;
+  nothing is interpolated);
+* plausibility (`check_plausible`): sample intervals or an oscillation
+  frequency that no pendulum has (microseconds read as seconds), and swings
+  back and forth through several turns (degrees or counts read as radians)
+  are refused with the likely unit and its flag, unless
+  ``accept_implausible``.
+
+Validation raises `RecordingError` (a ValueError) naming the file, what was
+found and what is accepted.
 """
 
 from __future__ import annotations
 
-import csv
+import io as _io
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RecordingError", "ReadOptions", "Recording", "read_recording", "validate"]
+__all__ = [
+    "RecordingError",
+    "ReadOptions",
+    "Recording",
+    "read_recording",
+    "validate",
+    "check_plausible",
+    "TIME_UNITS",
+]
 
 RIG_COLUMNS = ("n", "t_s", "theta_rad", "phi_rad", "fv_rad_s2", "fr_rad_s2", "drive_rad")
+
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+"""Seconds per unit of each ``time_unit``."""
+
+GAP_FACTOR = 3.0
+"""A step in time longer than this many median sample intervals is a gap."""
 
 
 class RecordingError(ValueError):
     """A recording that cannot be read as a free decay."""
+
+
+def _tuple_or_none(v):
+    if v is None:
+        return None
+    if isinstance(v, (str, int)):
+        return (v,)
+    return tuple(v)
 
 
 @dataclass(frozen=True)
@@ -50,7 +93,7 @@ class ReadOptions:
     counts_per_rev : int, optional
         Needed for ``angle_unit="counts"``; also sets the resolution.
     sample_rate_hz : float, optional
-        For files without a time column.
+        For files without a time column [Hz].
     skip_rows : int
         Lines to skip before the data (or the header line).
     angle_scale : float
@@ -62,7 +105,23 @@ class ReadOptions:
     segments : tuple of int, optional
         Cells of a MAT cell array to use (default all).
     resolution_rad : float, optional
-        Angle resolution when known otherwise (one encoder count).
+        Angle resolution when known otherwise (one encoder count) [rad].
+    time_unit : {"s", "ms", "us", "ns"}
+        Unit of the time column (`TIME_UNITS`).
+    time_scale : float, optional
+        Seconds per unit of the time column, for any other unit (overrides
+        ``time_unit``).
+    group_column : str or int, optional
+        A column naming the run or packet of each line: one recording per
+        group (in order of first appearance).
+    groups : tuple of str, optional
+        The groups to use (their values as written in the file); default all.
+    start_s, stop_s : float, optional
+        Keep only samples with start_s <= t <= stop_s [s, the file's clock
+        after scaling].
+    accept_implausible : bool
+        Fit even when `check_plausible` finds the data implausible (the
+        finding is kept as a warning).
     """
 
     format: str = "auto"
@@ -79,6 +138,13 @@ class ReadOptions:
     row: int = 0
     segments: tuple | None = None
     resolution_rad: float | None = None
+    time_unit: str = "s"
+    time_scale: float | None = None
+    group_column: str | int | None = None
+    groups: tuple | None = None
+    start_s: float | None = None
+    stop_s: float | None = None
+    accept_implausible: bool = False
 
     def __post_init__(self):
         if self.format not in ("auto", "csv", "text", "mat"):
@@ -95,7 +161,9 @@ class ReadOptions:
             raise RecordingError(
                 f"counts-per-rev: expected a whole number > 0, found {self.counts_per_rev!r}"
             )
-        if self.sample_rate_hz is not None and not self.sample_rate_hz > 0:
+        if self.sample_rate_hz is not None and not (
+            math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0
+        ):
             raise RecordingError(
                 f"sample-rate: expected a number > 0, found {self.sample_rate_hz!r}"
             )
@@ -107,6 +175,34 @@ class ReadOptions:
             raise RecordingError(
                 f"skip-rows: expected a whole number >= 0, found {self.skip_rows!r}"
             )
+        if self.time_unit not in TIME_UNITS:
+            raise RecordingError(
+                f"time-unit: expected one of {', '.join(TIME_UNITS)}, found {self.time_unit!r}"
+            )
+        if self.time_scale is not None and not (
+            math.isfinite(self.time_scale) and self.time_scale > 0
+        ):
+            raise RecordingError(
+                f"time-scale: expected seconds per unit, a number > 0, found {self.time_scale!r}"
+            )
+        for name in ("start_s", "stop_s"):
+            v = getattr(self, name)
+            if v is not None and not math.isfinite(v):
+                raise RecordingError(f"{name[:-2]}: expected a finite time in seconds, found {v!r}")
+        if self.start_s is not None and self.stop_s is not None and self.stop_s <= self.start_s:
+            raise RecordingError(
+                f"stop: expected a time after --start {self.start_s!r} s, found {self.stop_s!r}"
+            )
+        object.__setattr__(self, "groups", _tuple_or_none(self.groups))
+        if self.groups is not None:
+            object.__setattr__(self, "groups", tuple(str(g) for g in self.groups))
+            if self.group_column is None:
+                raise RecordingError("groups: expected --group-column NAME with --groups")
+
+    @property
+    def seconds_per_unit(self) -> float:
+        """Seconds per unit of the time column."""
+        return float(self.time_scale) if self.time_scale is not None else TIME_UNITS[self.time_unit]
 
 
 @dataclass(frozen=True)
@@ -124,9 +220,11 @@ class Recording:
     resolution_rad : float or None
         Angle resolution (one count) [rad], if known.
     source : str
-        The file path (and segment).
+        The file path (and segment or group).
     metadata : dict
-        What the reader learnt (format, columns used, units, rig sidecar).
+        What the reader learnt and did (format, columns used, units, time
+        scale, window, group, partial last line, unwrapping, gaps, rig
+        sidecar); ``notes`` lists it in words.
     """
 
     t_s: np.ndarray
@@ -145,7 +243,7 @@ def _to_rad(x, opts: ReadOptions):
         k = 2 * math.pi / opts.counts_per_rev
     else:
         k = _UNIT[opts.angle_unit]
-    return np.asarray(x, dtype=float) * k * opts.angle_scale
+    return np.asarray(x, dtype=float) * (k * opts.angle_scale)
 
 
 def _resolution(opts: ReadOptions):
@@ -164,11 +262,17 @@ def _is_number(s: str) -> bool:
     return True
 
 
-def _split(line: str) -> list[str]:
+def _delimiter(line: str):
     for d in (",", ";", "\t"):
         if d in line:
-            return [c.strip() for c in line.split(d)]
-    return line.split()
+            return d
+    return None
+
+
+def _split(line: str, delim) -> list[str]:
+    if delim is None:
+        return line.split()
+    return [c.strip() for c in line.split(delim)]
 
 
 def _pick(name, spec, header, ncols, defaults, path):
@@ -192,40 +296,105 @@ def _pick(name, spec, header, ncols, defaults, path):
     return header.index(spec)
 
 
-def _read_text(path: Path, opts: ReadOptions) -> Recording:
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError as exc:
-        raise RecordingError(f"{path}: expected a text file of columns, found binary data") from exc
-    lines = [
-        ln
-        for ln in text.splitlines()[opts.skip_rows :]
-        if ln.strip() and not ln.lstrip().startswith("#")
-    ]
+class _Head(_io.RawIOBase):
+    """The first ``limit`` bytes of a file, as a stream (a partial last line cut off)."""
+
+    def __init__(self, f, limit: int):
+        self._f, self._left = f, limit
+
+    def readable(self):
+        return True
+
+    def readinto(self, b):
+        if self._left <= 0:
+            return 0
+        n = self._f.readinto(memoryview(b)[: min(len(b), self._left)])
+        self._left -= n
+        return n
+
+
+def _complete_length(path: Path) -> tuple[int, bool]:
+    """Bytes up to and including the last line end, and whether a partial line follows."""
+    size = path.stat().st_size
+    if size == 0:
+        return 0, False
+    with open(path, "rb") as f:
+        f.seek(size - 1)
+        if f.read(1) == b"\n":
+            return size, False
+        pos = size
+        while pos > 0:
+            step = min(65536, pos)
+            pos -= step
+            f.seek(pos)
+            chunk = f.read(step)
+            k = chunk.rfind(b"\n")
+            if k >= 0:
+                return pos + k + 1, True
+    return 0, True
+
+
+def _first_lines(path: Path, limit: int, skip: int, nmax: int = 2):
+    """The first ``nmax`` data lines after ``skip`` lines, and the physical line of each."""
+    out = []
+    with open(path, "rb") as f:
+        head = _Head(f, limit)
+        text = _io.TextIOWrapper(_io.BufferedReader(head), errors="strict")
+        try:
+            for k, ln in enumerate(text):
+                if k < skip:
+                    continue
+                if ln.strip() and not ln.lstrip().startswith("#"):
+                    out.append((k, ln.rstrip("\r\n")))
+                    if len(out) >= nmax:
+                        break
+        except UnicodeDecodeError as exc:
+            raise RecordingError(
+                f"{path}: expected a text file of columns, found binary data"
+            ) from exc
+    return out
+
+
+def _bad_line(path: Path, limit: int, first_data: int, delim, ncols: int):
+    """Locate the first line that is not numbers (error path only)."""
+    with open(path, "rb") as f:
+        text = _io.TextIOWrapper(_io.BufferedReader(_Head(f, limit)), errors="replace")
+        for k, ln in enumerate(text):
+            if k < first_data or not ln.strip() or ln.lstrip().startswith("#"):
+                continue
+            parts = _split(ln.rstrip("\r\n"), delim)
+            if len(parts) != ncols:
+                return k + 1, ln.strip(), "columns"
+            for c in parts:
+                if c != "" and not _is_number(c):
+                    return k + 1, ln.strip(), "numeric"
+    return None, None, None
+
+
+def _read_text(path: Path, opts: ReadOptions) -> list[Recording]:
+    import pandas as pd
+
+    limit, partial = _complete_length(path)
+    lines = _first_lines(path, limit, opts.skip_rows)
     if not lines:
+        if partial:
+            raise RecordingError(f"{path}: no complete data line (the only line has no line end)")
         raise RecordingError(f"{path}: no data lines after skipping {opts.skip_rows}")
-    first = _split(lines[0])
+    delim = _delimiter(lines[0][1])
+    first = _split(lines[0][1], delim)
     header = None
+    first_data = lines[0][0]
     if not all(_is_number(c) for c in first):
         header = first
-        lines = lines[1:]
-    if header and tuple(header[: len(RIG_COLUMNS)]) == RIG_COLUMNS:
-        return _read_rig(path, opts)
-    rows = []
-    for k, ln in enumerate(lines):
-        parts = _split(ln)
-        try:
-            rows.append([float(c) if c != "" else math.nan for c in parts])
-        except ValueError:
+        if len(lines) < 2:
             raise RecordingError(
-                f"{path}: line {k + 1 + opts.skip_rows + (1 if header else 0)} "
-                f"is not numeric: {ln[:60]!r} (use --skip-rows for header "
-                "lines)"
-            ) from None
-    ncols = min(len(r) for r in rows)
-    if max(len(r) for r in rows) != ncols:
-        raise RecordingError(f"{path}: rows have different numbers of columns")
-    data = np.array(rows)
+                f"{path}: a header ({', '.join(first)[:60]}) and no data lines "
+                "(expected lines of numbers below it)"
+            )
+        first_data = lines[1][0]
+    if header and tuple(header[: len(RIG_COLUMNS)]) == RIG_COLUMNS:
+        return [_read_rig(path, opts, header, limit, partial, first_data)]
+    ncols = len(header) if header else len(_split(lines[0][1], delim))
     ti = _pick("time", opts.time_column, header, ncols, ("time", "t", "t_s", "time_s"), path)
     ai = _pick(
         "angle",
@@ -236,6 +405,9 @@ def _read_text(path: Path, opts: ReadOptions) -> Recording:
         path,
     )
     si = _pick("sigma", opts.sigma_column, header, ncols, (), path)
+    gi = _pick("group", opts.group_column, header, ncols, (), path)
+    if opts.group_column is not None and gi is None:
+        raise RecordingError(f"{path}: group column {opts.group_column!r} not found")
     if opts.sample_rate_hz is not None and opts.time_column is None:
         ti = None
         if ai is None:
@@ -250,46 +422,174 @@ def _read_text(path: Path, opts: ReadOptions) -> Recording:
         if ncols == 1:
             raise RecordingError(f"{path}: one column and no time; give --sample-rate HZ")
         ti = 0 if ai != 0 else 1
-    if ti is None:
-        t = np.arange(len(data)) / opts.sample_rate_hz
-    else:
-        t = data[:, ti]
-    theta = _to_rad(data[:, ai], opts)
-    sigma = None if si is None else np.abs(_to_rad(data[:, si], opts))
+    use = sorted({c for c in (ti, ai, si, gi) if c is not None})
+    sep = r"\s+" if delim is None else delim
+    dtypes = {c: (str if c == gi else np.float64) for c in use}
+    try:
+        with open(path, "rb") as f:
+            df = pd.read_csv(
+                _io.BufferedReader(_Head(f, limit)),
+                sep=sep,
+                header=None,
+                skiprows=first_data,
+                usecols=use,
+                dtype=dtypes,
+                comment="#",
+                skip_blank_lines=True,
+                skipinitialspace=delim is not None,
+                engine="c",
+                na_filter=True,
+            )
+    except (ValueError, pd.errors.ParserError) as exc:
+        line, text, why = _bad_line(path, limit, first_data, delim, ncols)
+        if why == "numeric":
+            raise RecordingError(
+                f"{path}: line {line} is not numeric: {text[:60]!r} (use --skip-rows for "
+                "header lines)"
+            ) from None
+        if why == "columns":
+            raise RecordingError(
+                f"{path}: rows have different numbers of columns (line {line}: {text[:60]!r}; "
+                f"expected {ncols})"
+            ) from None
+        raise RecordingError(f"{path}: cannot be read as columns of numbers ({exc})") from exc
+    if len(df) == 0:
+        raise RecordingError(f"{path}: no data lines (expected lines of numbers)")
     meta = {
         "format": "text",
         "time_column": ti,
         "angle_column": ai,
         "sigma_column": si,
+        "group_column": gi,
         "header": header,
         "angle_unit": opts.angle_unit,
         "angle_scale": opts.angle_scale,
+        "partial_last_line_dropped": partial,
+        "notes": [],
     }
-    return Recording(t, theta, sigma, _resolution(opts), str(path), meta)
+    if partial:
+        meta["notes"].append("the last line had no line end (cut off): dropped")
+    theta_all = df[ai].to_numpy(np.float64)
+    if ti is None:
+        t_all = np.arange(len(df)) / opts.sample_rate_hz
+        meta["time_source"] = f"sample rate {opts.sample_rate_hz:g} Hz"
+    else:
+        t_all = df[ti].to_numpy(np.float64) * opts.seconds_per_unit
+        meta["time_source"] = f"column {ti}"
+    meta["seconds_per_time_unit"] = 1.0 if ti is None else opts.seconds_per_unit
+    sig_all = None if si is None else df[si].to_numpy(np.float64)
+    if gi is None:
+        return [_finish(t_all, theta_all, sig_all, opts, str(path), meta)]
+    labels = df[gi].astype(str).str.strip().to_numpy()
+    codes, uniq = pd.factorize(labels, sort=False)
+    names = [str(u) for u in uniq]
+    want = opts.groups if opts.groups is not None else tuple(names)
+    missing = [g for g in want if g not in names]
+    if missing:
+        raise RecordingError(
+            f"{path}: group {missing[0]!r} not found in column {opts.group_column!r} "
+            f"(groups: {', '.join(names[:20])}{' ...' if len(names) > 20 else ''})"
+        )
+    out = []
+    for g in want:
+        sel = codes == names.index(g)
+        m = dict(meta, group=g, notes=list(meta["notes"]))
+        out.append(
+            _finish(
+                t_all[sel],
+                theta_all[sel],
+                None if sig_all is None else sig_all[sel],
+                opts,
+                f"{path}[{opts.group_column}={g}]",
+                m,
+            )
+        )
+    return out
 
 
-def _read_rig(path: Path, opts: ReadOptions) -> Recording:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    head = rows[0]
-    body = [r for r in rows[1:] if len(r) == len(head)]
-    ti, ai = head.index("t_s"), head.index("theta_rad")
-    t = np.array([float(r[ti]) for r in body])
-    theta = np.array([float(r[ai]) for r in body]) * opts.angle_scale
+def _finish(t, theta_raw, sig_raw, opts: ReadOptions, source: str, meta: dict) -> Recording:
+    """Units, window; angle and sigma converted (the raw angle kept for plausibility)."""
+    if opts.start_s is not None or opts.stop_s is not None:
+        lo = -np.inf if opts.start_s is None else opts.start_s
+        hi = np.inf if opts.stop_s is None else opts.stop_s
+        sel = (t >= lo) & (t <= hi)
+        if not np.any(sel):
+            raise RecordingError(
+                f"{source}: no samples between --start {opts.start_s} and --stop "
+                f"{opts.stop_s} s (the times run from {np.nanmin(t):.6g} to {np.nanmax(t):.6g} s)"
+            )
+        t, theta_raw = t[sel], theta_raw[sel]
+        sig_raw = None if sig_raw is None else sig_raw[sel]
+        meta["window_s"] = [opts.start_s, opts.stop_s]
+        meta["notes"].append(f"window {opts.start_s} to {opts.stop_s} s")
+    theta = _to_rad(theta_raw, opts)
+    sigma = None if sig_raw is None else np.abs(_to_rad(sig_raw, opts))
+    meta["raw_angle_per_rad"] = 1.0 / (_to_rad(1.0, opts).item())
+    return Recording(t, theta, sigma, _resolution(opts), source, meta)
+
+
+def _read_rig(path: Path, opts: ReadOptions, header, limit, partial, first_data) -> Recording:
+    import pandas as pd
+
+    cols = [header.index(c) for c in ("t_s", "theta_rad", "drive_rad")]
+    try:
+        with open(path, "rb") as f:
+            df = pd.read_csv(
+                _io.BufferedReader(_Head(f, limit)),
+                header=None,
+                skiprows=first_data,
+                usecols=cols,
+                dtype=np.float64,
+                engine="c",
+            )
+    except (ValueError, pd.errors.ParserError) as exc:
+        raise RecordingError(f"{path}: a run record that cannot be read ({exc})") from exc
+    t = df[cols[0]].to_numpy(np.float64)
+    theta = df[cols[1]].to_numpy(np.float64) * opts.angle_scale
+    drive = df[cols[2]].to_numpy(np.float64)
     side = path.with_suffix(".json")
-    meta = {"format": "rig", "sidecar": None}
+    meta = {"format": "rig", "sidecar": None, "partial_last_line_dropped": partial, "notes": []}
+    if partial:
+        meta["notes"].append("the last line had no line end (cut off): dropped")
     res = opts.resolution_rad
+    kind = None
     if side.exists():
-        sc = json.loads(side.read_text())
+        try:
+            sc = json.loads(side.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise RecordingError(f"{side}: the record's sidecar is not JSON ({exc})") from exc
         meta["sidecar"] = {
-            k: sc.get(k) for k in ("kind", "backend", "backend_options", "parameters")
+            k: sc.get(k)
+            for k in ("kind", "backend", "backend_options", "parameters", "complete", "release_s")
         }
+        kind = sc.get("kind")
+        if sc.get("complete") is False:
+            meta["notes"].append("the sidecar says complete: false (the run did not close)")
         cpr = (sc.get("backend_options") or {}).get("counts_per_rev")
         if not cpr and sc.get("backend") == "serial":
             cpr = (sc.get("rig") or {}).get("counts_per_rev")  # the device's encoder
         if cpr and res is None:
             res = 2 * math.pi / cpr
+    dmax = float(np.nanmax(np.abs(drive))) if np.any(np.isfinite(drive)) else 0.0
+    if kind == "run" or dmax > 0:
+        what = f"drive up to {dmax:.3g} rad" if dmax > 0 else "its sidecar says kind 'run'"
+        raise RecordingError(
+            f"{path}: a record of a coupled run ({what}), not a free decay; calibrate "
+            "takes a free decay with zero drive (interreality record-decay)"
+        )
+    meta["seconds_per_time_unit"] = 1.0
+    meta["raw_angle_per_rad"] = 1.0 / opts.angle_scale
+    if opts.start_s is not None or opts.stop_s is not None:
+        rec = _finish(t, theta / opts.angle_scale, None, _rad_options(opts), str(path), meta)
+        return Recording(rec.t_s, rec.theta_rad, None, res, str(path), rec.metadata)
     return Recording(t, theta, None, res, str(path), meta)
+
+
+def _rad_options(opts: ReadOptions) -> ReadOptions:
+    """The options with the angle unit set to radians (records are in rad)."""
+    from dataclasses import replace
+
+    return replace(opts, angle_unit="rad", counts_per_rev=None)
 
 
 def _read_mat(path: Path, opts: ReadOptions) -> list[Recording]:
@@ -343,28 +643,31 @@ def _read_mat(path: Path, opts: ReadOptions) -> list[Recording]:
             raise RecordingError(
                 f"{path}: row {opts.row} of {var} does not exist (expected 0..{y.shape[0] - 1})"
             )
-        theta = _to_rad(y[opts.row], opts)
         if tcells[s] is not None:
-            t = np.ravel(np.asarray(tcells[s], dtype=float))
+            t = np.ravel(np.asarray(tcells[s], dtype=float)) * opts.seconds_per_unit
+            spu = opts.seconds_per_unit
         elif dt:
-            t = np.arange(theta.size) * dt
+            t = np.arange(y.shape[1]) * dt
+            spu = 1.0
         else:
             raise RecordingError(f"{path}: no time variable; give --time-variable or --sample-rate")
-        if t.size != theta.size:
-            raise RecordingError(f"{path}: segment {s}: {t.size} times for {theta.size} angles")
+        if t.size != y.shape[1]:
+            raise RecordingError(f"{path}: segment {s}: {t.size} times for {y.shape[1]} angles")
         meta = {
             "format": "mat",
             "variable": var,
             "time_variable": tvar,
             "row": opts.row,
             "segment": s,
+            "seconds_per_time_unit": spu,
+            "notes": [],
         }
-        out.append(Recording(t, theta, None, _resolution(opts), f"{path}[{s}]", meta))
+        out.append(_finish(t, y[opts.row], None, opts, f"{path}[{s}]", meta))
     return out
 
 
 def read_recording(path, options: ReadOptions | None = None) -> list[Recording]:
-    """Read one file into one or more recordings (one per MAT segment).
+    """Read one file into one or more recordings (one per MAT segment or group).
 
     Parameters
     ----------
@@ -374,28 +677,56 @@ def read_recording(path, options: ReadOptions | None = None) -> list[Recording]:
     Returns
     -------
     list of Recording
-        Each validated with `validate`.
+        Each validated with `validate` (whole turns unwrapped, gaps listed)
+        and checked with `check_plausible`.
 
     Raises
     ------
     RecordingError
-        Unreadable or invalid data, with the reason.
+        Unreadable, invalid or implausible data, with the reason.
     """
     opts = options or ReadOptions()
     p = Path(path)
     if not p.exists():
         raise RecordingError(f"{p}: no such file")
+    if p.is_dir():
+        raise RecordingError(f"{p}: is a folder; expected a recording file")
+    if not os.access(p, os.R_OK):
+        raise RecordingError(f"{p}: cannot be read (permission denied)")
     fmt = opts.format
     if fmt == "auto":
         with open(p, "rb") as f:
             head = f.read(128)
         fmt = "mat" if head.startswith(b"MATLAB") or p.suffix.lower() == ".mat" else "text"
-    recs = _read_mat(p, opts) if fmt == "mat" else [_read_text(p, opts)]
-    return [validate(r) for r in recs]
+    recs = _read_mat(p, opts) if fmt == "mat" else _read_text(p, opts)
+    out = []
+    for r in recs:
+        r = validate(r)
+        check_plausible(r, accept=opts.accept_implausible)
+        out.append(r)
+    return out
+
+
+def _gaps(t) -> np.ndarray:
+    dt = np.diff(t)
+    med = float(np.median(dt))
+    return np.nonzero(dt > GAP_FACTOR * med)[0]
 
 
 def validate(rec: Recording, min_samples: int = 20) -> Recording:
-    """Check a recording: times, finiteness, samples, clipping, wrap-around.
+    """Check a recording and unwrap whole turns.
+
+    Times must be finite and strictly increasing, the angle finite, no flat
+    run at an extreme (clipping). A step of more than pi between consecutive
+    samples is a whole-turn wrap and is unwrapped; packets separated by a gap
+    in time whose centres differ by whole turns are shifted back (a one-turn
+    offset). The metadata gets ``unwrapped_jumps``, ``packet_shifts_turns``
+    and ``gaps`` (start [s] and length [s] of each).
+
+    Returns
+    -------
+    Recording
+        The same samples, unwrapped.
 
     Raises
     ------
@@ -418,32 +749,65 @@ def validate(rec: Recording, min_samples: int = 20) -> Recording:
             f"{src}: times go backwards at sample "
             f"{int(np.argmax(dt < 0)) + 1} (expected strictly increasing)"
         )
-    jumps = np.abs(np.diff(th))
-    if np.any(jumps > 1.5 * math.pi):
-        k = int(np.argmax(jumps > 1.5 * math.pi))
-        raise RecordingError(
-            f"{src}: the angle jumps by {jumps[k]:.3g} rad at t = {t[k]:.4g} s "
-            "(encoder wrap-around; expected a continuous angle)"
+    meta = dict(rec.metadata)
+    notes = list(meta.get("notes", []))
+    gaps = _gaps(t)
+    # whole-turn wraps between consecutive samples (not across a gap in time)
+    d = np.diff(th)
+    turns = np.round(d / (2 * math.pi))
+    wrap = (np.abs(d) > math.pi) & (turns != 0)
+    wrap[gaps] = False
+    n_wrap = int(np.count_nonzero(wrap))
+    if n_wrap:
+        corr = np.zeros_like(th)
+        corr[1:] = np.cumsum(np.where(wrap, turns, 0.0)) * (2 * math.pi)
+        th = th - corr
+        notes.append(f"{n_wrap} whole-turn jumps between samples unwrapped")
+    # whole-turn offsets between packets separated by gaps
+    shifts = []
+    if gaps.size:
+        bounds = np.concatenate([[0], gaps + 1, [th.size]])
+        c0 = 0.5 * (th[bounds[0] : bounds[1]].max() + th[bounds[0] : bounds[1]].min())
+        th = th.copy()
+        for a, b in zip(bounds[1:-1], bounds[2:], strict=True):
+            c = 0.5 * (th[a:b].max() + th[a:b].min())
+            k = round((c - c0) / (2 * math.pi))
+            shifts.append(int(k))
+            if k:
+                th[a:b] -= 2 * math.pi * k
+        if any(shifts):
+            notes.append(
+                f"whole-turn offsets of packets after gaps removed ({sum(map(abs, shifts))} turns)"
+            )
+        notes.append(
+            f"{gaps.size} gaps in time (longest {float(np.max(dt[gaps])):.3g} s): predicted "
+            "across, nothing interpolated"
         )
+    meta["unwrapped_jumps"] = n_wrap
+    meta["packet_shifts_turns"] = shifts
+    meta["gaps"] = [[float(t[g]), float(dt[g])] for g in gaps[:100]]
+    meta["n_gaps"] = int(gaps.size)
+    meta["notes"] = notes
     # clipping: a flat run at the extreme value
+    span = float(th.max() - th.min())
     for extreme in (th.max(), th.min()):
         at = np.isclose(th, extreme, rtol=0, atol=1e-12)
         run = _longest_run(at)
-        span = th.max() - th.min()
         if run >= max(5, t.size // 50) and span > 0 and _longest_run_is_not_rest(th, at):
             raise RecordingError(
                 f"{src}: the angle stays at its extreme {extreme:.4g} for "
                 f"{run} samples (clipped or saturated; expected a free swing)"
             )
-    return rec
+    return Recording(t, th, rec.sigma_rad, rec.resolution_rad, src, meta)
 
 
 def _longest_run(mask) -> int:
-    best = cur = 0
-    for v in mask:
-        cur = cur + 1 if v else 0
-        best = max(best, cur)
-    return best
+    """Length of the longest run of True (vectorised)."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    if edges.size == 0:
+        return 0
+    return int(np.max(edges[1::2] - edges[::2]))
 
 
 def _longest_run_is_not_rest(th, at) -> bool:
@@ -451,3 +815,113 @@ def _longest_run_is_not_rest(th, at) -> bool:
     idx = np.nonzero(at)[0]
     # at rest means the extreme is also where the signal ends up (flat tail)
     return not (idx[-1] == th.size - 1 and np.ptp(th[-max(5, th.size // 20) :]) < 1e-9)
+
+
+PLAUSIBLE_F_HZ = (0.02, 30.0)
+"""Oscillation frequencies a pendulum can have [Hz]."""
+
+MAX_SAMPLE_INTERVAL_S = 1.0
+"""A pendulum decay sampled less often than this cannot be fitted [s]."""
+
+
+def _turning_points(th):
+    """Indices of alternate maxima and minima (sign changes of the difference)."""
+    d = np.diff(th)
+    nz = np.flatnonzero(d)
+    if nz.size < 2:
+        return np.array([], int)
+    s = np.sign(d[nz])
+    ch = np.flatnonzero(s[1:] != s[:-1])
+    return nz[ch] + 1
+
+
+def check_plausible(rec: Recording, *, accept: bool = False) -> list[str]:
+    """Refuse data no pendulum produces, naming the likely unit and its flag.
+
+    Checks (before any fitting):
+
+    * the median sample interval above 1 s, or an oscillation frequency
+      outside 0.02-30 Hz (`PLAUSIBLE_F_HZ`): times in another unit
+      (milliseconds, microseconds or nanoseconds read as seconds, or the
+      reverse); the unit that brings the frequency into range is named;
+    * at least four swings between consecutive turning points wider than
+      2.2 pi (an amplitude beyond pi that turns back, several times): a
+      pendulum that passes pi goes over the top, so the angle is in degrees
+      or encoder counts read as radians.
+
+    Parameters
+    ----------
+    rec : Recording
+    accept : bool
+        Return the findings as warnings instead of raising.
+
+    Returns
+    -------
+    list of str
+        The findings kept as warnings (only with ``accept``).
+
+    Raises
+    ------
+    RecordingError
+        A finding, when not ``accept``.
+    """
+    t, th, src = rec.t_s, rec.theta_rad, rec.source
+    found = []
+    dt = float(np.median(np.diff(t)))
+    spu = rec.metadata.get("seconds_per_time_unit", 1.0)
+    f = _rough_freq(t, th)
+    lo, hi = PLAUSIBLE_F_HZ
+    if dt > MAX_SAMPLE_INTERVAL_S or (f is not None and not lo <= f <= hi):
+        sugg = None
+        if f is not None:
+            for unit, k in (("ms", 1e-3), ("us", 1e-6), ("ns", 1e-9), ("s", 1.0)):
+                if lo <= f * spu / k <= hi and k != spu:
+                    sugg = unit
+                    break
+        what = f"sample interval {dt:.4g} s" + (f", oscillation at {f:.4g} Hz" if f else "")
+        hint = (
+            f"times in {sugg}? give --time-unit {sugg}"
+            if sugg
+            else "give --time-unit s|ms|us|ns or --time-scale SECONDS_PER_UNIT"
+        )
+        found.append(f"{src}: {what}, which no pendulum has ({hint})")
+    tp = _turning_points(th)
+    if tp.size >= 2:
+        swing = np.abs(np.diff(th[tp]))
+        wide = int(np.count_nonzero(swing > 2.2 * math.pi))
+        if wide >= 4:
+            k = rec.metadata.get("raw_angle_per_rad", 1.0)
+            half_raw = 0.5 * float(np.max(swing)) * k
+            unit = rec.metadata.get("angle_unit", "rad")
+            if unit == "rad" and half_raw <= 200:
+                hint = "degrees read as radians? give --angle-unit deg"
+            elif unit == "deg" and half_raw * math.pi / 180 > math.pi:
+                hint = "encoder counts read as degrees? give --angle-unit counts --counts-per-rev N"
+            else:
+                hint = "encoder counts read as radians? give --angle-unit counts --counts-per-rev N"
+            found.append(
+                f"{src}: the angle swings back and forth {wide} times over more than a turn "
+                f"(up to {float(np.max(swing)):.4g} rad) without going over the top, which "
+                f"no pendulum does ({hint}, or --accept-implausible)"
+            )
+    if found and not accept:
+        raise RecordingError(found[0])
+    return found
+
+
+def _rough_freq(t, x) -> float | None:
+    """Dominant frequency [Hz] on a uniform grid of at most 2^16 points (None if flat)."""
+    n = min(t.size, 1 << 16)
+    if n < 8 or np.ptp(x) == 0:
+        return None
+    tu = np.linspace(t[0], t[-1], n)
+    xu = np.interp(tu, t, x)
+    xu = xu - np.polyval(np.polyfit(tu - tu[0], xu, 1), tu - tu[0])
+    xu *= np.hanning(n)
+    m = 4 * n
+    spec = np.abs(np.fft.rfft(xu, m))
+    freqs = np.fft.rfftfreq(m, tu[1] - tu[0])
+    spec[freqs < 2.0 / (t[-1] - t[0])] = 0.0
+    if not np.any(spec > 0):
+        return None
+    return float(freqs[int(np.argmax(spec))])

@@ -106,6 +106,9 @@ def frequency_guess(prep: PreparedDecay, beta: float) -> float:
     t, a = prep.peak_t_s, prep.peak_amp_rad
     half = np.diff(t)
     amp = 0.5 * (a[:-1] + a[1:])
+    if prep.peak_gap_after is not None and np.any(~prep.peak_gap_after):
+        keep = ~prep.peak_gap_after  # a half-period across a gap in time is not one
+        half, amp = half[keep], amp[keep]
     # exact period of a pendulum of amplitude A: T0 (2 / pi) K(sin^2(A / 2))
     corr = (2 / math.pi) * ellipk(np.sin(np.minimum(amp, 3.0) / 2) ** 2)
     wd = math.pi / float(np.mean(half / corr))
