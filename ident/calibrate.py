@@ -565,8 +565,10 @@ def calibrate_recording(
             d[f"{name}_difference"] = val - ref
             d[f"{name}_pull"] = (val - ref) / comb if comb > 0 else None
             if comb > 0 and abs(val - ref) > 3 * comb:
-                linear_only = est.method in ("peak_exponential", "log_decrement")
-                rank = INFO if (linear_only and chosen != "linear") else CONSEQUENCE
+                # the peak methods assume linear damping at small amplitude: their
+                # disagreement is information; the ODE fit's is a consequence
+                small_amp = est.method in ("peak_exponential", "log_decrement")
+                rank = INFO if small_amp else CONSEQUENCE
                 warns.append(
                     _warn(
                         "cross_check",

@@ -225,15 +225,19 @@ def _with_start(t, x, idx, floor):
     return np.concatenate([[i0], idx])
 
 
-def _running_centre(x, idx):
+def _running_centre(x, idx, gap=None):
     mids = 0.5 * (x[idx[1:]] + x[idx[:-1]])
-    if mids.size == 0:
+    if gap is not None and np.any(~gap):
+        mids = np.where(gap, np.nan, mids)  # a pair across a gap is not a half-swing
+    if mids.size == 0 or np.all(np.isnan(mids)):
         return np.full(idx.size, float(np.median(x)))
     # centre at extremum k from the midpoints around it (5-point running median)
     c = np.empty(idx.size)
     for k in range(idx.size):
         lo, hi = max(0, k - 3), min(mids.size, k + 2)
-        c[k] = float(np.median(mids[lo:hi]))
+        w = mids[lo:hi]
+        w = w[np.isfinite(w)]
+        c[k] = float(np.median(w)) if w.size else float(np.nanmedian(mids))
     return c
 
 
@@ -277,16 +281,22 @@ def split_events(
         raise RecordingError(f"{rec.source}: no oscillation found (expected a swinging decay)")
     noise = _noise(x, rec.resolution_rad)
     floor = floor_counts * max(rec.resolution_rad or 0.0, noise)
-    idx = extrema(t, x, f0)
+    dtmed = float(np.median(np.diff(t)))
+    # extrema packet by packet: no pairing of turning points across a gap in time
+    cuts = np.concatenate([[0], np.flatnonzero(np.diff(t) > GAP_FACTOR * dtmed) + 1, [t.size]])
+    parts = []
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        if b - a >= 5:
+            parts.append(a + extrema(t[a:b], x[a:b], f0))
+    idx = np.concatenate(parts) if parts else np.array([], int)
     idx = _with_start(t, x, idx, max(rec.resolution_rad or 0.0, 3 * noise))
     if idx.size < 3:
         raise RecordingError(
             f"{rec.source}: too few cycles ({0.5 * max(idx.size - 1, 0):.1f}; "
             f"expected at least {min_cycles:g})"
         )
-    dtmed = float(np.median(np.diff(t)))
     gap = _gap_between(t, idx, dtmed)
-    c = _running_centre(x, idx)
+    c = _running_centre(x, idx, gap)
     amp = np.abs(x[idx] - c)
     starts = [(0, "start of the recording")]
     for k in range(1, idx.size):
@@ -461,7 +471,7 @@ def prepare_decay(
     dec = 1
     uniform = float(np.ptp(dts)) <= 0.01 * dtmed
     if fs > 2 * target_rate_hz and uniform and sig is None:
-        dec = int(fs // target_rate_hz)
+        dec = int(fs / target_rate_hz + 1e-6)
         # filter the whole recording's stretch around the event, keep what the
         # filter saw on both sides
         pad = min(i0, x.size - 1 - i1, 20 * dec)

@@ -258,7 +258,7 @@ def equivalent_linear_beta(
         0.0,
         math.pi / 2,
         epsabs=0,
-        epsrel=1e-12,
+        epsrel=1e-10,
         limit=200,
     )[0]
     iv2 = w0 * w0 * 2.0 * (math.sin(a) - a * ca)  # int_0^A v^2 dtheta, closed form
