@@ -423,12 +423,13 @@ def calibrate_recording(
     ref_fit, ref_noise = _fit_model(
         prep, guess, "linear" if "linear" in models else models[0], prep.noise_rad
     )
-    scored = {}
+    scored, failed = {}, {}
     for m in models:
-        fit = (
-            ref_fit
-            if m == ref_fit.model
-            else ukf_fit(
+        if m == ref_fit.model:
+            scored[m] = ref_fit
+            continue
+        try:
+            scored[m] = ukf_fit(
                 prep.t_s,
                 prep.theta_rad,
                 guess,
@@ -436,8 +437,9 @@ def calibrate_recording(
                 noise_rad=ref_noise,
                 sigma_rad=prep.sigma_rad,
             )
-        )
-        scored[m] = fit
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            # the filter diverged for this model: it is not a candidate
+            failed[m] = f"the filter diverged ({str(exc)[:80]})"
     table = {}
     for m, fit in scored.items():
         ll = fit.log_likelihood
@@ -456,13 +458,16 @@ def calibrate_recording(
         }
     chosen = ref_fit.model
     best = table[chosen]["bic"]
-    for m in models:
+    for m in scored:
         if m != chosen and table[m]["physical"] and table[m]["bic"] < best - BIC_MARGIN:
             chosen, best = m, table[m]["bic"]
     if chosen == ref_fit.model:
         fits = {chosen: (ref_fit, ref_noise)}
     else:
-        fits = {chosen: _fit_model(prep, guess, chosen, ref_noise)}
+        try:
+            fits = {chosen: _fit_model(prep, guess, chosen, ref_noise)}
+        except (ValueError, np.linalg.LinAlgError):
+            fits = {chosen: (scored[chosen], ref_noise)}
         if float(fits[chosen][0].params[3]) < 0:  # unphysical after the final fit
             chosen = ref_fit.model
             fits = {chosen: (ref_fit, ref_noise)}
@@ -478,6 +483,15 @@ def calibrate_recording(
     weights = {m: float(v) for m, v in zip(phys, w / w.sum(), strict=True)}
     for m in table:
         table[m]["evidence_weight"] = weights.get(m, 0.0)
+    for m, why in failed.items():
+        table[m] = {
+            "failed": why,
+            "physical": False,
+            "evidence_weight": 0.0,
+            "bic": None,
+            "beta": None,
+            "f_r": None,
+        }
     table_q = {m: _quantities(scored[m], infl, amp) for m in scored}
     halves = _window_fits(prep, fit, chosen, noise, infl, amp)
     systematics = _systematics(table_q, weights, chosen, halves)
@@ -544,11 +558,8 @@ def calibrate_recording(
                 f"correlated noise; uncertainties inflated by {infl:.2f}",
             )
         )
-    spread = (
-        max(v["beta"] for v in table.values()) - min(v["beta"] for v in table.values())
-        if len(table) > 1
-        else 0.0
-    )
+    betas = [v["beta"] for v in table.values() if v.get("beta") is not None]
+    spread = max(betas) - min(betas) if len(betas) > 1 else 0.0
     checks = []
     for est in _cross_checks(prep, fit, chosen):
         d = est.to_dict()

@@ -133,8 +133,9 @@ def test_synthetic_truth_recovered(case, seed):
     # the true angle at the first fitted sample (near a turning point)
     th_first = float(truth(np.array([0.0, rec.t_s[sel][0]]), 0.45, 1.57, 0.3)[-1])
     cb, cf = crb(t, 0.45, 1.57, th_first, 0.013, q / math.sqrt(12))
-    assert r.beta_sigma < 3 * cb, (r.beta_sigma, cb)
-    assert r.f_r_sigma < 3 * cf, (r.f_r_sigma, cf)
+    # the bound holds the statistical part (the systematic part is the model's)
+    assert r.beta_sigma_stat < 3 * cb, (r.beta_sigma_stat, cb)
+    assert r.f_r_sigma_stat < 3 * cf, (r.f_r_sigma_stat, cf)
 
 
 def test_filter_agrees_with_least_squares():
@@ -207,6 +208,12 @@ def test_real_jensen_benard_runs_are_consistent(capsys, tmp_path):
     assert all(1.6 < f < 1.8 for f in fr) and np.ptp(fr) < 0.02
     assert all(0 < p["beta"] < 1.0 for p in d["per_file"])
     assert d["combined"]["n_files"] == 3 and d["combined"]["f_r_scatter"] < 0.02
+    # f_r per file as measured and listed in the README's real-data table, within 2 sigma
+    for p, fr_readme in zip(d["per_file"], (1.6996, 1.6990, 1.7044), strict=True):
+        assert abs(p["f_r"] - fr_readme) < 2 * p["f_r_sigma"]
+        assert p["f_r_sigma"] == pytest.approx(math.hypot(p["f_r_sigma_stat"], p["f_r_sigma_sys"]))
+    # one pendulum: the pairwise pulls between its three decays stay under 3 (issue 18)
+    assert d["pulls"]["max_abs"]["f_r"] < 3
     assert read_calibration(tmp_path / "c.json").f_r == pytest.approx(d["f_r"])
 
 
@@ -323,8 +330,7 @@ def test_bad_input_table(capsys, tmp_path, good):
             "no decay",
         )
     )
-    yw = np.unwrap(y) + np.where(t > 5, 2 * math.pi, 0)
-    cases.append((_write(tmp_path, "wrap.txt", _decay_text(t, yw)), [], "wrap-around"))
+    cases.append((_write(tmp_path, "head.csv", "time,angle\n"), [], "no data lines"))
     cases.append(
         (
             _write(tmp_path, "ok.txt", _decay_text(t, y)),
@@ -349,6 +355,14 @@ def test_bad_input_table(capsys, tmp_path, good):
         assert message in err, (path, err)
         assert len(err.strip().splitlines()) == 1 and out == ""
     assert not (tmp_path / "never.json").exists()
+
+
+def test_whole_turn_wrap_is_unwrapped(tmp_path, good):
+    t, y = good
+    yw = y + np.where(t > 5, 2 * math.pi, 0)  # an angle wrapped to one turn
+    r = read_recording(_write(tmp_path, "wrap.txt", _decay_text(t, yw)))[0]
+    assert r.metadata["unwrapped_jumps"] == 1
+    assert np.allclose(r.theta_rad, y, atol=1e-12)
 
 
 def test_mat_bad_variable(tmp_path):
