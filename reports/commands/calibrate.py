@@ -6,15 +6,18 @@ of `stability.read_calibration`) to calibrations/ unless --out is given.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 from ident import ReadOptions, RecordingError, calibrate
-from stability import AMPLITUDE_OF_INTEREST_RAD, default_output_path, provenance
+from stability import (
+    AMPLITUDE_OF_INTEREST_RAD,
+    atomic_write_json,
+    default_output_path,
+    provenance,
+)
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
@@ -129,21 +132,6 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    """Write beside the target, flush, fsync, rename (never a cut calibration)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def run(args) -> int:
     """Parse, calibrate, write, print."""
     opts = read_options(args)
@@ -190,7 +178,7 @@ def run(args) -> int:
         {f"file{i}": f for i, f in enumerate(args.files)},
     )
     d = result.to_dict(meta)
-    _write_atomic(out, json.dumps(d, indent=1, allow_nan=False) + "\n")
+    atomic_write_json(out, d)
     if plot is not None:
         from ..figures import plot_calibration
 
