@@ -361,6 +361,13 @@ def split_events(
             )
         )
     if not events:
+        big = amp[amp > floor]
+        if big.size >= 2 * min_cycles and big[-1] >= 0.97 * big.max():
+            raise RecordingError(
+                f"{rec.source}: no decay (amplitude {big.max():.4g} rad at most, "
+                f"{big[-1]:.4g} rad at the end; expected a free decay, not a driven or "
+                "coupled swing)"
+            )
         best = max((d["cycles"] for d in dropped), default=0.0)
         raise RecordingError(
             f"{rec.source}: too few cycles of free decay above the resolution "
