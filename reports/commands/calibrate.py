@@ -146,17 +146,17 @@ def run(args) -> int:
         for b in files[:i]:
             if a == b or _same_file(a, b):
                 raise UsageError(f"{a}: given twice (also as {b}); expected each recording once")
+    for flag, o in (("--out", args.out), ("--plot", args.plot)):
+        if o is not None and any(Path(o) == f or _same_file(Path(o), f) for f in files):
+            raise UsageError(
+                f"{flag}: {o} is one of the recordings; an output never overwrites an input"
+            )
     out = (
         check_output(args.out, args.force, "--out")
         if args.out
         else default_output_path("calibrations", "calibration", ".json")
     )
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
-    for flag, o in (("--out", out), ("--plot", plot)):
-        if o is not None and any(o == f or _same_file(o, f) for f in files):
-            raise UsageError(
-                f"{flag}: {o} is one of the recordings; an output never overwrites an input"
-            )
     if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise UsageError(
             f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot)!r}"
