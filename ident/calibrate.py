@@ -22,7 +22,10 @@ Uncertainty, in two parts kept apart (``_stat`` and ``_sys``; the totals
   their evidence, weights w_m proportional to exp(-Delta BIC_m / (2 s^2))
   with s the same inflation (correlated residuals overstate the evidence),
   and the weighted spread sqrt(sum_m w_m (x_m - x_chosen)^2) of each
-  quantity about the chosen model's value; (ii) the window: the chosen
+  quantity about the chosen model's value; for the damping (beta and the
+  equivalent beta), when even the chosen model's residuals are not white
+  (Ljung-Box p < 0.01) the data reject every damping law and cannot tell
+  them apart, and the physical models weigh equally; (ii) the window: the chosen
   model fitted to the first and to the second half of the decay, and the
   part of their difference d beyond its statistical expectation,
   sqrt(max(0, d^2 - s1^2 - s2^2)) / 2 (an excess-variance estimate).
@@ -85,6 +88,8 @@ __all__ = [
 ]
 
 BIC_MARGIN = 10.0
+WHITE_P = 0.01
+"""Residuals with a Ljung-Box p below this are not white (the model misses)."""
 CONSEQUENCE, INFO = "consequence", "info"
 
 
@@ -352,25 +357,69 @@ def _window_fits(prep, fit, model, noise, infl, amplitude):
     return halves
 
 
-def _systematics(table_q, weights, chosen, halves):
-    """Model and window terms per quantity, and the totals' systematic parts."""
+def _local_fit(prep, fit, model, noise, infl, amplitude):
+    """The chosen model fitted to the swings within a factor sqrt(2) of the amplitude.
+
+    Over a narrow range of amplitude every damping law looks alike, so the
+    equivalent beta there hardly depends on the law; None when fewer than
+    three cycles lie in the range.
+    """
+    a = prep.peak_amp_rad
+    inside = np.flatnonzero((a >= amplitude / math.sqrt(2)) & (a <= amplitude * math.sqrt(2)))
+    if inside.size < 7:
+        return None
+    k0, k1 = int(inside[0]), int(inside[-1])
+    t, y = prep.t_s, prep.theta_rad
+    i0 = int(np.searchsorted(t, prep.peak_t_s[k0]))
+    i1 = int(np.searchsorted(t, prep.peak_t_s[k1])) + 1
+    if i1 - i0 < 20:
+        return None
+    off = float(fit.params[2])
+    g = {
+        "beta": float(fit.params[0]),
+        "omega0": float(fit.params[1]),
+        "offset": off,
+        "c": float(fit.params[3]) if fit.params.size > 3 else 0.0,
+        "theta0": float(y[i0] - off),
+        "omega_dot0": 0.0,
+    }
+    sig = None if prep.sigma_rad is None else prep.sigma_rad[i0:i1]
+    try:
+        f = ukf_fit(t[i0:i1] - t[i0], y[i0:i1], g, model=model, noise_rad=noise, sigma_rad=sig)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return _quantities(f, infl, amplitude)
+
+
+def _systematics(table_q, weights, weights_damping, chosen, halves, local=None):
+    """Model, window and local terms per quantity, and the totals' systematic parts."""
     out = {}
     for name in ("beta", "f_r", "beta_eq"):
+        w_of = weights if name == "f_r" else weights_damping
         x0 = table_q[chosen][name][0]
-        model_t = math.sqrt(sum(w * (table_q[m][name][0] - x0) ** 2 for m, w in weights.items()))
+        model_t = math.sqrt(sum(w * (table_q[m][name][0] - x0) ** 2 for m, w in w_of.items()))
         win_t, diff = 0.0, None
         if halves is not None:
             (a, sa), (b, sb) = halves[0][name], halves[1][name]
             diff = a - b
             win_t = 0.5 * math.sqrt(max(0.0, diff * diff - sa * sa - sb * sb))
+        loc_t, loc_v = 0.0, None
+        if local is not None and name == "beta_eq":
+            # nested fits (Hausman): the difference's variance is s_local^2 - s_full^2
+            loc_v, sl = local[name]
+            s0 = table_q[chosen][name][1]
+            dd = loc_v - x0
+            loc_t = math.sqrt(max(0.0, dd * dd - max(sl * sl - s0 * s0, 0.0)))
         out[name] = {
             "model": model_t,
             "window": win_t,
+            "local": loc_t,
+            "local_value": loc_v,
             "window_halves": None if halves is None else [halves[0][name][0], halves[1][name][0]],
             "window_difference_sigma": None
             if halves is None
             else math.hypot(halves[0][name][1], halves[1][name][1]),
-            "sys": math.hypot(model_t, win_t),
+            "sys": math.sqrt(model_t**2 + win_t**2 + loc_t**2),
         }
     return out
 
@@ -476,11 +525,14 @@ def calibrate_recording(
     r1 = _lag1(fit.residuals)
     infl = math.sqrt((1 + r1) / (1 - r1)) if 0 < r1 < 0.999 else 1.0
     amp = float(at_amplitude_rad)
-    # evidence weights over the physical models, the BIC deflated by the inflation
+    # evidence weights over the physical models, the BIC deflated by the inflation;
+    # when even the chosen model's residuals are not white, the data reject every
+    # model and cannot tell them apart: equal weights (the spread between them)
     phys = [m for m in table if table[m]["physical"]]
     bics = np.array([table[m]["bic"] for m in phys]) / infl**2
     w = np.exp(-0.5 * (bics - bics.min()))
     weights = {m: float(v) for m, v in zip(phys, w / w.sum(), strict=True)}
+    weights_damping = dict(weights)
     for m in table:
         table[m]["evidence_weight"] = weights.get(m, 0.0)
     for m, why in failed.items():
@@ -494,7 +546,12 @@ def calibrate_recording(
         }
     table_q = {m: _quantities(scored[m], infl, amp) for m in scored}
     halves = _window_fits(prep, fit, chosen, noise, infl, amp)
-    systematics = _systematics(table_q, weights, chosen, halves)
+    local = _local_fit(prep, fit, chosen, noise, infl, amp)
+    if local is None and table[chosen]["ljung_box_p"] < WHITE_P:
+        # no swings near the amplitude of interest and the residuals say every
+        # damping law misses: the data cannot tell the laws apart there
+        weights_damping = {m: 1.0 / len(phys) for m in phys}
+    systematics = _systematics(table_q, weights, weights_damping, chosen, halves, local)
     q = table_q[chosen]
     beta, bs_stat = q["beta"]
     f_r, fs_stat = q["f_r"]

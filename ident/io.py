@@ -474,13 +474,17 @@ def _read_text(path: Path, opts: ReadOptions) -> list[Recording]:
         t_all = np.arange(len(df)) / opts.sample_rate_hz
         meta["time_source"] = f"sample rate {opts.sample_rate_hz:g} Hz"
     else:
-        t_all = df[ti].to_numpy(np.float64) * opts.seconds_per_unit
+        t_all = df[ti].to_numpy(np.float64)
+        if opts.seconds_per_unit != 1.0:
+            t_all = t_all * opts.seconds_per_unit
         meta["time_source"] = f"column {ti}"
     meta["seconds_per_time_unit"] = 1.0 if ti is None else opts.seconds_per_unit
     sig_all = None if si is None else df[si].to_numpy(np.float64)
+    labels_col = None if gi is None else df[gi]
+    del df
     if gi is None:
         return [_finish(t_all, theta_all, sig_all, opts, str(path), meta)]
-    labels = df[gi].astype(str).str.strip().to_numpy()
+    labels = labels_col.astype(str).str.strip().to_numpy()
     codes, uniq = pd.factorize(labels, sort=False)
     names = [str(u) for u in uniq]
     want = opts.groups if opts.groups is not None else tuple(names)
@@ -754,14 +758,16 @@ def validate(rec: Recording, min_samples: int = 20) -> Recording:
     gaps = _gaps(t)
     # whole-turn wraps between consecutive samples (not across a gap in time)
     d = np.diff(th)
-    turns = np.round(d / (2 * math.pi))
-    wrap = (np.abs(d) > math.pi) & (turns != 0)
-    wrap[gaps] = False
-    n_wrap = int(np.count_nonzero(wrap))
+    jump = np.flatnonzero(np.abs(d) > math.pi)
+    jump = jump[~np.isin(jump, gaps)]
+    turns = np.round(d[jump] / (2 * math.pi))
+    jump, turns = jump[turns != 0], turns[turns != 0]
+    del d
+    n_wrap = int(jump.size)
     if n_wrap:
         corr = np.zeros_like(th)
-        corr[1:] = np.cumsum(np.where(wrap, turns, 0.0)) * (2 * math.pi)
-        th = th - corr
+        corr[jump + 1] = turns
+        th = th - (2 * math.pi) * np.cumsum(corr)
         notes.append(f"{n_wrap} whole-turn jumps between samples unwrapped")
     # whole-turn offsets between packets separated by gaps
     shifts = []
@@ -791,7 +797,7 @@ def validate(rec: Recording, min_samples: int = 20) -> Recording:
     # clipping: a flat run at the extreme value
     span = float(th.max() - th.min())
     for extreme in (th.max(), th.min()):
-        at = np.isclose(th, extreme, rtol=0, atol=1e-12)
+        at = th == extreme  # the extreme is a sample: exact equality
         run = _longest_run(at)
         if run >= max(5, t.size // 50) and span > 0 and _longest_run_is_not_rest(th, at):
             raise RecordingError(

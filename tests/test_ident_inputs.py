@@ -293,3 +293,46 @@ def test_model_choice_is_deterministic_under_hash_seeds():
         )
     assert outs == {"quadratic linear\n"}  # ties go to the simpler model
     assert choose_model(["coulomb", "coulomb", "linear"]) == "coulomb"
+
+
+def _cubic_drag(t, beta0, c3, f, th0):
+    """DOP853 truth of theta'' = -2 beta0 theta' - c3 theta'^3 - omega_0^2 sin theta:
+    an amplitude-dependent loss that none of the estimator's models contains."""
+    w0 = 2 * math.pi * f
+
+    def rhs(_t, y):
+        return [y[1], -2 * beta0 * y[1] - c3 * y[1] ** 3 - w0 * w0 * math.sin(y[0])]
+
+    return solve_ivp(
+        rhs, (0, t[-1] + 1e-9), [th0, 0.0], t_eval=t, method="DOP853", rtol=1e-11, atol=1e-12
+    ).y[0]
+
+
+def test_pulls_over_seeds_with_a_loss_the_estimator_does_not_model():
+    b0, c3, f, th0, amp = 0.15, 0.01, 1.57, 0.6, 0.3
+    w0 = 2 * math.pi * f
+    # the truth of the equivalent beta at amp: the cubic loss oint c3 theta'^4 dt over
+    # 2 oint theta'^2 dt on the undamped orbit (quadrature, independent of the library)
+    from scipy.integrate import quad
+
+    v = lambda th: w0 * math.sqrt(max(2 * (math.cos(th) - math.cos(amp)), 0.0))  # noqa: E731
+    i1 = quad(lambda u: v(amp * math.sin(u)) * amp * math.cos(u), 0, math.pi / 2)[0]
+    i3 = quad(lambda u: v(amp * math.sin(u)) ** 3 * amp * math.cos(u), 0, math.pi / 2)[0]
+    beq_true = b0 + c3 * i3 / (2 * i1)
+    assert beq_true == pytest.approx(b0 + 0.375 * c3 * amp**2 * w0**2, rel=0.01)  # small A
+    q = 2 * math.pi / 4096
+    pf, pb = [], []
+    for seed in range(6):
+        rng = np.random.default_rng(100 + seed)
+        t = np.arange(0, 10, 0.035) + rng.uniform(0, 0.035)
+        y = q * np.round((_cubic_drag(t, b0, c3, f, th0) + rng.uniform(-0.02, 0.02)) / q)
+        r = calibrate_recording(Recording(t, y, None, q, f"cubic-{seed}"), "auto")
+        pf.append((r.f_r - f) / r.f_r_sigma)
+        eq = r.equivalent
+        pb.append((eq["beta_per_s"] - beq_true) / eq["beta_sigma"])
+    rms_b = math.sqrt(np.mean(np.square(pb)))
+    rms_f = math.sqrt(np.mean(np.square(pf)))
+    # issue 18: the spread of the pulls between 0.7 and 1.5 for the damping the rig needs
+    assert 0.7 < rms_b < 1.5, pb
+    # f_r: covered (every pull under 2, spread at most 1.5); measured 0.2-0.7, over-covered
+    assert max(map(abs, pf)) < 2 and rms_f < 1.5, pf
