@@ -13,8 +13,10 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # numpy is imported where used: the command line starts without it
+    import numpy as np
 
 __all__ = [
     "UsageError",
@@ -48,6 +50,8 @@ def parse_grid(name: str, text: str) -> np.ndarray:
     -------
     ndarray, shape (COUNT,)
     """
+    import numpy as np
+
     parts = str(text).split(":")
     if len(parts) == 1:
         return np.array([parse_number(name, parts[0])])
@@ -99,6 +103,8 @@ def json_ready(obj):
         return {str(k): json_ready(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [json_ready(v) for v in obj]
+    import numpy as np
+
     if isinstance(obj, np.ndarray):
         return json_ready(obj.tolist())
     if isinstance(obj, np.generic):

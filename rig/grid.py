@@ -1,10 +1,11 @@
 """Grid sweeps of the simulated tongue, written tile by tile to a Zarr store.
 
 `sweep` runs the batch engine (`rig.batch`) over a (abar, wbar) grid in
-tiles; each finished tile is written into its region of a Zarr store (and
-marked done), so an interruption, even SIGKILL, loses at most the tiles in
-flight, and ``resume=True`` computes only what is not done. The store opens
-with ``xarray.open_zarr``.
+tiles; finished tiles are written into the Zarr store by a writer thread
+while the next ones are computed, whole chunks at a time, results before
+``done`` (`rig._store_writer`), so an interruption, even SIGKILL, loses at
+most the tiles in flight or waiting for their chunk, and ``resume=True``
+computes only what is not done. The store opens with ``xarray.open_zarr``.
 
 Dataset: coordinates wbar, abar; variables X [rad], state (int8, flag_values
 0..3 with flag_meanings "dual mixed undetermined runaway", -1 not computed),
@@ -24,6 +25,7 @@ import xarray as xr
 
 from stability import PAPER, LoopParameters, provenance
 
+from ._store_writer import StoreWriter, chunk_rows
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig
 from .run import n_steps_for
@@ -360,16 +362,26 @@ def sweep(
     else:
         ex = _Local(workers)
     jobs = [(spec, g) for g in _groups(tiles, ex.group_points)]
+    # the store is written by a thread of its own, whole chunks at a time, while
+    # the next tiles are computed (rig._store_writer)
+    writer = None if path is None else StoreWriter(ds, path, _RESULTS)
     try:
         for results in ex.map(compute_tiles, jobs):
-            for i, j0, j1, x_, st, g, f, ph in results:
-                _store(ds, path, i, slice(j0, j1), x_, st, g, f, ph)
+            for i, j0, j1, *values in results:
+                if writer is None:
+                    _store(ds, None, i, slice(j0, j1), *values, write=False)
+                else:
+                    writer.put(i, j0, j1, values)
                 computed += j1 - j0
                 done_pts += j1 - j0
                 if progress is not None:
                     progress(done_pts, total)
     finally:
-        ex.close()
+        try:
+            ex.close()
+        finally:
+            if writer is not None:
+                writer.close()
     if final_nc is not None:
         nc = ds.copy()
         nc.attrs = {
@@ -410,7 +422,7 @@ def _prepare_store(
         return old.load()
     if path.exists() and not force:
         raise FileExistsError(f"{path} exists; pass --force to overwrite it or --resume")
-    chunks = (1, min(spec.wbar.size, spec.tile))
+    chunks = (chunk_rows(spec.wbar.size, spec.tile), min(spec.wbar.size, spec.tile))
     enc = {v: {"chunks": chunks} for v in (*_RESULTS, "done")}
     ds.to_zarr(path, mode="w", encoding=enc, consolidated=False)
     return ds

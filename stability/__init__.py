@@ -6,44 +6,28 @@ step of the rig (`step`), and the theory of the Arnold tongue: symbolic
 (`symbolic`), the continuous closed form (`tongue`), the sampled-data
 boundary of the actual loop (`sampled`), the uncertainty band
 (`uncertainty`) and the whole job (`analysis`). Imports nothing of the other
-packages of the project. Every public name of the modules is listed here.
+packages of the project. Every public name of the modules is a name of the
+package; each module is imported on first use of one of its names
+(`stability._lazy`), so that importing the package costs nothing.
 """
 
-from . import (
-    analysis,
-    calibration,
-    equations,
-    metadata,
-    params,
-    sampled,
-    step,
-    symbolic,
-    tongue,
-    uncertainty,
+from ._lazy import lazy_package
+from .metadata import software_version
+
+__version__ = software_version()
+
+#: submodules, cheapest first (the order in which a public name is looked up)
+_MODULES = (
+    "params",
+    "metadata",
+    "calibration",
+    "step",
+    "tongue",
+    "sampled",
+    "uncertainty",
+    "analysis",
+    "equations",
+    "symbolic",
 )
-from .analysis import *  # noqa: F403
-from .calibration import *  # noqa: F403
-from .equations import *  # noqa: F403
-from .metadata import *  # noqa: F403
-from .params import *  # noqa: F403
-from .sampled import *  # noqa: F403
-from .step import *  # noqa: F403
-from .symbolic import *  # noqa: F403
-from .tongue import *  # noqa: F403
-from .uncertainty import *  # noqa: F403
 
-__version__ = software_version()  # noqa: F405
-
-__all__ = [
-    *params.__all__,
-    *step.__all__,
-    *equations.__all__,
-    *symbolic.__all__,
-    *tongue.__all__,
-    *sampled.__all__,
-    *uncertainty.__all__,
-    *analysis.__all__,
-    *calibration.__all__,
-    *metadata.__all__,
-    "__version__",
-]
+__getattr__, __dir__ = lazy_package(__name__, _MODULES, globals())

@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .params import PAPER, check_nonnegative, check_positive
-from .sampled import sampled_boundaries, sampled_sensitivities, sampled_tip
-from .symbolic import ERRATA, derive
 from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
-from .uncertainty import BoundaryBand, boundary_band
+
+if TYPE_CHECKING:
+    from .uncertainty import BoundaryBand
 
 __all__ = ["TongueRequest", "TongueResult", "compute_tongue", "check_dt", "derivation_dict"]
 
@@ -211,6 +212,8 @@ def derivation_dict(latex: bool = False) -> dict:
     -------
     dict
     """
+    from .symbolic import ERRATA, derive
+
     d = derive()
     out = d.as_latex() if latex else d.as_text()
     out["errata"] = [
@@ -246,7 +249,12 @@ def compute_tongue(
     analytic sensitivities for the continuous edges and central differences
     for the sampled ones.
     """
+    # the sampled-data theory (numba, scipy) and the band load only when asked for
     r = request or TongueRequest()
+    if r.dt > 0:
+        from .sampled import sampled_boundaries, sampled_sensitivities, sampled_tip
+    if r.has_band:
+        from .uncertainty import boundary_band
     cont = critical_wbar(r.abar, r.beta, r.f_r, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
     ctip = tongue_tip(r.beta, r.f_r)
     sampled = None

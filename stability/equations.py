@@ -21,11 +21,9 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-import sympy as sp
 
 from .params import LoopParameters
 from .step import pendulum_accel
-from .symbolic import SYMBOLS, derive
 
 __all__ = ["nonlinear_rhs", "linear_state_matrix", "numeric_linearisation"]
 
@@ -64,6 +62,10 @@ def nonlinear_rhs(t: float, y, params: LoopParameters) -> np.ndarray:
 
 @functools.lru_cache(maxsize=1)
 def _mck():
+    import sympy as sp  # imported where used: it costs a second at start-up
+
+    from .symbolic import SYMBOLS, derive
+
     d = derive()
     m = d.system_matrix
     s = SYMBOLS["s"]

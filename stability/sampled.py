@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numba
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
@@ -45,6 +45,9 @@ from .step import (
     virtual_step,
 )
 from .tongue import TongueBoundary, _edge_reason, critical_wbar
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "loop_matrix",
@@ -136,6 +139,8 @@ class DiscreteLoop:
     @property
     def poles(self) -> np.ndarray:
         """Closed-loop poles (complex, in the z plane)."""
+        import control
+
         return control.poles(self.closed)
 
 
@@ -189,6 +194,8 @@ def discrete_loop(params: LoopParameters) -> DiscreteLoop:
         y = x[STATE_TH]
         real_step(x, p, u)
         return y
+
+    import control  # imported where used: it costs a second at start-up
 
     sv = control.ss(*_half_jacobian(vfun, p, n, vidx), dt)
     sr = control.ss(*_half_jacobian(rfun, p, n, ridx), dt)

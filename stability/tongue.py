@@ -1,7 +1,9 @@
 """The continuous-time Arnold tongue, evaluated from the symbolic closed form.
 
 The expressions come from `stability.symbolic.derive` through
-`sympy.lambdify`; nothing here re-types a formula. Cross-checks against the
+`sympy.lambdify`; nothing here re-types a formula. The generated code is
+cached (`stability._derived_cache`), so that evaluating the tongue needs
+neither sympy nor python-control to be imported. Cross-checks against the
 roots of the quartic and against python-control live here too, so that users
 can run them.
 
@@ -16,12 +18,10 @@ import functools
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
-import sympy as sp
 
+from ._derived_cache import derived_functions
 from .params import PAPER, check_nonnegative, check_positive
-from .symbolic import SYMBOLS, derive
 
 __all__ = [
     "EDGE_REASONS",
@@ -41,24 +41,28 @@ __all__ = [
 
 EDGE_REASONS = ("below_tip", "unbounded", "beyond_range")
 
-_S = SYMBOLS
-_ARGS_W = (_S["wbar"], _S["beta_v"], _S["beta_r"], _S["omega_0"])
-_ARGS_A = (_S["abar"], _S["beta_v"], _S["beta_r"], _S["omega_0"])
-_ARGS_ALL = (_S["wbar"], _S["abar"], _S["beta_v"], _S["beta_r"], _S["omega_0"])
-
-
 @functools.lru_cache(maxsize=1)
 def _compiled():
+    return derived_functions("tongue", [__file__], _expressions)
+
+
+def _expressions() -> dict:
+    """{name: (argument symbols, expression)} of the closed forms (imports sympy)."""
+    from .symbolic import SYMBOLS as S
+    from .symbolic import derive
+
+    args_w = (S["wbar"], S["beta_v"], S["beta_r"], S["omega_0"])
+    args_a = (S["abar"], S["beta_v"], S["beta_r"], S["omega_0"])
+    args_all = (S["wbar"], S["abar"], S["beta_v"], S["beta_r"], S["omega_0"])
     d = derive()
     q2, q1, q0 = d.wbar_c2_quadratic
-    f = {
-        "abar_c2": sp.lambdify(_ARGS_W, d.abar_c2, "numpy"),
-        "q": sp.lambdify(_ARGS_A, [q2, q1, q0], "numpy"),
-        "tip_abar2": sp.lambdify(_ARGS_A[1:], d.tip_abar2, "numpy"),
-        "omega_b": sp.lambdify(_ARGS_W, d.boundary_omega, "numpy"),
-        "coeffs": sp.lambdify(_ARGS_ALL, list(d.coefficients), "numpy"),
+    return {
+        "abar_c2": (args_w, d.abar_c2),
+        "q": (args_a, [q2, q1, q0]),
+        "tip_abar2": (args_a[1:], d.tip_abar2),
+        "omega_b": (args_w, d.boundary_omega),
+        "coeffs": (args_all, list(d.coefficients)),
     }
-    return f
 
 
 def _betas(beta, beta_r):
@@ -388,6 +392,8 @@ def loop_transfer_function(wbar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, bet
     w0 = 2.0 * math.pi * check_positive("fr", f_r)
     pr = [1.0, 2.0 * br, w0 * w0]
     pv = [1.0, 2.0 * bv, (float(wbar) * w0) ** 2]
+    import control
+
     return control.tf([1.0, 0.0, 0.0, 0.0, 0.0], np.polymul(pr, pv))
 
 
@@ -402,6 +408,8 @@ def gain_margin_abar(wbar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=No
     float
         sqrt(gm); inf where python-control finds no phase crossover.
     """
+    import control
+
     gm, _pm, _sm, _wpc, _wgc, _wms = control.stability_margins(
         loop_transfer_function(wbar, beta, f_r, beta_r=beta_r)
     )

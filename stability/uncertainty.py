@@ -25,10 +25,8 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import sympy as sp
 
 from .params import PAPER, check_nonnegative, check_positive
-from .symbolic import SYMBOLS, derive
 from .tongue import TongueBoundary, _edges_arrays, critical_wbar
 
 __all__ = ["BoundaryBand", "boundary_sensitivities", "boundary_band", "Sensitivities"]
@@ -36,6 +34,10 @@ __all__ = ["BoundaryBand", "boundary_sensitivities", "boundary_band", "Sensitivi
 
 @functools.lru_cache(maxsize=1)
 def _derivs():
+    import sympy as sp  # imported where used: it costs a second at start-up
+
+    from .symbolic import SYMBOLS, derive
+
     d = derive()
     ac2 = d.abar_c2_equal
     w, b, w0 = SYMBOLS["wbar"], SYMBOLS["beta"], SYMBOLS["omega_0"]

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import json
 import sys
+from typing import TYPE_CHECKING
 
-from ident import ReadOptions, RecordingError, calibrate
 from stability import default_output_path, provenance
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
+
+if TYPE_CHECKING:
+    from ident import ReadOptions
 
 HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
 
@@ -49,6 +52,8 @@ def _col(v):
 
 def read_options(args) -> ReadOptions:
     """ReadOptions from the flags."""
+    from ident import ReadOptions, RecordingError
+
     cpr = None if args.counts_per_rev is None else whole("counts-per-rev", args.counts_per_rev, 1)
     rate = None if args.sample_rate is None else parse_number("sample-rate", args.sample_rate)
     segs = None
@@ -81,6 +86,8 @@ def read_options(args) -> ReadOptions:
 
 def run(args) -> int:
     """Parse, calibrate, write, print."""
+    from ident import RecordingError, calibrate
+
     opts = read_options(args)
     out = (
         check_output(args.out, args.force, "--out")

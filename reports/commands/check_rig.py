@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import sys
 
-from rig import RigDescription, check_rig, write_rig
 from stability import PAPER, LoopParameters
 
 from .._common import UsageError, check_output, dump_json, parse_number
@@ -34,6 +33,8 @@ def add_parser(p) -> None:
 
 def run(args) -> int:
     """Check, write, print."""
+    from rig import RigDescription, check_rig, write_rig
+
     name, _, port = args.backend.partition(":")
     if name != "serial" or not port:
         raise UsageError(f"--backend: expected serial:PORT, found {args.backend!r}")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import sys
 
-from rig import Emulator, EmulatorConfig, SimOptions
 from stability import PAPER, DampingModel, LoopParameters
 
 from .._common import UsageError, parse_number
@@ -42,7 +41,7 @@ def add_parser(p) -> None:
 def run(args) -> int:
     """Open the pty, announce it, serve."""
     rig = rig_of(args)
-    from rig import RigDescription
+    from rig import Emulator, EmulatorConfig, RigDescription, SimOptions
 
     rig = rig or RigDescription()
     if args.counts_per_rev is not None:

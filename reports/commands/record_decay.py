@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 import sys
 
-from rig import record_decay
-
 from .._common import UsageError, parse_number
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options
 from .run import build_spec, check_backend, check_outputs, emit
@@ -47,6 +45,8 @@ def run(args) -> int:
     live, on_sample = None, None
     if args.live:
         live, on_sample = _live(params, opts, theta0)
+    from rig import record_decay
+
     outcome = record_decay(spec, out, force=args.force, on_sample=on_sample)
     r = outcome.result
     d = {

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import sys
 
-from rig import response_curve
-
 from .._common import UsageError, check_output, dump_json
 from .._params import add_physics_flags
 from .sweep import spec_from_args
@@ -37,6 +35,8 @@ def run(args) -> int:
     if spec.abar.size != 1:
         raise UsageError(f"--abar: expected one value, found {args.abar!r}")
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
+    from rig import response_curve
+
     from .._common import parse_number
 
     r = response_curve(spec, args.direction, parse_number("kick", args.kick))

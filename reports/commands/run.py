@@ -7,11 +7,13 @@ written as the run goes, to runs/ unless --out is given.
 from __future__ import annotations
 
 import sys
-
-from rig import RunSpec, parse_backend, read_record, run_experiment
+from typing import TYPE_CHECKING
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
+
+if TYPE_CHECKING:
+    from rig import RunSpec
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
@@ -24,6 +26,8 @@ def add_parser(p) -> None:
 
 def check_backend(spec: str) -> str:
     """Refuse an unknown backend before anything runs."""
+    from rig import parse_backend
+
     try:
         parse_backend(spec)
     except ValueError as exc:
@@ -55,12 +59,16 @@ def run(args) -> int:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
     spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
+    from rig import run_experiment
+
     outcome = run_experiment(spec, out, force=args.force)
     return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
 
 
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
     """The RunSpec of the loop commands' flags."""
+    from rig import RunSpec
+
     return RunSpec(
         params,
         extra["duration_s"],
@@ -80,6 +88,8 @@ def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
 def emit(args, d: dict, record: str, plot, summary) -> int:
     """Draw the record if asked, then print the JSON or the summary."""
     if plot is not None:
+        from rig import read_record
+
         from ..figures import plot_run
 
         plot_run(read_record(record), plot)

@@ -13,9 +13,9 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from rig import SweepSpec, sweep, sweep_summary
-from stability import critical_wbar, default_output_path, sampled_boundaries
+from stability import default_output_path
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import (
@@ -28,6 +28,9 @@ from .._params import (
     whole,
 )
 from .run import check_backend
+
+if TYPE_CHECKING:
+    from rig import SweepSpec
 
 HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
 
@@ -64,6 +67,8 @@ def add_parser(p) -> None:
 
 def spec_from_args(args) -> SweepSpec:
     """The SweepSpec of the flags (shared with `response`)."""
+    from rig import SweepSpec
+
     params, extra, sources = loop_parameters(args, coupling=False)
     w = parse_grid("wbar", args.wbar)
     a = parse_grid("abar", args.abar)
@@ -146,6 +151,8 @@ def run(args) -> int:
                 log=lambda m: print(f"interreality: {m}", file=sys.stderr),
             )
         else:
+            from rig import sweep
+
             res = sweep(
                 spec,
                 out,
@@ -163,10 +170,14 @@ def run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
+    from rig import sweep_summary
+
     ds = res.dataset
     d = sweep_summary(spec, res, refine=args.refine)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if plot is not None:
+        from stability import critical_wbar, sampled_boundaries
+
         from ..figures import plot_sweep
 
         plot_sweep(

@@ -9,11 +9,15 @@ from __future__ import annotations
 import csv
 import sys
 import time
+from typing import TYPE_CHECKING
 
-from stability import PAPER, TongueRequest, compute_tongue, provenance
+from stability import PAPER, provenance
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import calibration_of
+
+if TYPE_CHECKING:
+    from stability import TongueRequest
 
 HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty band"
 
@@ -50,6 +54,8 @@ def add_parser(p) -> None:
 
 
 def _request(args) -> tuple[TongueRequest, dict]:
+    from stability import TongueRequest
+
     sources = {}
     cal = calibration_of(args)
     from_cal = {} if cal is None else {"beta": cal.beta, "f_r": cal.f_r}
@@ -130,6 +136,8 @@ def run(args) -> int:
         raise UsageError(
             f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot_path)!r}"
         )
+    from stability import compute_tongue
+
     result = compute_tongue(req, derive_=args.derive, latex=args.latex)
     out = result.to_dict()
     out["sources"] = sources

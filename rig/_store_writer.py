@@ -1,0 +1,149 @@
+"""The write pipeline of a sweep: finished tiles to the Zarr store, on a thread of its own.
+
+Computing and writing overlap: the sweep hands each finished tile to
+`StoreWriter.put` (which copies it into the in-memory dataset and returns at
+once), and a writer thread writes the store's chunks whole, each as soon as
+every point in it is finished (or when the chunk has waited ``flush_s``, or
+at `StoreWriter.close`), through zarr directly (one write per chunk and
+variable, no xarray region machinery). In each chunk the results are written
+first and ``done`` last, and zarr's local store replaces a chunk file
+atomically, so after a SIGKILL every point marked done holds its data and
+``resume`` computes only the rest.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import numpy as np
+
+__all__ = ["StoreWriter", "chunk_rows"]
+
+#: Points per chunk of a sweep's store (about; whole abar rows when a row is one tile).
+CHUNK_POINTS = 2048
+
+
+def chunk_rows(n_wbar: int, tile: int) -> int:
+    """abar rows per chunk: whole rows up to about `CHUNK_POINTS` points, one when a row is tiled.
+
+    Parameters
+    ----------
+    n_wbar : int
+        Points along wbar.
+    tile : int
+        Points per tile (along wbar).
+    """
+    if min(n_wbar, tile) < n_wbar:
+        return 1
+    return max(1, CHUNK_POINTS // max(1, n_wbar))
+
+
+class StoreWriter:
+    """Writes finished tiles of ``ds`` into the Zarr store at ``path``, whole chunks at a time.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The sweep's dataset in memory (filled by `put`; resumed points already in it).
+    path : str or Path
+        The Zarr store made for ``ds``.
+    names : sequence of str
+        Result variables, written before ``done``.
+    flush_s : float
+        A chunk with finished points waits at most this long [s] for the rest.
+    """
+
+    def __init__(self, ds, path, names, flush_s: float = 5.0):
+        import zarr
+
+        group = zarr.open_group(str(path), mode="r+")
+        self._names = list(names)
+        self._arrays = {n: group[n] for n in (*self._names, "done")}
+        self._values = {n: ds[n].values for n in (*self._names, "done")}
+        self._chunks = tuple(self._arrays["done"].chunks)
+        self._shape = self._values["done"].shape
+        self._flush_s = float(flush_s)
+        self._lock = threading.Lock()
+        self._queue: queue.Queue = queue.Queue()
+        self._error: BaseException | None = None
+        self.writes = 0
+        self._thread = threading.Thread(target=self._work, name="sweep-store-writer", daemon=True)
+        self._thread.start()
+
+    def put(self, i: int, j0: int, j1: int, values) -> None:
+        """Finished points of row ``i``, columns ``j0:j1``: into the dataset, then to the writer.
+
+        Parameters
+        ----------
+        values : sequence of ndarray
+            One array per result variable (in the order of ``names``), length j1 - j0.
+        """
+        if self._error is not None:
+            self._raise()
+        with self._lock:
+            for n, v in zip(self._names, values, strict=True):
+                self._values[n][i, j0:j1] = v
+            self._values["done"][i, j0:j1] = 1
+        ci, cj = self._chunks
+        for bj in range(j0 // cj, (j1 - 1) // cj + 1):
+            self._queue.put((i // ci, bj))
+
+    def close(self) -> None:
+        """Write every chunk still waiting and stop the thread; raise what the writer met."""
+        self._queue.put(None)
+        self._thread.join()
+        if self._error is not None:
+            self._raise()
+
+    def _raise(self):
+        err = self._error
+        raise OSError(f"writing the sweep's store failed: {err}") from err
+
+    def _complete(self, key) -> bool:
+        r, c = self._region(key)
+        with self._lock:
+            return bool(self._values["done"][r, c].all())
+
+    def _region(self, key):
+        (bi, bj), (ci, cj) = key, self._chunks
+        return (
+            slice(bi * ci, min(self._shape[0], (bi + 1) * ci)),
+            slice(bj * cj, min(self._shape[1], (bj + 1) * cj)),
+        )
+
+    def _write(self, key) -> None:
+        r, c = self._region(key)
+        with self._lock:  # a consistent copy: results and done of the same moment
+            block = {n: np.array(self._values[n][r, c]) for n in self._arrays}
+        for n in self._names:  # results first, done last: resume trusts done
+            self._arrays[n][r, c] = block[n]
+        self._arrays["done"][r, c] = block["done"]
+        self.writes += 1
+
+    def _work(self) -> None:
+        waiting: dict = {}  # chunk -> time its first finished points arrived
+        closing = False
+        while not closing or waiting:
+            try:
+                timeout = None
+                if waiting:
+                    oldest = min(waiting.values())
+                    timeout = max(0.0, oldest + self._flush_s - time.monotonic())
+                item = self._queue.get(timeout=timeout) if not closing else None
+                if item is None:
+                    closing = True
+                else:
+                    waiting.setdefault(item, time.monotonic())
+            except queue.Empty:
+                pass
+            try:
+                now = time.monotonic()
+                for key in list(waiting):
+                    if closing or self._complete(key) or now - waiting[key] >= self._flush_s:
+                        del waiting[key]
+                        self._write(key)
+            except BaseException as exc:  # handed to the sweep at its next put or close
+                self._error = exc
+                return
