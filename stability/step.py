@@ -85,6 +85,7 @@ __all__ = [
     "PAR_SIZE",
     "second_difference",
     "pendulum_accel",
+    "sincos",
     "rk5_pendulum",
     "virtual_step",
     "real_step",
@@ -175,6 +176,8 @@ PAR_VELOCITY = 10
 PAR_SIZE = 11
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# inlined into their callers (numba IR), so that lane loops calling them vectorise
+_jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @_jit
@@ -183,7 +186,89 @@ def second_difference(x_n, x_n1, x_n2, dt):
     return (x_n - 2.0 * x_n1 + x_n2) / (dt * dt)
 
 
-@_jit
+# sin and cos of the step: Cody-Waite reduction by pi/2 with pi/2 in three parts
+# of at most 33 significant bits and a tail (the constants of FreeBSD's
+# e_rem_pio2.c), then the minimax polynomials of FreeBSD's k_sin.c and k_cos.c
+# on [-pi/4, pi/4] (Sun Microsystems' fdlibm, "freely granted" licence), the
+# quadrant chosen by arithmetic: no branch, no table, no call, so that the
+# compiler can evaluate it for several lanes in one vector instruction.
+_INVPIO2 = 6.36619772367581382433e-01  # 2 / pi
+_PIO2_1 = 1.57079632673412561417e00  # first 31 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11  # next 32 bits
+_PIO2_3 = 2.02226624871116645580e-21  # next 28 bits
+_PIO2_3T = 8.47842766036889956997e-32  # pi/2 - _PIO2_1 - _PIO2_2 - _PIO2_3
+_S1 = -1.66666666666666324348e-01
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1 = 4.16666666666666019037e-02
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+_RND = 6755399441055744.0  # 1.5 * 2**52: (y + _RND) - _RND is y rounded to a whole number
+
+
+@_jit_inline
+def _two_sum(a, b):
+    # s + e = a + b exactly (Knuth's TwoSum, no branch)
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@_jit_inline
+def sincos(x):
+    """sin(x) and cos(x) of the loop step, branch-free, within 1 ulp of the C library.
+
+    Reduction: n = round(2x / pi), y = x - n pi/2 as a double-double (y0, y1),
+    exact for |n| < 2**20 (|x| < 1.6e6 rad; beyond, an absolute error of about
+    |x| 1e-16 rad), pi/2 in four parts (about 160 bits; FreeBSD msun,
+    e_rem_pio2.c); sin and cos of y by the minimax polynomials of FreeBSD's
+    k_sin.c and k_cos.c (error < 2**-58 on [-pi/4, pi/4]); the quadrant n mod 4
+    picks and signs them by multiplication with 0, 1 and -1 (exact). Measured
+    against ``math.sin`` and ``math.cos``: at most 1 ulp apart over |x| <= 1e4
+    (tests/test_step.py).
+
+    Parameters
+    ----------
+    x : float
+        Angle [rad].
+
+    Returns
+    -------
+    (float, float)
+        sin(x), cos(x); NaN for x infinite or NaN.
+    """
+    fn = (x * _INVPIO2 + _RND) - _RND
+    r = x - fn * _PIO2_1  # exact: fn * _PIO2_1 has at most 53 bits, and Sterbenz
+    y0, e = _two_sum(r, -(fn * _PIO2_2))
+    y0, y1 = _two_sum(y0, (e - fn * _PIO2_3) - fn * _PIO2_3T)
+    z = y0 * y0
+    w = z * z
+    # k_sin.c with the tail y1
+    rs = _S2 + z * (_S3 + z * _S4) + z * w * (_S5 + z * _S6)
+    v = z * y0
+    sk = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * _S1)
+    # k_cos.c
+    rc = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    w1 = 1.0 - hz
+    ck = w1 + (((1.0 - w1) - hz) + (z * rc - y0 * y1))
+    # quadrant q = n mod 4 in {0, 1, 2, 3}; odd = q mod 2; hi = q // 2
+    q = fn - 4.0 * (((fn - 1.5) * 0.25 + _RND) - _RND)
+    odd = q - 2.0 * (((q - 0.5) * 0.5 + _RND) - _RND)
+    hi = 0.5 * (q - odd)
+    # sin: s, c, -s, -c and cos: c, -s, -c, s for q = 0, 1, 2, 3
+    sin_x = (1.0 - 2.0 * hi) * (odd * ck + (1.0 - odd) * sk)
+    cos_x = (1.0 - 2.0 * (hi + odd - 2.0 * hi * odd)) * (odd * sk + (1.0 - odd) * ck)
+    return sin_x, cos_x
+
+
+@_jit_inline
 def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     """Angular acceleration of a horizontally driven damped pendulum.
 
@@ -193,6 +278,8 @@ def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     With ``forcing = a_v f''_v`` this is the virtual pendulum, eqs. (1)/(4);
     with ``forcing = -a_r f''_r`` the real one, eq. (3) (the lever arm
     reverses the sign). ``cq = cc = 0`` gives the paper's linear damping.
+    sin and cos are those of `sincos`; the damping terms are chosen by
+    selects, not branches, so that lanes vectorise.
 
     Parameters
     ----------
@@ -216,15 +303,11 @@ def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     float
         Angular acceleration [rad/s^2].
     """
-    acc = -2.0 * beta * v - omega2 * math.sin(x) - forcing * math.cos(x)
-    if cq != 0.0:
-        acc -= cq * v * abs(v)
-    if cc != 0.0:
-        if v > 0.0:
-            acc -= cc
-        elif v < 0.0:
-            acc += cc
-    return acc
+    s, c = sincos(x)
+    acc = -2.0 * beta * v - omega2 * s - forcing * c
+    quad = cq * v * abs(v) if cq != 0.0 else 0.0
+    coul = cc if v > 0.0 else (-cc if v < 0.0 else 0.0)
+    return (acc - quad) - coul
 
 
 # Rows of the lane scratch array ``w`` (shape (W_ROWS, L)) of the lane functions:

@@ -306,7 +306,7 @@ def test_experimental_campaign_against_the_emulator(capsys, tmp_path):
 
 
 def test_workers_flag_reaches_the_sweep(capsys, tmp_path, monkeypatch):
-    import reports.commands.sweep as cmd
+    import rig
 
     seen = {}
 
@@ -314,7 +314,7 @@ def test_workers_flag_reaches_the_sweep(capsys, tmp_path, monkeypatch):
         seen.update(kw)
         return sweep(spec)
 
-    monkeypatch.setattr(cmd, "sweep", fake)
+    monkeypatch.setattr(rig, "sweep", fake)  # the command imports rig.sweep where it runs
     code, _, err = _cli(
         capsys,
         "sweep",
