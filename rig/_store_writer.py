@@ -53,9 +53,12 @@ class StoreWriter:
         Result variables, written before ``done``.
     flush_s : float
         A chunk with finished points waits at most this long [s] for the rest.
+    translate : callable, optional
+        ``translate(exc)`` gives the exception to raise for an error of the
+        writer (e.g. a full disk named by the store); default: the error itself.
     """
 
-    def __init__(self, ds, path, names, flush_s: float = 5.0):
+    def __init__(self, ds, path, names, flush_s: float = 5.0, translate=None):
         import zarr
 
         group = zarr.open_group(str(path), mode="r+")
@@ -68,6 +71,7 @@ class StoreWriter:
         self._lock = threading.Lock()
         self._queue: queue.Queue = queue.Queue()
         self._error: BaseException | None = None
+        self._translate = translate
         self.writes = 0
         self._thread = threading.Thread(target=self._work, name="sweep-store-writer", daemon=True)
         self._thread.start()
@@ -99,7 +103,10 @@ class StoreWriter:
 
     def _raise(self):
         err = self._error
-        raise OSError(f"writing the sweep's store failed: {err}") from err
+        new = err if self._translate is None else self._translate(err)
+        if new is err:
+            raise err
+        raise new from err
 
     def _complete(self, key) -> bool:
         r, c = self._region(key)

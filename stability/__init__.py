@@ -5,10 +5,11 @@ in `step` and `equations`, their linearisation 5, 6 in `symbolic`), the loop
 step of the rig (`step`), and the theory of the Arnold tongue: symbolic
 (`symbolic`), the continuous closed form (`tongue`), the sampled-data
 boundary of the actual loop (`sampled`), the uncertainty band
-(`uncertainty`) and the whole job (`analysis`). Imports nothing of the other
-packages of the project. Every public name of the modules is a name of the
-package; each module is imported on first use of one of its names
-(`stability._lazy`), so that importing the package costs nothing.
+(`uncertainty`), the criticality of its edges (`criticality`) and the
+whole job (`analysis`). Imports nothing of the other packages of the
+project. Every public name of the modules is a name of the package; each
+module is imported on first use of one of its names (`stability._lazy`), so
+that importing the package costs nothing.
 """
 
 from ._lazy import lazy_package
@@ -20,11 +21,13 @@ __version__ = software_version()
 _MODULES = (
     "params",
     "metadata",
+    "outputs",
     "calibration",
     "step",
     "tongue",
     "sampled",
     "uncertainty",
+    "criticality",
     "analysis",
     "equations",
     "symbolic",
