@@ -34,15 +34,19 @@ LANES = 32
 @numba.njit(cache=True, nogil=True)
 def _advance_block(xs, ps, cs, i0, i1, n_steps):
     # Points i0..i1-1 stepped as lanes of one loop step: each Runge-Kutta stage is
-    # evaluated for all of them before the next, so their chains of sin and cos
-    # evaluations overlap in the processor; each point's arithmetic is the one
+    # evaluated for all of them before the next, on a copy of their states and
+    # parameters as structures of arrays (a row a quantity, a column a point), so
+    # that the loops over the lanes vectorise; each point's arithmetic is the one
     # of a single run (one lane), bit for bit.
-    x, p = xs[i0:i1], ps[i0:i1]
-    w = np.empty((W_ROWS, i1 - i0))
+    m = i1 - i0
+    x = np.ascontiguousarray(xs[i0:i1].T)
+    p = np.ascontiguousarray(ps[i0:i1].T)
+    w = np.empty((W_ROWS, m))
     for _ in range(n_steps):
         loop_lanes(x, p, w)
-        for k in range(i1 - i0):
-            classifier_update_row(cs, i0 + k, w[W_THETA, k], x[k, STATE_PHI])
+        for k in range(m):
+            classifier_update_row(cs, i0 + k, w[W_THETA, k], x[STATE_PHI, k])
+    xs[i0:i1] = x.T
 
 
 @numba.njit(cache=True, nogil=True)

@@ -329,7 +329,8 @@ def hopf_coefficients(
 
 @numba.njit(cache=True, nogil=True)
 def _map_many(xs, ps):
-    w = np.empty((W_ROWS, xs.shape[0]))
+    # xs (n_state, L), ps (PAR_SIZE, L): a point per column, as loop_lanes takes them
+    w = np.empty((W_ROWS, xs.shape[1]))
     loop_lanes(xs, ps, w)
 
 
@@ -341,9 +342,9 @@ def _jacobians(ps, h, out):
 
 def _map(xs: np.ndarray, ps: np.ndarray) -> np.ndarray:
     """One loop step of each row of ``xs`` with the parameters of ``ps`` (copies)."""
-    y = np.ascontiguousarray(xs, dtype=float).copy()
-    _map_many(y, np.ascontiguousarray(ps))
-    return y
+    y = np.ascontiguousarray(np.asarray(xs, dtype=float).T)
+    _map_many(y, np.ascontiguousarray(np.asarray(ps, dtype=float).T))
+    return np.ascontiguousarray(y.T)
 
 
 _STEPS = (1.0, 2.0, 3.0)

@@ -157,7 +157,8 @@ def test_invalid_parameters_raise():
 
 def test_a_point_gives_the_same_bits_alone_and_among_lanes():
     # five different points (frequency, coupling split, delay, damping model, velocity
-    # mode) stepped together as lanes and one by one: identical to the last bit
+    # mode) stepped together as lanes and one by one: identical to the last bit (with
+    # AVX2 the first four lanes run in packed instructions, the fifth in scalar ones)
     from stability import loop_lanes
     from stability.step import W_DRIVE, W_FR, W_FV, W_ROWS, W_THETA
 
@@ -175,10 +176,12 @@ def test_a_point_gives_the_same_bits_alone_and_among_lanes():
     )
     singles = [initial_state(0.3, c.delay_steps) for c in cases]
     w = np.empty((W_ROWS, len(cases)))
+    xs = np.ascontiguousarray(xs.T)  # a point per column (structure of arrays)
+    ps = np.ascontiguousarray(ps.T)
     for _ in range(400):
         loop_lanes(xs, ps, w)
-        for k, (x, p) in enumerate(zip(singles, ps, strict=True)):
-            out = loop_step(x, p)
+        for k, x in enumerate(singles):
+            out = loop_step(x, np.ascontiguousarray(ps[:, k]))
             assert out == (w[W_THETA, k], w[W_DRIVE, k], w[W_FV, k], w[W_FR, k])
     for k, x in enumerate(singles):
-        assert np.array_equal(xs[k, : x.size], x)
+        assert np.array_equal(xs[: x.size, k], x)
