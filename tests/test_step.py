@@ -185,3 +185,62 @@ def test_a_point_gives_the_same_bits_alone_and_among_lanes():
             assert out == (w[W_THETA, k], w[W_DRIVE, k], w[W_FV, k], w[W_FR, k])
     for k, x in enumerate(singles):
         assert np.array_equal(xs[: x.size, k], x)
+
+
+def _ulps(got, ref):
+    return np.abs(got - ref) / np.spacing(np.abs(ref))
+
+
+def test_the_steps_sin_and_cos_within_one_ulp_of_the_c_library():
+    # the step's own branch-free sin and cos against the C library's (numpy's sin and
+    # cos call it), over a dense grid of [-10, 10], random angles up to |x| = 1e4 (many
+    # turns over the top), multiples of pi/2 and their neighbours (where the reduction
+    # cancels most), and tiny angles; measured: at most 1 ulp apart, 97 % identical
+    import numba
+
+    from stability import sincos
+
+    @numba.njit
+    def many(x, s, c):
+        for i in range(x.size):
+            s[i], c[i] = sincos(x[i])
+
+    rng = np.random.default_rng(7)
+    k = np.arange(-6000, 6001) * (np.pi / 2)
+    x = np.concatenate(
+        [
+            np.linspace(-10, 10, 400_001),
+            rng.uniform(-1e4, 1e4, 400_000),
+            k,
+            np.nextafter(k, np.inf),
+            np.nextafter(k, -np.inf),
+            10.0 ** rng.uniform(-300, -1, 2000),
+        ]
+    )
+    s, c = np.empty_like(x), np.empty_like(x)
+    many(x, s, c)
+    assert _ulps(s, np.sin(x)).max() <= 1.0
+    assert _ulps(c, np.cos(x)).max() <= 1.0
+    assert (s == np.sin(x)).mean() > 0.9
+    nan = np.array([np.nan, np.inf, -np.inf])
+    many(nan, s[:3], c[:3])
+    assert np.isnan(s[:3]).all() and np.isnan(c[:3]).all()
+
+
+def test_figure_2_runs_move_by_less_than_1e_12_against_libm():
+    # the paper's Fig. 2 points through the batch engine (the step's sincos) and through
+    # the plain reference kernel of the benchmarks (the same loop with the C library's
+    # sin and cos): X agrees to 1e-12 rad (measured: 0 and 1e-20)
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from reference_kernel import reference_X
+
+    from rig import run_points
+
+    w, a = [0.98, 0.72], [0.19, 0.22]
+    ref = reference_X(w, a, 1286)
+    got = run_points(LoopParameters(), w, a, n_steps=1286).X
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+    assert got[0] > 1.0 and got[1] < 1e-5  # locked, and at rest (the paper's I and II)
