@@ -22,6 +22,7 @@ _MODULES = (
     "run",
     "batch",
     "grid",
+    "trace",
     "serial_backend",
     "emulator",
     "bringup",

@@ -125,4 +125,3 @@ def derived_functions(name: str, sources, build) -> dict:
             except OSError:
                 pass
     return funcs
-

@@ -42,8 +42,8 @@ HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--wbar", required=True, help="START:STOP:COUNT")
-    p.add_argument("--abar", required=True, help="START:STOP:COUNT")
+    p.add_argument("--wbar", help="START:STOP:COUNT (required unless --trace)")
+    p.add_argument("--abar", required=True, help="START:STOP:COUNT (with --trace: the rows)")
     p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar")
     add_physics_flags(p, coupling=False)
     p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
@@ -62,6 +62,15 @@ def add_parser(p) -> None:
         action="store_true",
         help="bisect each edge on wbar to 0.002 (undetermined runs lengthened)",
     )
+    p.add_argument(
+        "--trace",
+        action="store_true",
+        help="find the edges of the --abar rows directly (bracketed from the sampled theory, "
+        "bisected in lanes), no grid",
+    )
+    p.add_argument("--wbar-min", help="with --trace: lower end of the search range (default 0.3)")
+    p.add_argument("--wbar-max", help="with --trace: upper end of the search range (default 3)")
+    p.add_argument("--tol", help="with --trace: width of the final brackets in wbar (default 2e-3)")
     p.add_argument("--workers", help="local cores to use (default: all)")
     p.add_argument(
         "--processes",
@@ -134,9 +143,115 @@ def _realism(args):
     return sim_options(args, seed)[0]
 
 
+#: flags that have no meaning for --trace (their argparse names and what to say)
+_NOT_WITH_TRACE = {
+    "wbar": "give the search range with --wbar-min and --wbar-max",
+    "refine": "--trace bisects the edges itself",
+    "resume": "--trace stores no grid to resume",
+    "processes": "--trace runs on numba threads (--workers)",
+    "scheduler": "--trace runs on numba threads (--workers)",
+    "plot": "--trace draws no state map",
+    "rig": "--trace runs the sim backend",
+    "max_overruns": "--trace runs the sim backend",
+}
+
+
+def _run_trace(args, t0: float) -> int:
+    """sweep --trace: the simulated edges of the --abar rows (`rig.trace_edges`)."""
+    for name, why in _NOT_WITH_TRACE.items():
+        if getattr(args, name, None) not in (None, False):
+            raise UsageError(f"--{name.replace('_', '-')}: not used with --trace; {why}")
+    if not args.backend == "sim" or realism_given(args):
+        raise UsageError(
+            "--trace: traces the paper's simulated loop; found --backend other than sim or a "
+            "realism flag (run a grid sweep for an emulated experiment)"
+        )
+    params, extra, sources = loop_parameters(args, coupling=False)
+    a = parse_grid("abar", args.abar)
+    if (a < 0).any():
+        raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
+    if a.size > 10000:
+        raise UsageError(f"--abar: expected at most 10000 rows for --trace, found {a.size}")
+    ar = None if args.ar is None else parse_number("ar", args.ar)
+    if ar is not None and ar <= 0:
+        raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
+    wmin = 0.3 if args.wbar_min is None else parse_number("wbar-min", args.wbar_min)
+    wmax = 3.0 if args.wbar_max is None else parse_number("wbar-max", args.wbar_max)
+    tol = 2e-3 if args.tol is None else parse_number("tol", args.tol)
+    if wmin <= 0:
+        raise UsageError(f"--wbar-min: expected a number > 0, found {args.wbar_min!r}")
+    if wmax <= wmin:
+        raise UsageError(f"--wbar-max: expected a number > --wbar-min ({wmin:g}), found {wmax:g}")
+    if not 1e-6 <= tol < wmax - wmin:
+        raise UsageError(
+            f"--tol: expected a number from 1e-6 to below the range's width {wmax - wmin:g}, "
+            f"found {args.tol!r}"
+        )
+    out = None
+    if args.out:
+        out = check_output(args.out, args.force, "--out")
+        if out.suffix.lower() != ".json":
+            raise UsageError(
+                f"--out: with --trace, expected a file ending in .json, found {str(out)!r}"
+            )
+    import os
+
+    import numba
+
+    from rig import TraceRequest, trace_edges
+    from stability import atomic_write_json, provenance
+
+    workers = (os.cpu_count() or 1) if args.workers is None else whole("workers", args.workers, 1)
+    old = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(workers, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        res = trace_edges(
+            TraceRequest(
+                tuple(a),
+                params,
+                ar,
+                wmin,
+                wmax,
+                tol,
+                extra["duration_s"],
+                parse_number("phi0", args.phi0),
+            )
+        )
+    finally:
+        numba.set_num_threads(old)
+    d = res.to_dict()
+    d["a_r"] = ar
+    d["out"] = None if out is None else str(out)
+    d["elapsed_s"] = round(time.perf_counter() - t0, 3)
+    if out is not None:
+        meta = provenance(
+            {"beta": params.beta_v_per_s, "f_r": params.f_r_hz, "dt": params.dt_s}, sources
+        )
+        atomic_write_json(out, {**d, "metadata": meta})
+    if args.json:
+        dump_json(d)
+    else:
+        sys.stdout.write(
+            f"{len(d['boundaries'])} rows traced to {tol:g} with {d['runs']} runs; "
+            f"{d['elapsed_s']} s\n"
+        )
+        for r in d["boundaries"]:
+            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
+            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
+            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+    return 0
+
+
 def run(args) -> int:
-    """Parse, sweep, write, print."""
+    """Parse, sweep (or trace), write, print."""
     t0 = time.perf_counter()
+    if args.trace:
+        return _run_trace(args, t0)
+    for name in ("wbar_min", "wbar_max", "tol"):
+        if getattr(args, name) is not None:
+            raise UsageError(f"--{name.replace('_', '-')}: only used with --trace")
+    if args.wbar is None:
+        raise UsageError("--wbar: required (START:STOP:COUNT), unless --trace is given")
     spec = spec_from_args(args)
     realism = _realism(args)
     limit = _drive_limit(args)
