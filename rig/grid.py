@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from stability import PAPER, LoopParameters, provenance
+from stability import PAPER, STEP_VERSION, LoopParameters, provenance
 from stability.outputs import check_replace, no_space, remove_ours, swap_in, written_beside
 
 from ._store_writer import StoreWriter, chunk_rows
@@ -93,6 +93,15 @@ class SweepSpec:
             "phi0": self.phi0_rad,
             "a_r_fixed": "none" if self.a_r is None else self.a_r,
             "delay_steps": b.delay_steps,
+            "velocity": b.velocity,
+            "damping_r": json.dumps(
+                {
+                    "beta_per_s": b.damping_r.beta_per_s,
+                    "quadratic_per_rad": b.damping_r.quadratic_per_rad,
+                    "coulomb_rad_per_s2": b.damping_r.coulomb_rad_per_s2,
+                }
+            ),
+            "step_version": STEP_VERSION,
             "sources": json.dumps(self.sources or {}),
         }
 

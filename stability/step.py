@@ -65,6 +65,7 @@ import numpy as np
 from .params import LoopParameters
 
 __all__ = [
+    "STEP_VERSION",
     "ButcherTableau",
     "CASH_KARP",
     "rk5_lanes",
@@ -178,6 +179,11 @@ PAR_AR = 8
 PAR_DELAY = 9
 PAR_VELOCITY = 10
 PAR_SIZE = 11
+
+#: Version of the loop step's numbers: changed whenever a point's bits change (the
+#: scheme, sin and cos, the order of operations). Stores record it, and a sweep is
+#: resumed only by the step that began it.
+STEP_VERSION = "cash-karp-5/sincos-cw3-fdlibm/2"
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # inlined into their callers (numba IR), so that lane loops calling them vectorise

@@ -358,3 +358,22 @@ def test_refined_sweep_plot_draws_the_edges_its_json_holds(capsys, tmp_path, mon
     assert list(lo_x) == [r["wbar_low"] for r in rows]
     grid = grid_edges(open_sweep(tmp_path / "s.zarr"))
     assert [r["wbar_low"] for r in grid] != [r["wbar_low"] for r in rows]  # refining moved them
+
+
+def test_resume_refuses_a_store_made_by_another_step_version(capsys, tmp_path):
+    # a store records the loop step's version (stability.STEP_VERSION) and the realism of
+    # the loop (velocity mode, damping model): resuming it with other numbers is refused
+    import zarr
+
+    from stability import STEP_VERSION
+
+    out = tmp_path / "s.zarr"
+    args = ["sweep", "--wbar", "0.9:1.1:3", "--abar", "0.2", "--out", str(out), "--quiet"]
+    assert _cli(capsys, *args)[0] == 0
+    ds = open_sweep(out)
+    assert ds.attrs["step_version"] == STEP_VERSION
+    assert json.loads(ds.attrs["damping_r"])["quadratic_per_rad"] == 0.0
+    assert ds.attrs["velocity"] == "state"
+    zarr.open_group(str(out), mode="r+").attrs["step_version"] = "an older step"
+    code, _, err = _cli(capsys, *args, "--resume")
+    assert code == 2 and "step_version" in err and "an older step" in err, err
