@@ -1,112 +1,129 @@
-"""Benchmark of the sweeps (issue: sweeps). Prints its figures.
+"""Benchmark of the sweeps (issue: sweeps; issue: the sweep engine at the machine's limit).
 
-    python benchmarks/bench_sweep.py [--big]
+    python benchmarks/bench_sweep.py [--repeat N] [--big]
 
-1. a 200 x 200 grid of 45 s runs at dt = 35 ms (wbar 0.5..1.6, abar 0..0.4),
-   compiled code cached, on 2 worker processes and on numba threads in one
-   process: elapsed and point-steps per second (targets: <= 4 s, >= 13 M/s);
-2. with --big, a 1000 x 1000 grid written to a Zarr store: peak resident
-   memory of the parent and of the largest worker (target < 1 GB);
-3. a straightforward per-point implementation with scipy's solve_ivp on
-   stability's continuous equations (kept here only) on 8 points, and the
-   speed ratio against the batch engine.
+Every figure is a ratio against the plain reference kernel
+(`benchmarks/reference_kernel.py`: numba, parallel over points, the C
+library's sin and cos, the step's Cash-Karp scheme) measured in the same
+run, on the same 200 x 200 grid of 45 s runs at dt = 35 ms (wbar 0.5..1.7,
+abar 0..0.4, 1286 steps a point):
+
+1. the user's command, ``interreality sweep ... --out S.zarr`` (a fresh
+   process: start-up, compiled code loaded from numba's cache, the store
+   written), and the same in this process through ``rig.sweep(spec, out)``
+   and without a store (``rig.sweep(spec)``): the store's share;
+2. tracing the edges of 41 rows (abar 0.1..0.5) to 2e-3
+   (``interreality sweep --trace``), against the grid's time;
+3. with --big, a 1000 x 1000 grid written to a Zarr store on the numba
+   threads: elapsed and peak resident memory (target < 1 GB).
+
+The machine is shared: each figure is printed for every repeat, so that the
+spread shows.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import resource
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
-from rig import SweepSpec, run_points, sweep
-from stability import LoopParameters, nonlinear_rhs
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from reference_kernel import reference_X  # noqa: E402
+
+from rig import SweepSpec, TraceRequest, sweep, trace_edges  # noqa: E402
+from stability import LoopParameters  # noqa: E402
+
+CLI = [sys.executable, "-m", "reports.cli"]
+GRID = ["--wbar", "0.5:1.7:200", "--abar", "0:0.4:200"]
+STEPS = 200 * 200 * 1286
 
 
-def per_point_solve_ivp(w, a, duration=45.0, dt=0.035):
-    """One run by solve_ivp on eqs. (3)/(4) with continuous coupling, sampled every dt."""
-    p = LoopParameters.from_abar(w, a)
-    t = np.arange(0, duration, dt)
-    sol = solve_ivp(
-        nonlinear_rhs,
-        (0, duration),
-        [0.0, 0.0, 0.3, 0.0],
-        t_eval=t,
-        args=(p,),
-        method="RK45",
-        rtol=1e-8,
-        atol=1e-10,
-    )
-    th = sol.y[0]
-    return float(np.abs(th[t >= 25]).max())
+def _time(fn):
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--big", action="store_true")
     a = ap.parse_args()
-    spec = SweepSpec(
-        np.linspace(0.5, 1.6, 200), np.linspace(0.0, 0.4, 200), LoopParameters(), tile=2000
-    )
-    steps = 200 * 200 * 1286
-    run_points(LoopParameters(), [1.0], [0.2], n_steps=10, parallel=True)  # warm the caches
+    spec = SweepSpec(np.linspace(0.5, 1.7, 200), np.linspace(0.0, 0.4, 200), LoopParameters())
+    w, ab = (x.ravel() for x in np.meshgrid(spec.wbar, spec.abar))
+    rows = tuple(np.linspace(0.1, 0.5, 41))
+    # warm the compiled caches
+    reference_X(w[:4], ab[:4], 10)
     sweep(SweepSpec(np.array([1.0, 1.1]), np.array([0.2]), LoopParameters()), workers=2)
-    t = time.perf_counter()
-    sweep(spec, workers=2, processes=True)
-    tw = time.perf_counter() - t
-    t = time.perf_counter()
-    sweep(spec, workers=2)
-    tsw = time.perf_counter() - t
-    w, ab = np.meshgrid(spec.wbar, spec.abar)
-    t = time.perf_counter()
-    run_points(LoopParameters(), w.ravel(), ab.ravel(), n_steps=1286, parallel=True)
-    tt = time.perf_counter() - t
-    print(
-        f"200 x 200 grid of 45 s runs (targets <= 4 s, >= 13 M point-steps/s): sweep on 2 "
-        f"threads {tsw:.2f} s ({steps / tsw / 1e6:.1f} M/s), on 2 worker processes "
-        f"{tw:.2f} s ({steps / tw / 1e6:.1f} M/s); bare batch engine on 2 threads {tt:.2f} s "
-        f"({steps / tt / 1e6:.1f} M/s)"
-    )
-    pts = [
-        (0.98, 0.19),
-        (0.72, 0.22),
-        (1.2, 0.3),
-        (0.9, 0.25),
-        (1.1, 0.35),
-        (0.8, 0.3),
-        (1.0, 0.1),
-        (1.3, 0.38),
-    ]
-    t = time.perf_counter()
-    for p in pts:
-        per_point_solve_ivp(*p)
-    ts = (time.perf_counter() - t) / len(pts)
-    per_point_batch = tt / (200 * 200)
-    print(
-        f"solve_ivp per point: {ts * 1e3:.0f} ms; batch engine per point: "
-        f"{per_point_batch * 1e6:.0f} us; ratio {ts / per_point_batch:.0f}"
-    )
-    if a.big:
-        with tempfile.TemporaryDirectory() as d:
+    trace_edges(TraceRequest((0.2,), wbar_min=0.5, wbar_max=1.7))
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        for k in range(a.repeat):
+            tr = _time(lambda: reference_X(w, ab, 1286))
+            store = d / f"cli{k}.zarr"
+            tc = _time(
+                lambda store=store: subprocess.run(
+                    [*CLI, "sweep", *GRID, "--out", str(store), "--quiet", "--json"],
+                    check=True,
+                    capture_output=True,
+                )
+            )
+            shutil.rmtree(store)
+            tmem = _time(lambda: sweep(spec, workers=2))
+            tst = _time(lambda k=k: sweep(spec, d / f"lib{k}.zarr", workers=2))
+            shutil.rmtree(d / f"lib{k}.zarr")
+            ttr = _time(lambda: trace_edges(TraceRequest(rows, wbar_min=0.5, wbar_max=1.7)))
+            res = trace_edges(TraceRequest(rows, wbar_min=0.5, wbar_max=1.7))
+            out = subprocess.run(
+                [
+                    *CLI,
+                    "sweep",
+                    "--trace",
+                    "--abar",
+                    "0.1:0.5:41",
+                    "--wbar-min",
+                    "0.5",
+                    "--wbar-max",
+                    "1.7",
+                    "--json",
+                ],
+                check=True,
+                capture_output=True,
+                text=True,
+            )
+            tcli_tr = json.loads(out.stdout)["elapsed_s"]
+            print(
+                f"[{k + 1}] reference kernel {tr:.2f} s ({STEPS / tr / 1e6:.1f} M point-steps/s);"
+                f" `interreality sweep --out` {tc:.2f} s ({STEPS / tc / 1e6:.1f} M/s, "
+                f"{tr / tc:.2f} x the reference); rig.sweep with store {tst:.2f} s "
+                f"({tr / tst:.2f} x), without {tmem:.2f} s ({tr / tmem:.2f} x; the store adds "
+                f"{100 * (tst - tmem) / tmem:+.1f} %); trace of 41 rows {ttr:.2f} s in-process "
+                f"({res.runs} runs, {ttr / tmem:.3f} of the grid's time), {tcli_tr:.2f} s "
+                "inside the command",
+                flush=True,
+            )
+        if a.big:
             big = SweepSpec(
-                np.linspace(0.5, 1.6, 1000),
-                np.linspace(0.0, 0.4, 1000),
-                LoopParameters(),
-                tile=5000,
+                np.linspace(0.5, 1.7, 1000), np.linspace(0.0, 0.4, 1000), LoopParameters()
             )
             t = time.perf_counter()
-            sweep(big, Path(d) / "big.zarr", workers=2, processes=True)
+            sweep(big, d / "big.zarr", workers=os.cpu_count() or 1)
             el = time.perf_counter() - t
-        me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        ch = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        print(
-            f"1000 x 1000 grid: {el:.0f} s; peak memory {me:.0f} MB (parent), "
-            f"{ch:.0f} MB (largest worker) (target < 1 GB)"
-        )
+            me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            print(
+                f"1000 x 1000 grid to a Zarr store on numba threads: {el:.0f} s "
+                f"({1000 * 1000 * 1286 / el / 1e6:.1f} M/s); peak memory {me:.0f} MB "
+                "(target < 1 GB)"
+            )
 
 
 if __name__ == "__main__":
