@@ -19,9 +19,22 @@ import numpy as np
 from stability import LoopParameters, initial_state, loop_lanes, parameter_vector, state_size
 from stability.step import PAR_AR, PAR_AV, PAR_OMEGA_V2, STATE_PHI, W_ROWS, W_THETA
 
-from .classify import ClassifierConfig, classifier_init, classifier_result, classifier_update_row
+from .classify import (
+    ClassifierConfig,
+    _growth,
+    classifier_init,
+    classifier_result,
+    classifier_update_row,
+)
 
-__all__ = ["STATE_CODES", "BatchResult", "advance_batch", "run_points"]
+__all__ = [
+    "STATE_CODES",
+    "STOP_RULES",
+    "BatchResult",
+    "advance_batch",
+    "advance_pool",
+    "run_points",
+]
 
 #: int8 codes of the states in datasets (flag_values / flag_meanings)
 STATE_CODES = {"dual": 0, "mixed": 1, "undetermined": 2, "runaway": 3}
@@ -71,6 +84,185 @@ def _advance_parallel(xs, ps, cs, n_steps, t):
             _advance_block(xs, ps, cs, i0, i1, n_steps)
 
 
+#: Stop rules of `advance_pool` (the hook: a rule is a compiled function of a point's
+#: classifier state, dispatched by `_stop`; a new rule is one more function and code).
+STOP_RULES = {"cap": 0, "runaway": 1, "decided": 2}
+
+_CS_RUNAWAY = 8  # rig.classify's layout: the runaway flag, sticky once set
+_CS_LAST_AMP = 28  # half peak-to-peak amplitude of the last envelope block [rad]
+
+
+@numba.njit(cache=True, nogil=True)
+def _stop_runaway(c, par):
+    # over the top (or not finite): the final state is decided, runaway, and stays so
+    return c[_CS_RUNAWAY] != 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _stop_decided(c, par):
+    # decided by the sign of the envelope's growth beyond three standard errors: at
+    # rest (below the floor), locked (|g| <= g_tol or <= 3 se), growing (g > 3 se), or
+    # runaway; a run still decaying by more than 3 se goes on. par: floor, g_tol.
+    if c[_CS_RUNAWAY] != 0.0:
+        return True
+    amp = c[_CS_LAST_AMP]
+    if not amp >= par[0]:
+        return True
+    g, se, m = _growth(c, par[0])
+    if m < 3:
+        return False
+    return abs(g) <= par[1] or abs(g) <= 3.0 * se or g > 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _stop(rule, c, par):
+    if rule == 1:
+        return _stop_runaway(c, par)
+    if rule == 2:
+        return _stop_decided(c, par)
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, lanes):
+    # One pool of `lanes` lanes over the points of `queue`: every lane is refilled
+    # with the next pending point as soon as its point stops (its cap n_max, or the
+    # stop rule at a checkpoint once n_min steps are done), so no lane idles while
+    # points are pending. States and parameters as structures of arrays.
+    nq = queue.size
+    ns, npar = xs.shape[1], ps.shape[1]
+    x = np.zeros((ns, lanes))
+    p = np.zeros((npar, lanes))
+    w = np.empty((W_ROWS, lanes))
+    slot = np.full(lanes, -1, np.int64)
+    steps = np.zeros(lanes, np.int64)
+    q = 0
+    active = 0
+    for lane in range(lanes):
+        if q < nq:
+            k = queue[q]
+            q += 1
+            x[:, lane] = xs[k]
+            p[:, lane] = ps[k]
+            slot[lane] = k
+            active += 1
+        elif nq > 0:  # an idle lane steps a copy of a real point's parameters
+            x[:, lane] = xs[queue[0]]
+            p[:, lane] = ps[queue[0]]
+    while active > 0:
+        loop_lanes(x, p, w)
+        for lane in range(lanes):
+            k = slot[lane]
+            if k >= 0:
+                classifier_update_row(cs, k, w[W_THETA, lane], x[STATE_PHI, lane])
+                steps[lane] += 1
+        for lane in range(lanes):
+            k = slot[lane]
+            if k < 0:
+                continue
+            s = steps[lane]
+            done = s >= n_max[k]
+            if not done and s >= n_min[k] and s % check_every == 0:
+                done = _stop(rule, cs[k], par)
+            if done:
+                xs[k] = x[:, lane]
+                steps_out[k] = s
+                if q < nq:
+                    k2 = queue[q]
+                    q += 1
+                    x[:, lane] = xs[k2]
+                    p[:, lane] = ps[k2]
+                    slot[lane] = k2
+                    steps[lane] = 0
+                else:
+                    slot[lane] = -1
+                    active -= 1
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _pools(xs, ps, cs, n_max, n_min, check_every, rule, par, steps_out, lanes, t):
+    # t pools, one a thread, each over every t-th point (longest runs first)
+    order = np.argsort(-n_max, kind="mergesort")
+    for j in numba.prange(t):
+        _pool(xs, ps, cs, order[j::t], n_max, n_min, check_every, rule, par, steps_out, lanes)
+
+
+def advance_pool(
+    xs,
+    ps,
+    cs,
+    n_max,
+    *,
+    rule: str = "cap",
+    n_min=None,
+    check_every: int = 1,
+    params=(1e-3, 1e-3),
+    lanes: int = LANES,
+    parallel: bool = False,
+) -> np.ndarray:
+    """Advance points of different lengths in lanes refilled as points stop, in place.
+
+    Runs of different lengths in one engine: each point runs at most
+    ``n_max[i]`` steps, and stops earlier when the stop rule says so at a
+    checkpoint (every ``check_every`` steps, once ``n_min[i]`` are done); its
+    lane is then given the next pending point, so that no lane idles while
+    points wait. Each point's arithmetic is that of a single run, bit for
+    bit: a point that runs to its cap ends in the state `advance_batch` gives.
+
+    Parameters
+    ----------
+    xs, ps, cs : ndarray
+        Loop states (N, STATE_SIZE + delay), parameter vectors (N, PAR_SIZE)
+        and classifier states (N, classify.SIZE), updated in place.
+    n_max : array_like of int, shape (N,)
+        Cap of each point's run [steps].
+    rule : {"cap", "runaway", "decided"}
+        `STOP_RULES`: "cap" runs every point to its cap; "runaway" stops a
+        point once it has gone over the top (its final state decided: the
+        classifier's runaway flag is sticky); "decided" stops a point whose
+        envelope is at rest, locked or growing beyond three standard errors
+        (the rule of `rig.trace`), so that only runs still decaying go on.
+    n_min : array_like of int, optional
+        Steps before the rule is consulted (default: none).
+    check_every : int
+        Steps between checkpoints.
+    params : (float, float)
+        Amplitude floor [rad] and growth tolerance [1/s] of the "decided" rule.
+    lanes : int
+        Lanes of each pool (one pool a thread).
+    parallel : bool
+        One pool on each of numba's threads.
+
+    Returns
+    -------
+    ndarray of int, shape (N,)
+        Steps each point ran.
+    """
+    if rule not in STOP_RULES:
+        raise ValueError(f"rule: expected one of {sorted(STOP_RULES)}, found {rule!r}")
+    n = xs.shape[0]
+    cap = np.ascontiguousarray(np.broadcast_to(np.asarray(n_max, np.int64), (n,)))
+    lo = np.zeros(n, np.int64) if n_min is None else np.asarray(n_min, np.int64)
+    lo = np.ascontiguousarray(np.broadcast_to(lo, (n,)))
+    steps = np.zeros(n, np.int64)
+    t = numba.get_num_threads() if parallel else 1
+    t = max(1, min(t, n))
+    _pools(
+        xs,
+        ps,
+        cs,
+        cap,
+        lo,
+        max(1, int(check_every)),
+        STOP_RULES[rule],
+        np.asarray(params, float),
+        steps,
+        int(lanes),
+        t,
+    )
+    return steps
+
+
 def advance_batch(xs, ps, cs, n_steps: int, *, parallel: bool = False) -> None:
     """Advance every point ``n_steps`` loop steps, in place.
 
@@ -105,6 +297,8 @@ class BatchResult:
     growth_per_s, freq_hz, phase_rad : ndarray, shape (N,)
     final_states : ndarray, shape (N, STATE_SIZE + delay)
         Loop states at the end (for continuation).
+    steps : ndarray of int, shape (N,)
+        Steps each point ran (its n_steps unless a stop rule stopped it).
     """
 
     X: np.ndarray
@@ -113,6 +307,7 @@ class BatchResult:
     freq_hz: np.ndarray
     phase_rad: np.ndarray
     final_states: np.ndarray
+    steps: np.ndarray | None = None
 
 
 def run_points(
@@ -126,6 +321,9 @@ def run_points(
     classifier: ClassifierConfig | None = None,
     states=None,
     parallel: bool = False,
+    stop_rule: str | None = None,
+    check_every: int | None = None,
+    min_steps=None,
 ) -> BatchResult:
     """Run the coupled loop at points (wbar_i, abar_i) and classify each.
 
@@ -136,13 +334,23 @@ def run_points(
     wbar, abar : array_like, shape (N,)
     a_r : float or array_like, optional
         Fixed a_r (then a_v = abar^2 / a_r); default a_v = a_r = abar.
-    n_steps : int
+    n_steps : int or array_like of int
+        Steps of each point's run (with ``stop_rule``: its cap).
     phi0_rad : float
         Initial virtual angle when ``states`` is not given [rad].
     classifier : ClassifierConfig, optional
     states : ndarray, shape (N, STATE_SIZE + delay), optional
         Loop states to continue from (copied).
     parallel : bool
+    stop_rule : str, optional
+        Run the points in refilled lanes (`advance_pool`) with this rule of
+        `STOP_RULES` ("cap", "runaway", "decided"); also used whenever the
+        points' n_steps differ.
+    check_every : int, optional
+        Steps between the rule's checkpoints (default: one envelope block).
+    min_steps : int or array_like of int, optional
+        Steps before the rule is consulted (default: the classifier's need,
+        t_from + 3 envelope blocks).
 
     Returns
     -------
@@ -170,7 +378,24 @@ def run_points(
         assert xs.shape == (n, state_size(base.delay_steps))
     cfg = classifier or ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
     cs = np.repeat(classifier_init(cfg)[None, :], n, axis=0)
-    advance_batch(xs, ps, cs, n_steps, parallel=parallel)
+    counts = np.broadcast_to(np.asarray(n_steps, np.int64), (n,))
+    if stop_rule is None and counts.size and (counts == counts[0]).all():
+        advance_batch(xs, ps, cs, int(counts[0]) if n else 0, parallel=parallel)
+        steps = np.array(counts)
+    else:
+        block = int(cs[0, 3]) if n else 1  # rig.classify's block length [steps]
+        need = int(round(cfg.t_from_s / cfg.dt_s)) + 3 * block
+        steps = advance_pool(
+            xs,
+            ps,
+            cs,
+            counts,
+            rule=stop_rule or "cap",
+            n_min=need if min_steps is None else min_steps,
+            check_every=block if check_every is None else check_every,
+            params=(cfg.floor_rad, cfg.g_tol_per_s),
+            parallel=parallel,
+        )
     out = {k: np.full(n, np.nan) for k in ("X", "g", "f", "ph")}
     st = np.full(n, -1, dtype=np.int8)
     for i in range(n):
@@ -180,4 +405,4 @@ def run_points(
         for k, v in (("X", r.X_rad), ("g", r.growth_per_s), ("f", r.freq_hz), ("ph", r.phase_rad)):
             if v is not None:
                 out[k][i] = v
-    return BatchResult(out["X"], st, out["g"], out["f"], out["ph"], xs)
+    return BatchResult(out["X"], st, out["g"], out["f"], out["ph"], xs, steps)

@@ -16,9 +16,11 @@ A point is decided by `decide_points` (the stop rule, a hook: another rule
 of "settled" plugs in as ``decide``): a run that ends mixed is inside, one
 that ends at rest (dual) or over the top (runaway) is outside, one whose
 envelope still grows by more than three standard errors is inside (its
-rest state is unstable), and one that still decays is continued from its
-final state, 45 s at a time, up to ``max_extensions`` times, and is outside
-if it has not stopped decaying by then.
+rest state is unstable), and one that still decays goes on, 45 s at a
+time, up to ``max_extensions`` times, and is outside if it has not stopped
+decaying by then. All points of a round run in one call of the engine of
+runs of different lengths (`rig.advance_pool`, rule "decided"): a lane
+whose point is decided takes the next pending point.
 """
 
 from __future__ import annotations
@@ -160,15 +162,15 @@ def decide_points(request: TraceRequest, wbar, abar, counter: dict) -> np.ndarra
 
     The stop rule of tracing (see the module's docstring): mixed or growing
     beyond 3 standard errors inside; dual or runaway outside; still decaying
-    after ``1 + max_extensions`` runs of ``duration_s`` (each continuing the
-    last one's loop state) outside.
+    after ``1 + max_extensions`` times ``duration_s`` outside.
 
     Parameters
     ----------
     request : TraceRequest
     wbar, abar : array_like, shape (N,)
     counter : dict
-        "runs" and "extended" are incremented.
+        "runs" (runs of duration_s: a point that went on counts once more for
+        each extension) and "extended" are incremented.
 
     Returns
     -------
@@ -179,32 +181,26 @@ def decide_points(request: TraceRequest, wbar, abar, counter: dict) -> np.ndarra
     base = request.base
     n_steps = n_steps_for(request.duration_s, base.dt_s)
     cfg = ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
-    inside = np.zeros(w.size, dtype=bool)
-    todo = np.arange(w.size)
-    states = None
-    for ext in range(int(request.max_extensions) + 1):
-        if todo.size == 0:
-            break
-        r = run_points(
-            base,
-            w[todo],
-            a[todo],
-            request.a_r,
-            n_steps=n_steps,
-            phi0_rad=request.phi0_rad,
-            classifier=cfg,
-            states=states,
-            parallel=True,
-        )
-        counter["runs"] += int(todo.size)
-        if ext > 0:
-            counter["extended"] += int(todo.size)
-        st = r.state
-        g = r.growth_per_s
-        growing = (st == _UND) & (g > 0)
-        inside[todo] = (st == _MIXED) | growing
-        open_ = (st == _UND) & ~growing  # still decaying: continue it
-        todo, states = todo[open_], r.final_states[open_]
+    # one engine call: every point runs in refilled lanes until decided (checked every
+    # duration_s), at most 1 + max_extensions times duration_s (rig.advance_pool)
+    r = run_points(
+        base,
+        w,
+        a,
+        request.a_r,
+        n_steps=n_steps * (1 + int(request.max_extensions)),
+        phi0_rad=request.phi0_rad,
+        classifier=cfg,
+        parallel=True,
+        stop_rule="decided",
+        check_every=n_steps,
+        min_steps=n_steps,
+    )
+    segments = -(-r.steps // n_steps)  # runs of duration_s each point used
+    counter["runs"] += int(segments.sum())
+    counter["extended"] += int((segments - 1).sum())
+    st, g = r.state, r.growth_per_s
+    inside = (st == _MIXED) | ((st == _UND) & (g > 0))
     return inside
 
 

@@ -1,0 +1,59 @@
+"""The engine of runs of different lengths: lanes refilled as points stop, early exit."""
+
+import numpy as np
+
+from rig import ClassifierConfig, advance_batch, advance_pool, classifier_init, run_points
+from stability import LoopParameters, initial_state, parameter_vector
+
+N_45S = 1286  # round(45 / 0.035)
+
+
+def _grid():
+    # 16 x 16 over wbar 0.5..1.7, abar 0..0.6 at the paper's beta, f_r, dt: every final
+    # state occurs (dual outside, mixed inside, undetermined near the edges, runaway
+    # at strong coupling)
+    w, a = np.meshgrid(np.linspace(0.5, 1.7, 16), np.linspace(0.0, 0.6, 16))
+    return w.ravel(), a.ravel()
+
+
+def test_early_exit_gives_the_same_states_and_results_on_a_grid_with_every_state():
+    w, a = _grid()
+    p = LoopParameters()
+    full = run_points(p, w, a, n_steps=N_45S, parallel=True)
+    assert set(np.unique(full.state)) == {0, 1, 2, 3}
+    capped = run_points(p, w, a, n_steps=N_45S, parallel=True, stop_rule="cap")
+    np.testing.assert_array_equal(capped.final_states, full.final_states)  # bit for bit
+    early = run_points(p, w, a, n_steps=N_45S, parallel=True, stop_rule="runaway")
+    np.testing.assert_array_equal(early.state, full.state)
+    run = full.state == 3
+    assert (early.steps[run] < N_45S).all() and (early.steps[~run] == N_45S).all()
+    # every point that did not go over the top ran its whole length: X, growth,
+    # frequency and phase are those of the full run, bit for bit (bound 0); a runaway's
+    # X is the largest |theta| up to its stop (documented)
+    for k in ("X", "growth_per_s", "freq_hz", "phase_rad"):
+        np.testing.assert_array_equal(getattr(early, k)[~run], getattr(full, k)[~run])
+    assert (early.X[run] <= full.X[run]).all()
+
+
+def test_runs_of_different_lengths_in_refilled_lanes_equal_runs_alone():
+    # 11 points of lengths 100..1286 steps in pools of 4 lanes (so lanes are refilled
+    # several times, and in packed and scalar positions): each ends in the state of
+    # the same point run alone for its length, bit for bit
+    w, a = _grid()
+    idx = np.arange(0, w.size, 23)[:11]
+    n = np.linspace(100, N_45S, idx.size).astype(int)[::-1].copy()
+    base = LoopParameters()
+    cfg = ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
+
+    def setup(k):
+        pv = parameter_vector(base.replace(wbar=float(w[k]), a_v=float(a[k]), a_r=float(a[k])))
+        return initial_state(0.3)[None, :].copy(), pv[None, :], classifier_init(cfg)[None, :]
+
+    xs, ps, cs = (np.concatenate(z) for z in zip(*(setup(k) for k in idx), strict=True))
+    steps = advance_pool(xs, ps, cs, n, lanes=4, parallel=True)
+    np.testing.assert_array_equal(steps, n)
+    for j, k in enumerate(idx):
+        x1, p1, c1 = setup(k)
+        advance_batch(x1, p1, c1, int(n[j]))
+        np.testing.assert_array_equal(xs[j], x1[0])
+        np.testing.assert_array_equal(cs[j], c1[0])
