@@ -1,0 +1,84 @@
+"""Start-up: the command line imports only what a job needs; the derivation's code is cached."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+HEAVY = ("sympy", "control", "scipy.signal", "numba", "xarray", "matplotlib", "dask")
+
+
+def _modules_after(code: str, env=None) -> set:
+    out = subprocess.run(
+        [sys.executable, "-c", code + "\nimport sys, json; print(json.dumps(sorted(sys.modules)))"],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+    ).stdout.splitlines()[-1]
+    return set(json.loads(out))
+
+
+def test_help_and_version_import_none_of_the_heavy_packages():
+    code = (
+        "from reports.cli import build_parser, main\n"
+        "build_parser().format_help()\n"
+        "import contextlib, io\n"
+        "with contextlib.redirect_stdout(io.StringIO()): main(['--version'])\n"
+    )
+    mods = _modules_after(code)
+    assert not {m for m in HEAVY if m in mods}, sorted(m for m in HEAVY if m in mods)
+
+
+def test_continuous_tongue_from_the_cache_needs_no_sympy(tmp_path):
+    # first process: derives with sympy and writes the generated code (sealed);
+    # second: evaluates the closed forms from the cache, without sympy or control;
+    # a cache file altered is ignored (its seal does not match) and rewritten
+    env = {**os.environ, "INTERREALITY_CACHE_DIR": str(tmp_path)}
+    code = (
+        "from stability import critical_wbar, tongue_tip\n"
+        "r = critical_wbar([0.364]).rows()[0]\n"
+        "print(r['wbar_low'], r['wbar_high'], tongue_tip().abar)\n"
+    )
+
+    def run():
+        return subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+        ).stdout.split()
+
+    first = run()
+    files = list(tmp_path.glob("tongue-*.py"))
+    assert len(files) == 1 and files[0].read_text().startswith("# sha256 ")
+    mods = _modules_after(code, env)
+    assert "sympy" not in mods and "control" not in mods
+    assert run() == first
+    # README's reference values: wbar_low 0.69528, wbar_high 1.45201, tip abar 0.09114
+    lo, hi, tip = (float(x) for x in first)
+    np.testing.assert_allclose([lo, hi, tip], [0.69528, 1.45201, 0.09114], atol=5e-6)
+    files[0].write_text(files[0].read_text().replace("return", "return 2 *", 1))
+    assert "sympy" in _modules_after(code, env)  # the altered file is not trusted
+    assert run() == first
+    assert files[0].read_text().startswith("# sha256 ") and "2 *" not in files[0].read_text()
+
+
+def test_cached_functions_equal_sympys_lambdify(tmp_path, monkeypatch):
+    import sympy as sp
+
+    from stability import _derived_cache
+    from stability.symbolic import SYMBOLS, derive
+
+    monkeypatch.setenv("INTERREALITY_CACHE_DIR", str(tmp_path))
+    args = (SYMBOLS["wbar"], SYMBOLS["beta_v"], SYMBOLS["beta_r"], SYMBOLS["omega_0"])
+    expr = derive().abar_c2
+
+    def build():
+        return {"abar_c2": (args, expr)}
+
+    fresh = _derived_cache.derived_functions("t", [__file__], build)["abar_c2"]
+    cached = _derived_cache.derived_functions("t", [__file__], lambda: 1 / 0)["abar_c2"]
+    w = np.linspace(0.3, 3.0, 101)
+    ref = sp.lambdify(args, expr, "numpy")(w, 0.45, 0.45, 9.86)
+    np.testing.assert_array_equal(fresh(w, 0.45, 0.45, 9.86), ref)
+    np.testing.assert_array_equal(cached(w, 0.45, 0.45, 9.86), ref)
