@@ -394,23 +394,22 @@ def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkey
 
 def test_full_disk_during_a_sweep_then_resume(tmp_path, monkeypatch, capsys):
     """A tile write that fills the disk: exit 1 naming the store; --resume then finishes it."""
-    import xarray as xr
+    from rig._store_writer import StoreWriter
 
     monkeypatch.chdir(tmp_path)
-    real = xr.Dataset.to_zarr
+    real = StoreWriter._write  # the sweep's chunk writes (rig._store_writer)
     calls = {"n": 0}
 
-    def full(self, *a, **k):
-        if k.get("region") is not None:
-            calls["n"] += 1
-            if calls["n"] == 1:
-                raise OSError(errno.ENOSPC, "No space left on device")
-        return real(self, *a, **k)
+    def full(self, key):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, key)
 
-    monkeypatch.setattr(xr.Dataset, "to_zarr", full)
+    monkeypatch.setattr(StoreWriter, "_write", full)
     code, _, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr")
     assert code == 1 and err.strip() == "interreality: no space left on device writing s.zarr"
-    monkeypatch.setattr(xr.Dataset, "to_zarr", real)
+    monkeypatch.setattr(StoreWriter, "_write", real)
     code, out, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr", "--resume", "--json")
     assert code == 0, err
     assert json.loads(out)["computed"] == 3
