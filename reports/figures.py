@@ -129,9 +129,9 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
         a = np.asarray(b.abar)
         valid = np.asarray(band.linear_valid, bool)
         drawn_lin = drawn_mc = False
-        for edge, sig, sig_mc in (
-            (b.wbar_low, band.wbar_low_sigma, band.wbar_low_sigma_sampled),
-            (b.wbar_high, band.wbar_high_sigma, band.wbar_high_sigma_sampled),
+        for edge, sig, pct in (
+            (b.wbar_low, band.wbar_low_sigma, band.wbar_low_band),
+            (b.wbar_high, band.wbar_high_sigma, band.wbar_high_band),
         ):
             edge = np.asarray(edge, float)
             ok = np.isfinite(edge) & np.isfinite(sig) & valid
@@ -140,12 +140,12 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
                     a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.18, lw=0
                 )
                 drawn_lin = True
-            # where linear propagation fails, the Monte-Carlo spread of the edges
-            mc = np.isfinite(edge) & np.isfinite(sig_mc) & ~valid
+            # where linear propagation fails, the [16, 84] percentiles of the
+            # Monte-Carlo edges of the same tongue (the JSON's wbar_*_band)
+            pct = np.asarray(pct, float)
+            mc = np.isfinite(edge) & np.all(np.isfinite(pct), axis=1) & ~valid
             if mc.any():
-                ax.fill_betweenx(
-                    a[mc], (edge - sig_mc)[mc], (edge + sig_mc)[mc], color=c, alpha=0.08, lw=0
-                )
+                ax.fill_betweenx(a[mc], pct[mc, 0], pct[mc, 1], color=c, alpha=0.08, lw=0)
                 drawn_mc = True
         if drawn_lin:
             lab = "+-1 sigma (beta, f_r), linear propagation"
@@ -153,7 +153,13 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
                 lab += f" (valid for abar >= {band.valid_above_abar:.3g})"
             ax.fill_between([], [], color=c, alpha=0.18, label=lab)
         if drawn_mc:
-            ax.fill_between([], [], color=c, alpha=0.08, label="+-1 sigma (beta, f_r), Monte Carlo")
+            ax.fill_between(
+                [],
+                [],
+                color=c,
+                alpha=0.08,
+                label=f"16-84 % of the {band.monte_carlo} tongue's edges (beta, f_r), Monte Carlo",
+            )
     ax.plot([0.98], [0.19], "o", color="k", ms=4)
     ax.annotate(
         "Fig. 2 mixed", (0.98, 0.19), textcoords="offset points", xytext=(5, -10), fontsize=8

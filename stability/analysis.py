@@ -68,6 +68,9 @@ class TongueRequest:
         Velocity mode of the simulated real pendulum in the sampled loop.
     seed : int
         Seed of the Monte-Carlo check of the band.
+    n_samples_sampled : int
+        Monte-Carlo draws of the sampled tongue's band (the continuous one
+        draws 4000).
     a_r, a_v : float or None
         Split of abar (CLI.md's rule, at most one): fixed a_r (a_v = abar^2 / a_r)
         or fixed a_v; neither: a_v = a_r = abar. The linear edges do not
@@ -88,6 +91,7 @@ class TongueRequest:
     sigma_f: float | None = None
     velocity: str = "state"
     seed: int = 0
+    n_samples_sampled: int = 400
     a_r: float | None = None
     a_v: float | None = None
     criticality: bool = False
@@ -207,6 +211,11 @@ class TongueResult:
             out["sigma_fr"] = r.sigma_f or 0.0
             out["sigma_valid_above_abar"] = _num(self.band.valid_above_abar)
             out["seed"] = r.seed
+            out["band_monte_carlo"] = {
+                "tongue": self.band.monte_carlo,
+                "n_samples": self.band.n_samples,
+                "percentiles": [16, 84],
+            }
         if self.derivation is not None:
             out["derivation"] = self.derivation
         return out
@@ -238,6 +247,16 @@ def _rows(b: TongueBoundary, band: BoundaryBand | None, crit, request) -> list[d
                 None if row["wbar_high"] is None else _num(band.wbar_high_sigma[i])
             )
             row["sigma_linear_valid"] = bool(band.linear_valid[i])
+            for key, arr in (
+                ("wbar_low_band", band.wbar_low_band),
+                ("wbar_high_band", band.wbar_high_band),
+            ):
+                v = arr[i] if arr is not None else (math.nan, math.nan)
+                row[key] = (
+                    None
+                    if row[key.replace("_band", "")] is None or not np.all(np.isfinite(v))
+                    else [float(v[0]), float(v[1])]
+                )
     return rows
 
 
@@ -323,6 +342,7 @@ def compute_tongue(
         )
         if sampled is not None:
             sens = sampled_sensitivities(sampled, r.beta, r.f_r, velocity=r.velocity)
+            sampled_mc = {"dt": r.dt, "delay_steps": r.delay_steps, "velocity": r.velocity}
             band = boundary_band(
                 r.abar,
                 r.beta,
@@ -332,6 +352,8 @@ def compute_tongue(
                 boundary=sampled,
                 sensitivities=lambda _b: sens,
                 seed=r.seed,
+                n_samples=r.n_samples_sampled,
+                sampled=sampled_mc,
                 wbar_min=r.wbar_min,
                 wbar_max=r.wbar_max,
             )

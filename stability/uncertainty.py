@@ -14,7 +14,10 @@ independent). The derivatives of abar_c^2 are sympy derivatives of
 `Derivation.abar_c2_equal`. Near the tip d abar_c^2 / d wbar -> 0 and the
 linear band diverges while the true spread stays finite; `boundary_band`
 checks the propagation against Monte-Carlo samples (beta drawn from a normal
-truncated to beta > 0) and flags the rows where the two disagree.
+truncated to beta > 0) of the same tongue (the sampled-data one, with its
+delay, when the band belongs to it: `stability.sampled.sampled_edges_many`)
+and flags the rows where the two disagree; the [16th, 84th] percentiles of
+those samples are the band where the linear one is not valid.
 """
 
 from __future__ import annotations
@@ -113,6 +116,12 @@ class BoundaryBand:
         (NaN if none).
     n_samples : int
     seed : int
+    wbar_low_band, wbar_high_band : ndarray, shape (m, 2)
+        The [16th, 84th] percentiles of the Monte-Carlo edges (NaN where
+        fewer than half the samples have an edge): the band drawn where the
+        linear propagation is not valid.
+    monte_carlo : str
+        Which tongue the samples were drawn from: "continuous" or "sampled".
     """
 
     boundary: TongueBoundary
@@ -125,6 +134,9 @@ class BoundaryBand:
     valid_above_abar: float
     n_samples: int
     seed: int
+    wbar_low_band: np.ndarray | None = None
+    wbar_high_band: np.ndarray | None = None
+    monte_carlo: str = "continuous"
 
 
 def boundary_band(
@@ -140,6 +152,7 @@ def boundary_band(
     wbar_max=3.0,
     n_samples=4000,
     seed=0,
+    sampled: dict | None = None,
 ) -> BoundaryBand:
     """Band of critical boundaries for uncertain beta and f_r.
 
@@ -160,6 +173,11 @@ def boundary_band(
         Monte-Carlo samples for the check (beta truncated to > 0).
     seed : int
         Seed of `numpy.random.default_rng`.
+    sampled : dict, optional
+        ``{"dt": s, "delay_steps": d, "velocity": v}``: the Monte-Carlo samples
+        the sampled-data tongue (with its delay) through
+        `stability.sampled.sampled_edges_many`, the same tongue as ``boundary``;
+        default: the continuous closed form.
 
     Returns
     -------
@@ -187,8 +205,26 @@ def boundary_band(
     fs = rng.normal(f_r, sf, size=n_samples) if sf > 0 else np.full(n_samples, f_r)
     fs = np.clip(fs, 1e-9, None)
     w0s = 2 * math.pi * fs[:, None]
-    lows, highs, _below, unb = _edges_arrays(a[None, :], betas[:, None], betas[:, None], w0s)
-    highs = np.where(unb, np.nan, highs)
+    if sampled is None:
+        lows, highs, _below, unb = _edges_arrays(a[None, :], betas[:, None], betas[:, None], w0s)
+        highs = np.where(unb, np.nan, highs)
+        kind = "continuous"
+    else:
+        from .sampled import sampled_edges_many
+
+        e = sampled_edges_many(
+            a,
+            betas,
+            fs,
+            sampled["dt"],
+            delay_steps=sampled.get("delay_steps", 0),
+            velocity=sampled.get("velocity", "state"),
+            reference=boundary,
+            wbar_min=wbar_min,
+            wbar_max=wbar_max,
+        )
+        lows, highs = e.wbar_low, e.wbar_high
+        kind = "sampled"
     none = np.mean(~np.isfinite(lows), axis=0)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -200,6 +236,17 @@ def boundary_band(
             np.nanstd(np.where(np.isfinite(highs), highs, np.nan), axis=0),
             np.nan,
         )
+
+    def pct(x):
+        ok = np.mean(np.isfinite(x), axis=0) >= 0.5
+        out = np.full((a.size, 2), np.nan)
+        if ok.any():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                out[ok] = np.nanpercentile(x[:, ok], [16, 84], axis=0).T
+        return out
+
+    band_lo, band_hi = pct(lows), pct(highs)
 
     def agree(lin, mc):
         return (
@@ -218,5 +265,17 @@ def boundary_band(
                 k -= 1
             valid_above = float(a[order][k])
     return BoundaryBand(
-        boundary, sig_lo, sig_hi, mc_lo, mc_hi, none, valid, valid_above, int(n_samples), int(seed)
+        boundary,
+        sig_lo,
+        sig_hi,
+        mc_lo,
+        mc_hi,
+        none,
+        valid,
+        valid_above,
+        int(n_samples),
+        int(seed),
+        band_lo,
+        band_hi,
+        kind,
     )

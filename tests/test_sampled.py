@@ -99,3 +99,19 @@ def test_state_shape_validation():
     p = LoopParameters.from_abar(1.0, 0.1, delay_steps=1)
     with pytest.raises(ValueError, match="shape"):
         simulate_loop(p, 10, state=initial_state(0.3))
+
+
+def test_vectorised_edges_equal_the_scalar_search():
+    """sampled_edges_many (Newton on det(M - e^{i theta} I), lanes) against sampled_boundaries."""
+    from stability.sampled import sampled_edges_many
+
+    a = np.array([0.08, 0.12, 0.2, 0.3, 0.4])
+    betas = np.array([0.05, 0.3, 0.45, 0.8])
+    frs = np.array([1.5, 1.57, 1.6, 1.55])
+    e = sampled_edges_many(a, betas, frs, 0.035, delay_steps=1)
+    for i in range(betas.size):
+        ref = sampled_boundaries(a, betas[i], frs[i], 0.035, delay_steps=1)
+        for got, want in ((e.wbar_low[i], ref.wbar_low), (e.wbar_high[i], ref.wbar_high)):
+            assert np.array_equal(np.isfinite(got), np.isfinite(want))
+            ok = np.isfinite(want)
+            np.testing.assert_allclose(got[ok], want[ok], atol=1e-8)

@@ -63,3 +63,31 @@ def test_sampled_sensitivities_predict_shifted_edges():
 def test_negative_sigma_refused():
     with pytest.raises(ValueError, match="sigma-beta"):
         boundary_band([0.3], sigma_beta=-1.0)
+
+
+def test_sampled_band_samples_the_sampled_tongue():
+    """The band of the sampled tongue (dt = 35 ms, delay 1) draws its Monte Carlo from
+    the same tongue: with small sigmas the linear band (sampled sensitivities) and
+    the Monte-Carlo [16, 84] percentiles agree; the continuous tongue's would not."""
+    from stability import TongueRequest, compute_tongue
+
+    req = TongueRequest(
+        dt=0.035, delay_steps=1, abar=np.array([0.25, 0.35]), sigma_beta=0.03, sigma_f=0.003
+    )
+    r = compute_tongue(req)
+    band = r.band
+    assert band.monte_carlo == "sampled" and band.n_samples == 400
+    assert band.linear_valid.all()
+    for edge, sig, pct in (
+        (band.boundary.wbar_low, band.wbar_low_sigma, band.wbar_low_band),
+        (band.boundary.wbar_high, band.wbar_high_sigma, band.wbar_high_band),
+    ):
+        half = 0.5 * (pct[:, 1] - pct[:, 0])
+        np.testing.assert_allclose(half, sig, rtol=0.15)  # 400 draws: ~4 % noise on a width
+        assert np.all(np.abs(0.5 * (pct[:, 0] + pct[:, 1]) - edge) < 0.2 * sig)
+    # the continuous tongue's sampled spread is much narrower at the upper edge
+    assert np.all(r.continuous_band.wbar_high_sigma < 0.5 * band.wbar_high_sigma)
+    d = r.to_dict()
+    row = d["boundaries"][1]
+    assert row["wbar_high_band"] == pytest.approx(list(band.wbar_high_band[1]))
+    assert d["band_monte_carlo"] == {"tongue": "sampled", "n_samples": 400, "percentiles": [16, 84]}

@@ -245,7 +245,13 @@ def _summary(out, f) -> None:
             )
         note = r["edge"] or ""
         if sig and r["edge"] is None and not r.get("sigma_linear_valid", True):
-            note = "sigma: linear propagation not valid here"
+            bands = [r.get("wbar_low_band"), r.get("wbar_high_band")]
+            if all(bands):
+                note = "linear sigma not valid; Monte-Carlo 16-84 %: " + ", ".join(
+                    f"[{b[0]:.4f}, {b[1]:.4f}]" for b in bands
+                )
+            else:
+                note = "sigma: linear propagation not valid here"
         f.write(line + f"  {note}\n")
     if "bautin" in out:
         pts = ", ".join(f"{b['edge']} edge at abar = {b['abar']:.4f}" for b in out["bautin"])
