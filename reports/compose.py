@@ -151,9 +151,13 @@ def build_sections(content: dict) -> list[dict]:
             "p",
             f"Simulated response at abar = {resp['abar']:g}: "
             + (
-                "hysteresis at wbar = " + ", ".join(f"{w:.3f}" for w in hy)
-                if hy
-                else "no hysteresis (up and down sweeps end in the same states)"
+                resp["hysteresis_note"]
+                if resp.get("hysteresis_note")
+                else (
+                    "hysteresis at wbar = " + ", ".join(f"{w:.3f}" for w in hy)
+                    if hy
+                    else "no hysteresis (up and down sweeps end in the same states)"
+                )
             )
             + ".",
         )

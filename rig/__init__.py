@@ -21,6 +21,7 @@ from . import (
     record,
     run,
     serial_backend,
+    settle,
 )
 from .backends import *  # noqa: F403
 from .batch import *  # noqa: F403
@@ -34,6 +35,7 @@ from .protocol import *  # noqa: F403
 from .record import *  # noqa: F403
 from .run import *  # noqa: F403
 from .serial_backend import *  # noqa: F403
+from .settle import *  # noqa: F403
 
 __all__ = [
     *backends.__all__,
@@ -48,4 +50,5 @@ __all__ = [
     *record.__all__,
     *run.__all__,
     *serial_backend.__all__,
+    *settle.__all__,
 ]

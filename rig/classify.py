@@ -54,6 +54,9 @@ __all__ = [
     "classifier_update_row",
     "classifier_result",
     "classify_series",
+    "SettleRule",
+    "settle_code",
+    "settled_state",
 ]
 
 STATES = ("dual", "mixed", "undetermined", "runaway")
@@ -439,3 +442,116 @@ def classify_series(theta, phi, config: ClassifierConfig) -> FinalState:
     for th, ph in zip(np.asarray(theta, float), np.asarray(phi, float), strict=True):
         c.update(th, ph)
     return c.result()
+
+
+# ----------------------------------------------------------------------------
+# the rule of "settled": one definition for the response curves, the settled
+# sweeps and the variable-length engine (its stop rule)
+
+#: settle_code's answer when the run must go on
+NOT_SETTLED = -1
+
+
+@dataclass(frozen=True)
+class SettleRule:
+    """When a run has settled (its final state is decided, not just its first 45 s).
+
+    A run is settled when
+
+    * it went over the top (runaway), or
+    * the last envelope block is below the classifier's floor (dual), or
+    * the envelope is steady: its relative change over the last ``periods``
+      periods of the real pendulum is under ``rel_change`` with the growth
+      rate's uncertainty included, (|g| + n_se se) periods / f_r < rel_change
+      (mixed),
+
+    and otherwise it is not (it goes on, up to ``max_duration_s``, and stays
+    undetermined if it reaches the cap). A run that decays or grows through
+    the window is therefore never settled early: its growth rate has one sign
+    beyond ``n_se`` standard errors.
+
+    Parameters
+    ----------
+    max_duration_s : float
+        Cap on the model time of a run [s] (the CLI's --max-duration).
+    rel_change : float
+        Largest relative change of the envelope over ``periods`` periods.
+    periods : float
+        Window of the relative change [periods of the real pendulum].
+    n_se : float
+        Standard errors of the growth rate counted against the tolerance.
+    segment_s : float
+        Model time between two checks of the rule [s].
+    """
+
+    max_duration_s: float = 600.0
+    rel_change: float = 0.01
+    periods: float = 10.0
+    n_se: float = 3.0
+    segment_s: float = 10.0
+
+    def __post_init__(self):
+        for name in ("max_duration_s", "rel_change", "periods", "segment_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a number > 0, found {v!r}")
+        if not (math.isfinite(self.n_se) and self.n_se >= 0):
+            raise ValueError(f"n_se: expected a number >= 0, found {self.n_se!r}")
+
+
+@numba.njit(cache=True, nogil=True)
+def settle_code(cs, floor, window_s, rel_change, n_se):
+    """The settle rule on one classifier state (compiled; the engine's stop rule).
+
+    Parameters
+    ----------
+    cs : ndarray, shape (SIZE,)
+        Classifier state of `classifier_update`.
+    floor : float
+        Amplitude floor [rad] (`ClassifierConfig.floor_rad`).
+    window_s : float
+        periods / f_r [s] of `SettleRule`.
+    rel_change, n_se : float
+        As in `SettleRule`.
+
+    Returns
+    -------
+    int
+        STATE_CODES of the settled state ("dual" 0, "mixed" 1, "runaway" 3),
+        or -1 when the run must go on.
+    """
+    if cs[_RUNAWAY] != 0.0:
+        return 3
+    if int(cs[_NBLOCKS]) < 1:
+        return NOT_SETTLED
+    amp = cs[_LAST_AMP]
+    if not (amp >= floor):
+        return 0
+    g, se, m = _growth(cs, floor)
+    if m < 3 or not math.isfinite(g) or not math.isfinite(se):
+        return NOT_SETTLED
+    if math.exp((abs(g) + n_se * se) * window_s) - 1.0 < rel_change:
+        return 1
+    return NOT_SETTLED
+
+
+def settled_state(cs: np.ndarray, cfg: ClassifierConfig, rule: SettleRule, f_r_hz: float):
+    """The settled state's name, or None when the run must go on.
+
+    Parameters
+    ----------
+    cs : ndarray, shape (SIZE,)
+    cfg : ClassifierConfig
+    rule : SettleRule
+    f_r_hz : float
+        Natural frequency of the real pendulum [Hz] (the window of periods).
+
+    Returns
+    -------
+    str or None
+    """
+    code = settle_code(cs, cfg.floor_rad, rule.periods / f_r_hz, rule.rel_change, rule.n_se)
+    return None if code < 0 else _CODE_NAMES[code]
+
+
+_CODE_NAMES = {0: "dual", 1: "mixed", 3: "runaway"}

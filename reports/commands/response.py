@@ -26,6 +26,16 @@ def add_parser(p) -> None:
     p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
     p.add_argument("--backend", default="sim", help="sim")
     p.add_argument("--kick", default="1e-3", help="floor a state at rest is kicked to [rad]")
+    p.add_argument(
+        "--max-duration",
+        default="600",
+        help="cap on each point's model time [s]: points run until settled (default 600)",
+    )
+    p.add_argument(
+        "--no-settle",
+        action="store_true",
+        help="run every point for --duration only (the paper's fixed 45 s)",
+    )
     p.add_argument("--plot", metavar="FILE", help="the curves (PNG, SVG, PDF)")
     p.add_argument("--force", action="store_true", help="overwrite the plot")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -37,9 +47,22 @@ def run(args) -> int:
     if spec.abar.size != 1:
         raise UsageError(f"--abar: expected one value, found {args.abar!r}")
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
+    from rig import SettleRule
+
     from .._common import parse_number
 
-    r = response_curve(spec, args.direction, parse_number("kick", args.kick))
+    cap = parse_number("max-duration", args.max_duration)
+    if not (cap >= spec.duration_s):
+        raise UsageError(
+            f"--max-duration: expected a number of seconds >= --duration "
+            f"({spec.duration_s:g}), found {args.max_duration!r}"
+        )
+    if cap / spec.base.dt_s > 1e8:
+        raise UsageError(
+            f"--max-duration: expected at most 1e8 loop steps, found {cap / spec.base.dt_s:.3g}"
+        )
+    settle = None if args.no_settle else SettleRule(max_duration_s=cap)
+    r = response_curve(spec, args.direction, parse_number("kick", args.kick), settle)
     d = r.to_dict()
     if plot is not None:
         from ..figures import plot_response
@@ -55,5 +78,5 @@ def run(args) -> int:
             mixed = [w for w, s in zip(d[k]["wbar"], d[k]["state"], strict=True) if s == "mixed"]
             span = f"{mixed[0]:.3f} .. {mixed[-1]:.3f}" if mixed else "none"
             sys.stdout.write(f"{k}: mixed for wbar in {span}\n")
-        sys.stdout.write(f"hysteresis at wbar: {d['hysteresis'] or 'none'}\n")
+        sys.stdout.write(d["hysteresis_note"] + "\n")
     return 0
