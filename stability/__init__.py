@@ -16,6 +16,7 @@ from . import (
     criticality,
     equations,
     metadata,
+    outputs,
     params,
     sampled,
     step,
@@ -28,6 +29,7 @@ from .calibration import *  # noqa: F403
 from .criticality import *  # noqa: F403
 from .equations import *  # noqa: F403
 from .metadata import *  # noqa: F403
+from .outputs import *  # noqa: F403
 from .params import *  # noqa: F403
 from .sampled import *  # noqa: F403
 from .step import *  # noqa: F403
@@ -49,5 +51,6 @@ __all__ = [
     *criticality.__all__,
     *calibration.__all__,
     *metadata.__all__,
+    *outputs.__all__,
     "__version__",
 ]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from rig import Emulator, EmulatorConfig, SimOptions
-from stability import PAPER, DampingModel, LoopParameters
+from stability import PAPER, DampingModel, LoopParameters, check_memory
 
 from .._common import UsageError, parse_number
 from .._params import rig_of, whole
@@ -51,8 +51,12 @@ def run(args) -> int:
     fr = parse_number("fr", args.fr)
     dt = parse_number("dt", args.dt)
     speed = parse_number("speed", args.speed)
-    if speed <= 0:
-        raise UsageError(f"--speed: expected a number > 0, found {args.speed!r}")
+    from rig import spec
+
+    lo, hi = (c / 1000 for c in spec()["clock_range"])
+    if not lo <= speed <= hi:
+        # the handshake announces round(speed * 1000); the host accepts clock_range
+        raise UsageError(f"--speed: expected {lo:g} to {hi:g}, found {args.speed!r}")
     sign = whole("sign", args.sign.lstrip("-")) * (-1 if args.sign.startswith("-") else 1)
     if sign not in (1, -1):
         raise UsageError(f"--sign: expected 1 or -1, found {args.sign!r}")
@@ -66,12 +70,14 @@ def run(args) -> int:
         dt_s=dt,
         damping_r=DampingModel(beta),
     )
+    delay = whole("actuator-delay", args.actuator_delay)
+    check_memory("--actuator-delay", 16.0 * delay, f"an actuator delay of {delay} steps")
     sim = SimOptions(
         noise_rad=parse_number("noise", args.noise),
         quadratic_per_rad=parse_number("quadratic", args.quadratic),
         coulomb_rad_per_s2=parse_number("coulomb", args.coulomb),
         theta0_rad=parse_number("theta0", args.theta0),
-        actuator_delay_steps=whole("actuator-delay", args.actuator_delay),
+        actuator_delay_steps=delay,
         seed=None if args.seed is None else whole("seed", args.seed),
     )
     cfg = EmulatorConfig(
