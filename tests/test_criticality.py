@@ -180,3 +180,14 @@ def test_sampled_amplitude_against_loop_runs_inside_the_edge():
     xs = np.array(xs)
     intercept = np.polyfit(ds, xs**2 / ds, 1)[1]
     assert intercept == pytest.approx(k * k, rel=0.05)
+
+
+def test_generated_forms_are_the_derivation():
+    """The package's _cubic_forms.py is the text generate_cubic_source() derives now."""
+    from pathlib import Path
+
+    import stability
+    from stability.criticality import generate_cubic_source
+
+    path = Path(stability.__file__).parent / "_cubic_forms.py"
+    assert path.read_text() == generate_cubic_source()
