@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = [
+    "plot_criticality",
     "COLORS",
     "FIGURE_FORMATS",
     "plot_tongue",
@@ -508,3 +509,39 @@ def plot_time_series(panels, path=None):
     if path is not None:
         return save_figure(fig, path, {"figure": "time series"})
     return fig
+
+
+def plot_criticality(results, path=None, *, metadata=None):
+    """l1 along both edges of the tongue against abar (`stability.tongue_criticality`).
+
+    Parameters
+    ----------
+    results : dict
+        label -> CriticalityResult; each is drawn as two curves (lower edge
+        solid, upper dashed) with its Bautin points marked.
+    path : str or Path, optional
+        Where to save (PNG, SVG or PDF by extension).
+    metadata : dict, optional
+        Provenance embedded in the file.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, r) in enumerate(results.items()):
+        c = colors[k % len(colors)]
+        a = np.asarray(r.boundary.abar)
+        ax.plot(a, r.low.l1, color=c, lw=1.6, label=f"{label}, lower edge")
+        ax.plot(a, r.high.l1, color=c, lw=1.6, ls="--", label=f"{label}, upper edge")
+        for b in r.bautin:
+            ax.plot([b.abar], [0.0], "o", color=c, ms=5)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel(r"coupling $\bar a$")
+    ax.set_ylabel(r"first Lyapunov coefficient $l_1$ [1/rad$^2$]")
+    ax.set_title("l1 < 0: soft onset (supercritical); l1 > 0: hard (subcritical)", fontsize=10)
+    ax.legend(fontsize=7, loc="lower left")
+    if path is None:
+        return fig
+    return save_figure(fig, path, metadata)
