@@ -47,6 +47,7 @@ __all__ = [
     "store_target",
     "create_store",
     "open_for_resume",
+    "settle_sweep",
 ]
 
 FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
@@ -570,6 +571,74 @@ def _write_region(ds, names, region, path) -> None:
         if _enospc(exc):
             raise no_space(path, exc) from exc
         raise
+
+
+def settle_sweep(
+    spec: SweepSpec, ds: xr.Dataset, rule: SettleRule | None = None, *, parallel: bool = False
+) -> dict:
+    """Run every point of a sweep until settled and add the settled results to ``ds``.
+
+    The points run as lanes of the batch engine (`rig.settle.run_settled_points`):
+    the first ``spec.duration_s`` are the grid's own runs, bit for bit (X is
+    checked equal), then the points the rule does not call settled go on in
+    segments up to the cap. Adds to ``ds`` (in place) ``state_settled``
+    (flag values as ``state``; 2 at the cap), ``settled`` (int8),
+    ``duration_s`` [s] and ``amplitude`` [rad, max |theta| over ten periods
+    after settling].
+
+    Returns
+    -------
+    dict
+        ``max_duration_s``, ``run_on`` (points run beyond the first duration),
+        ``undetermined_at_cap`` and ``boundaries`` (`grid_edges` of the settled
+        states).
+    """
+    from .settle import run_settled_points
+
+    rule = rule or SettleRule()
+    m, n = spec.abar.size, spec.wbar.size
+    w = np.tile(np.asarray(spec.wbar, float), m)
+    a = np.repeat(np.asarray(spec.abar, float), n)
+    r = run_settled_points(
+        spec.base,
+        w,
+        a,
+        spec.a_r,
+        phi0_rad=spec.phi0_rad,
+        duration_s=spec.duration_s,
+        rule=rule,
+        parallel=parallel,
+    )
+    x_grid = ds["X"].values.reshape(-1)
+    same = np.array_equal(np.isnan(x_grid), np.isnan(r.X_rad)) and np.array_equal(
+        x_grid[~np.isnan(x_grid)], r.X_rad[~np.isnan(r.X_rad)]
+    )
+    if not same:
+        raise RuntimeError("settle: the settled runs' first duration differs from the grid's")
+    dims = ("abar", "wbar")
+    ds["state_settled"] = (
+        dims,
+        r.state.reshape(m, n),
+        {
+            "flag_values": [0, 1, 2, 3],
+            "flag_meanings": FLAG_MEANINGS,
+            "comment": "run until settled (rig.classify.SettleRule); 2: the cap was reached",
+        },
+    )
+    ds["settled"] = (dims, r.settled.reshape(m, n).astype(np.int8))
+    ds["duration_s"] = (dims, r.duration_s.reshape(m, n), {"units": "s"})
+    ds["amplitude"] = (
+        dims,
+        r.amplitude_rad.reshape(m, n),
+        {"units": "rad", "long_name": "max |theta| over ten periods after settling"},
+    )
+    view = ds[["state_settled"]].rename({"state_settled": "state"})
+    return {
+        "max_duration_s": rule.max_duration_s,
+        "run_on": int(np.sum(r.duration_s > spec.duration_s + 20 / spec.base.f_r_hz)),
+        "undetermined_at_cap": int(np.sum(~r.settled)),
+        "boundaries": grid_edges(view),
+    }
 
 
 def grid_edges(ds: xr.Dataset) -> list[dict]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stability import LoopParameters, initial_state, parameter_vector, simulate_loop, state_size
+from stability import LoopParameters, initial_state, parameter_vector, state_size
 from stability.step import PAR_AR, PAR_AV, PAR_OMEGA_V2
 
 from .batch import advance_batch
@@ -27,11 +27,10 @@ from .classify import (
     SettleRule,
     classifier_init,
     classifier_result,
-    settled_state,
 )
 from .run import n_steps_for
 
-__all__ = ["SettledRun", "run_settled"]
+__all__ = ["SettledRun", "run_settled", "SettledPoints", "run_settled_points"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +83,161 @@ def _num(x):
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+@dataclass(frozen=True)
+class SettledPoints:
+    """Many points run until settled (`run_settled_points`).
+
+    Attributes
+    ----------
+    X_rad : ndarray, shape (N,)
+        The paper's X over the first run [rad] (NaN if undefined).
+    state_first : ndarray of int8, shape (N,)
+        STATE_CODES after the first run (-1 undefined).
+    state : ndarray of int8, shape (N,)
+        STATE_CODES of the settled state, 2 (undetermined) at the cap.
+    settled : ndarray of bool, shape (N,)
+    duration_s : ndarray, shape (N,)
+        Model time each point ran [s].
+    amplitude_rad : ndarray, shape (N,)
+        max |theta| over ten periods after settling [rad] (NaN for runaways).
+    growth_per_s : ndarray, shape (N,)
+    final_states : ndarray, shape (N, STATE_SIZE + delay)
+    """
+
+    X_rad: np.ndarray
+    state_first: np.ndarray
+    state: np.ndarray
+    settled: np.ndarray
+    duration_s: np.ndarray
+    amplitude_rad: np.ndarray
+    growth_per_s: np.ndarray
+    final_states: np.ndarray
+
+
+def run_settled_points(
+    base: LoopParameters,
+    wbar,
+    abar,
+    a_r=None,
+    *,
+    states=None,
+    phi0_rad: float = 0.3,
+    duration_s: float = 45.0,
+    rule: SettleRule | None = None,
+    floor_rad: float = 1e-3,
+    parallel: bool = False,
+) -> SettledPoints:
+    """Run points of the loop until each has settled, as lanes of the batch engine.
+
+    All points run the first ``duration_s`` together (X and the first state
+    are the paper's); the ones the rule does not call settled go on in
+    segments of ``rule.segment_s``, the settled ones dropping out after each
+    segment, up to ``rule.max_duration_s``. A settled point then runs ten
+    periods more, over which its amplitude is taken.
+
+    Parameters
+    ----------
+    base : LoopParameters
+    wbar, abar : array_like, shape (N,)
+    a_r : float or array_like, optional
+        Fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar.
+    states : ndarray, shape (N, STATE_SIZE + delay), optional
+        Loop states to continue from.
+    phi0_rad, duration_s, rule, floor_rad
+        As in `run_settled`.
+    parallel : bool
+        Numba threads over points.
+
+    Returns
+    -------
+    SettledPoints
+    """
+    from .batch import STATE_CODES
+    from .classify import settle_code
+
+    rule = rule or SettleRule()
+    dt = base.dt_s
+    w = np.atleast_1d(np.asarray(wbar, float))
+    a = np.atleast_1d(np.asarray(abar, float))
+    n = w.size
+    if a_r is None:
+        av = ar = a
+    else:
+        ar = np.broadcast_to(np.asarray(a_r, float), a.shape)
+        av = np.where(ar > 0, a * a / np.where(ar > 0, ar, 1.0), 0.0)
+    p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
+    ps = np.repeat(p0[None, :], n, axis=0)
+    # the formula of rig.batch.run_points: bit for bit the vector a single run builds
+    ps[:, PAR_OMEGA_V2] = (w * base.omega0) ** 2
+    ps[:, PAR_AV] = av
+    ps[:, PAR_AR] = ar
+    if states is None:
+        xs = np.repeat(initial_state(phi0_rad, base.delay_steps)[None, :], n, axis=0)
+    else:
+        xs = np.array(states, dtype=float, copy=True).reshape(n, state_size(base.delay_steps))
+    cfg = ClassifierConfig.for_loop(dt, base.f_r_hz, floor_rad)
+    cs = np.repeat(classifier_init(cfg)[None, :], n, axis=0)
+    n_first = n_steps_for(duration_s, dt)
+    advance_batch(xs, ps, cs, n_first, parallel=parallel)
+    X = np.full(n, np.nan)
+    first = np.full(n, -1, np.int8)
+    growth = np.full(n, np.nan)
+    code = np.full(n, -1, np.int64)
+    window = rule.periods / base.f_r_hz
+    for i in range(n):
+        r = classifier_result(cs[i], cfg)
+        if r.X_rad is not None:
+            X[i] = r.X_rad
+        if r.state is not None:
+            first[i] = STATE_CODES[r.state]
+            code[i] = settle_code(cs[i], floor_rad, window, rule.rel_change, rule.n_se)
+        if r.growth_per_s is not None:
+            growth[i] = r.growth_per_s
+    dur = np.full(n, n_first * dt)
+    cfg2 = ClassifierConfig(
+        dt_s=dt, t_from_s=0.0, floor_rad=floor_rad, block_s=cfg.block_s, fit_blocks=30
+    )
+    act = np.nonzero(code < 0)[0]
+    xa, pa = xs[act].copy(), ps[act].copy()
+    ca = np.repeat(classifier_init(cfg2)[None, :], act.size, axis=0)
+    n_seg = max(1, n_steps_for(rule.segment_s, dt))
+    t = n_first * dt
+    while act.size and t < rule.max_duration_s - 1e-9:
+        k = min(n_seg, max(1, int(round((rule.max_duration_s - t) / dt))))
+        advance_batch(xa, pa, ca, k, parallel=parallel)
+        t += k * dt
+        dur[act] = t
+        keep = np.ones(act.size, bool)
+        for m, i in enumerate(act):
+            c = settle_code(ca[m], floor_rad, window, rule.rel_change, rule.n_se)
+            g = classifier_result(ca[m], cfg2).growth_per_s
+            growth[i] = np.nan if g is None else g
+            if c >= 0:
+                code[i] = c
+                keep[m] = False
+        xs[act] = xa
+        act, xa, pa, ca = act[keep], xa[keep], pa[keep], ca[keep]
+    xs[act] = xa
+    settled = code >= 0
+    state = np.where(settled, code, STATE_CODES["undetermined"]).astype(np.int8)
+    # amplitude: max |theta| over ten periods from here, by a classifier whose window
+    # starts at once (the same step code)
+    amp = np.full(n, np.nan)
+    go = np.nonzero((state != STATE_CODES["runaway"]) & np.all(np.isfinite(xs), axis=1))[0]
+    if go.size:
+        n10 = max(1, int(math.ceil(window / dt)))
+        cfg3 = ClassifierConfig(dt_s=dt, t_from_s=0.0, floor_rad=floor_rad, block_s=cfg.block_s)
+        c3 = np.repeat(classifier_init(cfg3)[None, :], go.size, axis=0)
+        xg = xs[go].copy()
+        advance_batch(xg, ps[go].copy(), c3, n10, parallel=parallel)
+        xs[go] = xg
+        dur[go] += n10 * dt
+        for m, i in enumerate(go):
+            x = classifier_result(c3[m], cfg3).X_rad
+            amp[i] = np.nan if x is None else x
+    return SettledPoints(X, first, state, settled, np.round(dur, 9), amp, growth, xs)
+
+
 def run_settled(
     base: LoopParameters,
     wbar: float,
@@ -119,59 +273,27 @@ def run_settled(
     -------
     SettledRun
     """
-    rule = rule or SettleRule()
-    dt = base.dt_s
-    if a_r is None:
-        av = ar = float(abar)
-    else:
-        ar = float(a_r)
-        av = float(abar) ** 2 / ar if ar > 0 else 0.0
-    p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
-    ps = p0[None, :].copy()
-    # the formula of rig.batch.run_points: bit for bit the vector a single run builds
-    ps[:, PAR_OMEGA_V2] = (np.array([wbar]) * base.omega0) ** 2
-    ps[:, PAR_AV] = av
-    ps[:, PAR_AR] = ar
-    if state is None:
-        xs = initial_state(phi0_rad, base.delay_steps)[None, :].copy()
-    else:
-        xs = np.array(state, dtype=float, copy=True).reshape(1, state_size(base.delay_steps))
-    cfg = ClassifierConfig.for_loop(dt, base.f_r_hz, floor_rad)
-    cs = classifier_init(cfg)[None, :].copy()
-    n_first = n_steps_for(duration_s, dt)
-    advance_batch(xs, ps, cs, n_first)
-    first = classifier_result(cs[0], cfg)
-    t = n_first * dt
-    settled = settled_state(cs[0], cfg, rule, base.f_r_hz) if first.state is not None else None
-    # the continuation's classifier: from the end of the first run, a longer fit
-    cfg2 = ClassifierConfig(
-        dt_s=dt, t_from_s=0.0, floor_rad=floor_rad, block_s=cfg.block_s, fit_blocks=30
+    from .batch import STATE_CODES
+
+    names = {v: k for k, v in STATE_CODES.items()}
+    r = run_settled_points(
+        base,
+        [wbar],
+        [abar],
+        a_r,
+        states=None if state is None else np.asarray(state, float)[None, :],
+        phi0_rad=phi0_rad,
+        duration_s=duration_s,
+        rule=rule,
+        floor_rad=floor_rad,
     )
-    cs2 = classifier_init(cfg2)[None, :].copy()
-    n_seg = max(1, n_steps_for(rule.segment_s, dt))
-    last = first
-    while settled is None and t < rule.max_duration_s - 1e-9:
-        n = min(n_seg, max(1, int(round((rule.max_duration_s - t) / dt))))
-        advance_batch(xs, ps, cs2, n)
-        t += n * dt
-        settled = settled_state(cs2[0], cfg2, rule, base.f_r_hz)
-        last = classifier_result(cs2[0], cfg2)
-    # amplitude: max |theta| over ten periods from here (the same step code)
-    params = base.replace(wbar=float(wbar), a_v=av, a_r=ar)
-    amp = None
-    if settled != "runaway" and np.all(np.isfinite(xs[0])):
-        n10 = max(1, int(math.ceil(rule.periods / base.f_r_hz / dt)))
-        tr = simulate_loop(params, n10, state=xs[0])
-        amp = float(np.max(np.abs(tr.theta_rad)))
-        xs[0] = tr.final_state
-        t += n10 * dt
     return SettledRun(
-        X_rad=first.X_rad,
-        state_first=first.state,
-        state=settled or "undetermined",
-        settled=settled is not None,
-        duration_s=round(t, 9),
-        amplitude_rad=amp,
-        growth_per_s=_num(last.growth_per_s),
-        final_state=xs[0].copy(),
+        X_rad=_num(r.X_rad[0]),
+        state_first=names.get(int(r.state_first[0])),
+        state=names[int(r.state[0])],
+        settled=bool(r.settled[0]),
+        duration_s=float(r.duration_s[0]),
+        amplitude_rad=_num(r.amplitude_rad[0]),
+        growth_per_s=_num(r.growth_per_s[0]),
+        final_state=r.final_states[0].copy(),
     )

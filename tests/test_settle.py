@@ -92,3 +92,42 @@ def test_coexisting_locked_states_deep_inside():
     assert a.settled and b.settled and a.state == b.state == "mixed"
     assert a.amplitude_rad == pytest.approx(1.309, abs=0.01)
     assert b.amplitude_rad == pytest.approx(1.769, abs=0.01)
+
+
+def test_settled_sweep_edges_at_the_sampled_theory(tmp_path, capsys):
+    """sweep --settle: the settled grid edges lie within one grid step of the sampled
+    boundary (the 45 s grid's can sit a few steps inside); the store gets the fields."""
+    import json
+
+    import xarray as xr
+    from conftest import cli
+
+    from stability import sampled_boundaries
+
+    out = tmp_path / "s.zarr"
+    code, text, err = cli(
+        capsys,
+        "sweep",
+        "--wbar",
+        "0.6:1.6:51",
+        "--abar",
+        "0.15:0.3:2",
+        "--settle",
+        "--out",
+        str(out),
+        "--json",
+        "--quiet",
+    )
+    assert code == 0, err
+    d = json.loads(text)
+    theory = sampled_boundaries([0.15, 0.3], dt=DT)
+    for i, row in enumerate(d["settle"]["boundaries"]):
+        assert abs(row["wbar_low"] - theory.wbar_low[i]) <= 0.02
+        assert abs(row["wbar_high"] - theory.wbar_high[i]) <= 0.02
+    ds = xr.open_zarr(out, consolidated=False)
+    assert {"state_settled", "settled", "duration_s", "amplitude"} <= set(ds.data_vars)
+    assert float(ds["duration_s"].max()) > 90
+    code, _, err = cli(
+        capsys, "sweep", "--wbar", "1", "--abar", "0.3", "--settle", "--max-duration", "5"
+    )
+    assert code == 2 and "--max-duration" in err

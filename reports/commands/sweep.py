@@ -59,6 +59,16 @@ def add_parser(p) -> None:
         action="store_true",
         help="bisect each edge on wbar to 0.002 (undetermined runs lengthened)",
     )
+    p.add_argument(
+        "--settle",
+        action="store_true",
+        help="also run every point until settled (state_settled, settled, duration_s, amplitude)",
+    )
+    p.add_argument(
+        "--max-duration",
+        default="600",
+        help="with --settle: cap on each point's model time [s] (default 600)",
+    )
     p.add_argument("--workers", help="local cores to use (default: all)")
     p.add_argument(
         "--processes",
@@ -136,6 +146,14 @@ def run(args) -> int:
     realism = _realism(args)
     limit = _drive_limit(args)
     max_overruns = _max_overruns(args)
+    rule = _settle_rule(args, spec) if args.settle else None
+    if rule is not None and (
+        args.backend.startswith("serial:") or realism is not None or limit is not None
+    ):
+        raise UsageError(
+            "--settle: expected a sim sweep without realism flags or --drive-limit "
+            "(a campaign's runs are recorded at their --duration)"
+        )
     import os
 
     workers = (os.cpu_count() or 1) if args.workers is None else whole("workers", args.workers, 1)
@@ -198,6 +216,8 @@ def run(args) -> int:
             bar.close()
     ds = res.dataset
     d = sweep_summary(spec, res, refine=args.refine)
+    if args.settle:
+        d["settle"] = _settle(spec, res, rule, workers)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if plot is not None:
         from ..figures import plot_sweep
@@ -227,3 +247,28 @@ def run(args) -> int:
             hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
             sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
     return 0
+
+
+def _settle_rule(args, spec):
+    from rig import SettleRule
+
+    from .._common import parse_number
+
+    cap = parse_number("max-duration", args.max_duration)
+    if not (cap >= spec.duration_s) or cap / spec.base.dt_s > 1e8:
+        raise UsageError(
+            f"--max-duration: expected seconds >= --duration ({spec.duration_s:g}) and at most "
+            f"1e8 loop steps, found {args.max_duration!r}"
+        )
+    return SettleRule(max_duration_s=cap)
+
+
+def _settle(spec, res, rule, workers) -> dict:
+    """--settle: every point run until settled; the variables added to the store."""
+    from rig import settle_sweep
+
+    info = settle_sweep(spec, res.dataset, rule, parallel=workers > 1)
+    if res.path is not None and not str(res.path).endswith(".nc"):
+        names = ["state_settled", "settled", "duration_s", "amplitude"]
+        res.dataset[names].to_zarr(res.path, mode="a", consolidated=False)
+    return info
