@@ -146,6 +146,21 @@ def build_sections(content: dict) -> list[dict]:
                     f"{len(diffs)} edges of the table.",
                 )
             )
+    gaps = c.get("edge_gaps") or {}
+    gn, gc = gaps.get("experiment_vs_nominal", {}), gaps.get("experiment_vs_calibrated", {})
+    if gn.get("n") and gc.get("n"):
+        tc = c["theory_calibrated"]
+        b.append(
+            (
+                "p",
+                f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
+                f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
+                f"(beta_r = {tc['beta_r']:.4g} 1/s, f_r = {tc['f_r']:.5g} Hz) and the rig's "
+                f"delay ({tc['delay_steps']} steps): within {gc['max']:.4f} "
+                f"(median {gc['median']:.4f}), over {gc['n']} edges (grid edges of the "
+                "experiment, not refined).",
+            )
+        )
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(

@@ -491,6 +491,11 @@ def _report(
     if decay_cal is not None:
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
+    # -- the theory at the calibrated pendulum and the rig's delay ------------------------
+    delay = emulator.emulated.actuator_delay_steps if emulate else 0
+    theory_cal, edge_gaps = _calibrated_theory(
+        prm, decay_cal if decay_cal is not None else cal, delay, theory_d, exp_sets
+    )
     # -- the comparison table ----------------------------------------------------------
     table = _critical_table(theory_d, sim_sweep["boundaries"], exp_sets, prm)
     step("comparison table")
@@ -513,6 +518,8 @@ def _report(
             "damping_model": cal.damping_model,
         },
         "theory": theory_d,
+        "theory_calibrated": theory_cal,
+        "edge_gaps": edge_gaps,
         "simulation": {
             "sweep": sim_sweep,
             "response": curve.to_dict(),
@@ -819,6 +826,86 @@ def _theory_edges(abars, prm) -> dict:
         )
         for k, x in enumerate(a)
     }
+
+
+def _calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
+    """The sampled theory at the calibrated pendulum and the rig's delay, and the edge gaps.
+
+    The experiment's virtual pendulum runs at the nominal beta and sets omega_v =
+    wbar 2 pi f_r(nominal); the real pendulum has the calibrated beta_r and f_r.
+    The loop's spectrum depends on omega_v and omega_r, so the calibrated edges,
+    found at f_r(calibrated) as wbar_cal = omega_v / omega_r(calibrated), are given
+    on the experiment's axis: wbar = wbar_cal f_r(calibrated) / f_r(nominal).
+
+    Returns
+    -------
+    (dict or None, dict)
+        ``theory_calibrated`` (None without a calibration) and ``edge_gaps``:
+        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n"}
+        of |experiment - theory| over the experimental edges (sampled theory).
+    """
+    empty = {"max": None, "median": None, "n": 0}
+    gaps = {"experiment_vs_nominal": dict(empty), "experiment_vs_calibrated": dict(empty)}
+    if calib is None:
+        return None, gaps
+    beta_v, f_nom, dt = prm["beta"], prm["f_r"], prm["dt"]
+    beta_r, f_cal = float(calib.beta), float(calib.f_r)
+    scale = f_cal / f_nom
+    abar = np.array([r["abar"] for r in theory_d["boundaries"]], float)
+
+    def edges(a):
+        s = sampled_boundaries(a, beta_v, f_cal, dt, delay_steps=delay_steps, beta_r=beta_r)
+        c = critical_wbar(a, beta_v, f_cal, beta_r=beta_r)
+        return s, c
+
+    def rows(b, a):
+        out = []
+        for k, x in enumerate(a):
+            lo, hi = b.wbar_low[k], b.wbar_high[k]
+            out.append(
+                {
+                    "abar": float(x),
+                    "wbar_low": _f(lo * scale) if np.isfinite(lo) else None,
+                    "wbar_high": _f(hi * scale) if np.isfinite(hi) else None,
+                    "edge": b.edge[k],
+                }
+            )
+        return out
+
+    s, c = edges(abar)
+    theory_cal = {
+        "beta": beta_v,
+        "beta_r": beta_r,
+        "f_r": f_cal,
+        "f_r_nominal": f_nom,
+        "dt": dt,
+        "delay_steps": int(delay_steps),
+        "damping_model": getattr(calib, "damping_model", None),
+        "wbar_axis": "experiment: omega_v / (2 pi f_r nominal)",
+        "boundaries": rows(s, abar),
+        "continuous": rows(c, abar),
+    }
+    exp_rows = [r for st in exp_sets["stores"] for r in st["edges"]]
+    if exp_rows:
+        a = np.array(sorted({float(r["abar"]) for r in exp_rows}), float)
+        nom = sampled_boundaries(a, beta_v, f_nom, dt)
+        cal_s, _ = edges(a)
+        idx = {round(float(x), 9): k for k, x in enumerate(a)}
+        dn, dc = [], []
+        for r in exp_rows:
+            k = idx[round(float(r["abar"]), 9)]
+            for side, lo_hi in (("wbar_low", 0), ("wbar_high", 1)):
+                e = r.get(side)
+                tn = (nom.wbar_low, nom.wbar_high)[lo_hi][k]
+                tc = (cal_s.wbar_low, cal_s.wbar_high)[lo_hi][k] * scale
+                if e is None or not (np.isfinite(tn) and np.isfinite(tc)):
+                    continue
+                dn.append(abs(e - tn))
+                dc.append(abs(e - tc))
+        for key, d in (("experiment_vs_nominal", dn), ("experiment_vs_calibrated", dc)):
+            if d:
+                gaps[key] = {"max": float(max(d)), "median": float(np.median(d)), "n": len(d)}
+    return theory_cal, gaps
 
 
 def _critical_table(theory_d, sim_rows, exp_sets, prm) -> list[dict]:

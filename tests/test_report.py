@@ -398,3 +398,26 @@ def test_a_decay_becomes_the_reports_calibration(capsys, tmp_path):
     assert c["theory"]["boundaries"] == t["boundaries"] and t["f_r"] == p["f_r"]
     assert c["experiment"]["emulated"] is None
     assert any("no experiment" in m for m in c["missing"])
+
+
+@pytest.mark.slow
+def test_calibrated_theory_and_edge_gaps(quick):
+    """theory_calibrated is the sampled theory at the calibration (beta_r, f_r) and the
+    emulated rig's one-step delay, on the experiment's wbar axis; it is nearer the
+    emulated experiment's edges than the nominal theory (at most half the gap)."""
+    from stability import sampled_boundaries
+
+    d, c, _ = quick
+    tc = c["theory_calibrated"]
+    cal = c["calibration"]
+    assert tc["delay_steps"] == 1 and tc["beta"] == 0.45
+    assert tc["beta_r"] == pytest.approx(cal["beta"]) and tc["f_r"] == pytest.approx(cal["f_r"])
+    row = next(r for r in tc["boundaries"] if r["wbar_low"] is not None and r["abar"] >= 0.2)
+    ref = sampled_boundaries(
+        [row["abar"]], 0.45, tc["f_r"], tc["dt"], delay_steps=1, beta_r=tc["beta_r"]
+    )
+    scale = tc["f_r"] / tc["f_r_nominal"]
+    assert row["wbar_low"] == pytest.approx(ref.wbar_low[0] * scale, abs=1e-9)
+    g = c["edge_gaps"]
+    assert g["experiment_vs_calibrated"]["n"] == g["experiment_vs_nominal"]["n"] > 0
+    assert g["experiment_vs_calibrated"]["max"] <= 0.5 * g["experiment_vs_nominal"]["max"]
