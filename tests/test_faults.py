@@ -315,7 +315,8 @@ def test_report_force_keeps_other_files_and_restores_on_failure(tmp_path, monkey
     out.mkdir()
     (out / "report.json").write_text(json.dumps({"schema": "interreality.report"}) + "\n")
     (out / "figures").mkdir()
-    (out / "figures" / "old.png").write_bytes(b"old")
+    old_png = b"\x89PNG\r\n\x1a\n....tEXtSoftware\x00interreality"  # our figure's metadata
+    (out / "figures" / "old.png").write_bytes(old_png)
     (out / "notes.txt").write_text("mine\n")
 
     def broken(*a, **k):
@@ -325,7 +326,7 @@ def test_report_force_keeps_other_files_and_restores_on_failure(tmp_path, monkey
     monkeypatch.setattr(rr, "_report", broken)
     with pytest.raises(RuntimeError):
         rr.make_report(rr.ReportRequest(out=str(out), force=True, emulate=False))
-    assert (out / "figures" / "old.png").read_bytes() == b"old"
+    assert (out / "figures" / "old.png").read_bytes() == old_png
     assert not (out / "figures" / "new.png").exists()
     assert (out / ".failed" / "figures" / "new.png").read_bytes() == b"half"
     assert (out / "notes.txt").read_text() == "mine\n"
@@ -393,23 +394,22 @@ def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkey
 
 def test_full_disk_during_a_sweep_then_resume(tmp_path, monkeypatch, capsys):
     """A tile write that fills the disk: exit 1 naming the store; --resume then finishes it."""
-    import xarray as xr
+    from rig._store_writer import StoreWriter
 
     monkeypatch.chdir(tmp_path)
-    real = xr.Dataset.to_zarr
+    real = StoreWriter._write  # the sweep's chunk writes (rig._store_writer)
     calls = {"n": 0}
 
-    def full(self, *a, **k):
-        if k.get("region") is not None:
-            calls["n"] += 1
-            if calls["n"] == 1:
-                raise OSError(errno.ENOSPC, "No space left on device")
-        return real(self, *a, **k)
+    def full(self, key):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, key)
 
-    monkeypatch.setattr(xr.Dataset, "to_zarr", full)
+    monkeypatch.setattr(StoreWriter, "_write", full)
     code, _, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr")
     assert code == 1 and err.strip() == "interreality: no space left on device writing s.zarr"
-    monkeypatch.setattr(xr.Dataset, "to_zarr", real)
+    monkeypatch.setattr(StoreWriter, "_write", real)
     code, out, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr", "--resume", "--json")
     assert code == 0, err
     assert json.loads(out)["computed"] == 3
@@ -506,3 +506,99 @@ def test_child_python_ignores_a_planted_package_in_the_current_folder(tmp_path, 
         [sys.executable, "-m", "reports.cli", "--version"], capture_output=True, timeout=120
     )
     assert marker.exists()
+
+
+# -- the main job on a busy machine (item 7) --------------------------------------------------
+
+
+class _FakeEmulator:
+    """Stands for EmulatorProcess: a device whose host keeps up only at x4 or slower."""
+
+    started: list = []
+
+    def __init__(self, emulated, rig_file):
+        self.emulated, self.rig_file, self.args = emulated, rig_file, ["interreality", "emulate"]
+        self.path = f"/dev/fake-x{emulated.clock_speed:g}"
+        self.stopped = False
+        _FakeEmulator.started.append(emulated.clock_speed)
+
+    def stop(self):
+        self.stopped = True
+
+
+def test_a_host_that_falls_behind_slows_the_emulator_clock(monkeypatch, tmp_path):
+    import reports.emulated as em
+    from rig import RigFault
+
+    _FakeEmulator.started = []
+    monkeypatch.setattr(em, "EmulatorProcess", _FakeEmulator)
+    ad = em._AdaptiveEmulator(em.EmulatedRig(speed=16.0), tmp_path / "rig.toml")
+
+    def step(port):
+        if ad.speed > 4:
+            raise RigFault(f"the device's watchdog stopped it at sample 120 ({port})", None)
+        return port
+
+    assert ad.step(step) == "/dev/fake-x4"
+    assert _FakeEmulator.started == [16.0, 8.0, 4.0]
+    assert len(ad.slowdowns) == 2 and "watchdog" in ad.slowdowns[0]
+
+    def never(port):
+        raise RigFault("no reply", None)
+
+    with pytest.raises(RigFault):
+        ad.step(never)
+    assert _FakeEmulator.started[-1] == em.MIN_SPEED
+
+
+@pytest.mark.slow
+def test_a_failed_section_is_reported_and_the_rest_produced(tmp_path, monkeypatch, capsys):
+    import reports.report as rr
+    from rig import RigFault
+
+    def busy(*a, **k):
+        raise RigFault("the device's watchdog stopped it at sample 120 (no drive commands)", None)
+
+    monkeypatch.setattr(rr, "run_emulated_experiment", busy)
+    out = tmp_path / "r"
+    code, so_, err = cli(capsys, "report", "--quick", "--out", str(out), "--json")
+    assert code == 1
+    d = json.loads(so_)
+    assert [f["section"] for f in d["failed"]] == ["emulated experiment (serial backend)"]
+    f = d["failed"][0]
+    assert "watchdog" in f["reason"] and f["recompute"].startswith("interreality report")
+    c = json.loads((out / "report.json").read_text())
+    assert c["failed"] == d["failed"] and c["theory"]["tip"]["wbar"] is not None
+    assert "FAILED SECTION: emulated experiment" in (out / "report.html").read_text()
+    assert (out / "report.pdf").stat().st_size > 10000
+    assert "section failed: emulated experiment (serial backend)" in err
+
+
+def test_report_force_refuses_a_foreign_file_inside_its_outputs(tmp_path, monkeypatch, capsys):
+    """Our report.json, but a file of the user's inside data/: nothing is touched."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "proj" / "data").mkdir(parents=True)
+    (tmp_path / "proj" / "report.json").write_text(json.dumps({"schema": "interreality.report"}))
+    (tmp_path / "proj" / "data" / "mine.txt").write_text("mine\n")
+    code, _, err = cli(capsys, "report", "--out", "proj", "--force")
+    assert code == 2 and "proj/data/mine.txt was not written by interreality" in err
+    assert (tmp_path / "proj" / "data" / "mine.txt").read_text() == "mine\n"
+    assert not (tmp_path / "proj" / ".replaced").exists()
+
+
+def test_our_outputs_are_recognised_and_others_not(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from reports.figures import save_figure
+    from stability import foreign_files
+
+    for ext in (".png", ".svg", ".pdf"):
+        fig = plt.figure()
+        p = save_figure(fig, tmp_path / f"f{ext}", {"software": "interreality"})
+        assert written_by_us(p), ext
+        (tmp_path / f"g{ext}").write_bytes(b"not ours")
+        assert not written_by_us(tmp_path / f"g{ext}")
+    assert foreign_files(tmp_path) == [tmp_path / f"g{e}" for e in (".pdf", ".png", ".svg")]

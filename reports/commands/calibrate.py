@@ -6,14 +6,25 @@ of `stability.read_calibration`) to calibrations/ unless --out is given.
 
 from __future__ import annotations
 
+import math
+import os
 import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ident import ReadOptions, RecordingError, calibrate
-from stability import atomic_write_json, default_output_path, provenance
+from stability import (
+    AMPLITUDE_OF_INTEREST_RAD,
+    atomic_write_json,
+    default_output_path,
+    provenance,
+)
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
 from .._progress import log, progress_bar
+
+if TYPE_CHECKING:
+    from ident import ReadOptions
 
 HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
 
@@ -93,6 +104,39 @@ def add_parser(p) -> None:
     p.add_argument("--row", default="0", help="MAT file: row of the angle, from 0")
     p.add_argument("--segments", help="MAT file: cells to use, e.g. 0,1,3 (default: all)")
     p.add_argument(
+        "--time-unit",
+        default="s",
+        choices=("s", "ms", "us", "ns"),
+        help="unit of the time column",
+    )
+    p.add_argument(
+        "--time-scale",
+        help="seconds per unit of the time column, for any other unit [s] (default: none, "
+        "--time-unit)",
+    )
+    p.add_argument(
+        "--group-column",
+        help="column naming the run or packet of each line, NAME or INDEX (default: none)",
+    )
+    p.add_argument("--groups", help="groups to use, e.g. 1,3, with --group-column (default: all)")
+    p.add_argument("--start", help="first time to use [s, the file's clock] (default: the first)")
+    p.add_argument("--stop", help="last time to use [s, the file's clock] (default: the last)")
+    p.add_argument(
+        "--no-split",
+        action="store_true",
+        help="fit only the longest free decay of each recording (default: every event)",
+    )
+    p.add_argument(
+        "--accept-implausible",
+        action="store_true",
+        help="fit even when the units look wrong (the finding stays a warning)",
+    )
+    p.add_argument(
+        "--at-amplitude",
+        default=str(AMPLITUDE_OF_INTEREST_RAD),
+        help="amplitude at which the equivalent linear damping is stated [rad]",
+    )
+    p.add_argument(
         "--damping",
         default="auto",
         choices=("auto", "linear", "quadratic", "coulomb"),
@@ -120,6 +164,8 @@ def _col(v):
 
 def read_options(args) -> ReadOptions:
     """ReadOptions from the flags."""
+    from ident import ReadOptions, RecordingError
+
     cpr = None if args.counts_per_rev is None else whole("counts-per-rev", args.counts_per_rev, 1)
     rate = None if args.sample_rate is None else parse_number("sample-rate", args.sample_rate)
     segs = None
@@ -130,6 +176,14 @@ def read_options(args) -> ReadOptions:
             raise UsageError(
                 f"--segments: expected whole numbers separated by commas, found {args.segments!r}"
             ) from None
+    groups = None
+    if args.groups:
+        if not args.group_column:
+            raise UsageError("--groups: expected --group-column NAME with it")
+        groups = tuple(g.strip() for g in args.groups.split(",") if g.strip())
+    tscale = None if args.time_scale is None else parse_number("time-scale", args.time_scale)
+    start = None if args.start is None else parse_number("start", args.start)
+    stop = None if args.stop is None else parse_number("stop", args.stop)
     try:
         return ReadOptions(
             format=args.format,
@@ -145,14 +199,46 @@ def read_options(args) -> ReadOptions:
             time_variable=args.time_variable,
             row=whole("row", args.row),
             segments=segs,
+            time_unit=args.time_unit,
+            time_scale=tscale,
+            group_column=_col(args.group_column),
+            groups=groups,
+            start_s=start,
+            stop_s=stop,
+            accept_implausible=args.accept_implausible,
         )
     except RecordingError as exc:
         raise UsageError(f"--{exc}") from exc
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 def run(args) -> int:
     """Parse, calibrate, write, print."""
+    from ident import RecordingError, calibrate
+
     opts = read_options(args)
+    amp = parse_number("at-amplitude", args.at_amplitude)
+    if not 0 < amp < math.pi:
+        raise UsageError(f"--at-amplitude: expected an amplitude in (0, pi) rad, found {amp:g}")
+    files = [Path(f) for f in args.files]
+    for f in files:
+        if f.is_dir():
+            raise UsageError(f"{f}: is a folder; expected a recording file")
+    for i, a in enumerate(files):
+        for b in files[:i]:
+            if a == b or _same_file(a, b):
+                raise UsageError(f"{a}: given twice (also as {b}); expected each recording once")
+    for flag, o in (("--out", args.out), ("--plot", args.plot)):
+        if o is not None and any(Path(o) == f or _same_file(Path(o), f) for f in files):
+            raise UsageError(
+                f"{flag}: {o} is one of the recordings; an output never overwrites an input"
+            )
     out = (
         check_output(args.out, args.force, "--out")
         if args.out
@@ -171,14 +257,26 @@ def run(args) -> int:
             bar.update(1)
 
     try:
-        result = calibrate(args.files, opts, args.damping, progress=progress)
+        result = calibrate(
+            args.files,
+            opts,
+            args.damping,
+            at_amplitude_rad=amp,
+            split=not args.no_split,
+            progress=progress,
+        )
     except RecordingError as exc:
         raise UsageError(str(exc)) from exc
     finally:
         if bar is not None:
             bar.close()
     meta = provenance(
-        {"damping": args.damping, **{k: v for k, v in opts.__dict__.items()}},
+        {
+            "damping": args.damping,
+            "at_amplitude_rad": amp,
+            "split": not args.no_split,
+            **{k: v for k, v in opts.__dict__.items()},
+        },
         {},
         {f"file{i}": f for i, f in enumerate(args.files)},
     )
@@ -190,8 +288,16 @@ def run(args) -> int:
         plot_calibration(result, plot, metadata=meta)
     d["out"] = str(out)
     d["plot"] = None if plot is None else str(plot)
-    for w in result.warnings:
-        print(f"interreality: warning: {w}", file=sys.stderr)
+    shown = (
+        result.warning_details
+        if args.verbose
+        else [w for w in result.warning_details if w["rank"] == "consequence"][:1]
+    )
+    for w in shown:
+        print(f"interreality: warning: {w['text']}", file=sys.stderr)
+    rest = len(result.warning_details) - len(shown)
+    if rest and not args.verbose:
+        print(f"interreality: {rest} more notes (-v, or warnings in the JSON)", file=sys.stderr)
     if args.json:
         dump_json(d)
     else:
@@ -200,9 +306,8 @@ def run(args) -> int:
 
 
 def _summary(result, d, f) -> None:
-    f.write(
-        "".join(ln + "\n" for ln in result.summary().splitlines() if not ln.startswith("warning: "))
-    )
+    lines = result.summary().splitlines()
+    f.write("".join(ln + "\n" for ln in lines if not ln.startswith("warning: ")))
     f.write(f"calibration: {d['out']}\n")
     if d.get("plot"):
         f.write(f"plot: {d['plot']}\n")

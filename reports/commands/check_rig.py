@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import sys
 
-from rig import RigDescription, check_rig, write_rig
 from stability import PAPER, LoopParameters
 
 from .._common import UsageError, check_output, dump_json, parse_number
@@ -76,6 +75,8 @@ def add_parser(p) -> None:
 
 def run(args) -> int:
     """Check, write, print."""
+    from rig import RigDescription, check_rig, write_rig
+
     if args.init is not None:
         from rig import rig_template
         from stability import atomic_write_text

@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 import sys
 
-from rig import default_record_path, record_decay
-
 from .._common import UsageError, parse_number
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options
 from .._progress import log
@@ -74,6 +72,8 @@ def run(args) -> int:
     live, on_sample = None, None
     if args.live:
         live, on_sample = _live(params, opts, theta0)
+    from rig import default_record_path, record_decay
+
     path = out if out is not None else default_record_path("decay")
     display = progress_of(args, spec, path, "decay", coupled=False)
     display.enabled = display.enabled and not args.live  # --live prints its own lines

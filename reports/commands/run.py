@@ -7,13 +7,16 @@ written as the run goes, to runs/ unless --out is given.
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
-from rig import RunSpec, default_record_path, parse_backend, read_record, run_experiment, run_text
 from stability import check_memory
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
 from .._progress import RecordProgress, progress_wanted
+
+if TYPE_CHECKING:
+    from rig import RunSpec
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
@@ -42,6 +45,8 @@ def add_parser(p) -> None:
 
 def check_backend(spec: str) -> str:
     """Refuse an unknown backend before anything runs."""
+    from rig import parse_backend
+
     try:
         parse_backend(spec)
     except ValueError as exc:
@@ -73,6 +78,8 @@ def run(args) -> int:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
     spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
+    from rig import default_record_path, run_experiment
+
     path = out if out is not None else default_record_path("run")
     with progress_of(args, spec, path, "run"):
         outcome = run_experiment(spec, path, force=args.force)
@@ -122,7 +129,7 @@ def progress_of(args, spec: RunSpec, path, desc: str, coupled: bool = True) -> R
 
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
     """The RunSpec of the loop commands' flags (its size checked against the memory limit)."""
-    from rig import n_steps_for
+    from rig import RunSpec, n_steps_for
 
     check_run_memory(n_steps_for(extra["duration_s"], params.dt_s), opts.actuator_delay_steps)
     if args.backend.startswith("serial:"):
@@ -152,6 +159,8 @@ def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
 def emit(args, d: dict, record: str, plot, summary) -> int:
     """Draw the record if asked, then print the JSON or the summary."""
     if plot is not None:
+        from rig import read_record
+
         from ..figures import plot_run
 
         plot_run(read_record(record), plot)
@@ -164,6 +173,8 @@ def emit(args, d: dict, record: str, plot, summary) -> int:
 
 
 def _summary(d, f) -> None:
+    from rig import run_text
+
     f.write(run_text(d))
     if d.get("plot"):
         f.write(f"plot: {d['plot']}\n")
