@@ -61,6 +61,8 @@ def test_run_realtime_timing_fields(capsys, tmp_path):
         "--realtime",
         "--duration",
         "1",
+        "--max-overruns",
+        "1000000",
         "--out",
         str(tmp_path / "t.csv"),
         "--json",
@@ -172,7 +174,8 @@ def test_run_rt_priority_reaches_the_loop(capsys, tmp_path, priority):
 
     code, so, _ = run(
         capsys, "run", "--wbar", "1", "--abar", "0.2", "--realtime", "--duration", "0.2",
-        "--rt-priority", str(priority), "--out", str(tmp_path / "p.csv"), "--json",
+        "--max-overruns", "1000000", "--rt-priority", str(priority),
+        "--out", str(tmp_path / "p.csv"), "--json",
     )
     assert code == 0
     d = json.loads(so)

@@ -39,7 +39,7 @@ def _run(tmp_path, name, w, a, **kw):
 
 def test_fast_equals_realtime_bit_for_bit(tmp_path):
     fast = _run(tmp_path, "fast", 0.98, 0.19, duration_s=2.0)
-    rt = _run(tmp_path, "rt", 0.98, 0.19, duration_s=2.0, realtime=True)
+    rt = _run(tmp_path, "rt", 0.98, 0.19, duration_s=2.0, realtime=True, max_overruns=10**6)
     a, b = read_record(fast.record), read_record(rt.record)
     assert a.n_rows == b.n_rows == 57
     for c in SAMPLES:
@@ -251,6 +251,10 @@ def _realtime_run(out):
         "--realtime",
         "--duration",
         "30",
+        # a loaded machine makes steps late; these tests are about signals and the
+        # record, so lateness must not stop the run first
+        "--max-overruns",
+        "1000000",
         "--out",
         str(out),
     )
