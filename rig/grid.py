@@ -708,13 +708,23 @@ def settle_sweep(
         dims,
         r.state.reshape(m, n),
         {
+            "long_name": "final state of the run continued until settled",
+            "units": "1",
             "flag_values": [0, 1, 2, 3],
             "flag_meanings": FLAG_MEANINGS,
             "comment": "run until settled (rig.classify.SettleRule); 2: the cap was reached",
         },
     )
-    ds["settled"] = (dims, r.settled.reshape(m, n).astype(np.int8))
-    ds["duration_s"] = (dims, r.duration_s.reshape(m, n), {"units": "s"})
+    ds["settled"] = (
+        dims,
+        r.settled.reshape(m, n).astype(np.int8),
+        {"units": "1", "long_name": "settled (1) or stopped at the cap (0)"},
+    )
+    ds["duration_s"] = (
+        dims,
+        r.duration_s.reshape(m, n),
+        {"units": "s", "long_name": "model time the run took to settle"},
+    )
     ds["amplitude"] = (
         dims,
         r.amplitude_rad.reshape(m, n),

@@ -149,3 +149,20 @@ def test_sweep_store_has_units_long_names_and_consolidated_metadata(tmp_path):
     for name in ds.variables:
         assert ds[name].attrs.get("units") and ds[name].attrs.get("long_name"), name
     assert ds["abar"].values.tolist() == [0.1, 0.2, 0.3]
+
+
+def test_a_settled_sweep_store_lists_its_added_variables(tmp_path, capsys):
+    import warnings
+
+    import xarray as xr
+    from conftest import cli
+
+    out = tmp_path / "st.zarr"
+    args = ["sweep", "--wbar", "0.9:1.1:3", "--abar", "0.3", "--settle", "--out", str(out)]
+    assert cli(capsys, *args, "--json")[0] == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = xr.open_zarr(out)  # the consolidated metadata holds the settled variables
+    assert {"state_settled", "settled", "duration_s", "amplitude"} <= set(ds.data_vars)
+    for name in ds.variables:
+        assert ds[name].attrs.get("units") and ds[name].attrs.get("long_name"), name

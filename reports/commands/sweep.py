@@ -463,5 +463,6 @@ def _settle(spec, res, rule, workers) -> dict:
     info = settle_sweep(spec, res.dataset, rule, parallel=workers > 1)
     if res.path is not None and not str(res.path).endswith(".nc"):
         names = ["state_settled", "settled", "duration_s", "amplitude"]
-        res.dataset[names].to_zarr(res.path, mode="a", consolidated=False)
+        # consolidated again: the store's metadata lists the new variables too
+        res.dataset[names].to_zarr(res.path, mode="a", consolidated=True)
     return info
