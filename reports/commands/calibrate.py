@@ -26,7 +26,7 @@ from .._progress import log, progress_bar
 if TYPE_CHECKING:
     from ident import ReadOptions
 
-HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
+HELP = "calibrate beta and f_r from free decays, with their uncertainties"
 
 DESCRIPTION = """\
 The damping rate beta and natural frequency f_r of the real pendulum, with

@@ -44,7 +44,7 @@ BYTES_PER_POINT = 48
 #: Most local workers a sweep starts (threads or processes).
 MAX_WORKERS = 1024
 
-HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
+HELP = "simulated tongue over a grid (Zarr store, resumable), or a campaign on a device"
 
 DESCRIPTION = """\
 The simulated Arnold tongue: one coupled run per point of a (wbar, abar)
@@ -53,7 +53,9 @@ tile as the tiles finish, so that an interrupted sweep continues with
 --resume. Runs on the local cores or a Dask cluster (--scheduler). With
 --backend serial:PORT, or with realism flags on the sim backend (an
 emulated experiment), the grid runs as a campaign: one recorded run per
-point, a_r fixed by the rig. Output under sweeps/ unless --out is given."""
+point, a_r fixed by the rig. With --trace, the edges of the --abar rows are
+found directly, without a grid; with --settle, every point also runs until
+it has settled. Output under sweeps/ unless --out is given."""
 
 EXAMPLES = """\
 examples:
