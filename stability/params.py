@@ -470,8 +470,9 @@ def grid_axis(start: float, stop: float, count: int) -> numpy.ndarray:
     """The grid axis START:STOP:COUNT, inclusive of both ends, as the user wrote it.
 
     Point i is start + i (stop - start) / (count - 1), rounded to 12
-    significant digits, so that 0:0.4:41 holds 0.3 rather than
-    0.30000000000000004 (the values of `numpy.linspace` otherwise).
+    significant digits of the axis' largest value, so that 0:0.4:41 holds 0.3
+    rather than 0.30000000000000004 (the values of `numpy.linspace`
+    otherwise), and a point meant to be 0 is 0.
 
     Parameters
     ----------
@@ -490,4 +491,9 @@ def grid_axis(start: float, stop: float, count: int) -> numpy.ndarray:
     if count < 1:
         raise ValueError(f"count: expected a whole number >= 1, found {count}")
     raw = np.linspace(float(start), float(stop), count)
-    return np.array([float(f"{v:.12g}") for v in raw])
+    top = max(abs(float(start)), abs(float(stop)))
+    if top == 0 or not np.isfinite(top):
+        return raw
+    # 12 significant digits of the axis' largest value: np.round divides by an exact
+    # power of ten, giving the double nearest to the 12-digit decimal
+    return np.round(raw, 11 - int(np.floor(np.log10(top))))
