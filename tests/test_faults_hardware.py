@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import tty
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -304,3 +305,20 @@ def test_emulator_refuses_what_the_firmware_refuses(line, reply):
         t.join(5)  # serve() returns after its 1 s
         os.close(fd)
         emu.close()
+
+
+def test_hardware_counts_match_readme():
+    """The README's hardware section says how many cases this file checks, by kind."""
+    import re
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    text = " ".join(readme.split())
+    by_status = {s: sum(c[3] == s for c in CASES) for s in (0, 1, 2)}
+    assert (
+        f"{len(CASES)} command-line cases ({by_status[1]} device or limit faults stopped "
+        f"safely, {by_status[2]} inputs refused, {by_status[0]} limits applied"
+    ) in text
+    n_rule = len(test_consecutive_late_replies_are_counted_from_increments.pytestmark[0].args[1])
+    n_lines = len(test_emulator_refuses_what_the_firmware_refuses.pytestmark[0].args[1])
+    assert re.search(rf"plus {n_rule} cases of the late-reply rule", text)
+    assert re.search(rf"and {n_lines} protocol lines the emulator", text)
