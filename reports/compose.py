@@ -119,6 +119,14 @@ def build_sections(content: dict) -> list[dict]:
 
     # summary
     b = []
+    for f in c.get("failed", []):
+        b.append(
+            (
+                "p",
+                f"FAILED SECTION: {f['section']}: {f['reason']}. It is missing from this "
+                f"report; recompute it with: {f['recompute']}",
+            )
+        )
     if ex["emulated"] is not None:
         b.append(("p", "EMULATED EXPERIMENT: " + ex["emulated"]["note"] + "."))
     tip, ctip = th["tip"], th["continuous_tip"]
@@ -529,6 +537,7 @@ def render_html(title: str, sections, images: dict, captions: dict) -> str:
     out = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="generator" content="interreality">',
         f"<title>{e(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{e(title)}</h1>",
         '<p class="legend">Colours: <span class="theory"></span>theory '
