@@ -696,7 +696,30 @@ def _rho_at(ps, om2, w):
     n = state_size(int(ps[0, PAR_DELAY]))
     m = np.empty((w.size, n, n))
     _jacobians_at(ps, om2, w, m)
-    return np.max(np.abs(np.linalg.eigvals(m)), axis=-1)
+    return np.max(np.abs(np.linalg.eigvals(_reduced(m))), axis=-1)
+
+
+def _reduced(m: np.ndarray) -> np.ndarray:
+    """The same nonzero spectrum on fewer states (exact), for cheaper eigenvalues.
+
+    A state whose column is zero in every matrix is read by nothing: dropping its
+    row and column removes one eigenvalue 0. A state whose row equals another's
+    (drive_{n-1} = phi_n without delay) is a copy: in y = x_r - x_s it maps to 0,
+    so its column is added to the other's and its row and column dropped.
+    """
+    keep = list(range(m.shape[1]))
+    m = m.copy()
+    for j in list(keep):
+        if not np.any(m[:, :, j]):
+            keep.remove(j)
+    for r in list(keep):
+        for s_ in keep:
+            if s_ != r and np.array_equal(m[:, r, :], m[:, s_, :]):
+                m[:, :, s_] += m[:, :, r]
+                keep.remove(r)
+                break
+    idx = np.array(keep)
+    return m[:, idx][:, :, idx]
 
 
 def sampled_edges_many(
