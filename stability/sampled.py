@@ -544,17 +544,19 @@ def _jac_block(p, h, m, xs, pr, wk):
     The map is odd about rest (no quadratic terms), so G(h e_j) / h = M e_j + O(h^2):
     relative truncation ~1e-14 at h = 1e-7, and no cancellation (every value is O(h)).
     """
+    # a point per column (lane i is the perturbation along state i), as loop_lanes takes them:
+    # xs (n_state, n), pr (PAR_SIZE, n)
     n = m.shape[0]
     for i in range(n):
-        for k in range(pr.shape[1]):
-            pr[i, k] = p[k]
+        for k in range(pr.shape[0]):
+            pr[k, i] = p[k]
         for j in range(n):
-            xs[i, j] = 0.0
+            xs[j, i] = 0.0
         xs[i, i] = h
     loop_lanes(xs, pr, wk)
     for i in range(n):
         for j in range(n):
-            m[j, i] = xs[i, j] / h
+            m[j, i] = xs[j, i] / h
 
 
 @numba.njit(cache=True, nogil=True)
@@ -573,7 +575,7 @@ def _newton_edges(ps, om2, w, th, tol, maxit, ok):
     m1 = np.empty((n, n))
     work = np.empty((n, n), dtype=np.complex128)
     xs = np.empty((n, n))
-    pr = np.empty((n, ps.shape[1]))
+    pr = np.empty((ps.shape[1], n))
     wk = np.empty((W_ROWS, n))
     for i in range(n_lanes):
         p = ps[i].copy()
@@ -619,7 +621,7 @@ def _newton_edges(ps, om2, w, th, tol, maxit, ok):
 def _jacobians_at(ps, om2, w, out):
     n = out.shape[1]
     xs = np.empty((n, n))
-    pr = np.empty((n, ps.shape[1]))
+    pr = np.empty((ps.shape[1], n))
     wk = np.empty((W_ROWS, n))
     for i in range(ps.shape[0]):
         p = ps[i].copy()
