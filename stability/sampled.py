@@ -544,7 +544,8 @@ def _jac_block(p, h, m, xs, pr, wk):
     The map is odd about rest (no quadratic terms), so G(h e_j) / h = M e_j + O(h^2):
     relative truncation ~1e-14 at h = 1e-7, and no cancellation (every value is O(h)).
     """
-    # loop_lanes takes a point per column: xs (n_state, L), pr (PAR_SIZE, L)
+    # a point per column (lane i is the perturbation along state i), as loop_lanes takes them:
+    # xs (n_state, n), pr (PAR_SIZE, n)
     n = m.shape[0]
     for i in range(n):
         for k in range(pr.shape[0]):

@@ -66,6 +66,15 @@ def add_parser(p) -> None:
         help="bisect each edge on wbar to 0.002 (undetermined runs lengthened)",
     )
     p.add_argument(
+        "--trace",
+        action="store_true",
+        help="find the edges of the --abar rows directly (bracketed from the sampled theory, "
+        "bisected in lanes), no grid",
+    )
+    p.add_argument("--wbar-min", help="with --trace: lower end of the search range (default 0.3)")
+    p.add_argument("--wbar-max", help="with --trace: upper end of the search range (default 3)")
+    p.add_argument("--tol", help="with --trace: width of the final brackets in wbar (default 2e-3)")
+    p.add_argument(
         "--settle",
         action="store_true",
         help="also run every point until settled (state_settled, settled, duration_s, amplitude)",
@@ -75,15 +84,6 @@ def add_parser(p) -> None:
         default="600",
         help="with --settle: cap on each point's model time [s] (default 600)",
     )
-    p.add_argument(
-        "--trace",
-        action="store_true",
-        help="find the edges of the --abar rows directly (bracketed from the sampled theory, "
-        "bisected in lanes), no grid",
-    )
-    p.add_argument("--wbar-min", help="with --trace: lower end of the search range (default 0.3)")
-    p.add_argument("--wbar-max", help="with --trace: upper end of the search range (default 3)")
-    p.add_argument("--tol", help="with --trace: width of the final brackets in wbar (default 2e-3)")
     p.add_argument("--workers", help="local cores to use (default: all)")
     p.add_argument(
         "--processes",
