@@ -54,11 +54,16 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
         exps.append({"label": lab, "edges": None, "points": pts})
     figs["phase_diagram"] = (
         plot_phase_diagram(
-            theory, simulation=content["simulation"]["sweep"]["boundaries"], experiments=exps
+            theory,
+            simulation=content["simulation"]["sweep"]["boundaries"],
+            experiments=exps,
+            calibrated=(content.get("theory_calibrated") or {}).get("boundaries"),
         ),
         "Phase diagram (the paper's Fig. 3). Blue: linear theory, continuous (dotted) and "
         "sampled at dt = 35 ms (solid), shaded +-1 sigma from the uncertainties of beta and "
-        "f_r where linear propagation holds. Orange: the simulated tongue (batch engine, edges "
+        "f_r where linear propagation holds (16-84 % of the Monte Carlo elsewhere); "
+        "dash-dotted, when there is a calibration: the sampled theory at the calibrated "
+        "pendulum and the rig's delay. Orange: the simulated tongue (batch engine, edges "
         "bisected to 0.002). Green: the experiment. Region I (mixed reality) is inside.",
     )
     figs["response"] = (
@@ -304,6 +309,8 @@ def build_sections(content: dict) -> list[dict]:
                     _g(r[f"sampled_minus_continuous_{side}"], "+.4f"),
                     _g(r[f"simulation_minus_sampled_{side}"], "+.4f"),
                     _g(r[f"experiment_minus_sampled_{side}"], "+.4f"),
+                    _g(r.get(f"calibrated_{side}")),
+                    _g(r.get(f"experiment_minus_calibrated_{side}"), "+.4f"),
                 ]
             )
     b = [
@@ -311,7 +318,9 @@ def build_sections(content: dict) -> list[dict]:
             "p",
             "Critical wbar_c per abar. Simulation: edges bisected to 0.002 (runs near an "
             "edge lengthened); experiment: midpoints between the grid points of the "
-            "experimental sweep(s). '-': no edge (below the tip, or outside the range).",
+            "experimental sweep(s). Calibrated: the sampled theory at the calibrated "
+            "pendulum and the rig's delay, on the experiment's wbar axis. '-': no edge "
+            "(below the tip, or outside the range, or no calibration).",
         ),
         (
             "table",
@@ -325,6 +334,8 @@ def build_sections(content: dict) -> list[dict]:
                 "sampled-cont.",
                 "sim.-sampled",
                 "exp.-sampled",
+                "calibrated",
+                "exp.-calib.",
             ],
             rows,
         ),

@@ -422,7 +422,7 @@ def plot_response(curve, path=None, *, experiment=()):
     return fig
 
 
-def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=()):
+def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=(), calibrated=None):
     """The phase diagram (the paper's Fig. 3): theory, simulation and experiment.
 
     Parameters
@@ -435,6 +435,10 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=()):
     experiments : sequence of dict
         {"label", "edges": rows as ``simulation`` or None, "points": list of
         (wbar, abar, state)} per experimental input.
+    calibrated : list of dict, optional
+        Rows of the sampled theory at the calibrated pendulum and the rig's
+        delay, on the experiment's wbar axis (report.json's
+        ``theory_calibrated["boundaries"]``), drawn dash-dotted.
 
     Returns
     -------
@@ -454,6 +458,11 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=()):
         s = COLORS["simulation"]
         ax.plot(lo, a, "--", marker=".", ms=4, color=s, lw=1.4, label="simulation (batch engine)")
         ax.plot(hi, a, "--", marker=".", ms=4, color=s, lw=1.4)
+    if calibrated:
+        a, lo, hi = edges(calibrated)
+        c = COLORS["theory"]
+        ax.plot(lo, a, "-.", color=c, lw=1.2, label="sampled theory, calibrated pendulum and delay")
+        ax.plot(hi, a, "-.", color=c, lw=1.2)
     e = COLORS["experiment"]
     for k, ex in enumerate(experiments):
         mk = "^v<>Ds"[k % 6]

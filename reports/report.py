@@ -524,6 +524,7 @@ def _report(
     )
     # -- the comparison table ----------------------------------------------------------
     table = _critical_table(theory_d, sim_sweep["boundaries"], exp_sets, prm)
+    _add_calibrated_columns(table, prm, decay_cal if decay_cal is not None else cal, delay)
     step("comparison table")
 
     content = {
@@ -958,6 +959,33 @@ def _calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
             if d:
                 gaps[key] = {"max": float(max(d)), "median": float(np.median(d)), "n": len(d)}
     return theory_cal, gaps
+
+
+def _add_calibrated_columns(table, prm, calib, delay_steps) -> None:
+    """Per table row: ``calibrated_low/high`` (the sampled theory at the calibrated
+    pendulum and the rig's delay, on the experiment's axis) and
+    ``experiment_minus_calibrated_low/high``; None without a calibration."""
+    if not table:
+        return
+    a = np.array([r["abar"] for r in table], float)
+    if calib is None:
+        lo = hi = np.full(a.size, np.nan)
+    else:
+        s = sampled_boundaries(
+            a,
+            prm["beta"],
+            float(calib.f_r),
+            prm["dt"],
+            delay_steps=delay_steps,
+            beta_r=float(calib.beta),
+        )
+        scale = float(calib.f_r) / prm["f_r"]
+        lo, hi = s.wbar_low * scale, s.wbar_high * scale
+    for k, row in enumerate(table):
+        for side, v in (("low", lo[k]), ("high", hi[k])):
+            c = _f(v) if np.isfinite(v) else None
+            row[f"calibrated_{side}"] = c
+            row[f"experiment_minus_calibrated_{side}"] = _diff(row[f"experiment_{side}"], c)
 
 
 def _critical_table(theory_d, sim_rows, exp_sets, prm) -> list[dict]:

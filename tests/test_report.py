@@ -422,3 +422,15 @@ def test_calibrated_theory_and_edge_gaps(quick):
     g = c["edge_gaps"]
     assert g["experiment_vs_calibrated"]["n"] == g["experiment_vs_nominal"]["n"] > 0
     assert g["experiment_vs_calibrated"]["max"] <= 0.5 * g["experiment_vs_nominal"]["max"]
+
+
+@pytest.mark.slow
+def test_table_has_the_calibrated_columns(quick):
+    _, c, _ = quick
+    rows = [r for r in c["table"] if r["experiment_low"] is not None]
+    assert rows
+    for r in rows:
+        assert r["calibrated_low"] is not None
+        assert r["experiment_minus_calibrated_low"] == pytest.approx(
+            r["experiment_low"] - r["calibrated_low"]
+        )
