@@ -57,6 +57,10 @@ class BringUpReport:
     problems : list of str
     rig : RigDescription
         The rig with zero, sign and bring-up results written in.
+    late_replies : int
+        Replies the device counted late during the pulse and its response; a
+        late one was applied a sample after it was meant, so the estimate does
+        not stand for the rig (a problem says so).
     """
 
     handshake: dict
@@ -72,6 +76,7 @@ class BringUpReport:
     a_r_ok: bool
     problems: list = field(default_factory=list)
     rig: RigDescription | None = None
+    late_replies: int = 0
 
     def to_dict(self) -> dict:
         """The JSON object of ``check-rig --json`` (without the rig)."""
@@ -149,7 +154,9 @@ def check_rig(
         n_pulse = max(1, int(round(0.1 / dt)))
         n_resp = max(10, int(round(response_s / dt)))
         drives = [0.0] * n_pre + [p] * n_pulse + [0.0] * n_resp
+        late0 = be.late_replies
         theta = _samples(be, drives)
+        late = be.late_replies - late0
     finally:
         be.close()
     # the model's response to the applied (DAC-quantised) pulse per unit a_r,
@@ -173,6 +180,11 @@ def check_rig(
             f"the drive is reversed: the pendulum answered a pulse with the opposite "
             f"sign (a_r estimate {a_hat:.3g}); drive.sign is flipped in the rig file"
         )
+    if late:
+        problems.append(
+            f"{late} replies reached the device late during the pulse (the host fell "
+            "behind): the a_r estimate does not stand for the rig; run check-rig again"
+        )
     if not a_ok:
         problems.append(
             f"a_r measured {abs(a_hat):.3g}, the rig file says {rig.a_r:.3g}: check "
@@ -195,5 +207,5 @@ def check_rig(
     if not math.isfinite(a_hat):
         raise BackendError("check-rig: no response to the drive pulse")
     return BringUpReport(
-        hs, p50, p99, delay, zero, still, p, a_hat, rig.a_r, sign_ok, a_ok, problems, new
+        hs, p50, p99, delay, zero, still, p, a_hat, rig.a_r, sign_ok, a_ok, problems, new, late
     )

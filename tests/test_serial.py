@@ -347,13 +347,20 @@ def test_fault_table_ports(capsys, tmp_path, emu_factory):
 )
 def test_check_rig(emu_factory, capsys, tmp_path, sign, ar, expect_ok):
     rig = tmp_path / "rig.toml"
-    write_rig(RigDescription(), rig)
     extra = ["--ar", ar] if ar else []
-    e = emu_factory("--speed", "8", "--sign", sign, "--zero-offset", "321", *extra)
-    code, out, err = _cli(
-        capsys, "check-rig", "--backend", f"serial:{e.path}", "--rig", str(rig), "--json"
-    )
-    d = json.loads(out)
+    for _ in range(3):
+        # a pulse answered late was applied a sample late: check-rig says so
+        # (late_replies, a problem) and the measurement is repeated on a fresh rig
+        write_rig(RigDescription(), rig)
+        e = emu_factory("--speed", "4", "--sign", sign, "--zero-offset", "321", *extra)
+        code, out, err = _cli(
+            capsys, "check-rig", "--backend", f"serial:{e.path}", "--rig", str(rig), "--json"
+        )
+        d = json.loads(out)
+        if d["late_replies"] == 0:
+            break
+        assert "late during the pulse" in err and code == 1
+    assert d["late_replies"] == 0, "the host was late in every attempt"
     assert d["zero_count"] == 321 and d["still_counts"] <= 1
     assert d["ok"] is expect_ok and code == (0 if expect_ok else 1)
     true_ar = float(ar) if ar else RigDescription().a_r
