@@ -129,8 +129,8 @@ class TongueRequest:
 
     @property
     def split(self):
-        """The `stability.criticality.CouplingSplit` of the request."""
-        from .criticality import CouplingSplit
+        """The `stability.CouplingSplit` of the request."""
+        from .params import CouplingSplit
 
         return CouplingSplit(a_r=self.a_r, a_v=self.a_v)
 

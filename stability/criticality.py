@@ -69,7 +69,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from .params import PAPER, check_nonnegative, check_positive
+from .params import PAPER, CouplingSplit, check_nonnegative, check_positive
 from .step import (
     PAR_AR,
     PAR_AV,
@@ -84,7 +84,6 @@ from .step import (
 from .tongue import TongueBoundary, critical_wbar
 
 __all__ = [
-    "CouplingSplit",
     "HopfCoefficients",
     "BautinPoint",
     "CriticalityResult",
@@ -98,52 +97,6 @@ __all__ = [
 ]
 
 EDGES = ("low", "high")
-
-
-@dataclass(frozen=True)
-class CouplingSplit:
-    """How abar is split into a_v and a_r along the tongue (CLI.md's rule).
-
-    Parameters
-    ----------
-    a_r : float, optional
-        Fixed a_r: a_v = abar^2 / a_r.
-    a_v : float, optional
-        Fixed a_v: a_r = abar^2 / a_v.
-    ratio : float, optional
-        Fixed a_r / a_v: a_r = abar sqrt(ratio), a_v = abar / sqrt(ratio).
-    With none given, a_v = a_r = abar (ratio 1).
-    """
-
-    a_r: float | None = None
-    a_v: float | None = None
-    ratio: float | None = None
-
-    def __post_init__(self) -> None:
-        given = [k for k in ("a_r", "a_v", "ratio") if getattr(self, k) is not None]
-        if len(given) > 1:
-            raise ValueError(f"split: expected at most one of ar, av, ratio, found {given}")
-        for k in ("a_r", "a_v", "ratio"):
-            v = getattr(self, k)
-            if v is not None:
-                object.__setattr__(self, k, check_positive(k.replace("_", ""), v))
-
-    def couplings(self, abar) -> tuple[np.ndarray, np.ndarray]:
-        """(a_v, a_r) arrays for an array of abar."""
-        a = np.asarray(abar, dtype=float)
-        if self.a_r is not None:
-            return a * a / self.a_r, np.full(a.shape, self.a_r)
-        if self.a_v is not None:
-            return np.full(a.shape, self.a_v), a * a / self.a_v
-        r = 1.0 if self.ratio is None else self.ratio
-        return a / math.sqrt(r), a * math.sqrt(r)
-
-    def to_dict(self) -> dict:
-        """{"rule": "equal" | "ar" | "av" | "ratio", "value": float or None}."""
-        for k, name in (("a_r", "ar"), ("a_v", "av"), ("ratio", "ratio")):
-            if getattr(self, k) is not None:
-                return {"rule": name, "value": float(getattr(self, k))}
-        return {"rule": "equal", "value": None}
 
 
 # ----------------------------------------------------------------------------

@@ -12,8 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
+    "CouplingSplit",
     "PAPER",
     "PaperDefaults",
     "DampingModel",
@@ -459,3 +464,51 @@ class LoopParameters:
     def replace(self, **changes) -> LoopParameters:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class CouplingSplit:
+    """How abar is split into a_v and a_r along the tongue (CLI.md's rule).
+
+    Parameters
+    ----------
+    a_r : float, optional
+        Fixed a_r: a_v = abar^2 / a_r.
+    a_v : float, optional
+        Fixed a_v: a_r = abar^2 / a_v.
+    ratio : float, optional
+        Fixed a_r / a_v: a_r = abar sqrt(ratio), a_v = abar / sqrt(ratio).
+    With none given, a_v = a_r = abar (ratio 1).
+    """
+
+    a_r: float | None = None
+    a_v: float | None = None
+    ratio: float | None = None
+
+    def __post_init__(self) -> None:
+        given = [k for k in ("a_r", "a_v", "ratio") if getattr(self, k) is not None]
+        if len(given) > 1:
+            raise ValueError(f"split: expected at most one of ar, av, ratio, found {given}")
+        for k in ("a_r", "a_v", "ratio"):
+            v = getattr(self, k)
+            if v is not None:
+                object.__setattr__(self, k, check_positive(k.replace("_", ""), v))
+
+    def couplings(self, abar) -> tuple[np.ndarray, np.ndarray]:
+        """(a_v, a_r) arrays for an array of abar."""
+        import numpy as np  # not at the top: the command line reads params without numpy
+
+        a = np.asarray(abar, dtype=float)
+        if self.a_r is not None:
+            return a * a / self.a_r, np.full(a.shape, self.a_r)
+        if self.a_v is not None:
+            return np.full(a.shape, self.a_v), a * a / self.a_v
+        r = 1.0 if self.ratio is None else self.ratio
+        return a / math.sqrt(r), a * math.sqrt(r)
+
+    def to_dict(self) -> dict:
+        """{"rule": "equal" | "ar" | "av" | "ratio", "value": float or None}."""
+        for k, name in (("a_r", "ar"), ("a_v", "av"), ("ratio", "ratio")):
+            if getattr(self, k) is not None:
+                return {"rule": name, "value": float(getattr(self, k))}
+        return {"rule": "equal", "value": None}

@@ -157,11 +157,12 @@ BAND_SAMPLES, BAND_ARRAYS = 4000, 12
 def _check_tongue_memory(rows: int, delay: int, sampled: bool, band: bool) -> None:
     """Refuse an --abar grid or --delay-steps whose planned memory exceeds the limit."""
     from stability import check_memory
-    from stability.step import state_size
 
     per_row = BYTES_PER_ROW + (BAND_SAMPLES * BAND_ARRAYS * 8 if band else 0)
     check_memory("--abar", rows * per_row, f"a tongue of {rows} abar rows")
     if sampled:
+        from stability.step import state_size  # numba: only for the sampled-data theory
+
         n = state_size(delay)
         # the loop's Jacobian (n x n) and the eigenvalue solver's complex work arrays
         check_memory("--delay-steps", 6.0 * 8 * n * n, f"a loop state of {n} values")
