@@ -54,11 +54,16 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
         exps.append({"label": lab, "edges": None, "points": pts})
     figs["phase_diagram"] = (
         plot_phase_diagram(
-            theory, simulation=content["simulation"]["sweep"]["boundaries"], experiments=exps
+            theory,
+            simulation=content["simulation"]["sweep"]["boundaries"],
+            experiments=exps,
+            calibrated=(content.get("theory_calibrated") or {}).get("boundaries"),
         ),
         "Phase diagram (the paper's Fig. 3). Blue: linear theory, continuous (dotted) and "
         "sampled at dt = 35 ms (solid), shaded +-1 sigma from the uncertainties of beta and "
-        "f_r where linear propagation holds. Orange: the simulated tongue (batch engine, edges "
+        "f_r where linear propagation holds (16-84 % of the Monte Carlo elsewhere); "
+        "dash-dotted, when there is a calibration: the sampled theory at the calibrated "
+        "pendulum and the rig's delay. Orange: the simulated tongue (batch engine, edges "
         "bisected to 0.002). Green: the experiment. Region I (mixed reality) is inside.",
     )
     figs["response"] = (
@@ -154,6 +159,21 @@ def build_sections(content: dict) -> list[dict]:
                     f"{len(diffs)} edges of the table.",
                 )
             )
+    gaps = c.get("edge_gaps") or {}
+    gn, gc = gaps.get("experiment_vs_nominal", {}), gaps.get("experiment_vs_calibrated", {})
+    if gn.get("n") and gc.get("n"):
+        tc = c["theory_calibrated"]
+        b.append(
+            (
+                "p",
+                f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
+                f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
+                f"(beta_r = {tc['beta_r']:.4g} 1/s, f_r = {tc['f_r']:.5g} Hz) and the rig's "
+                f"delay ({tc['delay_steps']} steps): within {gc['max']:.4f} "
+                f"(median {gc['median']:.4f}), over {gc['n']} edges (grid edges of the "
+                "experiment, not refined).",
+            )
+        )
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(
@@ -161,9 +181,13 @@ def build_sections(content: dict) -> list[dict]:
             "p",
             f"Simulated response at abar = {resp['abar']:g}: "
             + (
-                "hysteresis at wbar = " + ", ".join(f"{w:.3f}" for w in hy)
-                if hy
-                else "no hysteresis (up and down sweeps end in the same states)"
+                resp["hysteresis_note"]
+                if resp.get("hysteresis_note")
+                else (
+                    "hysteresis at wbar = " + ", ".join(f"{w:.3f}" for w in hy)
+                    if hy
+                    else "no hysteresis (up and down sweeps end in the same states)"
+                )
             )
             + ".",
         )
@@ -285,6 +309,8 @@ def build_sections(content: dict) -> list[dict]:
                     _g(r[f"sampled_minus_continuous_{side}"], "+.4f"),
                     _g(r[f"simulation_minus_sampled_{side}"], "+.4f"),
                     _g(r[f"experiment_minus_sampled_{side}"], "+.4f"),
+                    _g(r.get(f"calibrated_{side}")),
+                    _g(r.get(f"experiment_minus_calibrated_{side}"), "+.4f"),
                 ]
             )
     b = [
@@ -292,7 +318,9 @@ def build_sections(content: dict) -> list[dict]:
             "p",
             "Critical wbar_c per abar. Simulation: edges bisected to 0.002 (runs near an "
             "edge lengthened); experiment: midpoints between the grid points of the "
-            "experimental sweep(s). '-': no edge (below the tip, or outside the range).",
+            "experimental sweep(s). Calibrated: the sampled theory at the calibrated "
+            "pendulum and the rig's delay, on the experiment's wbar axis. '-': no edge "
+            "(below the tip, or outside the range, or no calibration).",
         ),
         (
             "table",
@@ -306,6 +334,8 @@ def build_sections(content: dict) -> list[dict]:
                 "sampled-cont.",
                 "sim.-sampled",
                 "exp.-sampled",
+                "calibrated",
+                "exp.-calib.",
             ],
             rows,
         ),

@@ -23,6 +23,7 @@ _MODULES = (
     "batch",
     "grid",
     "trace",
+    "settle",
     "serial_backend",
     "emulator",
     "bringup",
