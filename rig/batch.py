@@ -25,6 +25,7 @@ from .classify import (
     classifier_init,
     classifier_result,
     classifier_update_row,
+    settle_code,
 )
 
 __all__ = [
@@ -86,7 +87,7 @@ def _advance_parallel(xs, ps, cs, n_steps, t):
 
 #: Stop rules of `advance_pool` (the hook: a rule is a compiled function of a point's
 #: classifier state, dispatched by `_stop`; a new rule is one more function and code).
-STOP_RULES = {"cap": 0, "runaway": 1, "decided": 2}
+STOP_RULES = {"cap": 0, "runaway": 1, "decided": 2, "settled": 3}
 
 _CS_RUNAWAY = 8  # rig.classify's layout: the runaway flag, sticky once set
 _CS_LAST_AMP = 28  # half peak-to-peak amplitude of the last envelope block [rad]
@@ -120,6 +121,8 @@ def _stop(rule, c, par):
         return _stop_runaway(c, par)
     if rule == 2:
         return _stop_decided(c, par)
+    if rule == 3:  # rig.classify.SettleRule; par: floor, g_tol, window_s, rel_change, n_se
+        return settle_code(c, par[0], par[2], par[3], par[4]) >= 0
     return False
 
 
@@ -196,7 +199,7 @@ def advance_pool(
     rule: str = "cap",
     n_min=None,
     check_every: int = 1,
-    params=(1e-3, 1e-3),
+    params=(1e-3, 1e-3, 10.0 / 1.57, 0.01, 3.0),
     lanes: int = LANES,
     parallel: bool = False,
 ) -> np.ndarray:
@@ -216,18 +219,22 @@ def advance_pool(
         and classifier states (N, classify.SIZE), updated in place.
     n_max : array_like of int, shape (N,)
         Cap of each point's run [steps].
-    rule : {"cap", "runaway", "decided"}
+    rule : {"cap", "runaway", "decided", "settled"}
         `STOP_RULES`: "cap" runs every point to its cap; "runaway" stops a
         point once it has gone over the top (its final state decided: the
         classifier's runaway flag is sticky); "decided" stops a point whose
         envelope is at rest, locked or growing beyond three standard errors
-        (the rule of `rig.trace`), so that only runs still decaying go on.
+        (the rule of `rig.trace`), so that only runs still decaying go on;
+        "settled" stops a point when `rig.classify.settle_code` says it has
+        settled (the dynamics issue's `SettleRule`).
     n_min : array_like of int, optional
         Steps before the rule is consulted (default: none).
     check_every : int
         Steps between checkpoints.
-    params : (float, float)
-        Amplitude floor [rad] and growth tolerance [1/s] of the "decided" rule.
+    params : sequence of float
+        Amplitude floor [rad] and growth tolerance [1/s] (the "decided"
+        rule), then window [s], relative change and standard errors of the
+        "settled" rule (`SettleRule`: periods / f_r, rel_change, n_se).
     lanes : int
         Lanes of each pool (one pool a thread).
     parallel : bool
@@ -324,6 +331,7 @@ def run_points(
     stop_rule: str | None = None,
     check_every: int | None = None,
     min_steps=None,
+    settle=None,
 ) -> BatchResult:
     """Run the coupled loop at points (wbar_i, abar_i) and classify each.
 
@@ -344,13 +352,15 @@ def run_points(
     parallel : bool
     stop_rule : str, optional
         Run the points in refilled lanes (`advance_pool`) with this rule of
-        `STOP_RULES` ("cap", "runaway", "decided"); also used whenever the
-        points' n_steps differ.
+        `STOP_RULES` ("cap", "runaway", "decided", "settled"); also used
+        whenever the points' n_steps differ.
     check_every : int, optional
         Steps between the rule's checkpoints (default: one envelope block).
     min_steps : int or array_like of int, optional
         Steps before the rule is consulted (default: the classifier's need,
         t_from + 3 envelope blocks).
+    settle : SettleRule, optional
+        The "settled" rule's settings (default `rig.classify.SettleRule()`).
 
     Returns
     -------
@@ -383,6 +393,9 @@ def run_points(
         advance_batch(xs, ps, cs, int(counts[0]) if n else 0, parallel=parallel)
         steps = np.array(counts)
     else:
+        from .classify import SettleRule
+
+        settle = settle or SettleRule()
         block = int(cs[0, 3]) if n else 1  # rig.classify's block length [steps]
         need = int(round(cfg.t_from_s / cfg.dt_s)) + 3 * block
         steps = advance_pool(
@@ -393,7 +406,13 @@ def run_points(
             rule=stop_rule or "cap",
             n_min=need if min_steps is None else min_steps,
             check_every=block if check_every is None else check_every,
-            params=(cfg.floor_rad, cfg.g_tol_per_s),
+            params=(
+                cfg.floor_rad,
+                cfg.g_tol_per_s,
+                settle.periods / base.f_r_hz,
+                settle.rel_change,
+                settle.n_se,
+            ),
             parallel=parallel,
         )
     out = {k: np.full(n, np.nan) for k in ("X", "g", "f", "ph")}

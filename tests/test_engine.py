@@ -57,3 +57,44 @@ def test_runs_of_different_lengths_in_refilled_lanes_equal_runs_alone():
         advance_batch(x1, p1, c1, int(n[j]))
         np.testing.assert_array_equal(xs[j], x1[0])
         np.testing.assert_array_equal(cs[j], c1[0])
+
+
+def test_the_settle_rule_plugs_in_as_a_stop_rule():
+    # rig.classify.settle_code (the dynamics issue's rule of "settled") as the engine's
+    # stop rule: points run from 45 s on in checks every 10 s, up to 300 s; each point
+    # that stopped early is settled by that very rule, each that ran on was not
+    from rig.classify import SettleRule, settle_code
+
+    w, a = _grid()
+    idx = np.arange(0, w.size, 7)
+    base = LoopParameters()
+    cfg = ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
+    rule = SettleRule()
+    window = rule.periods / base.f_r_hz
+    xs, ps = [], []
+    for k in idx:
+        ps.append(
+            parameter_vector(base.replace(wbar=float(w[k]), a_v=float(a[k]), a_r=float(a[k])))
+        )
+        xs.append(initial_state(0.3))
+    xs, ps = np.array(xs), np.array(ps)
+    cs = np.repeat(classifier_init(cfg)[None, :], idx.size, axis=0)
+    cap, seg = round(300 / 0.035), round(10 / 0.035)
+    steps = advance_pool(
+        xs,
+        ps,
+        cs,
+        cap,
+        rule="settled",
+        n_min=N_45S,
+        check_every=seg,
+        params=(cfg.floor_rad, cfg.g_tol_per_s, window, rule.rel_change, rule.n_se),
+        parallel=True,
+    )
+    codes = np.array(
+        [settle_code(c, cfg.floor_rad, window, rule.rel_change, rule.n_se) for c in cs]
+    )
+    early = steps < cap
+    assert early.any() and (steps >= N_45S).all() and (steps[early] % seg == 0).all()
+    assert (codes[early] >= 0).all()
+    assert (codes[~early] < 0).all()
