@@ -24,7 +24,15 @@ import numpy as np
 import xarray as xr
 
 from stability import PAPER, LoopParameters, provenance
-from stability.outputs import check_replace, no_space, remove_ours, swap_in, written_beside
+from stability.outputs import (
+    ForeignOutputError,
+    check_replace,
+    is_our_store,
+    no_space,
+    remove_ours,
+    swap_in,
+    written_beside,
+)
 
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig
@@ -464,6 +472,10 @@ def store_target(path, resume: bool, force: bool) -> Path:
     if not force:
         raise FileExistsError(f"--out {p}: exists; pass --force to replace it or --resume")
     check_replace(p, True, "--out")
+    if p.suffix != ".nc" and not is_our_store(p):  # ours, but a record or a report
+        raise ForeignOutputError(
+            f"--out {p}: not a sweep store; --force replaces a sweep store with a sweep store"
+        )
     if part.exists() or part.is_symlink():
         remove_ours(part)
         runs = part.with_name(part.name + ".runs")

@@ -45,6 +45,7 @@ __all__ = [
     "MemoryLimitError",
     "written_by_us",
     "foreign_files",
+    "is_our_store",
     "check_replace",
     "atomic_write_text",
     "atomic_write_json",
@@ -114,6 +115,14 @@ def _ours_store(path: Path) -> bool:
     if isinstance(v3, dict) and _ours_json(v3.get("attributes")):
         return True
     return _ours_json(_json_head(path / ".zattrs"))
+
+
+def is_our_store(path) -> bool:
+    """True when ``path`` is a Zarr store this toolkit wrote, or an empty folder."""
+    p = Path(path)
+    if p.is_symlink() or not p.is_dir():
+        return False
+    return not any(p.iterdir()) or _ours_store(p)
 
 
 def _ours_file(path: Path) -> bool:
