@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = [
+    "plot_criticality",
     "COLORS",
     "FIGURE_FORMATS",
     "plot_tongue",
@@ -130,9 +131,9 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
         a = np.asarray(b.abar)
         valid = np.asarray(band.linear_valid, bool)
         drawn_lin = drawn_mc = False
-        for edge, sig, sig_mc in (
-            (b.wbar_low, band.wbar_low_sigma, band.wbar_low_sigma_sampled),
-            (b.wbar_high, band.wbar_high_sigma, band.wbar_high_sigma_sampled),
+        for edge, sig, pct in (
+            (b.wbar_low, band.wbar_low_sigma, band.wbar_low_band),
+            (b.wbar_high, band.wbar_high_sigma, band.wbar_high_band),
         ):
             edge = np.asarray(edge, float)
             ok = np.isfinite(edge) & np.isfinite(sig) & valid
@@ -141,12 +142,12 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
                     a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.18, lw=0
                 )
                 drawn_lin = True
-            # where linear propagation fails, the Monte-Carlo spread of the edges
-            mc = np.isfinite(edge) & np.isfinite(sig_mc) & ~valid
+            # where linear propagation fails, the [16, 84] percentiles of the
+            # Monte-Carlo edges of the same tongue (the JSON's wbar_*_band)
+            pct = np.asarray(pct, float)
+            mc = np.isfinite(edge) & np.all(np.isfinite(pct), axis=1) & ~valid
             if mc.any():
-                ax.fill_betweenx(
-                    a[mc], (edge - sig_mc)[mc], (edge + sig_mc)[mc], color=c, alpha=0.08, lw=0
-                )
+                ax.fill_betweenx(a[mc], pct[mc, 0], pct[mc, 1], color=c, alpha=0.08, lw=0)
                 drawn_mc = True
         if drawn_lin:
             lab = "+-1 sigma (beta, f_r), linear propagation"
@@ -154,7 +155,13 @@ def plot_tongue(result, path=None, *, metadata=None, ax=None):
                 lab += f" (valid for abar >= {band.valid_above_abar:.3g})"
             ax.fill_between([], [], color=c, alpha=0.18, label=lab)
         if drawn_mc:
-            ax.fill_between([], [], color=c, alpha=0.08, label="+-1 sigma (beta, f_r), Monte Carlo")
+            ax.fill_between(
+                [],
+                [],
+                color=c,
+                alpha=0.08,
+                label=f"16-84 % of the {band.monte_carlo} tongue's edges (beta, f_r), Monte Carlo",
+            )
     ax.plot([0.98], [0.19], "o", color="k", ms=4)
     ax.annotate(
         "Fig. 2 mixed", (0.98, 0.19), textcoords="offset points", xytext=(5, -10), fontsize=8
@@ -502,3 +509,39 @@ def plot_time_series(panels, path=None):
     if path is not None:
         return save_figure(fig, path, {"figure": "time series"})
     return fig
+
+
+def plot_criticality(results, path=None, *, metadata=None):
+    """l1 along both edges of the tongue against abar (`stability.tongue_criticality`).
+
+    Parameters
+    ----------
+    results : dict
+        label -> CriticalityResult; each is drawn as two curves (lower edge
+        solid, upper dashed) with its Bautin points marked.
+    path : str or Path, optional
+        Where to save (PNG, SVG or PDF by extension).
+    metadata : dict, optional
+        Provenance embedded in the file.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, r) in enumerate(results.items()):
+        c = colors[k % len(colors)]
+        a = np.asarray(r.boundary.abar)
+        ax.plot(a, r.low.l1, color=c, lw=1.6, label=f"{label}, lower edge")
+        ax.plot(a, r.high.l1, color=c, lw=1.6, ls="--", label=f"{label}, upper edge")
+        for b in r.bautin:
+            ax.plot([b.abar], [0.0], "o", color=c, ms=5)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel(r"coupling $\bar a$")
+    ax.set_ylabel(r"first Lyapunov coefficient $l_1$ [1/rad$^2$]")
+    ax.set_title("l1 < 0: soft onset (supercritical); l1 > 0: hard (subcritical)", fontsize=10)
+    ax.legend(fontsize=7, loc="lower left")
+    if path is None:
+        return fig
+    return save_figure(fig, path, metadata)

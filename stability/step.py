@@ -22,8 +22,12 @@ phi_0, both pendula at rest.
 
 The step is written in lanes (`rk5_lanes`, `virtual_lanes`, `real_lanes`,
 `loop_lanes`): a block of points advances together, each Runge-Kutta stage
-evaluated for all of them before the next, so that their chains of sin and
-cos evaluations overlap in the processor (the batch engine's speed). One
+evaluated for all of them before the next, states, parameters and stages
+stored as structures of arrays (a row a quantity, a column a point), with
+no branch and no call in the loops over the lanes (sin and cos are the
+step's own `sincos`, inlined), so that the compiler evaluates 4 lanes in
+one vector instruction (AVX2; packed ymm instructions in the generated
+code) and the batch engine runs at the speed of the processor. One
 point is one lane of the same code (`rk5_pendulum`, `virtual_step`,
 `real_step`, `loop_step`): each lane's arithmetic is the same in the same
 order, so a point gives the same bits alone or in a block.
@@ -61,6 +65,7 @@ import numpy as np
 from .params import LoopParameters
 
 __all__ = [
+    "STEP_VERSION",
     "ButcherTableau",
     "CASH_KARP",
     "rk5_lanes",
@@ -85,6 +90,7 @@ __all__ = [
     "PAR_SIZE",
     "second_difference",
     "pendulum_accel",
+    "sincos",
     "rk5_pendulum",
     "virtual_step",
     "real_step",
@@ -174,7 +180,14 @@ PAR_DELAY = 9
 PAR_VELOCITY = 10
 PAR_SIZE = 11
 
+#: Version of the loop step's numbers: changed whenever a point's bits change (the
+#: scheme, sin and cos, the order of operations). Stores record it, and a sweep is
+#: resumed only by the step that began it.
+STEP_VERSION = "cash-karp-5/sincos-cw3-fdlibm/2"
+
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# inlined into their callers (numba IR), so that lane loops calling them vectorise
+_jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @_jit
@@ -183,7 +196,89 @@ def second_difference(x_n, x_n1, x_n2, dt):
     return (x_n - 2.0 * x_n1 + x_n2) / (dt * dt)
 
 
-@_jit
+# sin and cos of the step: Cody-Waite reduction by pi/2 with pi/2 in three parts
+# of at most 33 significant bits and a tail (the constants of FreeBSD's
+# e_rem_pio2.c), then the minimax polynomials of FreeBSD's k_sin.c and k_cos.c
+# on [-pi/4, pi/4] (Sun Microsystems' fdlibm, "freely granted" licence), the
+# quadrant chosen by arithmetic: no branch, no table, no call, so that the
+# compiler can evaluate it for several lanes in one vector instruction.
+_INVPIO2 = 6.36619772367581382433e-01  # 2 / pi
+_PIO2_1 = 1.57079632673412561417e00  # first 31 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11  # next 32 bits
+_PIO2_3 = 2.02226624871116645580e-21  # next 28 bits
+_PIO2_3T = 8.47842766036889956997e-32  # pi/2 - _PIO2_1 - _PIO2_2 - _PIO2_3
+_S1 = -1.66666666666666324348e-01
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1 = 4.16666666666666019037e-02
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+_RND = 6755399441055744.0  # 1.5 * 2**52: (y + _RND) - _RND is y rounded to a whole number
+
+
+@_jit_inline
+def _two_sum(a, b):
+    # s + e = a + b exactly (Knuth's TwoSum, no branch)
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@_jit_inline
+def sincos(x):
+    """sin(x) and cos(x) of the loop step, branch-free, within 1 ulp of the C library.
+
+    Reduction: n = round(2x / pi), y = x - n pi/2 as a double-double (y0, y1),
+    exact for |n| < 2**20 (|x| < 1.6e6 rad; beyond, an absolute error of about
+    |x| 1e-16 rad), pi/2 in four parts (about 160 bits; FreeBSD msun,
+    e_rem_pio2.c); sin and cos of y by the minimax polynomials of FreeBSD's
+    k_sin.c and k_cos.c (error < 2**-58 on [-pi/4, pi/4]); the quadrant n mod 4
+    picks and signs them by multiplication with 0, 1 and -1 (exact). Measured
+    against ``math.sin`` and ``math.cos``: at most 1 ulp apart over |x| <= 1e4
+    (tests/test_step.py).
+
+    Parameters
+    ----------
+    x : float
+        Angle [rad].
+
+    Returns
+    -------
+    (float, float)
+        sin(x), cos(x); NaN for x infinite or NaN.
+    """
+    fn = (x * _INVPIO2 + _RND) - _RND
+    r = x - fn * _PIO2_1  # exact: fn * _PIO2_1 has at most 53 bits, and Sterbenz
+    y0, e = _two_sum(r, -(fn * _PIO2_2))
+    y0, y1 = _two_sum(y0, (e - fn * _PIO2_3) - fn * _PIO2_3T)
+    z = y0 * y0
+    w = z * z
+    # k_sin.c with the tail y1
+    rs = _S2 + z * (_S3 + z * _S4) + z * w * (_S5 + z * _S6)
+    v = z * y0
+    sk = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * _S1)
+    # k_cos.c
+    rc = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    w1 = 1.0 - hz
+    ck = w1 + (((1.0 - w1) - hz) + (z * rc - y0 * y1))
+    # quadrant q = n mod 4 in {0, 1, 2, 3}; odd = q mod 2; hi = q // 2
+    q = fn - 4.0 * (((fn - 1.5) * 0.25 + _RND) - _RND)
+    odd = q - 2.0 * (((q - 0.5) * 0.5 + _RND) - _RND)
+    hi = 0.5 * (q - odd)
+    # sin: s, c, -s, -c and cos: c, -s, -c, s for q = 0, 1, 2, 3
+    sin_x = (1.0 - 2.0 * hi) * (odd * ck + (1.0 - odd) * sk)
+    cos_x = (1.0 - 2.0 * (hi + odd - 2.0 * hi * odd)) * (odd * sk + (1.0 - odd) * ck)
+    return sin_x, cos_x
+
+
+@_jit_inline
 def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     """Angular acceleration of a horizontally driven damped pendulum.
 
@@ -193,6 +288,8 @@ def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     With ``forcing = a_v f''_v`` this is the virtual pendulum, eqs. (1)/(4);
     with ``forcing = -a_r f''_r`` the real one, eq. (3) (the lever arm
     reverses the sign). ``cq = cc = 0`` gives the paper's linear damping.
+    sin and cos are those of `sincos`; the damping terms are chosen by
+    selects, not branches, so that lanes vectorise.
 
     Parameters
     ----------
@@ -216,15 +313,11 @@ def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     float
         Angular acceleration [rad/s^2].
     """
-    acc = -2.0 * beta * v - omega2 * math.sin(x) - forcing * math.cos(x)
-    if cq != 0.0:
-        acc -= cq * v * abs(v)
-    if cc != 0.0:
-        if v > 0.0:
-            acc -= cc
-        elif v < 0.0:
-            acc += cc
-    return acc
+    s, c = sincos(x)
+    acc = -2.0 * beta * v - omega2 * s - forcing * c
+    quad = cq * v * abs(v) if cq != 0.0 else 0.0
+    coul = cc if v > 0.0 else (-cc if v < 0.0 else 0.0)
+    return (acc - quad) - coul
 
 
 # Rows of the lane scratch array ``w`` (shape (W_ROWS, L)) of the lane functions:
@@ -344,48 +437,51 @@ def rk5_pendulum(x, v, h, beta, cq, cc, omega2, forcing):
 def virtual_lanes(xs, ps, w):
     """Steps 1-4 of the loop for L points: from measured theta_n to drive_n.
 
+    Structure of arrays: quantity by row, lane by column, so that every loop
+    over the lanes reads and writes contiguous memory and vectorises.
+
     Parameters
     ----------
-    xs : ndarray, shape (L, STATE_SIZE + delay)
-        Loop states, updated in place (virtual pendulum, theta history,
-        delay line).
-    ps : ndarray, shape (L, PAR_SIZE)
-        Parameter vectors of `parameter_vector`.
+    xs : ndarray, shape (STATE_SIZE + delay, L)
+        Loop states, one column a point, updated in place (virtual pendulum,
+        theta history, delay line).
+    ps : ndarray, shape (PAR_SIZE, L)
+        Parameter vectors of `parameter_vector`, one column a point.
     w : ndarray, shape (W_ROWS, L)
         Scratch; on entry row W_THETA holds theta_n [rad]; on exit rows
         W_DRIVE and W_FV hold drive_n [rad] (the actuator command f_{r,n})
         and f''_{v,n} [rad/s^2] of eq. (2).
     """
-    n = xs.shape[0]
+    n = xs.shape[1]
     for i in range(n):
-        dt = ps[i, PAR_DT]
+        dt = ps[PAR_DT, i]
         theta_n = w[W_THETA, i]
-        fv = second_difference(theta_n, xs[i, STATE_TH1], xs[i, STATE_TH2], dt)
-        xs[i, STATE_TH2] = xs[i, STATE_TH1]
-        xs[i, STATE_TH1] = theta_n
+        fv = second_difference(theta_n, xs[STATE_TH1, i], xs[STATE_TH2, i], dt)
+        xs[STATE_TH2, i] = xs[STATE_TH1, i]
+        xs[STATE_TH1, i] = theta_n
         w[W_FV, i] = fv
-        w[_W_X, i] = xs[i, STATE_PHI]
-        w[_W_V, i] = xs[i, STATE_PHID]
+        w[_W_X, i] = xs[STATE_PHI, i]
+        w[_W_V, i] = xs[STATE_PHID, i]
         w[_W_H, i] = dt
-        w[_W_BETA, i] = ps[i, PAR_BETA_V]
+        w[_W_BETA, i] = ps[PAR_BETA_V, i]
         w[_W_CQ, i] = 0.0
         w[_W_CC, i] = 0.0
-        w[_W_OM2, i] = ps[i, PAR_OMEGA_V2]
-        w[_W_F, i] = ps[i, PAR_AV] * fv
+        w[_W_OM2, i] = ps[PAR_OMEGA_V2, i]
+        w[_W_F, i] = ps[PAR_AV, i] * fv
     rk5_lanes(w)
     for i in range(n):
-        phi = w[_W_X, i]
-        xs[i, STATE_PHI] = phi
-        xs[i, STATE_PHID] = w[_W_V, i]
-        d = int(ps[i, PAR_DELAY])
-        if d == 0:
-            drive = phi
-        else:
-            drive = xs[i, STATE_SIZE + d - 1]
-            for k in range(d - 1, 0, -1):
-                xs[i, STATE_SIZE + k] = xs[i, STATE_SIZE + k - 1]
-            xs[i, STATE_SIZE] = phi
-        w[W_DRIVE, i] = drive
+        xs[STATE_PHI, i] = w[_W_X, i]
+        xs[STATE_PHID, i] = w[_W_V, i]
+        w[W_DRIVE, i] = w[_W_X, i]
+    if xs.shape[0] > STATE_SIZE:  # a delay line in some lane: drive_n = phi_{n-d}
+        for i in range(n):
+            d = int(ps[PAR_DELAY, i])
+            if d > 0:
+                phi = w[_W_X, i]
+                w[W_DRIVE, i] = xs[STATE_SIZE + d - 1, i]
+                for k in range(d - 1, 0, -1):
+                    xs[STATE_SIZE + k, i] = xs[STATE_SIZE + k - 1, i]
+                xs[STATE_SIZE, i] = phi
 
 
 @_jit
@@ -394,51 +490,52 @@ def real_lanes(xs, ps, w):
 
     Parameters
     ----------
-    xs : ndarray, shape (L, STATE_SIZE + delay)
-        Loop states, updated in place (real pendulum, drive history).
-    ps : ndarray, shape (L, PAR_SIZE)
-        Parameter vectors; the real pendulum's entries may differ from the
-        nominal ones the virtual pendulum is given.
+    xs : ndarray, shape (STATE_SIZE + delay, L)
+        Loop states, one column a point, updated in place (real pendulum,
+        drive history).
+    ps : ndarray, shape (PAR_SIZE, L)
+        Parameter vectors, one column a point; the real pendulum's entries
+        may differ from the nominal ones the virtual pendulum is given.
     w : ndarray, shape (W_ROWS, L)
         Scratch; on entry row W_DRIVE holds drive_n [rad]; on exit row W_FR
         holds f''_{r,n} [rad/s^2], the second difference of the drive.
     """
-    n = xs.shape[0]
+    n = xs.shape[1]
     for i in range(n):
-        dt = ps[i, PAR_DT]
+        dt = ps[PAR_DT, i]
         drive = w[W_DRIVE, i]
-        fr = second_difference(drive, xs[i, STATE_DR1], xs[i, STATE_DR2], dt)
-        xs[i, STATE_DR2] = xs[i, STATE_DR1]
-        xs[i, STATE_DR1] = drive
-        th = xs[i, STATE_TH]
-        thd = xs[i, STATE_THD]
-        if ps[i, PAR_VELOCITY] != 0.0:
-            thd = (th - xs[i, STATE_THP]) / dt
-        xs[i, STATE_THP] = th
+        fr = second_difference(drive, xs[STATE_DR1, i], xs[STATE_DR2, i], dt)
+        xs[STATE_DR2, i] = xs[STATE_DR1, i]
+        xs[STATE_DR1, i] = drive
+        th = xs[STATE_TH, i]
+        # the "difference" velocity mode, chosen by a select (no branch)
+        thd = (th - xs[STATE_THP, i]) / dt if ps[PAR_VELOCITY, i] != 0.0 else xs[STATE_THD, i]
+        xs[STATE_THP, i] = th
         w[W_FR, i] = fr
         w[_W_X, i] = th
         w[_W_V, i] = thd
         w[_W_H, i] = dt
-        w[_W_BETA, i] = ps[i, PAR_BETA_R]
-        w[_W_CQ, i] = ps[i, PAR_CQ_R]
-        w[_W_CC, i] = ps[i, PAR_CC_R]
-        w[_W_OM2, i] = ps[i, PAR_OMEGA_R2]
-        w[_W_F, i] = -ps[i, PAR_AR] * fr
+        w[_W_BETA, i] = ps[PAR_BETA_R, i]
+        w[_W_CQ, i] = ps[PAR_CQ_R, i]
+        w[_W_CC, i] = ps[PAR_CC_R, i]
+        w[_W_OM2, i] = ps[PAR_OMEGA_R2, i]
+        w[_W_F, i] = -ps[PAR_AR, i] * fr
     rk5_lanes(w)
     for i in range(n):
-        xs[i, STATE_TH] = w[_W_X, i]
-        xs[i, STATE_THD] = w[_W_V, i]
+        xs[STATE_TH, i] = w[_W_X, i]
+        xs[STATE_THD, i] = w[_W_V, i]
 
 
 @_jit
 def loop_lanes(xs, ps, w):
     """One whole loop step in simulation for L points: `virtual_lanes` then `real_lanes`.
 
-    On exit the rows W_THETA, W_DRIVE, W_FV, W_FR of ``w`` hold theta_n
-    (before the step), drive_n, f''_v,n and f''_r,n of every lane.
+    ``xs`` (STATE_SIZE + delay, L) and ``ps`` (PAR_SIZE, L) hold a point per
+    column. On exit the rows W_THETA, W_DRIVE, W_FV, W_FR of ``w`` hold
+    theta_n (before the step), drive_n, f''_v,n and f''_r,n of every lane.
     """
-    for i in range(xs.shape[0]):
-        w[W_THETA, i] = xs[i, STATE_TH]
+    for i in range(xs.shape[1]):
+        w[W_THETA, i] = xs[STATE_TH, i]
     virtual_lanes(xs, ps, w)
     real_lanes(xs, ps, w)
 
@@ -463,7 +560,7 @@ def virtual_step(x, p, theta_n):
     """
     w = np.empty((W_ROWS, 1))
     w[W_THETA, 0] = theta_n
-    virtual_lanes(x.reshape((1, x.size)), p.reshape((1, p.size)), w)
+    virtual_lanes(x.reshape((x.size, 1)), p.reshape((p.size, 1)), w)
     return w[W_DRIVE, 0], w[W_FV, 0]
 
 
@@ -478,7 +575,7 @@ def real_step(x, p, drive):
     """
     w = np.empty((W_ROWS, 1))
     w[W_DRIVE, 0] = drive
-    real_lanes(x.reshape((1, x.size)), p.reshape((1, p.size)), w)
+    real_lanes(x.reshape((x.size, 1)), p.reshape((p.size, 1)), w)
     return w[W_FR, 0]
 
 
@@ -498,7 +595,7 @@ def loop_step(x, p):
         theta_n [rad], drive_n [rad], f''_v,n and f''_r,n [rad/s^2].
     """
     w = np.empty((W_ROWS, 1))
-    loop_lanes(x.reshape((1, x.size)), p.reshape((1, p.size)), w)
+    loop_lanes(x.reshape((x.size, 1)), p.reshape((p.size, 1)), w)
     return w[W_THETA, 0], w[W_DRIVE, 0], w[W_FV, 0], w[W_FR, 0]
 
 

@@ -7,12 +7,15 @@ written as the run goes, to runs/ unless --out is given.
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
-from rig import RunSpec, parse_backend, read_record, run_experiment
 from stability import check_memory
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
+
+if TYPE_CHECKING:
+    from rig import RunSpec
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
@@ -25,6 +28,8 @@ def add_parser(p) -> None:
 
 def check_backend(spec: str) -> str:
     """Refuse an unknown backend before anything runs."""
+    from rig import parse_backend
+
     try:
         parse_backend(spec)
     except ValueError as exc:
@@ -56,6 +61,8 @@ def run(args) -> int:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
     spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
+    from rig import run_experiment
+
     outcome = run_experiment(spec, out, force=args.force)
     return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
 
@@ -80,7 +87,7 @@ def check_run_memory(n_steps: int, actuator_delay: int) -> None:
 
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
     """The RunSpec of the loop commands' flags (its size checked against the memory limit)."""
-    from rig import n_steps_for
+    from rig import RunSpec, n_steps_for
 
     check_run_memory(n_steps_for(extra["duration_s"], params.dt_s), opts.actuator_delay_steps)
     if args.backend.startswith("serial:"):
@@ -110,6 +117,8 @@ def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
 def emit(args, d: dict, record: str, plot, summary) -> int:
     """Draw the record if asked, then print the JSON or the summary."""
     if plot is not None:
+        from rig import read_record
+
         from ..figures import plot_run
 
         plot_run(read_record(record), plot)

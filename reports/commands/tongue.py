@@ -9,11 +9,15 @@ from __future__ import annotations
 import csv
 import sys
 import time
+from typing import TYPE_CHECKING
 
-from stability import PAPER, TongueRequest, compute_tongue, provenance
+from stability import PAPER, provenance
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import calibration_of
+
+if TYPE_CHECKING:
+    from stability import TongueRequest
 
 HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty band"
 
@@ -57,6 +61,8 @@ def add_parser(p) -> None:
 
 
 def _request(args) -> tuple[TongueRequest, dict]:
+    from stability import TongueRequest
+
     sources = {}
     cal = calibration_of(args)
     from_cal = {} if cal is None else {"beta": cal.beta, "f_r": cal.f_r}
@@ -171,6 +177,8 @@ def run(args) -> int:
         raise UsageError(
             f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot_path)!r}"
         )
+    from stability import compute_tongue
+
     result = compute_tongue(req, derive_=args.derive, latex=args.latex)
     out = result.to_dict()
     out["sources"] = sources
@@ -270,7 +278,13 @@ def _summary(out, f) -> None:
             )
         note = r["edge"] or ""
         if sig and r["edge"] is None and not r.get("sigma_linear_valid", True):
-            note = "sigma: linear propagation not valid here"
+            bands = [r.get("wbar_low_band"), r.get("wbar_high_band")]
+            if all(bands):
+                note = "linear sigma not valid; Monte-Carlo 16-84 %: " + ", ".join(
+                    f"[{b[0]:.4f}, {b[1]:.4f}]" for b in bands
+                )
+            else:
+                note = "sigma: linear propagation not valid here"
         f.write(line + f"  {note}\n")
     if "bautin" in out:
         pts = ", ".join(f"{b['edge']} edge at abar = {b['abar']:.4f}" for b in out["bautin"])
