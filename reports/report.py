@@ -251,8 +251,8 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
                     f"{flag} {p}: lies inside {out / n}, which --force replaces; move it "
                     "out of the report folder or choose another --out"
                 )
-    for n in taken:
-        bad = foreign_files(out / n)
+    for n in taken:  # report.html and report.pdf are ours with report.json; folders walked
+        bad = foreign_files(out / n) if (out / n).is_dir() else []
         if bad:
             raise ForeignOutputError(
                 f"--out {out}: {bad[0]} was not written by interreality and --force would "
