@@ -502,8 +502,9 @@ def calibrate_recording(
             "f_r": float(fit.params[1] / (2 * math.pi)),
             "coefficient": c,
             "coefficient_sigma": c_sig,
-            # an extra friction term must come out positive to be physical
-            "physical": c is None or c > -2 * c_sig,
+            # an extra friction term, and beta, must come out positive to be physical
+            "physical": (c is None or c > -2 * c_sig)
+            and float(fit.params[0]) > -2 * float(np.sqrt(max(fit.cov[0, 0], 0.0))),
         }
     chosen = ref_fit.model
     best = table[chosen]["bic"]

@@ -200,7 +200,10 @@ def ukf_fit(
     out = None
     for k in range(passes):
         last = k == passes - 1
-        out = _pass(t, y, z0, p0, r, model, sigma_rad, smooth=last)
+        # a diverging filter overflows inside filterpy; it ends as a ValueError
+        # (NaN in the covariance) that the caller handles, not as stderr noise
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = _pass(t, y, z0, p0, r, model, sigma_rad, smooth=last)
         if not last:
             # re-centre: smoothed initial state is not available in a pure
             # forward pass, so back-propagate the final parameters' estimate

@@ -249,6 +249,15 @@ def test_refusals_folder_header_only_twice_and_output_over_input(tmp_path, capsy
         assert code == 2 and msg in err, (args, err)
         assert len(err.strip().splitlines()) == 1 and out == ""
     assert good.read_bytes() == before and not (tmp_path / "never.json").exists()
+    # a decay record the toolkit wrote is still an input: --force does not replace it
+    from rig import RunSpec, SimOptions, record_decay
+    from stability import LoopParameters
+
+    spec = RunSpec(LoopParameters(), duration_s=8.0, sim=SimOptions(counts_per_rev=4096))
+    rec = record_decay(spec, tmp_path / "d.csv").record
+    kept = open(rec, "rb").read()
+    code, out, err = _cli(capsys, "calibrate", rec, "--out", rec, "--force")
+    assert code == 2 and "never overwrites an input" in err and open(rec, "rb").read() == kept
 
 
 def test_100khz_decay_is_decimated(tmp_path):
