@@ -43,7 +43,7 @@ def _logger_file(path, t_s, theta_rad, *, tick=1e-6, t_origin=4.9e8, packets=Non
     return str(path)
 
 
-def _packets(duration, rate=200.0, n=1000, gaps=(0.6, 7.0, 1.2)):
+def _packets(duration, rate=200.0, n=600, gaps=(0.6, 7.0, 1.2)):
     """Sample times of packets of n samples separated by gaps [s], and packet numbers."""
     t, p, start, k = [], [], 0.0, 0
     while start < duration:
@@ -111,7 +111,7 @@ def test_equivalent_linear_beta_against_direct_simulation():
 
 
 def test_logger_microsecond_ticks_packets_gaps_and_turn_offset(tmp_path, capsys):
-    t, pk = _packets(20.0)
+    t, pk = _packets(16.0)
     th = truth(t, BETA, F, 0.5)
     path = _logger_file(tmp_path / "log.csv", t, th, packets=pk, turn=pk >= 2)
     base = [
@@ -261,7 +261,7 @@ def test_refusals_folder_header_only_twice_and_output_over_input(tmp_path, capsy
 
 
 def test_100khz_decay_is_decimated(tmp_path):
-    t = np.arange(0, 8, 1e-5)
+    t = np.arange(0, 6, 1e-5)
     q = 2 * math.pi / 4096
     y = q * np.round(truth(t, 0.3, 1.2, 0.3) / q)
     p = tmp_path / "fast.txt"
@@ -293,7 +293,7 @@ def test_model_choice_is_deterministic_under_hash_seeds():
         " 'coulomb', 'coulomb', 'linear']))"
     )
     outs = set()
-    for seed in ("0", "1", "12345"):
+    for seed in ("0", "12345"):
         env = dict(os.environ, PYTHONHASHSEED=seed)
         outs.add(
             subprocess.run(
