@@ -10,8 +10,8 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ident import ReadOptions, RecordingError, calibrate
 from stability import (
     AMPLITUDE_OF_INTEREST_RAD,
     atomic_write_json,
@@ -21,6 +21,9 @@ from stability import (
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
+
+if TYPE_CHECKING:
+    from ident import ReadOptions
 
 HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
 
@@ -80,6 +83,8 @@ def _col(v):
 
 def read_options(args) -> ReadOptions:
     """ReadOptions from the flags."""
+    from ident import ReadOptions, RecordingError
+
     cpr = None if args.counts_per_rev is None else whole("counts-per-rev", args.counts_per_rev, 1)
     rate = None if args.sample_rate is None else parse_number("sample-rate", args.sample_rate)
     segs = None
@@ -134,6 +139,8 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def run(args) -> int:
     """Parse, calibrate, write, print."""
+    from ident import RecordingError, calibrate
+
     opts = read_options(args)
     amp = parse_number("at-amplitude", args.at_amplitude)
     if not 0 < amp < math.pi:
