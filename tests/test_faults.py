@@ -91,6 +91,24 @@ def _nothing(root: Path):
     pass
 
 
+def _decay_text(root: Path):
+    t = np.arange(0, 10, 0.02)
+    y = 0.3 * np.exp(-0.3 * t) * np.cos(2 * np.pi * 1.2 * t)
+    lines = "".join(f"{a} {b}\n" for a, b in zip(t, y, strict=True))
+    (root / "x.txt").write_text("t theta\n" + lines)
+
+
+def _coupled_record(root: Path):
+    from rig import COLUMNS
+
+    rows = [",".join(COLUMNS)]
+    for n in range(400):
+        th = 0.2 * float(np.cos(2 * np.pi * 1.57 * n * 0.035))
+        rows.append(f"{n},{n * 0.035!r},{th!r},0.1,0.0,0.0,{0.01 * float(np.sin(n))!r},,")
+    (root / "r.csv").write_text("\n".join(rows) + "\n")
+    (root / "r.json").write_text(json.dumps({"kind": "run", "software": "interreality"}))
+
+
 # (case, setup, argv, exit status, message fragment, files kept as they were, files absent)
 # fmt: off
 CASES = [
@@ -124,6 +142,9 @@ CASES = [
     ("report --force with an input inside an output", _report_with_input_inside,
      ["report", "--out", "proj", "--force", "--decay", "proj/data/decay.csv"], 2,
      "lies inside", ["proj/data/decay.csv", "proj/report.json"], ["proj/.replaced"]),
+    ("calibrate X --out X --force", _decay_text,
+     ["calibrate", "x.txt", "--out", "x.txt", "--force"], 2, "never overwrites an input",
+     ["x.txt"], []),
     ("run --out on a folder", _foreign_dir, [*RUN, "--out", "d", "--force"], 2,
      "is a folder", ["d/keep/a.txt"], []),
     ("run --out on an existing record without --force", _file("r.csv"), [*RUN, "--out", "r.csv"],
@@ -190,6 +211,16 @@ CASES = [
      "expected a TOML rig description", ["rig.toml"], ["runs"]),
     ("rig: an unknown key", _rig("[encoder]\ncpr = 4\n"), [*RUN, "--rig", "rig.toml"], 2,
      "unknown key encoder.cpr", ["rig.toml"], ["runs"]),
+    ("calibrate a file given twice", _decay_text,
+     ["calibrate", "x.txt", "./x.txt", "--out", "c.json"], 2, "given twice", ["x.txt"],
+     ["c.json"]),
+    ("calibrate a header-only CSV", _file("h.csv", "time,angle\n"),
+     ["calibrate", "h.csv", "--out", "c.json"], 2, "no data lines", ["h.csv"], ["c.json"]),
+    ("calibrate a folder", _foreign_dir, ["calibrate", "d", "--out", "c.json"], 2,
+     "d: is a folder", ["d/keep/a.txt"], ["c.json"]),
+    ("calibrate a record of a coupled run", _coupled_record,
+     ["calibrate", "r.csv", "--out", "c.json"], 2, "a record of a coupled run",
+     ["r.csv", "r.json"], ["c.json"]),
     ("report --experiment a header-only record", _header_only,
      ["report", "--experiment", "h.csv", "--out", "rep"], 2, "holds no samples",
      ["h.csv", "h.json"], []),
