@@ -841,7 +841,22 @@ class CalibrationResult:
                     "time": meta.get("time"),
                 }
             )
-        return d
+        return _finite(d)
+
+
+def _finite(obj):
+    """NaN and infinities as None (they are not JSON); numpy scalars as Python's."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _finite(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def _combine(values, stat, sys_):
