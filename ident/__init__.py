@@ -1,19 +1,33 @@
 """ident: calibration of a real pendulum, beta and f_r from free decays.
 
 Builds on stability/ (the equations, the damping model and the integrator).
-`calibrate` reads recordings (`ident.io`), prepares the decay
-(`ident.prepare`), fits the filterpy unscented Kalman filter with the
+`calibrate` reads recordings (`ident.io`), splits them into free-decay
+events and prepares each (`ident.prepare`), fits the filterpy unscented Kalman filter with the
 parameters in the state (`ident.ukf`), selects the damping model and reports
-the classical cross-checks (`ident.methods`). `OnlineEstimator` follows a
+the classical cross-checks (`ident.methods`) for each decay
+(`ident.fit`), with the systematic terms and the combination of decays of
+`ident.uncertainty`. `OnlineEstimator` follows a
 decay sample by sample. ident/ does not import rig/.
 """
 
 from . import calibrate as _calibrate
-from . import io, methods, prepare, ukf
+from . import checks, fit, io, methods, prepare, ukf, uncertainty
 from .calibrate import *  # noqa: F403
+from .checks import *  # noqa: F403
+from .fit import *  # noqa: F403
 from .io import *  # noqa: F403
 from .methods import *  # noqa: F403
 from .prepare import *  # noqa: F403
 from .ukf import *  # noqa: F403
+from .uncertainty import *  # noqa: F403
 
-__all__ = [*_calibrate.__all__, *io.__all__, *methods.__all__, *prepare.__all__, *ukf.__all__]
+__all__ = [
+    *_calibrate.__all__,
+    *checks.__all__,
+    *fit.__all__,
+    *io.__all__,
+    *methods.__all__,
+    *prepare.__all__,
+    *ukf.__all__,
+    *uncertainty.__all__,
+]

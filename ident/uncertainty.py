@@ -1,0 +1,205 @@
+"""Uncertainty of a calibration: the systematic terms and the combination of decays.
+
+The quantities of one fit (beta, f_r and the equivalent linear damping at an
+amplitude, each with its statistical sigma), the systematic terms that
+`ident.calibrate_recording` adds (the damping models by their evidence, the
+two halves of the decay in time, the swings near the stated amplitude), the
+combination of several decays and their pairwise pulls, and the
+deterministic choice of one damping model among decays. The rules are
+documented in `ident.calibrate` and docs/calibration.md.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from stability import DampingModel, equivalent_linear_beta
+
+from .ukf import DAMPING_MODELS, UKFFit, ukf_fit
+
+__all__ = ["choose_model"]
+
+
+def _quantities(fit: UKFFit, infl: float, amplitude: float) -> dict:
+    """beta [1/s], f_r [Hz] and beta_eq(A) [1/s] of one fit, each (value, stat sigma)."""
+    p, cov = fit.params, fit.cov * infl**2
+    beta, w0 = float(p[0]), float(p[1])
+    out = {
+        "beta": (beta, math.sqrt(max(cov[0, 0], 0.0))),
+        "f_r": (w0 / (2 * math.pi), math.sqrt(max(cov[1, 1], 0.0)) / (2 * math.pi)),
+    }
+    c = float(p[3]) if p.size > 3 else 0.0
+    dm = DampingModel(
+        max(beta, 0.0),
+        max(c, 0.0) if fit.model == "quadratic" else 0.0,
+        max(c, 0.0) if fit.model == "coulomb" else 0.0,
+    )
+    eq = equivalent_linear_beta(dm, amplitude, max(w0, 1e-9))
+    # beta_eq is linear in (beta, c): its gradient is (1, beta_eq per unit c)
+    var = cov[0, 0]
+    if fit.model in ("quadratic", "coulomb"):
+        unit = (
+            DampingModel(0.0, 1.0, 0.0) if fit.model == "quadratic" else DampingModel(0.0, 0.0, 1.0)
+        )
+        u = equivalent_linear_beta(unit, amplitude, max(w0, 1e-9))
+        k = u.quadratic_per_s + u.coulomb_per_s
+        var = cov[0, 0] + 2 * k * cov[0, 3] + k * k * cov[3, 3]
+    out["beta_eq"] = (eq.beta_per_s, math.sqrt(max(float(var), 0.0)))
+    out["_equivalent"] = eq
+    return out
+
+
+def _window_fits(prep, fit, model, noise, infl, amplitude):
+    """The chosen model fitted to the first and the second half of the decay."""
+    t, y = prep.t_s, prep.theta_rad
+    k = prep.peak_t_s.size // 2
+    if k < 4 or prep.peak_t_s.size - k < 5:
+        return None
+    t_mid = float(prep.peak_t_s[k])
+    i_mid = int(np.searchsorted(t, t_mid))
+    off = float(fit.params[2])
+    base = {
+        "beta": float(fit.params[0]),
+        "omega0": float(fit.params[1]),
+        "offset": off,
+        "c": float(fit.params[3]) if fit.params.size > 3 else 0.0,
+    }
+    halves = []
+    for a, b in ((0, i_mid + 1), (i_mid, t.size)):
+        if b - a < 20:
+            return None
+        g = dict(base, theta0=float(y[a] - off), omega_dot0=0.0)
+        if a == 0:
+            g["theta0"], g["omega_dot0"] = float(fit.x0[0]), float(fit.x0[1])
+        tt = t[a:b] - t[a]
+        sig = None if prep.sigma_rad is None else prep.sigma_rad[a:b]
+        try:
+            f = ukf_fit(tt, y[a:b], g, model=model, noise_rad=noise, sigma_rad=sig)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        halves.append(_quantities(f, infl, amplitude))
+    return halves
+
+
+def _local_fit(prep, fit, model, noise, infl, amplitude):
+    """The chosen model fitted to the swings within a factor sqrt(2) of the amplitude.
+
+    Over a narrow range of amplitude every damping law looks alike, so the
+    equivalent beta there hardly depends on the law; None when fewer than
+    three cycles lie in the range.
+    """
+    a = prep.peak_amp_rad
+    inside = np.flatnonzero((a >= amplitude / math.sqrt(2)) & (a <= amplitude * math.sqrt(2)))
+    if inside.size < 7:
+        return None
+    k0, k1 = int(inside[0]), int(inside[-1])
+    t, y = prep.t_s, prep.theta_rad
+    i0 = int(np.searchsorted(t, prep.peak_t_s[k0]))
+    i1 = int(np.searchsorted(t, prep.peak_t_s[k1])) + 1
+    if i1 - i0 < 20:
+        return None
+    off = float(fit.params[2])
+    g = {
+        "beta": float(fit.params[0]),
+        "omega0": float(fit.params[1]),
+        "offset": off,
+        "c": float(fit.params[3]) if fit.params.size > 3 else 0.0,
+        "theta0": float(y[i0] - off),
+        "omega_dot0": 0.0,
+    }
+    sig = None if prep.sigma_rad is None else prep.sigma_rad[i0:i1]
+    try:
+        f = ukf_fit(t[i0:i1] - t[i0], y[i0:i1], g, model=model, noise_rad=noise, sigma_rad=sig)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return _quantities(f, infl, amplitude)
+
+
+def _systematics(table_q, weights, weights_damping, chosen, halves, local=None):
+    """Model, window and local terms per quantity, and the totals' systematic parts."""
+    out = {}
+    for name in ("beta", "f_r", "beta_eq"):
+        w_of = weights if name == "f_r" else weights_damping
+        x0 = table_q[chosen][name][0]
+        model_t = math.sqrt(sum(w * (table_q[m][name][0] - x0) ** 2 for m, w in w_of.items()))
+        win_t, diff = 0.0, None
+        if halves is not None:
+            (a, sa), (b, sb) = halves[0][name], halves[1][name]
+            diff = a - b
+            win_t = 0.5 * math.sqrt(max(0.0, diff * diff - sa * sa - sb * sb))
+        loc_t, loc_v = 0.0, None
+        if local is not None and name == "beta_eq":
+            # nested fits (Hausman): the difference's variance is s_local^2 - s_full^2
+            loc_v, sl = local[name]
+            s0 = table_q[chosen][name][1]
+            dd = loc_v - x0
+            loc_t = math.sqrt(max(0.0, dd * dd - max(sl * sl - s0 * s0, 0.0)))
+        out[name] = {
+            "model": model_t,
+            "window": win_t,
+            "local": loc_t,
+            "local_value": loc_v,
+            "window_halves": None if halves is None else [halves[0][name][0], halves[1][name][0]],
+            "window_difference_sigma": None
+            if halves is None
+            else math.hypot(halves[0][name][1], halves[1][name][1]),
+            "sys": math.sqrt(model_t**2 + win_t**2 + loc_t**2),
+        }
+    return out
+
+
+def choose_model(models: list[str]) -> str:
+    """The damping model chosen most often; a tie goes to the simpler model.
+
+    Deterministic (the order of `ident.DAMPING_MODELS`: linear, quadratic,
+    coulomb), whatever the hash seed.
+    """
+    if not models:
+        raise ValueError("models: expected at least one damping model, found none")
+    known = [m for m in DAMPING_MODELS if m in models]
+    return max(known, key=lambda m: (models.count(m), -DAMPING_MODELS.index(m)))
+
+
+def _combine(values, stat, sys_):
+    """Inverse-variance mean (total weights) with its statistical and systematic parts."""
+    v, s, y = (np.asarray(a, float) for a in (values, stat, sys_))
+    tot = np.hypot(s, y)
+    tot = np.where(tot > 0, tot, np.min(tot[tot > 0]) if np.any(tot > 0) else 1.0)
+    w = 1.0 / tot**2
+    m = float(np.sum(w * v) / w.sum())
+    st = float(math.sqrt(np.sum(w**2 * s**2)) / w.sum())
+    common = float(np.sum(w * y) / w.sum())
+    n = v.size
+    chi2 = float(np.sum(w * (v - m) ** 2) / (n - 1))
+    excess = math.sqrt(max(0.0, chi2 - 1.0) / w.sum())
+    sy = math.hypot(common, excess)
+    return m, st, sy, chi2
+
+
+def _pulls(fits) -> dict:
+    out = {"beta": [], "f_r": [], "beta_eq": []}
+    for a, b in itertools.combinations(range(len(fits)), 2):
+        fa, fb = fits[a], fits[b]
+        for name, va, sa, vb, sb in (
+            ("beta", fa.beta, fa.beta_sigma, fb.beta, fb.beta_sigma),
+            ("f_r", fa.f_r, fa.f_r_sigma, fb.f_r, fb.f_r_sigma),
+            (
+                "beta_eq",
+                fa.equivalent["beta_per_s"],
+                fa.equivalent["beta_sigma"],
+                fb.equivalent["beta_per_s"],
+                fb.equivalent["beta_sigma"],
+            ),
+        ):
+            s = math.hypot(sa, sb)
+            out[name].append(
+                {"a": fa.source, "b": fb.source, "pull": (va - vb) / s if s > 0 else None}
+            )
+    out["max_abs"] = {
+        k: max((abs(p["pull"]) for p in v if p["pull"] is not None), default=None)
+        for k, v in out.items()
+    }
+    return out
