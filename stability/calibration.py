@@ -39,6 +39,11 @@ class Calibration:
         "linear", "quadratic" or "coulomb".
     path : str
     sha256 : str
+    equivalent_linear_damping : dict or None
+        The file's ``equivalent_linear_damping`` (`EquivalentDamping.to_dict`
+        with ``beta_sigma``, ``_stat``, ``_sys``), None in files without it:
+        ``beta_per_s`` [1/s] at ``amplitude_rad``; ``linear_theory_applies``
+        is false for Coulomb friction.
     """
 
     beta: float
@@ -49,6 +54,7 @@ class Calibration:
     damping_model: str
     path: str
     sha256: str
+    equivalent_linear_damping: dict | None = None
 
 
 def read_calibration(path) -> Calibration:
@@ -90,6 +96,14 @@ def read_calibration(path) -> Calibration:
         float(c.get("quadratic_per_rad") or 0.0),
         float(c.get("coulomb_rad_per_s2") or 0.0),
     )
+    eq = d.get("equivalent_linear_damping")
+    if eq is not None:
+        b = eq.get("beta_per_s") if isinstance(eq, dict) else None
+        if not isinstance(b, (int, float)) or not math.isfinite(b) or b < 0:
+            raise ValueError(
+                f"calibration: {p}: equivalent_linear_damping.beta_per_s: expected a number "
+                f">= 0, found {b!r}"
+            )
     return Calibration(
         vals["beta"],
         vals["beta_sigma"],
@@ -99,4 +113,5 @@ def read_calibration(path) -> Calibration:
         str(d.get("damping_model", "linear")),
         str(p),
         sha256_file(p),
+        dict(eq) if eq is not None else None,
     )

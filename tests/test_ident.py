@@ -403,6 +403,10 @@ def test_calibration_file_schema(capsys, tmp_path, good):
     assert d["inputs"][0]["sha256"] and d["out"] == str(out)
     cal = read_calibration(out)
     assert cal.beta == d["beta"] and cal.f_r_sigma == d["f_r_sigma"]
+    assert (
+        cal.equivalent_linear_damping["beta_per_s"] == d["equivalent_linear_damping"]["beta_per_s"]
+    )
+    assert d["f_r_sigma"] == pytest.approx(math.hypot(d["f_r_sigma_stat"], d["f_r_sigma_sys"]))
     code, so, _ = _cli(capsys, "tongue", "--calibration", str(out), "--abar", "0.3", "--json")
     t = json.loads(so)
     assert t["beta"] == cal.beta and t["sources"]["beta"] == "calibration"
