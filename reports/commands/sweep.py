@@ -325,6 +325,8 @@ def run(args) -> int:
     """Parse, sweep (or trace), write, print."""
     t0 = time.perf_counter()
     if args.trace:
+        if args.settle:
+            raise UsageError("--settle: not with --trace (the traced runs are lengthened instead)")
         return _run_trace(args, t0)
     for name in ("wbar_min", "wbar_max", "tol"):
         if getattr(args, name) is not None:
