@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 import reports
-from ident import Recording, calibrate_recording
 from rig import RunSpec, SweepSpec, response_curve, run_experiment, sweep
 from stability import LoopParameters, TongueRequest, compute_tongue, grid_axis
 
@@ -67,32 +66,21 @@ def test_run_sweep_response_display_and_plot(tmp_path):
     plt.close("all")
 
 
-def test_calibration_displays_and_plots():
-    # a linear decay in closed form: beta 0.45 1/s, f_r 1.57 Hz (the paper's values)
+def test_calibration_displays_and_plots(tmp_path):
+    # a linear decay in closed form: beta 0.45 1/s, f_r 1.57 Hz (the paper's values),
+    # a 4096-count encoder, written as a plain two-column file
+    from ident import calibrate
+
     t = np.arange(0, 15, 0.035)
     w0 = 2 * np.pi * 1.57
     wd = np.sqrt(w0**2 - 0.45**2)
-    th = 0.2 * np.exp(-0.45 * t) * np.cos(wd * t)
+    th = 0.2 * np.exp(-0.45 * t) * (np.cos(wd * t) + 0.45 / wd * np.sin(wd * t))
     q = 2 * np.pi / 4096
-    fit = calibrate_recording(Recording(t, q * np.round(th / q), None, q, "decay"), "linear")
-    from ident import calibrate as _cal  # noqa: F401  (the public job)
-    from ident.calibrate import CalibrationResult
-
-    res = CalibrationResult(
-        [fit],
-        fit.beta,
-        fit.beta_sigma,
-        fit.f_r,
-        fit.f_r_sigma,
-        fit.cov,
-        None,
-        None,
-        fit.damping_model,
-        [],
-        [],
-    )
-    _check_display(res, f"beta = {fit.beta:.5g}", "linear damping")
-    assert abs(fit.beta - 0.45) < 0.02 and abs(fit.f_r - 1.57) < 0.005
+    f = tmp_path / "decay.txt"
+    np.savetxt(f, np.column_stack([t, q * np.round(th / q)]), header="t theta")
+    res = calibrate([f], damping="linear")
+    _check_display(res, f"beta = {res.beta:.4g}", f"f_r = {res.f_r:.6g}", "linear damping")
+    assert abs(res.beta - 0.45) < 0.02 and abs(res.f_r - 1.57) < 0.005
     assert reports.plot(res).axes
 
 
