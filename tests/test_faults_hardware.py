@@ -308,10 +308,12 @@ def test_emulator_refuses_what_the_firmware_refuses(line, reply):
 
 
 def test_hardware_counts_match_readme():
-    """The README's hardware section says how many cases this file checks, by kind."""
+    """The hardware guide (docs/rig.md, linked from the README) says how many cases this
+    file checks, by kind."""
     import re
 
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    root = Path(__file__).parents[1]
+    readme = (root / "README.md").read_text() + (root / "docs" / "rig.md").read_text()
     text = " ".join(readme.split())
     by_status = {s: sum(c[3] == s for c in CASES) for s in (0, 1, 2)}
     assert (

@@ -208,7 +208,7 @@ def test_real_jensen_benard_runs_are_consistent(capsys, tmp_path):
     assert all(1.6 < f < 1.8 for f in fr) and np.ptp(fr) < 0.02
     assert all(0 < p["beta"] < 1.0 for p in d["per_file"])
     assert d["combined"]["n_files"] == 3 and d["combined"]["f_r_scatter"] < 0.02
-    # f_r per file as measured and listed in the README's real-data table, within 2 sigma
+    # f_r per file as measured and listed in docs/calibration.md's real-data table, within 2 sigma
     for p, fr_readme in zip(d["per_file"], (1.6996, 1.6990, 1.7044), strict=True):
         assert abs(p["f_r"] - fr_readme) < 2 * p["f_r_sigma"]
         assert p["f_r_sigma"] == pytest.approx(math.hypot(p["f_r_sigma_stat"], p["f_r_sigma_sys"]))
