@@ -59,8 +59,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 0 (x1000); expected 1 to 1000000",
-        ["c.csv", "c.json"],
-        "zero",
+        [],  # refused at the handshake, before START: no record, nothing driven
+        None,
     ),
     (
         "device announces an absurd clock",
@@ -68,8 +68,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 1000000000000",
-        ["c.csv", "c.json"],
-        "zero",
+        [],  # refused at the handshake, before START: no record, nothing driven
+        None,
     ),
     (
         "device's DAC zero differs from the rig file's",
@@ -77,8 +77,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/z.csv"],
         1,
         "zero code 2000 and largest code 4095, the rig file says 2048 and 4095",
-        ["z.csv", "z.json"],
-        "zero",
+        [],  # refused at the handshake, before START: no record, nothing driven
+        None,
     ),
     (
         "a period the firmware refuses (1000-250000 us)",

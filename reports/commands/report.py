@@ -95,8 +95,11 @@ def run(args) -> int:
     shown = progress_wanted(args)
 
     def log(message):
-        # the steps on a terminal; in a pipe or with --json only with -v
-        if shown:
+        # the steps ("[k/n] ...") on a terminal, in a pipe or with --json only with -v;
+        # anything else (a section that failed) is a warning, said unless -q
+        if not message.startswith("["):
+            logger.warning(message)
+        elif shown:
             print(f"interreality: {message}", file=sys.stderr, flush=True)
         else:
             logger.info(message)
