@@ -97,7 +97,7 @@ def run(args) -> int:
     def log(message):
         # the steps ("[k/n] ...") on a terminal, in a pipe or with --json only with -v;
         # anything else (a section that failed) is a warning, said unless -q
-        if not message.startswith("["):
+        if not message.startswith(("[", " ")):  # steps and their indented details
             logger.warning(message)
         elif shown:
             print(f"interreality: {message}", file=sys.stderr, flush=True)
