@@ -294,11 +294,11 @@ def test_emulator_refuses_what_the_firmware_refuses(line, reply):
             return buf
 
         assert ask(line) == reply
-        if reply == b"OK\n":  # sampling every 1 ms: S lines, then STOPPED
+        if reply == b"OK\n":  # sampling every 1 ms (unanswered: the watchdog's W), then STOPPED
             got = [ask(b"STOP\n")]
             while got[-1] != b"STOPPED\n" and len(got) < 10000:
                 got.append(ask(b""))
-            assert got[-1] == b"STOPPED\n" and all(g.startswith(b"S ") for g in got[:-1])
+            assert got[-1] == b"STOPPED\n" and all(g[:2] in (b"S ", b"W ") for g in got[:-1])
         else:  # still alive and answering
             assert ask(b"PING 7\n") == b"PONG 7\n"
     finally:
