@@ -181,5 +181,9 @@ def ode_least_squares(prep: PreparedDecay, guess: dict, model: str = "linear") -
             "residual_rms_rad": float(math.sqrt(s2)),
             "offset_rad": float(sol.x[4]),
             "c": float(sol.x[5]) if model != "linear" else None,
+            # the fitted initial state, so that the fit's solution can be redrawn
+            # (`simulate_decay`) and its residuals shown beside the smoother's
+            "theta0_rad": float(sol.x[0]),
+            "omega_dot0_rad_s": float(sol.x[1]),
         },
     )

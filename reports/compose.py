@@ -25,6 +25,7 @@ from .figures import (
     plot_response,
     plot_time_series,
     save_figure,
+    theory_edges_at,
 )
 
 __all__ = ["write_documents", "build_sections", "render_html", "render_pdf"]
@@ -43,7 +44,8 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
     exps = []
     for s in exp_sets["stores"]:
         if s["edges"]:
-            exps.append({"label": s["label"], "edges": s["edges"], "points": []})
+            grid = s["data"]["wbar"].values if "data" in s else None
+            exps.append({"label": s["label"], "edges": s["edges"], "grid": grid, "points": []})
     pts_by_label = {}
     for r in exp_sets["runs"]:
         sm = r["summary"]
@@ -59,8 +61,10 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
         "f_r where linear propagation holds. Orange: the simulated tongue (batch engine, edges "
         "bisected to 0.002). Green: the experiment. Region I (mixed reality) is inside.",
     )
+    prm = content["parameters"]
+    edges_at = theory_edges_at(curve.abar, prm["beta"], prm["f_r"], prm["dt"])
     figs["response"] = (
-        plot_response(curve, experiment=exp_sets["response"]),
+        plot_response(curve, experiment=exp_sets["response"], theory=edges_at),
         f"Response curves X(wbar) at abar = {curve.abar:g} (the paper's Fig. 4). Simulation "
         "swept up and down, each point starting from the previous point's final state (kicked "
         f"to {curve.kick_rad:g} rad when at rest). Experimental points are separate runs, each "

@@ -727,6 +727,7 @@ def _experiment_sets(exps) -> dict:
                         "label": e.label,
                         "path": e.path,
                         "wbar": [float(w) for w in ds["wbar"].values[done]],
+                        "grid": [float(w) for w in ds["wbar"].values],
                         "X": [_f(x) for x in ds["X"].values[i][done]],
                         "state": [names.get(int(s)) for s in st[done]],
                     }
