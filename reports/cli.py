@@ -20,6 +20,7 @@ from .commands import (
     calibrate,
     check_rig,
     emulate,
+    monitor,
     record_decay,
     report,
     response,
@@ -40,6 +41,7 @@ COMMANDS = {
     "sweep": sweep,
     "response": response,
     "report": report,
+    "monitor": monitor,
 }
 
 

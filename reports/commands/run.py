@@ -6,6 +6,7 @@ written as the run goes, to runs/ unless --out is given.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 from rig import RunSpec, parse_backend, read_record, run_experiment
@@ -36,6 +37,23 @@ def add_parser(p) -> None:
     """Flags of the subcommand."""
     add_physics_flags(p)
     add_loop_flags(p, "run")
+    add_live_flags(p)
+
+
+def add_live_flags(p) -> None:
+    """--live and --http-port: the live view beside the run."""
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="serve a live view of the run in the browser (interreality monitor, on "
+        "127.0.0.1) and print its address on stderr",
+    )
+    p.add_argument(
+        "--http-port",
+        default="0",
+        metavar="P",
+        help="TCP port of the live view, 0 for any free one (default: 0)",
+    )
 
 
 def check_backend(spec: str) -> str:
@@ -71,8 +89,30 @@ def run(args) -> int:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
     spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
-    outcome = run_experiment(spec, out, force=args.force)
+    with live_view(args, out) as out:
+        outcome = run_experiment(spec, out, force=args.force)
     return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
+
+
+@contextlib.contextmanager
+def live_view(args, out, kind: str = "run"):
+    """With --live: the monitor beside the run, on the record's path (chosen now if not given)."""
+    if not getattr(args, "live", False):
+        yield out
+        return
+    from rig import default_record_path
+
+    from ..monitor import LiveView
+    from .monitor import _port
+
+    port = _port(args.http_port)
+    path = out if out is not None else default_record_path(kind)
+    view = LiveView(path, port)
+    print(f"interreality: live view: {view.url}", file=sys.stderr, flush=True)
+    try:
+        yield path
+    finally:
+        view.stop()
 
 
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
