@@ -1,18 +1,19 @@
-"""The report's documents: figures (PNG, SVG), one self-contained HTML, one PDF.
+"""The report's documents: figures (PNG, SVG, PDF), one self-contained HTML, one PDF.
 
 The content is laid out once, as a list of sections made of blocks
 (paragraphs, tables, preformatted text, figures); `render_html` and
 `render_pdf` draw the same blocks, so the two documents say the same
 things. The HTML embeds its figures as data URIs and carries its style
 inline: it opens offline and fetches nothing. The PDF is composed with
-matplotlib (figures as vector pages, text and tables as typeset pages).
+reportlab on A4 pages (text, tables whose cells wrap, headings kept with
+what follows them), each figure merged in as matplotlib's own vector PDF
+(pypdf) into a box in the flow, its caption below it.
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import textwrap
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -57,9 +58,12 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
             theory, simulation=content["simulation"]["sweep"]["boundaries"], experiments=exps
         ),
         "Phase diagram (the paper's Fig. 3). Blue: linear theory, continuous (dotted) and "
-        "sampled at dt = 35 ms (solid), shaded +-1 sigma from the uncertainties of beta and "
-        "f_r where linear propagation holds. Orange: the simulated tongue (batch engine, edges "
-        "bisected to 0.002). Green: the experiment. Region I (mixed reality) is inside.",
+        "sampled at dt = 35 ms (solid), each evaluated on a fine abar grid through its tip, "
+        "shaded +-1 sigma from the uncertainties of beta and f_r. Vermilion open circles: "
+        "the simulated edges (batch engine, bisected to 0.002), drawn over the sampled theory. "
+        "Green: the experiment; edges of an experimental sweep with bars spanning the grid "
+        "interval that brackets them, runs filled where mixed and open where not locked. "
+        "Black + and x: the paper's Fig. 2 points. Region I (mixed reality) is inside.",
     )
     prm = content["parameters"]
     edges_at = theory_edges_at(curve.abar, prm["beta"], prm["f_r"], prm["dt"])
@@ -68,7 +72,9 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
         f"Response curves X(wbar) at abar = {curve.abar:g} (the paper's Fig. 4). Simulation "
         "swept up and down, each point starting from the previous point's final state (kicked "
         f"to {curve.kick_rad:g} rad when at rest). Experimental points are separate runs, each "
-        "from rest.",
+        "from rest. Up: solid line, filled triangles; down: dashed line, open triangles; a "
+        "line joins grid neighbours only. Blue vertical lines: the theory's edges at this "
+        "abar (dotted continuous, solid sampled); x at the top: over the top (X > pi).",
     )
     panels = []
     by_point = {}
@@ -92,13 +98,19 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
         )
     figs["time_series"] = (
         plot_time_series(panels),
-        "Time series at a mixed and a dual point (the paper's Fig. 2): theta (solid) of the "
-        "real pendulum and phi (dotted) of the virtual one.",
+        "Time series at a mixed and a dual point (the paper's Fig. 2). Left: the whole run "
+        "as the envelope (extremes per period of the real pendulum) of theta (solid, shaded) "
+        "and phi (dashed); right: the last 5 s, where the phase of theta (real pendulum, "
+        "solid) and phi (virtual pendulum, dashed) can be read. Vermilion: simulation; "
+        "green: experiment.",
     )
     if calibration is not None:
         figs["calibration"] = (
             plot_calibration(calibration),
-            "Free decay(s) with the fitted model (filterpy UKF + RTS smoother) and residuals.",
+            "Free decay(s), one colour per file, with the fitted model (filterpy UKF + RTS "
+            "smoother) and each file's chosen damping model. Bottom: residuals (data - model) "
+            "of the smoother, which tracks the data by construction, and of the independent "
+            "least-squares fit of the ODE's solution.",
         )
     return figs
 
@@ -551,107 +563,262 @@ def render_html(title: str, sections, images: dict, captions: dict) -> str:
 
 # -- PDF ------------------------------------------------------------------------------
 
-_PAGE = (8.27, 11.69)  # A4 [in]
+# A4 pages composed by reportlab (flowing text, tables whose cells wrap, headings kept
+# with what follows them); each figure is matplotlib's own vector PDF, merged by pypdf
+# into the box reserved for it, its caption below the box.
+
+_MARGIN_PT = 51.0  # 18 mm
+_FIG_DPI = 72.0
 
 
-def _text_lines(sections_part) -> list[tuple[str, str]]:
-    """(style, line) for the text of a run of blocks, wrapped to the page."""
-    lines = []
-    for blk in sections_part:
-        kind = blk[0]
-        if kind == "h":
-            lines += [("", ""), ("h", blk[1])]
-        elif kind == "p":
-            lines += [("p", x) for x in textwrap.wrap(blk[1], 95)] + [("", "")]
-        elif kind == "pre":
-            lines += [("pre", x) for x in textwrap.wrap(blk[1], 100, subsequent_indent="    ")]
-        elif kind == "list":
-            for x in blk[1]:
-                w = textwrap.wrap(x, 92)
-                lines += [("p", "- " + w[0])] + [("p", "  " + y) for y in w[1:]]
-        elif kind == "table":
-            head, rows = blk[1], blk[2]
-            cells = [head] + [[str(x) for x in r] for r in rows]
-            limit = max(8, 100 // max(1, len(head)) * 2)
-            cells = [[x if len(x) <= limit else x[: limit - 3] + "..." for x in r] for r in cells]
-            widths = [max(len(r[j]) for r in cells) for j in range(len(head))]
+def _pdf_styles():
+    from reportlab.lib.styles import ParagraphStyle, getSampleStyleSheet
 
-            def fmt(r, widths=widths):
-                return "  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True))
-
-            lines.append(("tt", fmt(cells[0])))
-            lines.append(("tt", "-" * min(110, sum(widths) + 2 * len(widths))))
-            for r in cells[1:]:
-                line = fmt(r)
-                for k in range(0, max(1, len(line)), 110):
-                    lines.append(("tt", ("    " if k else "") + line[k : k + 110]))
-            lines.append(("", ""))
-    return lines
-
-
-def _text_pages(pdf, lines, title=None) -> None:
-    """Lay ``lines`` out on A4 pages; a run of lines of one style is one text object."""
-    per_page = 62
-    step = 0.0145  # line height, fraction of the page
-    styles = {
-        "h": {"fontsize": 11, "weight": "bold"},
-        "pre": {"fontsize": 6.5, "family": "monospace"},
-        "tt": {"fontsize": 6.5, "family": "monospace"},
+    base = getSampleStyleSheet()
+    body = ParagraphStyle("body", parent=base["BodyText"], fontSize=9, leading=11.5)
+    return {
+        "title": ParagraphStyle("title", parent=base["Title"], fontSize=14, leading=17),
+        "h": ParagraphStyle(
+            "h",
+            parent=base["Heading2"],
+            fontSize=11.5,
+            leading=14,
+            keepWithNext=1,
+            spaceBefore=10,
+            spaceAfter=4,
+        ),
+        "p": body,
+        "alert": ParagraphStyle(
+            "alert", parent=body, textColor="#a00000", fontName="Helvetica-Bold"
+        ),
+        "pre": ParagraphStyle(
+            "pre",
+            parent=body,
+            fontName="Courier",
+            fontSize=7.2,
+            leading=8.8,
+            leftIndent=8,
+            splitLongWords=1,
+        ),
+        "cell": ParagraphStyle("cell", parent=body, fontSize=7.2, leading=8.6, splitLongWords=1),
+        "head": ParagraphStyle(
+            "head", parent=body, fontSize=7.2, leading=8.6, fontName="Helvetica-Bold"
+        ),
+        "caption": ParagraphStyle("caption", parent=body, fontSize=8, leading=10, spaceBefore=3),
+        "list": ParagraphStyle("list", parent=body, leftIndent=12, bulletIndent=2),
     }
-    for k in range(0, max(1, len(lines)), per_page):
-        fig = plt.figure(figsize=_PAGE)
-        y = 0.96
-        if title and k == 0:
-            head = textwrap.wrap(title, 72)
-            fig.text(0.07, y, "\n".join(head), fontsize=12, weight="bold", va="top")
-            y -= 0.022 * len(head) + 0.01
-        page = lines[k : k + per_page]
-        j = 0
-        while j < len(page):
-            style = page[j][0]
-            n = 1
-            while j + n < len(page) and page[j + n][0] == style and style != "h":
-                n += 1
-            kw = styles.get(style, {"fontsize": 8})
-            spacing = step * _PAGE[1] * 72 / kw["fontsize"]
-            text = "\n".join(t for _, t in page[j : j + n])
-            fig.text(0.07, y, text, va="top", linespacing=spacing, **kw)
-            y -= n * step if style != "h" else 0.02
-            j += n
-        pdf.savefig(fig)
-        plt.close(fig)
 
 
-def render_pdf(path, title: str, sections, figures: dict) -> None:
-    """The same sections as a PDF: text pages, and each figure on a page of its own."""
-    from matplotlib.backends.backend_pdf import PdfPages
+def _esc(text) -> str:
+    from xml.sax.saxutils import escape
 
-    with PdfPages(path, metadata={"Title": title, "Creator": "interreality"}) as pdf:
-        pending = []
-        first = True
-        for s in sections:
-            pending.append(("h", s["title"]))
-            for blk in s["blocks"]:
-                if blk[0] == "fig":
-                    if blk[1] not in figures:
-                        continue
-                    _text_pages(pdf, _text_lines(pending), title if first else None)
-                    first = False
-                    pending = []
-                    fig, caption = figures[blk[1]]
-                    fig.text(0.01, 0.005, textwrap.fill(caption, 140), fontsize=6, va="bottom")
-                    pdf.savefig(fig)
+    return escape(str(text))
+
+
+def _table(head, rows, width, st):
+    """A table whose cells wrap at word boundaries (a long token is split, never cut)."""
+    from reportlab.platypus import Paragraph, Table, TableStyle
+
+    cells = [[Paragraph(_esc(h), st["head"]) for h in head]]
+    cells += [[Paragraph(_esc(x), st["cell"]) for x in r] for r in rows]
+    # column widths in proportion to their longest word and their total text, within the frame
+    n = len(head)
+    need = []
+    for j in range(n):
+        texts = [str(head[j])] + [str(r[j]) for r in rows]
+        longest = max((len(w) for t in texts for w in t.split()), default=1)
+        total = max((len(t) for t in texts), default=1)
+        need.append(max(3.0, min(float(total), max(float(longest), 0.35 * total))))
+    scale = width / sum(need)
+    widths = [w * scale for w in need]
+    t = Table(cells, colWidths=widths, repeatRows=1, hAlign="LEFT")
+    t.setStyle(
+        TableStyle(
+            [
+                ("GRID", (0, 0), (-1, -1), 0.3, "#bbbbbb"),
+                ("BACKGROUND", (0, 0), (-1, 0), "#eeeeee"),
+                ("VALIGN", (0, 0), (-1, -1), "TOP"),
+                ("LEFTPADDING", (0, 0), (-1, -1), 2.5),
+                ("RIGHTPADDING", (0, 0), (-1, -1), 2.5),
+                ("TOPPADDING", (0, 0), (-1, -1), 1.2),
+                ("BOTTOMPADDING", (0, 0), (-1, -1), 1.2),
+            ]
+        )
+    )
+    return t
+
+
+#: Smallest scale of a figure shrunk to fill the rest of a page (else it starts the next one).
+_MIN_SHRINK = 0.62
+
+
+def _figure_box_class():
+    from reportlab.platypus import Flowable
+
+    class FigureBox(Flowable):
+        """Room for a figure and its caption below it; records where the figure lands.
+
+        The figure keeps its aspect ratio; it shrinks (down to `_MIN_SHRINK`
+        of its size) to fit the rest of a page, and otherwise moves to the
+        next page whole. The caption is a paragraph under the figure's box,
+        so it never overprints the axes.
+        """
+
+        def __init__(self, name, width, height, caption, placed):
+            super().__init__()
+            self.name, self.w0, self.h0 = name, width, height
+            self.caption, self.placed = caption, placed
+            self.k = 1.0
+
+        def wrap(self, avail_w, avail_h):
+            _, ch = self.caption.wrap(avail_w, avail_h)
+            self.cap_h = ch + 3.0
+            room = avail_h - self.cap_h
+            self.k = 1.0 if room >= self.h0 else max(room / self.h0, 0.0)
+            if self.k < _MIN_SHRINK:
+                self.k = 1.0  # does not fit here: the frame moves it to the next page
+            self.width, self.height = avail_w, self.h0 * self.k + self.cap_h
+            return self.width, self.height
+
+        def draw(self):
+            fw, fh = self.w0 * self.k, self.h0 * self.k
+            dx = 0.5 * (self.width - fw)
+            x0, y0 = self.canv.absolutePosition(dx, self.cap_h)
+            self.placed[self.name] = {
+                "page": self.canv.getPageNumber(),
+                "box_pt": [float(x0), float(y0), float(x0 + fw), float(y0 + fh)],
+                "scale": self.k,
+            }
+            self.caption.drawOn(self.canv, 0, 0)
+
+    return FigureBox
+
+
+def render_pdf(path, title: str, sections, figures: dict, figure_pdfs=None) -> dict:
+    """The same sections as an A4 PDF, figures in vector form with their captions below.
+
+    Text, tables (cells wrapped, columns sized to their content) and headings
+    (kept with the block that follows) are laid out by reportlab on A4 pages;
+    each figure's own PDF (matplotlib) is scaled to the text width and merged
+    by pypdf into a box reserved for it in the flow, the caption under the box.
+
+    Parameters
+    ----------
+    path : str or Path
+    title : str
+    sections : list of dict
+        As `build_sections`.
+    figures : dict
+        name -> (matplotlib Figure, caption).
+    figure_pdfs : dict, optional
+        name -> the figure's PDF as saved (`save_figure`); default: saved here.
+
+    Returns
+    -------
+    dict
+        {"pages", "page_size_pt", "figures": {name: {"page", "box_pt",
+        "axes_pt": [[x0, y0, x1, y1], ...]}}}; points from the page's
+        bottom-left corner.
+    """
+    import io
+
+    from pypdf import PdfReader, PdfWriter, Transformation
+    from reportlab.lib.pagesizes import A4
+    from reportlab.platypus import KeepTogether, Paragraph, SimpleDocTemplate, Spacer
+
+    st = _pdf_styles()
+    frame_w = A4[0] - 2 * _MARGIN_PT
+    frame_h = A4[1] - 2 * _MARGIN_PT
+    FigureBox = _figure_box_class()
+    placed: dict = {}
+    fig_pdfs, axes_frac, scale = {}, {}, {}
+    story = [Paragraph(_esc(title), st["title"])]
+    for s in sections:
+        heading = Paragraph(_esc(s["title"]), st["h"])
+        start = len(story)
+        story.append(heading)
+        for blk in s["blocks"]:
+            kind = blk[0]
+            if kind == "p":
+                style = st["alert"] if blk[1].startswith("EMULATED") else st["p"]
+                story.append(Paragraph(_esc(blk[1]), style))
+            elif kind == "pre":
+                story.append(Paragraph(_esc(blk[1]), st["pre"]))
+            elif kind == "list":
+                for x in blk[1]:
+                    story.append(Paragraph(_esc(x), st["list"], bulletText="-"))
+            elif kind == "table":
+                story.append(_table(blk[1], blk[2], frame_w, st))
+                story.append(Spacer(1, 4))
+            elif kind == "fig" and blk[1] in figures:
+                name = blk[1]
+                fig, caption = figures[name]
+                w_in, h_in = fig.get_size_inches()
+                k = min(frame_w / (w_in * _FIG_DPI), 0.75 * frame_h / (h_in * _FIG_DPI))
+                scale[name] = k
+                if figure_pdfs and name in figure_pdfs:
+                    fig_pdfs[name] = figure_pdfs[name]
                 else:
-                    pending.append(blk)
-        if pending:
-            _text_pages(pdf, _text_lines(pending), title if first else None)
+                    buf = io.BytesIO()
+                    fig.savefig(buf, format="pdf")
+                    fig_pdfs[name] = buf.getvalue()
+                renderer = fig.canvas.get_renderer()
+                fw, fh = fig.bbox.width, fig.bbox.height
+                axes_frac[name] = []
+                for ax in fig.axes:
+                    b = ax.get_window_extent(renderer)
+                    axes_frac[name].append([b.x0 / fw, b.y0 / fh, b.x1 / fw, b.y1 / fh])
+                cap = Paragraph(_esc(caption), st["caption"])
+                story.append(FigureBox(name, w_in * _FIG_DPI * k, h_in * _FIG_DPI * k, cap, placed))
+                story.append(Spacer(1, 6))
+        # a heading stays on the page of the block that follows it
+        if len(story) > start + 1:
+            story[start : start + 2] = [KeepTogether(story[start : start + 2])]
+    buf = io.BytesIO()
+    doc = SimpleDocTemplate(
+        buf,
+        pagesize=A4,
+        leftMargin=_MARGIN_PT,
+        rightMargin=_MARGIN_PT,
+        topMargin=_MARGIN_PT,
+        bottomMargin=_MARGIN_PT,
+        title=title,
+        creator="interreality",
+        author="interreality",
+    )
+    doc.build(story)
+    reader = PdfReader(io.BytesIO(buf.getvalue()))
+    writer = PdfWriter()
+    for page in reader.pages:
+        writer.add_page(page)
+    layout = {"pages": len(reader.pages), "page_size_pt": [A4[0], A4[1]], "figures": {}}
+    for name, where in placed.items():
+        fig_page = PdfReader(io.BytesIO(fig_pdfs[name])).pages[0]
+        x0, y0, x1, y1 = where["box_pt"]
+        k = scale[name] * where["scale"]
+        page = writer.pages[where["page"] - 1]
+        page.merge_transformed_page(fig_page, Transformation().scale(k, k).translate(x0, y0))
+        w, h = x1 - x0, y1 - y0
+        layout["figures"][name] = {
+            "page": where["page"],
+            "box_pt": where["box_pt"],
+            "scale": k,
+            "axes_pt": [
+                [x0 + a * w, y0 + b * h, x0 + c * w, y0 + d * h] for a, b, c, d in axes_frac[name]
+            ],
+        }
+    writer.add_metadata({"/Title": title, "/Creator": "interreality"})
+    with open(path, "wb") as f:
+        writer.write(f)
+    return layout
 
 
 # -- all of it ------------------------------------------------------------------------
 
 
 def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibration) -> list:
-    """Draw the figures (PNG and SVG under ``out/figures``), write report.html and report.pdf.
+    """Draw the figures (PNG, SVG and PDF under ``out/figures``, each from one drawing), write
+    report.html (the PNGs embedded) and report.pdf (the PDFs merged in).
 
     Returns
     -------
@@ -663,15 +830,18 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
     paths, images = [], {}
     meta = {"software": "interreality", "version": content["provenance"]["version"]}
     for name, (fig, _) in figs.items():
-        for ext in (".png", ".svg"):
+        for ext in (".png", ".svg", ".pdf"):
             paths.append(save_figure(fig, out / "figures" / f"{name}{ext}", meta, close=False))
-        images[name] = paths[-2].read_bytes()  # the PNG, embedded in the HTML as it is
+        images[name] = paths[-3].read_bytes()  # the PNG, embedded in the HTML as it is
     sections = build_sections(content)
     captions = {k: v[1] for k, v in figs.items()}
     (out / "report.html").write_text(
         render_html(content["title"], sections, images, captions), encoding="utf-8"
     )
-    render_pdf(out / "report.pdf", content["title"], sections, figs)
+    pdfs = {k: (out / "figures" / f"{k}.pdf").read_bytes() for k in figs}
+    content["pdf_layout"] = render_pdf(
+        out / "report.pdf", content["title"], sections, figs, figure_pdfs=pdfs
+    )
     for fig, _ in figs.values():
         plt.close(fig)
     content["figures"] = {k: [str(p) for p in paths if p.stem == k] for k in figs}

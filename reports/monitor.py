@@ -652,7 +652,7 @@ class LiveView:
             try:
                 p.wait(timeout=3 * self.poll_s + 0.5 if grace_s is None else grace_s)
             except subprocess.TimeoutExpired:
-                p.send_signal(signal.SIGINT)
+                p.send_signal(signal.SIGTERM)
                 try:
                     p.wait(timeout=5)
                 except subprocess.TimeoutExpired:

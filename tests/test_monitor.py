@@ -15,7 +15,6 @@ import sys
 import time
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import pytest
 from conftest import cli as _cli
@@ -127,13 +126,14 @@ def test_live_view_follows_a_real_time_run_and_ends_cleanly(tmp_path):
         logs = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
         assert logs == [], logs
 
-        # -- a run interrupted after 3 s: the record closes, the stream ends
+        # -- a run stopped after about 2 s (SIGTERM, as Ctrl-C): the record closes, the
+        #    stream ends
         p, url, rec = _start_run(tmp_path, 60, "interrupted")
         driver.get(url)
         t0 = time.monotonic()
         while _state(driver)["rows"] < 50 and time.monotonic() - t0 < 30:
             time.sleep(0.2)
-        p.send_signal(signal.SIGINT)
+        p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=30)
         assert p.returncode == 130, err
         t0 = time.monotonic()
@@ -182,8 +182,14 @@ def test_a_sweep_fills_the_phase_diagram_over_the_theory(tmp_path, capsys):
     p, url = _serve(store)
     try:
         ev = _events(url)
+        # a page of another site whose name resolves to 127.0.0.1 must not read the view
+        req = urllib.request.Request(url, headers={"Host": "attacker.example"})
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(req, timeout=5)
+        assert e.value.code == 403
+        assert urllib.request.urlopen(url, timeout=5).status == 200
     finally:
-        p.send_signal(signal.SIGINT)
+        p.send_signal(signal.SIGTERM)
         p.communicate(timeout=10)
     names = [n for n, _ in ev]
     assert names[0] == "meta" and names[-1] == "end" and "theory" in names
@@ -214,19 +220,3 @@ def test_other_addresses_are_refused_without_host(capsys, tmp_path):
     assert code == 2 and "expected a run record (.csv)" in err and "Traceback" not in err
     code, out, err = _cli(capsys, "monitor", str(tmp_path / "r.csv"), "--host", "example")
     assert code == 2 and "--host: expected an IP address" in err
-
-
-@pytest.mark.slow
-def test_requests_for_another_host_name_are_refused(tmp_path):
-    # a page of another site that resolves its name to 127.0.0.1 must not read the stream
-    p, url = _serve(tmp_path / "r.csv")
-    try:
-        req = urllib.request.Request(url, headers={"Host": "attacker.example"})
-        with pytest.raises(urllib.error.HTTPError) as e:
-            urllib.request.urlopen(req, timeout=5)
-        assert e.value.code == 403
-        assert urllib.request.urlopen(url, timeout=5).status == 200
-        assert Path(url.split("//")[1].split(":")[0]).name == "127.0.0.1"
-    finally:
-        p.send_signal(signal.SIGINT)
-        p.communicate(timeout=10)
