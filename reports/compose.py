@@ -615,22 +615,40 @@ def _esc(text) -> str:
     return escape(str(text))
 
 
+def _column_widths(head, rows, width, style) -> list:
+    """Column widths [pt]: each wide enough for its longest word, the rest shared out.
+
+    Every column first gets its longest word (bold header included) and the
+    cell padding; what is left of ``width`` goes to the columns in proportion
+    to how much more their longest cell needs. When even the longest words do
+    not fit, all shrink alike (a long word then wraps inside its cell).
+    """
+    from reportlab.pdfbase.pdfmetrics import stringWidth
+
+    pad = 6.0
+    fs = style.fontSize
+    lo, hi = [], []
+    for j in range(len(head)):
+        texts = [str(head[j])] + [str(r[j]) for r in rows]
+        words = [w for t in texts for w in t.split()] or [""]
+        lo.append(max(stringWidth(w, "Helvetica-Bold", fs) for w in words) + pad)
+        hi.append(max(stringWidth(t, "Helvetica-Bold", fs) for t in texts) + pad)
+    if sum(lo) >= width:
+        return [w * width / sum(lo) for w in lo]
+    extra = [h - low for h, low in zip(hi, lo, strict=True)]
+    room = width - sum(lo)
+    if sum(extra) <= room:
+        return [h + (room - sum(extra)) / len(hi) for h in hi]
+    return [low + room * e / sum(extra) for low, e in zip(lo, extra, strict=True)]
+
+
 def _table(head, rows, width, st):
     """A table whose cells wrap at word boundaries (a long token is split, never cut)."""
     from reportlab.platypus import Paragraph, Table, TableStyle
 
     cells = [[Paragraph(_esc(h), st["head"]) for h in head]]
     cells += [[Paragraph(_esc(x), st["cell"]) for x in r] for r in rows]
-    # column widths in proportion to their longest word and their total text, within the frame
-    n = len(head)
-    need = []
-    for j in range(n):
-        texts = [str(head[j])] + [str(r[j]) for r in rows]
-        longest = max((len(w) for t in texts for w in t.split()), default=1)
-        total = max((len(t) for t in texts), default=1)
-        need.append(max(3.0, min(float(total), max(float(longest), 0.35 * total))))
-    scale = width / sum(need)
-    widths = [w * scale for w in need]
+    widths = _column_widths(head, rows, width, st["cell"])
     t = Table(cells, colWidths=widths, repeatRows=1, hAlign="LEFT")
     t.setStyle(
         TableStyle(

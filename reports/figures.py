@@ -499,7 +499,7 @@ def plot_run(data, path=None, *, ax=None):
             f" {fs.get('state') or 'unclassified'}"
         )
     fig.suptitle(title, fontsize=9)
-    _legend_below(fig, ncol=4)
+    _legend_below(fig, ncol=2)
     if path is not None:
         return save_figure(fig, path, meta)
     return fig

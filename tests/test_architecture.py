@@ -61,7 +61,10 @@ def test_repository_stands_alone():
     outside = "../" + "shared"
     files = subprocess.run(
         ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
-        cwd=ROOT, capture_output=True, text=True, check=True,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout.split()
     checked = 0
     for name in files:

@@ -7,6 +7,7 @@ commands; its HTML is rendered in headless Chromium and its PDF turned into
 PNG pages by poppler, and the figures are looked for by their colours.
 """
 
+import html
 import json
 import re
 import shlex
@@ -37,10 +38,27 @@ def _run_cli(*args):
     return code, out.getvalue(), err.getvalue()
 
 
+#: The report's figures as drawn (matplotlib Figures), caught by the `quick` fixture.
+FIGURES = {}
+
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report") / "r"
-    code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json")
+    import reports.compose as compose
+
+    real = compose._figures
+
+    def catch(*args, **kwargs):
+        figs = real(*args, **kwargs)
+        FIGURES.update({name: fig for name, (fig, _) in figs.items()})
+        return figs
+
+    compose._figures = catch
+    try:
+        out = tmp_path_factory.mktemp("report") / "r"
+        code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json")
+    finally:
+        compose._figures = real
     assert code == 0, err
     d = json.loads(so)
     return d, json.loads(Path(d["data"]).read_text()), err
@@ -235,6 +253,137 @@ def test_pdf_pages_carry_the_figures(quick, tmp_path):
     # and the text pages are not blank either
     dark = [(1 - _colour_fraction(p, "#ffffff", tol=30)) for p in pages]
     assert min(dark) > 0.002
+
+
+@pytest.mark.slow
+def test_report_figures_keep_legends_off_the_data(quick):
+    from test_figures import legend_problems
+
+    assert set(FIGURES) == {"phase_diagram", "response", "time_series", "calibration"}
+    for name, fig in FIGURES.items():
+        assert legend_problems(fig) == [], name
+    # the phase diagram: the x-range fits the data, the simulation is drawn as markers only
+    # (it does not hide the theory under it), experimental edges carry their bracket
+    ax = FIGURES["phase_diagram"].axes[0]
+    lo, hi = ax.get_xlim()
+    assert 0.45 < lo < 0.75 and 1.45 < hi < 1.8, (lo, hi)
+    sim = [ln for ln in ax.get_lines() if ln.get_color().lower() == COLORS["simulation"].lower()]
+    assert sim and all(ln.get_linestyle() == "None" for ln in sim)
+    from matplotlib.container import ErrorbarContainer
+
+    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert bars and all(c.has_xerr for c in bars)
+    # the time series: a zoom on the last 5 s beside each whole run
+    ts = FIGURES["time_series"].axes
+    zooms = [a for a in ts if a.get_title() == "last 5 s"]
+    assert len(zooms) == 2 and all(
+        a.get_xlim()[1] - a.get_xlim()[0] == pytest.approx(5.0) for a in zooms
+    )
+
+
+_NUM = r'"(-?[\d.]+)"'
+_WORD = rf"<word xMin={_NUM} yMin={_NUM} xMax={_NUM} yMax={_NUM}>(.*?)</word>"
+
+
+def _pdf_words(path):
+    """Pages of `pdftotext -bbox`: (width, height, [(x0, y0, x1, y1, word)]), y from the top."""
+    import html as _html
+
+    xml = subprocess.run(
+        ["pdftotext", "-bbox", str(path), "-"], capture_output=True, text=True, check=True
+    ).stdout
+    pages = []
+    for m in re.finditer(r'<page width="([\d.]+)" height="([\d.]+)">(.*?)</page>', xml, re.S):
+        words = [
+            (float(a), float(b), float(c), float(d_), _html.unescape(t))
+            for a, b, c, d_, t in re.findall(_WORD, m.group(3))
+        ]
+        pages.append((float(m.group(1)), float(m.group(2)), words))
+    return pages
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(PDFTOPPM is None, reason="poppler-utils is installed by .ci/run")
+def test_pdf_pages_are_a4_with_text_in_its_place(quick, tmp_path):
+    d, c, _ = quick
+    pages = _pdf_words(d["pdf"])
+    layout = c["pdf_layout"]
+    assert len(pages) == layout["pages"] >= 4
+    # one page size, A4 (595.28 x 841.89 pt), for text and figure pages alike
+    for w, h, _ in pages:
+        assert w == pytest.approx(595.28, abs=0.5) and h == pytest.approx(841.89, abs=0.5)
+    # each figure's box holds exactly the figure's own words (those of figures/NAME.pdf, put
+    # where the placement puts them): no caption or body text overprints it, nothing of the
+    # figure is lost
+    assert set(layout["figures"]) == {"phase_diagram", "response", "time_series", "calibration"}
+    fig_dir = Path(d["pdf"]).parent / "figures"
+    figure_words = set()  # (page, index) of the words that belong to a figure
+    for name, f in layout["figures"].items():
+        w, h, words = pages[f["page"] - 1]
+        bx0, by0, bx1, by1 = f["box_pt"]
+        top, bottom = h - by1, h - by0  # to pdftotext's coordinates, y from the top
+        k = f["scale"]
+        own = _pdf_words(fig_dir / f"{name}.pdf")[0][2]
+        assert own, name
+        unmatched = []
+        for x0, y0, _, _, t in own:
+            want = (bx0 + k * x0, top + k * y0)
+            hit = [
+                n
+                for n, (a, b, _, _, u) in enumerate(words)
+                if u == t and abs(a - want[0]) < 1.5 and abs(b - want[1]) < 1.5
+            ]
+            if hit:
+                figure_words.add((f["page"], hit[0]))
+            else:
+                unmatched.append(t)
+        assert unmatched == [], (name, unmatched)
+        foreign = [
+            t
+            for n, (x0, y0, x1, y1, t) in enumerate(words)
+            if (f["page"], n) not in figure_words
+            and not (x1 <= bx0 or x0 >= bx1 or y1 <= top or y0 >= bottom)
+        ]
+        assert foreign == [], (name, foreign)
+        # the axes lie inside the box, and the caption's words right below it
+        for ax0, ay0, ax1, ay1 in f["axes_pt"]:
+            assert bx0 - 1 <= ax0 < ax1 <= bx1 + 1 and by0 - 1 <= ay0 < ay1 <= by1 + 1
+        assert [t for _, y0, _, _, t in words if bottom <= y0 <= bottom + 16], name
+    # no other text outside the text frame (margins of 18 mm = 51 pt, 3 pt of slack)
+    for k, (w, h, words) in enumerate(pages):
+        for n, (x0, y0, x1, y1, t) in enumerate(words):
+            if (k + 1, n) not in figure_words:
+                assert 48 <= x0 and x1 <= w - 48 and 48 <= y0 and y1 <= h - 48, (k + 1, t)
+    # a heading is never the last line of its page
+    titles = set(re.findall(r"<h2>(.*?)</h2>", Path(d["report"]).read_text()))
+    for k, (_, _, words) in enumerate(pages):
+        lines = {}
+        for x0, y0, _, _, t in words:
+            lines.setdefault(round(y0), []).append((x0, t))
+        last = max(lines)
+        text = " ".join(t for _, t in sorted(lines[last]))
+        assert text not in {html.unescape(x) for x in titles}, (k + 1, text)
+    # tables are wrapped, never cut short with "..."
+    all_words = [t for *_, ws in pages for *_, t in ws]
+    assert not any(t.endswith("...") for t in all_words)
+    for cmd in c["provenance"]["commands"].values():
+        for token in cmd.split():
+            if len(token) <= 20:
+                assert token in all_words, token
+    # no page mostly empty: the ink spans at least half of every page but the last
+    subprocess.run([PDFTOPPM, "-gray", "-r", "30", d["pdf"], str(tmp_path / "g")], check=True)
+    import matplotlib.image as mpimg
+
+    for k, p in enumerate(sorted(tmp_path.glob("g-*.pgm"))):
+        img = mpimg.imread(p)
+        rows = (
+            np.nonzero((img < 200).any(axis=1))[0]
+            if img.dtype == np.uint8
+            else np.nonzero((img < 0.78).any(axis=1))[0]
+        )
+        assert rows.size, k + 1
+        if k < len(pages) - 1:
+            assert (rows[-1] - rows[0]) / img.shape[0] > 0.5, k + 1
 
 
 # -- bad input -----------------------------------------------------------------------

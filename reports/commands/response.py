@@ -71,9 +71,13 @@ def run(args) -> int:
     r = response_curve(spec, args.direction, parse_number("kick", args.kick))
     d = r.to_dict()
     if plot is not None:
-        from ..figures import plot_response
+        from ..figures import plot_response, theory_edges_at
 
-        plot_response(r, plot)
+        b = spec.base
+        edges = theory_edges_at(
+            float(spec.abar[0]), b.beta_v_per_s, b.f_r_hz, b.dt_s, b.delay_steps
+        )
+        plot_response(r, plot, theory=edges)
     d["plot"] = None if plot is None else str(plot)
     if args.json:
         dump_json(d)
