@@ -122,8 +122,51 @@ def build_sections(content: dict) -> list[dict]:
     """The report's sections: {"title", "blocks": [(kind, ...)]}.
 
     Block kinds: ("p", text), ("table", header list, rows of str), ("pre", text),
-    ("fig", name, caption), ("list", items).
+    ("fig", name, caption), ("list", items), ("files", [(what, path), ...]): the
+    records and stores a section's numbers and figures come from (`section_files`).
     """
+    S = _build_sections(content)
+    files = section_files(content)
+    for sec in S:
+        used = files.get(sec["title"].split(" at abar")[0])
+        if used:
+            sec["blocks"].append(("files", used))
+    return S
+
+
+def section_files(content: dict) -> dict:
+    """Section title -> [(what, path)] of the records and stores it used.
+
+    Sections whose numbers are computed and not stored (the theory, the simulated
+    response curves) name the Provenance entry that recomputes them instead
+    (path None).
+    """
+    c = content
+    sim, ex = c["simulation"], c["experiment"]
+    cal = c.get("calibration") or {}
+    sweep = [("simulated sweep (Zarr store)", sim["sweep"].get("out"))]
+    stores = [(f"{e['label']} (Zarr store)", e["path"]) for e in ex.get("edges", [])]
+    exp_runs = [(f"{r['label']}, run record", r["path"]) for r in ex.get("runs", [])]
+    sim_runs = [("simulated run record", r.get("record")) for r in sim.get("runs", [])]
+    decays = [("decay recording", i["path"]) for i in cal.get("inputs", [])]
+    cal_file = c.get("calibration_file")
+    calib = [("calibration file", cal_file["path"])] if cal_file else []
+    theory = [("linear theory: computed, recomputed by Provenance 'theory'", None)]
+    resp = [("simulated response: computed, recomputed by Provenance 'response'", None)]
+    resp += [(f"{r['label']} (Zarr store)", r["path"]) for r in ex.get("response", [])]
+    out = {
+        "Parameters and their sources": calib + decays,
+        "Phase diagram": theory + sweep + stores + exp_runs,
+        "Critical frequency ratio per coupling": theory + sweep + stores,
+        "Response curves": resp,
+        "Time series (Fig. 2 points)": sim_runs + exp_runs,
+        "Calibration": decays + calib,
+    }
+    return {k: [(w, p) for w, p in v if p is not None or w.endswith("'")] for k, v in out.items()}
+
+
+def _build_sections(content: dict) -> list[dict]:
+    """The sections without their lists of files."""
     c = content
     prm = c["parameters"]
     th = c["theory"]
@@ -512,14 +555,35 @@ td, th {{ border: 1px solid #ccc; padding: 2px 6px; text-align: left; vertical-a
 pre {{ background: #f6f6f6; padding: 0.4em; white-space: pre-wrap; font-size: 0.85em; }}
 figure {{ margin: 1em 0; }} figure img {{ max-width: 100%; }}
 figcaption {{ font-size: 0.85em; color: #444; }}
+.files {{ font-size: 0.8em; color: #444; }}
 .legend span {{ display: inline-block; width: 1em; height: 0.6em; margin: 0 0.3em; }}
 .theory {{ background: {COLORS["theory"]}; }} .simulation {{ background: {COLORS["simulation"]}; }}
 .experiment {{ background: {COLORS["experiment"]}; }}
 """
 
 
-def render_html(title: str, sections, images: dict, captions: dict) -> str:
-    """One self-contained HTML page (figures as PNG data URIs, style inline)."""
+def _file_link(what: str, path, base) -> str:
+    """A file named in the report: a relative link when it lies in the report's folder."""
+    e = html.escape
+    if path is None:
+        return e(what)
+    p = Path(path)
+    if base is not None:
+        try:
+            rel = p.resolve().relative_to(Path(base).resolve())
+        except ValueError:
+            rel = None
+        if rel is not None:
+            return f'{e(what)}: <a href="{e(rel.as_posix())}">{e(rel.as_posix())}</a>'
+    return f"{e(what)}: <code>{e(str(p))}</code>"
+
+
+def render_html(title: str, sections, images: dict, captions: dict, base=None) -> str:
+    """One self-contained HTML page (figures as PNG data URIs, style inline).
+
+    ``base``: the report's folder; files inside it are linked by relative
+    address (the folder copied elsewhere keeps its links).
+    """
     e = html.escape
     out = [
         "<!DOCTYPE html>",
@@ -546,6 +610,12 @@ def render_html(title: str, sections, images: dict, captions: dict) -> str:
                     "<tr>" + "".join(f"<td>{e(str(x))}</td>" for x in r) + "</tr>" for r in blk[2]
                 )
                 out.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
+            elif kind == "files":
+                out.append(
+                    '<p class="files">Records and stores used: '
+                    + "; ".join(_file_link(w, p, base) for w, p in blk[1])
+                    + "</p>"
+                )
             elif kind == "fig":
                 name = blk[1]
                 if name not in images:
@@ -605,6 +675,9 @@ def _pdf_styles():
             "head", parent=body, fontSize=7.2, leading=8.6, fontName="Helvetica-Bold"
         ),
         "caption": ParagraphStyle("caption", parent=body, fontSize=8, leading=10, spaceBefore=3),
+        "files": ParagraphStyle(
+            "files", parent=body, fontSize=7.5, leading=9.5, textColor="#444444", splitLongWords=1
+        ),
         "list": ParagraphStyle("list", parent=body, leftIndent=12, bulletIndent=2),
     }
 
@@ -745,8 +818,8 @@ def render_pdf(path, title: str, sections, figures: dict, figure_pdfs=None) -> d
     from reportlab.platypus import KeepTogether, Paragraph, SimpleDocTemplate, Spacer
 
     st = _pdf_styles()
-    frame_w = A4[0] - 2 * _MARGIN_PT
-    frame_h = A4[1] - 2 * _MARGIN_PT
+    frame_w = A4[0] - 2 * _MARGIN_PT - 12.0  # the frame pads its content by 6 pt a side
+    frame_h = A4[1] - 2 * _MARGIN_PT - 12.0
     FigureBox = _figure_box_class()
     placed: dict = {}
     fig_pdfs, axes_frac, scale = {}, {}, {}
@@ -765,6 +838,9 @@ def render_pdf(path, title: str, sections, figures: dict, figure_pdfs=None) -> d
             elif kind == "list":
                 for x in blk[1]:
                     story.append(Paragraph(_esc(x), st["list"], bulletText="-"))
+            elif kind == "files":
+                text = "; ".join(w if p is None else f"{w}: {p}" for w, p in blk[1])
+                story.append(Paragraph(_esc("Records and stores used: " + text), st["files"]))
             elif kind == "table":
                 story.append(_table(blk[1], blk[2], frame_w, st))
                 story.append(Spacer(1, 4))
@@ -854,7 +930,7 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
     sections = build_sections(content)
     captions = {k: v[1] for k, v in figs.items()}
     (out / "report.html").write_text(
-        render_html(content["title"], sections, images, captions), encoding="utf-8"
+        render_html(content["title"], sections, images, captions, base=out), encoding="utf-8"
     )
     pdfs = {k: (out / "figures" / f"{k}.pdf").read_bytes() for k in figs}
     content["pdf_layout"] = render_pdf(

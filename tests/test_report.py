@@ -212,7 +212,15 @@ def test_html_renders_offline_in_headless_chromium(quick, tmp_path):
     html = Path(d["report"]).read_text()
     # self-contained: nothing to fetch
     refs = re.findall(r'(?:src|href)="([^"]*)"', html)
-    assert refs and all(r.startswith("data:image/png;base64,") for r in refs)
+    images = [r for r in refs if r.startswith("data:image/png;base64,")]
+    links = [r for r in refs if r not in images]
+    assert len(images) == 4
+    # the other references are the records and stores each section used, addressed
+    # relative to the report's folder: a copy of the folder keeps them
+    assert links and not any(re.match(r"[a-z]+:|/|\.\.", r) for r in links), links
+    copy = tmp_path / "copied"
+    shutil.copytree(Path(d["report"]).parent, copy)
+    assert all((copy / r).exists() for r in links), links
     assert "http://" not in html and "https://" not in html
     # every figure decodes in the browser: the page reports its images' sizes
     probe = tmp_path / "probe.html"
@@ -281,6 +289,30 @@ def test_report_figures_keep_legends_off_the_data(quick):
     )
 
 
+@pytest.mark.slow
+def test_each_section_names_the_records_and_stores_it_used(quick):
+    d, c, _ = quick
+    html_text = Path(d["report"]).read_text()
+    sections = re.findall(r"<section><h2>(.*?)</h2>(.*?)</section>", html_text, re.S)
+    used = {t: re.findall(r'href="([^"]+)"', body) for t, body in sections if "Records and" in body}
+    # the sections drawn from data, each with the files they came from
+    assert used["Time series (Fig. 2 points)"] == [
+        "data/run-w0.98-a0.19.csv",
+        "data/run-w0.72-a0.22.csv",
+        "experiment/run-w0.72-a0.22.csv",
+        "experiment/run-w0.98-a0.19.csv",
+    ]
+    assert used["Phase diagram"][:2] == ["data/sweep.zarr", "experiment/tongue.zarr"]
+    assert used["Response curves at abar = 0.364"] == ["experiment/response.zarr"]
+    assert used["Calibration"] == ["experiment/decay.csv"]
+    # each is the very file the section's numbers are from (report.json says so)
+    assert c["simulation"]["sweep"]["out"].endswith("data/sweep.zarr")
+    assert {Path(r["path"]).name for r in c["experiment"]["runs"]} <= {
+        Path(x).name for x in used["Time series (Fig. 2 points)"]
+    }
+    assert "Records and stores used" in _pdf_text(d["pdf"])
+
+
 _NUM = r'"(-?[\d.]+)"'
 _WORD = rf"<word xMin={_NUM} yMin={_NUM} xMax={_NUM} yMax={_NUM}>(.*?)</word>"
 
@@ -321,6 +353,7 @@ def test_pdf_pages_are_a4_with_text_in_its_place(quick, tmp_path):
     for name, f in layout["figures"].items():
         w, h, words = pages[f["page"] - 1]
         bx0, by0, bx1, by1 = f["box_pt"]
+        assert 50 <= bx0 < bx1 <= w - 50 and 50 <= by0 < by1 <= h - 50, name  # in the frame
         top, bottom = h - by1, h - by0  # to pdftotext's coordinates, y from the top
         k = f["scale"]
         own = _pdf_words(fig_dir / f"{name}.pdf")[0][2]
