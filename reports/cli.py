@@ -12,6 +12,7 @@ unless ``--debug``. Every subcommand takes ``-q/--quiet`` and
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import sys
 
@@ -120,12 +121,23 @@ def configure_logging(quiet: bool = False, verbose: int = 0) -> None:
         level = logging.DEBUG
     root = logging.getLogger("interreality")
     root.setLevel(level)
-    if not any(getattr(h, "_interreality", False) for h in root.handlers):
-        h = logging.StreamHandler()  # sys.stderr at the time of each message
+    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+        h = _StderrHandler()
         h.setFormatter(logging.Formatter("interreality: %(message)s"))
-        h._interreality = True
         root.addHandler(h)
     root.propagate = False
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A handler writing to whatever sys.stderr is when a message comes."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -195,6 +207,10 @@ def main(argv=None) -> int:
     except Exception as exc:  # a runtime fault: device, file system, solver
         if debug:
             raise
+        full = _no_space(exc)
+        if full is not None:
+            print(f"interreality: {full}", file=sys.stderr)
+            return 1
         rec = getattr(getattr(exc, "result", None), "record", None)
         kept = f"; drive at zero; record kept: {rec}" if rec else ""
         name = "" if type(exc).__name__ == "RigFault" else f"{type(exc).__name__}: "
@@ -217,6 +233,21 @@ def _sigterm_as_interrupt() -> None:
         signal.signal(signal.SIGTERM, handler)
     except (ValueError, OSError):
         pass
+
+
+def _no_space(exc: BaseException) -> str | None:
+    """The message "no space left on device writing PATH" when a full disk caused ``exc``."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+            msg = str(exc.strerror or "")
+            if "writing" in msg:
+                return msg
+            where = exc.filename or "a file"
+            return f"no space left on device writing {where}"
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _one_line(exc: BaseException) -> str:

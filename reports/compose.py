@@ -19,6 +19,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from stability import atomic_write_text, written_beside
+
 from .figures import (
     COLORS,
     plot_calibration,
@@ -929,13 +931,15 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
         images[name] = paths[-3].read_bytes()  # the PNG, embedded in the HTML as it is
     sections = build_sections(content)
     captions = {k: v[1] for k, v in figs.items()}
-    (out / "report.html").write_text(
-        render_html(content["title"], sections, images, captions, base=out), encoding="utf-8"
+    atomic_write_text(
+        out / "report.html",
+        render_html(content["title"], sections, images, captions, base=out),
     )
     pdfs = {k: (out / "figures" / f"{k}.pdf").read_bytes() for k in figs}
-    content["pdf_layout"] = render_pdf(
-        out / "report.pdf", content["title"], sections, figs, figure_pdfs=pdfs
-    )
+    with written_beside(out / "report.pdf") as tmp:
+        content["pdf_layout"] = render_pdf(
+            tmp, content["title"], sections, figs, figure_pdfs=pdfs
+        )
     for fig, _ in figs.values():
         plt.close(fig)
     content["figures"] = {k: [str(p) for p in paths if p.stem == k] for k in figs}

@@ -89,9 +89,10 @@ def save_figure(fig, path, metadata: dict | None = None, *, close: bool = True) 
         md = {"Creator": "interreality", "Description": text}
     else:
         md = {"Creator": "interreality", "Subject": text}
-    if p.parent and not p.parent.exists():
-        p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, metadata=md, dpi=150 if ext == ".png" else None)
+    from stability import written_beside
+
+    with written_beside(p) as tmp:  # a failed or killed save leaves the old file whole
+        fig.savefig(tmp, metadata=md, dpi=150 if ext == ".png" else None, format=ext[1:])
     if close:
         plt.close(fig)
     return p
@@ -678,7 +679,7 @@ def plot_calibration(result, path=None, *, metadata=None):
 _STATE_ORDER = ("dual", "mixed", "undetermined", "runaway")
 
 
-def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
+def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
     """State map of a sweep with the continuous, sampled and simulated boundaries.
 
     Parameters
@@ -687,6 +688,10 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
         A sweep (`rig.sweep`).
     path : str or Path, optional
     continuous, sampled : stability.TongueBoundary, optional
+    edges : list of dict, optional
+        The simulated edges to draw (rows with ``abar``, ``wbar_low``, ``wbar_high``, as
+        in the sweep's JSON ``boundaries``; refined ones with ``--refine``); default: the
+        grid's own edges (`rig.grid_edges`).
 
     Returns
     -------
@@ -716,12 +721,16 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None):
         if b is not None:
             ax.plot(b.wbar_low, b.abar, ls, color=c, lw=1.3, label=lab)
             ax.plot(b.wbar_high, b.abar, ls, color=c, lw=1.3)
-    e = grid_edges(ds)
-    lo = [r["wbar_low"] if r["wbar_low"] is not None else np.nan for r in e]
-    hi = [r["wbar_high"] if r["wbar_high"] is not None else np.nan for r in e]
+    refined = edges is not None
+    if edges is None:
+        edges = grid_edges(ds)
+    ea = [r["abar"] for r in edges]
+    lo = [r["wbar_low"] if r["wbar_low"] is not None else np.nan for r in edges]
+    hi = [r["wbar_high"] if r["wbar_high"] is not None else np.nan for r in edges]
     s = COLORS["simulation"]
-    ax.plot(lo, a, "o", mfc="none", color=s, ms=3.5, label="simulation: mixed edge (midpoint)")
-    ax.plot(hi, a, "o", mfc="none", color=s, ms=3.5)
+    what = "simulation: mixed edge" + ("" if refined else " (midpoint)")
+    ax.plot(lo, ea, "o", mfc="none", color=s, ms=3.5, label=what)
+    ax.plot(hi, ea, "o", mfc="none", color=s, ms=3.5)
     present = {int(v) for v in np.unique(st[np.isfinite(st)])}
     handles = [
         Patch(facecolor=STATE_COLORS[k], edgecolor="0.5", lw=0.4, label=f"final state: {k}")

@@ -18,6 +18,12 @@ or, equivalently, ``for rows in follower.follow(interval_s=0.1): ...``.
 
 The follower never writes and never holds a lock: the writer (the loop) does
 not wait for it, so following a run leaves the loop's timing as it is.
+
+A run that replaces an existing record (``--force``) writes to
+`rig.partial_record_path` until it completes and is then renamed over the
+old one; `writing_path` names the file to follow, and the follower keeps
+following it across that rename (it holds the file open, and finds the
+closing sidecar under the record's final name).
 """
 
 from __future__ import annotations
@@ -29,9 +35,31 @@ from pathlib import Path
 
 import numpy as np
 
-from .record import sidecar_path
+from .record import partial_record_path, sidecar_path
 
-__all__ = ["RecordFollower"]
+__all__ = ["RecordFollower", "writing_path"]
+
+
+def writing_path(path, force: bool = False) -> Path:
+    """The CSV that ``RunRecord(path, force=force)`` created now would write to.
+
+    Parameters
+    ----------
+    path : str or Path
+        The record asked for (``--out``).
+    force : bool
+        Whether an existing record is being replaced.
+
+    Returns
+    -------
+    Path
+        ``path``, or `rig.partial_record_path` of it when ``force`` is given
+        and a record (or its sidecar) is already there.
+    """
+    p = Path(path)
+    if force and (p.exists() or sidecar_path(p).exists()):
+        return partial_record_path(p)
+    return p
 
 
 def _field(s: str) -> float:
@@ -80,9 +108,22 @@ class RecordFollower:
         self.rows = 0
         self.metadata: dict = {}
         self.closed = False
-        self._offset = 0
         self._partial = b""
         self._sidecar_mtime = None
+        self._fh = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def close(self) -> None:
+        """Let go of the CSV (done by itself once the record is closed)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
 
     # ------------------------------------------------------------------ API
     def poll(self) -> dict:
@@ -102,6 +143,7 @@ class RecordFollower:
         if closing:
             self._partial = b""
             self.closed = True
+            self.close()
         return self._parse(lines)
 
     def follow(self, interval_s: float = 0.1, timeout_s: float | None = None):
@@ -139,28 +181,36 @@ class RecordFollower:
 
     # ------------------------------------------------------------ internals
     def _read_sidecar(self) -> bool:
+        side = self.sidecar
+        if not side.exists():
+            final = self.metadata.get("record")
+            if not final or final == self.path.name:
+                return False
+            # a replacing run renamed over the old record once closed: its final name
+            side = sidecar_path(self.path.with_name(final))
         try:
-            st = self.sidecar.stat()
+            st = side.stat()
         except FileNotFoundError:
             return False
         key = (st.st_mtime_ns, st.st_size, st.st_ino)
         if key != self._sidecar_mtime:
             try:
-                meta = json.loads(self.sidecar.read_text())
+                meta = json.loads(side.read_text())
             except (FileNotFoundError, ValueError):
                 return False  # replaced between stat and read: next poll
+            if side != self.sidecar and not meta.get("closed"):
+                return False  # not (yet) ours
             self._sidecar_mtime = key
             self.metadata = meta
         return bool(self.metadata.get("closed", "rows" in self.metadata))
 
     def _read_lines(self) -> list:
-        try:
-            with open(self.path, "rb") as f:
-                f.seek(self._offset)
-                data = f.read()
-        except FileNotFoundError:
-            return []
-        self._offset += len(data)
+        if self._fh is None:
+            try:
+                self._fh = open(self.path, "rb")  # held: follows the file across a rename
+            except FileNotFoundError:
+                return []
+        data = self._fh.read()
         data = self._partial + data
         parts = data.split(b"\n")
         self._partial = parts.pop()  # b"" when data ended with a newline

@@ -14,7 +14,16 @@ import time
 
 import numpy as np
 
-from rig import COLUMNS, LoopConfig, RecordFollower, RunRecord, SimBackend, read_record, run_loop
+from rig import (
+    COLUMNS,
+    LoopConfig,
+    RecordFollower,
+    RunRecord,
+    SimBackend,
+    read_record,
+    run_loop,
+    writing_path,
+)
 from stability import LoopParameters
 
 
@@ -123,3 +132,27 @@ def test_follow_gives_up_on_a_writer_that_never_closes(tmp_path):
     chunks = list(follower.follow(interval_s=0.01, timeout_s=0.2))
     assert 0.2 <= time.monotonic() - t0 < 5
     assert not follower.closed and follower.rows == 1 and len(chunks) == 1
+
+
+def test_a_replacing_run_is_followed_across_its_rename(tmp_path):
+    # --force over an older record: the new one is written beside it and renamed
+    # over it once complete; the follower sees the new rows and the new close
+    path = tmp_path / "f.csv"
+    old = RunRecord(path, {"kind": "old", "software": "interreality"})
+    old.append(0, 0.0, 9.0, 9.0, 9.0, 9.0, 9.0)
+    old.close({"stopped": "completed"})
+    live = writing_path(path, force=True)
+    assert live != path and writing_path(path) == path
+    rec = RunRecord(path, {"kind": "new", "software": "interreality"}, force=True)
+    assert rec.path == live  # the writer agrees on where it writes
+    follower = RecordFollower(live)
+    for n in range(3):
+        rec.append(n, n * 0.01, 0.1 * n, 0.2, 0.3, 0.4, 0.5)
+    assert follower.poll()["theta_rad"].tolist() == [0.0, 0.1, 0.2]
+    rec.append(3, 0.03, 0.3, 0.2, 0.3, 0.4, 0.5)
+    rec.close({"stopped": "completed"})
+    assert not live.exists()  # renamed over the old record
+    got = follower.poll()
+    assert follower.closed and got["theta_rad"].tolist() == [0.3]
+    assert follower.metadata["kind"] == "new" and follower.metadata["rows"] == 4
+    assert read_record(path).n_rows == follower.rows == 4

@@ -6,14 +6,14 @@ of `stability.read_calibration`) to calibrations/ unless --out is given.
 
 from __future__ import annotations
 
-import json
 import sys
 
 from ident import ReadOptions, RecordingError, calibrate
-from stability import default_output_path, provenance
+from stability import atomic_write_json, default_output_path, provenance
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
+from .._progress import log, progress_bar
 
 HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
 
@@ -163,18 +163,27 @@ def run(args) -> int:
         raise UsageError(
             f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot)!r}"
         )
+    bar = progress_bar(args, len(args.files), "file", "calibrate") if len(args.files) > 1 else None
+
+    def progress(done, total, path):
+        log.info("calibrated %s (%d/%d)", path, done, total)
+        if bar is not None:
+            bar.update(1)
+
     try:
-        result = calibrate(args.files, opts, args.damping)
+        result = calibrate(args.files, opts, args.damping, progress=progress)
     except RecordingError as exc:
         raise UsageError(str(exc)) from exc
+    finally:
+        if bar is not None:
+            bar.close()
     meta = provenance(
         {"damping": args.damping, **{k: v for k, v in opts.__dict__.items()}},
         {},
         {f"file{i}": f for i, f in enumerate(args.files)},
     )
     d = result.to_dict(meta)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(d, indent=1, allow_nan=False) + "\n")
+    atomic_write_json(out, d)
     if plot is not None:
         from ..figures import plot_calibration
 
