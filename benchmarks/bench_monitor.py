@@ -117,8 +117,8 @@ def main() -> None:
     best = {w: min(r["timing"]["lateness_p99_s"] for r in res[w]) for w in res}
     ratio = best[True] / best[False] if best[False] > 0 else float("inf")
     print(
-        f"best of {a.runs}: p99 alone {best[False] * 1e3:.3f} ms, "
-        f"watched {best[True] * 1e3:.3f} ms "
+        f"best of {a.runs}: p99 alone {best[False] * 1e6:.1f} us, "
+        f"watched {best[True] * 1e6:.1f} us "
         f"(target < 1 ms), ratio {ratio:.2f} (target <= 2); load average at the end "
         f"{os.getloadavg()[0]:.1f}"
     )
