@@ -408,7 +408,8 @@ def test_pdf_pages_are_a4_with_text_in_its_place(quick, tmp_path):
         assert text not in {html.unescape(x) for x in titles}, (k + 1, text)
     # tables are wrapped, never cut short with "..."
     all_words = [t for *_, ws in pages for *_, t in ws]
-    assert not any(t.endswith("...") for t in all_words)
+    source = json.dumps(c)  # an ellipsis the content itself has (a quotation) is no cut
+    assert [t for t in all_words if t.endswith("...") and t not in source] == []
     for cmd in c["provenance"]["commands"].values():
         for token in cmd.split():
             if len(token) <= 20:
