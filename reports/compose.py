@@ -178,6 +178,14 @@ def _build_sections(content: dict) -> list[dict]:
 
     # summary
     b = []
+    for f in c.get("failed", []):
+        b.append(
+            (
+                "p",
+                f"FAILED SECTION: {f['section']}: {f['reason']}. It is missing from this "
+                f"report; recompute it with: {f['recompute']}",
+            )
+        )
     if ex["emulated"] is not None:
         b.append(("p", "EMULATED EXPERIMENT: " + ex["emulated"]["note"] + "."))
     tip, ctip = th["tip"], th["continuous_tip"]
@@ -205,6 +213,21 @@ def _build_sections(content: dict) -> list[dict]:
                     f"{len(diffs)} edges of the table.",
                 )
             )
+    gaps = c.get("edge_gaps") or {}
+    gn, gc = gaps.get("experiment_vs_nominal", {}), gaps.get("experiment_vs_calibrated", {})
+    if gn.get("n") and gc.get("n"):
+        tc = c["theory_calibrated"]
+        b.append(
+            (
+                "p",
+                f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
+                f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
+                f"(beta_r = {tc['beta_r']:.4g} 1/s, f_r = {tc['f_r']:.5g} Hz) and the rig's "
+                f"delay ({tc['delay_steps']} steps): within {gc['max']:.4f} "
+                f"(median {gc['median']:.4f}), over {gc['n']} edges (grid edges of the "
+                "experiment, not refined).",
+            )
+        )
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(
@@ -212,9 +235,13 @@ def _build_sections(content: dict) -> list[dict]:
             "p",
             f"Simulated response at abar = {resp['abar']:g}: "
             + (
-                "hysteresis at wbar = " + ", ".join(f"{w:.3f}" for w in hy)
-                if hy
-                else "no hysteresis (up and down sweeps end in the same states)"
+                resp["hysteresis_note"]
+                if resp.get("hysteresis_note")
+                else (
+                    "hysteresis at wbar = " + ", ".join(f"{w:.3f}" for w in hy)
+                    if hy
+                    else "no hysteresis (up and down sweeps end in the same states)"
+                )
             )
             + ".",
         )
@@ -590,6 +617,7 @@ def render_html(title: str, sections, images: dict, captions: dict, base=None) -
     out = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="generator" content="interreality">',
         f"<title>{e(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{e(title)}</h1>",
         '<p class="legend">Colours: <span class="theory"></span>theory '
@@ -937,9 +965,7 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
     )
     pdfs = {k: (out / "figures" / f"{k}.pdf").read_bytes() for k in figs}
     with written_beside(out / "report.pdf") as tmp:
-        content["pdf_layout"] = render_pdf(
-            tmp, content["title"], sections, figs, figure_pdfs=pdfs
-        )
+        content["pdf_layout"] = render_pdf(tmp, content["title"], sections, figs, figure_pdfs=pdfs)
     for fig, _ in figs.values():
         plt.close(fig)
     content["figures"] = {k: [str(p) for p in paths if p.stem == k] for k in figs}

@@ -12,12 +12,14 @@ and saved as PNG and SVG from the same drawing (`save_figure`).
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
 
-matplotlib.use("Agg")
+if not os.environ.get("MPLBACKEND"):  # a notebook's kernel names its inline backend there
+    matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -40,6 +42,7 @@ __all__ = [
     "plot_response",
     "plot_phase_diagram",
     "plot_time_series",
+    "plot_criticality",
     "save_figure",
     "source_of",
 ]
@@ -257,21 +260,21 @@ def _draw_theory(ax, result, curves: TheoryCurves) -> None:
     a = np.asarray(b.abar)
     valid = np.asarray(band.linear_valid, bool)
     drawn_lin = drawn_mc = False
-    for edge, sig, sig_mc in (
-        (b.wbar_low, band.wbar_low_sigma, band.wbar_low_sigma_sampled),
-        (b.wbar_high, band.wbar_high_sigma, band.wbar_high_sigma_sampled),
+    for edge, sig, pct in (
+        (b.wbar_low, band.wbar_low_sigma, band.wbar_low_band),
+        (b.wbar_high, band.wbar_high_sigma, band.wbar_high_band),
     ):
         edge = np.asarray(edge, float)
         ok = np.isfinite(edge) & np.isfinite(sig) & valid
         if ok.any():
             ax.fill_betweenx(a[ok], (edge - sig)[ok], (edge + sig)[ok], color=c, alpha=0.15, lw=0)
             drawn_lin = True
-        # where linear propagation fails, the Monte-Carlo spread of the edges
-        mc = np.isfinite(edge) & np.isfinite(sig_mc) & ~valid
+        # where linear propagation fails, the [16, 84] percentiles of the
+        # Monte-Carlo edges of the same tongue (the JSON's wbar_*_band)
+        pct = np.asarray(pct, float)
+        mc = np.isfinite(edge) & np.all(np.isfinite(pct), axis=1) & ~valid
         if mc.any():
-            ax.fill_betweenx(
-                a[mc], (edge - sig_mc)[mc], (edge + sig_mc)[mc], color=c, alpha=0.08, lw=0
-            )
+            ax.fill_betweenx(a[mc], pct[mc, 0], pct[mc, 1], color=c, alpha=0.08, lw=0)
             drawn_mc = True
     if drawn_lin:
         lab = r"$\pm 1\sigma$ ($\beta$, $f_r$), linear propagation"
@@ -280,7 +283,11 @@ def _draw_theory(ax, result, curves: TheoryCurves) -> None:
         ax.fill_between([], [], color=c, alpha=0.15, label=lab)
     if drawn_mc:
         ax.fill_between(
-            [], [], color=c, alpha=0.08, label=r"$\pm 1\sigma$ ($\beta$, $f_r$), Monte Carlo"
+            [],
+            [],
+            color=c,
+            alpha=0.08,
+            label=f"16-84 % of the {band.monte_carlo} tongue's edges (beta, f_r), Monte Carlo",
         )
 
 
@@ -588,7 +595,7 @@ def ode_fit_residuals(fit_result):
     return y - (th + chk["offset_rad"])
 
 
-def plot_calibration(result, path=None, *, metadata=None):
+def plot_calibration(result, path=None, *, metadata=None, ax=None):
     """Each decay with its fitted model (top), the residuals of two fits (bottom).
 
     One colour per recording; the legend names each file's chosen damping
@@ -603,16 +610,23 @@ def plot_calibration(result, path=None, *, metadata=None):
     path : str or Path, optional
         Save as PNG, SVG or PDF.
     metadata : dict, optional
+    ax : matplotlib.axes.Axes, optional
+        Draw the decays and their fits into these axes, without the residual
+        panels (then nothing is saved).
 
     Returns
     -------
     matplotlib.figure.Figure or Path
     """
-    fig = _new_figure(8.0, 5.6)
-    gs = fig.add_gridspec(2, 2, height_ratios=(2.0, 1.0))
-    ax = fig.add_subplot(gs[0, :])
-    ax_s = fig.add_subplot(gs[1, 0])
-    ax_o = fig.add_subplot(gs[1, 1], sharey=ax_s)
+    own = ax is None
+    if own:
+        fig = _new_figure(8.0, 5.6)
+        gs = fig.add_gridspec(2, 2, height_ratios=(2.0, 1.0))
+        ax = fig.add_subplot(gs[0, :])
+        ax_s = fig.add_subplot(gs[1, 0])
+        ax_o = fig.add_subplot(gs[1, 1], sharey=ax_s)
+    else:
+        fig, ax_s, ax_o = ax.figure, None, None
     ode_any = False
     for k, r in enumerate(result.per_file):
         col = FILE_COLORS[k % len(FILE_COLORS)]
@@ -629,12 +643,14 @@ def plot_calibration(result, path=None, *, metadata=None):
             label=f"{name}: {r.damping_model} damping, beta = {r.beta:.4g} 1/s, "
             f"f_r = {r.f_r:.6g} Hz",
         )
+        if not own:
+            continue
         ax_s.plot(t, r.fit.residuals, "-", lw=0.5, color=col)
         res = ode_fit_residuals(r)
         if res is not None:
             ax_o.plot(t, res, "-", lw=0.5, color=col)
             ode_any = True
-    if not ode_any:
+    if own and not ode_any:
         ax_o.text(
             0.5,
             0.5,
@@ -661,12 +677,16 @@ def plot_calibration(result, path=None, *, metadata=None):
     )
     ax.set_ylabel(r"$\theta$ - offset [rad]")
     ax.set_xlabel("time since release [s]")
+    ax.grid(alpha=0.3)
+    if not own:
+        ax.legend(fontsize=7, loc="best")
+        return fig
     ax_s.set_title("residual of the UKF + RTS smoother", fontsize=8)
     ax_o.set_title("residual of the ODE least-squares fit", fontsize=8)
     ax_s.set_ylabel("data - model [rad]")
     for a in (ax_s, ax_o):
         a.set_xlabel("time since release [s]")
-    for a in (ax, ax_s, ax_o):
+    for a in (ax_s, ax_o):
         a.grid(alpha=0.3)
     _legend_below(fig, ncol=1)
     if path is not None:
@@ -679,7 +699,7 @@ def plot_calibration(result, path=None, *, metadata=None):
 _STATE_ORDER = ("dual", "mixed", "undetermined", "runaway")
 
 
-def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
+def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=None):
     """State map of a sweep with the continuous, sampled and simulated boundaries.
 
     Parameters
@@ -692,6 +712,8 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
         The simulated edges to draw (rows with ``abar``, ``wbar_low``, ``wbar_high``, as
         in the sweep's JSON ``boundaries``; refined ones with ``--refine``); default: the
         grid's own edges (`rig.grid_edges`).
+    ax : matplotlib.axes.Axes, optional
+        Draw into these axes (then nothing is saved).
 
     Returns
     -------
@@ -702,8 +724,12 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
 
     from rig import grid_edges
 
-    fig = _new_figure(6.4, 5.4)
-    ax = fig.add_subplot()
+    own = ax is None
+    if own:
+        fig = _new_figure(6.4, 5.4)
+        ax = fig.add_subplot()
+    else:
+        fig = ax.figure
     w, a = ds["wbar"].values, ds["abar"].values
     st = np.where(ds["state"].values < 0, np.nan, ds["state"].values.astype(float))
     cmap = ListedColormap([STATE_COLORS[k] for k in _STATE_ORDER])
@@ -746,6 +772,9 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None):
         half = 0.5 * float(np.min(np.diff(np.unique(w))))
         ax.set_xlim(float(w.min()) - half, float(w.max()) + half)
     ax.set_title(f"sweep of {w.size} x {a.size} runs", fontsize=9)
+    if not own:
+        ax.legend(handles + h, [p.get_label() for p in handles] + lab, fontsize=7, loc="best")
+        return fig
     _legend_below(fig, handles + h, [p.get_label() for p in handles] + lab, ncol=2)
     if path is not None:
         return save_figure(fig, path, dict(ds.attrs))
@@ -811,7 +840,7 @@ def _break_gaps(w, y, grid=None):
 MIN_LINE_POINTS = 5
 
 
-def plot_response(curve, path=None, *, experiment=(), theory=None):
+def plot_response(curve, path=None, *, experiment=(), theory=None, ax=None):
     """X(wbar) up and down at fixed abar (the paper's Fig. 4).
 
     A line joins only neighbouring points of the grid; sweep up is a solid
@@ -829,13 +858,19 @@ def plot_response(curve, path=None, *, experiment=(), theory=None):
     theory : dict, optional
         {"continuous": (low, high), "sampled": (low, high)}, as
         `theory_edges_at` returns.
+    ax : matplotlib.axes.Axes, optional
+        Draw into these axes (then nothing is saved).
 
     Returns
     -------
     matplotlib.figure.Figure or Path
     """
-    fig = _new_figure(8.0, 4.4)
-    ax = fig.add_subplot()
+    own = ax is None
+    if own:
+        fig = _new_figure(8.0, 4.4)
+        ax = fig.add_subplot()
+    else:
+        fig = ax.figure
     # a run that went over the top (state runaway, X > pi) is marked at the top of the
     # axes, which ends at pi: the locked branch stays readable
     top = np.pi
@@ -892,6 +927,9 @@ def plot_response(curve, path=None, *, experiment=(), theory=None):
     ax.set_ylabel(r"X = max $|\theta|$, t >= 25 s [rad]")
     ax.set_title(f"response curve at abar = {curve.abar:g}", fontsize=9)
     ax.grid(alpha=0.3)
+    if not own:
+        ax.legend(fontsize=7, loc="best")
+        return fig
     _legend_below(fig, ncol=3)
     if path is not None:
         return save_figure(fig, path, {"abar": curve.abar, "kick_rad": curve.kick_rad})
@@ -1055,3 +1093,40 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=(), cu
     if path is not None:
         return save_figure(fig, path, {"figure": "phase diagram"})
     return fig
+
+
+def plot_criticality(results, path=None, *, metadata=None):
+    """l1 along both edges of the tongue against abar (`stability.tongue_criticality`).
+
+    Parameters
+    ----------
+    results : dict
+        label -> CriticalityResult; each is drawn as two curves (lower edge
+        solid, upper dashed) with its Bautin points marked.
+    path : str or Path, optional
+        Where to save (PNG, SVG or PDF by extension).
+    metadata : dict, optional
+        Provenance embedded in the file.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or Path
+    """
+    fig = _new_figure(6.4, 5.0)
+    ax = fig.add_subplot()
+    for k, (label, r) in enumerate(results.items()):
+        c = FILE_COLORS[k % len(FILE_COLORS)]
+        a = np.asarray(r.boundary.abar)
+        ax.plot(a, r.low.l1, color=c, lw=1.6, label=f"{label}, lower edge")
+        ax.plot(a, r.high.l1, color=c, lw=1.6, ls="--", label=f"{label}, upper edge")
+        for b in r.bautin:
+            ax.plot([b.abar], [0.0], "o", color=c, ms=5)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel(ABAR_LABEL)
+    ax.set_ylabel(r"first Lyapunov coefficient $l_1$ [1/rad$^2$]")
+    ax.set_title("l1 < 0: soft onset (supercritical); l1 > 0: hard (subcritical)", fontsize=9)
+    ax.grid(alpha=0.3)
+    _legend_below(fig, ncol=2)
+    if path is None:
+        return fig
+    return save_figure(fig, path, metadata)

@@ -40,11 +40,14 @@ from stability import (
     FolderOutputs,
     ForeignOutputError,
     LoopParameters,
+    ResultDisplay,
     TongueRequest,
     atomic_write_json,
     compute_tongue,
     critical_wbar,
     default_output_path,
+    foreign_files,
+    grid_axis,
     read_calibration,
     sampled_boundaries,
     sha256_file,
@@ -130,7 +133,7 @@ QUICK = ReportGrids(
 
 
 def _lin(g) -> np.ndarray:
-    return np.linspace(float(g[0]), float(g[1]), int(g[2]))
+    return grid_axis(float(g[0]), float(g[1]), int(g[2]))
 
 
 def _gtext(g) -> str:
@@ -184,8 +187,8 @@ class ReportRequest:
         return bool(self.calibration or self.decays or self.experiments or self.sweep)
 
 
-@dataclass(frozen=True)
-class ReportResult:
+@dataclass(frozen=True, repr=False)
+class ReportResult(ResultDisplay):
     """A written report.
 
     Attributes
@@ -207,6 +210,23 @@ class ReportResult:
     elapsed_s: float
     content: dict
 
+    def summary(self) -> str:
+        """The facts ``interreality report`` prints: where it is, what is missing."""
+        c = self.content
+        lines = [
+            f"report: {self.html}",
+            f"pdf: {self.pdf}",
+            f"data: {self.data}",
+            f"figures: {len(self.figures)} files in {self.html.parent / 'figures'}",
+        ]
+        lines += [f"missing: {m}" for m in c.get("missing", [])]
+        lines += [f"set aside: {s['path']}: {s['why']}" for s in c.get("set_aside", [])]
+        lines.append(f"{self.elapsed_s} s")
+        return "\n".join(lines) + "\n"
+
+    def _facts(self) -> str:
+        return f"{self.html}, {len(self.figures)} figures, {self.elapsed_s} s"
+
     def to_dict(self) -> dict:
         """The JSON object of ``interreality report --json``."""
         return {
@@ -215,6 +235,7 @@ class ReportResult:
             "data": str(self.data),
             "figures": [str(p) for p in self.figures],
             "elapsed_s": self.elapsed_s,
+            "failed": list(self.content.get("failed", [])),
         }
 
 
@@ -249,6 +270,13 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
                     f"{flag} {p}: lies inside {out / n}, which --force replaces; move it "
                     "out of the report folder or choose another --out"
                 )
+    for n in taken:
+        bad = foreign_files(out / n)
+        if bad:
+            raise ForeignOutputError(
+                f"--out {out}: {bad[0]} was not written by interreality and --force would "
+                f"replace {out / n}; nothing is touched"
+            )
     outputs.begin()
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "data").mkdir(exist_ok=True)
@@ -362,6 +390,7 @@ def _report(
 ):
     """The body of `make_report` once the inputs are read."""
     emulate = emulator is not None
+    failed: list[dict] = []  # sections that could not be made: reason and recompute command
     decay_cal = None if emulate else _calibrate_decays(decays, out, step)
 
     # -- the parameters ------------------------------------------------------------
@@ -421,14 +450,20 @@ def _report(
     tongue = None
     if emulate:
         # the emulated tongue needs no emulator: it runs while the emulator starts
-        tongue = emulated_tongue(
-            emulator.emulated,
-            LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s),
-            out / "experiment",
-            wbar=grids.experiment_tongue_wbar,
-            abar=grids.experiment_tongue_abar,
-            duration_s=grids.experiment_duration_s,
-            phi0_rad=PAPER.phi0_rad,
+        tongue = _section(
+            failed,
+            "emulated tongue (sim backend)",
+            command,
+            log,
+            lambda: emulated_tongue(
+                emulator.emulated,
+                LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s),
+                out / "experiment",
+                wbar=grids.experiment_tongue_wbar,
+                abar=grids.experiment_tongue_abar,
+                duration_s=grids.experiment_duration_s,
+                phi0_rad=PAPER.phi0_rad,
+            ),
         )
 
     # -- the emulated experiment, through the emulator started at the beginning
@@ -437,27 +472,37 @@ def _report(
         nominal = LoopParameters(
             beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s
         )
-        emulated = run_emulated_experiment(
-            emulator.emulated,
-            nominal,
-            out / "experiment",
-            points=FIG2_POINTS[::-1],  # the dual point first: no wait for rest after it
-            response_abar=RESPONSE_ABAR,
-            response_wbar=grids.experiment_response_wbar,
-            decay_s=grids.decay_s,
-            duration_s=PAPER.duration_s,
-            phi0_rad=PAPER.phi0_rad,
-            campaign_duration_s=grids.experiment_duration_s,
-            log=(lambda m: log(f"      {m}")) if log else None,
-            emulator=emulator,
+        emulated = _section(
+            failed,
+            "emulated experiment (serial backend)",
+            command,
+            log,
+            lambda: run_emulated_experiment(
+                emulator.emulated,
+                nominal,
+                out / "experiment",
+                points=FIG2_POINTS[::-1],  # the dual point first: no wait for rest after it
+                response_abar=RESPONSE_ABAR,
+                response_wbar=grids.experiment_response_wbar,
+                decay_s=grids.decay_s,
+                duration_s=PAPER.duration_s,
+                phi0_rad=PAPER.phi0_rad,
+                campaign_duration_s=grids.experiment_duration_s,
+                log=(lambda m: log(f"      {m}")) if log else None,
+                emulator=emulator,
+            ),
         )
-        decays.append(emulated.decay)
-        serial_label = (
-            f"emulated experiment (serial backend, emulator x{emulator.emulated.clock_speed:g})"
-        )
-        for p in (*emulated.runs, emulated.response):
-            exps.append(replace(load_input(p, "--experiment"), label=serial_label))
-        step("emulated experiment recorded")
+        if emulated is not None:
+            decays.append(emulated.decay)
+            serial_label = (
+                f"emulated experiment (serial backend, emulator x{emulated.clock_speed:g})"
+            )
+            for p in (*emulated.runs, emulated.response):
+                exps.append(replace(load_input(p, "--experiment"), label=serial_label))
+            notes.extend(emulated.slowdowns)
+            step("emulated experiment recorded")
+        else:
+            step("emulated experiment failed")
         decay_cal = _calibrate_decays(decays, out, step)
 
     theory, sim_sweep, curve = sim["theory"], sim["sim_sweep"], sim["curve"]
@@ -491,6 +536,11 @@ def _report(
     if decay_cal is not None:
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
+    # -- the theory at the calibrated pendulum and the rig's delay ------------------------
+    delay = emulator.emulated.actuator_delay_steps if emulate else 0
+    theory_cal, edge_gaps = _calibrated_theory(
+        prm, decay_cal if decay_cal is not None else cal, delay, theory_d, exp_sets
+    )
     # -- the comparison table ----------------------------------------------------------
     table = _critical_table(theory_d, sim_sweep["boundaries"], exp_sets, prm)
     step("comparison table")
@@ -513,6 +563,8 @@ def _report(
             "damping_model": cal.damping_model,
         },
         "theory": theory_d,
+        "theory_calibrated": theory_cal,
+        "edge_gaps": edge_gaps,
         "simulation": {
             "sweep": sim_sweep,
             "response": curve.to_dict(),
@@ -538,6 +590,7 @@ def _report(
             "runs": [r["summary"] for r in exp_sets["runs"]],
         },
         "table": table,
+        "failed": failed,
         "set_aside": set_aside,
         "notes": notes,
         "missing": _missing(req, emulate, used_exps, decay_cal, cal, exp_sets),
@@ -685,6 +738,31 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
 # -- helpers ------------------------------------------------------------------------------
 
 
+def _section(failed: list, name: str, recompute: str, log, make):
+    """``make()``, or None with the failure noted in ``failed`` (the report goes on without it).
+
+    A device fault, a timeout or a solver that fails ends only this section:
+    the report says it failed, why, and the command that recomputes it. A
+    full disk and Ctrl-C still end the whole report.
+    """
+    import errno
+
+    try:
+        return make()
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except OSError as exc:
+        if exc.errno == errno.ENOSPC:
+            raise
+        reason = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    except Exception as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        if type(exc).__name__ != "RigFault":
+            reason = f"{type(exc).__name__}: {reason}"
+    failed.append({"section": name, "reason": reason, "recompute": recompute})
+    return None
+
+
 def _calibrate_decays(decays, out, step):
     """Calibrate the decays (ident.calibrate); write data/calibration.json."""
     if not decays:
@@ -818,6 +896,86 @@ def _theory_edges(abars, prm) -> dict:
         )
         for k, x in enumerate(a)
     }
+
+
+def _calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
+    """The sampled theory at the calibrated pendulum and the rig's delay, and the edge gaps.
+
+    The experiment's virtual pendulum runs at the nominal beta and sets omega_v =
+    wbar 2 pi f_r(nominal); the real pendulum has the calibrated beta_r and f_r.
+    The loop's spectrum depends on omega_v and omega_r, so the calibrated edges,
+    found at f_r(calibrated) as wbar_cal = omega_v / omega_r(calibrated), are given
+    on the experiment's axis: wbar = wbar_cal f_r(calibrated) / f_r(nominal).
+
+    Returns
+    -------
+    (dict or None, dict)
+        ``theory_calibrated`` (None without a calibration) and ``edge_gaps``:
+        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n"}
+        of |experiment - theory| over the experimental edges (sampled theory).
+    """
+    empty = {"max": None, "median": None, "n": 0}
+    gaps = {"experiment_vs_nominal": dict(empty), "experiment_vs_calibrated": dict(empty)}
+    if calib is None:
+        return None, gaps
+    beta_v, f_nom, dt = prm["beta"], prm["f_r"], prm["dt"]
+    beta_r, f_cal = float(calib.beta), float(calib.f_r)
+    scale = f_cal / f_nom
+    abar = np.array([r["abar"] for r in theory_d["boundaries"]], float)
+
+    def edges(a):
+        s = sampled_boundaries(a, beta_v, f_cal, dt, delay_steps=delay_steps, beta_r=beta_r)
+        c = critical_wbar(a, beta_v, f_cal, beta_r=beta_r)
+        return s, c
+
+    def rows(b, a):
+        out = []
+        for k, x in enumerate(a):
+            lo, hi = b.wbar_low[k], b.wbar_high[k]
+            out.append(
+                {
+                    "abar": float(x),
+                    "wbar_low": _f(lo * scale) if np.isfinite(lo) else None,
+                    "wbar_high": _f(hi * scale) if np.isfinite(hi) else None,
+                    "edge": b.edge[k],
+                }
+            )
+        return out
+
+    s, c = edges(abar)
+    theory_cal = {
+        "beta": beta_v,
+        "beta_r": beta_r,
+        "f_r": f_cal,
+        "f_r_nominal": f_nom,
+        "dt": dt,
+        "delay_steps": int(delay_steps),
+        "damping_model": getattr(calib, "damping_model", None),
+        "wbar_axis": "experiment: omega_v / (2 pi f_r nominal)",
+        "boundaries": rows(s, abar),
+        "continuous": rows(c, abar),
+    }
+    exp_rows = [r for st in exp_sets["stores"] for r in st["edges"]]
+    if exp_rows:
+        a = np.array(sorted({float(r["abar"]) for r in exp_rows}), float)
+        nom = sampled_boundaries(a, beta_v, f_nom, dt)
+        cal_s, _ = edges(a)
+        idx = {round(float(x), 9): k for k, x in enumerate(a)}
+        dn, dc = [], []
+        for r in exp_rows:
+            k = idx[round(float(r["abar"]), 9)]
+            for side, lo_hi in (("wbar_low", 0), ("wbar_high", 1)):
+                e = r.get(side)
+                tn = (nom.wbar_low, nom.wbar_high)[lo_hi][k]
+                tc = (cal_s.wbar_low, cal_s.wbar_high)[lo_hi][k] * scale
+                if e is None or not (np.isfinite(tn) and np.isfinite(tc)):
+                    continue
+                dn.append(abs(e - tn))
+                dc.append(abs(e - tc))
+        for key, d in (("experiment_vs_nominal", dn), ("experiment_vs_calibrated", dc)):
+            if d:
+                gaps[key] = {"max": float(max(d)), "median": float(np.median(d)), "n": len(d)}
+    return theory_cal, gaps
 
 
 def _critical_table(theory_d, sim_rows, exp_sets, prm) -> list[dict]:

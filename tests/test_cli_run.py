@@ -171,8 +171,20 @@ def test_run_rt_priority_reaches_the_loop(capsys, tmp_path, priority):
     import os
 
     code, so, _ = run(
-        capsys, "run", "--wbar", "1", "--abar", "0.2", "--realtime", "--duration", "0.2",
-        "--rt-priority", str(priority), "--out", str(tmp_path / "p.csv"), "--json",
+        capsys,
+        "run",
+        "--wbar",
+        "1",
+        "--abar",
+        "0.2",
+        "--realtime",
+        "--duration",
+        "0.2",
+        "--rt-priority",
+        str(priority),
+        "--out",
+        str(tmp_path / "p.csv"),
+        "--json",
     )
     assert code == 0
     d = json.loads(so)

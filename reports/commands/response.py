@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import sys
 
-from rig import response_curve
 from stability import atomic_write_json, default_output_path, provenance
 
 from .._common import UsageError, check_output, dump_json, json_ready
@@ -56,10 +55,20 @@ def add_parser(p) -> None:
         "--kick", default="1e-3", help="angle a state at rest is kicked to before a run [rad]"
     )
     p.add_argument(
+        "--max-duration",
+        default="600",
+        help="cap on each point's model time: points run until settled [s]",
+    )
+    p.add_argument(
+        "--no-settle",
+        action="store_true",
+        help="run every point for --duration only (the paper's fixed 45 s)",
+    )
+    p.add_argument(
         "--out",
         metavar="FILE",
-        help="the curve, JSON: both directions, each point's state and X, with the "
-        "parameters (default: responses/<time>-response.json)",
+        help="the curve, JSON: both directions, each point's state, X, duration and "
+        "settledness, with the parameters (default: responses/<time>-response.json)",
     )
     p.add_argument("--plot", metavar="FILE", help="the curves, PNG, SVG or PDF (default: none)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
@@ -80,8 +89,21 @@ def run(args) -> int:
             raise UsageError(f"--out: expected a file ending in .json, found {str(out)!r}")
     else:
         out = default_output_path("responses", "response", ".json")
+    from rig import SettleRule, response_curve
+
     from .._common import parse_number
 
+    cap = parse_number("max-duration", args.max_duration)
+    if not (cap >= spec.duration_s):
+        raise UsageError(
+            f"--max-duration: expected a number of seconds >= --duration "
+            f"({spec.duration_s:g}), found {args.max_duration!r}"
+        )
+    if cap / spec.base.dt_s > 1e8:
+        raise UsageError(
+            f"--max-duration: expected at most 1e8 loop steps, found {cap / spec.base.dt_s:.3g}"
+        )
+    settle = None if args.no_settle else SettleRule(max_duration_s=cap)
     kick = parse_number("kick", args.kick)
     total = spec.wbar.size * (2 if args.direction == "both" else 1)
     bar = progress_bar(args, total, "run", "response")
@@ -91,7 +113,7 @@ def run(args) -> int:
             bar.update(done - bar.n)
 
     try:
-        r = response_curve(spec, args.direction, kick, progress=progress)
+        r = response_curve(spec, args.direction, kick, settle, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -115,12 +137,6 @@ def run(args) -> int:
     if args.json:
         dump_json(d)
     else:
-        for k in ("up", "down"):
-            if d[k] is None:
-                continue
-            mixed = [w for w, s in zip(d[k]["wbar"], d[k]["state"], strict=True) if s == "mixed"]
-            span = f"{mixed[0]:.3f} .. {mixed[-1]:.3f}" if mixed else "none"
-            sys.stdout.write(f"{k}: mixed for wbar in {span}\n")
-        sys.stdout.write(f"hysteresis at wbar: {d['hysteresis'] or 'none'}\n")
+        sys.stdout.write("".join(ln + "\n" for ln in r.summary().splitlines()[1:]))
         sys.stdout.write(f"curve: {out}\n")
     return 0

@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from typing import TYPE_CHECKING
 
-from rig import RunSpec, default_record_path, parse_backend, read_record, run_experiment
 from stability import check_memory
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
 from .._progress import RecordProgress, progress_wanted
+
+if TYPE_CHECKING:
+    from rig import RunSpec
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
@@ -60,6 +63,8 @@ def add_live_flags(p) -> None:
 
 def check_backend(spec: str) -> str:
     """Refuse an unknown backend before anything runs."""
+    from rig import parse_backend
+
     try:
         parse_backend(spec)
     except ValueError as exc:
@@ -91,6 +96,8 @@ def run(args) -> int:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
     spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
+    from rig import default_record_path, run_experiment
+
     path = out if out is not None else default_record_path("run")
     with live_view(args, path), progress_of(args, spec, path, "run"):
         outcome = run_experiment(spec, path, force=args.force)
@@ -159,7 +166,7 @@ def progress_of(args, spec: RunSpec, path, desc: str, coupled: bool = True) -> R
 
 def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
     """The RunSpec of the loop commands' flags (its size checked against the memory limit)."""
-    from rig import n_steps_for
+    from rig import RunSpec, n_steps_for
 
     check_run_memory(n_steps_for(extra["duration_s"], params.dt_s), opts.actuator_delay_steps)
     if args.backend.startswith("serial:"):
@@ -189,6 +196,8 @@ def build_spec(args, params, extra, sources, opts, limit, rig, phi0) -> RunSpec:
 def emit(args, d: dict, record: str, plot, summary) -> int:
     """Draw the record if asked, then print the JSON or the summary."""
     if plot is not None:
+        from rig import read_record
+
         from ..figures import plot_run
 
         plot_run(read_record(record), plot)
@@ -200,33 +209,9 @@ def emit(args, d: dict, record: str, plot, summary) -> int:
     return 0
 
 
-def _g(x, fmt=".4g"):
-    return "-" if x is None else format(x, fmt)
-
-
 def _summary(d, f) -> None:
-    f.write(
-        f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
-        f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}\n"
-    )
-    if d["state"] is None:
-        f.write(f"state: - ({d['reason']})\n")
-    else:
-        f.write(
-            f"state: {d['state']}, X = {_g(d['X'])} rad, growth = {_g(d['growth_per_s'])} 1/s\n"
-        )
-    if d["state"] == "mixed":
-        f.write(
-            f"locked: {_g(d['freq_hz'])} Hz, phase(theta - phi) = {_g(d['phase_rad'])} rad, "
-            f"corr = {_g(d['corr'], '.3f')}\n"
-        )
-    t = d["timing"]
-    if t:
-        f.write(
-            f"timing: lateness p50 {t['lateness_p50_s'] * 1e3:.3f} ms, p99 "
-            f"{t['lateness_p99_s'] * 1e3:.3f} ms, max {t['lateness_max_s'] * 1e3:.3f} ms, "
-            f"overruns {t['overruns']}, drift {t['drift_s'] * 1e3:.3f} ms\n"
-        )
-    f.write(f"record: {d['record']}\n")
+    from rig import run_text
+
+    f.write(run_text(d))
     if d.get("plot"):
         f.write(f"plot: {d['plot']}\n")
