@@ -48,7 +48,8 @@ def test_every_option_has_help_and_a_shown_default(name):
         assert "default" in text or "required" in text, (
             f"{name} {a.option_strings or a.dest}: help shows no default: {text!r}"
         )
-        if a.required or not a.option_strings:
+        if a.required or (not a.option_strings and a.nargs not in ("?", "*")):
+            # a positional is required unless optional by its nargs (monitor [TARGET])
             assert a.required or a.nargs in ("+",)
             assert "required" in text, f"{name} {a.dest}: required but not said"
 

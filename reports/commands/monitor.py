@@ -22,13 +22,15 @@ The server listens on 127.0.0.1 only, so that only this machine can see
 it; another address is refused unless given with --host (then anyone who
 reaches that address sees the page: it says so on stderr). The address is
 printed on stdout (with --json, as one JSON object) once it listens; stop
-it with Ctrl-C."""
+it with Ctrl-C. To watch a run from its start, give it --live:
+interreality run --realtime --live starts this view beside the run and
+prints its address."""
 
 EXAMPLES = """\
 examples:
   interreality monitor runs/20260101-120000-run.csv
   interreality monitor sweeps/tongue.zarr --http-port 8765
-  interreality run --wbar 0.98 --abar 0.19 --realtime --live
+  interreality monitor --http-port 8765
 """
 
 
