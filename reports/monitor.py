@@ -25,14 +25,18 @@ the page then closes its connection.
 
 Events
 ------
-meta : {"kind": "record" | "sweep" | "campaign", "target", "colors", "state_colors"}
-record : {"path", "metadata"} (a record starts; a campaign moves on to its next run)
-rows : {"t_s", "theta_rad", "phi_rad", "drive_rad", "lateness_s"} (lists, null for NaN)
-status : {"rows", "t_s", "state", "growth_per_s", "growth_se_per_s", "amplitude_rad",
-          "closed", "stopped", "final_state", "lateness_p99_s"}
-grid : {"wbar", "abar", "state" (codes, -1 not computed), "done", "points"}
-theory : {"continuous": {"wbar", "abar"}, "sampled": {"wbar", "abar"} or null, "label"}
-end : {"why"}
+Each event's data is one JSON object:
+
+* ``meta``: kind ("record", "sweep" or "campaign"), target, colours;
+* ``record``: path and sidecar metadata (a record starts, or a campaign
+  moves on to its next run);
+* ``rows``: lists t_s, theta_rad, phi_rad, drive_rad, lateness_s (null for NaN);
+* ``status``: rows, t_s, state, growth_per_s, growth_se_per_s,
+  amplitude_rad, lateness_p99_s, closed and, once closed, stopped,
+  final_state, timing;
+* ``grid``: wbar, abar, state codes (-1 not computed), done, points;
+* ``theory``: continuous and sampled curves {"wbar", "abar"}, label;
+* ``end``: why the stream ends.
 """
 
 from __future__ import annotations
