@@ -117,9 +117,18 @@ def _legend_below(fig, handles=None, labels=None, *, ncol: int = 2, fontsize: fl
                     labels.append(lab)
     if not handles:
         return None
-    return fig.legend(
-        handles, labels, loc="outside lower center", ncol=ncol, fontsize=fontsize, frameon=False
-    )
+    # as many columns as fit the figure's width (long labels: fewer columns)
+    renderer = fig.canvas.get_renderer() if hasattr(fig.canvas, "get_renderer") else None
+    for n in range(min(ncol, len(handles)), 0, -1):
+        leg = fig.legend(
+            handles, labels, loc="outside lower center", ncol=n, fontsize=fontsize, frameon=False
+        )
+        if n == 1 or renderer is None:
+            return leg
+        if leg.get_window_extent(renderer).width <= 0.98 * fig.bbox.width:
+            return leg
+        leg.remove()
+    return leg
 
 
 def _finite(x) -> np.ndarray:
