@@ -1001,7 +1001,9 @@ def edge_brackets(edges, grid) -> np.ndarray:
     return out
 
 
-def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=(), curves=None):
+def plot_phase_diagram(
+    theory, path=None, *, simulation=None, experiments=(), curves=None, calibrated=None
+):
     """The phase diagram (the paper's Fig. 3): theory, simulation and experiment.
 
     The theory is drawn as continuous curves through its tip; the simulated
@@ -1022,6 +1024,10 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=(), cu
         (wbar, abar, state)} per experimental input.
     curves : TheoryCurves, optional
         Default: `theory_curves(theory)`.
+    calibrated : list of dict, optional
+        Rows of the sampled theory at the calibrated pendulum and the rig's
+        delay, on the experiment's wbar axis (report.json's
+        ``theory_calibrated["boundaries"]``), drawn dash-dotted.
 
     Returns
     -------
@@ -1056,6 +1062,11 @@ def plot_phase_diagram(theory, path=None, *, simulation=None, experiments=(), cu
         )
         ax.plot(hi, a, "o", mfc="none", mew=1.0, ms=4, color=s, ls="none", zorder=3)
         xs += [*lo[np.isfinite(lo)], *hi[np.isfinite(hi)]]
+    if calibrated:
+        a, lo, hi = edges(calibrated)
+        c = COLORS["theory"]
+        ax.plot(lo, a, "-.", color=c, lw=1.2, label="sampled theory, calibrated pendulum and delay")
+        ax.plot(hi, a, "-.", color=c, lw=1.2)
     e = COLORS["experiment"]
     for k, ex in enumerate(experiments):
         mk = "^v<>Ds"[k % 6]
