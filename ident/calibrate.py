@@ -60,6 +60,7 @@ from stability import (
     AMPLITUDE_OF_INTEREST_RAD,
     CALIBRATION_SCHEMA,
     CALIBRATION_SCHEMA_VERSION,
+    ResultDisplay,
     sha256_file,
 )
 
@@ -72,9 +73,9 @@ from .uncertainty import _combine, _pulls, choose_model
 __all__ = ["CalibrationResult", "calibrate"]
 
 
-@dataclass(frozen=True)
-class CalibrationResult:
-    """Calibration from one or several decays (the schema's content).
+@dataclass(frozen=True, repr=False)
+class CalibrationResult(ResultDisplay):
+    """Calibration from one or several recordings (the schema's content).
 
     Attributes
     ----------
@@ -125,6 +126,33 @@ class CalibrationResult:
     def warnings(self) -> list[str]:
         """The warnings' texts, consequences first."""
         return [w["text"] for w in self.warning_details]
+
+    def summary(self) -> str:
+        """The facts ``interreality calibrate`` prints: each decay's fit, the combination."""
+        lines = []
+        for r in self.per_file:
+            lines.append(
+                f"{r.source}: f_r = {r.f_r:.6g} +- {r.f_r_sigma:.2g} Hz (stat "
+                f"{r.f_r_sigma_stat:.2g}, sys {r.f_r_sigma_sys:.2g}), beta = {r.beta:.4g} +- "
+                f"{r.beta_sigma:.2g} 1/s ({_model_text(r)}); {_eq_text(r.equivalent)}"
+            )
+        if len(self.per_file) > 1:
+            worst = (self.pulls or {}).get("max_abs", {}).get("f_r")
+            lines.append(
+                f"combined: f_r = {self.f_r:.6g} +- {self.f_r_sigma:.2g} Hz (scatter "
+                f"{self.f_r_scatter:.2g}), beta = {self.beta:.4g} +- {self.beta_sigma:.2g} "
+                f"1/s ({self.damping_model} most often); {_eq_text(self.equivalent)}"
+                + (f"; largest pull between decays {worst:.1f}" if worst is not None else "")
+            )
+        lines += [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines) + "\n"
+
+    def _facts(self) -> str:
+        return (
+            f"beta = {self.beta:.5g} +- {self.beta_sigma:.2g} 1/s, f_r = {self.f_r:.6g} +- "
+            f"{self.f_r_sigma:.2g} Hz, {self.damping_model} damping, "
+            f"{len(self.per_file)} recording(s)"
+        )
 
     def to_dict(self, meta: dict | None = None) -> dict:
         """The calibration schema (the file and ``--json`` alike)."""
@@ -208,6 +236,26 @@ class CalibrationResult:
         return _finite(d)
 
 
+def _eq_text(eq: dict) -> str:
+    txt = (
+        f"equivalent linear beta at {eq['amplitude_rad']:g} rad = {eq['beta_per_s']:.4g} +- "
+        f"{eq['beta_sigma']:.2g} 1/s"
+    )
+    if not eq["linear_theory_applies"]:
+        txt += " (Coulomb: diverges as the amplitude goes to zero; no small-amplitude value)"
+    return txt
+
+
+def _model_text(r) -> str:
+    c = r.coefficients if hasattr(r, "coefficients") else r["damping_coefficients"]
+    m = r.damping_model if hasattr(r, "damping_model") else r["damping_model"]
+    if m == "quadratic":
+        return f"quadratic damping, c_q = {c['quadratic_per_rad']:.3g} 1/rad"
+    if m == "coulomb":
+        return f"Coulomb friction, c_c = {c['coulomb_rad_per_s2']:.3g} rad/s^2"
+    return "linear damping"
+
+
 def _finite(obj):
     """NaN and infinities as None (they are not JSON); numpy scalars as Python's."""
     if isinstance(obj, dict):
@@ -230,6 +278,7 @@ def calibrate(
     *,
     at_amplitude_rad: float = AMPLITUDE_OF_INTEREST_RAD,
     split: bool = True,
+    progress=None,
 ) -> CalibrationResult:
     """Calibrate beta and f_r from one or several free-decay files.
 
@@ -246,6 +295,8 @@ def calibrate(
     split : bool
         Calibrate each free-decay event of a recording on its own (a new
         release, a push); False fits only the longest.
+    progress : callable, optional
+        ``progress(done, total, path)`` after each file [files].
 
     Returns
     -------
@@ -275,7 +326,7 @@ def calibrate(
         seen[key] = p
     opts = options or ReadOptions()
     fits, inputs, splits = [], [], []
-    for p in paths:
+    for n_done, p in enumerate(paths, 1):
         recs = read_recording(p, opts)
         inputs.append({"path": str(p), "sha256": sha256_file(p)})
         for r in recs:
@@ -310,6 +361,8 @@ def calibrate(
                         rr, damping, event=ev, freq_hz=f0, at_amplitude_rad=at_amplitude_rad
                     )
                 )
+        if progress is not None:
+            progress(n_done, len(paths), p)
     warns = [dict(w, text=f"{f.source}: {w['text']}") for f in fits for w in f.warning_details]
     for s in splits:
         if len(s["events"]) > 1:

@@ -11,6 +11,7 @@ them).
 import importlib
 
 _WHERE = {
+    "plot": "plotting",
     "make_report": "report",
     "ReportRequest": "report",
     "ReportResult": "report",

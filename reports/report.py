@@ -40,12 +40,14 @@ from stability import (
     FolderOutputs,
     ForeignOutputError,
     LoopParameters,
+    ResultDisplay,
     TongueRequest,
     atomic_write_json,
     compute_tongue,
     critical_wbar,
     default_output_path,
     foreign_files,
+    grid_axis,
     read_calibration,
     sampled_boundaries,
     sha256_file,
@@ -131,7 +133,7 @@ QUICK = ReportGrids(
 
 
 def _lin(g) -> np.ndarray:
-    return np.linspace(float(g[0]), float(g[1]), int(g[2]))
+    return grid_axis(float(g[0]), float(g[1]), int(g[2]))
 
 
 def _gtext(g) -> str:
@@ -185,8 +187,8 @@ class ReportRequest:
         return bool(self.calibration or self.decays or self.experiments or self.sweep)
 
 
-@dataclass(frozen=True)
-class ReportResult:
+@dataclass(frozen=True, repr=False)
+class ReportResult(ResultDisplay):
     """A written report.
 
     Attributes
@@ -207,6 +209,23 @@ class ReportResult:
     figures: list
     elapsed_s: float
     content: dict
+
+    def summary(self) -> str:
+        """The facts ``interreality report`` prints: where it is, what is missing."""
+        c = self.content
+        lines = [
+            f"report: {self.html}",
+            f"pdf: {self.pdf}",
+            f"data: {self.data}",
+            f"figures: {len(self.figures)} files in {self.html.parent / 'figures'}",
+        ]
+        lines += [f"missing: {m}" for m in c.get("missing", [])]
+        lines += [f"set aside: {s['path']}: {s['why']}" for s in c.get("set_aside", [])]
+        lines.append(f"{self.elapsed_s} s")
+        return "\n".join(lines) + "\n"
+
+    def _facts(self) -> str:
+        return f"{self.html}, {len(self.figures)} figures, {self.elapsed_s} s"
 
     def to_dict(self) -> dict:
         """The JSON object of ``interreality report --json``."""
@@ -427,7 +446,7 @@ def _report(
     #    worker process beside the real-time experiment was tried: it delayed the
     #    loop's replies by 15-45 ms even with the loop at SCHED_FIFO)
     sim = _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input)
-    step(f"theory and simulation computed ({sim['seconds']:.1f} s)")
+    step("theory and simulation computed")
     tongue = None
     if emulate:
         # the emulated tongue needs no emulator: it runs while the emulator starts
@@ -669,8 +688,7 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
         sim_sweep = sweep_summary(sspec, sres, refine=True)
         commands["simulation"] = (
             f"interreality sweep --wbar {_gtext(grids.sweep_wbar)} --abar "
-            f"{_gtext(grids.sweep_abar)} {phys_flags}{ar_flag} --refine --out {store} "
-            "--force --json"
+            f"{_gtext(grids.sweep_abar)} {phys_flags}{ar_flag} --refine --json"
         )
     sim_sweep["label"] = "simulation (batch engine)"
 
@@ -705,8 +723,7 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
         )
         sim_runs.append(o)
         commands[f"simulation run w{w:g} a{a:g}"] = (
-            f"interreality run --wbar {w:g} --abar {a:g} {phys_flags}{ar_flag} --out {path} "
-            "--force --json"
+            f"interreality run --wbar {w:g} --abar {a:g} {phys_flags}{ar_flag} --json"
         )
 
     return {
@@ -828,6 +845,7 @@ def _experiment_sets(exps) -> dict:
                         "label": e.label,
                         "path": e.path,
                         "wbar": [float(w) for w in ds["wbar"].values[done]],
+                        "grid": [float(w) for w in ds["wbar"].values],
                         "X": [_f(x) for x in ds["X"].values[i][done]],
                         "state": [names.get(int(s)) for s in st[done]],
                     }

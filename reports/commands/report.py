@@ -1,6 +1,6 @@
 """interreality report: theory, simulation and experiment side by side.
 
-Thin layer over `reports.report.make_report`. With no inputs it runs the
+The command over `reports.report.make_report`. With no inputs it runs the
 whole pipeline on the paper's parameters, with an emulated experiment
 (clearly labelled); with inputs it compares them. Writes report.html
 (self-contained), report.pdf, report.json and the figures (PNG, SVG) into
@@ -15,28 +15,63 @@ from __future__ import annotations
 import sys
 
 from .._common import UsageError, dump_json
+from .._progress import log as logger
+from .._progress import progress_wanted
 
 HELP = "comparison report (HTML, PDF, JSON): theory, simulation, experiment"
+
+DESCRIPTION = """\
+Theory, simulation and experiment side by side, in one self-contained
+HTML page, a PDF and a JSON of every number. With no inputs it runs the
+whole pipeline on the paper's parameters with an emulated experiment
+(labelled as such); with a calibration, free decays, run records or sweep
+stores it compares those. Everything goes into --out: report.html,
+report.pdf, report.json and the figures (PNG, SVG)."""
+
+EXAMPLES = """\
+examples:
+  interreality report --quick
+  interreality report --decay runs/*-decay.csv --experiment runs/*-run.csv
+  interreality report --calibration calibrations/cal.json --sweep sweeps/s.zarr --out rep
+"""
 
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--calibration", metavar="FILE", help="calibration file (beta, f_r, sigmas)")
     p.add_argument(
-        "--decay", metavar="FILE", nargs="+", default=[], help="free-decay recordings to calibrate"
+        "--calibration",
+        metavar="FILE",
+        help="calibration file: beta, f_r and their uncertainties (default: none; the "
+        "decays' if --decay, else the paper's values)",
+    )
+    p.add_argument(
+        "--decay",
+        metavar="FILE",
+        nargs="+",
+        default=[],
+        help="free-decay recordings to calibrate (default: none)",
     )
     p.add_argument(
         "--experiment",
         metavar="PATH",
         nargs="+",
         default=[],
-        help="run records (.csv) and sweep stores (.zarr, .nc) made on the rig or the emulator",
+        help="run records (.csv) and sweep stores (.zarr, .nc) made on the rig or the "
+        "emulator (default: none, an emulated experiment)",
     )
-    p.add_argument("--sweep", metavar="PATH", help="a simulated sweep store to use")
-    p.add_argument("--out", metavar="DIR", help="report folder (default report/<time>-report)")
+    p.add_argument(
+        "--sweep",
+        metavar="PATH",
+        help="a simulated sweep store to use (default: none, swept here)",
+    )
+    p.add_argument("--out", metavar="DIR", help="report folder (default: report/<time>-report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report")
-    p.add_argument("--quick", action="store_true", help="coarser grids (a quick look)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--quick", action="store_true", help="coarser grids and shorter runs (a quick look)"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def run(args) -> int:
@@ -57,8 +92,14 @@ def run(args) -> int:
         command=shlex.join(["interreality", *getattr(args, "argv", sys.argv[1:])]),
     )
 
+    shown = progress_wanted(args)
+
     def log(message):
-        print(f"interreality: {message}", file=sys.stderr, flush=True)
+        # the steps on a terminal; in a pipe or with --json only with -v
+        if shown:
+            print(f"interreality: {message}", file=sys.stderr, flush=True)
+        else:
+            logger.info(message)
 
     try:
         res = make_report(req, log=log)
@@ -70,12 +111,5 @@ def run(args) -> int:
     if args.json:
         dump_json(d)
     else:
-        c = res.content
-        sys.stdout.write(f"report: {d['report']}\npdf: {d['pdf']}\ndata: {d['data']}\n")
-        sys.stdout.write(f"figures: {len(d['figures'])} files in {res.html.parent / 'figures'}\n")
-        for m in c["missing"]:
-            sys.stdout.write(f"missing: {m}\n")
-        for s in c["set_aside"]:
-            sys.stdout.write(f"set aside: {s['path']}: {s['why']}\n")
-        sys.stdout.write(f"{d['elapsed_s']} s\n")
+        sys.stdout.write(res.summary())
     return 1 if d["failed"] else 0

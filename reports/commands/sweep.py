@@ -1,6 +1,6 @@
 """interreality sweep: the simulated Arnold tongue over a (wbar, abar) grid.
 
-Thin layer over `rig.sweep`: tiles of the batch engine written to a Zarr
+The command over `rig.sweep`: tiles of the batch engine written to a Zarr
 store as they finish (--resume continues it), on local worker processes or
 a Dask cluster (--scheduler). Output under sweeps/ unless --out is given.
 With ``--backend serial:PORT``, or with realism flags or ``--drive-limit``
@@ -11,6 +11,7 @@ clamped at ``--drive-limit`` (default: the rig's limit).
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -22,12 +23,15 @@ from .._common import UsageError, check_output, dump_json, parse_grid, parse_num
 from .._params import (
     add_physics_flags,
     add_realism_flags,
+    add_rig_ar_flag,
     loop_parameters,
     realism_given,
+    rig_coupling,
     rig_of,
     sim_options,
     whole,
 )
+from .._progress import log, progress_bar
 from .run import check_backend
 
 if TYPE_CHECKING:
@@ -40,24 +44,69 @@ BYTES_PER_POINT = 48
 #: Most local workers a sweep starts (threads or processes).
 MAX_WORKERS = 1024
 
-HELP = "simulated tongue over a grid (batch engine, Zarr store, resumable)"
+HELP = "simulated tongue over a grid (Zarr store, resumable), or a campaign on a device"
+
+DESCRIPTION = """\
+The simulated Arnold tongue: one coupled run per point of a (wbar, abar)
+grid, each classified (rest, mixed, runaway), written to a Zarr store tile by
+tile as the tiles finish, so that an interrupted sweep continues with
+--resume. Runs on the local cores or a Dask cluster (--scheduler). With
+--backend serial:PORT, or with realism flags on the sim backend (an
+emulated experiment), the grid runs as a campaign: one recorded run per
+point, a_r fixed by the rig. With --trace, the edges of the --abar rows are
+found directly, without a grid; with --settle, every point also runs until
+it has settled. Output under sweeps/ unless --out is given."""
+
+EXAMPLES = """\
+examples:
+  interreality sweep --wbar 0.5:1.5:41 --abar 0:0.4:21 --plot tongue.png
+  interreality sweep --wbar 0.5:1.5:81 --abar 0:0.4:41 --refine --out big.zarr
+  interreality sweep --wbar 0.8:1.2:5 --abar 0.2:0.3:3 --backend serial:/dev/ttyACM0 --rig rig.toml
+"""
 
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("--wbar", help="START:STOP:COUNT (required unless --trace)")
-    p.add_argument("--abar", required=True, help="START:STOP:COUNT (with --trace: the rows)")
-    p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar")
+    p.add_argument(
+        "--wbar",
+        help="frequency ratios [dimensionless], START:STOP:COUNT inclusive or one number "
+        "(required unless --trace)",
+    )
+    p.add_argument(
+        "--abar",
+        required=True,
+        help="coupling strengths [dimensionless], START:STOP:COUNT inclusive or one number "
+        "(with --trace: the rows)",
+    )
+    p.add_argument(
+        "--ar",
+        help="fixed a_r, a_v = abar^2 / a_r [dimensionless] (default: a_v = a_r = abar; "
+        "a campaign: the rig file's a_r)",
+    )
     add_physics_flags(p, coupling=False)
     p.add_argument("--phi0", default="0.3", help="initial virtual angle [rad]")
-    p.add_argument("--backend", default="sim", help="sim, or serial:PORT for a campaign")
+    p.add_argument(
+        "--backend",
+        default="sim",
+        help="sim (simulated), or serial:PORT for a campaign on a device",
+    )
     add_realism_flags(p)
-    p.add_argument("--rig", metavar="FILE", help="rig description (a campaign's a_r, limits)")
+    p.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="rig description: a campaign's a_r and limits (default: none)",
+    )
+    add_rig_ar_flag(p)
+    p.add_argument(
+        "--out",
+        metavar="PATH",
+        help="Zarr store (default: sweeps/<time>-sweep.zarr)",
+    )
     p.add_argument(
         "--max-overruns",
-        help="consecutive late replies tolerated in each run on a serial device (default 5)",
+        help="consecutive late replies tolerated in each run on a serial device [runs] "
+        "(default: 5)",
     )
-    p.add_argument("--out", metavar="PATH", help="Zarr store (default sweeps/<time>-sweep.zarr)")
     p.add_argument("--force", action="store_true", help="overwrite an existing store")
     p.add_argument("--resume", action="store_true", help="finish an interrupted store")
     p.add_argument(
@@ -71,9 +120,18 @@ def add_parser(p) -> None:
         help="find the edges of the --abar rows directly (bracketed from the sampled theory, "
         "bisected in lanes), no grid",
     )
-    p.add_argument("--wbar-min", help="with --trace: lower end of the search range (default 0.3)")
-    p.add_argument("--wbar-max", help="with --trace: upper end of the search range (default 3)")
-    p.add_argument("--tol", help="with --trace: width of the final brackets in wbar (default 2e-3)")
+    p.add_argument(
+        "--wbar-min",
+        help="with --trace: lower end of the search range [dimensionless] (default: 0.3)",
+    )
+    p.add_argument(
+        "--wbar-max",
+        help="with --trace: upper end of the search range [dimensionless] (default: 3)",
+    )
+    p.add_argument(
+        "--tol",
+        help="with --trace: width of the final brackets in wbar [dimensionless] (default: 2e-3)",
+    )
     p.add_argument(
         "--settle",
         action="store_true",
@@ -82,18 +140,26 @@ def add_parser(p) -> None:
     p.add_argument(
         "--max-duration",
         default="600",
-        help="with --settle: cap on each point's model time [s] (default 600)",
+        help="with --settle: cap on each point's model time [s]",
     )
-    p.add_argument("--workers", help="local cores to use (default: all)")
+    p.add_argument("--workers", help="local cores to use, a whole number >= 1 (default: all cores)")
     p.add_argument(
         "--processes",
         action="store_true",
-        help="run the workers as processes instead of numba threads",
+        help="run the workers as processes instead of threads",
     )
-    p.add_argument("--scheduler", help="address of a Dask distributed scheduler")
-    p.add_argument("--plot", metavar="FILE", help="state map with the three boundaries")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--scheduler",
+        help="address of a Dask distributed scheduler, HOST:PORT (default: none, local cores)",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="state map with the three boundaries, PNG, SVG or PDF (default: none)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def spec_from_args(args) -> SweepSpec:
@@ -291,11 +357,7 @@ def run(args) -> int:
     else:
         out = default_output_path("sweeps", "sweep", ".zarr")
     plot = check_output(args.plot, args.force, "--plot") if args.plot else None
-    bar = None
-    if not args.quiet and sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=spec.wbar.size * spec.abar.size, unit="pt", file=sys.stderr)
+    bar = progress_bar(args, spec.wbar.size * spec.abar.size, "pt", "sweep")
 
     def progress(done, total):
         if bar is not None:
@@ -309,6 +371,8 @@ def run(args) -> int:
             from rig import RigDescription, campaign
 
             rig = rig_of(args) or RigDescription()
+            if spec.a_r is None and args.rig is not None:
+                spec = dataclasses.replace(spec, a_r=rig_coupling(args, rig))
             res = campaign(
                 spec,
                 args.backend,
@@ -318,7 +382,7 @@ def run(args) -> int:
                 resume=args.resume,
                 force=args.force,
                 progress=progress,
-                log=lambda m: print(f"interreality: {m}", file=sys.stderr),
+                log=log.warning,
                 drive_limit_rad=limit,
                 max_overruns=max_overruns,
             )
@@ -403,5 +467,6 @@ def _settle(spec, res, rule, workers) -> dict:
     info = settle_sweep(spec, res.dataset, rule, parallel=workers > 1)
     if res.path is not None and not str(res.path).endswith(".nc"):
         names = ["state_settled", "settled", "duration_s", "amplitude"]
-        res.dataset[names].to_zarr(res.path, mode="a", consolidated=False)
+        # consolidated again: the store's metadata lists the new variables too
+        res.dataset[names].to_zarr(res.path, mode="a", consolidated=True)
     return info

@@ -1,6 +1,6 @@
 """interreality tongue: the theoretical Arnold tongue (continuous and sampled).
 
-Thin layer over `stability.compute_tongue`. Defaults: the paper's beta
+The command over `stability.compute_tongue`. Defaults: the paper's beta
 (0.45 1/s) and f_r (1.57 Hz), dt = 0 (continuous theory), abar = 0:0.4:41.
 """
 
@@ -11,7 +11,7 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from stability import PAPER, provenance
+from stability import PAPER, provenance, tongue_text
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import calibration_of
@@ -21,32 +21,77 @@ if TYPE_CHECKING:
 
 HELP = "theoretical Arnold tongue: closed form, sampled-data loop, uncertainty band"
 
+DESCRIPTION = """\
+The theoretical Arnold tongue: for each abar, the band of wbar in which the
+coupled pendula lock into a mixed state (the paper's eq. (6) and Fig. 3), in
+closed form and, with --dt, for the sampled loop with its delay; with the
+standard uncertainties of beta and f_r (a calibration gives them), the band
+of the edges. The paper's beta and f_r unless told otherwise."""
+
+EXAMPLES = """\
+examples:
+  interreality tongue
+  interreality tongue --dt 0.035 --abar 0:0.4:9 --plot tongue.png
+  interreality tongue --calibration calibrations/cal.json --json
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
     p.add_argument(
-        "--calibration", metavar="FILE", help="calibration file: beta, f_r and their sigmas"
+        "--calibration",
+        metavar="FILE",
+        help="calibration file (beta, f_r and their standard uncertainties) written by "
+        "interreality calibrate (default: none)",
     )
-    p.add_argument("--beta", help=f"damping rate [1/s] (default {PAPER.beta_per_s})")
     p.add_argument(
-        "--fr", help=f"natural frequency of the real pendulum [Hz] (default {PAPER.f_r_hz})"
+        "--beta",
+        help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})",
     )
-    p.add_argument("--dt", help="loop period [s]; 0 = continuous theory only (default 0)")
-    p.add_argument("--delay-steps", default="0", help="output delay of the loop [steps]")
+    p.add_argument(
+        "--fr",
+        help="natural frequency of the real pendulum [Hz] (default: the calibration's, "
+        f"else {PAPER.f_r_hz})",
+    )
+    p.add_argument("--dt", help="loop period [s]; 0 gives the continuous theory only (default: 0)")
+    p.add_argument("--delay-steps", default="0", help="output delay of the loop [whole steps]")
     p.add_argument(
         "--velocity",
         default="state",
         choices=("state", "difference"),
-        help="velocity of the simulated real pendulum in the sampled loop",
+        help="velocity of the simulated real pendulum in the sampled loop: its state, or "
+        "the difference of the last two angles",
     )
-    p.add_argument("--abar", default="0:0.4:41", help="START:STOP:COUNT (default 0:0.4:41)")
-    p.add_argument("--wbar-min", default="0.3", help="lowest wbar searched (default 0.3)")
-    p.add_argument("--wbar-max", default="3", help="highest wbar searched (default 3)")
-    p.add_argument("--sigma-beta", help="standard uncertainty of beta [1/s]")
-    p.add_argument("--sigma-fr", help="standard uncertainty of f_r [Hz]")
-    p.add_argument("--seed", default="0", help="seed of the Monte-Carlo check of the band")
-    p.add_argument("--ar", help="fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar")
-    p.add_argument("--av", help="fixed a_v (a_r = abar^2 / a_v)")
+    p.add_argument(
+        "--abar",
+        default="0:0.4:41",
+        help="coupling strengths [dimensionless], START:STOP:COUNT inclusive or one number",
+    )
+    p.add_argument(
+        "--wbar-min", default="0.3", help="lowest wbar searched for an edge [dimensionless]"
+    )
+    p.add_argument(
+        "--wbar-max", default="3", help="highest wbar searched for an edge [dimensionless]"
+    )
+    p.add_argument(
+        "--sigma-beta",
+        help="standard uncertainty of beta [1/s] (default: the calibration's, else none: no band)",
+    )
+    p.add_argument(
+        "--sigma-fr",
+        help="standard uncertainty of f_r [Hz] (default: the calibration's, else none: no band)",
+    )
+    p.add_argument(
+        "--seed", default="0", help="seed of the Monte-Carlo check of the band, a whole number"
+    )
+    p.add_argument(
+        "--ar",
+        help="fixed a_r, a_v = abar^2 / a_r [dimensionless] (default: a_v = a_r = abar)",
+    )
+    p.add_argument(
+        "--av",
+        help="fixed a_v, a_r = abar^2 / a_v [dimensionless] (default: a_v = a_r = abar)",
+    )
     p.add_argument(
         "--criticality",
         action="store_true",
@@ -54,10 +99,16 @@ def add_parser(p) -> None:
     )
     p.add_argument("--derive", action="store_true", help="include the symbolic derivation")
     p.add_argument("--latex", action="store_true", help="derivation in LaTeX (implies --derive)")
-    p.add_argument("--csv", metavar="FILE", help="write the edges as CSV")
-    p.add_argument("--plot", metavar="FILE", help="write the tongue as PNG, SVG or PDF")
+    p.add_argument(
+        "--csv", metavar="FILE", help="write the edges as CSV, one row per abar (default: none)"
+    )
+    p.add_argument(
+        "--plot", metavar="FILE", help="write the tongue as PNG, SVG or PDF (default: none)"
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def _request(args) -> tuple[TongueRequest, dict]:
@@ -242,65 +293,8 @@ def _write_csv(path, out, meta) -> None:
         atomic_write_text(path, f.getvalue())
 
 
-def _fmt(x):
-    return "   -   " if x is None else f"{x:7.4f}"
-
-
 def _summary(out, f) -> None:
-    kind = "continuous" if out["dt"] == 0 else f"sampled, dt = {out['dt']:g} s"
-    if out["delay_steps"]:
-        kind += f", delay {out['delay_steps']} steps"
-    f.write(f"Arnold tongue ({kind}); beta = {out['beta']:g} 1/s, f_r = {out['f_r']:g} Hz\n")
-    t = out["tip"]
-    f.write(f"tip: wbar = {_fmt(t['wbar'])}, abar = {_fmt(t['abar'])}\n")
-    sig = "wbar_low_sigma" in out["boundaries"][0]
-    crit = "l1_low" in out["boundaries"][0]
-    if crit:
-        sp = out["split"]
-        f.write(
-            "split: "
-            + ("a_v = a_r = abar" if sp["rule"] == "equal" else f"{sp['rule']} = {sp['value']:g}")
-            + "; l1 [1/rad^2] < 0: soft onset (supercritical), > 0: hard (subcritical); "
-            "amp [rad/sqrt(dwbar)]\n"
-        )
-    f.write(
-        "  abar  wbar_low wbar_high"
-        + ("   sigma_lo sigma_hi" if sig else "")
-        + ("   l1_low  l1_high  amp_low amp_high" if crit else "")
-        + "  note\n"
-    )
-    for r in out["boundaries"]:
-        line = f"{r['abar']:6.3f}  {_fmt(r['wbar_low'])}  {_fmt(r['wbar_high'])}"
-        if sig:
-            line += f"  {_fmt(r.get('wbar_low_sigma'))} {_fmt(r.get('wbar_high_sigma'))}"
-        if crit:
-            line += "  " + " ".join(
-                _fmt(r.get(k)) for k in ("l1_low", "l1_high", "amp_low", "amp_high")
-            )
-        note = r["edge"] or ""
-        if sig and r["edge"] is None and not r.get("sigma_linear_valid", True):
-            bands = [r.get("wbar_low_band"), r.get("wbar_high_band")]
-            if all(bands):
-                note = "linear sigma not valid; Monte-Carlo 16-84 %: " + ", ".join(
-                    f"[{b[0]:.4f}, {b[1]:.4f}]" for b in bands
-                )
-            else:
-                note = "sigma: linear propagation not valid here"
-        f.write(line + f"  {note}\n")
-    if "bautin" in out:
-        pts = ", ".join(f"{b['edge']} edge at abar = {b['abar']:.4f}" for b in out["bautin"])
-        f.write("Bautin points (l1 changes sign): " + (pts or "none in the rows asked") + "\n")
-    if "derivation" in out:
-        d = out["derivation"]
-        f.write("\ncharacteristic polynomial: " + d["polynomial"] + "\n")
-        f.write("critical abar^2 (equal damping): " + d["critical_abar2_equal_damping"] + "\n")
-        f.write("wbar_c low:  " + d["critical_wbar_low"] + "\n")
-        f.write("wbar_c high: " + d["critical_wbar_high"] + "\n")
-        f.write("tip: wbar = " + d["tip_wbar"] + ", abar = " + d["tip_abar"] + "\n")
-        f.write("frequency on the boundary: " + d["boundary_omega_equal_damping"] + "\n")
-        f.write("errata:\n")
-        for e in d["errata"]:
-            f.write(f"  - {e['where']}: printed {e['printed']}; derived {e['derived']}\n")
+    f.write(tongue_text(out))
     for k in ("csv", "plot"):
         if out.get(k):
             f.write(f"{k}: {out[k]}\n")
