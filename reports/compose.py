@@ -1,18 +1,19 @@
-"""The report's documents: figures (PNG, SVG), one self-contained HTML, one PDF.
+"""The report's documents: figures (PNG, SVG, PDF), one self-contained HTML, one PDF.
 
 The content is laid out once, as a list of sections made of blocks
 (paragraphs, tables, preformatted text, figures); `render_html` and
 `render_pdf` draw the same blocks, so the two documents say the same
 things. The HTML embeds its figures as data URIs and carries its style
 inline: it opens offline and fetches nothing. The PDF is composed with
-matplotlib (figures as vector pages, text and tables as typeset pages).
+reportlab on A4 pages (text, tables whose cells wrap, headings kept with
+what follows them), each figure merged in as matplotlib's own vector PDF
+(pypdf) into a box in the flow, its caption below it.
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import textwrap
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -27,6 +28,7 @@ from .figures import (
     plot_response,
     plot_time_series,
     save_figure,
+    theory_edges_at,
 )
 
 __all__ = ["write_documents", "build_sections", "render_html", "render_pdf"]
@@ -45,7 +47,8 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
     exps = []
     for s in exp_sets["stores"]:
         if s["edges"]:
-            exps.append({"label": s["label"], "edges": s["edges"], "points": []})
+            grid = s["data"]["wbar"].values if "data" in s else None
+            exps.append({"label": s["label"], "edges": s["edges"], "grid": grid, "points": []})
     pts_by_label = {}
     for r in exp_sets["runs"]:
         sm = r["summary"]
@@ -60,18 +63,26 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
             calibrated=(content.get("theory_calibrated") or {}).get("boundaries"),
         ),
         "Phase diagram (the paper's Fig. 3). Blue: linear theory, continuous (dotted) and "
-        "sampled at dt = 35 ms (solid), shaded +-1 sigma from the uncertainties of beta and "
-        "f_r where linear propagation holds (16-84 % of the Monte Carlo elsewhere); "
-        "dash-dotted, when there is a calibration: the sampled theory at the calibrated "
-        "pendulum and the rig's delay. Orange: the simulated tongue (batch engine, edges "
-        "bisected to 0.002). Green: the experiment. Region I (mixed reality) is inside.",
+        "sampled at dt = 35 ms (solid), each evaluated on a fine abar grid through its tip, "
+        "shaded +-1 sigma from the uncertainties of beta and f_r where linear propagation "
+        "holds (16-84 % of the Monte Carlo elsewhere); dash-dotted, when there is a "
+        "calibration: the sampled theory at the calibrated pendulum and the rig's delay. "
+        "Vermilion open circles: the simulated edges (batch engine, bisected to 0.002), drawn "
+        "over the sampled theory. Green: the experiment; edges of an experimental sweep with "
+        "bars spanning the grid interval that brackets them, runs filled where mixed and open "
+        "where not locked. Black + and x: the paper's Fig. 2 points. Region I (mixed "
+        "reality) is inside.",
     )
+    prm = content["parameters"]
+    edges_at = theory_edges_at(curve.abar, prm["beta"], prm["f_r"], prm["dt"])
     figs["response"] = (
-        plot_response(curve, experiment=exp_sets["response"]),
+        plot_response(curve, experiment=exp_sets["response"], theory=edges_at),
         f"Response curves X(wbar) at abar = {curve.abar:g} (the paper's Fig. 4). Simulation "
         "swept up and down, each point starting from the previous point's final state (kicked "
         f"to {curve.kick_rad:g} rad when at rest). Experimental points are separate runs, each "
-        "from rest.",
+        "from rest. Up: solid line, filled triangles; down: dashed line, open triangles; a "
+        "line joins grid neighbours only. Blue vertical lines: the theory's edges at this "
+        "abar (dotted continuous, solid sampled); x at the top: over the top (X > pi).",
     )
     panels = []
     by_point = {}
@@ -95,13 +106,19 @@ def _figures(content, theory, curve, sim_runs, exp_sets, calibration) -> dict:
         )
     figs["time_series"] = (
         plot_time_series(panels),
-        "Time series at a mixed and a dual point (the paper's Fig. 2): theta (solid) of the "
-        "real pendulum and phi (dotted) of the virtual one.",
+        "Time series at a mixed and a dual point (the paper's Fig. 2). Left: the whole run "
+        "as the envelope (extremes per period of the real pendulum) of theta (solid, shaded) "
+        "and phi (dashed); right: the last 5 s, where the phase of theta (real pendulum, "
+        "solid) and phi (virtual pendulum, dashed) can be read. Vermilion: simulation; "
+        "green: experiment.",
     )
     if calibration is not None:
         figs["calibration"] = (
             plot_calibration(calibration),
-            "Free decay(s) with the fitted model (filterpy UKF + RTS smoother) and residuals.",
+            "Free decay(s), one colour per file, with the fitted model (filterpy UKF + RTS "
+            "smoother) and each file's chosen damping model. Bottom: residuals (data - model) "
+            "of the smoother, which tracks the data by construction, and of the independent "
+            "least-squares fit of the ODE's solution.",
         )
     return figs
 
@@ -113,8 +130,51 @@ def build_sections(content: dict) -> list[dict]:
     """The report's sections: {"title", "blocks": [(kind, ...)]}.
 
     Block kinds: ("p", text), ("table", header list, rows of str), ("pre", text),
-    ("fig", name, caption), ("list", items).
+    ("fig", name, caption), ("list", items), ("files", [(what, path), ...]): the
+    records and stores a section's numbers and figures come from (`section_files`).
     """
+    S = _build_sections(content)
+    files = section_files(content)
+    for sec in S:
+        used = files.get(sec["title"].split(" at abar")[0])
+        if used:
+            sec["blocks"].append(("files", used))
+    return S
+
+
+def section_files(content: dict) -> dict:
+    """Section title -> [(what, path)] of the records and stores it used.
+
+    Sections whose numbers are computed and not stored (the theory, the simulated
+    response curves) name the Provenance entry that recomputes them instead
+    (path None).
+    """
+    c = content
+    sim, ex = c["simulation"], c["experiment"]
+    cal = c.get("calibration") or {}
+    sweep = [("simulated sweep (Zarr store)", sim["sweep"].get("out"))]
+    stores = [(f"{e['label']} (Zarr store)", e["path"]) for e in ex.get("edges", [])]
+    exp_runs = [(f"{r['label']}, run record", r["path"]) for r in ex.get("runs", [])]
+    sim_runs = [("simulated run record", r.get("record")) for r in sim.get("runs", [])]
+    decays = [("decay recording", i["path"]) for i in cal.get("inputs", [])]
+    cal_file = c.get("calibration_file")
+    calib = [("calibration file", cal_file["path"])] if cal_file else []
+    theory = [("linear theory: computed, recomputed by Provenance 'theory'", None)]
+    resp = [("simulated response: computed, recomputed by Provenance 'response'", None)]
+    resp += [(f"{r['label']} (Zarr store)", r["path"]) for r in ex.get("response", [])]
+    out = {
+        "Parameters and their sources": calib + decays,
+        "Phase diagram": theory + sweep + stores + exp_runs,
+        "Critical frequency ratio per coupling": theory + sweep + stores,
+        "Response curves": resp,
+        "Time series (Fig. 2 points)": sim_runs + exp_runs,
+        "Calibration": decays + calib,
+    }
+    return {k: [(w, p) for w, p in v if p is not None or w.endswith("'")] for k, v in out.items()}
+
+
+def _build_sections(content: dict) -> list[dict]:
+    """The sections without their lists of files."""
     c = content
     prm = c["parameters"]
     th = c["theory"]
@@ -536,14 +596,35 @@ td, th {{ border: 1px solid #ccc; padding: 2px 6px; text-align: left; vertical-a
 pre {{ background: #f6f6f6; padding: 0.4em; white-space: pre-wrap; font-size: 0.85em; }}
 figure {{ margin: 1em 0; }} figure img {{ max-width: 100%; }}
 figcaption {{ font-size: 0.85em; color: #444; }}
+.files {{ font-size: 0.8em; color: #444; }}
 .legend span {{ display: inline-block; width: 1em; height: 0.6em; margin: 0 0.3em; }}
 .theory {{ background: {COLORS["theory"]}; }} .simulation {{ background: {COLORS["simulation"]}; }}
 .experiment {{ background: {COLORS["experiment"]}; }}
 """
 
 
-def render_html(title: str, sections, images: dict, captions: dict) -> str:
-    """One self-contained HTML page (figures as PNG data URIs, style inline)."""
+def _file_link(what: str, path, base) -> str:
+    """A file named in the report: a relative link when it lies in the report's folder."""
+    e = html.escape
+    if path is None:
+        return e(what)
+    p = Path(path)
+    if base is not None:
+        try:
+            rel = p.resolve().relative_to(Path(base).resolve())
+        except ValueError:
+            rel = None
+        if rel is not None:
+            return f'{e(what)}: <a href="{e(rel.as_posix())}">{e(rel.as_posix())}</a>'
+    return f"{e(what)}: <code>{e(str(p))}</code>"
+
+
+def render_html(title: str, sections, images: dict, captions: dict, base=None) -> str:
+    """One self-contained HTML page (figures as PNG data URIs, style inline).
+
+    ``base``: the report's folder; files inside it are linked by relative
+    address (the folder copied elsewhere keeps its links).
+    """
     e = html.escape
     out = [
         "<!DOCTYPE html>",
@@ -571,6 +652,12 @@ def render_html(title: str, sections, images: dict, captions: dict) -> str:
                     "<tr>" + "".join(f"<td>{e(str(x))}</td>" for x in r) + "</tr>" for r in blk[2]
                 )
                 out.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
+            elif kind == "files":
+                out.append(
+                    '<p class="files">Records and stores used: '
+                    + "; ".join(_file_link(w, p, base) for w, p in blk[1])
+                    + "</p>"
+                )
             elif kind == "fig":
                 name = blk[1]
                 if name not in images:
@@ -588,107 +675,286 @@ def render_html(title: str, sections, images: dict, captions: dict) -> str:
 
 # -- PDF ------------------------------------------------------------------------------
 
-_PAGE = (8.27, 11.69)  # A4 [in]
+# A4 pages composed by reportlab (flowing text, tables whose cells wrap, headings kept
+# with what follows them); each figure is matplotlib's own vector PDF, merged by pypdf
+# into the box reserved for it, its caption below the box.
+
+_MARGIN_PT = 51.0  # 18 mm
+_FIG_DPI = 72.0
 
 
-def _text_lines(sections_part) -> list[tuple[str, str]]:
-    """(style, line) for the text of a run of blocks, wrapped to the page."""
-    lines = []
-    for blk in sections_part:
-        kind = blk[0]
-        if kind == "h":
-            lines += [("", ""), ("h", blk[1])]
-        elif kind == "p":
-            lines += [("p", x) for x in textwrap.wrap(blk[1], 95)] + [("", "")]
-        elif kind == "pre":
-            lines += [("pre", x) for x in textwrap.wrap(blk[1], 100, subsequent_indent="    ")]
-        elif kind == "list":
-            for x in blk[1]:
-                w = textwrap.wrap(x, 92)
-                lines += [("p", "- " + w[0])] + [("p", "  " + y) for y in w[1:]]
-        elif kind == "table":
-            head, rows = blk[1], blk[2]
-            cells = [head] + [[str(x) for x in r] for r in rows]
-            limit = max(8, 100 // max(1, len(head)) * 2)
-            cells = [[x if len(x) <= limit else x[: limit - 3] + "..." for x in r] for r in cells]
-            widths = [max(len(r[j]) for r in cells) for j in range(len(head))]
+def _pdf_styles():
+    from reportlab.lib.styles import ParagraphStyle, getSampleStyleSheet
 
-            def fmt(r, widths=widths):
-                return "  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True))
-
-            lines.append(("tt", fmt(cells[0])))
-            lines.append(("tt", "-" * min(110, sum(widths) + 2 * len(widths))))
-            for r in cells[1:]:
-                line = fmt(r)
-                for k in range(0, max(1, len(line)), 110):
-                    lines.append(("tt", ("    " if k else "") + line[k : k + 110]))
-            lines.append(("", ""))
-    return lines
-
-
-def _text_pages(pdf, lines, title=None) -> None:
-    """Lay ``lines`` out on A4 pages; a run of lines of one style is one text object."""
-    per_page = 62
-    step = 0.0145  # line height, fraction of the page
-    styles = {
-        "h": {"fontsize": 11, "weight": "bold"},
-        "pre": {"fontsize": 6.5, "family": "monospace"},
-        "tt": {"fontsize": 6.5, "family": "monospace"},
+    base = getSampleStyleSheet()
+    body = ParagraphStyle("body", parent=base["BodyText"], fontSize=9, leading=11.5)
+    return {
+        "title": ParagraphStyle("title", parent=base["Title"], fontSize=14, leading=17),
+        "h": ParagraphStyle(
+            "h",
+            parent=base["Heading2"],
+            fontSize=11.5,
+            leading=14,
+            keepWithNext=1,
+            spaceBefore=10,
+            spaceAfter=4,
+        ),
+        "p": body,
+        "alert": ParagraphStyle(
+            "alert", parent=body, textColor="#a00000", fontName="Helvetica-Bold"
+        ),
+        "pre": ParagraphStyle(
+            "pre",
+            parent=body,
+            fontName="Courier",
+            fontSize=7.2,
+            leading=8.8,
+            leftIndent=8,
+            splitLongWords=1,
+        ),
+        "cell": ParagraphStyle("cell", parent=body, fontSize=7.2, leading=8.6, splitLongWords=1),
+        "head": ParagraphStyle(
+            "head", parent=body, fontSize=7.2, leading=8.6, fontName="Helvetica-Bold"
+        ),
+        "caption": ParagraphStyle("caption", parent=body, fontSize=8, leading=10, spaceBefore=3),
+        "files": ParagraphStyle(
+            "files", parent=body, fontSize=7.5, leading=9.5, textColor="#444444", splitLongWords=1
+        ),
+        "list": ParagraphStyle("list", parent=body, leftIndent=12, bulletIndent=2),
     }
-    for k in range(0, max(1, len(lines)), per_page):
-        fig = plt.figure(figsize=_PAGE)
-        y = 0.96
-        if title and k == 0:
-            head = textwrap.wrap(title, 72)
-            fig.text(0.07, y, "\n".join(head), fontsize=12, weight="bold", va="top")
-            y -= 0.022 * len(head) + 0.01
-        page = lines[k : k + per_page]
-        j = 0
-        while j < len(page):
-            style = page[j][0]
-            n = 1
-            while j + n < len(page) and page[j + n][0] == style and style != "h":
-                n += 1
-            kw = styles.get(style, {"fontsize": 8})
-            spacing = step * _PAGE[1] * 72 / kw["fontsize"]
-            text = "\n".join(t for _, t in page[j : j + n])
-            fig.text(0.07, y, text, va="top", linespacing=spacing, **kw)
-            y -= n * step if style != "h" else 0.02
-            j += n
-        pdf.savefig(fig)
-        plt.close(fig)
 
 
-def render_pdf(path, title: str, sections, figures: dict) -> None:
-    """The same sections as a PDF: text pages, and each figure on a page of its own."""
-    from matplotlib.backends.backend_pdf import PdfPages
+def _esc(text) -> str:
+    from xml.sax.saxutils import escape
 
-    with PdfPages(path, metadata={"Title": title, "Creator": "interreality"}) as pdf:
-        pending = []
-        first = True
-        for s in sections:
-            pending.append(("h", s["title"]))
-            for blk in s["blocks"]:
-                if blk[0] == "fig":
-                    if blk[1] not in figures:
-                        continue
-                    _text_pages(pdf, _text_lines(pending), title if first else None)
-                    first = False
-                    pending = []
-                    fig, caption = figures[blk[1]]
-                    fig.text(0.01, 0.005, textwrap.fill(caption, 140), fontsize=6, va="bottom")
-                    pdf.savefig(fig)
+    return escape(str(text))
+
+
+def _column_widths(head, rows, width, style) -> list:
+    """Column widths [pt]: each wide enough for its longest word, the rest shared out.
+
+    Every column first gets its longest word (bold header included) and the
+    cell padding; what is left of ``width`` goes to the columns in proportion
+    to how much more their longest cell needs. When even the longest words do
+    not fit, all shrink alike (a long word then wraps inside its cell).
+    """
+    from reportlab.pdfbase.pdfmetrics import stringWidth
+
+    pad = 6.0
+    fs = style.fontSize
+    lo, hi = [], []
+    for j in range(len(head)):
+        texts = [str(head[j])] + [str(r[j]) for r in rows]
+        words = [w for t in texts for w in t.split()] or [""]
+        lo.append(max(stringWidth(w, "Helvetica-Bold", fs) for w in words) + pad)
+        hi.append(max(stringWidth(t, "Helvetica-Bold", fs) for t in texts) + pad)
+    if sum(lo) >= width:
+        return [w * width / sum(lo) for w in lo]
+    extra = [h - low for h, low in zip(hi, lo, strict=True)]
+    room = width - sum(lo)
+    if sum(extra) <= room:
+        return [h + (room - sum(extra)) / len(hi) for h in hi]
+    return [low + room * e / sum(extra) for low, e in zip(lo, extra, strict=True)]
+
+
+def _table(head, rows, width, st):
+    """A table whose cells wrap at word boundaries (a long token is split, never cut)."""
+    from reportlab.platypus import Paragraph, Table, TableStyle
+
+    cells = [[Paragraph(_esc(h), st["head"]) for h in head]]
+    cells += [[Paragraph(_esc(x), st["cell"]) for x in r] for r in rows]
+    widths = _column_widths(head, rows, width, st["cell"])
+    t = Table(cells, colWidths=widths, repeatRows=1, hAlign="LEFT")
+    t.setStyle(
+        TableStyle(
+            [
+                ("GRID", (0, 0), (-1, -1), 0.3, "#bbbbbb"),
+                ("BACKGROUND", (0, 0), (-1, 0), "#eeeeee"),
+                ("VALIGN", (0, 0), (-1, -1), "TOP"),
+                ("LEFTPADDING", (0, 0), (-1, -1), 2.5),
+                ("RIGHTPADDING", (0, 0), (-1, -1), 2.5),
+                ("TOPPADDING", (0, 0), (-1, -1), 1.2),
+                ("BOTTOMPADDING", (0, 0), (-1, -1), 1.2),
+            ]
+        )
+    )
+    return t
+
+
+#: Smallest scale of a figure shrunk to fill the rest of a page (else it starts the next one).
+_MIN_SHRINK = 0.62
+
+
+def _figure_box_class():
+    from reportlab.platypus import Flowable
+
+    class FigureBox(Flowable):
+        """Room for a figure and its caption below it; records where the figure lands.
+
+        The figure keeps its aspect ratio; it shrinks (down to `_MIN_SHRINK`
+        of its size) to fit the rest of a page, and otherwise moves to the
+        next page whole. The caption is a paragraph under the figure's box,
+        so it never overprints the axes.
+        """
+
+        def __init__(self, name, width, height, caption, placed):
+            super().__init__()
+            self.name, self.w0, self.h0 = name, width, height
+            self.caption, self.placed = caption, placed
+            self.k = 1.0
+
+        def wrap(self, avail_w, avail_h):
+            _, ch = self.caption.wrap(avail_w, avail_h)
+            self.cap_h = ch + 3.0
+            room = avail_h - self.cap_h
+            self.k = 1.0 if room >= self.h0 else max(room / self.h0, 0.0)
+            if self.k < _MIN_SHRINK:
+                self.k = 1.0  # does not fit here: the frame moves it to the next page
+            self.width, self.height = avail_w, self.h0 * self.k + self.cap_h
+            return self.width, self.height
+
+        def draw(self):
+            fw, fh = self.w0 * self.k, self.h0 * self.k
+            dx = 0.5 * (self.width - fw)
+            x0, y0 = self.canv.absolutePosition(dx, self.cap_h)
+            self.placed[self.name] = {
+                "page": self.canv.getPageNumber(),
+                "box_pt": [float(x0), float(y0), float(x0 + fw), float(y0 + fh)],
+                "scale": self.k,
+            }
+            self.caption.drawOn(self.canv, 0, 0)
+
+    return FigureBox
+
+
+def render_pdf(path, title: str, sections, figures: dict, figure_pdfs=None) -> dict:
+    """The same sections as an A4 PDF, figures in vector form with their captions below.
+
+    Text, tables (cells wrapped, columns sized to their content) and headings
+    (kept with the block that follows) are laid out by reportlab on A4 pages;
+    each figure's own PDF (matplotlib) is scaled to the text width and merged
+    by pypdf into a box reserved for it in the flow, the caption under the box.
+
+    Parameters
+    ----------
+    path : str or Path
+    title : str
+    sections : list of dict
+        As `build_sections`.
+    figures : dict
+        name -> (matplotlib Figure, caption).
+    figure_pdfs : dict, optional
+        name -> the figure's PDF as saved (`save_figure`); default: saved here.
+
+    Returns
+    -------
+    dict
+        {"pages", "page_size_pt", "figures": {name: {"page", "box_pt",
+        "axes_pt": [[x0, y0, x1, y1], ...]}}}; points from the page's
+        bottom-left corner.
+    """
+    import io
+
+    from pypdf import PdfReader, PdfWriter, Transformation
+    from reportlab.lib.pagesizes import A4
+    from reportlab.platypus import KeepTogether, Paragraph, SimpleDocTemplate, Spacer
+
+    st = _pdf_styles()
+    frame_w = A4[0] - 2 * _MARGIN_PT - 12.0  # the frame pads its content by 6 pt a side
+    frame_h = A4[1] - 2 * _MARGIN_PT - 12.0
+    FigureBox = _figure_box_class()
+    placed: dict = {}
+    fig_pdfs, axes_frac, scale = {}, {}, {}
+    story = [Paragraph(_esc(title), st["title"])]
+    for s in sections:
+        heading = Paragraph(_esc(s["title"]), st["h"])
+        start = len(story)
+        story.append(heading)
+        for blk in s["blocks"]:
+            kind = blk[0]
+            if kind == "p":
+                style = st["alert"] if blk[1].startswith("EMULATED") else st["p"]
+                story.append(Paragraph(_esc(blk[1]), style))
+            elif kind == "pre":
+                story.append(Paragraph(_esc(blk[1]), st["pre"]))
+            elif kind == "list":
+                for x in blk[1]:
+                    story.append(Paragraph(_esc(x), st["list"], bulletText="-"))
+            elif kind == "files":
+                text = "; ".join(w if p is None else f"{w}: {p}" for w, p in blk[1])
+                story.append(Paragraph(_esc("Records and stores used: " + text), st["files"]))
+            elif kind == "table":
+                story.append(_table(blk[1], blk[2], frame_w, st))
+                story.append(Spacer(1, 4))
+            elif kind == "fig" and blk[1] in figures:
+                name = blk[1]
+                fig, caption = figures[name]
+                w_in, h_in = fig.get_size_inches()
+                k = min(frame_w / (w_in * _FIG_DPI), 0.75 * frame_h / (h_in * _FIG_DPI))
+                scale[name] = k
+                if figure_pdfs and name in figure_pdfs:
+                    fig_pdfs[name] = figure_pdfs[name]
                 else:
-                    pending.append(blk)
-        if pending:
-            _text_pages(pdf, _text_lines(pending), title if first else None)
+                    buf = io.BytesIO()
+                    fig.savefig(buf, format="pdf")
+                    fig_pdfs[name] = buf.getvalue()
+                renderer = fig.canvas.get_renderer()
+                fw, fh = fig.bbox.width, fig.bbox.height
+                axes_frac[name] = []
+                for ax in fig.axes:
+                    b = ax.get_window_extent(renderer)
+                    axes_frac[name].append([b.x0 / fw, b.y0 / fh, b.x1 / fw, b.y1 / fh])
+                cap = Paragraph(_esc(caption), st["caption"])
+                story.append(FigureBox(name, w_in * _FIG_DPI * k, h_in * _FIG_DPI * k, cap, placed))
+                story.append(Spacer(1, 6))
+        # a heading stays on the page of the block that follows it
+        if len(story) > start + 1:
+            story[start : start + 2] = [KeepTogether(story[start : start + 2])]
+    buf = io.BytesIO()
+    doc = SimpleDocTemplate(
+        buf,
+        pagesize=A4,
+        leftMargin=_MARGIN_PT,
+        rightMargin=_MARGIN_PT,
+        topMargin=_MARGIN_PT,
+        bottomMargin=_MARGIN_PT,
+        title=title,
+        creator="interreality",
+        author="interreality",
+    )
+    doc.build(story)
+    reader = PdfReader(io.BytesIO(buf.getvalue()))
+    writer = PdfWriter()
+    for page in reader.pages:
+        writer.add_page(page)
+    layout = {"pages": len(reader.pages), "page_size_pt": [A4[0], A4[1]], "figures": {}}
+    for name, where in placed.items():
+        fig_page = PdfReader(io.BytesIO(fig_pdfs[name])).pages[0]
+        x0, y0, x1, y1 = where["box_pt"]
+        k = scale[name] * where["scale"]
+        page = writer.pages[where["page"] - 1]
+        page.merge_transformed_page(fig_page, Transformation().scale(k, k).translate(x0, y0))
+        w, h = x1 - x0, y1 - y0
+        layout["figures"][name] = {
+            "page": where["page"],
+            "box_pt": where["box_pt"],
+            "scale": k,
+            "axes_pt": [
+                [x0 + a * w, y0 + b * h, x0 + c * w, y0 + d * h] for a, b, c, d in axes_frac[name]
+            ],
+        }
+    writer.add_metadata({"/Title": title, "/Creator": "interreality"})
+    with open(path, "wb") as f:
+        writer.write(f)
+    return layout
 
 
 # -- all of it ------------------------------------------------------------------------
 
 
 def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibration) -> list:
-    """Draw the figures (PNG and SVG under ``out/figures``), write report.html and report.pdf.
+    """Draw the figures (PNG, SVG and PDF under ``out/figures``, each from one drawing), write
+    report.html (the PNGs embedded) and report.pdf (the PDFs merged in).
 
     Returns
     -------
@@ -700,16 +966,18 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
     paths, images = [], {}
     meta = {"software": "interreality", "version": content["provenance"]["version"]}
     for name, (fig, _) in figs.items():
-        for ext in (".png", ".svg"):
+        for ext in (".png", ".svg", ".pdf"):
             paths.append(save_figure(fig, out / "figures" / f"{name}{ext}", meta, close=False))
-        images[name] = paths[-2].read_bytes()  # the PNG, embedded in the HTML as it is
+        images[name] = paths[-3].read_bytes()  # the PNG, embedded in the HTML as it is
     sections = build_sections(content)
     captions = {k: v[1] for k, v in figs.items()}
     atomic_write_text(
-        out / "report.html", render_html(content["title"], sections, images, captions)
+        out / "report.html",
+        render_html(content["title"], sections, images, captions, base=out),
     )
+    pdfs = {k: (out / "figures" / f"{k}.pdf").read_bytes() for k in figs}
     with written_beside(out / "report.pdf") as tmp:
-        render_pdf(tmp, content["title"], sections, figs)
+        content["pdf_layout"] = render_pdf(tmp, content["title"], sections, figs, figure_pdfs=pdfs)
     for fig, _ in figs.values():
         plt.close(fig)
     content["figures"] = {k: [str(p) for p in paths if p.stem == k] for k in figs}

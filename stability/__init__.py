@@ -29,6 +29,7 @@ _MODULES = (
     "uncertainty",
     "criticality",
     "analysis",
+    "display",
     "equations",
     "symbolic",
 )

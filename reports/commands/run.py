@@ -1,11 +1,12 @@
-"""interreality run: one coupled run of the paper's experiment on a simulated pendulum.
+"""interreality run: one coupled run of the paper's experiment.
 
-Thin layer over `rig.run_experiment`. The record (CSV + JSON sidecar) is
+The command over `rig.run_experiment`. The record (CSV + JSON sidecar) is
 written as the run goes, to runs/ unless --out is given.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import TYPE_CHECKING
 
@@ -13,17 +14,51 @@ from stability import check_memory
 
 from .._common import UsageError, check_output, dump_json
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options, whole
+from .._progress import RecordProgress, progress_wanted
 
 if TYPE_CHECKING:
     from rig import RunSpec
 
 HELP = "one coupled run (real time or fast), recorded and classified"
 
+DESCRIPTION = """\
+One coupled run of the paper's experiment: the virtual pendulum of eq. (2)
+driven by the measured angle of the real one, which the drive moves in
+turn. The real pendulum is simulated (--backend sim, with optional realism)
+or a device on a serial port (--backend serial:PORT with --rig). The record
+(CSV of every step and a JSON sidecar) is written as the run goes; at the
+end the final state (rest, mixed or runaway) is classified. On a terminal
+a progress line shows the time, theta, phi and the state so far."""
+
+EXAMPLES = """\
+examples:
+  interreality run --wbar 1.1 --abar 0.25
+  interreality run --wbar 0.9 --abar 0.3 --realtime --plot run.png
+  interreality run --wbar 1.0 --abar 0.2 --backend serial:/dev/ttyACM0 --rig rig.toml
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
     add_physics_flags(p)
     add_loop_flags(p, "run")
+    add_live_flags(p)
+
+
+def add_live_flags(p) -> None:
+    """--live and --http-port: the live view beside the run."""
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="serve a live view of the run in the browser (interreality monitor, on "
+        "127.0.0.1) and print its address on stderr",
+    )
+    p.add_argument(
+        "--http-port",
+        default="0",
+        metavar="P",
+        help="TCP port of the live view, 0 for any free one (default: 0)",
+    )
 
 
 def check_backend(spec: str) -> str:
@@ -61,10 +96,31 @@ def run(args) -> int:
         limit = rig.drive_limit_rad
         sources["drive_limit"] = "rig"
     spec = build_spec(args, params, extra, sources, opts, limit, rig, extra["phi0_rad"])
-    from rig import run_experiment
+    from rig import default_record_path, run_experiment
 
-    outcome = run_experiment(spec, out, force=args.force)
+    path = out if out is not None else default_record_path("run")
+    with live_view(args, path), progress_of(args, spec, path, "run"):
+        outcome = run_experiment(spec, path, force=args.force)
     return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
+
+
+@contextlib.contextmanager
+def live_view(args, path):
+    """With --live: the monitor beside the run, following the record being written."""
+    if not getattr(args, "live", False):
+        yield
+        return
+    from rig import writing_path
+
+    from ..monitor import LiveView
+    from .monitor import _port
+
+    view = LiveView(writing_path(path, args.force), _port(args.http_port))
+    print(f"interreality: live view: {view.url}", file=sys.stderr, flush=True)
+    try:
+        yield
+    finally:
+        view.stop()
 
 
 #: Planned memory per loop step of a run [bytes]: the loop's timing arrays (16) and the
@@ -82,6 +138,29 @@ def check_run_memory(n_steps: int, actuator_delay: int) -> None:
         "--actuator-delay",
         actuator_delay * BYTES_PER_DELAY_STEP,
         f"an actuator delay of {actuator_delay} steps",
+    )
+
+
+def progress_of(args, spec: RunSpec, path, desc: str, coupled: bool = True) -> RecordProgress:
+    """The progress display of a real-time or serial run (off in pipes, --json, -q)."""
+    import math
+
+    from rig import ClassifierConfig, writing_path
+
+    timed = spec.realtime or spec.backend.startswith("serial:")
+    cls = None
+    if coupled:
+        cpr = spec.rig.counts_per_rev if spec.rig is not None else spec.sim.counts_per_rev
+        res = None if not cpr else 2 * math.pi / cpr
+        floor = ClassifierConfig.amplitude_floor(res, spec.sim.noise_rad)
+        cls = ClassifierConfig.for_loop(spec.params.dt_s, spec.params.f_r_hz, floor)
+    return RecordProgress(
+        writing_path(path, args.force),
+        spec.n_steps,
+        spec.params.dt_s,
+        desc,
+        cls,
+        enabled=timed and progress_wanted(args),
     )
 
 
@@ -130,33 +209,9 @@ def emit(args, d: dict, record: str, plot, summary) -> int:
     return 0
 
 
-def _g(x, fmt=".4g"):
-    return "-" if x is None else format(x, fmt)
-
-
 def _summary(d, f) -> None:
-    f.write(
-        f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
-        f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}\n"
-    )
-    if d["state"] is None:
-        f.write(f"state: - ({d['reason']})\n")
-    else:
-        f.write(
-            f"state: {d['state']}, X = {_g(d['X'])} rad, growth = {_g(d['growth_per_s'])} 1/s\n"
-        )
-    if d["state"] == "mixed":
-        f.write(
-            f"locked: {_g(d['freq_hz'])} Hz, phase(theta - phi) = {_g(d['phase_rad'])} rad, "
-            f"corr = {_g(d['corr'], '.3f')}\n"
-        )
-    t = d["timing"]
-    if t:
-        f.write(
-            f"timing: lateness p50 {t['lateness_p50_s'] * 1e3:.3f} ms, p99 "
-            f"{t['lateness_p99_s'] * 1e3:.3f} ms, max {t['lateness_max_s'] * 1e3:.3f} ms, "
-            f"overruns {t['overruns']}, drift {t['drift_s'] * 1e3:.3f} ms\n"
-        )
-    f.write(f"record: {d['record']}\n")
+    from rig import run_text
+
+    f.write(run_text(d))
     if d.get("plot"):
         f.write(f"plot: {d['plot']}\n")
