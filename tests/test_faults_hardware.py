@@ -7,8 +7,9 @@ sample in time, so late replies are certain), a handshake line for a fake
 device that answers HELLO with it, or None. ``{port}`` and ``{d}`` in the
 command are the device's path and the test's folder. ``drive`` is what the
 record's sidecar must say: "zero" (the run ended in the safe state, final
-drive 0), "completed", or None (no record: refused before anything ran); a
-number is a clamp the record's drive must reach and never exceed [rad].
+drive 0), "completed", or None (no record: refused before the first sample,
+the device never driven); a number is a clamp the record's drive must reach
+and never exceed [rad].
 """
 
 import json
@@ -59,8 +60,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 0 (x1000); expected 1 to 1000000",
-        ["c.csv", "c.json"],
-        "zero",
+        [],  # refused before the first sample: no record (rig.run)
+        None,
     ),
     (
         "device announces an absurd clock",
@@ -68,8 +69,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 1000000000000",
-        ["c.csv", "c.json"],
-        "zero",
+        [],  # refused before the first sample: no record (rig.run)
+        None,
     ),
     (
         "device's DAC zero differs from the rig file's",
@@ -77,8 +78,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/z.csv"],
         1,
         "zero code 2000 and largest code 4095, the rig file says 2048 and 4095",
-        ["z.csv", "z.json"],
-        "zero",
+        [],  # refused before the first sample: no record (rig.run)
+        None,
     ),
     (
         "a period the firmware refuses (1000-250000 us)",
