@@ -21,6 +21,7 @@ from .commands import (
     calibrate,
     check_rig,
     emulate,
+    monitor,
     record_decay,
     report,
     response,
@@ -41,6 +42,7 @@ COMMANDS = {
     "sweep": sweep,
     "response": response,
     "report": report,
+    "monitor": monitor,
 }
 
 

@@ -7,8 +7,9 @@ sample in time, so late replies are certain), a handshake line for a fake
 device that answers HELLO with it, or None. ``{port}`` and ``{d}`` in the
 command are the device's path and the test's folder. ``drive`` is what the
 record's sidecar must say: "zero" (the run ended in the safe state, final
-drive 0), "completed", or None (no record: refused before anything ran); a
-number is a clamp the record's drive must reach and never exceed [rad].
+drive 0), "completed", or None (no record: refused before the first sample,
+the device never driven); a number is a clamp the record's drive must reach
+and never exceed [rad].
 """
 
 import json
@@ -59,7 +60,7 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 0 (x1000); expected 1 to 1000000",
-        [],  # refused at the handshake, before START: no record, nothing driven
+        [],  # refused before the first sample: no record (rig.run)
         None,
     ),
     (
@@ -68,7 +69,7 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 1000000000000",
-        [],  # refused at the handshake, before START: no record, nothing driven
+        [],  # refused before the first sample: no record (rig.run)
         None,
     ),
     (
@@ -77,7 +78,7 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/z.csv"],
         1,
         "zero code 2000 and largest code 4095, the rig file says 2048 and 4095",
-        [],  # refused at the handshake, before START: no record, nothing driven
+        [],  # refused before the first sample: no record (rig.run)
         None,
     ),
     (
@@ -294,11 +295,11 @@ def test_emulator_refuses_what_the_firmware_refuses(line, reply):
             return buf
 
         assert ask(line) == reply
-        if reply == b"OK\n":  # sampling every 1 ms: S lines, then STOPPED
+        if reply == b"OK\n":  # sampling every 1 ms (unanswered: the watchdog's W), then STOPPED
             got = [ask(b"STOP\n")]
             while got[-1] != b"STOPPED\n" and len(got) < 10000:
                 got.append(ask(b""))
-            assert got[-1] == b"STOPPED\n" and all(g.startswith(b"S ") for g in got[:-1])
+            assert got[-1] == b"STOPPED\n" and all(g[:2] in (b"S ", b"W ") for g in got[:-1])
         else:  # still alive and answering
             assert ask(b"PING 7\n") == b"PONG 7\n"
     finally:

@@ -6,6 +6,7 @@ written as the run goes, to runs/ unless --out is given.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import TYPE_CHECKING
 
@@ -41,6 +42,23 @@ def add_parser(p) -> None:
     """Flags of the subcommand."""
     add_physics_flags(p)
     add_loop_flags(p, "run")
+    add_live_flags(p)
+
+
+def add_live_flags(p) -> None:
+    """--live and --http-port: the live view beside the run."""
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="serve a live view of the run in the browser (interreality monitor, on "
+        "127.0.0.1) and print its address on stderr",
+    )
+    p.add_argument(
+        "--http-port",
+        default="0",
+        metavar="P",
+        help="TCP port of the live view, 0 for any free one (default: 0)",
+    )
 
 
 def check_backend(spec: str) -> str:
@@ -81,9 +99,28 @@ def run(args) -> int:
     from rig import default_record_path, run_experiment
 
     path = out if out is not None else default_record_path("run")
-    with progress_of(args, spec, path, "run"):
+    with live_view(args, path), progress_of(args, spec, path, "run"):
         outcome = run_experiment(spec, path, force=args.force)
     return emit(args, outcome.to_dict(), outcome.record, plot, _summary)
+
+
+@contextlib.contextmanager
+def live_view(args, path):
+    """With --live: the monitor beside the run, following the record being written."""
+    if not getattr(args, "live", False):
+        yield
+        return
+    from rig import writing_path
+
+    from ..monitor import LiveView
+    from .monitor import _port
+
+    view = LiveView(writing_path(path, args.force), _port(args.http_port))
+    print(f"interreality: live view: {view.url}", file=sys.stderr, flush=True)
+    try:
+        yield
+    finally:
+        view.stop()
 
 
 #: Planned memory per loop step of a run [bytes]: the loop's timing arrays (16) and the
