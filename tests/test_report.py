@@ -471,7 +471,7 @@ def test_an_empty_sweep_is_refused(capsys, tmp_path):
     sweep(SweepSpec(np.linspace(0.9, 1.1, 3), np.array([0.3]), LoopParameters()), store)
     ds = xr.open_zarr(store, consolidated=False).load()
     ds["done"][:] = 0
-    ds.to_zarr(store, mode="w", consolidated=False)
+    ds.to_zarr(store, mode="w", consolidated=True, zarr_format=2)  # as rig writes its stores
     code, out, err = _cli(capsys, "report", "--sweep", str(store))
     line = _one_line(err)
     assert code == 2 and "no computed points (0 of 3)" in line and "--resume" in line
@@ -550,7 +550,7 @@ def test_a_given_sweep_is_used_and_a_partial_one_said_so(capsys, tmp_path):
     ds = xr.open_zarr(store, consolidated=False).load()
     ds["done"][0, :] = 0  # the first abar row not done: an interrupted sweep
     ds["state"][0, :] = -1
-    ds.to_zarr(store, mode="w", consolidated=False)
+    ds.to_zarr(store, mode="w", consolidated=True, zarr_format=2)  # as rig writes its stores
     code, so, err = _cli(
         capsys, "report", "--quick", "--sweep", str(store), "--out", str(tmp_path / "r"), "--json"
     )
