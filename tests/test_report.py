@@ -126,10 +126,14 @@ def _pdf_text(path) -> str:
 def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys, monkeypatch):
     d, c, _ = quick
     cmds = c["provenance"]["commands"]
-    # no command printed in the report writes into the report's own folder
+    # no command printed in the report writes into the report's own folder (it may
+    # read an input kept there, such as the emulated rig's file)
     folder = str(Path(d["report"]).parent)
     for name, cmd in cmds.items():
-        assert folder not in cmd, (name, cmd)
+        argv = shlex.split(cmd)
+        if "--out" in argv:
+            assert folder not in argv[argv.index("--out") + 1], (name, cmd)
+        assert not ("--force" in argv and folder in cmd), (name, cmd)
     monkeypatch.chdir(tmp_path)  # the commands write to their default places here
     # theory: `interreality tongue ... --json`
     code, so, err = _cli(capsys, *_command(cmds["theory"]))
