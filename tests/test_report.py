@@ -462,16 +462,15 @@ def test_missing_and_corrupt_inputs_are_refused(capsys, tmp_path):
 
 
 def test_an_empty_sweep_is_refused(capsys, tmp_path):
-    import xarray as xr
 
     from rig import SweepSpec, sweep
     from stability import LoopParameters
 
     store = tmp_path / "s.zarr"
     sweep(SweepSpec(np.linspace(0.9, 1.1, 3), np.array([0.3]), LoopParameters()), store)
-    ds = xr.open_zarr(store, consolidated=False).load()
-    ds["done"][:] = 0
-    ds.to_zarr(store, mode="w", consolidated=False)
+    import zarr
+
+    zarr.open_group(str(store), mode="r+")["done"][...] = 0  # in place: no point done
     code, out, err = _cli(capsys, "report", "--sweep", str(store))
     line = _one_line(err)
     assert code == 2 and "no computed points (0 of 3)" in line and "--resume" in line
@@ -532,7 +531,6 @@ def test_inputs_from_another_parameter_set_are_set_aside(capsys, tmp_path):
 
 @pytest.mark.slow
 def test_a_given_sweep_is_used_and_a_partial_one_said_so(capsys, tmp_path):
-    import xarray as xr
 
     store = tmp_path / "s.zarr"
     code, so, err = _cli(
@@ -547,10 +545,11 @@ def test_a_given_sweep_is_used_and_a_partial_one_said_so(capsys, tmp_path):
         "--json",
     )
     assert code == 0, err
-    ds = xr.open_zarr(store, consolidated=False).load()
-    ds["done"][0, :] = 0  # the first abar row not done: an interrupted sweep
-    ds["state"][0, :] = -1
-    ds.to_zarr(store, mode="w", consolidated=False)
+    import zarr
+
+    g = zarr.open_group(str(store), mode="r+")  # in place, as an interrupted sweep leaves it
+    g["done"][0, :] = 0  # the first abar row not done
+    g["state"][0, :] = -1
     code, so, err = _cli(
         capsys, "report", "--quick", "--sweep", str(store), "--out", str(tmp_path / "r"), "--json"
     )

@@ -107,7 +107,10 @@ def run(args) -> int:
         raise UsageError(str(exc)) from None
     d = res.to_dict()
     for f in d["failed"]:
-        log(f"section failed: {f['section']}: {f['reason']}; recompute: {f['recompute']}")
+        # a failed section is a warning: on stderr in a pipe and with --json too
+        logger.warning(
+            f"section failed: {f['section']}: {f['reason']}; recompute: {f['recompute']}"
+        )
     if args.json:
         dump_json(d)
     else:
