@@ -204,22 +204,26 @@ class EquivalentDamping:
 def equivalent_linear_beta(
     damping: DampingModel, amplitude_rad: float, omega0_rad_s: float
 ) -> EquivalentDamping:
-    """Equivalent linear damping of a damping model at a swing amplitude.
+    r"""Equivalent linear damping of a damping model at a swing amplitude.
 
     The energy per unit inertia E = theta'^2 / 2 + omega_0^2 (1 - cos theta)
     lost in one cycle of amplitude A under the friction
     g(theta') = 2 beta theta' + c_q theta'|theta'| + c_c sign(theta'),
 
-    .. math:: \\Delta E = \\oint g(\\dot\theta)\\,\\dot\theta\\,dt
-              = 4 \\int_0^A (2\beta v + c_q v^2 + c_c)\\,d\theta,
-              \\quad v(\theta) = \\sqrt{2\\omega_0^2(\\cos\theta - \\cos A)},
+    .. math::
+
+        \Delta E = \oint g(\dot\theta)\,\dot\theta\,dt
+                  = 4 \int_0^A (2\beta v + c_q v^2 + c_c)\,d\theta,
+        \quad v(\theta) = \sqrt{2\omega_0^2(\cos\theta - \cos A)},
 
     is set equal to the loss of a viscous damper 2 beta_eq theta' on the same
     orbit, Delta E = 2 beta_eq oint theta'^2 dt = 8 beta_eq int_0^A v dtheta:
 
-    .. math:: \beta_{eq}(A) = \beta
-              + c_q \frac{\\int_0^A v^2 d\theta}{2 \\int_0^A v\\,d\theta}
-              + c_c \frac{A}{2 \\int_0^A v\\,d\theta}.
+    .. math::
+
+        \beta_{eq}(A) = \beta
+                  + c_q \frac{\int_0^A v^2 d\theta}{2 \int_0^A v\,d\theta}
+                  + c_c \frac{A}{2 \int_0^A v\,d\theta}.
 
     The orbit is the undamped pendulum's at amplitude A (first order in the
     damping: the loss of one cycle is small against E). For small A
