@@ -95,11 +95,8 @@ def run(args) -> int:
     shown = progress_wanted(args)
 
     def log(message):
-        # the steps ("[k/n] ...") on a terminal, in a pipe or with --json only with -v;
-        # anything else (a section that failed) is a warning, said unless -q
-        if not message.startswith(("[", " ")):  # steps and their indented details
-            logger.warning(message)
-        elif shown:
+        # the steps on a terminal; in a pipe or with --json only with -v
+        if shown:
             print(f"interreality: {message}", file=sys.stderr, flush=True)
         else:
             logger.info(message)
