@@ -5,15 +5,25 @@ Builds on stability/ (the equations, the damping model and the integrator).
 (`ident.prepare`), fits the filterpy unscented Kalman filter with the
 parameters in the state (`ident.ukf`), selects the damping model and reports
 the classical cross-checks (`ident.methods`). `OnlineEstimator` follows a
-decay sample by sample. ident/ does not import rig/.
+decay sample by sample. `fit_tongue` identifies f_r, beta and the
+latency from where coupled runs lock (`ident.tongue_fit`). ident/ does not
+import rig/.
 """
 
 from . import calibrate as _calibrate
-from . import io, methods, prepare, ukf
+from . import io, methods, prepare, tongue_fit, ukf
 from .calibrate import *  # noqa: F403
 from .io import *  # noqa: F403
 from .methods import *  # noqa: F403
 from .prepare import *  # noqa: F403
+from .tongue_fit import *  # noqa: F403
 from .ukf import *  # noqa: F403
 
-__all__ = [*_calibrate.__all__, *io.__all__, *methods.__all__, *prepare.__all__, *ukf.__all__]
+__all__ = [
+    *_calibrate.__all__,
+    *io.__all__,
+    *methods.__all__,
+    *prepare.__all__,
+    *tongue_fit.__all__,
+    *ukf.__all__,
+]

@@ -21,7 +21,9 @@ with the rest)::
     p_in = eps + (1 - 2 eps) Phi(d / w),
     d = min(wbar_true - wbar_low, wbar_high - wbar_true)   (> 0 inside),
 
-mixed and runaway runs contribute ln p_in, dual runs ln(1 - p_in); an
+mixed and runaway runs contribute ln p_lab, dual runs ln(1 - p_lab), with
+p_lab the same link at d + delta (the labels' boundary lies delta outside the
+edge: just outside it a run decays so slowly that it ends "mixed"); an
 undetermined run (its growth rate g significantly nonzero at the end) is
 never used as a state: with q = Phi(g / se_g), the probability that its
 growth rate is positive, it contributes ln(q p_in + (1 - q)(1 - p_in)). Rows
@@ -49,7 +51,14 @@ from scipy.special import ndtr
 
 from stability.sampled import sampled_boundaries, sampled_edges_many
 
-__all__ = ["TongueData", "TongueFit", "fit_tongue", "tongue_log_likelihood", "STATES"]
+__all__ = [
+    "STATES",
+    "TongueData",
+    "TongueFit",
+    "edge_points",
+    "fit_tongue",
+    "tongue_log_likelihood",
+]
 
 #: states a coupled run can end in (rig.classify's names)
 STATES = ("dual", "mixed", "undetermined", "runaway")
@@ -155,12 +164,15 @@ class TongueFit:
         NaN (null) when the width sits on its floor.
     edge_width_min : float
         The floor of the width (see `fit_tongue`).
+    label_offset, label_offset_sigma : float
+        How far outside the edge the mixed/dual labels switch [nominal wbar].
     log_likelihood : float
         ln L at the estimate (with the chosen delay).
     log_likelihood_by_delay : dict
         ln L maximised at each delay tried, {delay: value}.
-    covariance : ndarray, shape (4, 4)
-        Covariance of (f_r [Hz], beta [1/s], a_r_scale, edge_width).
+    covariance : ndarray, shape (5, 5)
+        Covariance of (f_r [Hz], beta [1/s], a_r_scale, edge_width,
+        label_offset); rows of fixed quantities are 0.
     runs_used, runs_excluded : int
         Runs in the likelihood; undetermined runs without a growth rate and SE.
     beta_nominal, f_r_nominal, dt_s : float
@@ -189,6 +201,8 @@ class TongueFit:
     a_v: float | None = None
     a_r: float | None = None
     edge_width_min: float = 0.0
+    label_offset: float = 0.0
+    label_offset_sigma: float = 0.0
     converged: bool = True
 
     def to_dict(self) -> dict:
@@ -213,6 +227,8 @@ class TongueFit:
             "edge_width": num(self.edge_width),
             "edge_width_sigma": num(self.edge_width_sigma),
             "edge_width_min": num(self.edge_width_min),
+            "label_offset": num(self.label_offset),
+            "label_offset_sigma": num(self.label_offset_sigma),
             "runs_used": int(self.runs_used),
             "runs_excluded": int(self.runs_excluded),
             "log_likelihood": num(self.log_likelihood),
@@ -220,7 +236,7 @@ class TongueFit:
                 str(k): num(v) for k, v in sorted(self.log_likelihood_by_delay.items())
             },
             "covariance": [[num(x) for x in row] for row in np.asarray(self.covariance)],
-            "covariance_order": ["f_r", "beta", "a_r_scale", "edge_width"],
+            "covariance_order": ["f_r", "beta", "a_r_scale", "edge_width", "label_offset"],
             "converged": bool(self.converged),
         }
 
@@ -300,9 +316,15 @@ class _Model:
         dist = np.where(np.isfinite(H), np.minimum(wt - L, H - wt), wt - L)
         dist = np.where(np.isfinite(L), dist, -np.inf)  # no tongue at this abar
         # the width on the true axis: w is given in nominal wbar, scaled like wbar
-        p = self.lapse + (1.0 - 2.0 * self.lapse) * ndtr(dist / (w * d.f_r_nominal / f)[:, None])
+        wt_ = (w * d.f_r_nominal / f)[:, None]
+        shift = (U[:, 4] * d.f_r_nominal / f)[:, None] if U.shape[1] > 4 else 0.0
+        eps = self.lapse
+        p = eps + (1.0 - 2.0 * eps) * ndtr(dist / wt_)  # the rest state unstable
+        p_lab = eps + (1.0 - 2.0 * eps) * ndtr((dist + shift) / wt_)  # labelled mixed
         q = self.q[None, :]
-        lik = np.where(self.inside, p, np.where(self.outside, 1.0 - p, q * p + (1 - q) * (1 - p)))
+        lik = np.where(
+            self.inside, p_lab, np.where(self.outside, 1.0 - p_lab, q * p + (1 - q) * (1 - p))
+        )
         out = -np.sum(np.log(lik), axis=1)
         return np.where(ok, out, np.inf)
 
@@ -422,6 +444,7 @@ def fit_tongue(
     f_r_range: float = 0.05,
     wbar_max: float = 3.0,
     edge_width_min: float | None = None,
+    fit_label_offset: bool = False,
 ) -> TongueFit:
     """Maximum-likelihood f_r, beta, a_r scale, edge width and delay from coupled runs.
 
@@ -442,15 +465,20 @@ def fit_tongue(
         Relative half range of the starting grid in f_r around the nominal.
     wbar_max : float
         Upper end of the edges searched.
+    fit_label_offset : bool
+        Estimate the offset delta [nominal wbar] by which the mixed/dual
+        labels' boundary lies outside the edge (a run just outside decays so
+        slowly that the classifier calls it mixed); the growth-rate signs of
+        undetermined runs fix the edge itself.
     edge_width_min : float, optional
         Floor of the edge width in wbar. Default: half the median wbar step
-        between neighbouring runs of a row. Runs classified without noise are
-        separated exactly by the edge, and their likelihood is flat between
-        the two runs that bracket it: it has no curvature for the Laplace
-        approximation, and the width's maximum would be 0. The floor turns
-        the bracket into a curvature of its size (a uniform bracket of
-        length L has standard deviation L / sqrt(12), a probit of width L/2
-        one of about the same size).
+        between neighbouring runs of a row on opposite sides of the edge.
+        Runs classified without noise are separated exactly by the edge,
+        and their likelihood is flat between the two runs that bracket it:
+        it has no curvature for the Laplace approximation, and the width's
+        maximum would be 0. The floor turns the bracket into a curvature of
+        its size (a uniform bracket of length L has standard deviation
+        L / sqrt(12), a probit of width L/2 one of about the same size).
 
     Returns
     -------
@@ -492,10 +520,10 @@ def fit_tongue(
         fg = np.linspace(-f_r_range, f_r_range, 41)
         bg = np.log(np.linspace(0.4, 2.0, 9))
         FG, BG = np.meshgrid(fg, bg, indexing="ij")
-        U0 = np.zeros((FG.size, 4))
+        U0 = np.zeros((FG.size, 5))
         U0[:, 0], U0[:, 1], U0[:, 3] = FG.ravel(), BG.ravel(), math.log(0.02)
         start = U0[int(np.argmin(model.nll(U0)))]
-        free = [True, True, bool(fit_a_r_scale), True]
+        free = [True, True, bool(fit_a_r_scale), True, bool(fit_label_offset)]
         res = _fit_free(model, start, free)
         if res[0][3] < math.log(0.05 * max(w_min, 1e-12)):
             # the width collapsed onto its floor (runs separated without overlap): keep
@@ -520,7 +548,7 @@ def fit_tongue(
     ew = math.exp(min(U[3], math.log(_W_MAX)))
     w = w_min + ew
     # Jacobian of (f_r, beta, s, w) with respect to the free u
-    J = np.diag([data.f_r_nominal, b, s, ew])[:, idx]
+    J = np.diag([data.f_r_nominal, b, s, ew, 1.0])[:, idx]
     C = J @ C_u @ J.T
     dg = np.diag(C)
     sig = np.where(np.isfinite(dg) & (dg >= 0), np.sqrt(np.abs(dg)), np.nan)
@@ -536,6 +564,8 @@ def fit_tongue(
         delay_steps=int(d_best),
         edge_width=float(w),
         edge_width_sigma=float(sig[3]),
+        label_offset=float(U[4]),
+        label_offset_sigma=float(sig[4]) if fit_label_offset else 0.0,
         log_likelihood=float(-f_min),
         log_likelihood_by_delay={d: float(-r[3]) for d, r in results.items()},
         covariance=C,
@@ -552,7 +582,7 @@ def fit_tongue(
 
 
 #: stencil steps in u (f_r relative, ln beta, ln s, ln w)
-_H = np.array([1e-4, 1e-2, 1e-2, 5e-2])
+_H = np.array([1e-4, 1e-2, 1e-2, 5e-2, 5e-4])
 
 
 def _fit_free(model, start, free):
@@ -572,9 +602,63 @@ def _fit_free(model, start, free):
 
 
 def _width_floor(data, keep) -> float:
-    """Half the median step in wbar between neighbouring runs of a row (0 with one run a row)."""
+    """Half the median wbar step between neighbouring runs of a row on opposite sides.
+
+    A run is inside when mixed or runaway, or undetermined with a growth rate
+    > 0; the brackets are the neighbours (in wbar, within a row) whose sides
+    differ; 0 when there is none.
+    """
+    st = data.state[keep]
+    inside = np.isin(st, ("mixed", "runaway")) | (
+        (st == "undetermined") & (data.growth_per_s[keep] > 0)
+    )
+    w, a = data.wbar[keep], data.abar[keep]
     steps = []
-    for a in np.unique(data.abar[keep]):
-        w = np.sort(np.unique(data.wbar[keep][data.abar[keep] == a]))
-        steps += list(np.diff(w))
+    for row in np.unique(a):
+        m = a == row
+        o = np.argsort(w[m])
+        ws, ins = w[m][o], inside[m][o]
+        flip = ins[1:] != ins[:-1]
+        steps += list(np.diff(ws)[flip & (np.diff(ws) > 0)])
     return 0.5 * float(np.median(steps)) if steps else 0.0
+
+
+def edge_points(fit: TongueFit, abar, offsets=(-0.004, -0.002, 0.0, 0.002, 0.004)):
+    """Runs to make next: nominal (wbar, abar) about the edges the fit predicts.
+
+    The sampled edges at the estimate (`stability.sampled_edges_many` at
+    beta_v = beta_nominal, beta_r = beta, f_r, delay), moved to the nominal
+    axes (wbar_nominal = wbar_true f_r / f_nom, abar_nominal = abar_true /
+    sqrt(s)), plus the offsets: the runs that carry the most information on
+    the edges' places (the probit's slope is largest there).
+
+    Parameters
+    ----------
+    fit : TongueFit
+    abar : array_like, shape (m,)
+        Nominal couplings of the rows.
+    offsets : sequence of float
+        Offsets in nominal wbar from each edge.
+
+    Returns
+    -------
+    wbar, abar : ndarray, shape (p,)
+        The points (rows with no edge at the estimate are skipped).
+    """
+    a = np.atleast_1d(np.asarray(abar, float))
+    off = np.asarray(offsets, float)
+    e = sampled_edges_many(
+        a * math.sqrt(fit.a_r_scale),
+        fit.beta_nominal,
+        fit.f_r,
+        fit.dt_s,
+        delay_steps=fit.delay_steps,
+        beta_r=fit.beta,
+    )
+    W, A = [], []
+    for j in range(a.size):
+        for edge in (e.wbar_low[0, j], e.wbar_high[0, j]):
+            if math.isfinite(edge):
+                W += list(edge * fit.f_r / fit.f_r_nominal + off)
+                A += [a[j]] * off.size
+    return np.array(W), np.array(A)

@@ -17,6 +17,7 @@ from .commands import (
     calibrate,
     check_rig,
     emulate,
+    identify,
     record_decay,
     report,
     response,
@@ -36,6 +37,7 @@ COMMANDS = {
     "check-rig": check_rig,
     "sweep": sweep,
     "response": response,
+    "identify": identify,
     "report": report,
 }
 

@@ -3,7 +3,9 @@
 Written by ``interreality calibrate`` (ident/), read here on the ground floor
 so that every command that takes ``--calibration FILE`` (tongue, run, ...)
 can use it without importing ident/. One schema serves the file and
-``calibrate --json``.
+``calibrate --json``; ``interreality identify`` writes the same schema with
+the fields ``source`` ("tongue"), ``a_r_scale`` and ``delay_steps`` added
+(same version: a file without them is a decay calibration).
 """
 
 from __future__ import annotations
@@ -39,6 +41,14 @@ class Calibration:
         "linear", "quadratic" or "coulomb".
     path : str
     sha256 : str
+    source : str
+        "decay" (``interreality calibrate``) or "tongue" (``interreality
+        identify``); files without the field are decay calibrations.
+    a_r_scale : float
+        The lever's true a_r over its nominal value (1 when not identified).
+    delay_steps : int or None
+        Actuator latency [loop steps] identified from the tongue (None: not
+        measured).
     """
 
     beta: float
@@ -49,6 +59,9 @@ class Calibration:
     damping_model: str
     path: str
     sha256: str
+    source: str = "decay"
+    a_r_scale: float = 1.0
+    delay_steps: int | None = None
 
 
 def read_calibration(path) -> Calibration:
@@ -90,6 +103,20 @@ def read_calibration(path) -> Calibration:
         float(c.get("quadratic_per_rad") or 0.0),
         float(c.get("coulomb_rad_per_s2") or 0.0),
     )
+    source = d.get("source", "decay")
+    if source not in ("decay", "tongue"):
+        raise ValueError(
+            f"calibration: {p}: source: expected 'decay' or 'tongue', found {source!r}"
+        )
+    scale = d.get("a_r_scale", 1.0)
+    scale = 1.0 if scale is None else scale
+    if not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
+        raise ValueError(f"calibration: {p}: a_r_scale: expected a number > 0, found {scale!r}")
+    delay = d.get("delay_steps")
+    if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int) or delay < 0):
+        raise ValueError(
+            f"calibration: {p}: delay_steps: expected a whole number >= 0, found {delay!r}"
+        )
     return Calibration(
         vals["beta"],
         vals["beta_sigma"],
@@ -99,4 +126,7 @@ def read_calibration(path) -> Calibration:
         str(d.get("damping_model", "linear")),
         str(p),
         sha256_file(p),
+        source,
+        float(scale),
+        delay,
     )
