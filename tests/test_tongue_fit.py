@@ -131,3 +131,51 @@ def test_edge_points_sit_on_the_scalar_searchs_edges():
     want = np.ravel(np.column_stack([s.wbar_low, s.wbar_high])) * 1.60 / F_NOM
     np.testing.assert_allclose(w, want, atol=1e-6)
     np.testing.assert_array_equal(a, np.repeat(ROWS, 2))
+
+
+def test_identify_command_on_a_sweep_store(tmp_path, capsys):
+    # a sim sweep at the nominal parameters (truth = nominal: f_r 1.57 Hz, beta 0.45 1/s, no
+    # delay) in bands about the sampled edges; its undetermined runs have no record, hence no
+    # growth-rate SE, and are left out
+    import json
+
+    from conftest import cli
+
+    from rig import SweepSpec, sweep
+    from stability import read_calibration
+
+    W, A = _band_points()
+    store = tmp_path / "s.zarr"
+    for k, a in enumerate(ROWS):
+        w = np.array([x for x, y in zip(W, A, strict=True) if y == a])
+        sweep(
+            SweepSpec(np.unique(w), np.array([a]), LoopParameters()),
+            store.with_suffix(f".{k}.zarr"),
+        )
+    out = tmp_path / "cal.json"
+    code, so, se = cli(
+        capsys,
+        "identify",
+        "--campaign",
+        str(store.with_suffix(".0.zarr")),
+        "--campaign",
+        str(store.with_suffix(".1.zarr")),
+        "--delay-max",
+        "1",
+        "--out",
+        str(out),
+        "--json",
+    )
+    assert code == 0, se
+    d = json.loads(so)
+    assert d["source"] == "tongue" and d["delay_steps"] == 0
+    assert abs(d["f_r"] - F_NOM) < 3 * d["f_r_sigma"]
+    assert abs(d["beta"] - B_NOM) < 3 * d["beta_sigma"]
+    c = read_calibration(out)
+    assert c.source == "tongue" and c.delay_steps == 0 and c.a_r_scale == 1.0
+    assert c.f_r == d["f_r"]
+    # refusals: one line, exit 2
+    code, so, se = cli(capsys, "identify", "--campaign", str(tmp_path / "none.zarr"))
+    assert code == 2 and se.count("\n") == 1 and "not found" in se
+    code, so, se = cli(capsys, "identify", "--campaign", str(out), "--out", str(tmp_path / "x"))
+    assert code == 2 and se.count("\n") == 1 and "sweep store" in se

@@ -142,9 +142,13 @@ def run(args) -> int:
     except ValueError as exc:
         raise UsageError(f"--campaign: {exc}") from exc
     meta = provenance(
-        {"delay_max": dmax, "fit_a_r_scale": bool(args.fit_ar_scale)},
+        {
+            "delay_max": dmax,
+            "fit_a_r_scale": bool(args.fit_ar_scale),
+            "campaigns": [str(c) for c in args.campaign],  # folders: named, not hashed
+        },
         {},
-        {f"campaign{i}": c for i, c in enumerate(args.campaign)},
+        {},
     )
     d = {
         "schema": CALIBRATION_SCHEMA,
