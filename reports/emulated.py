@@ -31,7 +31,7 @@ from rig import (
     wait_for_rest,
     write_rig,
 )
-from stability import LoopParameters
+from stability import LoopParameters, grid_axis
 
 __all__ = [
     "EmulatedRig",
@@ -409,8 +409,7 @@ def run_emulated_experiment(
         free = base.replace(wbar=1.0, a_v=0.0, a_r=0.0)
         ad.step(lambda port: record_decay(serial_spec(port, free, decay_s, 0.0), decay, force=True))
         cmds["decay"] = (
-            f"interreality record-decay {common} {limits()} --duration {decay_s:g} --out {decay}"
-            " --json"
+            f"interreality record-decay {common} {limits()} --duration {decay_s:g} --json"
         )
         for w, a in points:
             say(f"emulated run at wbar = {w:g}, abar = {a:g} (x{ad.speed:g})")
@@ -426,8 +425,7 @@ def run_emulated_experiment(
             ad.step(one_run)
             runs.append(str(path))
             cmds[f"run w{w:g} a{a:g}"] = (
-                f"interreality run {common} {limits()} --wbar {w:g} --abar {a:g} --out {path}"
-                " --json"
+                f"interreality run {common} {limits()} --wbar {w:g} --abar {a:g} --json"
             )
         resp = folder / "response.zarr"
         say(
@@ -435,7 +433,7 @@ def run_emulated_experiment(
             f"(x{ad.speed:g})"
         )
         spec = SweepSpec(
-            np.linspace(*response_wbar[:2], int(response_wbar[2])),
+            grid_axis(*response_wbar[:2], int(response_wbar[2])),
             np.array([response_abar]),
             base,
             a_r,
@@ -450,7 +448,7 @@ def run_emulated_experiment(
         )
         cmds["response"] = (
             f"interreality sweep {common} {limits()} --wbar {_grid_text(response_wbar)} "
-            f"--abar {response_abar:g} --duration {run_s:g} --out {resp} --force --json"
+            f"--abar {response_abar:g} --duration {run_s:g} --json"
         )
         cmds = {"emulate": " ".join(ad.emu.args) + " &  # prints its device, PORT", **cmds}
     finally:
@@ -487,8 +485,8 @@ def emulated_tongue(
         write_rig(rig, rig_file)
     tongue = folder / "tongue.zarr"
     spec = SweepSpec(
-        np.linspace(*wbar[:2], int(wbar[2])),
-        np.linspace(*abar[:2], int(abar[2])),
+        grid_axis(*wbar[:2], int(wbar[2])),
+        grid_axis(*abar[:2], int(abar[2])),
         base,
         rig.a_r,
         duration_s,
@@ -504,6 +502,6 @@ def emulated_tongue(
         f"--noise {o.noise_rad!r} --actuator-delay {o.actuator_delay_steps} "
         f"--quadratic {o.quadratic_per_rad!r} --coulomb {o.coulomb_rad_per_s2!r} "
         f"--true-beta {o.true_beta_per_s!r} --true-fr {o.true_f_r_hz!r} --seed {o.seed} "
-        f"--out {tongue} --force --json"
+        "--json"
     )
     return EmulatedTongue(str(tongue), cmd)

@@ -4,7 +4,8 @@ Builds on stability/: the parameters, the damping model and the loop step,
 which the rig runs and never copies. `run_loop` drives
 `stability.virtual_step` against a `Backend`; `SimBackend` replaces the real
 pendulum by eq. (3) through `stability.real_step`. Records are append-only
-CSV with a JSON sidecar (`rig.record`); the final state is classified on the
+CSV with a JSON sidecar (`rig.record`), followed while they grow by
+`RecordFollower` (`rig.follow`); the final state is classified on the
 stream (`rig.classify`). Every public name of the modules is a name of the
 package, its module imported on first use (`stability._lazy`).
 """
@@ -16,6 +17,7 @@ _MODULES = (
     "protocol",
     "description",
     "record",
+    "follow",
     "classify",
     "backends",
     "loop",

@@ -91,6 +91,24 @@ def _nothing(root: Path):
     pass
 
 
+def _decay_text(root: Path):
+    t = np.arange(0, 10, 0.02)
+    y = 0.3 * np.exp(-0.3 * t) * np.cos(2 * np.pi * 1.2 * t)
+    lines = "".join(f"{a} {b}\n" for a, b in zip(t, y, strict=True))
+    (root / "x.txt").write_text("t theta\n" + lines)
+
+
+def _coupled_record(root: Path):
+    from rig import COLUMNS
+
+    rows = [",".join(COLUMNS)]
+    for n in range(400):
+        th = 0.2 * float(np.cos(2 * np.pi * 1.57 * n * 0.035))
+        rows.append(f"{n},{n * 0.035!r},{th!r},0.1,0.0,0.0,{0.01 * float(np.sin(n))!r},,")
+    (root / "r.csv").write_text("\n".join(rows) + "\n")
+    (root / "r.json").write_text(json.dumps({"kind": "run", "software": "interreality"}))
+
+
 # (case, setup, argv, exit status, message fragment, files kept as they were, files absent)
 # fmt: off
 CASES = [
@@ -99,6 +117,9 @@ CASES = [
      2, "not an output of interreality", ["d/keep/a.txt"], ["d/zarr.json"]),
     ("sweep --out . --force", _file("mine.txt"), [*QUICK_SWEEP, "--out", ".", "--force"],
      2, "not an output of interreality", ["mine.txt"], ["zarr.json"]),
+    ("sweep --force on our report folder", _report_with_input_inside,
+     [*QUICK_SWEEP, "--out", "proj", "--force"], 2, "not a sweep store",
+     ["proj/report.json", "proj/data/decay.csv"], ["proj.partial.zarr"]),
     ("sweep --force on a foreign .nc", _file("s.nc"), [*QUICK_SWEEP, "--out", "s.nc", "--force"],
      2, "not an output of interreality", ["s.nc"], ["s.nc.partial.zarr"]),
     ("run --force on a foreign CSV", _file("r.csv"), [*RUN, "--out", "r.csv", "--force"],
@@ -124,6 +145,9 @@ CASES = [
     ("report --force with an input inside an output", _report_with_input_inside,
      ["report", "--out", "proj", "--force", "--decay", "proj/data/decay.csv"], 2,
      "lies inside", ["proj/data/decay.csv", "proj/report.json"], ["proj/.replaced"]),
+    ("calibrate X --out X --force", _decay_text,
+     ["calibrate", "x.txt", "--out", "x.txt", "--force"], 2, "never overwrites an input",
+     ["x.txt"], []),
     ("run --out on a folder", _foreign_dir, [*RUN, "--out", "d", "--force"], 2,
      "is a folder", ["d/keep/a.txt"], []),
     ("run --out on an existing record without --force", _file("r.csv"), [*RUN, "--out", "r.csv"],
@@ -190,6 +214,16 @@ CASES = [
      "expected a TOML rig description", ["rig.toml"], ["runs"]),
     ("rig: an unknown key", _rig("[encoder]\ncpr = 4\n"), [*RUN, "--rig", "rig.toml"], 2,
      "unknown key encoder.cpr", ["rig.toml"], ["runs"]),
+    ("calibrate a file given twice", _decay_text,
+     ["calibrate", "x.txt", "./x.txt", "--out", "c.json"], 2, "given twice", ["x.txt"],
+     ["c.json"]),
+    ("calibrate a header-only CSV", _file("h.csv", "time,angle\n"),
+     ["calibrate", "h.csv", "--out", "c.json"], 2, "no data lines", ["h.csv"], ["c.json"]),
+    ("calibrate a folder", _foreign_dir, ["calibrate", "d", "--out", "c.json"], 2,
+     "d: is a folder", ["d/keep/a.txt"], ["c.json"]),
+    ("calibrate a record of a coupled run", _coupled_record,
+     ["calibrate", "r.csv", "--out", "c.json"], 2, "a record of a coupled run",
+     ["r.csv", "r.json"], ["c.json"]),
     ("report --experiment a header-only record", _header_only,
      ["report", "--experiment", "h.csv", "--out", "rep"], 2, "holds no samples",
      ["h.csv", "h.json"], []),
@@ -418,7 +452,11 @@ def test_full_disk_during_a_sweep_then_resume(tmp_path, monkeypatch, capsys):
 def test_resume_of_a_damaged_store_says_damaged(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert cli(capsys, *QUICK_SWEEP, "--out", "s.zarr")[0] == 0
-    for meta in Path("s.zarr/wbar").rglob("zarr.json"):  # the coordinate's metadata cut
+    # the coordinate's metadata cut (Zarr 2: .zarray, and the consolidated copy)
+    cut = [*Path("s.zarr/wbar").rglob("zarr.json"), *Path("s.zarr/wbar").rglob(".zarray")]
+    cut += list(Path("s.zarr").glob(".zmetadata"))
+    assert cut
+    for meta in cut:
         meta.write_text(meta.read_text()[:40])
     code, _, err = cli(capsys, *QUICK_SWEEP, "--out", "s.zarr", "--resume")
     assert code == 2 and "s.zarr is damaged" in err and "another grid" not in err

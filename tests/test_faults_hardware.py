@@ -7,8 +7,9 @@ sample in time, so late replies are certain), a handshake line for a fake
 device that answers HELLO with it, or None. ``{port}`` and ``{d}`` in the
 command are the device's path and the test's folder. ``drive`` is what the
 record's sidecar must say: "zero" (the run ended in the safe state, final
-drive 0), "completed", or None (no record: refused before anything ran); a
-number is a clamp the record's drive must reach and never exceed [rad].
+drive 0), "completed", or None (no record: refused before the first sample,
+the device never driven); a number is a clamp the record's drive must reach
+and never exceed [rad].
 """
 
 import json
@@ -18,6 +19,7 @@ import subprocess
 import sys
 import threading
 import tty
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -58,8 +60,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 0 (x1000); expected 1 to 1000000",
-        ["c.csv", "c.json"],
-        "zero",
+        [],  # refused before the first sample: no record (rig.run)
+        None,
     ),
     (
         "device announces an absurd clock",
@@ -67,8 +69,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/c.csv"],
         1,
         "announces a clock scale of 1000000000000",
-        ["c.csv", "c.json"],
-        "zero",
+        [],  # refused before the first sample: no record (rig.run)
+        None,
     ),
     (
         "device's DAC zero differs from the rig file's",
@@ -76,8 +78,8 @@ CASES = [
         ["run", "--backend", "serial:{port}", *W, "--out", "{d}/z.csv"],
         1,
         "zero code 2000 and largest code 4095, the rig file says 2048 and 4095",
-        ["z.csv", "z.json"],
-        "zero",
+        [],  # refused before the first sample: no record (rig.run)
+        None,
     ),
     (
         "a period the firmware refuses (1000-250000 us)",
@@ -293,14 +295,31 @@ def test_emulator_refuses_what_the_firmware_refuses(line, reply):
             return buf
 
         assert ask(line) == reply
-        if reply == b"OK\n":  # sampling every 1 ms: S lines, then STOPPED
+        if reply == b"OK\n":  # sampling every 1 ms (unanswered: the watchdog's W), then STOPPED
             got = [ask(b"STOP\n")]
             while got[-1] != b"STOPPED\n" and len(got) < 10000:
                 got.append(ask(b""))
-            assert got[-1] == b"STOPPED\n" and all(g.startswith(b"S ") for g in got[:-1])
+            assert got[-1] == b"STOPPED\n" and all(g[:2] in (b"S ", b"W ") for g in got[:-1])
         else:  # still alive and answering
             assert ask(b"PING 7\n") == b"PONG 7\n"
     finally:
         t.join(5)  # serve() returns after its 1 s
         os.close(fd)
         emu.close()
+
+
+def test_hardware_counts_match_readme():
+    """The README's hardware section says how many cases this file checks, by kind."""
+    import re
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    text = " ".join(readme.split())
+    by_status = {s: sum(c[3] == s for c in CASES) for s in (0, 1, 2)}
+    assert (
+        f"{len(CASES)} command-line cases ({by_status[1]} device or limit faults stopped "
+        f"safely, {by_status[2]} inputs refused, {by_status[0]} limits applied"
+    ) in text
+    n_rule = len(test_consecutive_late_replies_are_counted_from_increments.pytestmark[0].args[1])
+    n_lines = len(test_emulator_refuses_what_the_firmware_refuses.pytestmark[0].args[1])
+    assert re.search(rf"plus {n_rule} cases of the late-reply rule", text)
+    assert re.search(rf"and {n_lines} protocol lines the emulator", text)

@@ -7,6 +7,7 @@ commands; its HTML is rendered in headless Chromium and its PDF turned into
 PNG pages by poppler, and the figures are looked for by their colours.
 """
 
+import html
 import json
 import re
 import shlex
@@ -37,10 +38,27 @@ def _run_cli(*args):
     return code, out.getvalue(), err.getvalue()
 
 
+#: The report's figures as drawn (matplotlib Figures), caught by the `quick` fixture.
+FIGURES = {}
+
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report") / "r"
-    code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json")
+    import reports.compose as compose
+
+    real = compose._figures
+
+    def catch(*args, **kwargs):
+        figs = real(*args, **kwargs)
+        FIGURES.update({name: fig for name, (fig, _) in figs.items()})
+        return figs
+
+    compose._figures = catch
+    try:
+        out = tmp_path_factory.mktemp("report") / "r"
+        code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json", "-v")
+    finally:
+        compose._figures = real
     assert code == 0, err
     d = json.loads(so)
     return d, json.loads(Path(d["data"]).read_text()), err
@@ -63,8 +81,10 @@ def test_report_writes_every_document_and_figure(quick):
     for fig in ("phase_diagram", "response", "time_series", "calibration"):
         assert {f"{fig}.png", f"{fig}.svg"} <= names
     assert all(Path(p).stat().st_size > 5000 for p in d["figures"])
-    # progress is shown on stderr, step by step
+    # progress on stderr step by step (with --json in a pipe only with -v), each
+    # step's elapsed time said once
     assert "[1/6]" in err and "[6/6]" in err
+    assert "s) (" not in err and err.count("computed (") == 1
     # clearly labelled as emulated, with the truth it was emulated from
     emu = c["experiment"]["emulated"]
     assert emu is not None and "emulat" in emu["note"]
@@ -103,9 +123,14 @@ def _pdf_text(path) -> str:
 
 
 @pytest.mark.slow
-def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys):
-    _, c, _ = quick
+def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys, monkeypatch):
+    d, c, _ = quick
     cmds = c["provenance"]["commands"]
+    # no command printed in the report writes into the report's own folder
+    folder = str(Path(d["report"]).parent)
+    for name, cmd in cmds.items():
+        assert folder not in cmd, (name, cmd)
+    monkeypatch.chdir(tmp_path)  # the commands write to their default places here
     # theory: `interreality tongue ... --json`
     code, so, err = _cli(capsys, *_command(cmds["theory"]))
     assert code == 0, err
@@ -113,9 +138,7 @@ def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys):
     for k in ("boundaries", "continuous", "tip", "continuous_tip", "derivation"):
         assert c["theory"][k] == t[k], k
     # simulation: `interreality sweep ... --refine --json`, into another store
-    argv = _command(cmds["simulation"])
-    argv[argv.index("--out") + 1] = str(tmp_path / "again.zarr")
-    code, so, err = _cli(capsys, *argv)
+    code, so, err = _cli(capsys, *_command(cmds["simulation"]))
     assert code == 0, err
     s = json.loads(so)
     for k in ("points", "mixed", "boundaries", "refine", "a_r"):
@@ -126,6 +149,11 @@ def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys):
     r = json.loads(so)
     for k in ("up", "down", "hysteresis", "abar"):
         assert c["simulation"]["response"][k] == r[k], k
+    # and the curve is kept in its file (the CLI.md Files rule)
+    kept = json.loads(Path(r["out"]).read_text())
+    assert Path(r["out"]).parent.name == "responses" and kept["software"] == "interreality"
+    for k in ("up", "down", "hysteresis", "abar"):
+        assert kept[k] == r[k], k
     # calibration: `interreality calibrate DECAY --json`
     argv = _command(cmds["calibration"]) + ["--out", str(tmp_path / "cal.json")]
     code, so, err = _cli(capsys, *argv)
@@ -195,7 +223,15 @@ def test_html_renders_offline_in_headless_chromium(quick, tmp_path):
     html = Path(d["report"]).read_text()
     # self-contained: nothing to fetch
     refs = re.findall(r'(?:src|href)="([^"]*)"', html)
-    assert refs and all(r.startswith("data:image/png;base64,") for r in refs)
+    images = [r for r in refs if r.startswith("data:image/png;base64,")]
+    links = [r for r in refs if r not in images]
+    assert len(images) == 4
+    # the other references are the records and stores each section used, addressed
+    # relative to the report's folder: a copy of the folder keeps them
+    assert links and not any(re.match(r"[a-z]+:|/|\.\.", r) for r in links), links
+    copy = tmp_path / "copied"
+    shutil.copytree(Path(d["report"]).parent, copy)
+    assert all((copy / r).exists() for r in links), links
     assert "http://" not in html and "https://" not in html
     # every figure decodes in the browser: the page reports its images' sizes
     probe = tmp_path / "probe.html"
@@ -236,6 +272,163 @@ def test_pdf_pages_carry_the_figures(quick, tmp_path):
     # and the text pages are not blank either
     dark = [(1 - _colour_fraction(p, "#ffffff", tol=30)) for p in pages]
     assert min(dark) > 0.002
+
+
+@pytest.mark.slow
+def test_report_figures_keep_legends_off_the_data(quick):
+    from test_figures import legend_problems
+
+    assert set(FIGURES) == {"phase_diagram", "response", "time_series", "calibration"}
+    for name, fig in FIGURES.items():
+        assert legend_problems(fig) == [], name
+    # the phase diagram: the x-range fits the data, the simulation is drawn as markers only
+    # (it does not hide the theory under it), experimental edges carry their bracket
+    ax = FIGURES["phase_diagram"].axes[0]
+    lo, hi = ax.get_xlim()
+    assert 0.45 < lo < 0.75 and 1.45 < hi < 1.8, (lo, hi)
+    sim = [ln for ln in ax.get_lines() if ln.get_color().lower() == COLORS["simulation"].lower()]
+    assert sim and all(ln.get_linestyle() == "None" for ln in sim)
+    from matplotlib.container import ErrorbarContainer
+
+    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert bars and all(c.has_xerr for c in bars)
+    # the time series: a zoom on the last 5 s beside each whole run
+    ts = FIGURES["time_series"].axes
+    zooms = [a for a in ts if a.get_title() == "last 5 s"]
+    assert len(zooms) == 2 and all(
+        a.get_xlim()[1] - a.get_xlim()[0] == pytest.approx(5.0) for a in zooms
+    )
+
+
+@pytest.mark.slow
+def test_each_section_names_the_records_and_stores_it_used(quick):
+    d, c, _ = quick
+    html_text = Path(d["report"]).read_text()
+    sections = re.findall(r"<section><h2>(.*?)</h2>(.*?)</section>", html_text, re.S)
+    used = {t: re.findall(r'href="([^"]+)"', body) for t, body in sections if "Records and" in body}
+    # the sections drawn from data, each with the files they came from
+    assert used["Time series (Fig. 2 points)"] == [
+        "data/run-w0.98-a0.19.csv",
+        "data/run-w0.72-a0.22.csv",
+        "experiment/run-w0.72-a0.22.csv",
+        "experiment/run-w0.98-a0.19.csv",
+    ]
+    assert used["Phase diagram"][:2] == ["data/sweep.zarr", "experiment/tongue.zarr"]
+    assert used["Response curves at abar = 0.364"] == ["experiment/response.zarr"]
+    assert used["Calibration"] == ["experiment/decay.csv"]
+    # each is the very file the section's numbers are from (report.json says so)
+    assert c["simulation"]["sweep"]["out"].endswith("data/sweep.zarr")
+    assert {Path(r["path"]).name for r in c["experiment"]["runs"]} <= {
+        Path(x).name for x in used["Time series (Fig. 2 points)"]
+    }
+    assert "Records and stores used" in _pdf_text(d["pdf"])
+
+
+_NUM = r'"(-?[\d.]+)"'
+_WORD = rf"<word xMin={_NUM} yMin={_NUM} xMax={_NUM} yMax={_NUM}>(.*?)</word>"
+
+
+def _pdf_words(path):
+    """Pages of `pdftotext -bbox`: (width, height, [(x0, y0, x1, y1, word)]), y from the top."""
+    import html as _html
+
+    xml = subprocess.run(
+        ["pdftotext", "-bbox", str(path), "-"], capture_output=True, text=True, check=True
+    ).stdout
+    pages = []
+    for m in re.finditer(r'<page width="([\d.]+)" height="([\d.]+)">(.*?)</page>', xml, re.S):
+        words = [
+            (float(a), float(b), float(c), float(d_), _html.unescape(t))
+            for a, b, c, d_, t in re.findall(_WORD, m.group(3))
+        ]
+        pages.append((float(m.group(1)), float(m.group(2)), words))
+    return pages
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(PDFTOPPM is None, reason="poppler-utils is installed by .ci/run")
+def test_pdf_pages_are_a4_with_text_in_its_place(quick, tmp_path):
+    d, c, _ = quick
+    pages = _pdf_words(d["pdf"])
+    layout = c["pdf_layout"]
+    assert len(pages) == layout["pages"] >= 4
+    # one page size, A4 (595.28 x 841.89 pt), for text and figure pages alike
+    for w, h, _ in pages:
+        assert w == pytest.approx(595.28, abs=0.5) and h == pytest.approx(841.89, abs=0.5)
+    # each figure's box holds exactly the figure's own words (those of figures/NAME.pdf, put
+    # where the placement puts them): no caption or body text overprints it, nothing of the
+    # figure is lost
+    assert set(layout["figures"]) == {"phase_diagram", "response", "time_series", "calibration"}
+    fig_dir = Path(d["pdf"]).parent / "figures"
+    figure_words = set()  # (page, index) of the words that belong to a figure
+    for name, f in layout["figures"].items():
+        w, h, words = pages[f["page"] - 1]
+        bx0, by0, bx1, by1 = f["box_pt"]
+        assert 50 <= bx0 < bx1 <= w - 50 and 50 <= by0 < by1 <= h - 50, name  # in the frame
+        top, bottom = h - by1, h - by0  # to pdftotext's coordinates, y from the top
+        k = f["scale"]
+        own = _pdf_words(fig_dir / f"{name}.pdf")[0][2]
+        assert own, name
+        unmatched = []
+        for x0, y0, _, _, t in own:
+            want = (bx0 + k * x0, top + k * y0)
+            hit = [
+                n
+                for n, (a, b, _, _, u) in enumerate(words)
+                if u == t and abs(a - want[0]) < 1.5 and abs(b - want[1]) < 1.5
+            ]
+            if hit:
+                figure_words.add((f["page"], hit[0]))
+            else:
+                unmatched.append(t)
+        assert unmatched == [], (name, unmatched)
+        foreign = [
+            t
+            for n, (x0, y0, x1, y1, t) in enumerate(words)
+            if (f["page"], n) not in figure_words
+            and not (x1 <= bx0 or x0 >= bx1 or y1 <= top or y0 >= bottom)
+        ]
+        assert foreign == [], (name, foreign)
+        # the axes lie inside the box, and the caption's words right below it
+        for ax0, ay0, ax1, ay1 in f["axes_pt"]:
+            assert bx0 - 1 <= ax0 < ax1 <= bx1 + 1 and by0 - 1 <= ay0 < ay1 <= by1 + 1
+        assert [t for _, y0, _, _, t in words if bottom <= y0 <= bottom + 16], name
+    # no other text outside the text frame (margins of 18 mm = 51 pt, 3 pt of slack)
+    for k, (w, h, words) in enumerate(pages):
+        for n, (x0, y0, x1, y1, t) in enumerate(words):
+            if (k + 1, n) not in figure_words:
+                assert 48 <= x0 and x1 <= w - 48 and 48 <= y0 and y1 <= h - 48, (k + 1, t)
+    # a heading is never the last line of its page
+    titles = set(re.findall(r"<h2>(.*?)</h2>", Path(d["report"]).read_text()))
+    for k, (_, _, words) in enumerate(pages):
+        lines = {}
+        for x0, y0, _, _, t in words:
+            lines.setdefault(round(y0), []).append((x0, t))
+        last = max(lines)
+        text = " ".join(t for _, t in sorted(lines[last]))
+        assert text not in {html.unescape(x) for x in titles}, (k + 1, text)
+    # tables are wrapped, never cut short with "..."
+    all_words = [t for *_, ws in pages for *_, t in ws]
+    source = json.dumps(c)  # an ellipsis the content itself has (a quotation) is no cut
+    assert [t for t in all_words if t.endswith("...") and t not in source] == []
+    for cmd in c["provenance"]["commands"].values():
+        for token in cmd.split():
+            if len(token) <= 20:
+                assert token in all_words, token
+    # no page mostly empty: the ink spans at least half of every page but the last
+    subprocess.run([PDFTOPPM, "-gray", "-r", "30", d["pdf"], str(tmp_path / "g")], check=True)
+    import matplotlib.image as mpimg
+
+    for k, p in enumerate(sorted(tmp_path.glob("g-*.pgm"))):
+        img = mpimg.imread(p)
+        rows = (
+            np.nonzero((img < 200).any(axis=1))[0]
+            if img.dtype == np.uint8
+            else np.nonzero((img < 0.78).any(axis=1))[0]
+        )
+        assert rows.size, k + 1
+        if k < len(pages) - 1:
+            assert (rows[-1] - rows[0]) / img.shape[0] > 0.5, k + 1
 
 
 # -- bad input -----------------------------------------------------------------------

@@ -39,7 +39,7 @@ def _run(tmp_path, name, w, a, **kw):
 
 def test_fast_equals_realtime_bit_for_bit(tmp_path):
     fast = _run(tmp_path, "fast", 0.98, 0.19, duration_s=2.0)
-    rt = _run(tmp_path, "rt", 0.98, 0.19, duration_s=2.0, realtime=True)
+    rt = _run(tmp_path, "rt", 0.98, 0.19, duration_s=2.0, realtime=True, max_overruns=10**6)
     a, b = read_record(fast.record), read_record(rt.record)
     assert a.n_rows == b.n_rows == 57
     for c in SAMPLES:
@@ -251,6 +251,10 @@ def _realtime_run(out):
         "--realtime",
         "--duration",
         "30",
+        # a loaded machine makes steps late; these tests are about signals and the
+        # record, so lateness must not stop the run first
+        "--max-overruns",
+        "1000000",
         "--out",
         str(out),
     )
@@ -299,14 +303,28 @@ def test_backend_interface_is_a_template():
         b.open(dt_s=0.035)
 
 
-def test_default_record_path_in_runs(tmp_path):
+def test_a_library_run_leaves_nothing_on_disk_unless_asked(tmp_path, monkeypatch):
+    import tempfile
+
+    from rig import default_record_path
+
     cwd = os.getcwd()
-    os.chdir(tmp_path)
+    work, tmp = tmp_path / "work", tmp_path / "tmp"
+    work.mkdir()
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    os.chdir(work)
     try:
-        o = run_experiment(RunSpec(LoopParameters.from_abar(0.98, 0.19), duration_s=1.0))
-        assert o.record.startswith("runs/") and o.record.endswith("-run.csv")
-        o2 = run_experiment(RunSpec(LoopParameters.from_abar(0.98, 0.19), duration_s=1.0))
-        assert o2.record != o.record
+        spec = RunSpec(LoopParameters.from_abar(0.98, 0.19), duration_s=1.0)
+        o = run_experiment(spec)
+        assert o.record is None and list(work.iterdir()) == []
+        assert list(tmp.iterdir()) == []  # its temporary folder is gone
+        # the samples are the same as a recorded run's, bit for bit
+        kept = run_experiment(spec, default_record_path("run"))
+        assert kept.record.startswith("runs/") and kept.record.endswith("-run.csv")
+        for col in ("theta_rad", "phi_rad", "drive_rad"):
+            np.testing.assert_array_equal(o.data[col], read_record(kept.record)[col])
+        assert o.data.n_rows == round(1.0 / 0.035) and o.to_dict()["record"] is None
     finally:
         os.chdir(cwd)
 

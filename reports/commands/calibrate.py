@@ -1,6 +1,6 @@
 """interreality calibrate: beta and f_r from free-decay recordings.
 
-Thin layer over `ident.calibrate`; writes the calibration file (the schema
+The command over `ident.calibrate`; writes the calibration file (the schema
 of `stability.read_calibration`) to calibrations/ unless --out is given.
 """
 
@@ -21,37 +21,106 @@ from stability import (
 
 from .._common import UsageError, check_output, dump_json, parse_number
 from .._params import whole
+from .._progress import log, progress_bar
 
 if TYPE_CHECKING:
     from ident import ReadOptions
 
-HELP = "calibrate beta and f_r from free decays (filterpy UKF, model selection)"
+HELP = "calibrate beta and f_r from free decays, with their uncertainties"
+
+DESCRIPTION = """\
+The damping rate beta and natural frequency f_r of the real pendulum, with
+standard uncertainties, fitted to one or more free-decay recordings (records
+of interreality record-decay, or any text, CSV or MAT file of time and
+angle). The damping model (linear, quadratic or Coulomb) is chosen by the
+data unless --damping names one. The calibration file is written to
+calibrations/ unless --out is given; --calibration FILE of the other
+commands reads it."""
+
+EXAMPLES = """\
+examples:
+  interreality calibrate runs/20260101-120000-decay.csv
+  interreality calibrate data/real/jensen-benard/pendulum_free_swing_data_0*.txt --plot fit.png
+  interreality calibrate trial.txt --time-column 0 --angle-column 2 --angle-unit deg --json
+"""
 
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument("files", nargs="+", metavar="FILE", help="recordings (text, CSV, MAT, records)")
-    p.add_argument("--format", default="auto", choices=("auto", "csv", "text", "mat"))
-    p.add_argument("--time-column", help="time column, NAME or INDEX (from 0)")
-    p.add_argument("--angle-column", help="angle column, NAME or INDEX (from 0)")
-    p.add_argument("--sigma-column", help="per-sample uncertainty column, NAME or INDEX")
-    p.add_argument("--angle-unit", default="rad", choices=("rad", "deg", "counts"))
-    p.add_argument("--counts-per-rev", help="encoder counts per revolution")
-    p.add_argument("--sample-rate", help="sample rate [Hz] of a file without a time column")
-    p.add_argument("--skip-rows", default="0", help="lines to skip before the data")
-    p.add_argument("--angle-scale", default="1", help="factor on the angle")
-    p.add_argument("--variable", help="MAT file: variable holding the angle")
-    p.add_argument("--time-variable", help="MAT file: variable holding the times")
-    p.add_argument("--row", default="0", help="MAT file: row of the angle (from 0)")
-    p.add_argument("--segments", help="MAT file: cells to use, e.g. 0,1,3 (default all)")
     p.add_argument(
-        "--time-unit", default="s", choices=("s", "ms", "us", "ns"), help="unit of the time column"
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help="recordings: records of record-decay, text, CSV or MAT files (required)",
     )
-    p.add_argument("--time-scale", help="seconds per unit of the time column (any other unit)")
-    p.add_argument("--group-column", help="column naming the run or packet of each line")
-    p.add_argument("--groups", help="groups to use, e.g. 1,3 (default all; with --group-column)")
-    p.add_argument("--start", help="first time to use [s, the file's clock]")
-    p.add_argument("--stop", help="last time to use [s, the file's clock]")
+    p.add_argument(
+        "--format",
+        default="auto",
+        choices=("auto", "csv", "text", "mat"),
+        help="file format; auto decides by the suffix and the content",
+    )
+    p.add_argument(
+        "--time-column",
+        help="time column [s], NAME or INDEX from 0 (default: one named like time, t or "
+        "t_s, else column 0)",
+    )
+    p.add_argument(
+        "--angle-column",
+        help="angle column, NAME or INDEX from 0 (default: one named like theta or angle, "
+        "else column 1)",
+    )
+    p.add_argument(
+        "--sigma-column",
+        help="per-sample standard uncertainty of the angle, NAME or INDEX from 0, in the "
+        "angle's unit (default: none)",
+    )
+    p.add_argument(
+        "--angle-unit",
+        default="rad",
+        choices=("rad", "deg", "counts"),
+        help="unit of the angle column (counts needs --counts-per-rev)",
+    )
+    p.add_argument(
+        "--counts-per-rev",
+        help="encoder counts per revolution; also sets the resolution (default: none)",
+    )
+    p.add_argument(
+        "--sample-rate",
+        help="sample rate [Hz] of a file without a time column (default: none)",
+    )
+    p.add_argument("--skip-rows", default="0", help="lines to skip before the data [lines]")
+    p.add_argument(
+        "--angle-scale",
+        default="1",
+        help="factor on the angle after the unit conversion [dimensionless]",
+    )
+    p.add_argument(
+        "--variable", help="MAT file: variable holding the angle (default: the only large one)"
+    )
+    p.add_argument(
+        "--time-variable",
+        help="MAT file: variable holding the times [s] (default: one named time...)",
+    )
+    p.add_argument("--row", default="0", help="MAT file: row of the angle, from 0")
+    p.add_argument("--segments", help="MAT file: cells to use, e.g. 0,1,3 (default: all)")
+    p.add_argument(
+        "--time-unit",
+        default="s",
+        choices=("s", "ms", "us", "ns"),
+        help="unit of the time column",
+    )
+    p.add_argument(
+        "--time-scale",
+        help="seconds per unit of the time column, for any other unit [s] (default: none, "
+        "--time-unit)",
+    )
+    p.add_argument(
+        "--group-column",
+        help="column naming the run or packet of each line, NAME or INDEX (default: none)",
+    )
+    p.add_argument("--groups", help="groups to use, e.g. 1,3, with --group-column (default: all)")
+    p.add_argument("--start", help="first time to use [s, the file's clock] (default: the first)")
+    p.add_argument("--stop", help="last time to use [s, the file's clock] (default: the last)")
     p.add_argument(
         "--no-split",
         action="store_true",
@@ -65,14 +134,26 @@ def add_parser(p) -> None:
     p.add_argument(
         "--at-amplitude",
         default=str(AMPLITUDE_OF_INTEREST_RAD),
-        help="amplitude [rad] of the equivalent linear damping (default 0.3)",
+        help="amplitude at which the equivalent linear damping is stated [rad]",
     )
-    p.add_argument("-v", "--verbose", action="store_true", help="every warning on stderr")
-    p.add_argument("--damping", default="auto", choices=("auto", "linear", "quadratic", "coulomb"))
-    p.add_argument("--out", metavar="FILE", help="calibration file (default calibrations/...)")
+    p.add_argument(
+        "--damping",
+        default="auto",
+        choices=("auto", "linear", "quadratic", "coulomb"),
+        help="damping model; auto selects it by the data (information criterion)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="calibration file, JSON (default: calibrations/<time>-calibration.json)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.add_argument("--plot", metavar="FILE", help="fit and residuals (PNG, SVG, PDF)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--plot", metavar="FILE", help="fit and residuals, PNG, SVG or PDF (default: none)"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
 
 
 def _col(v):
@@ -168,12 +249,27 @@ def run(args) -> int:
         raise UsageError(
             f"--plot: expected a file ending in .png, .svg or .pdf, found {str(plot)!r}"
         )
+    bar = progress_bar(args, len(args.files), "file", "calibrate") if len(args.files) > 1 else None
+
+    def progress(done, total, path):
+        log.info("calibrated %s (%d/%d)", path, done, total)
+        if bar is not None:
+            bar.update(1)
+
     try:
         result = calibrate(
-            args.files, opts, args.damping, at_amplitude_rad=amp, split=not args.no_split
+            args.files,
+            opts,
+            args.damping,
+            at_amplitude_rad=amp,
+            split=not args.no_split,
+            progress=progress,
         )
     except RecordingError as exc:
         raise UsageError(str(exc)) from exc
+    finally:
+        if bar is not None:
+            bar.close()
     meta = provenance(
         {
             "damping": args.damping,
@@ -209,42 +305,9 @@ def run(args) -> int:
     return 0
 
 
-def _eq_text(eq: dict) -> str:
-    txt = (
-        f"equivalent linear beta at {eq['amplitude_rad']:g} rad = {eq['beta_per_s']:.4g} +- "
-        f"{eq['beta_sigma']:.2g} 1/s"
-    )
-    if not eq["linear_theory_applies"]:
-        txt += " (Coulomb: diverges as the amplitude goes to zero; no small-amplitude value)"
-    return txt
-
-
-def _model_text(r) -> str:
-    c = r.coefficients if hasattr(r, "coefficients") else r["damping_coefficients"]
-    m = r.damping_model if hasattr(r, "damping_model") else r["damping_model"]
-    if m == "quadratic":
-        return f"quadratic damping, c_q = {c['quadratic_per_rad']:.3g} 1/rad"
-    if m == "coulomb":
-        return f"Coulomb friction, c_c = {c['coulomb_rad_per_s2']:.3g} rad/s^2"
-    return "linear damping"
-
-
 def _summary(result, d, f) -> None:
-    for r in result.per_file:
-        f.write(
-            f"{r.source}: f_r = {r.f_r:.6g} +- {r.f_r_sigma:.2g} Hz (stat {r.f_r_sigma_stat:.2g}, "
-            f"sys {r.f_r_sigma_sys:.2g}), beta = {r.beta:.4g} +- {r.beta_sigma:.2g} 1/s "
-            f"({_model_text(r)}); {_eq_text(r.equivalent)}\n"
-        )
-    if len(result.per_file) > 1:
-        worst = (result.pulls or {}).get("max_abs", {}).get("f_r")
-        f.write(
-            f"combined: f_r = {result.f_r:.6g} +- {result.f_r_sigma:.2g} Hz (scatter "
-            f"{result.f_r_scatter:.2g}), beta = {result.beta:.4g} +- {result.beta_sigma:.2g} "
-            f"1/s ({result.damping_model} most often); {_eq_text(result.equivalent)}"
-            + (f"; largest pull between decays {worst:.1f}" if worst is not None else "")
-            + "\n"
-        )
+    lines = result.summary().splitlines()
+    f.write("".join(ln + "\n" for ln in lines if not ln.startswith("warning: ")))
     f.write(f"calibration: {d['out']}\n")
     if d.get("plot"):
         f.write(f"plot: {d['plot']}\n")
