@@ -25,6 +25,22 @@ from .._common import UsageError, check_output, dump_json
 
 HELP = "identify f_r, beta and the delay from coupled runs (the tongue's edges)"
 
+DESCRIPTION = """\
+The real pendulum's natural frequency f_r [Hz], damping beta [1/s] and
+actuator delay [loop steps] from where coupled runs lock: the final states of
+the runs of sweep stores or campaign folders, on the nominal axes they were
+run on, against the sampled-data edges of the loop (a probit likelihood in
+the distance to the edge; undetermined runs by the sign of their growth
+rate), with standard uncertainties from the likelihood's curvature. Writes a
+calibration file (source "tongue") under calibrations/ unless --out is
+given; --calibration of the other commands reads it."""
+
+EXAMPLES = """\
+examples:
+  interreality identify --campaign sweeps/band.zarr
+  interreality identify --campaign a.zarr --campaign b.zarr --delay-max 3 --out cal.json --json
+"""
+
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
@@ -33,9 +49,11 @@ def add_parser(p) -> None:
         action="append",
         required=True,
         metavar="PATH",
-        help="sweep store or campaign folder (Zarr or NetCDF); may be repeated",
+        help="sweep store or campaign folder (Zarr or NetCDF); may be repeated (required)",
     )
-    p.add_argument("--delay-max", default="2", help="largest delay tried [loop steps] (default 2)")
+    p.add_argument(
+        "--delay-max", default="2", help="largest actuator delay tried [loop steps] (default 2)"
+    )
     p.add_argument(
         "--fit-ar-scale", action="store_true", help="estimate the lever's a_r over its nominal"
     )
