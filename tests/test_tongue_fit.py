@@ -179,3 +179,34 @@ def test_identify_command_on_a_sweep_store(tmp_path, capsys):
     assert code == 2 and se.count("\n") == 1 and "not found" in se
     code, so, se = cli(capsys, "identify", "--campaign", str(out), "--out", str(tmp_path / "x"))
     assert code == 2 and se.count("\n") == 1 and "sweep store" in se
+
+
+def test_tongue_takes_the_delay_from_a_tongue_calibration(tmp_path, capsys):
+    import json
+
+    from conftest import cli
+
+    cal = {
+        "schema": "interreality.calibration",
+        "schema_version": 1,
+        "source": "tongue",
+        "beta": 0.6,
+        "beta_sigma": 0.02,
+        "f_r": 1.6,
+        "f_r_sigma": 0.01,
+        "a_r_scale": 1.0,
+        "delay_steps": 2,
+    }
+    path = tmp_path / "cal.json"
+    path.write_text(json.dumps(cal))
+    args = ("tongue", "--calibration", str(path), "--abar", "0.3", "--dt", "0.035", "--json")
+    code, so, se = cli(capsys, *args)
+    assert code == 0, se
+    d = json.loads(so)
+    assert d["delay_steps"] == 2 and d["sources"]["delay_steps"] == "calibration"
+    code, so, se = cli(capsys, *args, "--delay-steps", "1")
+    assert code == 0 and json.loads(so)["delay_steps"] == 1
+    cal["delay_steps"] = -1
+    path.write_text(json.dumps(cal))
+    code, so, se = cli(capsys, *args)
+    assert code == 2 and se.count("\n") == 1 and "delay_steps" in se

@@ -54,7 +54,11 @@ def add_parser(p) -> None:
         f"else {PAPER.f_r_hz})",
     )
     p.add_argument("--dt", help="loop period [s]; 0 gives the continuous theory only (default: 0)")
-    p.add_argument("--delay-steps", default="0", help="output delay of the loop [whole steps]")
+    p.add_argument(
+        "--delay-steps",
+        help="output delay of the loop [whole steps] (default: the --calibration's "
+        "delay_steps when it has one, else 0)",
+    )
     p.add_argument(
         "--velocity",
         default="state",
@@ -117,6 +121,8 @@ def _request(args) -> tuple[TongueRequest, dict]:
     sources = {}
     cal = calibration_of(args)
     from_cal = {} if cal is None else {"beta": cal.beta, "f_r": cal.f_r}
+    if cal is not None and getattr(cal, "delay_steps", None) is not None:
+        from_cal["delay_steps"] = float(cal.delay_steps)  # identified from the tongue
 
     def pick(name, flag, default):
         v = getattr(args, flag)
@@ -132,7 +138,7 @@ def _request(args) -> tuple[TongueRequest, dict]:
     beta = pick("beta", "beta", PAPER.beta_per_s)
     f_r = pick("f_r", "fr", PAPER.f_r_hz)
     dt = pick("dt", "dt", 0.0)
-    delay = parse_number("delay-steps", args.delay_steps)
+    delay = pick("delay_steps", "delay_steps", 0.0)
     if delay != int(delay) or delay < 0:
         raise UsageError(f"--delay-steps: expected a whole number >= 0, found {args.delay_steps!r}")
     seed = parse_number("seed", args.seed)
