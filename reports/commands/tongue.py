@@ -138,7 +138,11 @@ def _request(args) -> tuple[TongueRequest, dict]:
     beta = pick("beta", "beta", PAPER.beta_per_s)
     f_r = pick("f_r", "fr", PAPER.f_r_hz)
     dt = pick("dt", "dt", 0.0)
-    delay = pick("delay_steps", "delay_steps", 0.0)
+    if args.delay_steps is None and "delay_steps" in from_cal:
+        sources["delay_steps"] = "calibration"  # said only then: the JSON contract's sources
+        delay = from_cal["delay_steps"]
+    else:
+        delay = parse_number("delay-steps", "0" if args.delay_steps is None else args.delay_steps)
     if delay != int(delay) or delay < 0:
         raise UsageError(f"--delay-steps: expected a whole number >= 0, found {args.delay_steps!r}")
     seed = parse_number("seed", args.seed)
