@@ -179,6 +179,17 @@ def test_identify_command_on_a_sweep_store(tmp_path, capsys):
     assert code == 2 and se.count("\n") == 1 and "not found" in se
     code, so, se = cli(capsys, "identify", "--campaign", str(out), "--out", str(tmp_path / "x"))
     assert code == 2 and se.count("\n") == 1 and "sweep store" in se
+    other = tmp_path / "other.zarr"  # contradictory: another nominal beta
+    sweep(SweepSpec(np.array([0.9, 1.0]), np.array([0.3]), LoopParameters(beta_v_per_s=0.5)), other)
+    code, so, se = cli(
+        capsys,
+        "identify",
+        "--campaign",
+        str(store.with_suffix(".0.zarr")),
+        "--campaign",
+        str(other),
+    )
+    assert code == 2 and se.count("\n") == 1 and "same nominal parameters" in se
 
 
 def test_tongue_takes_the_delay_from_a_tongue_calibration(tmp_path, capsys):
