@@ -53,6 +53,7 @@ from stability.sampled import sampled_boundaries, sampled_edges_many
 
 __all__ = [
     "STATES",
+    "next_point",
     "TongueData",
     "TongueFit",
     "edge_points",
@@ -282,7 +283,18 @@ class _Model:
         return self._ref
 
     def nll(self, U) -> np.ndarray:
-        """Negative log likelihood of each row of U, shape (k, 4)."""
+        """Negative log likelihood of each row of U, shape (k, 4) or (k, 5)."""
+        U = np.atleast_2d(np.asarray(U, float))
+        p, p_lab, ok = self.prob(U)
+        q = self.q[None, :]
+        lik = np.where(
+            self.inside, p_lab, np.where(self.outside, 1.0 - p_lab, q * p + (1 - q) * (1 - p))
+        )
+        out = -np.sum(np.log(lik), axis=1)
+        return np.where(ok, out, np.inf)
+
+    def prob(self, U):
+        """p_in and p_lab of every run at each row of U: (p, p_lab, ok), shapes (k, n), (k,)."""
         U = np.atleast_2d(np.asarray(U, float))
         d = self.d
         k = U.shape[0]
@@ -321,12 +333,7 @@ class _Model:
         eps = self.lapse
         p = eps + (1.0 - 2.0 * eps) * ndtr(dist / wt_)  # the rest state unstable
         p_lab = eps + (1.0 - 2.0 * eps) * ndtr((dist + shift) / wt_)  # labelled mixed
-        q = self.q[None, :]
-        lik = np.where(
-            self.inside, p_lab, np.where(self.outside, 1.0 - p_lab, q * p + (1 - q) * (1 - p))
-        )
-        out = -np.sum(np.log(lik), axis=1)
-        return np.where(ok, out, np.inf)
+        return p, p_lab, ok
 
 
 def _stencil(u, h) -> np.ndarray:
@@ -662,3 +669,82 @@ def edge_points(fit: TongueFit, abar, offsets=(-0.004, -0.002, 0.0, 0.002, 0.004
                 W += list(edge * fit.f_r / fit.f_r_nominal + off)
                 A += [a[j]] * off.size
     return np.array(W), np.array(A)
+
+
+def next_point(fit: TongueFit, wbar, abar, *, lapse: float = 1e-3) -> dict:
+    """The D-optimal next run among candidates, on the fit's Laplace posterior.
+
+    A run at x is a binary observation with p(x) = p_in at the estimate; its
+    expected Fisher information on theta = (f_r, beta) is
+    I(x) = grad p grad p^T / (p (1 - p)) (Bernoulli), and the chosen x
+    maximises ln det(P + I(x)), P the posterior precision of (f_r, beta)
+    (the inverse of the fit's covariance block): the run that shrinks the
+    uncertainty ellipse's area most. The gradient is a central difference
+    (steps of 1e-4 f_r and 1e-2 beta) evaluated with the candidates as one
+    batch of parameter sets.
+
+    Parameters
+    ----------
+    fit : TongueFit
+    wbar, abar : array_like, shape (c,)
+        Candidate runs on the nominal axes.
+    lapse : float
+
+    Returns
+    -------
+    dict
+        ``wbar``, ``abar`` of the choice, ``index`` among the candidates,
+        ``log_det_gain`` (ln det(P + I) - ln det P) and ``gains`` (all
+        candidates', a list).
+    """
+    w = np.atleast_1d(np.asarray(wbar, float))
+    a = np.atleast_1d(np.asarray(abar, float))
+    if w.size == 0 or w.shape != a.shape:
+        raise ValueError("candidates: expected wbar and abar of one length >= 1")
+    C = np.asarray(fit.covariance)[:2, :2]
+    if not np.all(np.isfinite(C)):
+        raise ValueError("fit: its covariance is undefined; expected a converged fit")
+    P = np.linalg.inv(C)
+    data = TongueData(
+        w,
+        a,
+        ["mixed"] * w.size,
+        beta_nominal=fit.beta_nominal,
+        f_r_nominal=fit.f_r_nominal,
+        dt_s=fit.dt_s,
+    )
+    model = _Model(data, fit.delay_steps, lapse, 3.0, 0.0)
+    u = np.array(
+        [
+            fit.f_r / fit.f_r_nominal - 1,
+            math.log(fit.beta / fit.beta_nominal),
+            math.log(fit.a_r_scale),
+            math.log(fit.edge_width),
+        ]
+    )
+    hf, hb = 1e-4, 1e-2
+    U = np.repeat(u[None, :], 5, axis=0)
+    U[1, 0] += hf
+    U[2, 0] -= hf
+    U[3, 1] += hb
+    U[4, 1] -= hb
+    p = model.prob(U)[0]  # (5, c): the runs in the candidates' order
+    dp_df = (p[1] - p[2]) / (2 * hf * fit.f_r_nominal)
+    dp_db = (p[3] - p[4]) / (fit.beta * (math.exp(hb) - math.exp(-hb)))
+    g = np.stack([dp_df, dp_db], axis=1)
+    var = np.clip(p[0] * (1 - p[0]), 1e-12, None)
+    _, ld0 = np.linalg.slogdet(P)
+    gains = np.array(
+        [
+            np.linalg.slogdet(P + np.outer(gi, gi) / vi)[1] - ld0
+            for gi, vi in zip(g, var, strict=True)
+        ]
+    )
+    k = int(np.argmax(gains))
+    return {
+        "wbar": float(w[k]),
+        "abar": float(a[k]),
+        "index": k,
+        "log_det_gain": float(gains[k]),
+        "gains": [float(x) for x in gains],
+    }

@@ -221,3 +221,20 @@ def test_tongue_takes_the_delay_from_a_tongue_calibration(tmp_path, capsys):
     path.write_text(json.dumps(cal))
     code, so, se = cli(capsys, *args)
     assert code == 2 and se.count("\n") == 1 and "delay_steps" in se
+
+
+def test_next_point_is_on_a_predicted_edge():
+    # a probit observation's Fisher information phi(d/w)^2 / (Phi (1 - Phi)) peaks at d = 0:
+    # the D-optimal candidate must be one of the candidates nearest a predicted edge
+    from ident import TongueFit, next_point
+
+    cov = np.diag([0.01**2, 0.02**2, 0.0, 0.0, 0.0])
+    fit = TongueFit(1.60, 0.01, 0.6, 0.02, 1.0, 0.0, 1, 0.003, 0.001, 0.0, {}, cov)
+    w = np.arange(0.6, 1.6, 0.005)
+    a = np.full(w.size, 0.3)
+    choice = next_point(fit, w, a)
+    edges, _ = edge_points(fit, [0.3], offsets=(0.0,))
+    assert np.min(np.abs(edges - choice["wbar"])) <= 0.005
+    assert choice["log_det_gain"] > 0
+    deep = int(np.argmin(np.abs(w - 0.5 * (edges[0] + edges[1]))))  # mid-tongue
+    assert choice["gains"][deep] < 1e-3 * choice["log_det_gain"]
