@@ -3,7 +3,9 @@
 Written by ``interreality calibrate`` (ident/), read here on the ground floor
 so that every command that takes ``--calibration FILE`` (tongue, run, ...)
 can use it without importing ident/. One schema serves the file and
-``calibrate --json``.
+``calibrate --json``; ``interreality identify`` writes the same schema with
+the fields ``source`` ("tongue"), ``a_r_scale`` and ``delay_steps`` added
+(same version: a file without them is a decay calibration).
 """
 
 from __future__ import annotations
@@ -44,6 +46,14 @@ class Calibration:
         with ``beta_sigma``, ``_stat``, ``_sys``), None in files without it:
         ``beta_per_s`` [1/s] at ``amplitude_rad``; ``linear_theory_applies``
         is false for Coulomb friction.
+    source : str
+        "decay" (``interreality calibrate``) or "tongue" (``interreality
+        identify``); files without the field are decay calibrations.
+    a_r_scale : float
+        The lever's true a_r over its nominal value (1 when not identified).
+    delay_steps : int or None
+        Actuator latency [loop steps] identified from the tongue (None: not
+        measured).
     """
 
     beta: float
@@ -55,6 +65,9 @@ class Calibration:
     path: str
     sha256: str
     equivalent_linear_damping: dict | None = None
+    source: str = "decay"
+    a_r_scale: float = 1.0
+    delay_steps: int | None = None
 
 
 def read_calibration(path) -> Calibration:
@@ -104,6 +117,20 @@ def read_calibration(path) -> Calibration:
                 f"calibration: {p}: equivalent_linear_damping.beta_per_s: expected a number "
                 f">= 0, found {b!r}"
             )
+    source = d.get("source", "decay")
+    if source not in ("decay", "tongue"):
+        raise ValueError(
+            f"calibration: {p}: source: expected 'decay' or 'tongue', found {source!r}"
+        )
+    scale = d.get("a_r_scale", 1.0)
+    scale = 1.0 if scale is None else scale
+    if not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
+        raise ValueError(f"calibration: {p}: a_r_scale: expected a number > 0, found {scale!r}")
+    delay = d.get("delay_steps")
+    if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int) or delay < 0):
+        raise ValueError(
+            f"calibration: {p}: delay_steps: expected a whole number >= 0, found {delay!r}"
+        )
     return Calibration(
         vals["beta"],
         vals["beta_sigma"],
@@ -114,4 +141,7 @@ def read_calibration(path) -> Calibration:
         str(p),
         sha256_file(p),
         dict(eq) if eq is not None else None,
+        source=source,
+        a_r_scale=float(scale),
+        delay_steps=delay,
     )
