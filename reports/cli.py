@@ -21,6 +21,7 @@ from .commands import (
     calibrate,
     check_rig,
     emulate,
+    identify,
     monitor,
     record_decay,
     report,
@@ -41,6 +42,7 @@ COMMANDS = {
     "check-rig": check_rig,
     "sweep": sweep,
     "response": response,
+    "identify": identify,
     "report": report,
     "monitor": monitor,
 }
