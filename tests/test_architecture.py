@@ -55,26 +55,23 @@ def test_loop_step_defined_once():
 
 
 def test_repository_stands_alone():
-    # Nothing tracked may point outside the repository: a user clones only this.
-    import subprocess
+    # Nothing in the repository may point outside it: a user clones only this. Walks the
+    # files (CI runs on a copy without .git), leaving out what tools make on the machine.
+    import os
 
     outside = "../" + "shared"
-    files = subprocess.run(
-        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout.split()
+    skip = {".git", ".venv", "__pycache__", ".pytest_cache", ".ruff_cache", "_build"}
     checked = 0
-    for name in files:
-        path = ROOT / name
-        if not path.is_file() or path.suffix in {".mat", ".png", ".pdf"}:
-            continue
-        try:
-            text = path.read_text()
-        except UnicodeDecodeError:
-            continue
-        checked += 1
-        assert outside not in text, f"{name} refers to a path outside the repository"
+    for folder, dirs, names in os.walk(ROOT):
+        dirs[:] = [d for d in dirs if d not in skip and not d.endswith(".egg-info")]
+        for name in names:
+            path = Path(folder) / name
+            if path.suffix in {".mat", ".png", ".pdf", ".pyc", ".nbi", ".nbc"}:
+                continue
+            try:
+                text = path.read_text()
+            except (UnicodeDecodeError, OSError):
+                continue
+            checked += 1
+            assert outside not in text, f"{path.relative_to(ROOT)} refers to a path outside"
     assert checked > 50
