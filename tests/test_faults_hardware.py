@@ -2,9 +2,10 @@
 
 Each row is (case, device, command line, exit status, message fragment, files
 left, drive state). ``device`` is what stands on the port: ``"emu200"`` the
-emulator at a clock 200 times real time (the host cannot answer every 175 us
-sample in time, so late replies are certain), a handshake line for a fake
-device that answers HELLO with it, or None. ``{port}`` and ``{d}`` in the
+emulator at a clock 200 times real time, ``("late", counts)`` a scripted device
+whose sample lines carry those running totals of late replies (deterministic:
+a quiet host may answer an accelerated emulator in time), a handshake line for
+a fake device that answers HELLO with it, or None. ``{port}`` and ``{d}`` in the
 command are the device's path and the test's folder. ``drive`` is what the
 record's sidecar must say: "zero" (the run ended in the safe state, final
 drive 0), "completed", or None (no record: refused before the first sample,
@@ -36,8 +37,11 @@ CASES = [
     # -- item 4: --max-overruns on the serial backend ------------------------------------
     (
         "late replies beyond --max-overruns",
-        "emu200",
-        ["run", "--backend", "serial:{port}", *W, "--max-overruns", "0", "--out", "{d}/r.csv"],
+        # a device that saw every reply late from sample 32 on (samples 0-29 are the
+        # actuator's positioning and the wait for rest, rig/serial_backend.py _preposition)
+        ("late", [0] * 32 + list(range(1, 60))),
+        ["run", "--backend", "serial:{port}", *W, "--duration", "0.28"]
+        + ["--max-overruns", "0", "--out", "{d}/r.csv"],
         1,
         "consecutive late replies to the device (more than the 0 allowed)",
         ["r.csv", "r.json"],
@@ -186,6 +190,11 @@ def test_hardware_fault(capsys, tmp_path, case, device, args, status, message, f
     port = "/dev/null"
     if device == "emu200":
         proc, port = _emulator("200")
+    elif isinstance(device, tuple):  # a scripted device: its sample lines' late counts
+        lines = [f"S {k} {k * 35000} 0 {x}\n" for k, x in enumerate(device[1])]
+        fake = _FakeDevice(IRR.format(clock=1000, zero=2048), lines)
+        fake.start()
+        port = fake.path
     elif device is not None:
         fake = _FakeDevice(device)
         fake.start()
