@@ -34,6 +34,7 @@ __all__ = [
     "BatchResult",
     "advance_batch",
     "advance_pool",
+    "point_inputs",
     "run_points",
 ]
 
@@ -317,6 +318,53 @@ class BatchResult:
     steps: np.ndarray | None = None
 
 
+def point_inputs(base: LoopParameters, wbar, abar, a_r=None, phi0_rad=0.3, states=None):
+    """Parameter vectors and initial loop states of a batch of points, one row a point.
+
+    Each row is bit for bit what a single run of the point builds
+    (`stability.parameter_vector`: omega_v^2 = (wbar omega_0)^2, and a_v, a_r
+    by the CLI.md split).
+
+    Parameters
+    ----------
+    base : LoopParameters
+        Everything but wbar, a_v and a_r.
+    wbar, abar : array_like, shape (N,)
+    a_r : float or array_like, optional
+        Fixed a_r (a_v = abar^2 / a_r; a_v = 0 where a_r = 0); default a_v = a_r = abar.
+    phi0_rad : float
+        Initial virtual angle when ``states`` is not given [rad].
+    states : array_like, shape (N, STATE_SIZE + delay), optional
+        Loop states to continue from (copied).
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        ``ps`` (N, PAR_SIZE) and ``xs`` (N, STATE_SIZE + delay).
+    """
+    w = np.atleast_1d(np.asarray(wbar, float))
+    a = np.atleast_1d(np.asarray(abar, float))
+    n = w.size
+    if a_r is None:
+        av = ar = a
+    else:
+        ar = np.broadcast_to(np.asarray(a_r, float), a.shape)
+        av = np.where(ar > 0, a * a / np.where(ar > 0, ar, 1.0), 0.0)
+    p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
+    ps = np.repeat(p0[None, :], n, axis=0)
+    ps[:, PAR_OMEGA_V2] = (w * base.omega0) ** 2
+    ps[:, PAR_AV] = av
+    ps[:, PAR_AR] = ar
+    size = state_size(base.delay_steps)
+    if states is None:
+        xs = np.repeat(initial_state(phi0_rad, base.delay_steps)[None, :], n, axis=0)
+    else:
+        xs = np.array(states, dtype=float, copy=True)
+        if xs.shape != (n, size):
+            raise ValueError(f"states: expected shape ({n}, {size}), found {xs.shape}")
+    return ps, xs
+
+
 def run_points(
     base: LoopParameters,
     wbar,
@@ -366,26 +414,8 @@ def run_points(
     -------
     BatchResult
     """
-    w = np.atleast_1d(np.asarray(wbar, float))
-    a = np.atleast_1d(np.asarray(abar, float))
-    n = w.size
-    if a_r is None:
-        av = ar = a
-    else:
-        ar = np.broadcast_to(np.asarray(a_r, float), a.shape)
-        av = np.where(ar > 0, a * a / np.where(ar > 0, ar, 1.0), 0.0)
-    p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
-    ps = np.repeat(p0[None, :], n, axis=0)
-    # the very formula of stability.parameter_vector, (wbar omega_0)^2, so that
-    # each point's vector is bit for bit the one a single run builds
-    ps[:, PAR_OMEGA_V2] = (w * base.omega0) ** 2
-    ps[:, PAR_AV] = av
-    ps[:, PAR_AR] = ar
-    if states is None:
-        xs = np.repeat(initial_state(phi0_rad, base.delay_steps)[None, :], n, axis=0)
-    else:
-        xs = np.array(states, dtype=float, copy=True)
-        assert xs.shape == (n, state_size(base.delay_steps))
+    ps, xs = point_inputs(base, wbar, abar, a_r, phi0_rad, states)
+    n = ps.shape[0]
     cfg = classifier or ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
     cs = np.repeat(classifier_init(cfg)[None, :], n, axis=0)
     counts = np.broadcast_to(np.asarray(n_steps, np.int64), (n,))

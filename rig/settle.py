@@ -18,8 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stability import LoopParameters, initial_state, parameter_vector, state_size
-from stability.step import PAR_AR, PAR_AV, PAR_OMEGA_V2
+from stability import LoopParameters
 
 from .batch import advance_batch
 from .classify import (
@@ -152,29 +151,13 @@ def run_settled_points(
     -------
     SettledPoints
     """
-    from .batch import STATE_CODES
+    from .batch import STATE_CODES, point_inputs
     from .classify import settle_code
 
     rule = rule or SettleRule()
     dt = base.dt_s
-    w = np.atleast_1d(np.asarray(wbar, float))
-    a = np.atleast_1d(np.asarray(abar, float))
-    n = w.size
-    if a_r is None:
-        av = ar = a
-    else:
-        ar = np.broadcast_to(np.asarray(a_r, float), a.shape)
-        av = np.where(ar > 0, a * a / np.where(ar > 0, ar, 1.0), 0.0)
-    p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
-    ps = np.repeat(p0[None, :], n, axis=0)
-    # the formula of rig.batch.run_points: bit for bit the vector a single run builds
-    ps[:, PAR_OMEGA_V2] = (w * base.omega0) ** 2
-    ps[:, PAR_AV] = av
-    ps[:, PAR_AR] = ar
-    if states is None:
-        xs = np.repeat(initial_state(phi0_rad, base.delay_steps)[None, :], n, axis=0)
-    else:
-        xs = np.array(states, dtype=float, copy=True).reshape(n, state_size(base.delay_steps))
+    ps, xs = point_inputs(base, wbar, abar, a_r, phi0_rad, states)
+    n = ps.shape[0]
     cfg = ClassifierConfig.for_loop(dt, base.f_r_hz, floor_rad)
     cs = np.repeat(classifier_init(cfg)[None, :], n, axis=0)
     n_first = n_steps_for(duration_s, dt)
