@@ -143,6 +143,33 @@ def check_output(path: str | os.PathLike, force: bool, flag: str, recognise=None
     return p
 
 
+#: argparse destinations that name the files a command reads, and those it writes
+INPUT_DESTS = ("files", "calibration", "rig", "campaign", "decay", "experiment", "sweep")
+OUTPUT_DESTS = ("out", "plot", "csv", "init")
+
+
+def check_outputs_apart(args) -> None:
+    """Refuse a command line whose output would overwrite one of its inputs
+    (`stability.check_apart`); a report's folder is refused only when it is an input itself."""
+    from stability import check_apart
+
+    def pairs(dests):
+        got = []
+        for d in dests:
+            v = getattr(args, d, None)
+            for p in v if isinstance(v, (list, tuple)) else [v]:
+                if isinstance(p, (str, os.PathLike)) and str(p):
+                    got.append(("--" + d.replace("_", "-") if d != "files" else "FILE", p))
+        return got
+
+    outs, ins = pairs(OUTPUT_DESTS), pairs(INPUT_DESTS)
+    if getattr(args, "command", None) == "report":  # its other files are never touched
+        from stability import same_path
+
+        outs = [(f, p) for f, p in outs if any(same_path(p, i) for _, i in ins)]
+    check_apart(outs, ins)
+
+
 def json_ready(obj):
     """``obj`` for JSON: numpy values as Python ones, paths as text, NaN and inf as None."""
     if isinstance(obj, dict):

@@ -16,7 +16,7 @@ import errno
 import logging
 import sys
 
-from ._common import UsageError
+from ._common import UsageError, check_outputs_apart
 from .commands import (
     calibrate,
     check_rig,
@@ -192,6 +192,7 @@ def main(argv=None) -> int:
             build_parser().print_help(sys.stderr)
             return 2
         configure_logging(args.quiet, args.verbose)
+        check_outputs_apart(args)
         return int(COMMANDS[args.command].run(args) or 0)
     except KeyboardInterrupt as exc:
         rec = getattr(getattr(exc, "result", None), "record", None)

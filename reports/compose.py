@@ -952,9 +952,14 @@ def render_pdf(path, title: str, sections, figures: dict, figure_pdfs=None) -> d
 # -- all of it ------------------------------------------------------------------------
 
 
-def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibration) -> list:
+def write_documents(
+    out, content, *, theory, curve, sim_runs, exp_sets, calibration, base=None
+) -> list:
     """Draw the figures (PNG, SVG and PDF under ``out/figures``, each from one drawing), write
     report.html (the PNGs embedded) and report.pdf (the PDFs merged in).
+
+    ``base``: the folder the report will be read in, when ``out`` is where it
+    is staged (files inside ``base`` are linked by relative paths); default ``out``.
 
     Returns
     -------
@@ -973,7 +978,9 @@ def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibrat
     captions = {k: v[1] for k, v in figs.items()}
     atomic_write_text(
         out / "report.html",
-        render_html(content["title"], sections, images, captions, base=out),
+        render_html(
+            content["title"], sections, images, captions, base=out if base is None else base
+        ),
     )
     pdfs = {k: (out / "figures" / f"{k}.pdf").read_bytes() for k in figs}
     with written_beside(out / "report.pdf") as tmp:

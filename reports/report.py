@@ -243,13 +243,20 @@ _OUTPUTS = ("report.html", "report.pdf", "report.json", "figures", "data", "expe
 
 
 def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
-    """The report folder, its existing outputs set aside (`stability.FolderOutputs`).
+    """The report folder and the staging folder its new outputs are written to.
 
     Only a report of interreality is replaced (its report.json says so), each
-    output on its own; the folder's other files are never touched, and an
-    input inside an output that would be replaced is refused.
+    output on its own and only once the new report is complete
+    (`stability.FolderOutputs`: written beside the old outputs, then swapped
+    in); the folder's other files are never touched, and an input inside an
+    output that would be replaced is refused.
     """
     out = Path(req.out) if req.out else default_output_path("report", "report", "")
+    if out.is_symlink() and req.force:
+        raise ForeignOutputError(
+            f"--out {out}: a symbolic link; --force replaces only a report folder "
+            "interreality wrote, so it is left as it is"
+        )
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: is a file; expected a folder for the report")
     outputs = FolderOutputs(out, _OUTPUTS)
@@ -277,9 +284,9 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
                 f"--out {out}: {bad[0]} was not written by interreality and --force would "
                 f"replace {out / n}; nothing is touched"
             )
-    outputs.begin()
-    (out / "figures").mkdir(parents=True, exist_ok=True)
-    (out / "data").mkdir(exist_ok=True)
+    stage = outputs.begin()
+    (stage / "figures").mkdir()
+    (stage / "data").mkdir()
     return out, outputs
 
 
@@ -359,7 +366,8 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
     for d in req.decays:
         if not Path(d).exists():
             raise InputError(f"--decay {d}: no such file")
-    out, outputs = _prepare_out(req)
+    _, outputs = _prepare_out(req)
+    out = outputs.stage  # written here, swapped into ``final`` once complete
     step = _Steps(6 if emulate else 4 + int(bool(decays)), log)
     step("inputs read" if req.has_inputs else "no inputs: the whole pipeline, emulated experiment")
 
@@ -373,10 +381,22 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
                 out / "experiment" / "rig.toml",
             )
         result = _report(
-            req, grids, out, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
+            req,
+            grids,
+            outputs,
+            step,
+            command,
+            notes,
+            cal,
+            exps,
+            given_sweep,
+            decays,
+            emulator,
+            t0,
+            log,
         )
     except BaseException:
-        outputs.rollback()  # the old report comes back whole; the failed one goes to .failed/
+        outputs.discard()  # the old report was never moved: it is whole
         raise
     finally:
         if emulator is not None:
@@ -386,12 +406,18 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
 
 
 def _report(
-    req, grids, out, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
+    req, grids, outputs, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
 ):
-    """The body of `make_report` once the inputs are read."""
+    """The body of `make_report` once the inputs are read.
+
+    Everything is written into ``outputs.stage``; the paths it records are
+    made to name the report folder (``outputs.relocate``) before they are
+    written into report.json, report.html and report.pdf.
+    """
+    out, final = outputs.stage, outputs.folder
     emulate = emulator is not None
     failed: list[dict] = []  # sections that could not be made: reason and recompute command
-    decay_cal = None if emulate else _calibrate_decays(decays, out, step)
+    decay_cal = None if emulate else _calibrate_decays(decays, outputs, step)
 
     # -- the parameters ------------------------------------------------------------
     if cal is not None:
@@ -403,7 +429,7 @@ def _report(
         prm = {"beta": decay_cal.beta, "f_r": decay_cal.f_r, "sigma_beta": decay_cal.beta_sigma}
         prm["sigma_fr"] = decay_cal.f_r_sigma
         src = dict.fromkeys(prm, "calibration of the decays")
-        cal_flag = f"--calibration {out / 'data' / 'calibration.json'}"
+        cal_flag = f"--calibration {final / 'data' / 'calibration.json'}"
     else:
         prm = {"beta": PAPER.beta_per_s, "f_r": PAPER.f_r_hz}
         prm.update(sigma_beta=PAPER.sigma_beta_per_s, sigma_fr=PAPER.sigma_f_hz)
@@ -503,7 +529,7 @@ def _report(
             step("emulated experiment recorded")
         else:
             step("emulated experiment failed")
-        decay_cal = _calibrate_decays(decays, out, step)
+        decay_cal = _calibrate_decays(decays, outputs, step)
 
     theory, sim_sweep, curve = sim["theory"], sim["sim_sweep"], sim["curve"]
     sim_runs, commands = sim["sim_runs"], sim["commands"]
@@ -611,6 +637,7 @@ def _report(
     # -- figures and the documents --------------------------------------------------------
     from .compose import write_documents
 
+    content = outputs.relocate(content)
     figures = write_documents(
         out,
         content,
@@ -619,13 +646,22 @@ def _report(
         sim_runs=[read_record(o.record) for o in sim_runs],
         exp_sets=exp_sets,
         calibration=decay_cal,
+        base=final,
     )
     step("figures, report.html, report.pdf, report.json written")
     elapsed = round(time.perf_counter() - t0, 3)
+    content = outputs.relocate(content)
     content["provenance"]["elapsed_s"] = elapsed
-    data = out / "report.json"
-    atomic_write_json(data, json_ready(content))
-    return ReportResult(out / "report.html", out / "report.pdf", data, figures, elapsed, content)
+    outputs.relocate_files()  # the records' sidecars and the stores' attributes
+    atomic_write_json(out / "report.json", json_ready(content))
+    return ReportResult(
+        final / "report.html",
+        final / "report.pdf",
+        final / "report.json",
+        outputs.relocate(list(figures)),
+        elapsed,
+        content,
+    )
 
 
 def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input) -> dict:
@@ -764,16 +800,16 @@ def _section(failed: list, name: str, recompute: str, log, make):
     return None
 
 
-def _calibrate_decays(decays, out, step):
-    """Calibrate the decays (ident.calibrate); write data/calibration.json."""
+def _calibrate_decays(decays, outputs, step):
+    """Calibrate the decays (ident.calibrate); write data/calibration.json (staged)."""
     if not decays:
         return None
     try:
         decay_cal = calibrate(decays)
     except (RecordingError, ValueError) as exc:
         raise InputError(f"--decay: {' '.join(str(exc).split())}") from None
-    cal_file = out / "data" / "calibration.json"
-    atomic_write_json(cal_file, decay_cal.to_dict())
+    cal_file = outputs.stage / "data" / "calibration.json"
+    atomic_write_json(cal_file, outputs.relocate(decay_cal.to_dict()))
     step("decays calibrated")
     return decay_cal
 

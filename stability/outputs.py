@@ -15,7 +15,10 @@ Every floor writes files, so these rules live on the ground floor, once:
   is removed and the old output is untouched. Temporary names start with a
   dot and end in ``.tmp`` (or ``.tmp.EXT``): no reader takes them for output.
 - `swap_in`: a complete replacement (a file or a folder) takes the place of
-  the old output.
+  the old output in one atomic step (a folder through Linux's renameat2
+  RENAME_EXCHANGE, `exchange_paths`; a documented fallback elsewhere).
+- `FolderOutputs`: a job with several outputs in one folder (a report)
+  writes them beside the old ones and swaps each in once all are complete.
 - `no_space`: a full disk as one `OSError` naming the file ("no space left
   on device writing PATH").
 - `read_input_text`: an input file (--calibration, --rig) is refused above
@@ -29,11 +32,14 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import json
 import os
+import platform
 import secrets
 import shutil
 import stat
+import sys
 from pathlib import Path
 
 __all__ = [
@@ -47,11 +53,15 @@ __all__ = [
     "foreign_files",
     "is_our_store",
     "check_replace",
+    "check_apart",
+    "same_path",
+    "record_sidecar",
     "atomic_write_text",
     "atomic_write_json",
     "written_beside",
     "open_exclusive",
     "swap_in",
+    "exchange_paths",
     "remove_ours",
     "no_space",
     "read_input_text",
@@ -237,6 +247,67 @@ def check_replace(path, force: bool, flag: str, recognise=None) -> Path:
     return p
 
 
+def same_path(a, b) -> bool:
+    """True when ``a`` and ``b`` name one file: the same path once resolved, or a hard link."""
+    try:
+        if os.path.realpath(a) == os.path.realpath(b):
+            return True
+        return os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)
+    except (OSError, ValueError):
+        return False
+
+
+def record_sidecar(path) -> Path | None:
+    """The sidecar (metadata) of a record ``NAME.csv``: ``NAME.json``; None for other files."""
+    p = Path(path)
+    return p.with_suffix(".json") if p.suffix.lower() == ".csv" else None
+
+
+def check_apart(outputs, inputs) -> None:
+    """Refuse an output that would overwrite an input of the same command.
+
+    Parameters
+    ----------
+    outputs, inputs : sequence of (str, path)
+        The flag and the path of each output and input (a record ``X.csv``
+        stands for its sidecar ``X.json`` too: it is written beside an
+        output record and read beside an input one). An output that is a
+        folder replaced whole (a sweep store) also covers what lies inside it.
+
+    Raises
+    ------
+    ValueError
+        One line naming both flags and the path.
+    """
+    ins = []
+    for flag, p in inputs:
+        ins.append((f"{flag} {p}", Path(p)))
+        side = record_sidecar(p)
+        if side is not None:
+            ins.append((f"the sidecar of {flag} {p}", side))
+    for oflag, o in outputs:
+        outs = [(f"{oflag} {o}:", Path(o))]
+        side = record_sidecar(o) if oflag == "--out" else None
+        if side is not None:
+            outs.append((f"--out {o}: its sidecar {side}", side))
+        for olabel, op in outs:
+            for ilabel, ip in ins:
+                inside = op.is_dir() and not op.is_symlink() and _within(ip, op)
+                if same_path(op, ip) or inside:
+                    raise ValueError(
+                        f"{olabel} {'holds' if inside and not same_path(op, ip) else 'is also'} "
+                        f"{ilabel}; an output never overwrites an input of the same command"
+                    )
+
+
+def _within(path, folder) -> bool:
+    try:
+        Path(os.path.realpath(path)).relative_to(os.path.realpath(folder))
+    except ValueError:
+        return False
+    return True
+
+
 # -- atomic writes ----------------------------------------------------------------------------
 
 
@@ -375,12 +446,103 @@ def remove_ours(path) -> None:
     _unlink_quiet(p) if p.is_dir() else p.unlink()
 
 
-def swap_in(new, final) -> Path:
-    """Put the complete output ``new`` in the place of ``final`` (file or folder).
+# -- swapping a complete output into place ------------------------------------------------------
 
-    ``final`` (if any) is first renamed to ``FINAL.replaced`` beside it, then
-    ``new`` is renamed to ``final``, then the old one is removed: at every
-    instant either the old or the new output is whole on disk.
+#: renameat2(2) flag: exchange the two paths atomically (Linux >= 3.15; ext4, xfs, btrfs, tmpfs).
+RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+#: renameat2's system call number, for a C library without the function (glibc < 2.28)
+_SYS_RENAMEAT2 = {"x86_64": 316, "aarch64": 276, "riscv64": 276}
+
+
+@functools.cache
+def _renameat2():
+    """The C library's ``renameat2(olddirfd, oldpath, newdirfd, newpath, flags)``, or None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
+    fn = getattr(libc, "renameat2", None)
+    if fn is not None:
+        fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+        fn.restype = ctypes.c_int
+        return fn
+    nr, call = _SYS_RENAMEAT2.get(platform.machine()), getattr(libc, "syscall", None)
+    if nr is None or call is None:
+        return None
+    call.restype = ctypes.c_long
+
+    def syscall(olddirfd, oldpath, newdirfd, newpath, flags):
+        return call(
+            ctypes.c_long(nr),
+            ctypes.c_int(olddirfd),
+            ctypes.c_char_p(oldpath),
+            ctypes.c_int(newdirfd),
+            ctypes.c_char_p(newpath),
+            ctypes.c_uint(flags),
+        )
+
+    return syscall
+
+
+def exchange_paths(a, b) -> bool:
+    """Exchange two existing paths in one atomic step (Linux renameat2, RENAME_EXCHANGE).
+
+    Parameters
+    ----------
+    a, b : str or Path
+        Two paths on the same file system (files or folders, of any kind).
+
+    Returns
+    -------
+    bool
+        True when exchanged; False where the system cannot (no renameat2:
+        another system, a Linux older than 3.15, a C library without it; or a
+        file system without RENAME_EXCHANGE); nothing is changed then.
+
+    Raises
+    ------
+    OSError
+        Any other failure (a missing path, different file systems).
+    """
+    fn = _renameat2()
+    if fn is None:
+        return False
+    import ctypes
+
+    if fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+        return True
+    e = ctypes.get_errno()
+    if e in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP, errno.ENOTSUP):
+        return False
+    raise OSError(e, os.strerror(e), str(a), None, str(b))
+
+
+def _rename(a, b) -> None:  # one step of `swap_in` (the tests interrupt it between steps)
+    os.rename(a, b)
+
+
+def swap_in(new, final) -> Path:
+    """Put the complete output ``new`` in the place of ``final`` (a file or a folder).
+
+    - A file over a file (or nothing there): one `os.replace`, atomic.
+    - A folder (either side): ``new`` is first renamed to a temporary name
+      beside ``final`` (so that a name such as ``PATH.partial.zarr`` never
+      holds the old output), then exchanged with ``final`` in one atomic
+      step (`exchange_paths`, renameat2 RENAME_EXCHANGE), then the old one,
+      now under the temporary name, is removed. At every instant ``final``
+      holds either the old or the new output, whole; a process killed
+      between the steps leaves at most a temporary ``.NAME.*.tmp`` beside
+      it, never mistaken for output.
+    - Fallback where the exchange is not available (not Linux, an old
+      kernel, a file system without it): ``final`` is renamed aside, the new
+      one renamed in, the old one removed; between the two renames (a few
+      microseconds) nothing is at ``final``, and a kill exactly there leaves
+      the old output whole under ``.FINAL.*.old.tmp`` beside it.
 
     Returns
     -------
@@ -388,21 +550,33 @@ def swap_in(new, final) -> Path:
         ``final``.
     """
     new, final = Path(new), Path(final)
-    old = final.with_name(final.name + ".replaced")
-    if old.exists():
-        _unlink_quiet(old)
-    had = final.exists() or final.is_symlink()
-    if had:
-        os.rename(final, old)
+    there = final.exists() or final.is_symlink()
+    folder = new.is_dir() or (there and final.is_dir() and not final.is_symlink())
+    if not there or not folder:
+        os.replace(new, final)
+        _fsync_dir(final.parent)
+        return final
+    hold = _tmp_name(final, keep_suffix=False)
+    _rename(new, hold)
     try:
-        os.rename(new, final)
+        swapped = exchange_paths(hold, final)
     except BaseException:
-        if had:
-            os.rename(old, final)
+        _rename(hold, new)
         raise
-    if had:
-        _unlink_quiet(old)
+    if swapped:
+        _fsync_dir(final.parent)
+        _unlink_quiet(hold)  # the old output
+        return final
+    old = final.with_name(hold.name.removesuffix(".tmp") + ".old.tmp")
+    _rename(final, old)
+    try:
+        _rename(hold, final)
+    except BaseException:
+        _rename(old, final)
+        _rename(hold, new)
+        raise
     _fsync_dir(final.parent)
+    _unlink_quiet(old)
     return final
 
 
@@ -529,30 +703,40 @@ def check_memory(flag: str, planned_bytes: float, what: str = "") -> None:
 
 
 class FolderOutputs:
-    """Replace the named outputs in a folder, each on its own, only once the new ones are made.
+    """Replace the named outputs of a folder, each on its own, once all the new ones are complete.
 
-    `begin` moves each existing output among ``names`` into ``FOLDER/.replaced/``
-    (the folder's other files are never touched); the job then writes its
-    outputs in place; `commit` removes the old ones, `rollback` (the job
-    failed) moves the new, partial ones to ``FOLDER/.failed/`` and the old
-    ones back. A job killed in between leaves the old outputs whole in
-    ``.replaced/``; the next `begin` puts them back first.
+    The job writes its new outputs beside the old ones, into a staging
+    folder inside the folder, ``FOLDER/.new-outputs.<tag>.tmp/`` (`stage`),
+    laid out as the folder itself; the old outputs are not moved while it
+    runs. `commit` then swaps each new output into place on its own
+    (`swap_in`: one atomic step each, folders too), report.json last, and
+    removes the old outputs among ``names`` that the job did not write
+    again; the folder's other files are never touched. `discard` (the job
+    failed) removes the staging folder: the old outputs are as they were. A
+    job killed before `commit` leaves the old outputs whole and its staging
+    folder, which the next `begin` in that folder removes; a job killed
+    during `commit` (a few milliseconds) leaves every output whole, each the
+    old or the new one.
+
+    Paths that the job records while it writes in the staging folder name
+    the staging folder; `relocate` (objects) and `relocate_files` (the JSON
+    files written there: sidecars, store attributes) make them name the
+    final place.
 
     Parameters
     ----------
     folder : str or Path
     names : sequence of str
-        The outputs (files or folders) the job writes in ``folder``.
+        The outputs (files or folders) the job writes in ``folder``; the
+        last is swapped in last (a report's report.json).
     """
 
-    BACKUP = ".replaced"
-    FAILED = ".failed"
+    PREFIX = ".new-outputs."
 
     def __init__(self, folder, names):
         self.folder = Path(folder)
         self.names = tuple(names)
-        self.backup = self.folder / self.BACKUP
-        self.moved: list[str] = []
+        self.stage: Path | None = None
 
     def existing(self) -> list[str]:
         """The outputs among ``names`` already in the folder."""
@@ -560,48 +744,108 @@ class FolderOutputs:
             n for n in self.names if (self.folder / n).exists() or (self.folder / n).is_symlink()
         ]
 
-    def _restore_interrupted(self) -> None:
-        if not self.backup.is_dir():
-            return
-        for p in sorted(self.backup.iterdir()):
-            cur = self.folder / p.name
-            if cur.exists() or cur.is_symlink():
-                self._to_failed(cur)
-            os.rename(p, cur)
-        self.backup.rmdir()
+    def stale(self) -> list[Path]:
+        """Staging folders of jobs killed before their commit."""
+        if not self.folder.is_dir():
+            return []
+        return sorted(
+            p
+            for p in self.folder.iterdir()
+            if p.name.startswith(self.PREFIX) and p.name.endswith(".tmp") and p != self.stage
+        )
 
-    def _to_failed(self, p: Path) -> None:
-        failed = self.folder / self.FAILED
-        failed.mkdir(exist_ok=True)
-        dest = failed / p.name
-        if dest.exists() or dest.is_symlink():
-            _unlink_quiet(dest)
-        os.rename(p, dest)
-
-    def begin(self) -> None:
-        """Set the existing outputs aside (restoring those of an interrupted earlier job first)."""
+    def begin(self) -> Path:
+        """Remove stale staging folders, create this job's; return it."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._restore_interrupted()
-        taken = self.existing()
-        if taken:
-            self.backup.mkdir()
-        for n in taken:
-            os.rename(self.folder / n, self.backup / n)
-            self.moved.append(n)
+        for p in self.stale():
+            _unlink_quiet(p)  # a symlink is unlinked, never followed
+        tag = f"{os.getpid()}-{secrets.token_hex(4)}"
+        self.stage = self.folder / f"{self.PREFIX}{tag}.tmp"
+        self.stage.mkdir()
+        return self.stage
 
-    def commit(self) -> None:
-        """The new outputs are complete: remove the old ones."""
-        if self.backup.exists():
-            _unlink_quiet(self.backup)
-        self.moved = []
+    def _pairs(self):
+        if self.stage is None:
+            return []
+        s, f = str(self.stage), str(self.folder)
+        pairs = [(s, f)]
+        sa, fa = os.path.abspath(s), os.path.abspath(f)
+        if sa != s:
+            pairs.insert(0, (sa, fa))  # the longer first: "/abs/x/.new..." before "x/.new..."
+        return pairs
 
-    def rollback(self) -> None:
-        """The job failed: its outputs go to ``.failed/``, the old ones come back."""
-        for n in self.moved:
-            cur = self.folder / n
-            if cur.exists() or cur.is_symlink():
-                self._to_failed(cur)
-            os.rename(self.backup / n, cur)
-        if self.backup.is_dir():
-            self.backup.rmdir()
-        self.moved = []
+    def relocate(self, obj):
+        """``obj`` with every path into the staging folder made a path into the folder.
+
+        Strings and paths are rewritten, dicts, lists and tuples walked;
+        anything else is returned as it is.
+        """
+        pairs = self._pairs()
+
+        def walk(o):
+            if isinstance(o, str):
+                for a, b in pairs:
+                    o = o.replace(a, b)
+                return o
+            if isinstance(o, Path):
+                return Path(walk(str(o)))
+            if isinstance(o, dict):
+                return {walk(k) if isinstance(k, str) else k: walk(v) for k, v in o.items()}
+            if isinstance(o, list):
+                return [walk(v) for v in o]
+            if isinstance(o, tuple):
+                return tuple(walk(v) for v in o)
+            return o
+
+        return walk(obj) if pairs else obj
+
+    def relocate_files(self, limit: int = MAX_INPUT_BYTES) -> int:
+        """Rewrite the JSON files under the staging folder that name it (sidecars, Zarr
+        metadata: ``*.json``, ``.zattrs``, ``.zmetadata``); returns how many."""
+        if self.stage is None:
+            return 0
+        needles = [a for a, _ in self._pairs()]
+        n = 0
+        for p in self.stage.rglob("*"):
+            if p.is_symlink() or not p.is_file() or _our_temporary(p):
+                continue
+            if not (p.suffix == ".json" or p.name in (".zattrs", ".zmetadata")):
+                continue
+            if p.stat().st_size > limit:
+                continue
+            text = p.read_text(encoding="utf-8")
+            if not any(json.dumps(a)[1:-1] in text for a in needles):
+                continue
+            atomic_write_text(p, json.dumps(self.relocate(json.loads(text)), indent=1) + "\n")
+            n += 1
+        return n
+
+    def commit(self) -> list[str]:
+        """Swap each new output into place, remove the old ones not written again.
+
+        Returns
+        -------
+        list of str
+            The names swapped in.
+        """
+        if self.stage is None:
+            return []
+        made = [n for n in self.names if (self.stage / n).exists()]
+        *first, last = made or [None]
+        for n in first:
+            swap_in(self.stage / n, self.folder / n)
+        for n in self.names:  # an old output the job did not write again (checked ours)
+            p = self.folder / n
+            if n not in made and (p.exists() or p.is_symlink()) and not foreign_files(p):
+                _unlink_quiet(p)
+        if last is not None:
+            swap_in(self.stage / last, self.folder / last)
+        _unlink_quiet(self.stage)
+        self.stage = None
+        return made
+
+    def discard(self) -> None:
+        """The job failed: remove what it wrote; the old outputs are as they were."""
+        if self.stage is not None:
+            _unlink_quiet(self.stage)
+        self.stage = None

@@ -141,10 +141,10 @@ CASES = [
      "not an output of interreality", ["c.pdf"], []),
     ("report --force on a foreign folder", _foreign_report, ["report", "--out", "proj", "--force"],
      2, "no report.json of interreality", ["proj/report.html", "proj/notes.txt"],
-     ["proj/figures", "proj/.replaced"]),
+     ["proj/figures"]),
     ("report --force with an input inside an output", _report_with_input_inside,
      ["report", "--out", "proj", "--force", "--decay", "proj/data/decay.csv"], 2,
-     "lies inside", ["proj/data/decay.csv", "proj/report.json"], ["proj/.replaced"]),
+     "lies inside", ["proj/data/decay.csv", "proj/report.json"], []),
     ("calibrate X --out X --force", _decay_text,
      ["calibrate", "x.txt", "--out", "x.txt", "--force"], 2, "never overwrites an input",
      ["x.txt"], []),
@@ -278,7 +278,7 @@ def test_force_replaces_our_sweep_store_and_leaves_no_partial(tmp_path, monkeypa
     from rig import open_sweep
 
     assert open_sweep("s.zarr").sizes["wbar"] == 5
-    assert not Path("s.zarr.partial.zarr").exists() and not Path("s.zarr.replaced").exists()
+    assert sorted(os.listdir()) == ["s.zarr"]  # no partial store, no temporary
 
 
 def test_killed_force_sweep_keeps_old_store_and_resume_finishes_the_partial(tmp_path):
@@ -341,30 +341,228 @@ def test_force_run_replaces_our_record_only_when_complete(tmp_path, monkeypatch,
     assert not Path("r.partial.csv").exists() and not Path("r.partial.json").exists()
 
 
-def test_report_force_keeps_other_files_and_restores_on_failure(tmp_path, monkeypatch):
-    """A failed report puts the old outputs back; the folder's other files are untouched."""
-    import reports.report as rr
-
-    out = tmp_path / "proj"
+def _old_report(out: Path) -> dict:
+    """A report folder of ours (report.json, a figure, a record) and a file of the user's."""
     out.mkdir()
     (out / "report.json").write_text(json.dumps({"schema": "interreality.report"}) + "\n")
     (out / "figures").mkdir()
-    old_png = b"\x89PNG\r\n\x1a\n....tEXtSoftware\x00interreality"  # our figure's metadata
-    (out / "figures" / "old.png").write_bytes(old_png)
+    # our figure's metadata, as save_figure writes it
+    (out / "figures" / "old.png").write_bytes(b"\x89PNG\r\n\x1a\n....tEXtSoftware\x00interreality")
     (out / "notes.txt").write_text("mine\n")
+    return {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
 
-    def broken(*a, **k):
-        (out / "figures" / "new.png").write_bytes(b"half")
+
+def _files(out: Path) -> dict:
+    return {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+
+def test_report_force_writes_beside_and_a_failure_leaves_the_old_report(tmp_path, monkeypatch):
+    """While the new report is made the old one stays in place, untouched; when it fails, the
+    old one is all there is (the staging folder removed); the user's file is never touched."""
+    import reports.report as rr
+
+    out = tmp_path / "proj"
+    before = _old_report(out)
+    seen = {}
+
+    def broken(req, grids, outputs, *a, **k):
+        (outputs.stage / "figures" / "new.png").write_bytes(b"half")
+        seen["stage"] = outputs.stage
+        seen["during"] = _files(out)  # the old files, and the new one in the staging folder
         raise RuntimeError("a section failed")
 
     monkeypatch.setattr(rr, "_report", broken)
     with pytest.raises(RuntimeError):
         rr.make_report(rr.ReportRequest(out=str(out), force=True, emulate=False))
-    assert (out / "figures" / "old.png").read_bytes() == old_png
-    assert not (out / "figures" / "new.png").exists()
-    assert (out / ".failed" / "figures" / "new.png").read_bytes() == b"half"
-    assert (out / "notes.txt").read_text() == "mine\n"
-    assert not (out / ".replaced").exists()
+    stage = seen["stage"]
+    assert stage.parent == out and stage.name.startswith(".new-outputs.")
+    assert seen["during"] == {**before, stage / "figures" / "new.png": b"half"}
+    assert _files(out) == before and sorted(os.listdir(out)) == [
+        "figures",
+        "notes.txt",
+        "report.json",
+    ]
+
+
+def _kill_self():
+    os.kill(os.getpid(), 9)
+
+
+@pytest.mark.parametrize("killed_after", [0, 1, 2], ids=["before-commit", "1-swap", "2-swaps"])
+def test_report_killed_leaves_each_output_whole(tmp_path, killed_after):
+    """SIGKILL while the new outputs are written (0) or while they are swapped in (after 1, 2
+    of 3 swaps): every output is whole, the old or the new one; the user's file untouched;
+    the next job in the folder removes the killed one's staging folder."""
+    out = tmp_path / "proj"
+    before = _old_report(out)
+    names = ("report.html", "figures", "report.json")
+    pid = os.fork()
+    if pid == 0:  # the job, killed
+        try:
+            job = so.FolderOutputs(out, names)
+            stage = job.begin()
+            (stage / "figures").mkdir()
+            (stage / "figures" / "new.png").write_bytes(b"new figure")
+            (stage / "report.html").write_text("new page\n")
+            (stage / "report.json").write_text('{"schema": "interreality.report", "n": 2}\n')
+            if killed_after == 0:
+                _kill_self()
+            real, n = so.swap_in, [0]
+
+            def counting(a, b):
+                real(a, b)
+                n[0] += 1
+                if n[0] == killed_after:
+                    _kill_self()
+
+            so.swap_in = counting
+            job.commit()
+        finally:
+            os._exit(3)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == 9
+    now = _files(out)
+    assert now[out / "notes.txt"] == b"mine\n"
+    figs = sorted(p.name for p in (out / "figures").iterdir())
+    assert figs in (["old.png"], ["new.png"])  # one whole folder, never a mixture
+    if killed_after == 0:
+        assert {p: b for p, b in now.items() if ".new-outputs." not in str(p)} == before
+    assert json.loads((out / "report.json").read_text())["schema"] == "interreality.report"
+    job = so.FolderOutputs(out, names)
+    assert len(job.stale()) == 1
+    job.begin()
+    assert job.stale() == [] and len(list(out.glob(".new-outputs.*"))) == 1  # only its own
+    job.discard()
+    expected = ["figures", "notes.txt", "report.json"] + (["report.html"] if killed_after else [])
+    assert sorted(os.listdir(out)) == sorted(expected)
+
+
+def test_folder_outputs_commit_swaps_each_and_relocates_paths(tmp_path):
+    out = tmp_path / "proj"
+    _old_report(out)
+    (out / "data").mkdir()
+    (out / "data" / "run.csv").write_text("# interreality run\n")  # ours, not written again
+    job = so.FolderOutputs(out, ("figures", "data", "report.json"))
+    stage = job.begin()
+    (stage / "figures").mkdir()
+    (stage / "figures" / "new.png").write_bytes(b"png")
+    side = {"software": "interreality", "rig": str(stage / "figures" / "new.png")}
+    (stage / "figures" / "x.json").write_text(json.dumps(side))
+    content = {"figures": [stage / "figures" / "new.png"], "cmd": f"--calibration {stage}/c.json"}
+    assert job.relocate(content) == {
+        "figures": [out / "figures" / "new.png"],
+        "cmd": f"--calibration {out}/c.json",
+    }
+    assert job.relocate_files() == 1
+    atomic_write_json(stage / "report.json", {"schema": "interreality.report", "n": 2})
+    assert job.commit() == ["figures", "report.json"]
+    assert sorted(os.listdir(out)) == ["figures", "notes.txt", "report.json"]  # old data/ gone
+    assert json.loads((out / "figures" / "x.json").read_text())["rig"] == str(
+        out / "figures" / "new.png"
+    )
+    assert json.loads((out / "report.json").read_text())["n"] == 2
+
+
+# -- replacing a folder in one step (swap_in) -------------------------------------------------
+
+
+def _tree(p: Path, mark: str) -> None:
+    p.mkdir()
+    for i in range(3):
+        (p / f"f{i}").write_text(mark)
+
+
+def _whole(p: Path):
+    """ "old" or "new" when ``p`` is one whole tree of `_tree`, else None."""
+    try:
+        marks = [f.read_text() for f in sorted(p.iterdir())]
+    except OSError:
+        return None
+    return marks[0] if len(marks) == 3 and len(set(marks)) == 1 else None
+
+
+_STEPS = ("_rename", "exchange_paths", "_unlink_quiet")
+
+
+def _swap_killed_after(k: int, new: Path, final: Path) -> None:
+    """swap_in(new, final) in a child process that dies (os._exit) right after its k-th step."""
+    pid = os.fork()
+    if pid == 0:
+        try:
+            count = [0]
+
+            def dying(real):
+                def step(*a):
+                    r = real(*a)
+                    count[0] += 1
+                    if count[0] == k:
+                        os._exit(0)
+                    return r
+
+                return step
+
+            for name in _STEPS:
+                setattr(so, name, dying(getattr(so, name)))
+            so.swap_in(new, final)
+        finally:
+            os._exit(0)
+    os.waitpid(pid, 0)
+
+
+def _exchange_works(tmp_path) -> bool:
+    a, b = tmp_path / "xa", tmp_path / "xb"
+    a.write_text("a")
+    b.write_text("b")
+    ok = so.exchange_paths(a, b)
+    a.unlink()
+    b.unlink()
+    return ok
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "fallback"])
+def test_swap_in_a_folder_is_whole_at_every_step_and_every_kill(tmp_path, monkeypatch, exchange):
+    """After each step of swap_in (and in a child killed after each step) the final path holds
+    the old or the new tree, whole, and the partial name never holds the old one. With
+    renameat2 the path exists at every step; the fallback's documented window (two renames)
+    is the one step at which it does not, and the old tree is then whole beside it."""
+    if exchange and not _exchange_works(tmp_path):
+        pytest.skip("this file system has no RENAME_EXCHANGE")
+    if not exchange:
+        monkeypatch.setattr(so, "exchange_paths", lambda a, b: False)
+    final, new = tmp_path / "s.zarr", tmp_path / "s.zarr.partial.zarr"
+    seen = []
+    for name in _STEPS:
+        real = getattr(so, name)
+
+        def probe(*a, _real=real):
+            r = _real(*a)
+            seen.append((_whole(final), _whole(new)))
+            return r
+
+        monkeypatch.setattr(so, name, probe)
+    _tree(final, "old")
+    _tree(new, "new")
+    so.swap_in(new, final)
+    assert _whole(final) == "new" and os.listdir(tmp_path) == ["s.zarr"]
+    assert all(n in ("new", None) for _, n in seen)  # the partial name never holds "old"
+    states = [f for f, _ in seen]
+    assert set(states) <= ({"old", "new"} if exchange else {"old", "new", None})
+    assert (None in states) is (not exchange)
+    for k in range(1, len(seen) + 1):  # killed after step k
+        for p in tmp_path.iterdir():
+            so._unlink_quiet(p)
+        _tree(final, "old")
+        _tree(new, "new")
+        _swap_killed_after(k, new, final)
+        left = {p.name: _whole(p) for p in tmp_path.iterdir()}
+        if exchange or left.get("s.zarr"):
+            assert left["s.zarr"] in ("old", "new"), (k, left)
+        else:  # the fallback's window: the old tree whole beside, under a temporary name
+            assert [v for n, v in left.items() if n.endswith(".old.tmp")] == ["old"], (k, left)
+        assert left.get("s.zarr.partial.zarr") in (None, "new"), (k, left)
+        assert all(
+            n in ("s.zarr", "s.zarr.partial.zarr") or so._our_temporary(Path(n)) for n in left
+        )
 
 
 # -- atomic writes, full disks, symlinks (item 2) ---------------------------------------------
@@ -617,7 +815,7 @@ def test_report_force_refuses_a_foreign_file_inside_its_outputs(tmp_path, monkey
     code, _, err = cli(capsys, "report", "--out", "proj", "--force")
     assert code == 2 and "proj/data/mine.txt was not written by interreality" in err
     assert (tmp_path / "proj" / "data" / "mine.txt").read_text() == "mine\n"
-    assert not (tmp_path / "proj" / ".replaced").exists()
+    assert sorted(os.listdir(tmp_path / "proj")) == ["data", "report.json"]
 
 
 def test_our_outputs_are_recognised_and_others_not(tmp_path):
