@@ -363,7 +363,11 @@ def calibrate(
                 )
         if progress is not None:
             progress(n_done, len(paths), p)
-    warns = [dict(w, text=f"{f.source}: {w['text']}") for f in fits for w in f.warning_details]
+    warns = [
+        dict(w, text=w["text"] if w["text"].startswith(f.source) else f"{f.source}: {w['text']}")
+        for f in fits
+        for w in f.warning_details
+    ]
     for s in splits:
         if len(s["events"]) > 1:
             starts = ", ".join(f"{e['t_start_s']:.4g}" for e in s["events"])

@@ -231,7 +231,13 @@ def _rough_freq(t, x) -> float | None:
         return None
     tu = np.linspace(t[0], t[-1], n)
     xu = np.interp(tu, t, x)
-    xu = xu - np.polyval(np.polyfit(tu - tu[0], xu, 1), tu - tu[0])
+    import warnings
+
+    # an absurd clock (a time scale off by 1e300) overflows the trend's fit: the message
+    # about the clock follows, without numpy's warnings on stderr before it
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        xu = xu - np.polyval(np.polyfit(tu - tu[0], xu, 1), tu - tu[0])
     xu *= np.hanning(n)
     m = 4 * n
     spec = np.abs(np.fft.rfft(xu, m))

@@ -17,7 +17,7 @@ from scipy import stats
 
 from stability import AMPLITUDE_OF_INTEREST_RAD
 
-from .io import Recording
+from .io import Recording, RecordingError
 from .methods import (
     Estimate,
     frequency_guess,
@@ -273,9 +273,15 @@ def calibrate_recording(
     n = prep.t_s.size
     # The reference noise: the linear model's (re-estimated from its residuals).
     # Every model is scored at that one noise level, so that the likelihoods compare.
-    ref_fit, ref_noise = _fit_model(
-        prep, guess, "linear" if "linear" in models else models[0], prep.noise_rad
-    )
+    ref_model = "linear" if "linear" in models else models[0]
+    try:
+        ref_fit, ref_noise = _fit_model(prep, guess, ref_model, prep.noise_rad)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise RecordingError(
+            f"{rec.source}: the fit of the {ref_model} damping model diverged "
+            f"({' '.join(str(exc).split())[:80]}); expected a free decay sampled at "
+            "many points per period (check the clock: --time-unit, --time-scale, --sample-rate)"
+        ) from exc
     scored, failed = {}, {}
     for m in models:
         if m == ref_fit.model:

@@ -81,6 +81,11 @@ def _tuple_or_none(v):
     return tuple(v)
 
 
+#: Accepted sample intervals and seconds per time unit [s]: from a femtosecond to ten years
+#: (any clock outside is a typo, and one far outside overflows the fits).
+CLOCK_RANGE_S = (1e-15, 3.2e8)
+
+
 @dataclass(frozen=True)
 class ReadOptions:
     """How to read a recording.
@@ -163,11 +168,13 @@ class ReadOptions:
             raise RecordingError(
                 f"counts-per-rev: expected a whole number > 0, found {self.counts_per_rev!r}"
             )
+        lo, hi = CLOCK_RANGE_S
         if self.sample_rate_hz is not None and not (
-            math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0
+            math.isfinite(self.sample_rate_hz) and 1.0 / hi <= self.sample_rate_hz <= 1.0 / lo
         ):
             raise RecordingError(
-                f"sample-rate: expected a number > 0, found {self.sample_rate_hz!r}"
+                f"sample-rate: expected a number of Hz from {1 / hi:g} to {1 / lo:g}, found "
+                f"{self.sample_rate_hz!r}"
             )
         if not (math.isfinite(self.angle_scale) and self.angle_scale != 0):
             raise RecordingError(
@@ -182,10 +189,11 @@ class ReadOptions:
                 f"time-unit: expected one of {', '.join(TIME_UNITS)}, found {self.time_unit!r}"
             )
         if self.time_scale is not None and not (
-            math.isfinite(self.time_scale) and self.time_scale > 0
+            math.isfinite(self.time_scale) and lo <= self.time_scale <= hi
         ):
             raise RecordingError(
-                f"time-scale: expected seconds per unit, a number > 0, found {self.time_scale!r}"
+                f"time-scale: expected seconds per unit, a number from {lo:g} to {hi:g}, found "
+                f"{self.time_scale!r}"
             )
         for name in ("start_s", "stop_s"):
             v = getattr(self, name)
@@ -205,6 +213,13 @@ class ReadOptions:
     def seconds_per_unit(self) -> float:
         """Seconds per unit of the time column."""
         return float(self.time_scale) if self.time_scale is not None else TIME_UNITS[self.time_unit]
+
+    @property
+    def clock_flag(self) -> str:
+        """The flag that sets the clock of a file with a time column, for messages."""
+        if self.time_scale is not None:
+            return "--time-scale"
+        return "--time-unit" if self.time_unit != "s" else "the time column"
 
 
 @dataclass(frozen=True)
@@ -475,6 +490,7 @@ def _read_text(path: Path, opts: ReadOptions) -> list[Recording]:
     if ti is None:
         t_all = np.arange(len(df)) / opts.sample_rate_hz
         meta["time_source"] = f"sample rate {opts.sample_rate_hz:g} Hz"
+        meta["clock_flag"] = "--sample-rate"
     else:
         t_all = df[ti].to_numpy(np.float64)
         if opts.seconds_per_unit != 1.0:
@@ -531,6 +547,12 @@ def _finish(t, theta_raw, sig_raw, opts: ReadOptions, source: str, meta: dict) -
     theta = _to_rad(theta_raw, opts)
     sigma = None if sig_raw is None else np.abs(_to_rad(sig_raw, opts))
     meta["raw_angle_per_rad"] = 1.0 / (_to_rad(1.0, opts).item())
+    meta.setdefault("clock_flag", opts.clock_flag)
+    if t.size and not np.all(np.abs(t) < np.inf):  # a clock scaled past the float range
+        raise RecordingError(
+            f"{source}: {meta['clock_flag']}: the times overflow (reach {np.nanmax(np.abs(t)):g} "
+            "s); expected a sample rate or time unit that gives finite seconds"
+        )
     return Recording(t, theta, sigma, _resolution(opts), source, meta)
 
 
@@ -672,6 +694,29 @@ def _read_mat(path: Path, opts: ReadOptions) -> list[Recording]:
     return out
 
 
+#: Planned memory of reading a recording, per byte of the file [bytes]: the parsed columns
+#: (8 bytes a number, from at least 3 characters of text), the reader's buffers, the copies.
+READ_BYTES_PER_FILE_BYTE = 3.0
+
+
+def _check_reading_memory(p: Path) -> None:
+    """Refuse a recording whose reading would pass the planned-memory limit
+    (`stability.check_memory`; a MAT file by the sizes of its numeric variables too)."""
+    from stability import check_memory
+
+    size = p.stat().st_size
+    planned = READ_BYTES_PER_FILE_BYTE * size
+    if p.suffix.lower() == ".mat":
+        try:
+            from scipy.io import whosmat
+
+            cells = [math.prod(shape) for _, shape, _ in whosmat(str(p))]
+            planned = max(planned, 8.0 * sum(cells))
+        except Exception:  # not a MAT file after all: its reader says so
+            pass
+    check_memory(str(p), planned, f"reading a recording of {size} bytes")
+
+
 def read_recording(path, options: ReadOptions | None = None) -> list[Recording]:
     """Read one file into one or more recordings (one per MAT segment or group).
 
@@ -697,8 +742,11 @@ def read_recording(path, options: ReadOptions | None = None) -> list[Recording]:
         raise RecordingError(f"{p}: no such file")
     if p.is_dir():
         raise RecordingError(f"{p}: is a folder; expected a recording file")
+    if not p.is_file():
+        raise RecordingError(f"{p}: not a regular file (a device, a pipe); expected a recording")
     if not os.access(p, os.R_OK):
         raise RecordingError(f"{p}: cannot be read (permission denied)")
+    _check_reading_memory(p)
     fmt = opts.format
     if fmt == "auto":
         with open(p, "rb") as f:

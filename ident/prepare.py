@@ -478,11 +478,22 @@ def prepare_decay(
     dec = 1
     uniform = float(np.ptp(dts)) <= 0.01 * dtmed
     if fs > 2 * target_rate_hz and uniform and sig is None:
-        dec = int(fs / target_rate_hz + 1e-6)
+        dec = int(min(fs / target_rate_hz, 2.0**62) + 1e-6)
         # filter the whole recording's stretch around the event, keep what the
         # filter saw on both sides
         pad = min(i0, x.size - 1 - i1, 20 * dec)
         a, b = i0 - pad, i1 + pad
+        if b - a + 1 < 20 * dec:  # fewer than 20 samples would remain: not decimated
+            dec = 1
+    if dec > 1:
+        from stability import check_memory
+
+        # resample_poly's Kaiser filter has 20 dec + 1 taps (and firwin's work arrays)
+        check_memory(
+            rec.metadata.get("clock_flag") or f"the clock of {rec.source}",
+            8.0 * (4 * (20 * dec + 1) + 2 * (b - a + 1)),
+            f"a decimation by {dec} of {b - a + 1} samples",
+        )
         xf = signal.resample_poly(x[a : b + 1] - offset, 1, dec, padtype="line") + offset
         orig = a + np.arange(xf.size) * dec
         edge = 0 if pad >= 20 * dec else 20 * dec

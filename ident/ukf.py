@@ -44,6 +44,11 @@ DAMPING_MODELS = ("linear", "quadratic", "coulomb")
 I_TH, I_OM, I_BETA, I_W0, I_OFF, I_C = range(6)
 
 
+#: Most fifth-order steps per sample interval: more means the interval spans over 2000
+#: periods, which no sampling of a swing resolves (a diverging filter's sigma point).
+MAX_SUBSTEPS = 100_000
+
+
 @numba.njit(cache=True)
 def propagate(th, om, dt, beta, w0, cq, cc):
     """Advance the free pendulum by dt with fifth-order steps, omega_0 h <= 0.15.
@@ -51,9 +56,13 @@ def propagate(th, om, dt, beta, w0, cq, cc):
     Returns
     -------
     (float, float)
-        theta [rad], theta' [rad/s].
+        theta [rad], theta' [rad/s]; NaN when the step would take more than
+        `MAX_SUBSTEPS` substeps (the interval spans thousands of periods).
     """
-    n = max(1, int(math.ceil(abs(w0) * dt / 0.15)))
+    steps = abs(w0) * dt / 0.15
+    if not steps <= MAX_SUBSTEPS:  # NaN too
+        return math.nan, math.nan
+    n = max(1, int(math.ceil(steps)))
     h = dt / n
     w2 = w0 * w0
     for _ in range(n):

@@ -14,6 +14,7 @@ names that command.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import sys
@@ -48,6 +49,7 @@ from stability import (
     default_output_path,
     foreign_files,
     grid_axis,
+    no_space,
     read_calibration,
     sampled_boundaries,
     sha256_file,
@@ -239,6 +241,8 @@ class ReportResult(ResultDisplay):
         }
 
 
+_NO_SPACE = "no space left on device writing "
+
 _OUTPUTS = ("report.html", "report.pdf", "report.json", "figures", "data", "experiment")
 
 
@@ -395,8 +399,15 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
             t0,
             log,
         )
-    except BaseException:
+    except OSError as exc:
+        where = exc.filename or str(exc.strerror or "").removeprefix(_NO_SPACE)
+        where = outputs.relocate(str(where))  # named by its place in the report folder
         outputs.discard()  # the old report was never moved: it is whole
+        if exc.errno == errno.ENOSPC:
+            raise no_space(where) from exc
+        raise
+    except BaseException:
+        outputs.discard()
         raise
     finally:
         if emulator is not None:

@@ -91,6 +91,42 @@ def _nothing(root: Path):
     pass
 
 
+def _with_env(setup, **env):
+    """``setup``, then the environment variables the case runs with."""
+
+    def make(root: Path):
+        setup(root)
+        return env
+
+    return make
+
+
+def _ours(name, body=None):
+    return _file(name, json.dumps(body or {"software": "interreality", "beta": 0.45}) + "\n")
+
+
+def _symlink_to_foreign(name):
+    def make(root: Path):
+        _foreign_dir(root)
+        (root / name).symlink_to(root / "d")
+
+    return make
+
+
+def _store_holding(name):
+    def make(root: Path):
+        (root / "s").mkdir()
+        _ours(f"s/{name}")(root)
+
+    return make
+
+
+def _angle_column(root: Path):
+    t = np.arange(0, 10, 0.02)
+    y = 0.3 * np.exp(-0.3 * t) * np.cos(2 * np.pi * 1.2 * t)
+    (root / "y.txt").write_text("theta\n" + "".join(f"{v}\n" for v in y))
+
+
 def _decay_text(root: Path):
     t = np.arange(0, 10, 0.02)
     y = 0.3 * np.exp(-0.3 * t) * np.cos(2 * np.pi * 1.2 * t)
@@ -224,6 +260,52 @@ CASES = [
     ("calibrate a record of a coupled run", _coupled_record,
      ["calibrate", "r.csv", "--out", "c.json"], 2, "a record of a coupled run",
      ["r.csv", "r.json"], ["c.json"]),
+    # -- an output never overwrites an input of the same command (audit)
+    ("run --out whose sidecar is the --calibration", _ours("r.json"),
+     [*RUN, "--calibration", "r.json", "--out", "r.csv", "--force"], 2,
+     "its sidecar r.json is also --calibration r.json", ["r.json"], ["r.csv"]),
+    ("record-decay --out whose sidecar is the --calibration", _ours("d.json"),
+     ["record-decay", "--duration", "2", "--calibration", "d.json", "--out", "d.csv", "--force"],
+     2, "its sidecar d.json is also --calibration d.json", ["d.json"], ["d.csv"]),
+    ("calibrate --out the recording's sidecar", _coupled_record,
+     ["calibrate", "r.csv", "--out", "r.json", "--force"], 2, "is also the sidecar of FILE r.csv",
+     ["r.csv", "r.json"], []),
+    ("tongue --csv the --calibration", _ours("c.json"),
+     ["tongue", "--calibration", "c.json", "--csv", "./c.json", "--force"], 2,
+     "--csv ./c.json: is also --calibration c.json", ["c.json"], []),
+    ("response --out the --calibration", _ours("c.json"),
+     ["response", "--abar", "0.2", "--wbar", "1", "--calibration", "c.json", "--out", "c.json",
+      "--force"], 2, "is also --calibration c.json", ["c.json"], []),
+    ("check-rig --out the --calibration", _ours("c.json"),
+     ["check-rig", "--calibration", "c.json", "--out", "c.json", "--force"], 2,
+     "is also --calibration c.json", ["c.json"], []),
+    ("identify --out the --campaign", _ours("c.json"),
+     ["identify", "--campaign", "c.json", "--out", "c.json", "--force"], 2,
+     "is also --campaign c.json", ["c.json"], []),
+    ("report --out the --calibration", _ours("c.json"),
+     ["report", "--calibration", "c.json", "--out", "c.json", "--force"], 2,
+     "is also --calibration c.json", ["c.json"], []),
+    ("sweep --out a store holding the --calibration", _store_holding("cal.json"),
+     [*QUICK_SWEEP, "--calibration", "s/cal.json", "--out", "s", "--force"], 2,
+     "--out s: holds --calibration s/cal.json", ["s/cal.json"], ["s.partial.zarr"]),
+    ("sweep --force on a symlink to a foreign folder", _symlink_to_foreign("s"),
+     [*QUICK_SWEEP, "--out", "s", "--force"], 2, "--out s: not an output of interreality",
+     ["d/keep/a.txt"], ["d/zarr.json", "s.partial.zarr"]),
+    ("report --force on a symlink to a foreign folder", _symlink_to_foreign("proj"),
+     ["report", "--out", "proj", "--force"], 2, "--out proj: a symbolic link",
+     ["d/keep/a.txt"], ["d/figures", "d/report.json"]),
+    # -- calibrate's sizes and clocks (audit)
+    ("calibrate --sample-rate 1e-300", _angle_column,
+     ["calibrate", "y.txt", "--sample-rate", "1e-300", "--accept-implausible"], 2,
+     "--sample-rate: expected a number of Hz from", ["y.txt"], ["calibrations"]),
+    ("calibrate --time-scale 1e-320", _decay_text,
+     ["calibrate", "x.txt", "--time-scale", "1e-320", "--accept-implausible"], 2,
+     "--time-scale: expected seconds per unit, a number from 1e-15", ["x.txt"], ["calibrations"]),
+    ("calibrate /dev/zero", _nothing, ["calibrate", "/dev/zero"], 2,
+     "/dev/zero: not a regular file", [], ["calibrations"]),
+    ("calibrate a recording larger than the memory limit", _with_env(_decay_text,
+     INTERREALITY_MAX_MEMORY="16k"), ["calibrate", "x.txt", "--out", "c.json"], 2,
+     "x.txt: reading a recording of", ["x.txt"], ["c.json"]),
     ("report --experiment a header-only record", _header_only,
      ["report", "--experiment", "h.csv", "--out", "rep"], 2, "holds no samples",
      ["h.csv", "h.json"], []),
@@ -246,7 +328,8 @@ def test_fault_matrix(
     case, setup, argv, status, fragment, kept, absent, tmp_path, monkeypatch, capsys
 ):
     monkeypatch.chdir(tmp_path)
-    setup(tmp_path)
+    for k, v in (setup(tmp_path) or {}).items():
+        monkeypatch.setenv(k, v)
     before = _snapshot(tmp_path, kept)
     code, out, err = cli(capsys, *argv)
     assert code == status, err
@@ -834,3 +917,52 @@ def test_our_outputs_are_recognised_and_others_not(tmp_path):
         (tmp_path / f"g{ext}").write_bytes(b"not ours")
         assert not written_by_us(tmp_path / f"g{ext}")
     assert foreign_files(tmp_path) == [tmp_path / f"g{e}" for e in (".pdf", ".png", ".svg")]
+
+
+# -- calibrate's sizes (item 5) ---------------------------------------------------------------
+
+
+def _decay_recording(rate_hz: float, duration_s: float, meta=None):
+    from ident import Recording
+
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    y = 0.3 * np.exp(-0.3 * t) * np.cos(2 * np.pi * 1.2 * t)  # beta 0.3 1/s, f_r 1.2 Hz
+    return Recording(t, y, None, None, "decay.txt", dict(meta or {}))
+
+
+def test_calibrate_decimation_is_checked_before_it_is_allocated(monkeypatch):
+    """A 100 kHz decay is decimated by 1000 (scipy's resample_poly, a 20001-tap filter): with
+    the limit below its plan the request is refused naming the flag that set the clock; a
+    clock so fast that fewer than 20 samples would remain (a decimation of 1e10, 149 GiB of
+    filter before) is not decimated at all."""
+    from ident import prepare_decay
+
+    monkeypatch.setenv("INTERREALITY_MAX_MEMORY", "1M")
+    rec = _decay_recording(1e5, 12.0, {"clock_flag": "--sample-rate"})
+    with pytest.raises(so.MemoryLimitError, match=r"--sample-rate: a decimation by 1000 of \d+ "):
+        prepare_decay(rec)
+    fast = _decay_recording(100.0, 20.0)
+    fast = type(fast)(
+        fast.t_s * 1e-10,
+        *[getattr(fast, k) for k in ("theta_rad", "sigma_rad")],
+        None,
+        "decay.txt",
+        {},
+    )
+    assert prepare_decay(fast).decimation == 1
+
+
+def test_report_full_disk_names_the_report_file_and_keeps_the_old(tmp_path, monkeypatch):
+    import reports.report as rr
+
+    out = tmp_path / "proj"
+    before = _old_report(out)
+
+    def full(req, grids, outputs, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(outputs.stage / "report.pdf"))
+
+    monkeypatch.setattr(rr, "_report", full)
+    with pytest.raises(OSError) as e:
+        rr.make_report(rr.ReportRequest(out=str(out), force=True, emulate=False))
+    assert e.value.strerror == f"no space left on device writing {out / 'report.pdf'}"
+    assert _files(out) == before
