@@ -70,7 +70,7 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
         "--json",
     ]
     # rows of 400 points: the local executor computes eleven rows at a time
-    # (rig.grid.GROUP_POINTS) and writes them tile by tile, so a kill after the
+    # (rig.executors.GROUP_POINTS) and writes them tile by tile, so a kill after the
     # first tile lands while rows are still to be computed
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     t = time.time()
