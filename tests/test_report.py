@@ -46,19 +46,19 @@ FIGURES = {}
 def quick(tmp_path_factory):
     import reports.compose as compose
 
-    real = compose._figures
+    real = compose.report_figures
 
     def catch(*args, **kwargs):
         figs = real(*args, **kwargs)
         FIGURES.update({name: fig for name, (fig, _) in figs.items()})
         return figs
 
-    compose._figures = catch
+    compose.report_figures = catch
     try:
         out = tmp_path_factory.mktemp("report") / "r"
         code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json", "-v")
     finally:
-        compose._figures = real
+        compose.report_figures = real
     assert code == 0, err
     d = json.loads(so)
     return d, json.loads(Path(d["data"]).read_text()), err
