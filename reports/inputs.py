@@ -1,5 +1,8 @@
 """The report's inputs, recognised from their metadata and checked against each other.
 
+`read_inputs` reads every input of a report request before anything is
+computed (`ReportInputs`).
+
 A run record (CSV with its JSON sidecar) or a sweep store (Zarr folder, or
 NetCDF file) says in its metadata which backend made it: a serial device
 (hardware, or the emulator on a pseudo-terminal) or the sim backend, with or
@@ -18,8 +21,17 @@ from pathlib import Path
 import numpy as np
 
 from rig import STATE_CODES, SimOptions, open_sweep, read_record
+from stability import read_calibration
 
-__all__ = ["ReportInput", "InputError", "load_input", "parameter_mismatch", "CHECKED_PARAMETERS"]
+__all__ = [
+    "ReportInput",
+    "InputError",
+    "load_input",
+    "parameter_mismatch",
+    "CHECKED_PARAMETERS",
+    "ReportInputs",
+    "read_inputs",
+]
 
 #: Parameters that must agree between an input and the report (relative 1e-9).
 CHECKED_PARAMETERS = ("beta", "f_r", "dt")
@@ -230,3 +242,59 @@ def parameter_mismatch(inp: ReportInput, parameters: dict) -> list[str]:
 
 def _one(exc) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
+
+
+@dataclass(frozen=True)
+class ReportInputs:
+    """A report's inputs, read and checked before anything is computed.
+
+    Attributes
+    ----------
+    calibration : stability.Calibration or None
+        The ``--calibration`` file.
+    experiments : list of ReportInput
+        The ``--experiment`` inputs that are not decays.
+    sweep : ReportInput or None
+        The ``--sweep`` store.
+    decays : list of str
+        The decay recordings (``--decay``, and decay records given as experiments).
+    notes : list of str
+        What reading them found (a decay given as an experiment).
+    """
+
+    calibration: object | None
+    experiments: list
+    sweep: ReportInput | None
+    decays: list
+    notes: list = field(default_factory=list)
+
+
+def read_inputs(req) -> ReportInputs:
+    """Read and check every input of ``req`` (a `reports.report.ReportRequest`).
+
+    Raises
+    ------
+    reports.inputs.InputError
+        An input that cannot be used (missing, corrupt, a run record given as ``--sweep``).
+    """
+    cal = None
+    if req.calibration:
+        try:
+            cal = read_calibration(req.calibration)
+        except ValueError as exc:
+            raise InputError(f"--{exc}") from None
+    exps = [load_input(p, "--experiment") for p in req.experiments]
+    given_sweep = load_input(req.sweep, "--sweep") if req.sweep else None
+    if given_sweep is not None and given_sweep.kind != "store":
+        raise InputError(f"--sweep {req.sweep}: expected a sweep store, found a run record")
+    decays = list(req.decays)
+    notes = []
+    for e in list(exps):
+        if e.kind == "decay":
+            decays.append(e.path)
+            exps.remove(e)
+            notes.append(f"{Path(e.path).name}: a decay record, used for the calibration")
+    for d in req.decays:
+        if not Path(d).exists():
+            raise InputError(f"--decay {d}: no such file")
+    return ReportInputs(cal, exps, given_sweep, decays, notes)

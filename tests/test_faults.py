@@ -587,13 +587,13 @@ def test_a_host_that_falls_behind_slows_the_emulator_clock(monkeypatch, tmp_path
 
 @pytest.mark.slow
 def test_a_failed_section_is_reported_and_the_rest_produced(tmp_path, monkeypatch, capsys):
-    import reports.report as rr
+    import reports.stages as stages
     from rig import RigFault
 
     def busy(*a, **k):
         raise RigFault("the device's watchdog stopped it at sample 120 (no drive commands)", None)
 
-    monkeypatch.setattr(rr, "run_emulated_experiment", busy)
+    monkeypatch.setattr(stages, "run_emulated_experiment", busy)
     out = tmp_path / "r"
     code, so_, err = cli(capsys, "report", "--quick", "--out", str(out), "--json")
     assert code == 1

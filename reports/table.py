@@ -1,0 +1,239 @@
+"""The report's comparison: wbar_c per abar from theory, simulation and experiment.
+
+`compare` is the stage: `critical_table` gathers per abar the continuous
+and sampled theory's edges, the simulated (refined) and the experimental
+edges and their differences; `calibrated_theory` computes the sampled
+theory at the calibrated pendulum and the rig's delay, on the experiment's
+wbar axis, with the gaps of the experimental edges to the nominal and the
+calibrated theory; `add_calibrated_columns` adds it to the table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stability import critical_wbar, sampled_boundaries
+
+__all__ = ["Comparison", "compare", "critical_table", "calibrated_theory"]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The comparison stage's results.
+
+    Attributes
+    ----------
+    table : list of dict
+        `critical_table` rows with the calibrated columns.
+    theory_calibrated : dict or None
+        `calibrated_theory` (None without a calibration).
+    edge_gaps : dict
+        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n"}.
+    """
+
+    table: list
+    theory_calibrated: dict | None
+    edge_gaps: dict
+
+
+def compare(prm, calib, delay_steps: int, theory_d: dict, sim_rows, exp_sets) -> Comparison:
+    """The table and the calibrated theory of a report.
+
+    Parameters
+    ----------
+    prm : reports.stages.ReportParameters
+    calib : calibration or None
+        The decays' calibration, else the calibration file's (its beta, f_r).
+    delay_steps : int
+        The rig's actuator delay [loop steps].
+    theory_d : dict
+        The theory's JSON (`stability.TongueResult.to_dict`).
+    sim_rows : list of dict
+        The simulated edges (`rig.sweep_summary`'s ``boundaries``).
+    exp_sets : dict
+        `reports.experiment_sets.experiment_sets` of the used experiments.
+    """
+    theory_cal, gaps = calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets)
+    table = critical_table(theory_d, sim_rows, exp_sets, prm)
+    add_calibrated_columns(table, prm, calib, delay_steps)
+    return Comparison(table, theory_cal, gaps)
+
+
+def _f(x):
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+def _theory_edges(abars, prm) -> dict:
+    """abar -> (continuous low, high, sampled low, high) at the report's parameters."""
+    if len(abars) == 0:
+        return {}
+    a = np.asarray(sorted(abars), float)
+    cont = critical_wbar(a, prm.beta, prm.f_r)
+    samp = sampled_boundaries(a, prm.beta, prm.f_r, prm.dt)
+    return {
+        round(float(x), 9): (
+            _f(cont.wbar_low[k]),
+            _f(cont.wbar_high[k]),
+            _f(samp.wbar_low[k]),
+            _f(samp.wbar_high[k]),
+        )
+        for k, x in enumerate(a)
+    }
+
+
+def calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
+    """The sampled theory at the calibrated pendulum and the rig's delay, and the edge gaps.
+
+    The experiment's virtual pendulum runs at the nominal beta and sets omega_v =
+    wbar 2 pi f_r(nominal); the real pendulum has the calibrated beta_r and f_r.
+    The loop's spectrum depends on omega_v and omega_r, so the calibrated edges,
+    found at f_r(calibrated) as wbar_cal = omega_v / omega_r(calibrated), are given
+    on the experiment's axis: wbar = wbar_cal f_r(calibrated) / f_r(nominal).
+
+    Returns
+    -------
+    (dict or None, dict)
+        ``theory_calibrated`` (None without a calibration) and ``edge_gaps``:
+        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n"}
+        of |experiment - theory| over the experimental edges (sampled theory).
+    """
+    empty = {"max": None, "median": None, "n": 0}
+    gaps = {"experiment_vs_nominal": dict(empty), "experiment_vs_calibrated": dict(empty)}
+    if calib is None:
+        return None, gaps
+    beta_v, f_nom, dt = prm.beta, prm.f_r, prm.dt
+    beta_r, f_cal = float(calib.beta), float(calib.f_r)
+    scale = f_cal / f_nom
+    abar = np.array([r["abar"] for r in theory_d["boundaries"]], float)
+
+    def edges(a):
+        s = sampled_boundaries(a, beta_v, f_cal, dt, delay_steps=delay_steps, beta_r=beta_r)
+        c = critical_wbar(a, beta_v, f_cal, beta_r=beta_r)
+        return s, c
+
+    def rows(b, a):
+        out = []
+        for k, x in enumerate(a):
+            lo, hi = b.wbar_low[k], b.wbar_high[k]
+            out.append(
+                {
+                    "abar": float(x),
+                    "wbar_low": _f(lo * scale) if np.isfinite(lo) else None,
+                    "wbar_high": _f(hi * scale) if np.isfinite(hi) else None,
+                    "edge": b.edge[k],
+                }
+            )
+        return out
+
+    s, c = edges(abar)
+    theory_cal = {
+        "beta": beta_v,
+        "beta_r": beta_r,
+        "f_r": f_cal,
+        "f_r_nominal": f_nom,
+        "dt": dt,
+        "delay_steps": int(delay_steps),
+        "damping_model": getattr(calib, "damping_model", None),
+        "wbar_axis": "experiment: omega_v / (2 pi f_r nominal)",
+        "boundaries": rows(s, abar),
+        "continuous": rows(c, abar),
+    }
+    exp_rows = [r for st in exp_sets["stores"] for r in st["edges"]]
+    if exp_rows:
+        a = np.array(sorted({float(r["abar"]) for r in exp_rows}), float)
+        nom = sampled_boundaries(a, beta_v, f_nom, dt)
+        cal_s, _ = edges(a)
+        idx = {round(float(x), 9): k for k, x in enumerate(a)}
+        dn, dc = [], []
+        for r in exp_rows:
+            k = idx[round(float(r["abar"]), 9)]
+            for side, lo_hi in (("wbar_low", 0), ("wbar_high", 1)):
+                e = r.get(side)
+                tn = (nom.wbar_low, nom.wbar_high)[lo_hi][k]
+                tc = (cal_s.wbar_low, cal_s.wbar_high)[lo_hi][k] * scale
+                if e is None or not (np.isfinite(tn) and np.isfinite(tc)):
+                    continue
+                dn.append(abs(e - tn))
+                dc.append(abs(e - tc))
+        for key, d in (("experiment_vs_nominal", dn), ("experiment_vs_calibrated", dc)):
+            if d:
+                gaps[key] = {"max": float(max(d)), "median": float(np.median(d)), "n": len(d)}
+    return theory_cal, gaps
+
+
+def add_calibrated_columns(table, prm, calib, delay_steps) -> None:
+    """Per table row: ``calibrated_low/high`` (the sampled theory at the calibrated
+    pendulum and the rig's delay, on the experiment's axis) and
+    ``experiment_minus_calibrated_low/high``; None without a calibration."""
+    if not table:
+        return
+    a = np.array([r["abar"] for r in table], float)
+    if calib is None:
+        lo = hi = np.full(a.size, np.nan)
+    else:
+        s = sampled_boundaries(
+            a,
+            prm.beta,
+            float(calib.f_r),
+            prm.dt,
+            delay_steps=delay_steps,
+            beta_r=float(calib.beta),
+        )
+        scale = float(calib.f_r) / prm.f_r
+        lo, hi = s.wbar_low * scale, s.wbar_high * scale
+    for k, row in enumerate(table):
+        for side, v in (("low", lo[k]), ("high", hi[k])):
+            c = _f(v) if np.isfinite(v) else None
+            row[f"calibrated_{side}"] = c
+            row[f"experiment_minus_calibrated_{side}"] = _diff(row[f"experiment_{side}"], c)
+
+
+def critical_table(theory_d, sim_rows, exp_sets, prm) -> list[dict]:
+    """wbar_c per abar: continuous, sampled, simulation, experiment, and differences.
+
+    The theory's columns are the theory's own rows where its grid has the abar
+    (a computation here for the others).
+    """
+    sim = {round(r["abar"], 9): r for r in sim_rows}
+    exp = {}
+    for s in exp_sets["stores"]:
+        for r in s["edges"]:
+            exp.setdefault(round(r["abar"], 9), (r, s["label"]))
+    abars = sorted({*sim, *exp})
+    abars = [a for a in abars if a > 0]
+    if not abars:
+        return []
+    known = {}
+    for c, b in zip(theory_d["continuous"], theory_d["boundaries"], strict=True):
+        known[round(b["abar"], 9)] = (c["wbar_low"], c["wbar_high"], b["wbar_low"], b["wbar_high"])
+    known.update(_theory_edges([a for a in abars if a not in known], prm))
+    rows = []
+    for ab in abars:
+        row = {"abar": ab}
+        for k, side in enumerate(("low", "high")):
+            c = known[ab][k]
+            s = known[ab][2 + k]
+            m = sim.get(ab, {}).get(f"wbar_{side}")
+            e = exp.get(ab, ({}, None))[0].get(f"wbar_{side}")
+            row.update(
+                {
+                    f"continuous_{side}": c,
+                    f"sampled_{side}": s,
+                    f"simulation_{side}": m,
+                    f"experiment_{side}": e,
+                    f"sampled_minus_continuous_{side}": _diff(s, c),
+                    f"simulation_minus_sampled_{side}": _diff(m, s),
+                    f"experiment_minus_sampled_{side}": _diff(e, s),
+                    f"experiment_minus_simulation_{side}": _diff(e, m),
+                }
+            )
+        row["experiment_source"] = exp.get(ab, ({}, None))[1]
+        row["simulation_edge"] = sim.get(ab, {}).get("edge")
+        rows.append(row)
+    return rows
+
+
+def _diff(a, b):
+    return None if a is None or b is None else float(a - b)
