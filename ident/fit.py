@@ -160,7 +160,10 @@ class FitResult:
             "noise_rad": self.noise_rad,
             "uncertainty_inflation": self.inflation,
             "samples": self.samples,
-            "release_s": self.prep.t0_s,
+            # when the pendulum was let go (its largest turning point), the meaning of
+            # release_s everywhere (stability.records); the fit runs fit_start_s..fit_end_s
+            "release_s": self.prep.t0_s + float(self.prep.peak_t_s[0]),
+            "fit_start_s": self.prep.t0_s,
             "fit_end_s": self.prep.t0_s + float(self.prep.t_s[-1]),
             "decimation": self.prep.decimation,
             "cycles": self.prep.n_cycles,

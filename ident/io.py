@@ -10,8 +10,8 @@ Formats:
   column. Read by pandas' C parser (a 1e7-line file in seconds).
 * ``mat``: MATLAB v5 files (scipy.io.loadmat): a variable, a row of it, and
   for a cell array the segments to use (their times from ``time_variable``).
-* the rig's own decay records (`rig.record` format), recognised by their
-  header; read without importing rig/. A record of a coupled run (drive not
+* the rig's own decay records (`stability.records`, the format's one
+  reader), recognised by their header. A record of a coupled run (drive not
   zero, or a sidecar of kind ``run``) is refused.
 
 What loggers write, handled here and said in ``Recording.metadata``:
@@ -44,13 +44,15 @@ The module holds every reader with the one `ReadOptions` they share (about
 from __future__ import annotations
 
 import io as _io
-import json
 import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from stability.outputs import complete_length, head_stream, partial_line_note
+from stability.records import is_record_header, read_record
 
 __all__ = [
     "RecordingError",
@@ -59,8 +61,6 @@ __all__ = [
     "read_recording",
     "TIME_UNITS",
 ]
-
-RIG_COLUMNS = ("n", "t_s", "theta_rad", "phi_rad", "fv_rad_s2", "fr_rad_s2", "drive_rad")
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 """Seconds per unit of each ``time_unit``."""
@@ -298,50 +298,11 @@ def _pick(name, spec, header, ncols, defaults, path):
     return header.index(spec)
 
 
-class _Head(_io.RawIOBase):
-    """The first ``limit`` bytes of a file, as a stream (a partial last line cut off)."""
-
-    def __init__(self, f, limit: int):
-        self._f, self._left = f, limit
-
-    def readable(self):
-        return True
-
-    def readinto(self, b):
-        if self._left <= 0:
-            return 0
-        n = self._f.readinto(memoryview(b)[: min(len(b), self._left)])
-        self._left -= n
-        return n
-
-
-def _complete_length(path: Path) -> tuple[int, bool]:
-    """Bytes up to and including the last line end, and whether a partial line follows."""
-    size = path.stat().st_size
-    if size == 0:
-        return 0, False
-    with open(path, "rb") as f:
-        f.seek(size - 1)
-        if f.read(1) == b"\n":
-            return size, False
-        pos = size
-        while pos > 0:
-            step = min(65536, pos)
-            pos -= step
-            f.seek(pos)
-            chunk = f.read(step)
-            k = chunk.rfind(b"\n")
-            if k >= 0:
-                return pos + k + 1, True
-    return 0, True
-
-
 def _first_lines(path: Path, limit: int, skip: int, nmax: int = 2):
     """The first ``nmax`` data lines after ``skip`` lines, and the physical line of each."""
     out = []
     with open(path, "rb") as f:
-        head = _Head(f, limit)
-        text = _io.TextIOWrapper(_io.BufferedReader(head), errors="strict")
+        text = _io.TextIOWrapper(head_stream(f, limit), errors="strict")
         try:
             for k, ln in enumerate(text):
                 if k < skip:
@@ -360,7 +321,7 @@ def _first_lines(path: Path, limit: int, skip: int, nmax: int = 2):
 def _bad_line(path: Path, limit: int, first_data: int, delim, ncols: int):
     """Locate the first line that is not numbers (error path only)."""
     with open(path, "rb") as f:
-        text = _io.TextIOWrapper(_io.BufferedReader(_Head(f, limit)), errors="replace")
+        text = _io.TextIOWrapper(head_stream(f, limit), errors="replace")
         for k, ln in enumerate(text):
             if k < first_data or not ln.strip() or ln.lstrip().startswith("#"):
                 continue
@@ -376,7 +337,7 @@ def _bad_line(path: Path, limit: int, first_data: int, delim, ncols: int):
 def _read_text(path: Path, opts: ReadOptions) -> list[Recording]:
     import pandas as pd
 
-    limit, partial = _complete_length(path)
+    limit, partial = complete_length(path)
     lines = _first_lines(path, limit, opts.skip_rows)
     if not lines:
         if partial:
@@ -394,8 +355,8 @@ def _read_text(path: Path, opts: ReadOptions) -> list[Recording]:
                 "(expected lines of numbers below it)"
             )
         first_data = lines[1][0]
-    if header and tuple(header[: len(RIG_COLUMNS)]) == RIG_COLUMNS:
-        return [_read_rig(path, opts, header, limit, partial, first_data)]
+    if header and is_record_header(header):
+        return [_read_rig(path, opts)]
     ncols = len(header) if header else len(_split(lines[0][1], delim))
     ti = _pick("time", opts.time_column, header, ncols, ("time", "t", "t_s", "time_s"), path)
     ai = _pick(
@@ -430,7 +391,7 @@ def _read_text(path: Path, opts: ReadOptions) -> list[Recording]:
     try:
         with open(path, "rb") as f:
             df = pd.read_csv(
-                _io.BufferedReader(_Head(f, limit)),
+                head_stream(f, limit),
                 sep=sep,
                 header=None,
                 skiprows=first_data,
@@ -470,7 +431,7 @@ def _read_text(path: Path, opts: ReadOptions) -> list[Recording]:
         "notes": [],
     }
     if partial:
-        meta["notes"].append("the last line had no line end (cut off): dropped")
+        meta["notes"].append(partial_line_note(path, limit))
     theta_all = df[ai].to_numpy(np.float64)
     if ti is None:
         t_all = np.arange(len(df)) / opts.sample_rate_hz
@@ -534,36 +495,22 @@ def _finish(t, theta_raw, sig_raw, opts: ReadOptions, source: str, meta: dict) -
     return Recording(t, theta, sigma, _resolution(opts), source, meta)
 
 
-def _read_rig(path: Path, opts: ReadOptions, header, limit, partial, first_data) -> Recording:
-    import pandas as pd
-
-    cols = [header.index(c) for c in ("t_s", "theta_rad", "drive_rad")]
+def _read_rig(path: Path, opts: ReadOptions) -> Recording:
+    """A free-decay record of the rig, read by the format's own reader (`stability.records`)."""
     try:
-        with open(path, "rb") as f:
-            df = pd.read_csv(
-                _io.BufferedReader(_Head(f, limit)),
-                header=None,
-                skiprows=first_data,
-                usecols=cols,
-                dtype=np.float64,
-                engine="c",
-            )
-    except (ValueError, pd.errors.ParserError) as exc:
+        rd = read_record(path)
+    except ValueError as exc:
         raise RecordingError(f"{path}: a run record that cannot be read ({exc})") from exc
-    t = df[cols[0]].to_numpy(np.float64)
-    theta = df[cols[1]].to_numpy(np.float64) * opts.angle_scale
-    drive = df[cols[2]].to_numpy(np.float64)
-    side = path.with_suffix(".json")
+    t = rd["t_s"]
+    theta = rd["theta_rad"] * opts.angle_scale
+    drive = rd["drive_rad"]
+    partial = bool(rd.notes)
     meta = {"format": "rig", "sidecar": None, "partial_last_line_dropped": partial, "notes": []}
-    if partial:
-        meta["notes"].append("the last line had no line end (cut off): dropped")
+    meta["notes"] += list(rd.notes)
     res = opts.resolution_rad
     kind = None
-    if side.exists():
-        try:
-            sc = json.loads(side.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise RecordingError(f"{side}: the record's sidecar is not JSON ({exc})") from exc
+    sc = rd.metadata
+    if sc:
         meta["sidecar"] = {
             k: sc.get(k)
             for k in ("kind", "backend", "backend_options", "parameters", "complete", "release_s")

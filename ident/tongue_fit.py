@@ -50,6 +50,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from stability.sampled import sampled_boundaries, sampled_edges_many
+from stability.states import INSIDE_STATES, STATES
 
 __all__ = [
     "STATES",
@@ -62,7 +63,6 @@ __all__ = [
 ]
 
 #: states a coupled run can end in (rig.classify's names)
-STATES = ("dual", "mixed", "undetermined", "runaway")
 
 #: parameter names of the internal vector u
 _NAMES = ("f_r_rel", "ln_beta_rel", "ln_a_r_scale", "ln_edge_width")
@@ -253,7 +253,7 @@ class _Model:
         self.w = data.wbar[keep]
         self.rows, self.row = np.unique(data.abar[keep], return_inverse=True)
         st = data.state[keep]
-        self.inside = np.isin(st, ("mixed", "runaway"))
+        self.inside = np.isin(st, INSIDE_STATES)
         self.outside = st == "dual"
         self.und = st == "undetermined"
         g, se = data.growth_per_s[keep], data.growth_se_per_s[keep]
@@ -507,10 +507,7 @@ def fit_tongue(
         raise ValueError(
             "runs: no usable coupled run (undetermined runs need a growth rate and its SE)"
         )
-    st = data.state[keep]
-    in_ = np.isin(st, ("mixed", "runaway")) | (
-        (st == "undetermined") & (data.growth_per_s[keep] > 0)
-    )
+    in_ = _inside(data, keep)
     if in_.all() or (~in_).all():
         side = "inside the tongue (mixed/runaway)" if in_.all() else "outside (dual)"
         raise ValueError(
@@ -608,6 +605,12 @@ def _fit_free(model, start, free):
     return u, f0, H, ok
 
 
+def _inside(data, keep) -> np.ndarray:
+    """Which usable runs are inside the tongue: mixed or runaway, or undetermined and growing."""
+    st = data.state[keep]
+    return np.isin(st, INSIDE_STATES) | ((st == "undetermined") & (data.growth_per_s[keep] > 0))
+
+
 def _width_floor(data, keep) -> float:
     """Half the median wbar step between neighbouring runs of a row on opposite sides.
 
@@ -615,10 +618,7 @@ def _width_floor(data, keep) -> float:
     > 0; the brackets are the neighbours (in wbar, within a row) whose sides
     differ; 0 when there is none.
     """
-    st = data.state[keep]
-    inside = np.isin(st, ("mixed", "runaway")) | (
-        (st == "undetermined") & (data.growth_per_s[keep] > 0)
-    )
+    inside = _inside(data, keep)
     w, a = data.wbar[keep], data.abar[keep]
     steps = []
     for row in np.unique(a):

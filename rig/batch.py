@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from stability import LoopParameters, initial_state, loop_lanes, parameter_vector, state_size
+from stability.states import STATE_CODES
 from stability.step import PAR_AR, PAR_AV, PAR_OMEGA_V2, STATE_PHI, W_ROWS, W_THETA
 
 from .classify import (
@@ -37,9 +38,6 @@ __all__ = [
     "point_inputs",
     "run_points",
 ]
-
-#: int8 codes of the states in datasets (flag_values / flag_meanings)
-STATE_CODES = {"dual": 0, "mixed": 1, "undetermined": 2, "runaway": 3}
 
 
 #: Points stepped together, stage by stage (`stability.loop_lanes`).

@@ -43,6 +43,7 @@ import numba
 import numpy as np
 
 from stability import PAPER
+from stability.states import STATE_CODES, STATES, state_name
 
 __all__ = [
     "STATES",
@@ -59,7 +60,8 @@ __all__ = [
     "settled_state",
 ]
 
-STATES = ("dual", "mixed", "undetermined", "runaway")
+
+_DUAL_CODE, _MIXED_CODE, _RUNAWAY_CODE = (STATE_CODES[k] for k in ("dual", "mixed", "runaway"))
 
 # layout of the classifier state
 _N = 0
@@ -521,17 +523,17 @@ def settle_code(cs, floor, window_s, rel_change, n_se):
         or -1 when the run must go on.
     """
     if cs[_RUNAWAY] != 0.0:
-        return 3
+        return _RUNAWAY_CODE
     if int(cs[_NBLOCKS]) < 1:
         return NOT_SETTLED
     amp = cs[_LAST_AMP]
     if not (amp >= floor):
-        return 0
+        return _DUAL_CODE
     g, se, m = _growth(cs, floor)
     if m < 3 or not math.isfinite(g) or not math.isfinite(se):
         return NOT_SETTLED
     if math.exp((abs(g) + n_se * se) * window_s) - 1.0 < rel_change:
-        return 1
+        return _MIXED_CODE
     return NOT_SETTLED
 
 
@@ -551,7 +553,4 @@ def settled_state(cs: np.ndarray, cfg: ClassifierConfig, rule: SettleRule, f_r_h
     str or None
     """
     code = settle_code(cs, cfg.floor_rad, rule.periods / f_r_hz, rule.rel_change, rule.n_se)
-    return None if code < 0 else _CODE_NAMES[code]
-
-
-_CODE_NAMES = {0: "dual", 1: "mixed", 3: "runaway"}
+    return None if code < 0 else state_name(code)

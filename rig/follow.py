@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .record import partial_record_path, sidecar_path
+from stability.records import partial_record_path, sidecar_path
 
 __all__ = ["RecordFollower", "writing_path"]
 

@@ -34,11 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from stability import LoopParameters, initial_state, parameter_vector, virtual_step
+from stability.records import RunRecord
 from stability.step import STATE_PHI, second_difference
 
 from .backends import Backend
 from .classify import ClassifierConfig, FinalState, StreamClassifier
-from .record import RunRecord
 
 __all__ = [
     "LoopConfig",

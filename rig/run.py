@@ -16,11 +16,18 @@ from pathlib import Path
 import numpy as np
 
 from stability import PAPER, LoopParameters, ResultDisplay, default_output_path, provenance
+from stability.records import (
+    RecordData,
+    RunRecord,
+    read_record,
+    release_time,
+    sidecar_path,
+    update_sidecar,
+)
 
 from .backends import SimOptions, make_backend
 from .classify import ClassifierConfig
 from .loop import LoopConfig, LoopResult, RigFault, run_loop
-from .record import RecordData, RunRecord, read_record, sidecar_path, update_sidecar
 
 __all__ = [
     "RunSpec",
@@ -358,27 +365,10 @@ def record_decay(spec: RunSpec, out=None, *, force: bool = False, on_sample=None
     cfg = spec.loop_config(zero_drive=True)
     with _no_empty_record(rec):
         result = run_loop(backend, spec.params, cfg, record=rec, on_sample=on_sample)
-    release = _release_time(path, backend.resolution_rad)
-    th = read_record(path)["theta_rad"]
+    rd = read_record(path)
+    th = rd["theta_rad"]
+    release = release_time(rd["t_s"], th, backend.resolution_rad)
     start = float(th[0]) if th.size and np.isfinite(th[0]) else None
     # where the pendulum really started: a serial device cannot be set to theta0
     update_sidecar(path, {"release_s": release, "theta_start_rad": start})
     return RunOutcome(spec, result, str(path), release, theta_start_rad=start)
-
-
-def _release_time(path, resolution) -> float | None:
-    """First time the angle leaves its starting value by more than 3 counts [s].
-
-    On hardware the recording is armed before the hand lets go; this is when
-    it did. A pendulum started displaced (the emulator's --theta0) is released
-    at t = 0.
-    """
-    from .record import read_record
-
-    d = read_record(path)
-    th, t = d["theta_rad"], d["t_s"]
-    if th.size < 2:
-        return None
-    thr = 3 * (resolution or 1e-3)
-    moved = np.nonzero(np.abs(th - th[0]) > thr)[0]
-    return None if moved.size == 0 else float(t[max(moved[0] - 1, 0)])

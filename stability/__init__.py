@@ -23,6 +23,8 @@ _MODULES = (
     "metadata",
     "outputs",
     "calibration",
+    "states",
+    "records",
     "step",
     "tongue",
     "sampled",

@@ -1,8 +1,10 @@
-"""The calibration file: its schema version and its reader.
+"""The calibration file: its schema version, its writer and its reader.
 
-Written by ``interreality calibrate`` (ident/), read here on the ground floor
-so that every command that takes ``--calibration FILE`` (tongue, run, ...)
-can use it without importing ident/. One schema serves the file and
+Made by ``interreality calibrate`` (ident/ computes it) and written and read
+here on the ground floor, the format's one module, so that every command
+that takes ``--calibration FILE`` (tongue, run, ...) can use it without
+importing ident/: `write_calibration` stamps the schema and its version,
+and writes atomically; `read_calibration` checks the content. One schema serves the file and
 ``calibrate --json``; ``interreality identify`` writes the same schema with
 the fields ``source`` ("tongue"), ``a_r_scale`` and ``delay_steps`` added
 (same version: a file without them is a decay calibration).
@@ -16,10 +18,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .metadata import sha256_file
-from .outputs import read_input_text
+from .outputs import atomic_write_json, read_input_text
 from .params import DampingModel
 
-__all__ = ["CALIBRATION_SCHEMA", "CALIBRATION_SCHEMA_VERSION", "Calibration", "read_calibration"]
+__all__ = [
+    "CALIBRATION_SCHEMA",
+    "CALIBRATION_SCHEMA_VERSION",
+    "Calibration",
+    "read_calibration",
+    "calibration_from_dict",
+    "write_calibration",
+]
 
 CALIBRATION_SCHEMA = "interreality.calibration"
 CALIBRATION_SCHEMA_VERSION = 1
@@ -85,6 +94,27 @@ def read_calibration(path) -> Calibration:
         d = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"calibration: {p}: expected a JSON calibration file ({exc})") from exc
+    return calibration_from_dict(d, p, sha256_file(p))
+
+
+def calibration_from_dict(d, path, sha256: str = "") -> Calibration:
+    """Check a calibration's content (the file's JSON object) and read it.
+
+    Parameters
+    ----------
+    d : dict
+        The calibration schema (`write_calibration`).
+    path : str or Path
+        Named in messages and kept in `Calibration.path`.
+    sha256 : str
+        The file's SHA-256 ("" for content not yet written).
+
+    Raises
+    ------
+    ValueError
+        As `read_calibration`.
+    """
+    p = Path(path)
     if not isinstance(d, dict) or d.get("schema") != CALIBRATION_SCHEMA:
         raise ValueError(
             f"calibration: {p}: expected schema {CALIBRATION_SCHEMA!r}, "
@@ -139,9 +169,47 @@ def read_calibration(path) -> Calibration:
         dm,
         str(d.get("damping_model", "linear")),
         str(p),
-        sha256_file(p),
+        sha256,
         dict(eq) if eq is not None else None,
         source=source,
         a_r_scale=float(scale),
         delay_steps=delay,
     )
+
+
+def write_calibration(path, d: dict) -> dict:
+    """Write a calibration file, the schema and its version stamped.
+
+    Parameters
+    ----------
+    path : str or Path
+        Replaced atomically (`stability.outputs.atomic_write_json`); whether
+        an existing file may be replaced is the caller's check
+        (`stability.outputs.check_replace`).
+    d : dict
+        The calibration (``ident.CalibrationResult.to_dict`` for a decay
+        calibration, the tongue fit's fields for ``interreality identify``),
+        JSON-able without NaN; ``schema`` and ``schema_version`` are set here.
+
+    Returns
+    -------
+    dict
+        What was written: ``d`` with ``schema`` and ``schema_version`` first.
+
+    Raises
+    ------
+    ValueError
+        ``d`` names another schema or version (nothing is written then).
+
+    Notes
+    -----
+    The content is checked when read (`read_calibration`), not here: a tongue
+    fit whose likelihood has no curvature is written with its sigmas null,
+    and said so by ``interreality identify``.
+    """
+    for k, want in (("schema", CALIBRATION_SCHEMA), ("schema_version", CALIBRATION_SCHEMA_VERSION)):
+        if d.get(k, want) != want:
+            raise ValueError(f"calibration: {k}: expected {want!r}, found {d[k]!r}")
+    out = {"schema": CALIBRATION_SCHEMA, "schema_version": CALIBRATION_SCHEMA_VERSION, **d}
+    atomic_write_json(path, out)
+    return out

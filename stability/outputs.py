@@ -20,6 +20,10 @@ Every floor writes files, so these rules live on the ground floor, once:
   on device writing PATH").
 - `read_input_text`: an input file (--calibration, --rig) is refused above
   `MAX_INPUT_BYTES`, or when it is not a regular file (a folder, /dev/zero).
+- `complete_length`, `head_stream`, `partial_line_note`: a file still being
+  written, or cut by a crash or a full disk, is read up to its last line
+  end; the partial last line is dropped and said, in the same words by
+  every reader (run records, free-decay recordings).
 - `check_memory`: every size a user gives is checked against the planned
   memory limit (`memory_limit_bytes`, 4 GiB unless the environment variable
   ``INTERREALITY_MAX_MEMORY`` says otherwise) before it is allocated.
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import io
 import json
 import os
 import secrets
@@ -55,6 +60,9 @@ __all__ = [
     "remove_ours",
     "no_space",
     "read_input_text",
+    "complete_length",
+    "head_stream",
+    "partial_line_note",
     "memory_limit_bytes",
     "check_memory",
     "format_bytes",
@@ -456,6 +464,74 @@ def read_input_text(path, what: str, limit: int = MAX_INPUT_BYTES) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ValueError(f"{what}: {p}: expected UTF-8 text ({exc.reason})") from None
+
+
+def complete_length(path) -> tuple[int, bool]:
+    """Bytes of ``path`` up to its last line end, and whether a partial line follows.
+
+    A record being written, or cut by SIGKILL or a full disk, may end in a
+    line without its line end; a reader takes the first ``length`` bytes
+    (`head_stream`) and says what it dropped (`partial_line_note`). Reads
+    only the file's tail (64 KiB at a time).
+
+    Returns
+    -------
+    length : int
+        0 for an empty file or one without any line end.
+    partial : bool
+        True when bytes without a final line end follow ``length``.
+    """
+    p = Path(path)
+    size = p.stat().st_size
+    if size == 0:
+        return 0, False
+    with open(p, "rb") as f:
+        f.seek(size - 1)
+        if f.read(1) == b"\n":
+            return size, False
+        pos = size
+        while pos > 0:
+            step = min(65536, pos)
+            pos -= step
+            f.seek(pos)
+            chunk = f.read(step)
+            k = chunk.rfind(b"\n")
+            if k >= 0:
+                return pos + k + 1, True
+    return 0, True
+
+
+class _Head(io.RawIOBase):
+    """The first ``limit`` bytes of a binary file, as a raw stream."""
+
+    def __init__(self, f, limit: int):
+        self._f, self._left = f, int(limit)
+
+    def readable(self):
+        return True
+
+    def readinto(self, b):
+        if self._left <= 0:
+            return 0
+        n = self._f.readinto(memoryview(b)[: min(len(b), self._left)])
+        self._left -= n
+        return n
+
+
+def head_stream(f, limit: int) -> io.BufferedReader:
+    """The first ``limit`` bytes of the open binary file ``f``, as a buffered stream.
+
+    With ``limit`` from `complete_length`, a parser (pandas' C reader) sees
+    only complete lines.
+    """
+    return io.BufferedReader(_Head(f, limit))
+
+
+def partial_line_note(path, length: int) -> str:
+    """What a reader says on dropping the partial last line of ``path`` after ``length`` bytes."""
+    p = Path(path)
+    cut = p.stat().st_size - int(length)
+    return f"{p}: its last line was cut ({cut} bytes with no line end); dropped"
 
 
 # -- planned memory ---------------------------------------------------------------------------

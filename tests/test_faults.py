@@ -396,9 +396,9 @@ def test_full_disk_on_the_command_line_is_one_line_exit_1(tmp_path, monkeypatch,
 def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkeypatch, capsys):
     """The record's CSV fills the disk after 30 lines: exit 1, one line naming the file, the
     sidecar says incomplete with the drive at zero, and the record reads back whole lines."""
-    import rig.record
+    import stability.records
 
-    real = rig.record.open_exclusive
+    real = stability.records.open_exclusive
 
     class Full:
         def __init__(self, f):
@@ -414,14 +414,14 @@ def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkey
         def __getattr__(self, k):
             return getattr(self.f, k)
 
-    monkeypatch.setattr(rig.record, "open_exclusive", lambda *a, **k: Full(real(*a, **k)))
+    monkeypatch.setattr(stability.records, "open_exclusive", lambda *a, **k: Full(real(*a, **k)))
     monkeypatch.chdir(tmp_path)
     code, _, err = cli(capsys, *RUN, "--out", "r.csv")
     assert code == 1, err
     assert err.strip().splitlines() == ["interreality: no space left on device writing r.csv"]
     meta = json.loads(Path("r.json").read_text())
     assert meta["complete"] is False and meta["final_drive"] == 0.0 and meta["safe_state"]
-    d = rig.record.read_record("r.csv")
+    d = stability.records.read_record("r.csv")
     assert d.n_rows == 29 and "last line was cut" in d.notes[0]
     np.testing.assert_array_equal(d["n"], np.arange(29))
 

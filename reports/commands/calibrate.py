@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING
 
 from stability import (
     AMPLITUDE_OF_INTEREST_RAD,
-    atomic_write_json,
     default_output_path,
     provenance,
+    write_calibration,
 )
 
 from .._common import UsageError, check_output, dump_json, parse_number
@@ -280,8 +280,7 @@ def run(args) -> int:
         {},
         {f"file{i}": f for i, f in enumerate(args.files)},
     )
-    d = result.to_dict(meta)
-    atomic_write_json(out, d)
+    d = write_calibration(out, result.to_dict(meta))
     if plot is not None:
         from ..figures import plot_calibration
 

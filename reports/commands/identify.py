@@ -13,13 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from stability import (
-    CALIBRATION_SCHEMA,
-    CALIBRATION_SCHEMA_VERSION,
-    atomic_write_json,
-    default_output_path,
-    provenance,
-)
+from stability import default_output_path, provenance, write_calibration
 
 from .._common import UsageError, check_output, dump_json
 
@@ -169,8 +163,6 @@ def run(args) -> int:
         {},
     )
     d = {
-        "schema": CALIBRATION_SCHEMA,
-        "schema_version": CALIBRATION_SCHEMA_VERSION,
         "source": "tongue",
         **fit.to_dict(),
         "damping_model": "linear",
@@ -186,7 +178,7 @@ def run(args) -> int:
             "the sigmas are undefined (more runs near the edges)",
             file=sys.stderr,
         )
-    atomic_write_json(out, {k: v for k, v in d.items()})
+    d = write_calibration(out, d)
     d["out"] = str(out)
     if args.json:
         dump_json(d)
