@@ -20,6 +20,8 @@ _MODULES = (
     "follow",
     "classify",
     "backends",
+    "registry",
+    "pacing",
     "loop",
     "run",
     "batch",

@@ -19,8 +19,10 @@ Rules for implementers:
 5. ``info()`` returns a JSON-able dict of the backend's settings for the
    record's metadata.
 
-`make_backend` builds one from its command-line name (`BACKENDS`,
-`parse_backend`), and any `Backend` subclass instance is accepted by the loop.
+`rig.registry.make_backend` builds one from its command-line name
+(`BACKENDS`, `parse_backend`), and any `Backend` subclass instance is
+accepted by the loop. This module imports no backend of a device (the
+serial one imports it), so that no two modules import each other.
 """
 
 from __future__ import annotations
@@ -47,7 +49,6 @@ __all__ = [
     "SimBackend",
     "BACKENDS",
     "parse_backend",
-    "make_backend",
 ]
 
 
@@ -56,15 +57,26 @@ class BackendError(RuntimeError):
 
 
 class Backend:
-    """Base class of the rig's backends; see the module docstring for the rules."""
+    """Base class of the rig's backends; see the module docstring for the rules.
+
+    Every attribute the loop reads is declared here (`rig.loop`,
+    `rig.pacing`): ``device_clocked``, ``clock_scale``, ``late_replies``,
+    ``sample_arrival``, ``drive_limit_rad``, ``safe_state``, ``last_drive``;
+    a device-clocked backend sets ``clock_scale`` in ``_open`` (its
+    handshake) and ``late_replies`` and ``sample_arrival`` in each ``_read``.
+    """
 
     name = "abstract"
     #: True when the device's timer paces the loop (the host does not wait).
     device_clocked = False
     #: Device seconds per host second (an emulator may run faster).
     clock_scale = 1.0
-    #: Replies the device saw arrive late (device-clocked backends).
+    #: Replies the device saw arrive late: its running total since the handshake
+    #: (device-clocked backends; 0 otherwise).
     late_replies = 0
+    #: Host time [s, time.perf_counter] at which the current step's sample arrived
+    #: (device-clocked backends, set by ``_read``; None otherwise).
+    sample_arrival: float | None = None
 
     def __init__(self) -> None:
         self._opened = False
@@ -294,31 +306,3 @@ def parse_backend(spec: str) -> tuple[str, str]:
     if name not in BACKENDS or (name == "serial") != bool(port):
         raise ValueError(f"backend: expected sim or serial:PORT, found {spec!r}")
     return name, port
-
-
-def make_backend(
-    spec: str, params: LoopParameters, options: SimOptions | None = None, rig=None
-) -> Backend:
-    """Build a backend from its name on the command line: ``sim`` or ``serial:PORT``.
-
-    Parameters
-    ----------
-    spec : str
-    params : LoopParameters
-        For the sim backend.
-    options : SimOptions, optional
-        For the sim backend.
-    rig : rig.RigDescription, optional
-        For the serial backend (default: the example rig).
-
-    Raises
-    ------
-    ValueError
-        See `parse_backend`.
-    """
-    name, port = parse_backend(spec)
-    if name == "serial":
-        from .serial_backend import SerialBackend
-
-        return SerialBackend(port, rig)
-    return SimBackend(params, options or SimOptions())

@@ -28,14 +28,13 @@ closing sidecar under the record's final name).
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-from stability.records import partial_record_path, sidecar_path
+from stability.records import partial_record_path, read_sidecar, sidecar_path
 
 __all__ = ["RecordFollower", "writing_path"]
 
@@ -195,9 +194,11 @@ class RecordFollower:
         key = (st.st_mtime_ns, st.st_size, st.st_ino)
         if key != self._sidecar_mtime:
             try:
-                meta = json.loads(side.read_text())
-            except (FileNotFoundError, ValueError):
-                return False  # replaced between stat and read: next poll
+                meta = read_sidecar(side.with_suffix(".csv"))
+            except ValueError:
+                return False  # replaced between stat and read, or half written: next poll
+            if not meta:
+                return False
             if side != self.sidecar and not meta.get("closed"):
                 return False  # not (yet) ours
             self._sidecar_mtime = key

@@ -14,6 +14,11 @@ spins the rest, so no drift builds up; a late step still runs and is
 counted. Without it the loop does not wait and produces exactly the same
 samples (only the timing columns differ).
 
+The loop is a pacer (`rig.pacing`: when a step starts, which step was late;
+driven by a scripted clock in tests) around a stepper (`LoopStepper`: eq. 2,
+eq. 1 and the clamp), with the statistics, the record and the classifier fed
+after each step.
+
 Safety: on Ctrl-C, any exception, or more than ``max_overruns`` consecutive
 overruns (a step whose work ends after the next deadline; on a device-clocked
 backend, a reply the device received after its next sample, counted from the
@@ -25,9 +30,7 @@ in its safe state (zero drive) and closed, the record is closed and kept, and
 from __future__ import annotations
 
 import dataclasses
-import gc
 import math
-import os
 import time
 from dataclasses import dataclass
 
@@ -37,11 +40,13 @@ from stability import LoopParameters, initial_state, parameter_vector, virtual_s
 from stability.records import RunRecord
 from stability.step import STATE_PHI, second_difference
 
-from .backends import Backend
+from .backends import Backend, BackendError
 from .classify import ClassifierConfig, FinalState, StreamClassifier
+from .pacing import FreePacer, Overrun, RealtimeProcess, pacer_for
 
 __all__ = [
     "LoopConfig",
+    "LoopStepper",
     "Timing",
     "LoopResult",
     "RigFault",
@@ -180,38 +185,90 @@ class RunInterrupted(KeyboardInterrupt):
         self.result = result
 
 
-def _timing(late: np.ndarray, comp: np.ndarray, overruns: int, sched: str) -> Timing | None:
-    if late.size == 0:
-        return None
-    return Timing(
-        float(np.percentile(late, 50)),
-        float(np.percentile(late, 99)),
-        float(late.max()),
-        int(overruns),
-        float(late[-1]),
-        float(np.percentile(comp, 99)),
-        sched,
-    )
+class LoopStepper:
+    """The loop's work at one step, apart from its timing: eq. (2), eq. (1), the clamp.
+
+    Parameters
+    ----------
+    params : LoopParameters
+    phi0_rad : float
+        Initial angle of the virtual pendulum [rad] (at rest); the drive's
+        history starts there.
+    zero_drive : bool
+        A free decay: the virtual pendulum is not run and the drive is 0.
+    drive_limit_rad : float or None
+        |drive| is clamped to this [rad]; None for no limit.
+
+    Attributes
+    ----------
+    last_drive : float
+        drive_{n-1} [rad] (before the first step: the initial drive).
+    """
+
+    def __init__(self, params, phi0_rad: float, zero_drive: bool, drive_limit_rad=None):
+        self.dt = params.dt_s
+        self.p = parameter_vector(params)
+        self.x = initial_state(phi0_rad, params.delay_steps)
+        self.zero_drive = bool(zero_drive)
+        self.limit = drive_limit_rad
+        self.last_drive = self._d2 = 0.0 if zero_drive else phi0_rad
+
+    def clamp_to(self, limit: float | None) -> None:
+        """Clamp also at ``limit`` [rad] (a device's own), the smaller of the two."""
+        if limit is not None:
+            self.limit = limit if self.limit is None else min(self.limit, limit)
+
+    def warm_up(self, classifier=None) -> None:
+        """Load every compiled function once on scratch copies, before the clock starts."""
+        virtual_step(self.x.copy(), self.p, 0.0)
+        second_difference(0.0, 0.0, 0.0, self.dt)
+        if classifier is not None:
+            StreamClassifier(classifier.config).update(0.0, 0.0)
+
+    def step(self, theta: float) -> tuple[float, float, float, float]:
+        """One step from theta_n [rad]: (drive_n [rad], f''_v,n, phi_n [rad], f''_r,n [rad/s^2]).
+
+        drive_n is clamped; f''_v,n and phi_n are NaN in a free decay; f''_r,n
+        is the second difference of the drive commanded (`second_difference`).
+        """
+        if self.zero_drive:
+            drive, fv, phi = 0.0, math.nan, math.nan
+        else:
+            drive, fv = virtual_step(self.x, self.p, theta)
+            phi = self.x[STATE_PHI]
+            lim = self.limit
+            if lim is not None and abs(drive) > lim:
+                drive = math.copysign(lim, drive)
+        fr = second_difference(drive, self.last_drive, self._d2, self.dt)
+        self._d2, self.last_drive = self.last_drive, drive
+        return drive, fv, phi, fr
 
 
-def _raise_priority(priority: int):
-    """Try SCHED_FIFO; return (name of the scheduler in use, how to restore)."""
-    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
-        return "other", None
-    try:
-        old = (os.sched_getscheduler(0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, PermissionError):
-        return "other", None
-    return "fifo", old
+class _Statistics:
+    """Per-step lateness and compute time of a timed run [s], and its `Timing`."""
 
+    def __init__(self, n: int, timed: bool) -> None:
+        self.timed = timed
+        self.late = np.empty(n if timed else 0)
+        self.comp = np.empty(n if timed else 0)
 
-def _restore_priority(old) -> None:
-    if old is not None:
-        try:
-            os.sched_setscheduler(0, old[0], old[1])
-        except OSError:
-            pass
+    def add(self, n: int, lateness: float, compute: float) -> None:
+        self.late[n] = lateness
+        self.comp[n] = compute
+
+    def timing(self, steps: int, overruns: int, scheduler: str) -> Timing | None:
+        if not self.timed or steps == 0:
+            return None
+        late, comp = self.late[:steps], self.comp[:steps]
+        return Timing(
+            float(np.percentile(late, 50)),
+            float(np.percentile(late, 99)),
+            float(late.max()),
+            int(overruns),
+            float(late[-1]),
+            float(np.percentile(comp, 99)),
+            scheduler,
+        )
 
 
 def run_loop(
@@ -255,128 +312,65 @@ def run_loop(
     RigFault
         Any other failure, including too many consecutive overruns.
     """
-    dt = params.dt_s
-    p = parameter_vector(params)
-    x = initial_state(config.phi0_rad, params.delay_steps)
-    lim = config.drive_limit_rad
     cls = None
     if classifier is not None and not config.zero_drive:
         cls = StreamClassifier(classifier)
     n_total = int(config.n_steps)
-    late = np.empty(n_total)
-    comp = np.empty(n_total)
-    d1 = d2 = 0.0 if config.zero_drive else config.phi0_rad
+    stepper = LoopStepper(params, config.phi0_rad, config.zero_drive, config.drive_limit_rad)
+    timed = bool(config.realtime or backend.device_clocked)
+    stats = _Statistics(n_total, timed)
+    process = RealtimeProcess(timed, config.rt_priority)
+    pacer = FreePacer()
     theta = phi = None
-    overruns = consecutive = 0
     n = 0
     stopped, message, error = "completed", None, None
-    gc_was = gc.isenabled()
-    sched, old_sched = "other", None
-    device_paced = bool(getattr(backend, "device_clocked", False))
-    host_paced = config.realtime and not device_paced
-    timed = config.realtime or device_paced
     try:
-        _warm_up(x, p, cls)  # before the device starts its clock
-        if timed:
-            # no collector pause once a clock runs: not in the actuator's
-            # positioning (device-paced too), not in the loop
-            gc.disable()
-            sched, old_sched = _raise_priority(int(config.rt_priority))
-        backend.open(initial_drive=d1, dt_s=dt)
+        stepper.warm_up(cls)  # before the device starts its clock
+        process.enter()
+        backend.open(initial_drive=stepper.last_drive, dt_s=params.dt_s)
         backend.warm_up()
-        late_seen = backend.late_replies  # late before the first step (positioning)
-        dev_lim = backend.drive_limit_rad
-        if dev_lim is not None:
-            lim = dev_lim if lim is None else min(lim, dev_lim)
-        t0 = clock()
-        period = dt / backend.clock_scale
+        stepper.clamp_to(backend.drive_limit_rad)
+        # after open: a device announces its clock scale in the handshake
+        pacer = pacer_for(backend, params.dt_s, config, clock=clock, sleep=sleep)
+        pacer.start(clock())
         for n in range(n_total):
-            deadline = t0 + n * period
-            if host_paced:
-                now = clock()
-                if deadline - now > config.spin_s:
-                    sleep(deadline - now - config.spin_s)
-                while clock() < deadline:
-                    pass
+            deadline = pacer.wait(n)
             ts = clock()
             theta = backend.read_angle()
-            if device_paced:
-                # the device's timer set this instant: time from its sample line
-                ts = backend.sample_arrival
-                if n == 0:
-                    t0 = ts
-                    deadline = ts
-            if config.zero_drive:
-                drive, fv, phi = 0.0, math.nan, math.nan
-            else:
-                drive, fv = virtual_step(x, p, theta)
-                phi = x[STATE_PHI]
-                if lim is not None and abs(drive) > lim:
-                    drive = math.copysign(lim, drive)
+            ts, deadline = pacer.arrived(n, ts)
+            drive, fv, phi, fr = stepper.step(theta)
             backend.write_drive(drive)
-            fr = second_difference(drive, d1, d2, dt)
-            d2, d1 = d1, drive
             te = clock()
+            t_n = n * params.dt_s
             if timed:
-                late[n] = ts - deadline
-                comp[n] = te - ts
-            if record is not None:
-                if timed:
-                    record.append(n, n * dt, theta, phi, fv, fr, drive, late[n], comp[n])
-                else:
-                    record.append(n, n * dt, theta, phi, fv, fr, drive)
+                stats.add(n, ts - deadline, te - ts)
+                if record is not None:
+                    record.append(n, t_n, theta, phi, fv, fr, drive, ts - deadline, te - ts)
+            elif record is not None:
+                record.append(n, t_n, theta, phi, fv, fr, drive)
             if cls is not None:
                 cls.update(theta, phi)
             if on_sample is not None:
-                on_sample(n, n * dt, theta)
-            if device_paced:
-                # the device counts late replies in a running total: each increment
-                # is one more reply that reached it after its next sample
-                late_now = backend.late_replies
-                if late_now > late_seen:
-                    consecutive += late_now - late_seen
-                    if consecutive > config.max_overruns:
-                        overruns = late_now
-                        raise _Overrun(
-                            f"{consecutive} consecutive late replies to the device (more "
-                            f"than the {config.max_overruns} allowed) at step {n}"
-                        )
-                else:
-                    consecutive = 0
-                late_seen = overruns = late_now
-            elif host_paced:
-                if te > deadline + period:
-                    overruns += 1
-                    consecutive += 1
-                    if consecutive > config.max_overruns:
-                        raise _Overrun(
-                            f"{consecutive} consecutive overruns (more than the "
-                            f"{config.max_overruns} allowed) at step {n}"
-                        )
-                else:
-                    consecutive = 0
+                on_sample(n, t_n, theta)
+            pacer.done(n, te)
         n = n_total
     except KeyboardInterrupt as exc:
         stopped, message, error = "interrupted", "interrupted (Ctrl-C)", exc
-    except _Overrun as exc:
+    except Overrun as exc:
         stopped, message, error = "fault", str(exc), exc
     except Exception as exc:  # a device or any other fault
         # a device's own fault says what happened; anything else is named by its kind
-        from .backends import BackendError
-
         said = str(exc) if isinstance(exc, BackendError) else f"{type(exc).__name__}: {exc}"
         stopped, message, error = "fault", said, exc
     finally:
-        _restore_priority(old_sched)
-        if gc_was:
-            gc.enable()
+        process.exit()
         safe_error = None
         try:
             backend.close()
         except Exception as exc:  # keep the record even if the device is gone
             safe_error = exc
     steps = record.rows if record is not None else n  # steps fully done
-    timing = _timing(late[:steps], comp[:steps], overruns, sched) if timed else None
+    timing = stats.timing(steps, pacer.overruns, process.scheduler)
     final = cls.result() if cls is not None else None
     result = LoopResult(
         steps=steps,
@@ -409,15 +403,3 @@ def run_loop(
     if safe_error is not None:
         raise RigFault(f"safe state failed: {safe_error}", result) from safe_error
     return result
-
-
-class _Overrun(RuntimeError):
-    pass
-
-
-def _warm_up(x, p, cls) -> None:
-    """Load every compiled function once on scratch copies, before the clock starts."""
-    virtual_step(x.copy(), p, 0.0)
-    second_difference(0.0, 0.0, 0.0, p[0])
-    if cls is not None:
-        StreamClassifier(cls.config).update(0.0, 0.0)

@@ -10,7 +10,7 @@ record is written to a temporary folder, read back into
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +25,10 @@ from stability.records import (
     update_sidecar,
 )
 
-from .backends import SimOptions, make_backend
+from .backends import SimOptions
 from .classify import ClassifierConfig
 from .loop import LoopConfig, LoopResult, RigFault, run_loop
+from .registry import make_backend
 
 __all__ = [
     "RunSpec",
@@ -62,7 +63,10 @@ def default_record_path(kind: str, folder: str | Path = "runs") -> Path:
     return default_output_path(folder, kind, ".csv", companions=(sidecar_path,))
 
 
-@dataclass(frozen=True)
+_GIVEN = object()  # a RunSpec argument not given: the LoopConfig's (or its default)
+
+
+@dataclass(frozen=True, init=False)
 class RunSpec:
     """Everything that defines a run.
 
@@ -84,51 +88,123 @@ class RunSpec:
         Clamp of |drive| [rad].
     max_overruns : int
         Consecutive overruns tolerated.
+    sources : dict
+        Where each parameter came from ("flag", "calibration", "default").
     rt_priority : int
         SCHED_FIFO priority asked for in real time (0: do not ask).
     inputs : dict
         name -> path of input files (a calibration, a rig file), recorded with their SHA-256.
     rig : RigDescription or None
         The rig (serial backend).
-    sources : dict
-        Where each parameter came from ("flag", "calibration", "default").
+    loop : LoopConfig, optional
+        The loop's configuration as a whole, instead of ``phi0_rad``,
+        ``realtime``, ``drive_limit_rad``, ``max_overruns`` and
+        ``rt_priority`` (any of those given as well wins); its ``n_steps`` is
+        set from ``duration_s``.
+
+    Attributes
+    ----------
+    loop : LoopConfig
+        The loop's configuration, held once (`loop_config`); ``phi0_rad``,
+        ``realtime``, ``drive_limit_rad``, ``max_overruns``, ``rt_priority``
+        and ``n_steps`` read it.
     """
 
     params: LoopParameters
-    duration_s: float = PAPER.duration_s
-    phi0_rad: float = PAPER.phi0_rad
-    backend: str = "sim"
-    sim: SimOptions = field(default_factory=SimOptions)
-    realtime: bool = False
-    drive_limit_rad: float | None = None
-    max_overruns: int = 5
-    sources: dict = field(default_factory=dict)
-    rt_priority: int = 10
-    inputs: dict = field(default_factory=dict)
-    rig: object = None
+    duration_s: float
+    backend: str
+    sim: SimOptions
+    sources: dict
+    inputs: dict
+    rig: object
+    loop: LoopConfig
+
+    def __init__(
+        self,
+        params: LoopParameters,
+        duration_s: float = PAPER.duration_s,
+        phi0_rad=_GIVEN,
+        backend: str = "sim",
+        sim: SimOptions | None = None,
+        realtime=_GIVEN,
+        drive_limit_rad=_GIVEN,
+        max_overruns=_GIVEN,
+        sources: dict | None = None,
+        rt_priority=_GIVEN,
+        inputs: dict | None = None,
+        rig=None,
+        *,
+        loop: LoopConfig | None = None,
+    ):
+        n = n_steps_for(duration_s, params.dt_s)
+        given = {
+            k: v
+            for k, v in (
+                ("phi0_rad", phi0_rad),
+                ("realtime", realtime),
+                ("drive_limit_rad", drive_limit_rad),
+                ("max_overruns", max_overruns),
+                ("rt_priority", rt_priority),
+            )
+            if v is not _GIVEN
+        }
+        if loop is None:
+            loop = LoopConfig(n, **{"phi0_rad": PAPER.phi0_rad, **given})
+        else:
+            loop = replace(loop, n_steps=n, **given)
+        for k, v in (
+            ("params", params),
+            ("duration_s", duration_s),
+            ("backend", backend),
+            ("sim", SimOptions() if sim is None else sim),
+            ("sources", {} if sources is None else sources),
+            ("inputs", {} if inputs is None else inputs),
+            ("rig", rig),
+            ("loop", loop),
+        ):
+            object.__setattr__(self, k, v)
 
     @property
     def n_steps(self) -> int:
         """round(duration / dt)."""
-        return n_steps_for(self.duration_s, self.params.dt_s)
+        return self.loop.n_steps
+
+    @property
+    def phi0_rad(self) -> float:
+        """Initial virtual angle [rad] (`LoopConfig.phi0_rad`)."""
+        return self.loop.phi0_rad
+
+    @property
+    def realtime(self) -> bool:
+        """Host pacing at dt (`LoopConfig.realtime`)."""
+        return self.loop.realtime
+
+    @property
+    def drive_limit_rad(self) -> float | None:
+        """Clamp of |drive| [rad] (`LoopConfig.drive_limit_rad`)."""
+        return self.loop.drive_limit_rad
+
+    @property
+    def max_overruns(self) -> int:
+        """Consecutive overruns tolerated (`LoopConfig.max_overruns`)."""
+        return self.loop.max_overruns
+
+    @property
+    def rt_priority(self) -> int:
+        """SCHED_FIFO priority asked for in real time (`LoopConfig.rt_priority`)."""
+        return self.loop.rt_priority
 
     def loop_config(self, *, zero_drive: bool = False) -> LoopConfig:
-        """The loop's configuration for this run (one place: nothing of it is dropped).
+        """The loop's configuration for this run (`loop`; nothing of it is dropped).
 
         Parameters
         ----------
         zero_drive : bool
             A free decay: the drive stays 0 and the loop starts from phi0 = 0.
         """
-        return LoopConfig(
-            self.n_steps,
-            0.0 if zero_drive else self.phi0_rad,
-            self.realtime,
-            self.drive_limit_rad,
-            self.max_overruns,
-            zero_drive=zero_drive,
-            rt_priority=self.rt_priority,
-        )
+        if not zero_drive:
+            return self.loop
+        return replace(self.loop, phi0_rad=0.0, zero_drive=True)
 
     def parameter_dict(self) -> dict:
         """The run's parameters, as records and JSON state them."""

@@ -75,3 +75,54 @@ def test_repository_stands_alone():
             checked += 1
             assert outside not in text, f"{path.relative_to(ROOT)} refers to a path outside"
     assert checked > 50
+
+
+def _local_imports(package):
+    """module -> the modules of the same package it imports (at any depth of the file)."""
+    names = {f.stem for f in (ROOT / package).glob("*.py")}
+    graph = {}
+    for f in (ROOT / package).glob("*.py"):
+        deps = set()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                deps |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith(package + "."):
+                deps.add(node.module.split(".")[1])
+        graph[f.stem] = (deps & names) - {f.stem}
+    return graph
+
+
+def test_no_two_rig_modules_import_each_other():
+    # the serial backend builds on rig.backends; the choice between backends lives in
+    # rig.registry, so that no cycle (not even through a function-level import) remains
+    graph = _local_imports("rig")
+    assert "serial_backend" in graph["registry"] and "backends" in graph["serial_backend"]
+
+    def reaches(a, b, seen=()):
+        return any(d == b or (d not in seen and reaches(d, b, (*seen, d))) for d in graph[a])
+
+    cycles = sorted((a, b) for a in graph for b in graph[a] if reaches(b, a))
+    assert cycles == []
+
+
+def test_every_backend_attribute_the_loop_reads_is_declared_on_backend():
+    # the loop and its pacers read a backend only through what Backend declares
+    # (no getattr with a default, no attribute only a subclass sets)
+    from rig import Backend
+
+    read = set()
+    for name in ("loop.py", "pacing.py"):
+        tree = ast.parse((ROOT / "rig" / name).read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and (
+                (isinstance(node.value, ast.Name) and node.value.id == "backend")
+                or (isinstance(node.value, ast.Attribute) and node.value.attr == "backend")
+            ):
+                read.add(node.attr)
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "getattr":
+                arg = node.args[0]
+                assert not (isinstance(arg, ast.Name) and arg.id == "backend"), name
+    assert {"device_clocked", "late_replies", "sample_arrival", "clock_scale"} <= read
+    base = Backend()  # the class's declarations and what its __init__ sets on every instance
+    undeclared = sorted(a for a in read if not hasattr(base, a))
+    assert undeclared == []

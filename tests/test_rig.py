@@ -201,26 +201,6 @@ def test_fault_leaves_drive_at_zero_and_record_closed(tmp_path):
     assert len(pd.read_csv(tmp_path / "f.csv")) == 40
 
 
-class _SlowBackend(SimBackend):
-    def _read(self):
-        time.sleep(0.012)
-        return super()._read()
-
-
-def test_consecutive_overruns_stop_the_run(tmp_path):
-    p = LoopParameters.from_abar(0.98, 0.19, dt_s=0.005)
-    be = _SlowBackend(p)
-    with pytest.raises(RigFault, match="consecutive overruns") as ei:
-        run_loop(
-            be,
-            p,
-            LoopConfig(100, realtime=True, max_overruns=3),
-            record=RunRecord(tmp_path / "o.csv", {}),
-        )
-    assert ei.value.result.steps == 4 and be.safe_state
-    assert ei.value.result.timing.overruns == 4
-
-
 def _cli(*args, **kw):
     return subprocess.Popen(
         [sys.executable, "-m", "reports.cli", *args],
@@ -330,7 +310,7 @@ def test_a_library_run_leaves_nothing_on_disk_unless_asked(tmp_path, monkeypatch
 
 
 def test_release_time_of_a_hand_held_start(tmp_path):
-    from rig.run import _release_time
+    from stability.records import release_time
 
     rec = RunRecord(tmp_path / "h.csv", {})
     q = 2 * math.pi / 4096
@@ -338,4 +318,5 @@ def test_release_time_of_a_hand_held_start(tmp_path):
         th = 0.3 if n < 20 else 0.3 * math.cos(2 * math.pi * 1.57 * (n - 19) * 0.035)
         rec.append(n, n * 0.035, q * round(th / q), float("nan"), float("nan"), 0.0, 0.0)
     rec.close({"stopped": "completed"})
-    assert _release_time(tmp_path / "h.csv", q) == pytest.approx(19 * 0.035)  # last held
+    d = read_record(tmp_path / "h.csv")
+    assert release_time(d["t_s"], d["theta_rad"], q) == pytest.approx(19 * 0.035)  # last held
