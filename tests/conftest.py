@@ -23,6 +23,11 @@ def random_parameter_sets(n, seed=7):
     ]
 
 
+def steps(duration_s, dt_s=0.035):
+    """Loop steps of a run: round(duration / dt) (CLI.md; dt defaults to the paper's 35 ms)."""
+    return round(duration_s / dt_s)
+
+
 def cli(capsys, *args):
     """Run the command line in-process: (exit status, stdout, stderr)."""
     from reports.cli import main

@@ -46,12 +46,16 @@ def test_public_names_exist_and_are_documented(mod):
 
 def test_loop_step_defined_once():
     # The loop step and the pendulum's acceleration are defined in step.py only.
+    checked = 0
     for f in ROOT.rglob("*.py"):
         if ".venv" in f.parts or f.name == "step.py":
             continue
         tree = ast.parse(f.read_text())
         names = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
         assert not names & {"loop_step", "pendulum_accel", "rk5_pendulum"}, f
+        checked += 1
+    # every module of the four packages and the tests was read
+    assert checked >= sum(len(list((ROOT / p).rglob("*.py"))) for p in FORBIDDEN) + 30
 
 
 def test_repository_stands_alone():

@@ -40,6 +40,7 @@ def test_every_subcommand_is_walked():
 def test_every_option_has_help_and_a_shown_default(name):
     _, subs = _subparsers()
     sp = subs[name]
+    valued = 0
     for a in _options(sp):
         assert a.help and len(a.help) > 8, f"{name} {a.option_strings or a.dest}: no help"
         text = _rendered(sp, a)
@@ -52,6 +53,9 @@ def test_every_option_has_help_and_a_shown_default(name):
             # a positional is required unless optional by its nargs (monitor [TARGET])
             assert a.required or a.nargs in ("+",)
             assert "required" in text, f"{name} {a.dest}: required but not said"
+        valued += 1
+    # the default was checked on at least one option of every command (each takes a value)
+    assert valued >= 1
 
 
 @pytest.mark.parametrize("name", list(COMMANDS))

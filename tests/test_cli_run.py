@@ -5,6 +5,7 @@ import json
 import pandas as pd
 import pytest
 from conftest import cli as run
+from conftest import steps
 
 
 def test_run_json_contract(capsys, tmp_path):
@@ -43,10 +44,10 @@ def test_run_json_contract(capsys, tmp_path):
         "timing",
     ):
         assert k in d
-    assert d["state"] == "mixed" and d["steps"] == 1286 and d["timing"] is None
+    assert d["state"] == "mixed" and d["steps"] == steps(45) and d["timing"] is None
     assert d["a_r"] == 0.1 and d["a_v"] == pytest.approx(0.19**2 / 0.1)
     assert d["sources"]["a_r"] == "flag" and d["sources"]["beta"] == "default"
-    assert d["record"] == str(out) and len(pd.read_csv(out)) == 1286
+    assert d["record"] == str(out) and len(pd.read_csv(out)) == steps(45)
     assert (tmp_path / "r.png").stat().st_size > 1000
 
 
@@ -91,7 +92,7 @@ def test_record_decay(capsys, tmp_path):
     )
     assert code == 0
     d = json.loads(so)
-    assert d["steps"] == 571 and d["record"] == str(out)
+    assert d["steps"] == steps(20) and d["record"] == str(out)
     df = pd.read_csv(out)
     assert df["theta_rad"].iloc[0] == pytest.approx(0.2, abs=2e-3) and df["phi_rad"].isna().all()
     meta = json.loads((tmp_path / "d.json").read_text())
@@ -157,7 +158,7 @@ def test_existing_record_needs_force(capsys, tmp_path):
     assert run(capsys, *args)[0] == 0
     code, _, err = run(capsys, *args)
     assert code == 2 and "exists" in err and "--force" in err
-    assert len(pd.read_csv(out)) == 29  # the earlier record is untouched
+    assert len(pd.read_csv(out)) == steps(1)  # the earlier record is untouched
     assert run(capsys, *args, "--force")[0] == 0
 
 
@@ -173,9 +174,22 @@ def test_run_rt_priority_reaches_the_loop(capsys, tmp_path, priority):
     import os
 
     code, so, _ = run(
-        capsys, "run", "--wbar", "1", "--abar", "0.2", "--realtime", "--duration", "0.2",
-        "--max-overruns", "1000000", "--rt-priority", str(priority),
-        "--out", str(tmp_path / "p.csv"), "--json",
+        capsys,
+        "run",
+        "--wbar",
+        "1",
+        "--abar",
+        "0.2",
+        "--realtime",
+        "--duration",
+        "0.2",
+        "--max-overruns",
+        "1000000",
+        "--rt-priority",
+        str(priority),
+        "--out",
+        str(tmp_path / "p.csv"),
+        "--json",
     )
     assert code == 0
     d = json.loads(so)

@@ -5,7 +5,7 @@ import numpy as np
 from rig import ClassifierConfig, advance_batch, advance_pool, classifier_init, run_points
 from stability import LoopParameters, initial_state, parameter_vector
 
-N_45S = 1286  # round(45 / 0.035)
+N_45S = round(45 / 0.035)  # the paper's 45 s at dt = 35 ms
 
 
 def _grid():
@@ -36,7 +36,7 @@ def test_early_exit_gives_the_same_states_and_results_on_a_grid_with_every_state
 
 
 def test_runs_of_different_lengths_in_refilled_lanes_equal_runs_alone():
-    # 11 points of lengths 100..1286 steps in pools of 4 lanes (so lanes are refilled
+    # 11 points of lengths 100..N_45S steps in pools of 4 lanes (so lanes are refilled
     # several times, and in packed and scalar positions): each ends in the state of
     # the same point run alone for its length, bit for bit
     w, a = _grid()

@@ -422,8 +422,9 @@ def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkey
     meta = json.loads(Path("r.json").read_text())
     assert meta["complete"] is False and meta["final_drive"] == 0.0 and meta["safe_state"]
     d = stability.records.read_record("r.csv")
-    assert d.n_rows == 29 and "last line was cut" in d.notes[0]
-    np.testing.assert_array_equal(d["n"], np.arange(29))
+    samples = 30 - 1  # the 30 lines that reached the disk whole: the header and 29 samples
+    assert d.n_rows == samples and "last line was cut" in d.notes[0]
+    np.testing.assert_array_equal(d["n"], np.arange(samples))
 
 
 def test_full_disk_during_a_sweep_then_resume(tmp_path, monkeypatch, capsys):

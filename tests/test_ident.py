@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import cli as _cli
+from conftest import steps
 from scipy.integrate import solve_ivp
 
 from ident import (
@@ -450,7 +451,7 @@ def test_record_decay_live(capsys, tmp_path):
     )
     assert code == 0
     live = json.loads(out)["live"]
-    assert live["n"] == 286
+    assert live["n"] == steps(10)
     assert abs(live["beta"] - 0.5) < 4 * live["beta_sigma"] + 0.002
     assert abs(live["f_r"] - 1.6) < 4 * live["f_r_sigma"] + 1e-4
-    assert err.count("beta =") == 286 // 29  # one line a second (29 steps)
+    assert err.count("beta =") == steps(10) // steps(1)  # one line a second

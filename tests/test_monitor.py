@@ -18,6 +18,7 @@ import urllib.request
 
 import pytest
 from conftest import cli as _cli
+from conftest import steps
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = shutil.which("chromedriver")
@@ -113,7 +114,7 @@ def test_live_view_follows_a_real_time_run_and_ends_cleanly(tmp_path):
         assert max(d for _, _, d in seen) > 0
         # every row of the record reached the page, 9 s or more of them before it closed
         d = json.loads(out)
-        assert s["rows"] == d["steps"] == 286  # round(10 s / 35 ms)
+        assert s["rows"] == d["steps"] == steps(10)
         assert s["liveTmax"] >= 9.0, s["liveTmax"]
         # the page came from the package alone: every request went to this server
         origin = url.rstrip("/")

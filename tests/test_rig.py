@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import steps
 
 from rig import (
     Backend,
@@ -104,7 +105,7 @@ def test_actuator_delay_equals_the_theorys_output_delay(tmp_path):
         o = _run(
             tmp_path, f"d{d}", 0.95, 0.25, duration_s=5.0, sim=SimOptions(actuator_delay_steps=d)
         )
-        tr = simulate_loop(LoopParameters.from_abar(0.95, 0.25, delay_steps=d), 143)
+        tr = simulate_loop(LoopParameters.from_abar(0.95, 0.25, delay_steps=d), steps(5.0))
         np.testing.assert_array_equal(read_record(o.record)["theta_rad"], tr.theta_rad)
 
 
@@ -269,7 +270,7 @@ def test_ctrl_c_gives_safe_state_and_closed_record(tmp_path):
 
 
 def test_classifier_stream_equals_series():
-    tr = simulate_loop(LoopParameters.from_abar(0.98, 0.19), 1286)
+    tr = simulate_loop(LoopParameters.from_abar(0.98, 0.19), steps(45))
     r = classify_series(tr.theta_rad, tr.phi_rad, ClassifierConfig())
     assert r.state == "mixed" and r.X_rad == pytest.approx(np.abs(tr.theta_rad[715:]).max())
 

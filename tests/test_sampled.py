@@ -15,6 +15,7 @@ from stability import (
     sampled_tip,
     simulate_loop,
     spectral_radius,
+    tongue_tip,
 )
 
 
@@ -79,7 +80,7 @@ def test_only_abar_matters_in_the_sampled_loop():
 def test_delay_raises_the_tip():
     tips = [sampled_tip(delay_steps=d).abar for d in (0, 1, 2, 3)]
     assert all(tips[i] < tips[i + 1] for i in range(3))
-    assert tips[0] > 0.0912  # above the continuous tip too
+    assert tips[0] > tongue_tip().abar  # above the continuous tip (eq. 6) too
 
 
 def test_uncoupled_rest_state_decays_at_beta():

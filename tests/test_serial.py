@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import cli as _cli
+from conftest import steps
 
 from rig import (
     BackendError,
@@ -117,7 +118,7 @@ def test_run_against_emulator_agrees_with_sim(emu_factory, capsys, tmp_path, rig
     assert d["sources"]["a_r"] == "rig"
     # late replies are counted by the device; on this shared 2-core machine a
     # few can happen while the test suite runs beside it
-    assert d["timing"]["overruns"] <= 3 and d["steps"] == 1286
+    assert d["timing"]["overruns"] <= 3 and d["steps"] == steps(45)
     sim = run_experiment(
         RunSpec(
             LoopParameters.from_abar(0.98, 0.19, a_r=d["a_r"]),

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import steps
 from scipy.integrate import solve_ivp
 
 from stability import (
@@ -240,7 +241,8 @@ def test_figure_2_runs_move_by_less_than_1e_12_against_libm():
     from rig import run_points
 
     w, a = [0.98, 0.72], [0.19, 0.22]
-    ref = reference_X(w, a, 1286)
-    got = run_points(LoopParameters(), w, a, n_steps=1286).X
+    n = steps(45)
+    ref = reference_X(w, a, n)
+    got = run_points(LoopParameters(), w, a, n_steps=n).X
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
     assert got[0] > 1.0 and got[1] < 1e-5  # locked, and at rest (the paper's I and II)

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 from conftest import cli as _cli
+from conftest import steps
 
 from rig import (
     RunSpec,
@@ -22,21 +23,21 @@ from rig import (
     run_points,
     sweep,
 )
-from stability import LoopParameters, grid_axis, sampled_boundaries
+from stability import STATE_CODES, LoopParameters, grid_axis, sampled_boundaries
 
 
 def test_batch_equals_single_runs(tmp_path):
     pts = [(0.98, 0.19), (0.72, 0.22), (1.3, 0.35), (1.0, 0.6)]
-    r = run_points(LoopParameters(), [p[0] for p in pts], [p[1] for p in pts], n_steps=1286)
+    r = run_points(LoopParameters(), [p[0] for p in pts], [p[1] for p in pts], n_steps=steps(45))
     for k, (w, a) in enumerate(pts):
         o = run_experiment(RunSpec(LoopParameters.from_abar(w, a)), tmp_path / f"{k}.csv")
         d = o.to_dict()
         assert d["X"] == r.X[k] or (d["X"] is None and np.isnan(r.X[k]))  # bit for bit
-        assert {"dual": 0, "mixed": 1, "undetermined": 2, "runaway": 3}[d["state"]] == r.state[k]
+        assert STATE_CODES[d["state"]] == r.state[k]
         th = read_record(o.record)["theta_rad"]
         assert th[-1] == d["theta_final"]
     par = run_points(
-        LoopParameters(), [p[0] for p in pts], [p[1] for p in pts], n_steps=1286, parallel=True
+        LoopParameters(), [p[0] for p in pts], [p[1] for p in pts], n_steps=steps(45), parallel=True
     )
     np.testing.assert_array_equal(par.X, r.X)
 

@@ -70,13 +70,16 @@ def test_hurwitz_delta3_sign_matches_eigenvalues():
     d = derive()
     f = sp.lambdify([SYMBOLS[k] for k in ("wbar", "abar", "beta_v", "beta_r", "omega_0")], d.delta3)
     rng = np.random.default_rng(3)
+    checked = 0
     for _ in range(200):
         w, a = rng.uniform(0.4, 2.0), rng.uniform(0.0, 0.6)
         bv, br, f_r = rng.uniform(0.05, 1.0), rng.uniform(0.05, 1.0), rng.uniform(0.5, 3)
         re = quartic_roots(w, a, bv, f_r, beta_r=br).real.max()
         if abs(re) < 1e-6:
-            continue
+            continue  # on the boundary: the sign is not decided
         assert (f(w, a, bv, br, 2 * math.pi * f_r) > 0) == (re < 0)
+        checked += 1
+    assert checked == 200  # no draw of this seed falls within 1e-6 of the boundary
 
 
 def test_tip_is_the_minimum_of_the_critical_coupling():

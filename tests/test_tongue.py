@@ -25,23 +25,29 @@ def _max_re(w, a, bv, f, br):
 
 def test_closed_form_against_quartic_roots_both_sides():
     # Independent truth: numpy.roots of the quartic, 1e-6 relative either side.
+    checked = 0
     for bv, br, f, w in random_parameter_sets(40, seed=1):
         ac = float(critical_abar(w, bv, f, beta_r=br))
         if not 0 < ac < 0.99:
             continue
         assert _max_re(w, ac * (1 - 1e-6), bv, f, br) < 0
         assert _max_re(w, ac * (1 + 1e-6), bv, f, br) > 0
+        checked += 1
+    assert checked == 40  # every set of these seeds has a critical coupling below 0.99
 
 
 def test_critical_wbar_against_quartic_roots_both_sides():
+    checked = 0
     for bv, br, f, _ in random_parameter_sets(25, seed=2):
         b = critical_wbar([0.25, 0.35], bv, f, beta_r=br, wbar_min=1e-3, wbar_max=1e3)
         for i, a in enumerate(b.abar):
             for edge, inside in ((b.wbar_low[i], +1), (b.wbar_high[i], -1)):
                 if not np.isfinite(edge):
-                    continue
+                    continue  # a row below the tip, or an edge beyond the range
                 assert _max_re(edge * (1 + inside * 1e-6), a, bv, f, br) > 0
                 assert _max_re(edge * (1 - inside * 1e-6), a, bv, f, br) < 0
+                checked += 1
+    assert checked == 92  # of the 25 x 2 x 2 edges, the finite ones (these seeds: 92)
 
 
 def test_gain_margin_equals_critical_coupling():
