@@ -169,15 +169,27 @@ class EmulatorProcess:
 
     Parameters
     ----------
-    emulated : EmulatedRig
-    rig_file : str or Path
-        Where the rig file is written for the emulator (and for the record).
+    emulated : EmulatedRig or None
+        The pendulum and rig to emulate; None: the emulator's own defaults
+        (then ``args`` say everything).
+    rig_file : str or Path, optional
+        Where the rig file is written for the emulator (and for the record);
+        needed with ``emulated``.
+    args : sequence of str
+        More arguments of ``interreality emulate``, after those of ``emulated``
+        (``("--speed", "4")``, ``("--rig", path)``).
     """
 
-    def __init__(self, emulated: EmulatedRig, rig_file):
+    def __init__(self, emulated: EmulatedRig | None = None, rig_file=None, *, args=()):
         self.emulated = emulated
-        self.rig_file = write_rig(emulated.rig, rig_file)
-        self.args = ["interreality", "emulate", *emulated.emulate_args(self.rig_file)]
+        own = []
+        self.rig_file = None
+        if emulated is not None:
+            if rig_file is None:
+                raise ValueError("rig_file: expected a path for the emulated rig's file")
+            self.rig_file = write_rig(emulated.rig, rig_file)
+            own = emulated.emulate_args(self.rig_file)
+        self.args = ["interreality", "emulate", *own, *(str(a) for a in args)]
         self.proc = subprocess.Popen(
             child_command("reports.cli", *self.args[1:]),
             stdout=subprocess.PIPE,

@@ -29,9 +29,57 @@ def steps(duration_s, dt_s=0.035):
 
 
 def cli(capsys, *args):
-    """Run the command line in-process: (exit status, stdout, stderr)."""
+    """Run the command line in-process: (exit status, stdout, stderr).
+
+    The one way tests call ``interreality`` in-process. ``capsys`` is pytest's
+    fixture; None (a module-scoped fixture has none) captures by redirecting
+    sys.stdout and sys.stderr instead.
+    """
+    import contextlib
+    import io
+
     from reports.cli import main
 
+    if capsys is None:
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(list(args))
+        return code, out.getvalue(), err.getvalue()
     code = main(list(args))
     cap = capsys.readouterr()
     return code, cap.out, cap.err
+
+
+def cli_argv(*args):
+    """The command line of ``interreality ARGS`` in a child process, as the toolkit starts one."""
+    from reports.emulated import child_command
+
+    return child_command("reports.cli", *(str(a) for a in args))
+
+
+def cli_run(*args, **kw):
+    """``interreality ARGS`` in a child process, to its end (`subprocess.run`, text mode).
+
+    stdout and stderr are captured unless ``kw`` says otherwise (a terminal, a pipe).
+    """
+    import subprocess
+
+    if "stdout" not in kw and "stderr" not in kw:
+        kw["capture_output"] = True
+    return subprocess.run(cli_argv(*args), text=True, **kw)
+
+
+def cli_process(*args, **kw):
+    """``interreality ARGS`` started in a child process (`subprocess.Popen`, pipes, text mode)."""
+    import subprocess
+
+    kw.setdefault("stdout", subprocess.PIPE)
+    kw.setdefault("stderr", subprocess.PIPE)
+    return subprocess.Popen(cli_argv(*args), text=True, **kw)
+
+
+def emulator(*args):
+    """``interreality emulate ARGS`` as the toolkit runs it (`reports.emulated.EmulatorProcess`)."""
+    from reports.emulated import EmulatorProcess
+
+    return EmulatorProcess(args=args)

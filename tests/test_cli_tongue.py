@@ -1,11 +1,10 @@
 """`interreality tongue`: the JSON contract, files, and the bad-input table."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 from conftest import cli as run
+from conftest import cli_run
 
 from stability import critical_wbar, sampled_boundaries
 
@@ -161,16 +160,8 @@ def test_bad_input_table(capsys, args, message):
 
 
 def test_console_script_exit_status_and_no_traceback():
-    r = subprocess.run(
-        [sys.executable, "-m", "reports.cli", "tongue", "--fr", "-3"],
-        capture_output=True,
-        text=True,
-    )
+    r = cli_run("tongue", "--fr", "-3")
     assert r.returncode == 2
     assert r.stderr.strip() == "interreality: --fr: expected a number > 0, found '-3'"
-    r = subprocess.run(
-        [sys.executable, "-m", "reports.cli", "tongue", "--abar", "0.3", "--json"],
-        capture_output=True,
-        text=True,
-    )
+    r = cli_run("tongue", "--abar", "0.3", "--json")
     assert r.returncode == 0 and json.loads(r.stdout)["boundaries"][0]["abar"] == 0.3

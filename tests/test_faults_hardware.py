@@ -15,16 +15,13 @@ and never exceed [rad].
 
 import json
 import os
-import signal
-import subprocess
-import sys
 import threading
 import tty
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import cli
+from conftest import cli, emulator
 
 from rig import read_record
 
@@ -170,26 +167,15 @@ class _FakeDevice(threading.Thread):
                     os.write(self.m, b"OK\n" + b"".join(self.then))
 
 
-def _emulator(speed: str):
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "reports.cli", "emulate", "--speed", speed],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    first = proc.stdout.readline()
-    assert first, proc.stderr.read()
-    return proc, first.split()[-1]
-
-
 @pytest.mark.parametrize(
     "case,device,args,status,message,files,drive", CASES, ids=[c[0] for c in CASES]
 )
 def test_hardware_fault(capsys, tmp_path, case, device, args, status, message, files, drive):
-    proc = None
+    emu = None
     port = "/dev/null"
     if device == "emu200":
-        proc, port = _emulator("200")
+        emu = emulator("--speed", "200")
+        port = emu.path
     elif isinstance(device, tuple):  # a scripted device: its sample lines' late counts
         lines = [f"S {k} {k * 35000} 0 {x}\n" for k, x in enumerate(device[1])]
         fake = _FakeDevice(IRR.format(clock=1000, zero=2048), lines)
@@ -203,9 +189,8 @@ def test_hardware_fault(capsys, tmp_path, case, device, args, status, message, f
         argv = [a.format(port=port, d=tmp_path) for a in args]
         code, out, err = cli(capsys, *argv)
     finally:
-        if proc is not None:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(10)
+        if emu is not None:
+            emu.stop()
     assert code == status, err
     assert message in err and "Traceback" not in err
     if status:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import cli
+from conftest import cli, emulator
 
 from rig import BackendError, RigDescription, SerialBackend, read_record, spec
 
@@ -212,21 +212,11 @@ def _replies(path: str, lines) -> list[bytes]:
 
 
 def test_emulator_answers_as_the_firmware(board):
-    import sys
 
     firmware = _replies(board.path, CONFORMANCE)
-    emu = subprocess.Popen(
-        [sys.executable, "-m", "reports.cli", "emulate"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        emulated = _replies(emu.stdout.readline().split()[-1], CONFORMANCE)
-        assert emu.poll() is None  # START 0 did not kill it
-    finally:
-        emu.send_signal(signal.SIGTERM)
-        emu.wait(10)
+    with emulator() as emu:
+        emulated = _replies(emu.path, CONFORMANCE)
+        assert emu.proc.poll() is None  # START 0 did not kill it
     assert firmware[0] == b"IRR 1 4096 35000 1000 2048 4095\n"
     assert firmware[2:7] == [b"E 3\n", b"E 2\n", b"E 2\n", b"E 2\n", b"E 1\n"]
     assert emulated == firmware

@@ -10,15 +10,13 @@ stops: after the run completes, and after it is interrupted.
 import json
 import shutil
 import signal
-import subprocess
-import sys
 import time
 import urllib.error
 import urllib.request
 
 import pytest
 from conftest import cli as _cli
-from conftest import steps
+from conftest import cli_process, steps
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = shutil.which("chromedriver")
@@ -59,15 +57,11 @@ def _browser(tmp_path):
 def _start_run(tmp_path, duration, name):
     """`interreality run --realtime --live` as the user starts it; returns (process, url)."""
     rec = tmp_path / f"{name}.csv"
-    argv = [
-        sys.executable,
-        "-m",
-        "reports.cli",
+    p = cli_process(
         "run",
         *("--wbar", "0.98", "--abar", "0.19", "--realtime", "--duration", str(duration)),
         *("--live", "--out", str(rec), "--json"),
-    ]
-    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    )
     line = ""
     t0 = time.monotonic()
     while "live view: " not in line and time.monotonic() - t0 < 90:
@@ -150,8 +144,7 @@ def test_live_view_follows_a_real_time_run_and_ends_cleanly(tmp_path):
 
 
 def _serve(target, *extra):
-    argv = [sys.executable, "-m", "reports.cli", "monitor", str(target), "--json", "-q", *extra]
-    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = cli_process("monitor", str(target), "--json", "-q", *extra)
     line = p.stdout.readline()
     assert line, p.stderr.read()
     return p, json.loads(line)["url"]

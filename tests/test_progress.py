@@ -15,11 +15,11 @@ import pty
 import re
 import struct
 import subprocess
-import sys
 import termios
 import threading
 
 import pytest
+from conftest import cli_run
 
 RUN = ["run", "--wbar", "1.0", "--abar", "0.25", "--realtime", "--dt", "0.01"]
 RUN += ["--duration", "1", "--max-overruns", "1000"]
@@ -43,14 +43,7 @@ def _on_terminal(args, cwd):
 
     t = threading.Thread(target=drain, daemon=True)
     t.start()
-    p = subprocess.run(
-        [sys.executable, "-m", "reports.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=slave,
-        cwd=cwd,
-        text=True,
-        timeout=120,
-    )
+    p = cli_run(*args, stdout=subprocess.PIPE, stderr=slave, cwd=cwd, timeout=120)
     os.close(slave)
     t.join(timeout=5)
     os.close(master)
@@ -84,13 +77,7 @@ def test_no_progress_with_json_or_quiet(tmp_path, flag):
 
 
 def test_no_progress_in_a_pipe(tmp_path):
-    p = subprocess.run(
-        [sys.executable, "-m", "reports.cli", *RUN, "--out", str(tmp_path / "p.csv")],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=120,
-    )
+    p = cli_run(*RUN, "--out", str(tmp_path / "p.csv"), cwd=tmp_path, timeout=120)
     assert p.returncode == 0 and p.stderr == "", p.stderr
 
 

@@ -25,19 +25,6 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 PDFTOPPM = shutil.which("pdftoppm")
 
 
-def _run_cli(*args):
-    """The command line in-process, without capsys (module-scoped fixtures)."""
-    import contextlib
-    import io
-
-    from reports.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(list(args))
-    return code, out.getvalue(), err.getvalue()
-
-
 #: The report's figures as drawn (matplotlib Figures), caught by the `quick` fixture.
 FIGURES = {}
 
@@ -56,7 +43,7 @@ def quick(tmp_path_factory):
     compose._figures = catch
     try:
         out = tmp_path_factory.mktemp("report") / "r"
-        code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json", "-v")
+        code, so, err = _cli(None, "report", "--quick", "--out", str(out), "--json", "-v")
     finally:
         compose._figures = real
     assert code == 0, err

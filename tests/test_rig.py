@@ -4,14 +4,12 @@ import json
 import math
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import steps
+from conftest import cli_process, steps
 
 from rig import (
     Backend,
@@ -202,16 +200,6 @@ def test_fault_leaves_drive_at_zero_and_record_closed(tmp_path):
     assert len(pd.read_csv(tmp_path / "f.csv")) == 40
 
 
-def _cli(*args, **kw):
-    return subprocess.Popen(
-        [sys.executable, "-m", "reports.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        **kw,
-    )
-
-
 def _wait_rows(path, n, timeout=30.0):
     t = time.time()
     while time.time() - t < timeout:
@@ -223,7 +211,7 @@ def _wait_rows(path, n, timeout=30.0):
 
 def _realtime_run(out):
     """`interreality run` at (0.98, 0.19), 30 s in real time, as a subprocess."""
-    return _cli(
+    return cli_process(
         "run",
         "--wbar",
         "0.98",

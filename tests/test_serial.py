@@ -4,9 +4,7 @@ bring-up, the fault table, and the firmware build."""
 import json
 import os
 import shutil
-import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -15,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import cli as _cli
-from conftest import steps
+from conftest import cli_process, emulator, steps
 
 from rig import (
     BackendError,
@@ -33,35 +31,12 @@ from stability import LoopParameters
 ROOT = Path(__file__).resolve().parents[1]
 
 
-class Emu:
-    """`interreality emulate` as a subprocess; .path is its device."""
-
-    def __init__(self, *args):
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "reports.cli", "emulate", *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        first = self.proc.stdout.readline()
-        assert first, self.proc.stderr.read()
-        self.path = first.split()[-1]
-
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)  # SIGINT is ignored in background jobs
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-
-
 @pytest.fixture
 def emu_factory():
     started = []
 
     def make(*args):
-        e = Emu(*args)
+        e = emulator(*args)
         started.append(e)
         return e
 
@@ -170,26 +145,18 @@ def test_wrong_protocol_version(emu_factory, capsys, tmp_path):
 def test_disconnect_mid_run(emu_factory, tmp_path):
     e = emu_factory("--speed", "4")
     out = tmp_path / "x.csv"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "reports.cli",
-            "run",
-            "--backend",
-            f"serial:{e.path}",
-            "--max-overruns",
-            "20",  # rig.late_reply_limit(4): the fault asserted is the device vanishing
-            "--wbar",
-            "0.98",
-            "--abar",
-            "0.19",
-            "--out",
-            str(out),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    proc = cli_process(
+        "run",
+        "--backend",
+        f"serial:{e.path}",
+        "--max-overruns",
+        "20",  # rig.late_reply_limit(4): the fault asserted is the device vanishing
+        "--wbar",
+        "0.98",
+        "--abar",
+        "0.19",
+        "--out",
+        str(out),
     )
     t = time.time()
     while not (out.exists() and len(out.read_text().splitlines()) > 50):

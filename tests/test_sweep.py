@@ -3,14 +3,12 @@
 import json
 import shutil
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 from conftest import cli as _cli
-from conftest import steps
+from conftest import cli_process, cli_run, emulator, steps
 
 from rig import (
     RunSpec,
@@ -57,9 +55,6 @@ def test_simulated_edges_against_the_sampled_boundary():
 def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     out = tmp_path / "s.zarr"
     args = [
-        sys.executable,
-        "-m",
-        "reports.cli",
         "sweep",
         "--wbar",
         "0.6:1.5:400",
@@ -73,7 +68,7 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     # rows of 400 points: the local executor computes eleven rows at a time
     # (rig.grid.GROUP_POINTS) and writes them tile by tile, so a kill after the
     # first tile lands while rows are still to be computed
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = cli_process(*args)
     t = time.time()
     while time.time() - t < 60:
         if out.exists() and (out / "done").exists():
@@ -88,9 +83,7 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     proc.wait(10)
     done = int(open_sweep(out)["done"].values.sum())
     assert 0 < done < 4800
-    r = subprocess.run(
-        args[:-2] + ["--resume", "--quiet", "--json"], capture_output=True, text=True
-    )
+    r = cli_run(*args[:-2], "--resume", "--quiet", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["computed"] == 4800 - done
@@ -275,12 +268,8 @@ def test_experimental_campaign_against_the_emulator(capsys, tmp_path):
     from rig import RigDescription, write_rig
 
     rig = write_rig(RigDescription(), tmp_path / "rig.toml")
-    emu = subprocess.Popen(
-        [sys.executable, "-m", "reports.cli", "emulate", "--speed", "16", "--rig", str(rig)],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    port = emu.stdout.readline().split()[-1]
+    emu = emulator("--speed", "16", "--rig", str(rig))
+    port = emu.path
     try:
         out = tmp_path / "c.zarr"
         code, so, err = _cli(
@@ -315,8 +304,7 @@ def test_experimental_campaign_against_the_emulator(capsys, tmp_path):
         assert len(list((tmp_path / "c.zarr.runs").glob("*.csv"))) == 2
         assert d["points"] == 2 and d["computed"] == 2
     finally:
-        emu.send_signal(signal.SIGTERM)
-        emu.wait(10)
+        emu.stop()
 
 
 def test_workers_flag_reaches_the_sweep(capsys, tmp_path, monkeypatch):
