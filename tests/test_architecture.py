@@ -82,12 +82,28 @@ def test_repository_stands_alone():
 
 
 def _local_imports(package):
-    """module -> the modules of the same package it imports (at any depth of the file)."""
+    """module -> the modules of the same package it imports (at any depth of the file).
+
+    Imports under ``if TYPE_CHECKING:`` are left out: they are never executed, so they
+    cannot make an import cycle (they only name a type for annotations).
+    """
     names = {f.stem for f in (ROOT / package).glob("*.py")}
     graph = {}
     for f in (ROOT / package).glob("*.py"):
         deps = set()
-        for node in ast.walk(ast.parse(f.read_text())):
+        tree = ast.parse(f.read_text())
+        typing_only = {
+            id(n)
+            for block in ast.walk(tree)
+            if isinstance(block, ast.If)
+            and isinstance(block.test, ast.Name)
+            and block.test.id == "TYPE_CHECKING"
+            for stmt in block.body
+            for n in ast.walk(stmt)
+        }
+        for node in ast.walk(tree):
+            if id(node) in typing_only:
+                continue
             if isinstance(node, ast.ImportFrom) and node.level == 1:
                 deps |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
             elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith(package + "."):
