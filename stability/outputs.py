@@ -293,6 +293,13 @@ def check_apart(outputs, inputs) -> None:
         side = record_sidecar(p)
         if side is not None:
             ins.append((f"the sidecar of {flag} {p}", side))
+    outputs = list(outputs)
+    for k, (oflag, o) in enumerate(outputs):
+        for oflag2, o2 in outputs[:k]:
+            if same_path(o, o2):
+                raise ValueError(
+                    f"{oflag} {o}: is also {oflag2} {o2}; expected a separate file for each output"
+                )
     for oflag, o in outputs:
         outs = [(f"{oflag} {o}:", Path(o))]
         side = record_sidecar(o) if oflag == "--out" else None
@@ -778,6 +785,23 @@ def check_memory(flag: str, planned_bytes: float, what: str = "") -> None:
 # -- several outputs in one folder (a report) -------------------------------------------------
 
 
+def _alive(pid_text: str) -> bool:
+    """True when the process of that id (as text) runs on this machine."""
+    try:
+        pid = int(pid_text)
+    except ValueError:
+        return False
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process: it runs
+        return True
+    return True
+
+
 class FolderOutputs:
     """Replace the named outputs of a folder, each on its own, once all the new ones are complete.
 
@@ -821,13 +845,17 @@ class FolderOutputs:
         ]
 
     def stale(self) -> list[Path]:
-        """Staging folders of jobs killed before their commit."""
+        """Staging folders of jobs killed before their commit (their process is gone; a
+        job still running in the same folder keeps its own)."""
         if not self.folder.is_dir():
             return []
         return sorted(
             p
             for p in self.folder.iterdir()
-            if p.name.startswith(self.PREFIX) and p.name.endswith(".tmp") and p != self.stage
+            if p.name.startswith(self.PREFIX)
+            and p.name.endswith(".tmp")
+            and p != self.stage
+            and not _alive(p.name[len(self.PREFIX) :].split("-", 1)[0])
         )
 
     def begin(self) -> Path:

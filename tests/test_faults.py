@@ -282,6 +282,9 @@ CASES = [
     ("identify --out the --campaign", _ours("c.json"),
      ["identify", "--campaign", "c.json", "--out", "c.json", "--force"], 2,
      "is also --campaign c.json", ["c.json"], []),
+    ("calibrate --out and --plot the same file", _decay_text,
+     ["calibrate", "x.txt", "--out", "fit.png", "--plot", "./fit.png"], 2,
+     "--plot ./fit.png: is also --out fit.png", ["x.txt"], ["fit.png"]),
     ("report --out the --calibration", _ours("c.json"),
      ["report", "--calibration", "c.json", "--out", "c.json", "--force"], 2,
      "is also --calibration c.json", ["c.json"], []),
@@ -531,6 +534,10 @@ def test_folder_outputs_commit_swaps_each_and_relocates_paths(tmp_path):
     (out / "data" / "run.csv").write_text("# interreality run\n")  # ours, not written again
     job = so.FolderOutputs(out, ("figures", "data", "report.json"))
     stage = job.begin()
+    other = so.FolderOutputs(out, job.names)  # a second job in the same folder, running
+    other.begin()
+    assert stage.is_dir() and other.stage.is_dir()  # neither takes the other's for stale
+    other.discard()
     (stage / "figures").mkdir()
     (stage / "figures" / "new.png").write_bytes(b"png")
     side = {"software": "interreality", "rig": str(stage / "figures" / "new.png")}
