@@ -266,7 +266,7 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
                     "out of the report folder or choose another --out"
                 )
     for n in taken:  # report.html and report.pdf are ours with report.json; folders walked
-        bad = foreign_files(out / n) if (out / n).is_dir() else []
+        bad = foreign_files(out / n) if (out / n).is_dir() or (out / n).is_symlink() else []
         if bad:
             raise ForeignOutputError(
                 f"--out {out}: {bad[0]} was not written by interreality and --force would "

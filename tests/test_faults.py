@@ -75,6 +75,12 @@ def _report_with_input_inside(root: Path):
     (root / "proj" / "data" / "decay.csv").write_text("t,theta\n0,0.3\n0.01,0.29\n")
 
 
+def _report_linking_figures(root: Path):
+    _report_with_input_inside(root)
+    _foreign_dir(root)
+    (root / "proj" / "figures").symlink_to(root / "d" / "keep")
+
+
 def _big_calibration(root: Path):
     with open(root / "cal.json", "wb") as f:
         f.truncate(so.MAX_INPUT_BYTES + 1)
@@ -178,6 +184,9 @@ CASES = [
     ("report --force on a foreign folder", _foreign_report, ["report", "--out", "proj", "--force"],
      2, "no report.json of interreality", ["proj/report.html", "proj/notes.txt"],
      ["proj/figures"]),
+    ("report --force on a report whose figures/ is a symlink", _report_linking_figures,
+     ["report", "--out", "proj", "--force"], 2, "proj/figures was not written by interreality",
+     ["proj/report.json", "d/keep/a.txt"], []),
     ("report --force with an input inside an output", _report_with_input_inside,
      ["report", "--out", "proj", "--force", "--decay", "proj/data/decay.csv"], 2,
      "lies inside", ["proj/data/decay.csv", "proj/report.json"], []),
