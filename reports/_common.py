@@ -115,7 +115,9 @@ def parse_grid(name: str, text: str) -> np.ndarray:
     return grid_axis(start, stop, count)
 
 
-def check_output(path: str | os.PathLike, force: bool, flag: str, recognise=None) -> Path:
+def check_output(
+    path: str | os.PathLike, force: bool, flag: str, recognise=None, kind=None
+) -> Path:
     """Refuse an existing ``path`` without --force, or one this toolkit did not write.
 
     With --force an existing file is replaced only when it is an output of
@@ -131,7 +133,7 @@ def check_output(path: str | os.PathLike, force: bool, flag: str, recognise=None
     p = Path(path)
     if p.is_dir():
         raise UsageError(f"{flag}: {p} is a folder; expected a file path")
-    check_replace(p, force, flag, recognise)
+    check_replace(p, force, flag, recognise, kind)
     parent = p.parent if str(p.parent) else Path(".")
     for anc in [parent, *parent.parents]:
         if anc.exists():

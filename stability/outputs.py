@@ -58,6 +58,8 @@ __all__ = [
     "foreign_files",
     "is_our_store",
     "check_replace",
+    "json_kind",
+    "SIDECAR_KIND",
     "check_apart",
     "same_path",
     "record_sidecar",
@@ -218,7 +220,22 @@ def foreign_files(path) -> list[Path]:
     return [p] if p.exists() else []
 
 
-def check_replace(path, force: bool, flag: str, recognise=None) -> Path:
+#: The kind of a record's sidecar (its schema; `json_kind` gives it to older sidecars too).
+SIDECAR_KIND = "interreality.record"
+
+
+def json_kind(path) -> str | None:
+    """The kind of a JSON output of ours: its ``schema`` ("interreality.calibration",
+    "interreality.report"), `SIDECAR_KIND` for a record's sidecar, else None."""
+    d = _json_head(Path(path))
+    if not (isinstance(d, dict) and _ours_json(d)):
+        return None
+    if isinstance(d.get("schema"), str):
+        return d["schema"]
+    return SIDECAR_KIND if "record" in d else None
+
+
+def check_replace(path, force: bool, flag: str, recognise=None, kind=None) -> Path:
     """Allow writing ``path``: new, or (with ``force``) an output this toolkit wrote.
 
     Parameters
@@ -230,6 +247,9 @@ def check_replace(path, force: bool, flag: str, recognise=None) -> Path:
         The flag that named the path ("--out"), for the message.
     recognise : callable, optional
         ``recognise(path) -> bool`` for outputs `written_by_us` does not know.
+    kind : str, optional
+        What is written (a `json_kind`): a JSON output of ours of another
+        kind is not replaced (``calibrate --out proj/report.json --force``).
 
     Returns
     -------
@@ -251,6 +271,12 @@ def check_replace(path, force: bool, flag: str, recognise=None) -> Path:
         raise ForeignOutputError(
             f"{flag} {p}: not an output of interreality; --force replaces only what "
             "interreality wrote, so it is left as it is"
+        )
+    found = json_kind(p) if kind is not None and p.is_file() else None
+    if found is not None and found != kind:
+        raise ForeignOutputError(
+            f"{flag} {p}: holds {found}, not {kind}; --force replaces an output only with "
+            "one of its kind, so it is left as it is"
         )
     return p
 

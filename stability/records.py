@@ -59,6 +59,7 @@ import numpy as np
 
 from .outputs import (
     MAX_INPUT_BYTES,
+    SIDECAR_KIND,
     atomic_write_json,
     check_replace,
     complete_length,
@@ -252,7 +253,7 @@ class RunRecord:
     def __init__(self, path, metadata: dict, *, force: bool = False):
         self.final = Path(path)
         for p in (self.final, sidecar_path(self.final)):
-            check_replace(p, force, "--out", is_record)
+            check_replace(p, force, "--out", is_record, kind=SIDECAR_KIND)
         replacing = any(
             p.exists() or p.is_symlink() for p in (self.final, sidecar_path(self.final))
         )

@@ -81,6 +81,14 @@ def _report_linking_figures(root: Path):
     (root / "proj" / "figures").symlink_to(root / "d" / "keep")
 
 
+def _with_report_json(setup):
+    def make(root: Path):
+        setup(root)
+        _ours("proj/report.json", {"schema": "interreality.report", "schema_version": 1})(root)
+
+    return make
+
+
 def _big_calibration(root: Path):
     with open(root / "cal.json", "wb") as f:
         f.truncate(so.MAX_INPUT_BYTES + 1)
@@ -291,6 +299,14 @@ CASES = [
     ("identify --out the --campaign", _ours("c.json"),
      ["identify", "--campaign", "c.json", "--out", "c.json", "--force"], 2,
      "is also --campaign c.json", ["c.json"], []),
+    ("record-decay --force over a calibration at its sidecar", _ours("d.json", {
+        "schema": "interreality.calibration", "software": "interreality"}),
+     ["record-decay", "--duration", "2", "--out", "d.csv", "--force"], 2,
+     "--out d.json: holds interreality.calibration, not interreality.record", ["d.json"],
+     ["d.csv"]),
+    ("calibrate --force over a report's report.json", _with_report_json(_decay_text),
+     ["calibrate", "x.txt", "--out", "proj/report.json", "--force"], 2,
+     "holds interreality.report, not interreality.calibration", ["proj/report.json"], []),
     ("calibrate --out and --plot the same file", _decay_text,
      ["calibrate", "x.txt", "--out", "fit.png", "--plot", "./fit.png"], 2,
      "--plot ./fit.png: is also --out fit.png", ["x.txt"], ["fit.png"]),

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 from stability import (
     AMPLITUDE_OF_INTEREST_RAD,
+    CALIBRATION_SCHEMA,
     default_output_path,
     provenance,
     write_calibration,
@@ -240,7 +241,7 @@ def run(args) -> int:
                 f"{flag}: {o} is one of the recordings; an output never overwrites an input"
             )
     out = (
-        check_output(args.out, args.force, "--out")
+        check_output(args.out, args.force, "--out", kind=CALIBRATION_SCHEMA)
         if args.out
         else default_output_path("calibrations", "calibration", ".json")
     )

@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from stability import default_output_path, provenance, write_calibration
+from stability import CALIBRATION_SCHEMA, default_output_path, provenance, write_calibration
 
 from .._common import UsageError, check_output, dump_json
 
@@ -131,7 +131,7 @@ def run(args) -> int:
     if not 0 <= dmax <= 20:
         raise UsageError(f"--delay-max: expected a whole number in 0..20, found {args.delay_max!r}")
     out = (
-        check_output(args.out, args.force, "--out")
+        check_output(args.out, args.force, "--out", kind=CALIBRATION_SCHEMA)
         if args.out
         else default_output_path("calibrations", "calibration", ".json")
     )
