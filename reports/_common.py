@@ -21,6 +21,7 @@ if TYPE_CHECKING:  # numpy is imported where used: the command line starts witho
 __all__ = [
     "UsageError",
     "parse_grid",
+    "grid_count",
     "parse_number",
     "check_output",
     "dump_json",
@@ -79,18 +80,12 @@ def parse_number(name: str, text: str) -> float:
     return v
 
 
-def parse_grid(name: str, text: str) -> np.ndarray:
-    """Parse START:STOP:COUNT (inclusive, like numpy.linspace) or one number.
-
-    Returns
-    -------
-    ndarray, shape (COUNT,)
-    """
-    import numpy as np
-
+def _grid_parts(name: str, text: str):
+    """(start, stop, count) of START:STOP:COUNT or one number, validated, nothing allocated."""
     parts = str(text).split(":")
     if len(parts) == 1:
-        return np.array([parse_number(name, parts[0])])
+        v = parse_number(name, parts[0])
+        return v, v, 1
     if len(parts) != 3:
         raise UsageError(f"--{name}: expected START:STOP:COUNT or a number, found {text!r}")
     start = parse_number(name, parts[0])
@@ -107,6 +102,27 @@ def parse_grid(name: str, text: str) -> np.ndarray:
         )
     if count > 1 and stop < start:
         raise UsageError(f"--{name}: expected START <= STOP, found {text!r}")
+    return start, stop, count
+
+
+def grid_count(name: str, text: str) -> int:
+    """The COUNT of a grid flag (1 for one number), validated, nothing allocated: a command
+    plans its whole job's memory from the counts before `parse_grid` allocates an axis."""
+    return _grid_parts(name, text)[2]
+
+
+def parse_grid(name: str, text: str) -> np.ndarray:
+    """Parse START:STOP:COUNT (inclusive, like numpy.linspace) or one number.
+
+    Returns
+    -------
+    ndarray, shape (COUNT,)
+    """
+    import numpy as np
+
+    start, stop, count = _grid_parts(name, text)
+    if count == 1 and ":" not in str(text):
+        return np.array([start])
     from stability import check_memory
 
     check_memory(f"--{name}", 8.0 * count, f"an axis of {count} values")

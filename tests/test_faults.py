@@ -1003,3 +1003,24 @@ def test_report_full_disk_names_the_report_file_and_keeps_the_old(tmp_path, monk
         rr.make_report(rr.ReportRequest(out=str(out), force=True, emulate=False))
     assert e.value.strerror == f"no space left on device writing {out / 'report.pdf'}"
     assert _files(out) == before
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["tongue", "--abar", "0:0.4:100000000"],
+        ["sweep", "--wbar", "0.5:1.5:400000000", "--abar", "0.2", "--out", "s.zarr"],
+    ],
+    ids=["tongue", "sweep"],
+)
+def test_a_grid_too_large_is_refused_before_its_axis_is_allocated(
+    argv, tmp_path, monkeypatch, capsys
+):
+    """The whole job's plan comes first: no axis of 1e8 values (800 MB) is made to be refused."""
+    import stability
+
+    made = []
+    monkeypatch.setattr(stability, "grid_axis", lambda *a: made.append(a))
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli(capsys, *argv)
+    assert code == 2 and "does not fit in memory" in err and made == []

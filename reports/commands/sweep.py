@@ -19,7 +19,14 @@ from typing import TYPE_CHECKING
 
 from stability import check_memory, default_output_path
 
-from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
+from .._common import (
+    UsageError,
+    check_output,
+    dump_json,
+    grid_count,
+    parse_grid,
+    parse_number,
+)
 from .._params import (
     add_physics_flags,
     add_realism_flags,
@@ -167,15 +174,15 @@ def spec_from_args(args) -> SweepSpec:
     from rig import SweepSpec
 
     params, extra, sources = loop_parameters(args, coupling=False)
+    points = grid_count("wbar", args.wbar) * grid_count("abar", args.abar)
+    # the dataset is held in memory as well as written: 5 float64 results, state and done
+    check_memory("--wbar/--abar", points * BYTES_PER_POINT, f"a grid of {points} points")
     w = parse_grid("wbar", args.wbar)
     a = parse_grid("abar", args.abar)
     if (w <= 0).any():
         raise UsageError(f"--wbar: expected values > 0, found {args.wbar!r}")
     if (a < 0).any():
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
-    points = w.size * a.size
-    # the dataset is held in memory as well as written: 5 float64 results, state and done
-    check_memory("--wbar/--abar", points * BYTES_PER_POINT, f"a grid of {points} points")
     ar = None if args.ar is None else parse_number("ar", args.ar)
     if ar is not None and ar <= 0:
         raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")

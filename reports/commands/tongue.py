@@ -13,7 +13,14 @@ from typing import TYPE_CHECKING
 
 from stability import PAPER, provenance, tongue_text
 
-from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
+from .._common import (
+    UsageError,
+    check_output,
+    dump_json,
+    grid_count,
+    parse_grid,
+    parse_number,
+)
 from .._params import calibration_of
 
 if TYPE_CHECKING:
@@ -154,6 +161,8 @@ def _request(args) -> tuple[TongueRequest, dict]:
         raise UsageError(f"--fr: expected a number > 0, found {args.fr!r}")
     if dt < 0:
         raise UsageError(f"--dt: expected a number >= 0, found {args.dt!r}")
+    band = args.sigma_beta is not None or args.sigma_fr is not None
+    _check_tongue_memory(grid_count("abar", args.abar), 0, False, band)  # before the axis
     abar = parse_grid("abar", args.abar)
     if (abar < 0).any():
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
