@@ -842,7 +842,7 @@ class FolderOutputs:
     job killed before `commit` leaves the old outputs whole and its staging
     folder, which the next `begin` in that folder removes; a job killed
     during `commit` (a few milliseconds) leaves every output whole, each the
-    old or the new one.
+    old or the new one, and the next `begin` finishes that commit.
 
     Paths that the job records while it writes in the staging folder name
     the staging folder; `relocate` (objects) and `relocate_files` (the JSON
@@ -885,14 +885,57 @@ class FolderOutputs:
         )
 
     def begin(self) -> Path:
-        """Remove stale staging folders, create this job's; return it."""
+        """Clear up after killed jobs, create this job's staging folder; return it.
+
+        A staging folder of a job killed before its commit is removed (the old
+        outputs were never moved); one killed during its commit (its marker
+        `COMMIT` written: every new output was complete) is finished, so the
+        folder holds that whole new report rather than a mixture; an old output
+        left beside its place by a killed swap (``.NAME.*.tmp``) is removed.
+        """
         self.folder.mkdir(parents=True, exist_ok=True)
         for p in self.stale():
-            _unlink_quiet(p)  # a symlink is unlinked, never followed
+            made = self._marker(p)
+            if made is None:
+                _unlink_quiet(p)  # a symlink is unlinked, never followed
+            else:
+                self._finish(p, made)
+        for n in self.names:
+            for q in self.folder.glob(f".{n}.*.tmp"):
+                if not _alive(q.name[len(n) + 2 :].split("-", 1)[0]):
+                    _unlink_quiet(q)
         tag = f"{os.getpid()}-{secrets.token_hex(4)}"
         self.stage = self.folder / f"{self.PREFIX}{tag}.tmp"
         self.stage.mkdir()
         return self.stage
+
+    #: Written into the staging folder when its commit starts: {"made": [names]}.
+    COMMIT = ".commit.json"
+
+    def _marker(self, stage: Path):
+        p = stage / self.COMMIT
+        if stage.is_symlink() or p.is_symlink() or not p.is_file():
+            return None
+        d = _json_head(p)
+        made = d.get("made") if isinstance(d, dict) else None
+        if not (isinstance(made, list) and all(m in self.names for m in made)):
+            return None
+        return made
+
+    def _finish(self, stage: Path, made: list) -> None:
+        """Swap the outputs ``made`` still in ``stage`` into place (the last one last),
+        remove the old outputs not written again, then ``stage``."""
+        *first, last = made or [None]
+        for n in first:
+            if (stage / n).exists():
+                swap_in(stage / n, self.folder / n)
+        for n in self.names:  # an old output the job did not write again (checked ours)
+            p = self.folder / n
+            if n not in made and (p.exists() or p.is_symlink()) and not foreign_files(p):
+                _unlink_quiet(p)
+        if last is not None and (stage / last).exists():
+            swap_in(stage / last, self.folder / last)
+        _unlink_quiet(stage)
 
     def _pairs(self):
         if self.stage is None:
@@ -961,16 +1004,8 @@ class FolderOutputs:
         if self.stage is None:
             return []
         made = [n for n in self.names if (self.stage / n).exists()]
-        *first, last = made or [None]
-        for n in first:
-            swap_in(self.stage / n, self.folder / n)
-        for n in self.names:  # an old output the job did not write again (checked ours)
-            p = self.folder / n
-            if n not in made and (p.exists() or p.is_symlink()) and not foreign_files(p):
-                _unlink_quiet(p)
-        if last is not None:
-            swap_in(self.stage / last, self.folder / last)
-        _unlink_quiet(self.stage)
+        atomic_write_json(self.stage / self.COMMIT, {"made": made})
+        self._finish(self.stage, made)
         self.stage = None
         return made
 

@@ -506,8 +506,9 @@ def _kill_self():
 @pytest.mark.parametrize("killed_after", [0, 1, 2], ids=["before-commit", "1-swap", "2-swaps"])
 def test_report_killed_leaves_each_output_whole(tmp_path, killed_after):
     """SIGKILL while the new outputs are written (0) or while they are swapped in (after 1, 2
-    of 3 swaps): every output is whole, the old or the new one; the user's file untouched;
-    the next job in the folder removes the killed one's staging folder."""
+    of 3 swaps): every output is whole, the old or the new one; the user's file untouched.
+    The next job in the folder removes the staging folder of the first, and finishes the
+    commit of the others (the whole new report, never a mixture)."""
     out = tmp_path / "proj"
     before = _old_report(out)
     names = ("report.html", "figures", "report.json")
@@ -545,11 +546,17 @@ def test_report_killed_leaves_each_output_whole(tmp_path, killed_after):
     assert json.loads((out / "report.json").read_text())["schema"] == "interreality.report"
     job = so.FolderOutputs(out, names)
     assert len(job.stale()) == 1
-    job.begin()
+    job.begin()  # killed before the commit: removed; during it: the commit finished
     assert job.stale() == [] and len(list(out.glob(".new-outputs.*"))) == 1  # only its own
     job.discard()
     expected = ["figures", "notes.txt", "report.json"] + (["report.html"] if killed_after else [])
     assert sorted(os.listdir(out)) == sorted(expected)
+    if killed_after == 0:
+        assert _files(out) == before
+    else:  # the whole new report
+        assert os.listdir(out / "figures") == ["new.png"]
+        assert (out / "report.html").read_text() == "new page\n"
+        assert json.loads((out / "report.json").read_text())["n"] == 2
 
 
 def test_folder_outputs_commit_swaps_each_and_relocates_paths(tmp_path):
