@@ -107,7 +107,7 @@ def caught(monkeypatch):
         figs[str(path)] = fig
         return real(fig, path, metadata, close=False)
 
-    monkeypatch.setattr(F, "save_figure", catch)
+    monkeypatch.setattr(F.style, "save_figure", catch)  # every figure saves through it
     return figs
 
 
@@ -241,7 +241,7 @@ def test_brackets_and_gaps():
     grid = np.linspace(0.6, 1.4, 9)  # step 0.1
     assert F.edge_brackets([0.65, 1.25, np.nan], grid)[:2] == pytest.approx([0.05, 0.05])
     # points 0.6, 0.7 and 1.0 of that grid: a line from 0.6 to 0.7, none from 0.7 to 1.0
-    x, y = F._break_gaps([0.6, 0.7, 1.0], [1.0, 2.0, 3.0], grid)
+    x, y = F.response._break_gaps([0.6, 0.7, 1.0], [1.0, 2.0, 3.0], grid)
     assert np.isnan(x[2]) and list(x[[0, 1, 3]]) == [0.6, 0.7, 1.0]
     t = np.arange(0, 10, 0.01)
     tm, lo, hi = F.envelope(t, np.sin(2 * np.pi * t), 1.0)
