@@ -30,7 +30,8 @@ from pathlib import Path
 
 import tomli_w
 
-from stability.outputs import atomic_write_text, read_input_text
+from stability.limits import read_input_text
+from stability.outputs import atomic_write_text
 
 __all__ = ["RigDescription", "read_rig", "write_rig", "rig_template", "EXAMPLE_RIG"]
 

@@ -326,7 +326,8 @@ def compute_tongue(
     # the sampled-data theory (numba, scipy) and the band load only when asked for
     r = request or TongueRequest()
     if r.dt > 0:
-        from .sampled import sampled_boundaries, sampled_sensitivities, sampled_tip
+        from .sampled import sampled_boundaries, sampled_tip
+        from .sampled_many import sampled_sensitivities
     if r.has_band:
         from .uncertainty import boundary_band
     cont = critical_wbar(r.abar, r.beta, r.f_r, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
@@ -383,7 +384,7 @@ def compute_tongue(
     deriv = derivation_dict(latex) if (derive_ or latex) else None
     crit = ccrit = None
     if r.criticality:
-        from .criticality import tongue_criticality
+        from .onset import tongue_criticality
 
         kw = dict(split=r.split, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
         ccrit = tongue_criticality(r.abar, r.beta, r.f_r, 0.0, boundary=cont, **kw)

@@ -15,8 +15,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from .limits import read_input_text
 from .metadata import sha256_file
-from .outputs import read_input_text
 from .params import DampingModel
 
 __all__ = ["CALIBRATION_SCHEMA", "CALIBRATION_SCHEMA_VERSION", "Calibration", "read_calibration"]

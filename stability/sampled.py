@@ -10,6 +10,9 @@ theory and the simulation cannot drift apart.
 The same M is also assembled as a python-control feedback interconnection of
 two discrete-time state-space blocks (virtual: theta -> drive, real: drive ->
 theta), each linearised from its own half of the step, as a cross-check.
+
+Many parameter sets at once, and the edges' sensitivities, are
+`stability.sampled_many`.
 """
 
 from __future__ import annotations
@@ -26,10 +29,6 @@ from .params import PAPER, DampingModel, LoopParameters, check_nonnegative, chec
 from .step import (
     PAR_AR,
     PAR_AV,
-    PAR_BETA_R,
-    PAR_BETA_V,
-    PAR_DELAY,
-    PAR_OMEGA_R2,
     PAR_OMEGA_V2,
     STATE_DR1,
     STATE_DR2,
@@ -41,10 +40,8 @@ from .step import (
     STATE_TH2,
     STATE_THD,
     STATE_THP,
-    W_ROWS,
     loop_jacobian,
     loop_jacobian_into,
-    loop_lanes,
     parameter_vector,
     real_step,
     state_size,
@@ -64,9 +61,6 @@ __all__ = [
     "sampled_tip",
     "sampled_critical_abar",
     "sampled_boundaries",
-    "sampled_sensitivities",
-    "SampledEdges",
-    "sampled_edges_many",
 ]
 
 _H = 1e-7
@@ -444,419 +438,13 @@ def _walk(loop: _Loop, a, centre, limit, seed, direction, xtol, step=0.01):
     return brentq(lambda w: loop.g(w, a), min(x0, x1), max(x0, x1), xtol=xtol)
 
 
-def sampled_sensitivities(
-    boundary: TongueBoundary,
-    beta=PAPER.beta_per_s,
-    f_r=PAPER.f_r_hz,
-    *,
-    velocity="state",
-    rel_step=1e-3,
-):
-    """Sensitivities of sampled edges to beta and f_r by central differences.
-
-    Parameters
-    ----------
-    boundary : TongueBoundary
-        Sampled edges (its dt and delay are reused).
-    beta, f_r : float
-        Nominal values [1/s], [Hz].
-    velocity : str
-        Velocity mode the boundary was computed with.
-    rel_step : float
-        Relative step of the differences.
-
-    Returns
-    -------
-    (Sensitivities, Sensitivities)
-        For the low and the high edges, as `boundary_band` takes them.
-    """
-    from .uncertainty import Sensitivities
-
-    hb, hf = rel_step * max(beta, 1e-3), rel_step * f_r
-    bs = np.array([beta + hb, max(beta - hb, 0.0), beta, beta])
-    fs = np.array([f_r, f_r, f_r + hf, f_r - hf])
-    e = sampled_edges_many(
-        boundary.abar,
-        bs,
-        fs,
-        boundary.dt,
-        delay_steps=boundary.delay_steps,
-        velocity=velocity,
-        reference=boundary,
-        wbar_min=boundary.wbar_min,
-        wbar_max=boundary.wbar_max,
-    )
-    lo_bp, lo_bm, lo_fp, lo_fm = e.wbar_low
-    hi_bp, hi_bm, hi_fp, hi_fm = e.wbar_high
-    db = (beta + hb) - max(beta - hb, 0.0)
-    return (
-        Sensitivities(boundary.wbar_low, (lo_bp - lo_bm) / db, (lo_fp - lo_fm) / (2 * hf)),
-        Sensitivities(boundary.wbar_high, (hi_bp - hi_bm) / db, (hi_fp - hi_fm) / (2 * hf)),
-    )
+#: names that moved to `stability.sampled_many`, still importable from here
+_MOVED = ("sampled_sensitivities", "SampledEdges", "sampled_edges_many")
 
 
-# ----------------------------------------------------------------------------
-# many parameter sets at once
+def __getattr__(name):
+    if name in _MOVED:
+        from . import sampled_many
 
-
-@numba.njit(cache=True, nogil=True)
-def _cdet(a):
-    """Determinant of a complex square matrix by LU with partial pivoting (a is destroyed)."""
-    n = a.shape[0]
-    d = 1.0 + 0.0j
-    for k in range(n):
-        piv = k
-        best = abs(a[k, k])
-        for i in range(k + 1, n):
-            if abs(a[i, k]) > best:
-                best = abs(a[i, k])
-                piv = i
-        if best == 0.0:
-            return 0.0j
-        if piv != k:
-            for j in range(n):
-                tmp = a[k, j]
-                a[k, j] = a[piv, j]
-                a[piv, j] = tmp
-            d = -d
-        d *= a[k, k]
-        for i in range(k + 1, n):
-            f = a[i, k] / a[k, k]
-            for j in range(k + 1, n):
-                a[i, j] -= f * a[k, j]
-    return d
-
-
-@numba.njit(cache=True, nogil=True)
-def _char_at(m, z, work):
-    n = m.shape[0]
-    for i in range(n):
-        for j in range(n):
-            work[i, j] = m[i, j]
-        work[i, i] -= z
-    return _cdet(work)
-
-
-@numba.njit(cache=True, nogil=True)
-def _jac_block(p, h, m, xs, pr, wk):
-    """M = d(loop step)/dx at rest: the n unit perturbations as n lanes of one step.
-
-    The map is odd about rest (no quadratic terms), so G(h e_j) / h = M e_j + O(h^2):
-    relative truncation ~1e-14 at h = 1e-7, and no cancellation (every value is O(h)).
-    """
-    # a point per column (lane i is the perturbation along state i), as loop_lanes takes them:
-    # xs (n_state, n), pr (PAR_SIZE, n)
-    n = m.shape[0]
-    for i in range(n):
-        for k in range(pr.shape[0]):
-            pr[k, i] = p[k]
-        for j in range(n):
-            xs[j, i] = 0.0
-        xs[i, i] = h
-    loop_lanes(xs, pr, wk)
-    for i in range(n):
-        for j in range(n):
-            m[j, i] = xs[j, i] / h
-
-
-@numba.njit(cache=True, nogil=True)
-def _newton_edges(ps, om2, w, th, tol, maxit, ok):
-    """Newton on det(M(wbar) - exp(i theta) I) = 0 in (wbar, theta), lane by lane.
-
-    ps : (L, PAR_SIZE) parameter vectors (their omega_v^2 is overwritten);
-    om2 : (L,) omega_0^2 of the virtual pendulum's nominal frequency;
-    w, th : (L,) initial guesses, overwritten by the roots; ok : (L,) bool out.
-    """
-    n_lanes = ps.shape[0]
-    if n_lanes == 0:
-        return
-    n = int(ps[0, PAR_DELAY]) + STATE_SIZE
-    m0 = np.empty((n, n))
-    m1 = np.empty((n, n))
-    work = np.empty((n, n), dtype=np.complex128)
-    xs = np.empty((n, n))
-    pr = np.empty((ps.shape[1], n))
-    wk = np.empty((W_ROWS, n))
-    for i in range(n_lanes):
-        p = ps[i].copy()
-        wi = w[i]
-        ti = th[i]
-        ok[i] = False
-        for _it in range(maxit):
-            hw = 1e-6 * max(1.0, abs(wi))
-            ht = 1e-6
-            p[PAR_OMEGA_V2] = om2[i] * wi * wi
-            _jac_block(p, _H, m0, xs, pr, wk)
-            p[PAR_OMEGA_V2] = om2[i] * (wi + hw) * (wi + hw)
-            _jac_block(p, _H, m1, xs, pr, wk)
-            z = complex(math.cos(ti), math.sin(ti))
-            zt = complex(math.cos(ti + ht), math.sin(ti + ht))
-            f0 = _char_at(m0, z, work)
-            fw = (_char_at(m1, z, work) - f0) / hw
-            ft = (_char_at(m0, zt, work) - f0) / ht
-            a11, a12, a21, a22 = fw.real, ft.real, fw.imag, ft.imag
-            det = a11 * a22 - a12 * a21
-            if det == 0.0 or not math.isfinite(det):
-                break
-            dw = -(a22 * f0.real - a12 * f0.imag) / det
-            dth = -(-a21 * f0.real + a11 * f0.imag) / det
-            if abs(dw) > 0.05:
-                dth *= 0.05 / abs(dw)
-                dw = math.copysign(0.05, dw)
-            if abs(dth) > 0.2:
-                dw *= 0.2 / abs(dth)
-                dth = math.copysign(0.2, dth)
-            wi += dw
-            ti += dth
-            if not (wi > 0.0):
-                break
-            if abs(dw) < tol and abs(dth) < 1e-9:
-                ok[i] = True
-                break
-        w[i] = wi
-        th[i] = ti
-
-
-@numba.njit(cache=True, nogil=True)
-def _jacobians_at(ps, om2, w, out):
-    n = out.shape[1]
-    xs = np.empty((n, n))
-    pr = np.empty((ps.shape[1], n))
-    wk = np.empty((W_ROWS, n))
-    for i in range(ps.shape[0]):
-        p = ps[i].copy()
-        p[PAR_OMEGA_V2] = om2[i] * w[i] * w[i]
-        _jac_block(p, _H, out[i], xs, pr, wk)
-
-
-@dataclass(frozen=True)
-class SampledEdges:
-    """Edges of the sampled tongue for many parameter sets.
-
-    Attributes
-    ----------
-    abar : ndarray, shape (m,)
-    beta, f_r : ndarray, shape (k,)
-        The parameter sets [1/s], [Hz] (beta_r = beta unless given).
-    wbar_low, wbar_high : ndarray, shape (k, m)
-        Edges; NaN where the set's tongue has no edge at that abar (below
-        its tip) or the edge lies outside [wbar_min, wbar_max].
-    dt : float
-    delay_steps : int
-    n_fallback : int
-        Edges that Newton did not settle, found by bracketing and bisection.
-    """
-
-    abar: np.ndarray
-    beta: np.ndarray
-    f_r: np.ndarray
-    wbar_low: np.ndarray
-    wbar_high: np.ndarray
-    dt: float
-    delay_steps: int
-    n_fallback: int
-
-
-def _bracket_bisect(ps, om2, centre, direction, limit, step=0.01, iters=40):
-    """Scalar-free fallback: walk from ``centre`` (rho > 1) outward to rho <= 1, then bisect.
-
-    Returns NaN where rho stays > 1 up to ``limit``.
-    """
-    inner = centre.copy()
-    outer = np.full(centre.size, np.nan)
-    active = np.ones(centre.size, dtype=bool)
-    w = centre.copy()
-    while active.any():
-        w[active] = w[active] + direction * step
-        past = active & ((w - limit) * direction > 0)
-        w[past] = limit
-        idx = np.nonzero(active)[0]
-        r = _rho_at(ps[idx], om2[idx], w[idx])
-        stable = r <= 1.0
-        outer[idx[stable]] = w[idx[stable]]
-        inner[idx[~stable]] = w[idx[~stable]]
-        active[idx[stable]] = False
-        active[past] = False
-    found = np.isfinite(outer)
-    lo, hi = inner[found], outer[found]
-    idx = np.nonzero(found)[0]
-    for _ in range(iters):
-        midp = 0.5 * (lo + hi)
-        r = _rho_at(ps[idx], om2[idx], midp)
-        up = r > 1.0
-        lo = np.where(up, midp, lo)
-        hi = np.where(up, hi, midp)
-    res = np.full(centre.size, np.nan)
-    res[idx] = 0.5 * (lo + hi)
-    return res
-
-
-def _rho_at(ps, om2, w):
-    if w.size == 0:
-        return np.empty(0)
-    n = state_size(int(ps[0, PAR_DELAY]))
-    m = np.empty((w.size, n, n))
-    _jacobians_at(ps, om2, w, m)
-    return np.max(np.abs(np.linalg.eigvals(_reduced(m))), axis=-1)
-
-
-def _reduced(m: np.ndarray) -> np.ndarray:
-    """The same nonzero spectrum on fewer states (exact), for cheaper eigenvalues.
-
-    A state whose column is zero in every matrix is read by nothing: dropping its
-    row and column removes one eigenvalue 0. A state whose row equals another's
-    (drive_{n-1} = phi_n without delay) is a copy: in y = x_r - x_s it maps to 0,
-    so its column is added to the other's and its row and column dropped.
-    """
-    keep = list(range(m.shape[1]))
-    m = m.copy()
-    for j in list(keep):
-        if not np.any(m[:, :, j]):
-            keep.remove(j)
-    for r in list(keep):
-        for s_ in keep:
-            if s_ != r and np.array_equal(m[:, r, :], m[:, s_, :]):
-                m[:, :, s_] += m[:, :, r]
-                keep.remove(r)
-                break
-    idx = np.array(keep)
-    return m[:, idx][:, :, idx]
-
-
-def sampled_edges_many(
-    abar,
-    beta,
-    f_r,
-    dt=PAPER.dt_s,
-    *,
-    delay_steps=0,
-    velocity="state",
-    beta_r=None,
-    reference: TongueBoundary | None = None,
-    wbar_min=0.3,
-    wbar_max=3.0,
-    tol=1e-9,
-) -> SampledEdges:
-    """Sampled-data edges (rho(M) = 1) for many (beta, f_r) sets at once.
-
-    Each edge is a root in (wbar, theta) of det(M(wbar) - exp(i theta) I),
-    the loop Jacobian M of `loop_matrix` having a multiplier on the unit
-    circle; Newton runs over all (set, row, edge) lanes in one compiled loop,
-    started from the set's continuous edge shifted by the reference's
-    sampled-minus-continuous offset, and theta from the boundary frequency
-    times dt. Every root is checked: the spectral radius at the root must be
-    1 to 1e-6 (the crossing pair dominates) and the lower edge below the
-    upper; a row is taken to have no edges when rho <= 1 midway between the
-    two guesses. Lanes that fail the check are found by the scalar bracketing
-    search of `sampled_boundaries` (counted in ``n_fallback``).
-
-    Parameters
-    ----------
-    abar : array_like, shape (m,)
-    beta, f_r : array_like, shape (k,)
-        Damping [1/s] (> 0) and natural frequency [Hz] of each set.
-    dt : float
-        Loop period [s], > 0.
-    delay_steps : int
-        Output delay [steps] (the same for all sets).
-    velocity : {"state", "difference"}
-    beta_r : array_like, shape (k,), optional
-        Real pendulum's damping of each set; default beta.
-    reference : TongueBoundary, optional
-        Sampled edges at typical parameters for the rows (default: computed at
-        the median beta and f_r).
-    wbar_min, wbar_max : float
-        Range of the edges.
-    tol : float
-        Newton's tolerance on wbar.
-
-    Returns
-    -------
-    SampledEdges
-    """
-    check_positive("dt", dt)
-    a = np.atleast_1d(np.asarray(abar, dtype=float))
-    b = np.atleast_1d(np.asarray(beta, dtype=float))
-    f = np.atleast_1d(np.asarray(f_r, dtype=float))
-    b, f = np.broadcast_arrays(b, f)
-    br = b if beta_r is None else np.broadcast_to(np.asarray(beta_r, dtype=float), b.shape)
-    if np.any(b < 0) or np.any(br < 0) or np.any(f <= 0):
-        raise ValueError("beta, f_r: expected beta >= 0 and f_r > 0 in every set")
-    k, m = b.size, a.size
-    if reference is None:
-        reference = sampled_boundaries(
-            a,
-            float(np.median(b)),
-            float(np.median(f)),
-            dt,
-            delay_steps=delay_steps,
-            velocity=velocity,
-            wbar_min=wbar_min,
-            wbar_max=wbar_max,
-            beta_r=None if beta_r is None else float(np.median(br)),
-        )
-    ref_c = critical_wbar(
-        reference.abar,
-        float(np.median(b)),
-        float(np.median(f)),
-        beta_r=None if beta_r is None else float(np.median(br)),
-        wbar_min=1e-6,
-        wbar_max=1e6,
-    )
-    offs = []
-    for s, c in ((reference.wbar_low, ref_c.wbar_low), (reference.wbar_high, ref_c.wbar_high)):
-        d = s - c
-        good = np.isfinite(d)
-        offs.append(np.interp(a, reference.abar[good], d[good]) if good.any() else np.zeros(m))
-    from .tongue import _edges_arrays
-
-    w0 = 2 * math.pi * f
-    clo, chi, below, unb = _edges_arrays(a[None, :], b[:, None], br[:, None], w0[:, None])
-    glo = clo + offs[0][None, :]
-    ghi = np.where(unb, np.nan, chi + offs[1][None, :])
-    # parameter vectors of each set
-    base = _params(1.0, 0.0, 1.0, 1.0, dt, delay_steps, velocity)
-    p0 = parameter_vector(base, linear=True)
-    ps_set = np.tile(p0, (k, 1))
-    ps_set[:, PAR_BETA_V] = b
-    ps_set[:, PAR_BETA_R] = br
-    ps_set[:, PAR_OMEGA_R2] = w0 * w0
-    lo = np.full((k, m), np.nan)
-    hi = np.full((k, m), np.nan)
-    # rows with a tongue: rho > 1 midway between the guesses
-    kk, jj = np.nonzero(~below & np.isfinite(glo))
-    mid = np.where(np.isfinite(ghi[kk, jj]), 0.5 * (glo[kk, jj] + ghi[kk, jj]), glo[kk, jj] + 0.1)
-    mid = np.clip(mid, wbar_min, wbar_max)
-    ps = ps_set[kk].copy()
-    ps[:, PAR_AV] = a[jj]
-    ps[:, PAR_AR] = a[jj]
-    om2 = (w0 * w0)[kk]
-    inside = _rho_at(ps, om2, mid) > 1.0
-    kk, jj, mid, ps, om2 = kk[inside], jj[inside], mid[inside], ps[inside], om2[inside]
-    n_fb = 0
-    for edge, guess, out in (("low", glo, lo), ("high", ghi, hi)):
-        g = guess[kk, jj]
-        sel = np.isfinite(g)
-        wl = np.where(sel, g, mid + 0.1)
-        # theta from the continuous boundary frequency (equal damping) times dt
-        th = np.sqrt(om2 * (1.0 + wl * wl) / 2.0) * dt
-        okv = np.zeros(wl.size, dtype=np.bool_)
-        _newton_edges(ps, om2, wl, th, float(tol), 30, okv)
-        rho = np.full(wl.size, np.nan)
-        if okv.any():
-            rho[okv] = _rho_at(ps[okv], om2[okv], wl[okv])
-        side = (wl < mid) if edge == "low" else (wl > mid)
-        good = okv & sel & side & (np.abs(rho - 1.0) < 1e-6)
-        out[kk[good], jj[good]] = wl[good]
-        bad = np.nonzero(~good)[0]
-        if bad.size:
-            n_fb += bad.size
-            d = -1.0 if edge == "low" else 1.0
-            lim = wbar_min if edge == "low" else wbar_max
-            wb = _bracket_bisect(ps[bad], om2[bad], mid[bad], d, lim)
-            out[kk[bad], jj[bad]] = wb
-    outside = ~((lo >= wbar_min) & (lo <= wbar_max))
-    lo[outside] = np.nan
-    outside = ~((hi >= wbar_min) & (hi <= wbar_max))
-    hi[outside] = np.nan
-    return SampledEdges(a, b.copy(), f.copy(), lo, hi, float(dt), int(delay_steps), n_fb)
+        return getattr(sampled_many, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -52,6 +52,11 @@ BUF...     phi_{n-1} ... phi_{n-d}, the delay line [rad]
 
 Parameter vector layout (`PAR_*` indices), length ``PAR_SIZE``: see
 `LoopParameters.as_array` via `parameter_vector`.
+
+Size: one compiled family over one state and parameter layout: the step,
+its Runge-Kutta lanes, the batch kernels and the step's Jacobian all index
+the ``STATE_*`` and ``PAR_*`` slots defined here, and the step is defined
+here and nowhere else (tests/test_architecture.py checks it).
 """
 
 from __future__ import annotations

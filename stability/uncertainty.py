@@ -15,7 +15,7 @@ independent). The derivatives of abar_c^2 are sympy derivatives of
 linear band diverges while the true spread stays finite; `boundary_band`
 checks the propagation against Monte-Carlo samples (beta drawn from a normal
 truncated to beta > 0) of the same tongue (the sampled-data one, with its
-delay, when the band belongs to it: `stability.sampled.sampled_edges_many`)
+delay, when the band belongs to it: `stability.sampled_many.sampled_edges_many`)
 and flags the rows where the two disagree; the [16th, 84th] percentiles of
 those samples are the band where the linear one is not valid.
 """
@@ -178,7 +178,7 @@ def boundary_band(
     sampled : dict, optional
         ``{"dt": s, "delay_steps": d, "velocity": v}``: the Monte-Carlo samples
         the sampled-data tongue (with its delay) through
-        `stability.sampled.sampled_edges_many`, the same tongue as ``boundary``;
+        `stability.sampled_many.sampled_edges_many`, the same tongue as ``boundary``;
         default: the continuous closed form.
 
     Returns
@@ -212,7 +212,7 @@ def boundary_band(
         highs = np.where(unb, np.nan, highs)
         kind = "continuous"
     else:
-        from .sampled import sampled_edges_many
+        from .sampled_many import sampled_edges_many
 
         e = sampled_edges_many(
             a,

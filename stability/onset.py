@@ -1,0 +1,269 @@
+"""The onset along the tongue's edges: l1 on each edge per abar, and the Bautin points.
+
+`tongue_criticality` finds the edges (continuous, or of the sampled loop
+for dt > 0) and the first Lyapunov coefficient on each
+(`stability.hopf_coefficients`, `stability.sampled_hopf_coefficients`):
+a soft onset (l1 < 0, no hysteresis) or a hard one (l1 > 0); `bautin_points`
+locates where l1 changes sign along an edge (a generalised Hopf point). The
+theory is in `stability.criticality`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .criticality import HopfCoefficients, hopf_coefficients
+from .params import PAPER, CouplingSplit, check_nonnegative
+from .sampled_hopf import sampled_hopf_coefficients
+from .tongue import TongueBoundary, critical_wbar
+
+__all__ = ["BautinPoint", "CriticalityResult", "tongue_criticality", "bautin_points"]
+
+
+@dataclass(frozen=True)
+class BautinPoint:
+    """A generalised Hopf point: l1 changes sign along an edge.
+
+    Attributes
+    ----------
+    edge : {"low", "high"}
+    abar, wbar : float
+    """
+
+    edge: str
+    abar: float
+    wbar: float
+
+    def to_dict(self) -> dict:
+        """{"edge", "abar", "wbar"}."""
+        return {"edge": self.edge, "abar": float(self.abar), "wbar": float(self.wbar)}
+
+
+@dataclass(frozen=True)
+class CriticalityResult:
+    """l1 along both edges of a tongue.
+
+    Attributes
+    ----------
+    boundary : TongueBoundary
+        The edges (continuous, or sampled when ``dt`` > 0).
+    split : CouplingSplit
+    a_v, a_r : ndarray, shape (m,)
+        Couplings of each row.
+    low, high : HopfCoefficients
+        At the lower and upper edges (NaN where there is no edge).
+    bautin : list of BautinPoint
+        Sign changes of l1 between rows, refined by bisection in abar.
+    """
+
+    boundary: TongueBoundary
+    split: CouplingSplit
+    a_v: np.ndarray
+    a_r: np.ndarray
+    low: HopfCoefficients
+    high: HopfCoefficients
+    bautin: list = field(default_factory=list)
+
+    def rows(self) -> list[dict]:
+        """Per abar: a_v, a_r, l1_low, l1_high, amp_low, amp_high (None where no edge)."""
+        out = []
+        for i in range(self.boundary.abar.size):
+
+            def num(x):
+                return float(x) if np.isfinite(x) else None
+
+            out.append(
+                {
+                    "a_v": float(self.a_v[i]),
+                    "a_r": float(self.a_r[i]),
+                    "l1_low": num(self.low.l1[i]),
+                    "l1_high": num(self.high.l1[i]),
+                    "amp_low": num(self.low.amp[i]),
+                    "amp_high": num(self.high.amp[i]),
+                }
+            )
+        return out
+
+
+def _coefficients(wb, av, ar, beta, f_r, dt, delay_steps, velocity, beta_r):
+    """HopfCoefficients at finite points, NaN elsewhere."""
+    ok = np.isfinite(wb)
+    n = wb.size
+    nan = np.full(n, np.nan)
+    res = [nan.copy() for _ in range(4)]
+    if ok.any():
+        if dt > 0:
+            c = sampled_hopf_coefficients(
+                wb[ok],
+                av[ok],
+                ar[ok],
+                beta,
+                f_r,
+                dt,
+                delay_steps=delay_steps,
+                velocity=velocity,
+                beta_r=beta_r,
+            )
+        else:
+            c = hopf_coefficients(wb[ok], av[ok], ar[ok], beta, f_r, beta_r=beta_r)
+        for r, v in zip(res, (c.omega_rad_s, c.l1, c.dsigma_dwbar, c.amp), strict=True):
+            r[ok] = v
+    return HopfCoefficients(wb, av, ar, *res, dt=float(dt))
+
+
+def _edges(abar, beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max):
+    if dt > 0:
+        from .sampled import sampled_boundaries
+
+        return sampled_boundaries(
+            abar,
+            beta,
+            f_r,
+            dt,
+            delay_steps=delay_steps,
+            velocity=velocity,
+            beta_r=beta_r,
+            wbar_min=wbar_min,
+            wbar_max=wbar_max,
+        )
+    return critical_wbar(abar, beta, f_r, beta_r=beta_r, wbar_min=wbar_min, wbar_max=wbar_max)
+
+
+def tongue_criticality(
+    abar,
+    beta=PAPER.beta_per_s,
+    f_r=PAPER.f_r_hz,
+    dt=0.0,
+    *,
+    split: CouplingSplit | None = None,
+    delay_steps=0,
+    velocity="state",
+    beta_r=None,
+    wbar_min=0.3,
+    wbar_max=3.0,
+    boundary: TongueBoundary | None = None,
+    bautin_tol=1e-6,
+) -> CriticalityResult:
+    """First Lyapunov coefficient along both edges of the tongue.
+
+    Parameters
+    ----------
+    abar : array_like, shape (m,)
+        Rows of the tongue.
+    beta, f_r : float
+        [1/s], [Hz].
+    dt : float
+        0: continuous model, eqs. (3)/(4); > 0: the sampled loop map.
+    split : CouplingSplit, optional
+        Default a_v = a_r = abar.
+    delay_steps, velocity, beta_r
+        As in `stability.sampled.sampled_boundaries`.
+    wbar_min, wbar_max : float
+        Range of the edges.
+    boundary : TongueBoundary, optional
+        Edges already computed for these rows (the same dt).
+    bautin_tol : float
+        Tolerance in abar of the Bautin points.
+
+    Returns
+    -------
+    CriticalityResult
+    """
+    split = split or CouplingSplit()
+    a = np.atleast_1d(np.asarray(abar, dtype=float))
+    dt = check_nonnegative("dt", dt)
+    if boundary is None:
+        boundary = _edges(a, beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max)
+    av, ar = split.couplings(a)
+    kw = (beta, f_r, dt, delay_steps, velocity, beta_r)
+    low = _coefficients(boundary.wbar_low, av, ar, *kw)
+    high = _coefficients(boundary.wbar_high, av, ar, *kw)
+    bautin = []
+    for edge, coef in (("low", low), ("high", high)):
+        l1 = coef.l1
+        for i in range(a.size - 1):
+            if np.isfinite(l1[i]) and np.isfinite(l1[i + 1]) and l1[i] * l1[i + 1] < 0:
+                bautin.append(
+                    _refine_bautin(
+                        edge, a[i], a[i + 1], l1[i], split, kw, wbar_min, wbar_max, bautin_tol
+                    )
+                )
+    return CriticalityResult(boundary, split, av, ar, low, high, bautin)
+
+
+def _l1_at(edge, abar, split, kw, wbar_min, wbar_max):
+    beta, f_r, dt, delay_steps, velocity, beta_r = kw
+    b = _edges(np.array([abar]), beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max)
+    wb = b.wbar_low if edge == "low" else b.wbar_high
+    av, ar = split.couplings(np.array([abar]))
+    c = _coefficients(wb, av, ar, *kw)
+    return float(c.l1[0]), float(wb[0])
+
+
+def _refine_bautin(edge, a0, a1, l0, split, kw, wmin, wmax, tol):
+    s0 = math.copysign(1.0, l0)
+    w = math.nan
+    for _ in range(60):
+        if a1 - a0 <= tol:
+            break
+        mid = 0.5 * (a0 + a1)
+        lm, w = _l1_at(edge, mid, split, kw, wmin, wmax)
+        if not math.isfinite(lm):
+            break
+        if math.copysign(1.0, lm) == s0:
+            a0 = mid
+        else:
+            a1 = mid
+    abar = 0.5 * (a0 + a1)
+    _, w = _l1_at(edge, abar, split, kw, wmin, wmax)
+    return BautinPoint(edge, abar, w)
+
+
+def bautin_points(
+    ratios,
+    beta=PAPER.beta_per_s,
+    f_r=PAPER.f_r_hz,
+    *,
+    abar_max=0.999,
+    n_rows=200,
+    beta_r=None,
+) -> dict:
+    """Bautin points of the continuous tongue against the split ratio a_r / a_v.
+
+    Parameters
+    ----------
+    ratios : array_like
+        Split ratios a_r / a_v (> 0), each held fixed along the edges.
+    beta, f_r, beta_r
+        As in `tongue_criticality`.
+    abar_max : float
+        Rows are searched from the tip to this abar.
+    n_rows : int
+        Rows of the scan before refinement.
+
+    Returns
+    -------
+    dict
+        ratio -> list of BautinPoint.
+    """
+    from .tongue import tongue_tip
+
+    tip = tongue_tip(beta, f_r, beta_r=beta_r)
+    rows = np.linspace(tip.abar * (1 + 1e-6) + 1e-9, abar_max, int(n_rows))
+    out = {}
+    for r in np.atleast_1d(np.asarray(ratios, dtype=float)):
+        res = tongue_criticality(
+            rows,
+            beta,
+            f_r,
+            0.0,
+            split=CouplingSplit(ratio=float(r)),
+            beta_r=beta_r,
+            wbar_min=1e-6,
+            wbar_max=1e6,
+        )
+        out[float(r)] = res.bautin
+    return out
