@@ -32,6 +32,11 @@ The state:
 A decaying transient is smooth, so its slope is many standard errors from
 zero and it is never called mixed unless it decays slower than g_tol
 (default 1e-3 1/s, a 1 % change over the last 10 s).
+
+Size: the classifier's state is one float64 array whose slots (the ``_N``
+... ``_RING`` indices) are private to this module; the compiled update, the
+result and the settle rule (`settle_code`) all read those slots, so they
+stay beside the layout they index.
 """
 
 from __future__ import annotations
