@@ -24,6 +24,8 @@ _MODULES = (
     "limits",
     "outputs",
     "calibration",
+    "states",
+    "records",
     "step",
     "tongue",
     "sampled",

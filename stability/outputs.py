@@ -19,7 +19,8 @@ Every floor writes files, so these rules live on the ground floor, once:
 - `no_space`: a full disk as one `OSError` naming the file ("no space left
   on device writing PATH").
 
-Bounded inputs and planned memory are `stability.limits`.
+Bounded inputs, complete lines of files still being written, and planned
+memory are `stability.limits`.
 """
 
 from __future__ import annotations
@@ -32,7 +33,12 @@ import secrets
 import shutil
 from pathlib import Path
 
-from .limits import MAX_INPUT_BYTES
+from .limits import (
+    MAX_INPUT_BYTES,
+    complete_length,  # noqa: F401  the partial-line rule, also importable from here
+    head_stream,  # noqa: F401
+    partial_line_note,  # noqa: F401
+)
 
 __all__ = [
     "ForeignOutputError",
