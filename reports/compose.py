@@ -24,7 +24,7 @@ from .pdf import render_pdf
 from .report_figures import FigureSources, report_figures
 from .sections import build_sections
 
-__all__ = ["write_documents", "build_sections", "render_html", "render_pdf"]
+__all__ = ["write_documents", "render_html"]
 
 
 # -- HTML -----------------------------------------------------------------------------
