@@ -65,7 +65,7 @@ from stability import (
 )
 
 from .checks import check_plausible
-from .fit import CONSEQUENCE, INFO, _warn, calibrate_recording
+from .fit import CONSEQUENCE, INFO, _warn, calibrate_recording, estimate_fields
 from .io import ReadOptions, Recording, RecordingError, read_recording
 from .prepare import split_events
 from .uncertainty import _combine, _pulls, choose_model
@@ -177,14 +177,7 @@ class CalibrationResult(ResultDisplay):
         d = {
             "schema": CALIBRATION_SCHEMA,
             "schema_version": CALIBRATION_SCHEMA_VERSION,
-            "beta": self.beta,
-            "beta_sigma": self.beta_sigma,
-            "beta_sigma_stat": self.beta_sigma_stat,
-            "beta_sigma_sys": self.beta_sigma_sys,
-            "f_r": self.f_r,
-            "f_r_sigma": self.f_r_sigma,
-            "f_r_sigma_stat": self.f_r_sigma_stat,
-            "f_r_sigma_sys": self.f_r_sigma_sys,
+            **estimate_fields(self),
             "cov": self.cov.tolist(),
             "units": {
                 "beta": "1/s",

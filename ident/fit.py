@@ -142,14 +142,7 @@ class FitResult:
         """The per-decay part of the calibration schema."""
         return {
             "source": self.source,
-            "beta": self.beta,
-            "beta_sigma": self.beta_sigma,
-            "beta_sigma_stat": self.beta_sigma_stat,
-            "beta_sigma_sys": self.beta_sigma_sys,
-            "f_r": self.f_r,
-            "f_r_sigma": self.f_r_sigma,
-            "f_r_sigma_stat": self.f_r_sigma_stat,
-            "f_r_sigma_sys": self.f_r_sigma_sys,
+            **estimate_fields(self),
             "systematics": self.systematics,
             "cov": self.cov.tolist(),
             "damping_model": self.damping_model,
@@ -175,6 +168,18 @@ class FitResult:
             "warnings": self.warnings,
             "warning_details": self.warning_details,
         }
+
+
+#: beta [1/s] and f_r [Hz] with their standard uncertainties (total, statistical,
+#: systematic), as the calibration schema names them, per decay and combined
+ESTIMATE_FIELDS = tuple(
+    f"{q}{s}" for q in ("beta", "f_r") for s in ("", "_sigma", "_sigma_stat", "_sigma_sys")
+)
+
+
+def estimate_fields(result) -> dict:
+    """`ESTIMATE_FIELDS` of a result (a decay's fit or the combination), in the schema's order."""
+    return {k: getattr(result, k) for k in ESTIMATE_FIELDS}
 
 
 def _reading_dict(meta: dict) -> dict:

@@ -126,6 +126,13 @@ def _stop(rule, c, par):
 
 
 @numba.njit(cache=True, nogil=True)
+def _load(x, p, xs, ps, lane, k):
+    # point k's state and parameters into lane `lane` of the pool's arrays
+    x[:, lane] = xs[k]
+    p[:, lane] = ps[k]
+
+
+@numba.njit(cache=True, nogil=True)
 def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, lanes):
     # One pool of `lanes` lanes over the points of `queue`: every lane is refilled
     # with the next pending point as soon as its point stops (its cap n_max, or the
@@ -142,15 +149,12 @@ def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, la
     active = 0
     for lane in range(lanes):
         if q < nq:
-            k = queue[q]
+            _load(x, p, xs, ps, lane, queue[q])
+            slot[lane] = queue[q]
             q += 1
-            x[:, lane] = xs[k]
-            p[:, lane] = ps[k]
-            slot[lane] = k
             active += 1
         elif nq > 0:  # an idle lane steps a copy of a real point's parameters
-            x[:, lane] = xs[queue[0]]
-            p[:, lane] = ps[queue[0]]
+            _load(x, p, xs, ps, lane, queue[0])
     while active > 0:
         loop_lanes(x, p, w)
         for lane in range(lanes):
@@ -170,11 +174,9 @@ def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, la
                 xs[k] = x[:, lane]
                 steps_out[k] = s
                 if q < nq:
-                    k2 = queue[q]
+                    _load(x, p, xs, ps, lane, queue[q])
+                    slot[lane] = queue[q]
                     q += 1
-                    x[:, lane] = xs[k2]
-                    p[:, lane] = ps[k2]
-                    slot[lane] = k2
                     steps[lane] = 0
                 else:
                     slot[lane] = -1

@@ -2,27 +2,11 @@
 
 The rig writes records as its runs go (`rig.run`, `rig.loop`) and follows
 them while they grow (`rig.follow`); ident/ reads free-decay records; both
-use the ground floor's module, re-exported here under the rig's names.
+use the ground floor's module. Its public names are the rig's too.
 """
 
-from stability.records import (
-    COLUMNS,
-    RecordData,
-    RunRecord,
-    is_record,
-    partial_record_path,
-    read_record,
-    sidecar_path,
-    update_sidecar,
-)
+from stability import records as _records
 
-__all__ = [
-    "COLUMNS",
-    "RunRecord",
-    "RecordData",
-    "read_record",
-    "sidecar_path",
-    "partial_record_path",
-    "is_record",
-    "update_sidecar",
-]
+__all__ = list(_records.__all__)
+
+globals().update({name: getattr(_records, name) for name in __all__})

@@ -66,6 +66,11 @@ def default_record_path(kind: str, folder: str | Path = "runs") -> Path:
 _GIVEN = object()  # a RunSpec argument not given: the LoopConfig's (or its default)
 
 
+def _from_loop(name: str, doc: str) -> property:
+    """A read-only attribute of RunSpec that is its LoopConfig's ``name``."""
+    return property(lambda self: getattr(self.loop, name), doc=doc)
+
+
 @dataclass(frozen=True, init=False)
 class RunSpec:
     """Everything that defines a run.
@@ -164,35 +169,18 @@ class RunSpec:
         ):
             object.__setattr__(self, k, v)
 
-    @property
-    def n_steps(self) -> int:
-        """round(duration / dt)."""
-        return self.loop.n_steps
-
-    @property
-    def phi0_rad(self) -> float:
-        """Initial virtual angle [rad] (`LoopConfig.phi0_rad`)."""
-        return self.loop.phi0_rad
-
-    @property
-    def realtime(self) -> bool:
-        """Host pacing at dt (`LoopConfig.realtime`)."""
-        return self.loop.realtime
-
-    @property
-    def drive_limit_rad(self) -> float | None:
-        """Clamp of |drive| [rad] (`LoopConfig.drive_limit_rad`)."""
-        return self.loop.drive_limit_rad
-
-    @property
-    def max_overruns(self) -> int:
-        """Consecutive overruns tolerated (`LoopConfig.max_overruns`)."""
-        return self.loop.max_overruns
-
-    @property
-    def rt_priority(self) -> int:
-        """SCHED_FIFO priority asked for in real time (`LoopConfig.rt_priority`)."""
-        return self.loop.rt_priority
+    n_steps = _from_loop("n_steps", "round(duration / dt) (`LoopConfig.n_steps`).")
+    phi0_rad = _from_loop("phi0_rad", "Initial virtual angle [rad] (`LoopConfig.phi0_rad`).")
+    realtime = _from_loop("realtime", "Host pacing at dt (`LoopConfig.realtime`).")
+    drive_limit_rad = _from_loop(
+        "drive_limit_rad", "Clamp of |drive| [rad], or None (`LoopConfig.drive_limit_rad`)."
+    )
+    max_overruns = _from_loop(
+        "max_overruns", "Consecutive overruns tolerated (`LoopConfig.max_overruns`)."
+    )
+    rt_priority = _from_loop(
+        "rt_priority", "SCHED_FIFO priority asked for in real time (`LoopConfig.rt_priority`)."
+    )
 
     def loop_config(self, *, zero_drive: bool = False) -> LoopConfig:
         """The loop's configuration for this run (`loop`; nothing of it is dropped).

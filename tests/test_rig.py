@@ -309,3 +309,20 @@ def test_release_time_of_a_hand_held_start(tmp_path):
     rec.close({"stopped": "completed"})
     d = read_record(tmp_path / "h.csv")
     assert release_time(d["t_s"], d["theta_rad"], q) == pytest.approx(19 * 0.035)  # last held
+
+
+def test_run_spec_holds_one_loop_config():
+    # RunSpec's constructor (positional, as the commands call it) fills one LoopConfig,
+    # which the loop receives as it is: nothing of it copied, nothing dropped
+    spec = RunSpec(LoopParameters(), 10.0, 0.2, "sim", None, True, 0.5, 7, {}, rt_priority=0)
+    want = LoopConfig(steps(10.0), 0.2, True, 0.5, 7, rt_priority=0)
+    assert spec.loop == want and spec.loop_config() is spec.loop
+    assert (spec.n_steps, spec.phi0_rad, spec.realtime) == (steps(10.0), 0.2, True)
+    assert (spec.drive_limit_rad, spec.max_overruns, spec.rt_priority) == (0.5, 7, 0)
+    # a LoopConfig given whole: its step count follows the duration, a field given wins
+    other = RunSpec(LoopParameters(), 1.0, loop=want, max_overruns=3)
+    assert other.loop == LoopConfig(steps(1.0), 0.2, True, 0.5, 3, rt_priority=0)
+    decay = spec.loop_config(zero_drive=True)
+    assert decay.zero_drive and decay.phi0_rad == 0.0 and decay.rt_priority == 0
+    with pytest.raises(ValueError, match="max-overruns"):
+        RunSpec(LoopParameters(), max_overruns=-1)  # checked when the spec is made
