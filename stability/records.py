@@ -34,16 +34,26 @@ compute_s : time from the step's start to the end of its work [s] (empty in fast
 
 Sidecar fields
 --------------
-schema, schema_version : "interreality.record", `RECORD_SCHEMA_VERSION`
-    (a sidecar without them is version 1, as written before the fields).
-record : the CSV's file name; columns : `COLUMNS`.
-complete, closed : see above; rows : samples written.
-stopped, message, steps, safe_state, final_drive, final_state, timing :
-    the run's summary, written at the end.
-release_s : (free decays) when the pendulum was let go, on the record's
-    clock t_s [s]: `release_time`. The one meaning of the key; a
-    calibration's per-decay ``fit_start_s`` is where its fit begins.
-theta_start_rad : (free decays) the first angle recorded [rad].
+schema, schema_version
+    "interreality.record", `RECORD_SCHEMA_VERSION` (a sidecar without them
+    is version 1).
+
+record, columns
+    The CSV's file name; `COLUMNS`.
+
+complete, closed, rows
+    See above; rows is the number of samples written.
+
+stopped, message, steps, safe_state, final_drive, final_state, timing
+    The run's summary, written at the end.
+
+release_s
+    (Free decays.) When the pendulum was let go, on the record's clock t_s
+    [s] (`release_time`): the one meaning of the key (a calibration's
+    per-decay ``fit_start_s`` is where its fit begins).
+
+theta_start_rad
+    (Free decays.) The first angle recorded [rad].
 """
 
 from __future__ import annotations
