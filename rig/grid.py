@@ -24,6 +24,7 @@ import xarray as xr
 
 from stability import PAPER, STEP_VERSION, LoopParameters, ResultDisplay
 from stability.outputs import no_space, swap_in, written_beside
+from stability.states import FLAG_VALUES
 
 from ._store_writer import StoreWriter
 from .batch import STATE_CODES, run_points
@@ -349,7 +350,7 @@ def settle_sweep(
         {
             "long_name": "final state of the run continued until settled",
             "units": "1",
-            "flag_values": [0, 1, 2, 3],
+            "flag_values": FLAG_VALUES,
             "flag_meanings": FLAG_MEANINGS,
             "comment": "run until settled (rig.classify.SettleRule); 2: the cap was reached",
         },

@@ -34,9 +34,9 @@ from stability.outputs import (
     no_space,
     remove_ours,
 )
+from stability.states import FLAG_MEANINGS, FLAG_VALUES
 
 from ._store_writer import chunk_rows
-from .batch import STATE_CODES
 
 if TYPE_CHECKING:
     from .grid import SweepSpec
@@ -49,7 +49,6 @@ __all__ = [
     "open_for_resume",
 ]
 
-FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
 
 #: the result variables of a sweep, written before ``done``
 RESULTS = ("X", "state", "growth_per_s", "freq_hz", "phase_rad")
@@ -78,7 +77,7 @@ def empty_dataset(spec: SweepSpec) -> xr.Dataset:
                 {
                     "long_name": "final state of the coupled pendula",
                     "units": "1",
-                    "flag_values": [0, 1, 2, 3],
+                    "flag_values": FLAG_VALUES,
                     "flag_meanings": FLAG_MEANINGS,
                     "comment": "-1: not computed",
                 },

@@ -22,13 +22,25 @@ and rig/ read and write them, so they live here, on the ground floor.
 
 from __future__ import annotations
 
-__all__ = ["STATES", "STATE_CODES", "state_name", "INSIDE_STATES"]
+__all__ = [
+    "STATES",
+    "STATE_CODES",
+    "FLAG_VALUES",
+    "FLAG_MEANINGS",
+    "state_name",
+    "INSIDE_STATES",
+]
 
 #: The state names, in code order (``STATES[code]`` is the name of ``code``).
 STATES = ("dual", "mixed", "undetermined", "runaway")
 
 #: int8 code of each state in datasets (flag_values / flag_meanings).
 STATE_CODES = {name: code for code, name in enumerate(STATES)}
+
+#: The ``flag_values`` and ``flag_meanings`` attributes of a dataset's state variable
+#: (CF conventions): the codes, and the names in code order separated by spaces.
+FLAG_VALUES = list(STATE_CODES.values())
+FLAG_MEANINGS = " ".join(STATES)
 
 #: The states of a run inside the tongue (a runaway grew: it is not outside).
 INSIDE_STATES = ("mixed", "runaway")
