@@ -443,15 +443,23 @@ def calibrate(
         )
     worst = pulls["max_abs"]["f_r"]
     if worst is not None and worst > 3:
-        warns.append(
-            _warn(
-                "pulls",
-                CONSEQUENCE,
-                f"f_r of two decays differ by {worst:.1f} sigma: not the same pendulum, or a "
-                "systematic effect the uncertainty does not hold",
-            )
+        pair = max(
+            (p for p in pulls["f_r"] if p["pull"] is not None), key=lambda p: abs(p["pull"])
         )
-    warns.sort(key=lambda w: 0 if w["rank"] == CONSEQUENCE else 1)
+        ra, rb = pair["amplitudes_rad"]
+        disjoint = ra is not None and rb is not None and (ra[1] > rb[0] or rb[1] > ra[0])
+        why = (
+            f"they swing over disjoint amplitudes ({ra[0]:.2f}-{ra[1]:.2f} and "
+            f"{rb[0]:.2f}-{rb[1]:.2f} rad): the frequency depends on the amplitude beyond "
+            "the pendulum's sin(theta), or they are not the same pendulum"
+            if disjoint
+            else "not the same pendulum, or a systematic effect the uncertainty does not hold"
+        )
+        warns.append(
+            _warn("pulls", CONSEQUENCE, f"f_r of two decays differ by {worst:.1f} sigma: {why}")
+        )
+    # the combination's own finding first, then each decay's consequences
+    warns.sort(key=lambda w: (0 if w["rank"] == CONSEQUENCE else 1, w["kind"] != "pulls"))
     return CalibrationResult(
         fits,
         bm,

@@ -56,6 +56,43 @@ def _lag1(res) -> float:
     return float(x[:-1] @ x[1:] / (x @ x))
 
 
+def residual_inflation(res, omega0_rad_s: float, dt_s: float) -> float:
+    """Factor on the filter's sigmas for residuals correlated like AR(1) noise.
+
+    The estimates of beta and omega_0 are weighted sums of the residuals with
+    weights that oscillate at omega_0 (the sensitivities d theta / d beta and
+    d theta / d omega_0 are t e^{-beta t} times a sinusoid), so their variance
+    scales with the residuals' spectral density at omega_0, not at zero
+    frequency. For AR(1) residuals with lag-1 correlation r1 at the sample
+    interval dt, the density at omega_0 relative to white noise of the same
+    variance is
+
+        s^2 = (1 - r1^2) / (1 - 2 r1 cos(omega_0 dt) + r1^2)
+
+    (the factor sqrt((1 + r1) / (1 - r1)) is its value at zero frequency,
+    that of a mean). Floored at 1: correlation never shrinks the sigmas.
+
+    Parameters
+    ----------
+    res : array_like
+        Residuals [rad].
+    omega0_rad_s : float
+        Angular frequency of the oscillation [rad/s].
+    dt_s : float
+        Sample interval of the residuals [s].
+
+    Returns
+    -------
+    float
+        s >= 1.
+    """
+    r1 = _lag1(res)
+    if not (0 < r1 < 0.9999) or not (omega0_rad_s > 0 and dt_s > 0):
+        return 1.0
+    s2 = (1 - r1 * r1) / (1 - 2 * r1 * math.cos(omega0_rad_s * dt_s) + r1 * r1)
+    return math.sqrt(max(s2, 1.0))
+
+
 def _warn(kind: str, rank: str, text: str) -> dict:
     return {"kind": kind, "rank": rank, "text": text}
 
@@ -327,8 +364,9 @@ def calibrate_recording(
             fits = {chosen: (ref_fit, ref_noise)}
     fit, noise = fits[chosen]
     scored[chosen] = fit
-    r1 = _lag1(fit.residuals)
-    infl = math.sqrt((1 + r1) / (1 - r1)) if 0 < r1 < 0.999 else 1.0
+    infl = residual_inflation(
+        fit.residuals, float(fit.params[1]), float(np.median(np.diff(prep.t_s)))
+    )
     amp = float(at_amplitude_rad)
     # evidence weights over the physical models, the BIC deflated by the inflation;
     # when even the chosen model's residuals are not white, the data reject every

@@ -129,7 +129,9 @@ def _systematics(table_q, weights, weights_damping, chosen, halves, local=None):
         if halves is not None:
             (a, sa), (b, sb) = halves[0][name], halves[1][name]
             diff = a - b
-            win_t = 0.5 * math.sqrt(max(0.0, diff * diff - sa * sa - sb * sb))
+            # the halves' sample variance (a - b)^2 / 2 less their mean statistical
+            # variance (sa^2 + sb^2) / 2: the variance of the window dependence
+            win_t = math.sqrt(max(0.0, diff * diff - sa * sa - sb * sb) / 2.0)
         loc_t, loc_v = 0.0, None
         if local is not None and name == "beta_eq":
             # nested fits (Hausman): the difference's variance is s_local^2 - s_full^2
@@ -179,10 +181,24 @@ def _combine(values, stat, sys_):
     return m, st, sy, chi2
 
 
+def amplitude_range(fit) -> list | None:
+    """[largest, smallest] turning-point amplitude of a fitted decay [rad]."""
+    a = getattr(getattr(fit, "prep", None), "peak_amp_rad", None)
+    if a is None or np.size(a) == 0:
+        return None
+    return [float(np.max(a)), float(np.min(a))]
+
+
 def _pulls(fits) -> dict:
+    """Pairwise pulls (difference over the combined total sigmas) between decays.
+
+    Each pair also carries the decays' amplitude ranges (`amplitude_range`):
+    decays over disjoint ranges compare the pendulum at different amplitudes.
+    """
     out = {"beta": [], "f_r": [], "beta_eq": []}
     for a, b in itertools.combinations(range(len(fits)), 2):
         fa, fb = fits[a], fits[b]
+        ranges = [amplitude_range(fa), amplitude_range(fb)]
         for name, va, sa, vb, sb in (
             ("beta", fa.beta, fa.beta_sigma, fb.beta, fb.beta_sigma),
             ("f_r", fa.f_r, fa.f_r_sigma, fb.f_r, fb.f_r_sigma),
@@ -196,7 +212,12 @@ def _pulls(fits) -> dict:
         ):
             s = math.hypot(sa, sb)
             out[name].append(
-                {"a": fa.source, "b": fb.source, "pull": (va - vb) / s if s > 0 else None}
+                {
+                    "a": fa.source,
+                    "b": fb.source,
+                    "pull": (va - vb) / s if s > 0 else None,
+                    "amplitudes_rad": ranges,
+                }
             )
     out["max_abs"] = {
         k: max((abs(p["pull"]) for p in v if p["pull"] is not None), default=None)

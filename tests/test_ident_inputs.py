@@ -318,6 +318,8 @@ def _cubic_drag(t, beta0, c3, f, th0):
 
 
 def test_pulls_over_seeds_with_a_loss_the_estimator_does_not_model():
+    """Calibration of the calibration (issue 18): the total sigmas cover the truth of
+    a law none of the models contains, neither over- nor under-covered."""
     b0, c3, f, th0, amp = 0.15, 0.01, 1.57, 0.6, 0.3
     w0 = 2 * math.pi * f
     # the truth of the equivalent beta at amp: the cubic loss oint c3 theta'^4 dt over
@@ -330,18 +332,21 @@ def test_pulls_over_seeds_with_a_loss_the_estimator_does_not_model():
     beq_true = b0 + c3 * i3 / (2 * i1)
     assert beq_true == pytest.approx(b0 + 0.375 * c3 * amp**2 * w0**2, rel=0.01)  # small A
     q = 2 * math.pi / 4096
-    pf, pb = [], []
+    pf, pb, pe = [], [], []
     for seed in range(6):
         rng = np.random.default_rng(100 + seed)
         t = np.arange(0, 10, 0.035) + rng.uniform(0, 0.035)
         y = q * np.round((_cubic_drag(t, b0, c3, f, th0) + rng.uniform(-0.02, 0.02)) / q)
         r = calibrate_recording(Recording(t, y, None, q, f"cubic-{seed}"), "auto")
         pf.append((r.f_r - f) / r.f_r_sigma)
+        # beta is the chosen law's small-amplitude limit; the cubic loss vanishes there,
+        # so its truth is beta_0
+        pb.append((r.beta - b0) / r.beta_sigma)
         eq = r.equivalent
-        pb.append((eq["beta_per_s"] - beq_true) / eq["beta_sigma"])
-    rms_b = math.sqrt(np.mean(np.square(pb)))
-    rms_f = math.sqrt(np.mean(np.square(pf)))
-    # issue 18: the spread of the pulls between 0.7 and 1.5 for the damping the rig needs
-    assert 0.7 < rms_b < 1.5, pb
-    # f_r: covered (every pull under 2, spread at most 1.5); measured 0.2-0.7, over-covered
-    assert max(map(abs, pf)) < 2 and rms_f < 1.5, pf
+        pe.append((eq["beta_per_s"] - beq_true) / eq["beta_sigma"])
+    # issue 18: the spread (rms) of the pulls over seeds between 0.7 and 1.5 for f_r, beta
+    # and the equivalent beta the rig needs; measured 0.81, 1.09, 1.22 (docs/calibration.md)
+    for name, p in (("f_r", pf), ("beta", pb), ("beta_eq", pe)):
+        rms = math.sqrt(np.mean(np.square(p)))
+        assert 0.7 < rms < 1.5, (name, p)
+        assert max(map(abs, p)) < 3, (name, p)
