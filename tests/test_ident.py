@@ -1,6 +1,7 @@
 """Calibration: synthetic truth from a high-accuracy integrator, model selection,
 the Cramer-Rao bound, real recordings, and the bad-input table."""
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -249,24 +250,53 @@ def test_real_string_pendulum(capsys, tmp_path):
 
 @pytest.mark.slow
 def test_real_dynamicslab_segments(capsys, tmp_path):
-    code, out, _ = _cli(
+    """The four cells are consecutive pieces of one decay of one pendulum, over disjoint
+    amplitudes; the human output shows one line of consequence, the file holds all."""
+    mat = REAL / "dynamicslab" / "SinglePendulumDataForParameterEstimation.mat"
+    code, out, err = _cli(
         capsys,
         "calibrate",
-        str(REAL / "dynamicslab" / "SinglePendulumDataForParameterEstimation.mat"),
+        str(mat),
         "--variable",
         "Y_id",
         "--time-variable",
         "Time_id",
         "--out",
         str(tmp_path / "m.json"),
-        "--json",
     )
     assert code == 0
-    d = json.loads(out)
-    fr = [p["f_r"] for p in d["per_file"]]
+    lines = err.strip().splitlines()
+    assert len([ln for ln in lines if ln.startswith("interreality: warning:")]) == 1
+    assert "more notes (-v" in lines[-1]
+    d = json.loads((tmp_path / "m.json").read_text())
+    per = d["per_file"]
+    fr = [p["f_r"] for p in per]
     assert len(fr) == 4 and np.ptp(fr) < 1e-3 * np.mean(fr)  # one pendulum, four segments
-    assert all(abs(p["offset_rad"] - math.pi) < 0.02 for p in d["per_file"])  # hangs at pi
-    assert all(0 < p["beta"] < 0.1 for p in d["per_file"])
+    assert all(abs(p["offset_rad"] - math.pi) < 0.02 for p in per)  # hangs at pi
+    assert all(0 < p["beta"] < 0.1 for p in per)
+    # f_r per segment as listed in docs/calibration.md's real-data table, within 2 sigma
+    for p, fr_doc in zip(per, (1.27402, 1.27374, 1.27367, 1.27383), strict=True):
+        assert abs(p["f_r"] - fr_doc) < 2 * p["f_r_sigma"]
+    # the file itself: each cell's time starts one sample after the previous one ends
+    from scipy.io import loadmat
+
+    tm = loadmat(mat)["Time_id"]
+    for k in range(3):
+        assert tm[k + 1, 0].ravel()[0] - tm[k, 0].ravel()[-1] == pytest.approx(1e-3, abs=1e-6)
+    # ... and the decay goes on: the amplitude ranges follow one another, disjoint
+    amps = [d["pulls"]["f_r"][0]["amplitudes_rad"][0]] + [
+        q["amplitudes_rad"][1] for q in d["pulls"]["f_r"][:3]
+    ]
+    for (a_hi, a_lo), (b_hi, b_lo) in itertools.pairwise(amps):
+        assert a_hi > a_lo > b_hi > b_lo
+    # segment [2] (0.93-0.75 rad) is the lowest, as independent ODE least-squares fits of
+    # 2 s windows say (the ideal pendulum's f_r moves with the amplitude by 3e-4 Hz and is
+    # least near 0.85 rad, docs/calibration.md), and differs from its neighbour beyond
+    # 3 sigma: the one line shown is that finding, and it names why
+    assert min(fr) == fr[2]
+    worst = max(d["pulls"]["f_r"], key=lambda q: abs(q["pull"]))
+    assert "[2]" in worst["a"] + worst["b"]
+    assert abs(worst["pull"]) > 3 and "disjoint amplitudes" in lines[0]
 
 
 def test_rig_decay_record_calibrates(tmp_path):

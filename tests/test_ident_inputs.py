@@ -169,6 +169,8 @@ def test_two_releases_in_one_file_are_two_events(tmp_path):
     assert len(res.per_file) == 2
     for f in res.per_file:
         assert abs(f.f_r - F) < 3 * f.f_r_sigma and abs(f.beta - 0.15) < 3 * f.beta_sigma
+    # one pendulum: the pairwise pulls between its decays under 3 (issue 18)
+    assert max(res.pulls["max_abs"][k] for k in ("f_r", "beta", "beta_eq")) < 3
 
 
 def test_degrees_left_as_radians_refused_unless_insisted(tmp_path, capsys):
