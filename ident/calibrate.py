@@ -14,10 +14,12 @@ when the model misses by more than that.
 Uncertainty, in two parts kept apart (``_stat`` and ``_sys``; the totals
 ``beta_sigma``, ``f_r_sigma`` add them in quadrature):
 
-* statistical: the filter's final covariance, inflated by
-  sqrt((1 + r1) / (1 - r1)) when the residuals are positively correlated at
-  lag 1 (r1), so that correlated misfit is not counted as independent
-  information;
+* statistical: the filter's final covariance, inflated by s, the AR(1)
+  spectral density of the residuals at the oscillation's frequency relative
+  to white noise, s^2 = (1 - r1^2) / (1 - 2 r1 cos(omega_0 dt) + r1^2) for a
+  lag-1 correlation r1 (`ident.fit.residual_inflation`): the estimates are
+  sums of the residuals weighted by sensitivities that oscillate at omega_0,
+  so correlated residuals count at that frequency;
 * systematic, what the data say about the model: (i) the damping models by
   their evidence, weights w_m proportional to exp(-Delta BIC_m / (2 s^2))
   with s the same inflation (correlated residuals overstate the evidence),
@@ -27,8 +29,9 @@ Uncertainty, in two parts kept apart (``_stat`` and ``_sys``; the totals
   (Ljung-Box p < 0.01) the data reject every damping law and cannot tell
   them apart, and the physical models weigh equally; (ii) the window: the chosen
   model fitted to the first and to the second half of the decay, and the
-  part of their difference d beyond its statistical expectation,
-  sqrt(max(0, d^2 - s1^2 - s2^2)) / 2 (an excess-variance estimate).
+  variance of the window dependence, the halves' sample variance d^2 / 2
+  less their mean statistical variance, sqrt(max(0, d^2 - s1^2 - s2^2) / 2)
+  (an excess-variance estimate).
 
 The equivalent linear damping at a stated amplitude
 (`stability.equivalent_linear_beta`, default 0.3 rad) is given beside the
@@ -456,7 +459,11 @@ def calibrate(
             else "not the same pendulum, or a systematic effect the uncertainty does not hold"
         )
         warns.append(
-            _warn("pulls", CONSEQUENCE, f"f_r of two decays differ by {worst:.1f} sigma: {why}")
+            _warn(
+                "pulls",
+                CONSEQUENCE,
+                f"f_r of {pair['a']} and {pair['b']} differ by {worst:.1f} sigma: {why}",
+            )
         )
     # the combination's own finding first, then each decay's consequences
     warns.sort(key=lambda w: (0 if w["rank"] == CONSEQUENCE else 1, w["kind"] != "pulls"))

@@ -29,7 +29,7 @@ from .prepare import DecayEvent, PreparedDecay, prepare_decay
 from .ukf import DAMPING_MODELS, UKFFit, ukf_fit
 from .uncertainty import _local_fit, _quantities, _systematics, _window_fits
 
-__all__ = ["FitResult", "calibrate_recording", "ljung_box"]
+__all__ = ["FitResult", "calibrate_recording", "ljung_box", "residual_inflation"]
 
 BIC_MARGIN = 10.0
 WHITE_P = 0.01
@@ -57,7 +57,7 @@ def _lag1(res) -> float:
 
 
 def residual_inflation(res, omega0_rad_s: float, dt_s: float) -> float:
-    """Factor on the filter's sigmas for residuals correlated like AR(1) noise.
+    r"""Factor on the filter's sigmas for residuals correlated like AR(1) noise.
 
     The estimates of beta and omega_0 are weighted sums of the residuals with
     weights that oscillate at omega_0 (the sensitivities d theta / d beta and
@@ -67,10 +67,13 @@ def residual_inflation(res, omega0_rad_s: float, dt_s: float) -> float:
     interval dt, the density at omega_0 relative to white noise of the same
     variance is
 
-        s^2 = (1 - r1^2) / (1 - 2 r1 cos(omega_0 dt) + r1^2)
+    .. math::
+
+        s^2 = \frac{1 - r_1^2}{1 - 2 r_1 \cos(\omega_0\,\Delta t) + r_1^2}
 
     (the factor sqrt((1 + r1) / (1 - r1)) is its value at zero frequency,
-    that of a mean). Floored at 1: correlation never shrinks the sigmas.
+    that of a mean; Box, Jenkins and Reinsel, Time Series Analysis, the AR(1)
+    spectrum). Floored at 1: correlation never shrinks the sigmas.
 
     Parameters
     ----------

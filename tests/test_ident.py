@@ -236,6 +236,8 @@ def test_real_string_pendulum(capsys, tmp_path):
     d = json.loads(out)
     # 0.65 m from pivot to centre of mass: sqrt(g / l) / 2 pi = 0.618 Hz
     assert d["f_r"] == pytest.approx(0.618, rel=0.02) and 0 < d["beta"] < 0.05
+    # f_r as listed in docs/calibration.md's real-data table, within 2 sigma
+    assert abs(d["f_r"] - 0.61201) < 2 * d["f_r_sigma"]
     code, out, _ = _cli(
         capsys,
         "calibrate",
@@ -245,7 +247,9 @@ def test_real_string_pendulum(capsys, tmp_path):
         "--json",
     )
     assert code == 0
-    assert json.loads(out)["f_r"] == pytest.approx(0.61, rel=0.03)
+    d = json.loads(out)
+    assert d["f_r"] == pytest.approx(0.61, rel=0.03)
+    assert abs(d["f_r"] - 0.6090) < 2 * d["f_r_sigma"]  # the table's, within 2 sigma
 
 
 @pytest.mark.slow
