@@ -319,24 +319,32 @@ def _cubic_drag(t, beta0, c3, f, th0):
     ).y[0]
 
 
-def test_pulls_over_seeds_with_a_loss_the_estimator_does_not_model():
-    """Calibration of the calibration (issue 18): the total sigmas cover the truth of
-    a law none of the models contains, neither over- nor under-covered."""
-    b0, c3, f, th0, amp = 0.15, 0.01, 1.57, 0.6, 0.3
-    w0 = 2 * math.pi * f
-    # the truth of the equivalent beta at amp: the cubic loss oint c3 theta'^4 dt over
-    # 2 oint theta'^2 dt on the undamped orbit (quadrature, independent of the library)
+def _cubic_beq(b0, c3, w0, amp):
+    """Exact equivalent beta of the cubic law at amp: the loss oint c3 theta'^4 dt over
+    2 oint theta'^2 dt on the undamped orbit (quadrature, independent of the library)."""
     from scipy.integrate import quad
 
     v = lambda th: w0 * math.sqrt(max(2 * (math.cos(th) - math.cos(amp)), 0.0))  # noqa: E731
     i1 = quad(lambda u: v(amp * math.sin(u)) * amp * math.cos(u), 0, math.pi / 2)[0]
     i3 = quad(lambda u: v(amp * math.sin(u)) ** 3 * amp * math.cos(u), 0, math.pi / 2)[0]
-    beq_true = b0 + c3 * i3 / (2 * i1)
-    assert beq_true == pytest.approx(b0 + 0.375 * c3 * amp**2 * w0**2, rel=0.01)  # small A
+    return b0 + c3 * i3 / (2 * i1)
+
+
+def test_pulls_over_seeds_with_a_loss_the_estimator_does_not_model():
+    """Calibration of the calibration (issue 18): the total sigmas cover the truth of
+    a law none of the models contains, neither over- nor under-covered. Each seed draws
+    the pendulum, the strength of its cubic loss and its release."""
+    amp = 0.3
+    w = 2 * math.pi * 1.57
+    assert _cubic_beq(0.15, 0.01, w, amp) == pytest.approx(
+        0.15 + 0.375 * 0.01 * (amp * w) ** 2, rel=0.01
+    )  # small A
     q = 2 * math.pi / 4096
     pf, pb, pe = [], [], []
     for seed in range(6):
-        rng = np.random.default_rng(100 + seed)
+        rng = np.random.default_rng(200 + seed)
+        b0, c3 = rng.uniform(0.1, 0.2), rng.uniform(0.005, 0.02)  # [1/s], [s/rad^2]
+        f, th0 = rng.uniform(1.3, 1.8), rng.uniform(0.45, 0.9)  # [Hz], [rad]
         t = np.arange(0, 10, 0.035) + rng.uniform(0, 0.035)
         y = q * np.round((_cubic_drag(t, b0, c3, f, th0) + rng.uniform(-0.02, 0.02)) / q)
         r = calibrate_recording(Recording(t, y, None, q, f"cubic-{seed}"), "auto")
@@ -345,9 +353,10 @@ def test_pulls_over_seeds_with_a_loss_the_estimator_does_not_model():
         # so its truth is beta_0
         pb.append((r.beta - b0) / r.beta_sigma)
         eq = r.equivalent
-        pe.append((eq["beta_per_s"] - beq_true) / eq["beta_sigma"])
-    # issue 18: the spread (rms) of the pulls over seeds between 0.7 and 1.5 for f_r, beta
-    # and the equivalent beta the rig needs; measured 0.81, 1.09, 1.22 (docs/calibration.md)
+        pe.append((eq["beta_per_s"] - _cubic_beq(b0, c3, 2 * math.pi * f, amp)) / eq["beta_sigma"])
+    # issue 18: the spread (rms about the truth) of the pulls over seeds between 0.7 and
+    # 1.5 for f_r, beta and the equivalent beta the rig needs; measured 0.98, 0.98, 1.17
+    # (docs/calibration.md)
     for name, p in (("f_r", pf), ("beta", pb), ("beta_eq", pe)):
         rms = math.sqrt(np.mean(np.square(p)))
         assert 0.7 < rms < 1.5, (name, p)
