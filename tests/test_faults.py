@@ -396,9 +396,9 @@ def test_full_disk_on_the_command_line_is_one_line_exit_1(tmp_path, monkeypatch,
 def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkeypatch, capsys):
     """The record's CSV fills the disk after 30 lines: exit 1, one line naming the file, the
     sidecar says incomplete with the drive at zero, and the record reads back whole lines."""
-    import rig.record
+    import stability.records
 
-    real = rig.record.open_exclusive
+    real = stability.records.open_exclusive
 
     class Full:
         def __init__(self, f):
@@ -414,16 +414,17 @@ def test_full_disk_during_a_run_stops_it_with_the_drive_at_zero(tmp_path, monkey
         def __getattr__(self, k):
             return getattr(self.f, k)
 
-    monkeypatch.setattr(rig.record, "open_exclusive", lambda *a, **k: Full(real(*a, **k)))
+    monkeypatch.setattr(stability.records, "open_exclusive", lambda *a, **k: Full(real(*a, **k)))
     monkeypatch.chdir(tmp_path)
     code, _, err = cli(capsys, *RUN, "--out", "r.csv")
     assert code == 1, err
     assert err.strip().splitlines() == ["interreality: no space left on device writing r.csv"]
     meta = json.loads(Path("r.json").read_text())
     assert meta["complete"] is False and meta["final_drive"] == 0.0 and meta["safe_state"]
-    d = rig.record.read_record("r.csv")
-    assert d.n_rows == 29 and "last line was cut" in d.notes[0]
-    np.testing.assert_array_equal(d["n"], np.arange(29))
+    d = stability.records.read_record("r.csv")
+    samples = 30 - 1  # the 30 lines that reached the disk whole: the header and 29 samples
+    assert d.n_rows == samples and "last line was cut" in d.notes[0]
+    np.testing.assert_array_equal(d["n"], np.arange(samples))
 
 
 def test_full_disk_during_a_sweep_then_resume(tmp_path, monkeypatch, capsys):
@@ -587,13 +588,13 @@ def test_a_host_that_falls_behind_slows_the_emulator_clock(monkeypatch, tmp_path
 
 @pytest.mark.slow
 def test_a_failed_section_is_reported_and_the_rest_produced(tmp_path, monkeypatch, capsys):
-    import reports.report as rr
+    import reports.stages as stages
     from rig import RigFault
 
     def busy(*a, **k):
         raise RigFault("the device's watchdog stopped it at sample 120 (no drive commands)", None)
 
-    monkeypatch.setattr(rr, "run_emulated_experiment", busy)
+    monkeypatch.setattr(stages, "run_emulated_experiment", busy)
     out = tmp_path / "r"
     code, so_, err = cli(capsys, "report", "--quick", "--out", str(out), "--json")
     assert code == 1

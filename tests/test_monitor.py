@@ -10,14 +10,13 @@ stops: after the run completes, and after it is interrupted.
 import json
 import shutil
 import signal
-import subprocess
-import sys
 import time
 import urllib.error
 import urllib.request
 
 import pytest
 from conftest import cli as _cli
+from conftest import cli_process, steps
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = shutil.which("chromedriver")
@@ -58,15 +57,11 @@ def _browser(tmp_path):
 def _start_run(tmp_path, duration, name):
     """`interreality run --realtime --live` as the user starts it; returns (process, url)."""
     rec = tmp_path / f"{name}.csv"
-    argv = [
-        sys.executable,
-        "-m",
-        "reports.cli",
+    p = cli_process(
         "run",
         *("--wbar", "0.98", "--abar", "0.19", "--realtime", "--duration", str(duration)),
         *("--live", "--out", str(rec), "--json"),
-    ]
-    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    )
     line = ""
     t0 = time.monotonic()
     while "live view: " not in line and time.monotonic() - t0 < 90:
@@ -113,7 +108,7 @@ def test_live_view_follows_a_real_time_run_and_ends_cleanly(tmp_path):
         assert max(d for _, _, d in seen) > 0
         # every row of the record reached the page, 9 s or more of them before it closed
         d = json.loads(out)
-        assert s["rows"] == d["steps"] == 286  # round(10 s / 35 ms)
+        assert s["rows"] == d["steps"] == steps(10)
         assert s["liveTmax"] >= 9.0, s["liveTmax"]
         # the page came from the package alone: every request went to this server
         origin = url.rstrip("/")
@@ -149,8 +144,7 @@ def test_live_view_follows_a_real_time_run_and_ends_cleanly(tmp_path):
 
 
 def _serve(target, *extra):
-    argv = [sys.executable, "-m", "reports.cli", "monitor", str(target), "--json", "-q", *extra]
-    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = cli_process("monitor", str(target), "--json", "-q", *extra)
     line = p.stdout.readline()
     assert line, p.stderr.read()
     return p, json.loads(line)["url"]

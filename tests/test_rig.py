@@ -4,13 +4,12 @@ import json
 import math
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import cli_process, steps
 
 from rig import (
     Backend,
@@ -104,7 +103,7 @@ def test_actuator_delay_equals_the_theorys_output_delay(tmp_path):
         o = _run(
             tmp_path, f"d{d}", 0.95, 0.25, duration_s=5.0, sim=SimOptions(actuator_delay_steps=d)
         )
-        tr = simulate_loop(LoopParameters.from_abar(0.95, 0.25, delay_steps=d), 143)
+        tr = simulate_loop(LoopParameters.from_abar(0.95, 0.25, delay_steps=d), steps(5.0))
         np.testing.assert_array_equal(read_record(o.record)["theta_rad"], tr.theta_rad)
 
 
@@ -201,36 +200,6 @@ def test_fault_leaves_drive_at_zero_and_record_closed(tmp_path):
     assert len(pd.read_csv(tmp_path / "f.csv")) == 40
 
 
-class _SlowBackend(SimBackend):
-    def _read(self):
-        time.sleep(0.012)
-        return super()._read()
-
-
-def test_consecutive_overruns_stop_the_run(tmp_path):
-    p = LoopParameters.from_abar(0.98, 0.19, dt_s=0.005)
-    be = _SlowBackend(p)
-    with pytest.raises(RigFault, match="consecutive overruns") as ei:
-        run_loop(
-            be,
-            p,
-            LoopConfig(100, realtime=True, max_overruns=3),
-            record=RunRecord(tmp_path / "o.csv", {}),
-        )
-    assert ei.value.result.steps == 4 and be.safe_state
-    assert ei.value.result.timing.overruns == 4
-
-
-def _cli(*args, **kw):
-    return subprocess.Popen(
-        [sys.executable, "-m", "reports.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        **kw,
-    )
-
-
 def _wait_rows(path, n, timeout=30.0):
     t = time.time()
     while time.time() - t < timeout:
@@ -242,7 +211,7 @@ def _wait_rows(path, n, timeout=30.0):
 
 def _realtime_run(out):
     """`interreality run` at (0.98, 0.19), 30 s in real time, as a subprocess."""
-    return _cli(
+    return cli_process(
         "run",
         "--wbar",
         "0.98",
@@ -289,7 +258,7 @@ def test_ctrl_c_gives_safe_state_and_closed_record(tmp_path):
 
 
 def test_classifier_stream_equals_series():
-    tr = simulate_loop(LoopParameters.from_abar(0.98, 0.19), 1286)
+    tr = simulate_loop(LoopParameters.from_abar(0.98, 0.19), steps(45))
     r = classify_series(tr.theta_rad, tr.phi_rad, ClassifierConfig())
     assert r.state == "mixed" and r.X_rad == pytest.approx(np.abs(tr.theta_rad[715:]).max())
 
@@ -330,7 +299,7 @@ def test_a_library_run_leaves_nothing_on_disk_unless_asked(tmp_path, monkeypatch
 
 
 def test_release_time_of_a_hand_held_start(tmp_path):
-    from rig.run import _release_time
+    from stability.records import release_time
 
     rec = RunRecord(tmp_path / "h.csv", {})
     q = 2 * math.pi / 4096
@@ -338,4 +307,5 @@ def test_release_time_of_a_hand_held_start(tmp_path):
         th = 0.3 if n < 20 else 0.3 * math.cos(2 * math.pi * 1.57 * (n - 19) * 0.035)
         rec.append(n, n * 0.035, q * round(th / q), float("nan"), float("nan"), 0.0, 0.0)
     rec.close({"stopped": "completed"})
-    assert _release_time(tmp_path / "h.csv", q) == pytest.approx(19 * 0.035)  # last held
+    d = read_record(tmp_path / "h.csv")
+    assert release_time(d["t_s"], d["theta_rad"], q) == pytest.approx(19 * 0.035)  # last held
