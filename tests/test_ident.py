@@ -216,6 +216,11 @@ def test_real_jensen_benard_runs_are_consistent(capsys, tmp_path):
         assert p["f_r_sigma"] == pytest.approx(math.hypot(p["f_r_sigma_stat"], p["f_r_sigma_sys"]))
     # one pendulum: the pairwise pulls between its three decays stay under 3 (issue 18)
     assert d["pulls"]["max_abs"]["f_r"] < 3
+    # the ODE least-squares cross-check (scipy) converges on these 1.1-2.5 rad releases
+    # and agrees with the filter within one combined sigma (measured 0.86, 0.20, 0.08)
+    for p in d["per_file"]:
+        ls = next(c for c in p["cross_checks"] if c["method"] == "ode_least_squares")
+        assert ls["f_r"] is not None and abs(ls["f_r_pull"]) < 1 and abs(ls["beta_pull"]) < 1
     assert read_calibration(tmp_path / "c.json").f_r == pytest.approx(d["f_r"])
 
 
