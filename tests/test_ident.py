@@ -1,6 +1,7 @@
 """Calibration: synthetic truth from a high-accuracy integrator, model selection,
 the Cramer-Rao bound, real recordings, and the bad-input table."""
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -215,6 +216,11 @@ def test_real_jensen_benard_runs_are_consistent(capsys, tmp_path):
         assert p["f_r_sigma"] == pytest.approx(math.hypot(p["f_r_sigma_stat"], p["f_r_sigma_sys"]))
     # one pendulum: the pairwise pulls between its three decays stay under 3 (issue 18)
     assert d["pulls"]["max_abs"]["f_r"] < 3
+    # the ODE least-squares cross-check (scipy) converges on these 1.1-2.5 rad releases
+    # and agrees with the filter within one combined sigma (measured 0.86, 0.20, 0.08)
+    for p in d["per_file"]:
+        ls = next(c for c in p["cross_checks"] if c["method"] == "ode_least_squares")
+        assert ls["f_r"] is not None and abs(ls["f_r_pull"]) < 1 and abs(ls["beta_pull"]) < 1
     assert read_calibration(tmp_path / "c.json").f_r == pytest.approx(d["f_r"])
 
 
@@ -236,6 +242,8 @@ def test_real_string_pendulum(capsys, tmp_path):
     d = json.loads(out)
     # 0.65 m from pivot to centre of mass: sqrt(g / l) / 2 pi = 0.618 Hz
     assert d["f_r"] == pytest.approx(0.618, rel=0.02) and 0 < d["beta"] < 0.05
+    # f_r as listed in docs/calibration.md's real-data table, within 2 sigma
+    assert abs(d["f_r"] - 0.61201) < 2 * d["f_r_sigma"]
     code, out, _ = _cli(
         capsys,
         "calibrate",
@@ -245,29 +253,60 @@ def test_real_string_pendulum(capsys, tmp_path):
         "--json",
     )
     assert code == 0
-    assert json.loads(out)["f_r"] == pytest.approx(0.61, rel=0.03)
+    d = json.loads(out)
+    assert d["f_r"] == pytest.approx(0.61, rel=0.03)
+    assert abs(d["f_r"] - 0.6090) < 2 * d["f_r_sigma"]  # the table's, within 2 sigma
 
 
 @pytest.mark.slow
 def test_real_dynamicslab_segments(capsys, tmp_path):
-    code, out, _ = _cli(
+    """The four cells are consecutive pieces of one decay of one pendulum, over disjoint
+    amplitudes; the human output shows one line of consequence, the file holds all."""
+    mat = REAL / "dynamicslab" / "SinglePendulumDataForParameterEstimation.mat"
+    code, out, err = _cli(
         capsys,
         "calibrate",
-        str(REAL / "dynamicslab" / "SinglePendulumDataForParameterEstimation.mat"),
+        str(mat),
         "--variable",
         "Y_id",
         "--time-variable",
         "Time_id",
         "--out",
         str(tmp_path / "m.json"),
-        "--json",
     )
     assert code == 0
-    d = json.loads(out)
-    fr = [p["f_r"] for p in d["per_file"]]
+    lines = err.strip().splitlines()
+    assert len([ln for ln in lines if ln.startswith("interreality: warning:")]) == 1
+    assert "more notes (-v" in lines[-1]
+    d = json.loads((tmp_path / "m.json").read_text())
+    per = d["per_file"]
+    fr = [p["f_r"] for p in per]
     assert len(fr) == 4 and np.ptp(fr) < 1e-3 * np.mean(fr)  # one pendulum, four segments
-    assert all(abs(p["offset_rad"] - math.pi) < 0.02 for p in d["per_file"])  # hangs at pi
-    assert all(0 < p["beta"] < 0.1 for p in d["per_file"])
+    assert all(abs(p["offset_rad"] - math.pi) < 0.02 for p in per)  # hangs at pi
+    assert all(0 < p["beta"] < 0.1 for p in per)
+    # f_r per segment as listed in docs/calibration.md's real-data table, within 2 sigma
+    for p, fr_doc in zip(per, (1.27402, 1.27374, 1.27367, 1.27383), strict=True):
+        assert abs(p["f_r"] - fr_doc) < 2 * p["f_r_sigma"]
+    # the file itself: each cell's time starts one sample after the previous one ends
+    from scipy.io import loadmat
+
+    tm = loadmat(mat)["Time_id"]
+    for k in range(3):
+        assert tm[k + 1, 0].ravel()[0] - tm[k, 0].ravel()[-1] == pytest.approx(1e-3, abs=1e-6)
+    # ... and the decay goes on: the amplitude ranges follow one another, disjoint
+    amps = [d["pulls"]["f_r"][0]["amplitudes_rad"][0]] + [
+        q["amplitudes_rad"][1] for q in d["pulls"]["f_r"][:3]
+    ]
+    for (a_hi, a_lo), (b_hi, b_lo) in itertools.pairwise(amps):
+        assert a_hi > a_lo > b_hi > b_lo
+    # segment [2] (0.93-0.75 rad) is the lowest, as independent ODE least-squares fits of
+    # 2 s windows say (the ideal pendulum's f_r moves with the amplitude by 3e-4 Hz and is
+    # least near 0.85 rad, docs/calibration.md), and differs from its neighbour beyond
+    # 3 sigma: the one line shown is that finding, and it names why
+    assert min(fr) == fr[2]
+    worst = max(d["pulls"]["f_r"], key=lambda q: abs(q["pull"]))
+    assert "[2]" in worst["a"] + worst["b"]
+    assert abs(worst["pull"]) > 3 and "disjoint amplitudes" in lines[0]
 
 
 def test_rig_decay_record_calibrates(tmp_path):
