@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from stability.limits import check_decimation
+
 from .io import GAP_FACTOR, Recording, RecordingError
 
 __all__ = ["PreparedDecay", "prepare_decay", "extrema", "DecayEvent", "split_events"]
@@ -485,15 +487,10 @@ def prepare_decay(
         a, b = i0 - pad, i1 + pad
         if b - a + 1 < 20 * dec:  # fewer than 20 samples would remain: not decimated
             dec = 1
-    if dec > 1:
-        from stability import check_memory
-
-        # resample_poly's Kaiser filter has 20 dec + 1 taps (and firwin's work arrays)
-        check_memory(
-            rec.metadata.get("clock_flag") or f"the clock of {rec.source}",
-            8.0 * (4 * (20 * dec + 1) + 2 * (b - a + 1)),
-            f"a decimation by {dec} of {b - a + 1} samples",
-        )
+    if dec > 1:  # planned against the memory limit, naming what set the clock
+        src = str(rec.metadata.get("time_source", ""))
+        flag = "--sample-rate" if src.startswith("sample rate") else f"the clock of {rec.source}"
+        check_decimation(flag, dec, b - a + 1)
         xf = signal.resample_poly(x[a : b + 1] - offset, 1, dec, padtype="line") + offset
         orig = a + np.arange(xf.size) * dec
         edge = 0 if pad >= 20 * dec else 20 * dec

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stability.outputs import swap_in
+from stability.replacing import swap_in
 
 from .batch import STATE_CODES
 from .grid import SweepResult, SweepSpec

@@ -21,6 +21,7 @@ import pytest
 from conftest import cli
 
 import stability.outputs as so
+import stability.replacing as sr
 from stability import (
     ForeignOutputError,
     atomic_write_json,
@@ -325,10 +326,11 @@ CASES = [
     # -- calibrate's sizes and clocks (audit)
     ("calibrate --sample-rate 1e-300", _angle_column,
      ["calibrate", "y.txt", "--sample-rate", "1e-300", "--accept-implausible"], 2,
-     "--sample-rate: expected a number of Hz from", ["y.txt"], ["calibrations"]),
+     "--sample-rate: expected 3.125e-09 to 1e+15 Hz, not 1e-300", ["y.txt"], ["calibrations"]),
     ("calibrate --time-scale 1e-320", _decay_text,
      ["calibrate", "x.txt", "--time-scale", "1e-320", "--accept-implausible"], 2,
-     "--time-scale: expected seconds per unit, a number from 1e-15", ["x.txt"], ["calibrations"]),
+     "--time-scale: expected 1e-15 to 3.2e+08 s per unit, found 1e-320", ["x.txt"],
+     ["calibrations"]),
     ("calibrate /dev/zero", _nothing, ["calibrate", "/dev/zero"], 2,
      "/dev/zero: not a regular file", [], ["calibrations"]),
     ("calibrate a recording larger than the memory limit", _with_env(_decay_text,
@@ -515,7 +517,7 @@ def test_report_killed_leaves_each_output_whole(tmp_path, killed_after):
     pid = os.fork()
     if pid == 0:  # the job, killed
         try:
-            job = so.FolderOutputs(out, names)
+            job = sr.FolderOutputs(out, names)
             stage = job.begin()
             (stage / "figures").mkdir()
             (stage / "figures" / "new.png").write_bytes(b"new figure")
@@ -523,7 +525,7 @@ def test_report_killed_leaves_each_output_whole(tmp_path, killed_after):
             (stage / "report.json").write_text('{"schema": "interreality.report", "n": 2}\n')
             if killed_after == 0:
                 _kill_self()
-            real, n = so.swap_in, [0]
+            real, n = sr.swap_in, [0]
 
             def counting(a, b):
                 real(a, b)
@@ -531,7 +533,7 @@ def test_report_killed_leaves_each_output_whole(tmp_path, killed_after):
                 if n[0] == killed_after:
                     _kill_self()
 
-            so.swap_in = counting
+            sr.swap_in = counting
             job.commit()
         finally:
             os._exit(3)
@@ -544,7 +546,7 @@ def test_report_killed_leaves_each_output_whole(tmp_path, killed_after):
     if killed_after == 0:
         assert {p: b for p, b in now.items() if ".new-outputs." not in str(p)} == before
     assert json.loads((out / "report.json").read_text())["schema"] == "interreality.report"
-    job = so.FolderOutputs(out, names)
+    job = sr.FolderOutputs(out, names)
     assert len(job.stale()) == 1
     job.begin()  # killed before the commit: removed; during it: the commit finished
     assert job.stale() == [] and len(list(out.glob(".new-outputs.*"))) == 1  # only its own
@@ -564,9 +566,9 @@ def test_folder_outputs_commit_swaps_each_and_relocates_paths(tmp_path):
     _old_report(out)
     (out / "data").mkdir()
     (out / "data" / "run.csv").write_text("# interreality run\n")  # ours, not written again
-    job = so.FolderOutputs(out, ("figures", "data", "report.json"))
+    job = sr.FolderOutputs(out, ("figures", "data", "report.json"))
     stage = job.begin()
-    other = so.FolderOutputs(out, job.names)  # a second job in the same folder, running
+    other = sr.FolderOutputs(out, job.names)  # a second job in the same folder, running
     other.begin()
     assert stage.is_dir() and other.stage.is_dir()  # neither takes the other's for stale
     other.discard()
@@ -628,8 +630,8 @@ def _swap_killed_after(k: int, new: Path, final: Path) -> None:
                 return step
 
             for name in _STEPS:
-                setattr(so, name, dying(getattr(so, name)))
-            so.swap_in(new, final)
+                setattr(sr, name, dying(getattr(sr, name)))
+            sr.swap_in(new, final)
         finally:
             os._exit(0)
     os.waitpid(pid, 0)
@@ -639,7 +641,7 @@ def _exchange_works(tmp_path) -> bool:
     a, b = tmp_path / "xa", tmp_path / "xb"
     a.write_text("a")
     b.write_text("b")
-    ok = so.exchange_paths(a, b)
+    ok = sr.exchange_paths(a, b)
     a.unlink()
     b.unlink()
     return ok
@@ -654,21 +656,21 @@ def test_swap_in_a_folder_is_whole_at_every_step_and_every_kill(tmp_path, monkey
     if exchange and not _exchange_works(tmp_path):
         pytest.skip("this file system has no RENAME_EXCHANGE")
     if not exchange:
-        monkeypatch.setattr(so, "exchange_paths", lambda a, b: False)
+        monkeypatch.setattr(sr, "exchange_paths", lambda a, b: False)
     final, new = tmp_path / "s.zarr", tmp_path / "s.zarr.partial.zarr"
     seen = []
     for name in _STEPS:
-        real = getattr(so, name)
+        real = getattr(sr, name)
 
         def probe(*a, _real=real):
             r = _real(*a)
             seen.append((_whole(final), _whole(new)))
             return r
 
-        monkeypatch.setattr(so, name, probe)
+        monkeypatch.setattr(sr, name, probe)
     _tree(final, "old")
     _tree(new, "new")
-    so.swap_in(new, final)
+    sr.swap_in(new, final)
     assert _whole(final) == "new" and os.listdir(tmp_path) == ["s.zarr"]
     assert all(n in ("new", None) for _, n in seen)  # the partial name never holds "old"
     states = [f for f, _ in seen]
@@ -676,7 +678,7 @@ def test_swap_in_a_folder_is_whole_at_every_step_and_every_kill(tmp_path, monkey
     assert (None in states) is (not exchange)
     for k in range(1, len(seen) + 1):  # killed after step k
         for p in tmp_path.iterdir():
-            so._unlink_quiet(p)
+            sr._unlink_quiet(p)
         _tree(final, "old")
         _tree(new, "new")
         _swap_killed_after(k, new, final)
@@ -980,10 +982,11 @@ def test_calibrate_decimation_is_checked_before_it_is_allocated(monkeypatch):
     clock so fast that fewer than 20 samples would remain (a decimation of 1e10, 149 GiB of
     filter before) is not decimated at all."""
     from ident import prepare_decay
+    from stability import MemoryLimitError
 
     monkeypatch.setenv("INTERREALITY_MAX_MEMORY", "1M")
-    rec = _decay_recording(1e5, 12.0, {"clock_flag": "--sample-rate"})
-    with pytest.raises(so.MemoryLimitError, match=r"--sample-rate: a decimation by 1000 of \d+ "):
+    rec = _decay_recording(1e5, 12.0, {"time_source": "sample rate 100000 Hz"})
+    with pytest.raises(MemoryLimitError, match=r"--sample-rate: a decimation by 1000 of \d+ "):
         prepare_decay(rec)
     fast = _decay_recording(100.0, 20.0)
     fast = type(fast)(
