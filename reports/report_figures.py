@@ -23,7 +23,7 @@ from .figures import (
 )
 from .sections import simulated_edges
 
-__all__ = ["FigureSources", "FIGURES", "report_figures"]
+__all__ = ["FigureSources", "FIGURES", "report_figures", "phase_diagram_caption"]
 
 
 @dataclass(frozen=True)
@@ -67,14 +67,19 @@ def phase_diagram(s: FigureSources):
         pts_by_label.setdefault(r["label"], []).append((sm["wbar"], sm["abar"], sm["state"]))
     for lab, pts in pts_by_label.items():
         exps.append({"label": lab, "edges": None, "points": pts})
-    dt_ms = content["parameters"]["dt"] * 1000.0
     fig = plot_phase_diagram(
         s.theory,
         simulation=content["simulation"]["sweep"]["boundaries"],
         experiments=exps,
         calibrated=(content.get("theory_calibrated") or {}).get("boundaries"),
     )
-    return fig, (
+    return fig, phase_diagram_caption(content)
+
+
+def phase_diagram_caption(content: dict) -> str:
+    """The phase diagram's caption, with the report's sampling period and simulated edges."""
+    dt_ms = content["parameters"]["dt"] * 1000.0
+    return (
         "Phase diagram (the paper's Fig. 3). Blue: linear theory, continuous (dotted) and "
         f"sampled at dt = {dt_ms:g} ms (solid), each evaluated on a fine abar grid through its "
         "tip, shaded +-1 sigma from the uncertainties of beta and f_r where linear propagation "
