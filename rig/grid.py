@@ -408,3 +408,23 @@ def sweep_summary(spec: SweepSpec, result: SweepResult, refine: bool = False) ->
         d["boundaries"] = ref["boundaries"]
         d["refine"] = {"tolerance": ref["tolerance"], "lengthened_runs": ref["lengthened_runs"]}
     return d
+
+
+#: names that moved to the modules of their job, still importable from here
+_MOVED = {
+    "ResponseCurve": "response",
+    "response_curve": "response",
+    "campaign": "campaigns",
+    "wait_for_rest": "rest",
+    "open_sweep": "store",
+    "create_store": "store",
+    "open_for_resume": "store",
+}
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__package__}.{_MOVED[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
