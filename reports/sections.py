@@ -493,7 +493,7 @@ def build_sections(content: dict) -> list[dict]:
         sec = make(content)
         if sec is None:
             continue
-        used = files.get(sec["title"].split(" at abar")[0])
+        used = files.get(make.__name__)
         if used:
             sec["blocks"].append(("files", used))
         out.append(sec)
@@ -501,7 +501,7 @@ def build_sections(content: dict) -> list[dict]:
 
 
 def section_files(content: dict) -> dict:
-    """Section title -> [(what, path)] of the records and stores it used.
+    """Section (the name of its function in `SECTIONS`) -> [(what, path)] of the files it used.
 
     Sections whose numbers are computed and not stored (the theory, the simulated
     response curves) name the Provenance entry that recomputes them instead
@@ -521,11 +521,11 @@ def section_files(content: dict) -> dict:
     resp = [("simulated response: computed, recomputed by Provenance 'response'", None)]
     resp += [(f"{r['label']} (Zarr store)", r["path"]) for r in ex.get("response", [])]
     out = {
-        "Parameters and their sources": calib + decays,
-        "Phase diagram": theory + sweep + stores + exp_runs,
-        "Critical frequency ratio per coupling": theory + sweep + stores,
-        "Response curves": resp,
-        "Time series (Fig. 2 points)": sim_runs + exp_runs,
-        "Calibration": decays + calib,
+        "parameters": calib + decays,
+        "phase_diagram": theory + sweep + stores + exp_runs,
+        "critical_table": theory + sweep + stores,
+        "response": resp,
+        "time_series": sim_runs + exp_runs,
+        "calibration": decays + calib,
     }
     return {k: [(w, p) for w, p in v if p is not None or w.endswith("'")] for k, v in out.items()}
