@@ -13,13 +13,14 @@ import rig/.
 """
 
 from . import calibrate as _calibrate
-from . import checks, fit, io, methods, prepare, tongue_fit, ukf, uncertainty
+from . import checks, fit, io, methods, prepare, residuals, tongue_fit, ukf, uncertainty
 from .calibrate import *  # noqa: F403
 from .checks import *  # noqa: F403
 from .fit import *  # noqa: F403
 from .io import *  # noqa: F403
 from .methods import *  # noqa: F403
 from .prepare import *  # noqa: F403
+from .residuals import *  # noqa: F403
 from .tongue_fit import *  # noqa: F403
 from .ukf import *  # noqa: F403
 from .uncertainty import *  # noqa: F403
@@ -31,6 +32,7 @@ __all__ = [
     *io.__all__,
     *methods.__all__,
     *prepare.__all__,
+    *residuals.__all__,
     *tongue_fit.__all__,
     *ukf.__all__,
     *uncertainty.__all__,

@@ -17,7 +17,7 @@ Uncertainty, in two parts kept apart (``_stat`` and ``_sys``; the totals
 * statistical: the filter's final covariance, inflated by s, the AR(1)
   spectral density of the residuals at the oscillation's frequency relative
   to white noise, s^2 = (1 - r1^2) / (1 - 2 r1 cos(omega_0 dt) + r1^2) for a
-  lag-1 correlation r1 (`ident.fit.residual_inflation`): the estimates are
+  lag-1 correlation r1 (`ident.residuals.residual_inflation`): the estimates are
   sums of the residuals weighted by sensitivities that oscillate at omega_0,
   so correlated residuals count at that frequency;
 * systematic, what the data say about the model: (i) the damping models by
