@@ -303,6 +303,27 @@ def _unlink_quiet(p: Path) -> None:
             p.unlink()
 
 
+@contextlib.contextmanager
+def _into_place(tmp: Path, final: Path):
+    """The body writes ``tmp``; then it is renamed over ``final`` and the folder synced.
+
+    On any failure ``tmp`` is removed and ``final`` left as it was; a full disk
+    is raised as `no_space` naming ``final``.
+    """
+    try:
+        yield
+        os.replace(tmp, final)
+    except OSError as exc:
+        _unlink_quiet(tmp)
+        if exc.errno == errno.ENOSPC:
+            raise no_space(final, exc) from exc
+        raise
+    except BaseException:
+        _unlink_quiet(tmp)
+        raise
+    _fsync_dir(final.parent)
+
+
 def atomic_write_text(path, text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically: temporary file beside it, fsync, rename.
 
@@ -321,21 +342,11 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(p, keep_suffix=False)
-    try:
+    with _into_place(tmp, p):
         with open_exclusive(tmp, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except OSError as exc:
-        _unlink_quiet(tmp)
-        if exc.errno == errno.ENOSPC:
-            raise no_space(p, exc) from exc
-        raise
-    except BaseException:
-        _unlink_quiet(tmp)
-        raise
-    _fsync_dir(p.parent)
     return p
 
 
@@ -357,20 +368,10 @@ def written_beside(path):
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(p, keep_suffix=True)
     open_exclusive(tmp, "wb").close()  # claim the name; no symlink followed
-    try:
+    with _into_place(tmp, p):
         yield tmp
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except OSError as exc:
-        _unlink_quiet(tmp)
-        if exc.errno == errno.ENOSPC:
-            raise no_space(p, exc) from exc
-        raise
-    except BaseException:
-        _unlink_quiet(tmp)
-        raise
-    _fsync_dir(p.parent)
 
 
 def remove_ours(path) -> None:
