@@ -67,18 +67,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .outputs import (
+from .limits import (
     MAX_INPUT_BYTES,
-    atomic_write_json,
-    check_replace,
     complete_length,
     head_stream,
-    no_space,
-    open_exclusive,
     partial_line_note,
     read_input_text,
-    swap_in,
 )
+from .outputs import atomic_write_json, check_replace, no_space, open_exclusive, swap_in
 
 __all__ = [
     "RECORD_SCHEMA",
@@ -382,7 +378,7 @@ def read_record(path) -> RecordData:
 
     A last line without its newline (a run killed, or a disk that filled,
     while it was written) is dropped, and ``notes`` says so
-    (`stability.outputs.partial_line_note`).
+    (`stability.limits.partial_line_note`).
 
     Raises
     ------
