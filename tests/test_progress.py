@@ -19,7 +19,7 @@ import termios
 import threading
 
 import pytest
-from conftest import cli_run
+from conftest import cli_run, steps
 
 RUN = ["run", "--wbar", "1.0", "--abar", "0.25", "--realtime", "--dt", "0.01"]
 RUN += ["--duration", "1", "--max-overruns", "1000"]
@@ -56,7 +56,7 @@ def test_real_time_run_shows_progress_from_its_record(tmp_path):
     assert code == 0, term
     meta = json.loads(out.with_suffix(".json").read_text())
     n = meta["rows"]
-    assert n == 100  # round(1 s / 0.01 s)
+    assert n == steps(1, 0.01)
     # the last state of the bar: every row of the record counted, with the values
     last = term.replace("\r", "\n").strip().splitlines()
     bars = [ln for ln in last if "steps [" in ln]

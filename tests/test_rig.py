@@ -40,7 +40,7 @@ def test_fast_equals_realtime_bit_for_bit(tmp_path):
     fast = _run(tmp_path, "fast", 0.98, 0.19, duration_s=2.0)
     rt = _run(tmp_path, "rt", 0.98, 0.19, duration_s=2.0, realtime=True, max_overruns=10**6)
     a, b = read_record(fast.record), read_record(rt.record)
-    assert a.n_rows == b.n_rows == 57
+    assert a.n_rows == b.n_rows == steps(2.0)
     for c in SAMPLES:
         np.testing.assert_array_equal(a[c], b[c])
     assert np.isnan(a["lateness_s"]).all() and np.isfinite(b["lateness_s"]).all()
@@ -149,7 +149,7 @@ def test_quantised_and_noisy_measurement(tmp_path):
 def test_record_opens_with_pandas_and_carries_metadata(tmp_path):
     o = _run(tmp_path, "p", 0.98, 0.19, duration_s=3.0, sim=SimOptions(seed=5))
     df = pd.read_csv(o.record)
-    assert list(df.columns)[:3] == ["n", "t_s", "theta_rad"] and len(df) == 86
+    assert list(df.columns)[:3] == ["n", "t_s", "theta_rad"] and len(df) == steps(3.0)
     meta = json.loads((tmp_path / "p.json").read_text())
     for k in (
         "parameters",
