@@ -299,7 +299,8 @@ def run_loop(
         ``on_sample(n, t_s, theta_rad)`` after each recorded step (for example
         a live estimator); it runs inside the loop, so keep it short.
     clock, sleep : callable
-        Time source [s] and sleep function (for tests).
+        Time source [s] and sleep function of the pacer (`rig.pacing.pacer_for`);
+        a test gives a scripted clock and runs the loop without real time.
 
     Returns
     -------
