@@ -7,11 +7,12 @@ are returned beside the values.
 
 from __future__ import annotations
 
-from stability import PAPER, LoopParameters, split_abar
+from stability import PAPER, LoopParameters, check_dt, split_abar
 
 from ._common import UsageError, parse_number
 
 __all__ = [
+    "damping_of",
     "rig_of",
     "calibration_of",
     "add_loop_flags",
@@ -219,6 +220,36 @@ def calibration_of(args):
         raise UsageError(f"--{exc}") from exc
 
 
+def damping_of(args, beta: float, cal=None, beta_r: float | None = None):
+    """The real pendulum's damping model and its source, by the precedence of CLI.md.
+
+    The linear part is ``beta_r`` (default ``beta``: already picked flag over
+    calibration over default); the quadratic and Coulomb terms are
+    --quadratic / --coulomb where the command has them and they are given,
+    else the calibration's (`stability.Calibration.damping`), else 0.
+
+    Returns
+    -------
+    (stability.DampingModel, str)
+        The model and its source: "flag", "calibration" or "default".
+    """
+    from stability import DampingModel
+
+    terms, source = {}, "calibration" if cal is not None else "default"
+    for flag, key in (("quadratic", "quadratic_per_rad"), ("coulomb", "coulomb_rad_per_s2")):
+        text = getattr(args, flag, None)
+        if text is not None:
+            x = parse_number(flag, text)
+            _nonneg(flag, x, text)
+            terms[key] = x
+            source = "flag"
+        else:
+            terms[key] = 0.0 if cal is None else getattr(cal.damping, key)
+    if source == "default" and getattr(args, "beta", None) is not None:
+        source = "flag"
+    return DampingModel(beta if beta_r is None else beta_r, **terms), source
+
+
 def _pick(args, flag, name, default, sources, check=None, calibrated=None):
     v = getattr(args, flag.replace("-", "_"), None)
     if v is None:
@@ -273,11 +304,11 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
     f_r = _pick(args, "fr", "f_r", PAPER.f_r_hz, src, _positive, None if cal is None else cal.f_r)
     dt = _pick(args, "dt", "dt", PAPER.dt_s, src, _positive)
     duration = _pick(args, "duration", "duration", PAPER.duration_s, src, _positive)
-    if dt > 1.0 / (4.0 * f_r):
-        raise UsageError(
-            f"--dt: expected at most a quarter of the natural period "
-            f"({1 / (4 * f_r):.4g} s for f_r = {f_r:g} Hz), found {dt!r}"
-        )
+    try:
+        check_dt(dt, f_r)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from None
+    damping, src["damping"] = damping_of(args, beta, cal)
     if duration < dt:
         raise UsageError(
             f"--duration: expected at least one step of dt = {dt:g} s, found {duration!r}"
@@ -298,7 +329,15 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
     }
     if not coupling:
         return (
-            LoopParameters(wbar=1.0, a_v=0.0, a_r=0.0, beta_v_per_s=beta, f_r_hz=f_r, dt_s=dt),
+            LoopParameters(
+                wbar=1.0,
+                a_v=0.0,
+                a_r=0.0,
+                beta_v_per_s=beta,
+                f_r_hz=f_r,
+                dt_s=dt,
+                damping_r=damping,
+            ),
             extra,
             src,
         )
@@ -324,14 +363,33 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
     src["a_r"] = "rig" if from_rig else ("flag" if args.ar is not None else "abar")
     extra["phi0_rad"] = _pick(args, "phi0", "phi0", PAPER.phi0_rad, src)
     return (
-        LoopParameters(wbar=wbar, a_v=c.a_v, a_r=c.a_r, beta_v_per_s=beta, f_r_hz=f_r, dt_s=dt),
+        LoopParameters(
+            wbar=wbar,
+            a_v=c.a_v,
+            a_r=c.a_r,
+            beta_v_per_s=beta,
+            f_r_hz=f_r,
+            dt_s=dt,
+            damping_r=damping,
+        ),
         extra,
         src,
     )
 
 
-def sim_options(args, seed, theta0: float = 0.0):
+def _term(flag_value, damping, key: str) -> float:
+    """A friction term: the flag's value, else the damping model's, else 0."""
+    if flag_value is not None:
+        return flag_value
+    return 0.0 if damping is None else getattr(damping, key)
+
+
+def sim_options(args, seed, theta0: float = 0.0, damping=None):
     """SimOptions from the realism flags (and the drive limit, returned apart).
+
+    ``damping`` (the `stability.DampingModel` of `loop_parameters`, which
+    holds --quadratic and --coulomb or a calibration's terms) sets the
+    simulated pendulum's friction beyond linear damping.
 
     Returns
     -------
@@ -357,8 +415,8 @@ def sim_options(args, seed, theta0: float = 0.0):
         counts_per_rev=cpr,
         noise_rad=num("noise") or 0.0,
         actuator_delay_steps=delay,
-        quadratic_per_rad=num("quadratic") or 0.0,
-        coulomb_rad_per_s2=num("coulomb") or 0.0,
+        quadratic_per_rad=_term(num("quadratic"), damping, "quadratic_per_rad"),
+        coulomb_rad_per_s2=_term(num("coulomb"), damping, "coulomb_rad_per_s2"),
         true_beta_per_s=num("true-beta"),
         true_f_r_hz=num("true-fr", _positive),
         theta0_rad=theta0,

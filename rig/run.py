@@ -123,6 +123,24 @@ class RunSpec:
             rt_priority=self.rt_priority,
         )
 
+    def damping(self):
+        """What the run uses of the damping model (`stability.DampingUse`).
+
+        On the sim backend the simulated pendulum integrates the whole model
+        (linear beta or --true-beta, --quadratic, --coulomb or a
+        calibration's terms); on a device only the virtual pendulum's beta.
+        """
+        from stability import DampingModel, simulated_damping
+
+        o, beta_r = self.sim, self.params.beta_r_per_s
+        if self.backend == "sim":
+            beta = beta_r if o.true_beta_per_s is None else o.true_beta_per_s
+            model = DampingModel(beta, o.quadratic_per_rad, o.coulomb_rad_per_s2)
+            return simulated_damping(model, self.sources.get("damping", "default"))
+        return simulated_damping(
+            self.params.damping_r, self.sources.get("damping", "default"), simulated=False
+        )
+
     def parameter_dict(self) -> dict:
         """The run's parameters, as records and JSON state them."""
         p = self.params
@@ -156,6 +174,7 @@ class RunSpec:
                 "port": self.backend.partition(":")[2] or None,
                 "rig": None if self.rig is None else asdict(self.rig),
                 "backend_options": asdict(self.sim),
+                "damping": self.damping().to_dict(),
                 "seed": self.sim.seed,
                 "start_time": meta["time"],
             }
@@ -212,6 +231,7 @@ class RunOutcome(ResultDisplay):
             "backend": self.spec.backend,
             "seed": self.spec.sim.seed,
             "sources": dict(self.spec.sources),
+            "damping": self.spec.damping().to_dict(),
             "record": self.record,
             "timing": None if r.timing is None else r.timing.to_dict(),
         }

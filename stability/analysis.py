@@ -16,34 +16,23 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .display import ResultDisplay, tongue_text
-from .params import PAPER, check_nonnegative, check_positive, grid_axis
+from .params import (
+    AMPLITUDE_OF_INTEREST_RAD,
+    PAPER,
+    DampingModel,
+    ModelParameters,
+    ParameterUncertainty,
+    check_dt,
+    check_positive,
+    grid_axis,
+    linear_theory_damping,
+)
 from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
 
 if TYPE_CHECKING:
     from .uncertainty import BoundaryBand
 
-__all__ = ["TongueRequest", "TongueResult", "compute_tongue", "check_dt", "derivation_dict"]
-
-
-def check_dt(dt: float, f_r: float, wbar_max: float) -> float:
-    """Validate the loop period against the shortest natural period.
-
-    dt must be >= 0 and at most a quarter of the shortest natural period in
-    the request, 1 / (f_r max(1, wbar_max)).
-
-    Returns
-    -------
-    float
-        dt [s].
-    """
-    dt = check_nonnegative("dt", dt)
-    period = 1.0 / (f_r * max(1.0, wbar_max))
-    if dt > period / 4:
-        raise ValueError(
-            f"dt: expected at most a quarter of the shortest natural period "
-            f"({period / 4:.4g} s for f_r={f_r:g} Hz and wbar up to {wbar_max:g}), found {dt!r}"
-        )
-    return dt
+__all__ = ["TongueRequest", "TongueResult", "compute_tongue", "derivation_dict"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +69,21 @@ class TongueRequest:
     criticality : bool
         Add the first Lyapunov coefficient along the edges
         (`stability.criticality.tongue_criticality`).
+    damping_r : DampingModel, optional
+        The real pendulum's damping model (a calibration's); its linear part
+        must be ``beta``. The linear theory uses that part and says so
+        (`stability.linear_theory_damping`). Default: linear with beta.
+    damping_source : str
+        Where ``damping_r`` came from ("calibration", "flag", "default").
+    damping_amplitude_rad : float
+        Amplitude at which the equivalent linear beta of a nonlinear model is
+        stated [rad].
+    model : ModelParameters
+        (Derived.) beta, f_r, dt, delay, velocity and damping as one object.
+    uncertainty : ParameterUncertainty
+        (Derived.) sigma_beta and sigma_f as one object.
+
+    `TongueRequest.of` builds a request from these two objects.
     """
 
     beta: float = PAPER.beta_per_s
@@ -97,6 +101,34 @@ class TongueRequest:
     a_r: float | None = None
     a_v: float | None = None
     criticality: bool = False
+    damping_r: DampingModel | None = None
+    damping_source: str = "default"
+    damping_amplitude_rad: float = AMPLITUDE_OF_INTEREST_RAD
+    model: ModelParameters = field(init=False, repr=False, compare=False)
+    uncertainty: ParameterUncertainty = field(init=False, repr=False, compare=False)
+
+    @classmethod
+    def of(
+        cls,
+        model: ModelParameters,
+        uncertainty: ParameterUncertainty | None = None,
+        damping_source: str = "default",
+        **kw,
+    ) -> TongueRequest:
+        """The request for a model and its uncertainty (``kw``: the other fields)."""
+        u = uncertainty or ParameterUncertainty()
+        return cls(
+            beta=model.beta_per_s,
+            f_r=model.f_r_hz,
+            dt=model.dt_s,
+            delay_steps=model.delay_steps,
+            velocity=model.velocity,
+            sigma_beta=u.sigma_beta_per_s,
+            sigma_f=u.sigma_f_hz,
+            damping_r=model.damping_r,
+            damping_source=damping_source,
+            **kw,
+        )
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -106,8 +138,6 @@ class TongueRequest:
             v = getattr(self, name)
             if v is not None:
                 set_(self, name, check_positive(name.replace("_", ""), v))
-        set_(self, "beta", check_nonnegative("beta", self.beta))
-        set_(self, "f_r", check_positive("fr", self.f_r))
         set_(self, "wbar_min", check_positive("wbar-min", self.wbar_min))
         set_(self, "wbar_max", check_positive("wbar-max", self.wbar_max))
         if self.wbar_max <= self.wbar_min:
@@ -115,22 +145,32 @@ class TongueRequest:
                 f"wbar-max: expected a number > wbar-min ({self.wbar_min!r}), "
                 f"found {self.wbar_max!r}"
             )
-        set_(self, "dt", check_dt(self.dt, self.f_r, self.wbar_max))
         d = self.delay_steps
         if isinstance(d, bool) or int(d) != d or d < 0:
             raise ValueError(f"delay-steps: expected a whole number >= 0, found {d!r}")
-        set_(self, "delay_steps", int(d))
+        if self.velocity not in ("state", "difference"):
+            raise ValueError(f"velocity: expected 'state' or 'difference', found {self.velocity!r}")
+        if self.damping_r is not None and self.damping_r.beta_per_s != self.beta:
+            raise ValueError(
+                f"damping_r: expected the linear part beta = {self.beta!r}, "
+                f"found {self.damping_r.beta_per_s!r}"
+            )
+        m = ModelParameters(
+            self.beta, self.f_r, self.dt, int(d), self.velocity, self.damping_r
+        )  # validates beta, f_r, dt >= 0
+        check_dt(m.dt_s, m.f_r_hz, self.wbar_max)
+        set_(self, "model", m)
+        for k, v in (("beta", m.beta_per_s), ("f_r", m.f_r_hz), ("dt", m.dt_s)):
+            set_(self, k, v)
+        set_(self, "delay_steps", m.delay_steps)
+        set_(self, "damping_r", m.damping_r)
         a = np.atleast_1d(np.asarray(self.abar, dtype=float))
         if a.size == 0:
             raise ValueError("abar: expected at least one value, found an empty range")
         if not np.all(np.isfinite(a)) or np.any(a < 0):
             raise ValueError(f"abar: expected numbers >= 0, found {a.min()!r}")
         set_(self, "abar", a)
-        for name, v in (("sigma-beta", self.sigma_beta), ("sigma-fr", self.sigma_f)):
-            if v is not None:
-                check_nonnegative(name, v)
-        if self.velocity not in ("state", "difference"):
-            raise ValueError(f"velocity: expected 'state' or 'difference', found {self.velocity!r}")
+        set_(self, "uncertainty", ParameterUncertainty(self.sigma_beta, self.sigma_f))
 
     @property
     def split(self):
@@ -142,7 +182,13 @@ class TongueRequest:
     @property
     def has_band(self) -> bool:
         """True when either uncertainty is given."""
-        return self.sigma_beta is not None or self.sigma_f is not None
+        return self.uncertainty.given
+
+    def damping(self):
+        """What the linear theory uses of the damping model (`stability.DampingUse`)."""
+        return linear_theory_damping(
+            self.damping_r, self.damping_source, self.f_r, self.damping_amplitude_rad
+        )
 
 
 @dataclass(frozen=True, repr=False)
@@ -202,16 +248,13 @@ class TongueResult(ResultDisplay):
         """The JSON object of `interreality tongue --json` (no NaN, no inf)."""
         r = self.request
         out = {
-            "beta": r.beta,
-            "f_r": r.f_r,
-            "dt": r.dt,
-            "delay_steps": r.delay_steps,
-            "velocity": r.velocity,
+            **r.model.to_dict(),
             "wbar_min": r.wbar_min,
             "wbar_max": r.wbar_max,
             "tip": _tip_dict(self.tip),
             "continuous_tip": _tip_dict(self.continuous_tip),
             "split": r.split.to_dict(),
+            "damping": r.damping().to_dict(),
             "boundaries": _rows(self.boundaries, self.band, self.criticality, r),
             "continuous": _rows(
                 self.continuous, self.continuous_band, self.continuous_criticality, r
@@ -221,8 +264,7 @@ class TongueResult(ResultDisplay):
             out["bautin"] = [b.to_dict() for b in self.criticality.bautin]
             out["continuous_bautin"] = [b.to_dict() for b in self.continuous_criticality.bautin]
         if r.has_band:
-            out["sigma_beta"] = r.sigma_beta or 0.0
-            out["sigma_fr"] = r.sigma_f or 0.0
+            out.update(r.uncertainty.to_dict())
             out["sigma_valid_above_abar"] = _num(self.band.valid_above_abar)
             out["seed"] = r.seed
             out["band_monte_carlo"] = {
@@ -348,8 +390,7 @@ def compute_tongue(
         tip = TongueTip(st.wbar, st.abar)
     band = cband = None
     if r.has_band:
-        sb = r.sigma_beta or 0.0
-        sf = r.sigma_f or 0.0
+        sb, sf = r.uncertainty.sigma_beta, r.uncertainty.sigma_f
         cband = boundary_band(
             r.abar,
             r.beta,

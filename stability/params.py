@@ -23,11 +23,18 @@ __all__ = [
     "PAPER",
     "PaperDefaults",
     "DampingModel",
+    "DampingUse",
+    "linear_theory_damping",
+    "simulated_damping",
+    "ModelParameters",
+    "ParameterUncertainty",
     "EquivalentDamping",
     "equivalent_linear_beta",
     "AMPLITUDE_OF_INTEREST_RAD",
     "Coupling",
     "split_abar",
+    "split_couplings",
+    "check_dt",
     "LoopParameters",
     "check_finite",
     "check_positive",
@@ -104,6 +111,12 @@ class PaperDefaults:
 PAPER = PaperDefaults()
 
 
+def _terms(damping: DampingModel) -> tuple[str, ...]:
+    """("linear", and "quadratic" and "coulomb" where present)."""
+    q, c = damping.quadratic_per_rad, damping.coulomb_rad_per_s2
+    return ("linear",) + tuple(k for k, v in (("quadratic", q), ("coulomb", c)) if v > 0)
+
+
 @dataclass(frozen=True)
 class DampingModel:
     """Damping of a pendulum: linear, plus optional quadratic and Coulomb terms.
@@ -143,6 +156,21 @@ class DampingModel:
     def is_linear(self) -> bool:
         """True when only the linear term is present."""
         return self.quadratic_per_rad == 0.0 and self.coulomb_rad_per_s2 == 0.0
+
+    @property
+    def name(self) -> str:
+        """The terms present: "linear", "quadratic", "coulomb" or "quadratic+coulomb"."""
+        terms = _terms(self)[1:]
+        return "+".join(terms) if terms else "linear"
+
+    def to_dict(self) -> dict:
+        """{"model", "beta_per_s", "quadratic_per_rad", "coulomb_rad_per_s2"}."""
+        return {
+            "model": self.name,
+            "beta_per_s": self.beta_per_s,
+            "quadratic_per_rad": self.quadratic_per_rad,
+            "coulomb_rad_per_s2": self.coulomb_rad_per_s2,
+        }
 
 
 AMPLITUDE_OF_INTEREST_RAD = PAPER.phi0_rad
@@ -301,6 +329,135 @@ def equivalent_linear_beta(
 
 
 @dataclass(frozen=True)
+class DampingUse:
+    """A damping model, where it came from, and what one command made of it.
+
+    The ``damping`` object of the JSON of ``tongue``, ``run``, ``sweep`` and
+    ``report``.
+
+    Attributes
+    ----------
+    damping : DampingModel
+    source : str
+        "calibration", "flag" or "default" (the paper's linear beta).
+    used : str
+        What the command used of the model, in one sentence.
+    terms_used : tuple of str
+        The terms of the model the command used ("linear", "quadratic",
+        "coulomb").
+    not_applicable : tuple of str
+        The terms the command could not use (a linear analysis of the rest
+        state sees only the small-amplitude limit).
+    linear_theory_applies : bool
+        False with Coulomb friction (`EquivalentDamping.linear_theory_applies`).
+    equivalent : EquivalentDamping or None
+        The equivalent linear beta at the stated amplitude (nonlinear models
+        in a linear theory), else None.
+    """
+
+    damping: DampingModel
+    source: str
+    used: str
+    terms_used: tuple[str, ...]
+    not_applicable: tuple[str, ...] = ()
+    linear_theory_applies: bool = True
+    equivalent: EquivalentDamping | None = None
+
+    def to_dict(self) -> dict:
+        """{"model", "beta_per_s", "quadratic_per_rad", "coulomb_rad_per_s2", "source",
+        "used", "terms_used", "not_applicable", "linear_theory_applies",
+        "equivalent_linear"} (JSON-ready)."""
+        return {
+            **self.damping.to_dict(),
+            "source": self.source,
+            "used": self.used,
+            "terms_used": list(self.terms_used),
+            "not_applicable": list(self.not_applicable),
+            "linear_theory_applies": self.linear_theory_applies,
+            "equivalent_linear": None if self.equivalent is None else self.equivalent.to_dict(),
+        }
+
+
+def linear_theory_damping(
+    damping: DampingModel,
+    source: str,
+    f_r_hz: float,
+    amplitude_rad: float = AMPLITUDE_OF_INTEREST_RAD,
+) -> DampingUse:
+    """What a linear analysis of the rest state (the tongue) can use of a damping model.
+
+    The linearisation of the friction g(theta') = 2 beta theta' +
+    c_q theta'|theta'| + c_c sign(theta') about rest keeps 2 beta theta' only:
+    the quadratic term is of second order (its equivalent beta vanishes as the
+    amplitude goes to zero), and Coulomb friction has no linearisation (its
+    equivalent beta diverges; the rest state sticks). The theory therefore
+    uses the linear part, names the other terms as not applicable, and states
+    the equivalent linear beta at ``amplitude_rad`` (`equivalent_linear_beta`)
+    beside it.
+
+    Parameters
+    ----------
+    damping : DampingModel
+    source : str
+        Where the model came from ("calibration", "flag", "default").
+    f_r_hz : float
+        Natural frequency [Hz] (omega_0 of the equivalent beta).
+    amplitude_rad : float
+        Amplitude at which the equivalent beta is stated [rad].
+
+    Returns
+    -------
+    DampingUse
+    """
+    b = damping.beta_per_s
+    if damping.is_linear:
+        return DampingUse(
+            damping, source, f"the linear damping beta = {b:g} 1/s (the whole model)", ("linear",)
+        )
+    eq = equivalent_linear_beta(damping, amplitude_rad, 2.0 * math.pi * f_r_hz)
+    other = _terms(damping)[1:]
+    if eq.linear_theory_applies:
+        used = (
+            f"the linear part beta = {b:g} 1/s, the small-amplitude limit the linear theory "
+            f"of the rest state sees; the {' and '.join(other)} term is not applicable to it "
+            f"(equivalent linear beta at {eq.amplitude_rad:g} rad: {eq.beta_per_s:.4g} 1/s)"
+        )
+    else:
+        used = (
+            f"the linear part beta = {b:g} 1/s, but the linear theory does not apply at small "
+            f"amplitude: with Coulomb friction the rest state sticks (equivalent linear beta "
+            f"at {eq.amplitude_rad:g} rad: {eq.beta_per_s:.4g} 1/s, diverging as the "
+            "amplitude goes to zero)"
+        )
+    return DampingUse(damping, source, used, ("linear",), other, eq.linear_theory_applies, eq)
+
+
+def simulated_damping(damping: DampingModel, source: str, simulated: bool = True) -> DampingUse:
+    """What a run or sweep uses of a damping model.
+
+    The simulated real pendulum integrates the whole model (eq. 3 with the
+    friction of `DampingModel`); the virtual pendulum of eq. (1) is damped
+    linearly with beta. On a device (``simulated`` False) the pendulum damps
+    itself and only beta is used, by the virtual pendulum.
+
+    Returns
+    -------
+    DampingUse
+    """
+    if simulated:
+        used = (
+            f"the whole {damping.name} model: the simulated pendulum's damping; the virtual "
+            f"pendulum's linear beta = {damping.beta_per_s:g} 1/s"
+        )
+        return DampingUse(damping, source, used, _terms(damping))
+    used = (
+        f"the linear beta = {damping.beta_per_s:g} 1/s of the virtual pendulum only; the "
+        "pendulum on the device damps itself"
+    )
+    return DampingUse(damping, source, used, ("linear",), _terms(damping)[1:])
+
+
+@dataclass(frozen=True)
 class Coupling:
     """The two coupling constants and their geometric mean.
 
@@ -374,6 +531,77 @@ def split_abar(
             raise ValueError("av: expected a number > 0 when abar > 0, found 0.0")
         return Coupling(a_v, abar * abar / a_v)
     return Coupling(abar, abar)
+
+
+def split_couplings(abar, a_r=None) -> tuple[np.ndarray, np.ndarray]:
+    """`split_abar`'s rule for arrays: (a_v, a_r) of each abar, a_r fixed or a_v = a_r.
+
+    Parameters
+    ----------
+    abar : array_like, shape (N,)
+        >= 0.
+    a_r : float or array_like, optional
+        Fixed a_r of each point (a_v = abar^2 / a_r); default a_v = a_r = abar.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        a_v and a_r, shape (N,).
+
+    Raises
+    ------
+    ValueError
+        The rule of `split_abar`: an a_r of 0 with abar > 0 (no a_v gives it),
+        negative or non-finite values.
+    """
+    import numpy as np
+
+    a = np.atleast_1d(np.asarray(abar, dtype=float))
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        _fail("abar", "numbers >= 0", a[~(np.isfinite(a) & (a >= 0))][0])
+    if a_r is None:
+        return a, a.copy()
+    ar = np.broadcast_to(np.asarray(a_r, dtype=float), a.shape).copy()
+    if not np.all(np.isfinite(ar)) or np.any(ar < 0):
+        _fail("ar", "numbers >= 0", ar[~(np.isfinite(ar) & (ar >= 0))][0])
+    bad = (ar == 0) & (a > 0)
+    if bad.any():
+        raise ValueError(
+            f"ar: expected a number > 0 when abar > 0, found 0.0 (at abar = {a[bad][0]!r})"
+        )
+    av = np.where(ar > 0, a * a / np.where(ar > 0, ar, 1.0), 0.0)
+    return av, ar
+
+
+def check_dt(dt: float, f_r: float, wbar_max: float = 1.0) -> float:
+    """Validate the loop period against the shortest natural period.
+
+    dt must be >= 0 and at most a quarter of the shortest natural period,
+    1 / (f_r max(1, wbar_max)) [s]: the one dt check of the theory, the runs
+    and the sweeps.
+
+    Parameters
+    ----------
+    dt : float
+        Loop period [s] (0: the continuous theory).
+    f_r : float
+        Natural frequency of the real pendulum [Hz].
+    wbar_max : float
+        Highest frequency ratio in the request.
+
+    Returns
+    -------
+    float
+        dt [s].
+    """
+    dt = check_nonnegative("dt", dt)
+    period = 1.0 / (f_r * max(1.0, wbar_max))
+    if dt > period / 4:
+        raise ValueError(
+            f"dt: expected at most a quarter of the shortest natural period "
+            f"({period / 4:.4g} s for f_r={f_r:g} Hz and wbar up to {wbar_max:g}), found {dt!r}"
+        )
+    return dt
 
 
 VELOCITY_MODES = ("state", "difference")
@@ -469,6 +697,142 @@ class LoopParameters:
     def replace(self, **changes) -> LoopParameters:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class ModelParameters:
+    """The loop's parameters but its operating point (wbar, a_v, a_r).
+
+    What the theory of the tongue, a sweep and the report share: the
+    pendula, their damping, the loop period and its delay. `at` adds an
+    operating point and gives the `LoopParameters` of one run.
+
+    Parameters
+    ----------
+    beta_per_s : float
+        Linear damping rate beta [1/s] of the virtual pendulum (eq. 1) and,
+        unless ``damping_r`` says otherwise, of the real one.
+    f_r_hz : float
+        Natural frequency of the real pendulum [Hz].
+    dt_s : float
+        Loop period [s]; 0 for the continuous theory.
+    delay_steps : int
+        Output delay [whole loop steps], >= 0.
+    velocity : {"state", "difference"}
+        Velocity mode of the simulated real pendulum (`LoopParameters`).
+    damping_r : DampingModel, optional
+        Damping of the real pendulum. Default: linear with beta_per_s.
+    """
+
+    beta_per_s: float = PAPER.beta_per_s
+    f_r_hz: float = PAPER.f_r_hz
+    dt_s: float = 0.0
+    delay_steps: int = 0
+    velocity: str = "state"
+    damping_r: DampingModel | None = None
+
+    def __post_init__(self) -> None:
+        # validated by the very rules of LoopParameters
+        p = self.at()
+        for k in ("beta_per_s", "f_r_hz", "dt_s", "delay_steps", "damping_r"):
+            object.__setattr__(self, k, getattr(p, k if k != "beta_per_s" else "beta_v_per_s"))
+
+    def at(self, wbar: float = 1.0, a_v: float = 0.0, a_r: float = 0.0) -> LoopParameters:
+        """The `LoopParameters` of the operating point (wbar, a_v, a_r)."""
+        return LoopParameters(
+            wbar=wbar,
+            a_v=a_v,
+            a_r=a_r,
+            beta_v_per_s=self.beta_per_s,
+            f_r_hz=self.f_r_hz,
+            dt_s=self.dt_s,
+            damping_r=self.damping_r,
+            delay_steps=self.delay_steps,
+            velocity=self.velocity,
+        )
+
+    @classmethod
+    def of(cls, params: LoopParameters) -> ModelParameters:
+        """The model parameters of a `LoopParameters` (its operating point dropped)."""
+        return cls(
+            params.beta_v_per_s,
+            params.f_r_hz,
+            params.dt_s,
+            params.delay_steps,
+            params.velocity,
+            params.damping_r,
+        )
+
+    @property
+    def beta_r_per_s(self) -> float:
+        """Linear damping rate of the real pendulum [1/s]."""
+        return self.damping_r.beta_per_s
+
+    @property
+    def omega0(self) -> float:
+        """omega_0 = 2 pi f_r [rad/s]."""
+        return 2.0 * math.pi * self.f_r_hz
+
+    def replace(self, **changes) -> ModelParameters:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """The JSON names: {"beta", "f_r", "dt", "delay_steps", "velocity", "beta_r"}."""
+        return {
+            "beta": self.beta_per_s,
+            "f_r": self.f_r_hz,
+            "dt": self.dt_s,
+            "delay_steps": self.delay_steps,
+            "velocity": self.velocity,
+            "beta_r": self.beta_r_per_s,
+        }
+
+
+@dataclass(frozen=True)
+class ParameterUncertainty:
+    """Standard uncertainties of beta and f_r: the one spelling of the band's inputs.
+
+    Parameters
+    ----------
+    sigma_beta_per_s : float or None
+        Standard uncertainty of beta [1/s]; None: not given.
+    sigma_f_hz : float or None
+        Standard uncertainty of f_r [Hz]; None: not given.
+    """
+
+    sigma_beta_per_s: float | None = None
+    sigma_f_hz: float | None = None
+
+    def __post_init__(self) -> None:
+        for k, name in (("sigma_beta_per_s", "sigma-beta"), ("sigma_f_hz", "sigma-fr")):
+            v = getattr(self, k)
+            if v is not None:
+                object.__setattr__(self, k, check_nonnegative(name, v))
+
+    @classmethod
+    def paper(cls) -> ParameterUncertainty:
+        """The paper's: beta +- 0.2 1/s, f_r +- 0.01 Hz."""
+        return cls(PAPER.sigma_beta_per_s, PAPER.sigma_f_hz)
+
+    @property
+    def given(self) -> bool:
+        """True when either uncertainty is given (a band is wanted)."""
+        return self.sigma_beta_per_s is not None or self.sigma_f_hz is not None
+
+    @property
+    def sigma_beta(self) -> float:
+        """sigma_beta [1/s], 0 when not given."""
+        return self.sigma_beta_per_s or 0.0
+
+    @property
+    def sigma_f(self) -> float:
+        """sigma_f [Hz], 0 when not given."""
+        return self.sigma_f_hz or 0.0
+
+    def to_dict(self) -> dict:
+        """{"sigma_beta", "sigma_fr"} [1/s, Hz] (0 where not given): the JSON names."""
+        return {"sigma_beta": self.sigma_beta, "sigma_fr": self.sigma_f}
 
 
 @dataclass(frozen=True)

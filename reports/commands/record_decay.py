@@ -63,7 +63,7 @@ def run(args) -> int:
     theta0 = 0.3 if args.theta0 is None else parse_number("theta0", args.theta0)
     if not abs(theta0) < math.pi:
         raise UsageError(f"--theta0: expected |theta0| < pi, found {args.theta0!r}")
-    opts, limit = sim_options(args, extra["seed"], theta0)
+    opts, limit = sim_options(args, extra["seed"], theta0, params.damping_r)
     out, plot = check_outputs(args)
     if rig is not None and limit is None:
         limit = rig.drive_limit_rad

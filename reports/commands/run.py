@@ -90,7 +90,7 @@ def run(args) -> int:
     rig = rig_of(args)
     params, extra, sources = loop_parameters(args, rig=rig)
     check_backend(args.backend)
-    opts, limit = sim_options(args, extra["seed"])
+    opts, limit = sim_options(args, extra["seed"], damping=params.damping_r)
     out, plot = check_outputs(args)
     if rig is not None and limit is None:
         limit = rig.drive_limit_rad

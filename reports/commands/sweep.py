@@ -209,8 +209,12 @@ def _max_overruns(args) -> int:
     return n
 
 
-def _realism(args):
-    """SimOptions when a realism flag is given (a campaign on the sim backend), else None."""
+def _realism(args, spec):
+    """SimOptions when a realism flag is given (a campaign on the sim backend), else None.
+
+    The simulated pendulum's friction is the one of ``spec.base.damping_r``
+    (--quadratic, --coulomb or a calibration's terms).
+    """
     if not realism_given(args):
         return None
     if args.backend.startswith("serial:"):
@@ -219,7 +223,23 @@ def _realism(args):
             "found them with a serial device"
         )
     seed = None if args.seed is None else whole("seed", args.seed)
-    return sim_options(args, seed)[0]
+    return sim_options(args, seed, damping=spec.base.damping_r)[0]
+
+
+def _damping(args, base, source: str, realism) -> dict:
+    """The sweep's ``damping`` object: what the simulated pendulum used of the model.
+
+    ``base``: the sweep's LoopParameters; ``source``: where its damping came from.
+    """
+    from stability import DampingModel, simulated_damping
+
+    if args.backend.startswith("serial:"):
+        return simulated_damping(base.damping_r, source, simulated=False).to_dict()
+    model = base.damping_r
+    if realism is not None:
+        beta = model.beta_per_s if realism.true_beta_per_s is None else realism.true_beta_per_s
+        model = DampingModel(beta, realism.quadratic_per_rad, realism.coulomb_rad_per_s2)
+    return simulated_damping(model, source).to_dict()
 
 
 #: flags that have no meaning for --trace (their argparse names and what to say)
@@ -300,6 +320,7 @@ def _run_trace(args, t0: float) -> int:
         numba.set_num_threads(old)
     d = res.to_dict()
     d["a_r"] = ar
+    d["damping"] = _damping(args, params, sources["damping"], None)
     d["out"] = None if out is None else str(out)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
@@ -334,7 +355,7 @@ def run(args) -> int:
     if args.wbar is None:
         raise UsageError("--wbar: required (START:STOP:COUNT), unless --trace is given")
     spec = spec_from_args(args)
-    realism = _realism(args)
+    realism = _realism(args, spec)
     limit = _drive_limit(args)
     max_overruns = _max_overruns(args)
     rule = _settle_rule(args, spec) if args.settle else None
@@ -370,6 +391,13 @@ def run(args) -> int:
             # of recorded runs on the sim backend, whose loop clamps
             from rig import RigDescription, campaign
 
+            if realism is None and args.backend == "sim":  # a drive limit alone
+                from rig import SimOptions
+
+                b = spec.base.damping_r
+                realism = SimOptions(
+                    quadratic_per_rad=b.quadratic_per_rad, coulomb_rad_per_s2=b.coulomb_rad_per_s2
+                )
             rig = rig_of(args) or RigDescription()
             if spec.a_r is None and args.rig is not None:
                 spec = dataclasses.replace(spec, a_r=rig_coupling(args, rig))
@@ -411,6 +439,7 @@ def run(args) -> int:
 
     ds = res.dataset
     d = sweep_summary(spec, res, refine=args.refine)
+    d["damping"] = _damping(args, spec.base, spec.sources.get("damping", "default"), realism)
     if args.settle:
         d["settle"] = _settle(spec, res, rule, workers)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)

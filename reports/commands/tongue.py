@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from stability import PAPER, provenance, tongue_text
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
-from .._params import calibration_of
+from .._params import calibration_of, damping_of
 
 if TYPE_CHECKING:
     from stability import TongueRequest
@@ -186,20 +186,23 @@ def _request(args) -> tuple[TongueRequest, dict]:
     if wmax <= wmin:
         raise UsageError(f"--wbar-max: expected a number > --wbar-min, found {args.wbar_max!r}")
     _check_tongue_memory(abar.size, int(delay), dt > 0, sb is not None or sf is not None)
+    from stability import AMPLITUDE_OF_INTEREST_RAD, ModelParameters, ParameterUncertainty
+
+    damping, damping_source = damping_of(args, beta, cal)
+    sources["damping"] = damping_source
+    eq = None if cal is None else cal.equivalent_linear_damping
     try:
-        req = TongueRequest(
-            beta=beta,
-            f_r=f_r,
-            dt=dt,
-            delay_steps=int(delay),
+        model = ModelParameters(beta, f_r, dt, int(delay), args.velocity, damping)
+        req = TongueRequest.of(
+            model,
+            ParameterUncertainty(sb, sf),
+            damping_source,
             abar=abar,
             wbar_min=wmin,
             wbar_max=wmax,
-            sigma_beta=sb,
-            sigma_f=sf,
-            velocity=args.velocity,
             seed=int(seed),
             criticality=bool(getattr(args, "criticality", False)),
+            damping_amplitude_rad=(eq or {}).get("amplitude_rad") or AMPLITUDE_OF_INTEREST_RAD,
             **split,
         )
     except ValueError as exc:
