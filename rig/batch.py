@@ -16,8 +16,17 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from stability import LoopParameters, initial_state, loop_lanes, parameter_vector, state_size
-from stability.step import PAR_AR, PAR_AV, PAR_OMEGA_V2, STATE_PHI, W_ROWS, W_THETA
+from stability import (
+    STATE_PHI,
+    W_ROWS,
+    W_THETA,
+    LoopParameters,
+    initial_state,
+    loop_lanes,
+    parameter_vectors,
+    split_couplings,
+    state_size,
+)
 
 from .classify import (
     ClassifierConfig,
@@ -322,8 +331,8 @@ def point_inputs(base: LoopParameters, wbar, abar, a_r=None, phi0_rad=0.3, state
     """Parameter vectors and initial loop states of a batch of points, one row a point.
 
     Each row is bit for bit what a single run of the point builds
-    (`stability.parameter_vector`: omega_v^2 = (wbar omega_0)^2, and a_v, a_r
-    by the CLI.md split).
+    (`stability.parameter_vectors`, and a_v, a_r by the CLI.md split of
+    `stability.split_couplings`).
 
     Parameters
     ----------
@@ -331,7 +340,8 @@ def point_inputs(base: LoopParameters, wbar, abar, a_r=None, phi0_rad=0.3, state
         Everything but wbar, a_v and a_r.
     wbar, abar : array_like, shape (N,)
     a_r : float or array_like, optional
-        Fixed a_r (a_v = abar^2 / a_r; a_v = 0 where a_r = 0); default a_v = a_r = abar.
+        Fixed a_r (a_v = abar^2 / a_r); default a_v = a_r = abar. The rule of
+        `stability.split_couplings`: an a_r of 0 is refused where abar > 0.
     phi0_rad : float
         Initial virtual angle when ``states`` is not given [rad].
     states : array_like, shape (N, STATE_SIZE + delay), optional
@@ -343,18 +353,9 @@ def point_inputs(base: LoopParameters, wbar, abar, a_r=None, phi0_rad=0.3, state
         ``ps`` (N, PAR_SIZE) and ``xs`` (N, STATE_SIZE + delay).
     """
     w = np.atleast_1d(np.asarray(wbar, float))
-    a = np.atleast_1d(np.asarray(abar, float))
     n = w.size
-    if a_r is None:
-        av = ar = a
-    else:
-        ar = np.broadcast_to(np.asarray(a_r, float), a.shape)
-        av = np.where(ar > 0, a * a / np.where(ar > 0, ar, 1.0), 0.0)
-    p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
-    ps = np.repeat(p0[None, :], n, axis=0)
-    ps[:, PAR_OMEGA_V2] = (w * base.omega0) ** 2
-    ps[:, PAR_AV] = av
-    ps[:, PAR_AR] = ar
+    av, ar = split_couplings(abar, a_r)
+    ps = parameter_vectors(base, w, av, ar)
     size = state_size(base.delay_steps)
     if states is None:
         xs = np.repeat(initial_state(phi0_rad, base.delay_steps)[None, :], n, axis=0)

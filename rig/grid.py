@@ -972,7 +972,7 @@ def _confirm(spec: SweepSpec, up, down, rule: SettleRule) -> None:
 
 
 def _l1_at_edges(spec: SweepSpec) -> dict | None:
-    from stability.criticality import CouplingSplit, tongue_criticality
+    from stability import CouplingSplit, tongue_criticality
 
     b = spec.base
     try:

@@ -50,7 +50,7 @@ from .step import (
     state_size,
     virtual_step,
 )
-from .tongue import TongueBoundary, _edge_reason, critical_wbar
+from .tongue import TongueBoundary, critical_wbar, edge_reason
 
 if TYPE_CHECKING:
     import control
@@ -406,7 +406,7 @@ def sampled_boundaries(
         lo = _walk(loop, ai, centre, wbar_min, cont.wbar_low[i], -1, xtol)
         hi = _walk(loop, ai, centre, wbar_max, cont.wbar_high[i], +1, xtol)
         unbounded = not math.isfinite(hi) and ai * ai >= beta / br if br > 0 else False
-        lo_, hi_, reason = _edge_reason(
+        lo_, hi_, reason = edge_reason(
             lo if math.isfinite(lo) else -1.0,
             hi if math.isfinite(hi) else math.inf,
             unbounded,
@@ -808,10 +808,10 @@ def sampled_edges_many(
         d = s - c
         good = np.isfinite(d)
         offs.append(np.interp(a, reference.abar[good], d[good]) if good.any() else np.zeros(m))
-    from .tongue import _edges_arrays
+    from .tongue import closed_form_edges
 
     w0 = 2 * math.pi * f
-    clo, chi, below, unb = _edges_arrays(a[None, :], b[:, None], br[:, None], w0[:, None])
+    clo, chi, below, unb = closed_form_edges(a[None, :], b[:, None], br[:, None], w0[:, None])
     glo = clo + offs[0][None, :]
     ghi = np.where(unb, np.nan, chi + offs[1][None, :])
     # parameter vectors of each set

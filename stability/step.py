@@ -88,6 +88,7 @@ __all__ = [
     "STATE_THP",
     "STATE_SIZE",
     "PAR_SIZE",
+    "parameter_vectors",
     "second_difference",
     "pendulum_accel",
     "sincos",
@@ -640,6 +641,41 @@ def parameter_vector(
     p[PAR_DELAY] = params.delay_steps
     p[PAR_VELOCITY] = 1.0 if params.velocity == "difference" else 0.0
     return p
+
+
+def parameter_vectors(base: LoopParameters, wbar, a_v, a_r) -> np.ndarray:
+    """`parameter_vector` of many operating points, one row a point, bit for bit.
+
+    Row i is ``parameter_vector(base.replace(wbar=wbar[i], a_v=a_v[i],
+    a_r=a_r[i]))``: omega_v^2 = (wbar omega_0)^2 computed as there, the rest
+    of ``base`` repeated.
+
+    Parameters
+    ----------
+    base : LoopParameters
+        Everything but the operating point (dt_s > 0).
+    wbar, a_v, a_r : array_like, shape (N,)
+        Frequency ratios and couplings (>= 0; `stability.split_couplings`
+        gives a_v, a_r from abar).
+
+    Returns
+    -------
+    ndarray, shape (N, PAR_SIZE)
+    """
+    w = np.atleast_1d(np.asarray(wbar, dtype=float))
+    av = np.broadcast_to(np.asarray(a_v, dtype=float), w.shape)
+    ar = np.broadcast_to(np.asarray(a_r, dtype=float), w.shape)
+    if not (np.all(np.isfinite(w)) and np.all(w > 0)):
+        raise ValueError(f"wbar: expected numbers > 0, found {w[~(w > 0)][:1]!r}")
+    for name, v in (("av", av), ("ar", ar)):
+        if not (np.all(np.isfinite(v)) and np.all(v >= 0)):
+            raise ValueError(f"{name}: expected numbers >= 0, found {v[~(v >= 0)][:1]!r}")
+    p0 = parameter_vector(base.replace(wbar=1.0, a_v=0.0, a_r=0.0))
+    ps = np.repeat(p0[None, :], w.size, axis=0)
+    ps[:, PAR_OMEGA_V2] = (w * base.omega0) ** 2
+    ps[:, PAR_AV] = av
+    ps[:, PAR_AR] = ar
+    return ps
 
 
 def state_size(delay_steps: int) -> int:

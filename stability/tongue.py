@@ -31,6 +31,8 @@ __all__ = [
     "critical_abar",
     "classify",
     "critical_wbar",
+    "closed_form_edges",
+    "edge_reason",
     "tongue_tip",
     "boundary_frequency",
     "quartic_coefficients",
@@ -40,6 +42,7 @@ __all__ = [
 ]
 
 EDGE_REASONS = ("below_tip", "unbounded", "beyond_range")
+
 
 @functools.lru_cache(maxsize=1)
 def _compiled():
@@ -246,7 +249,24 @@ class TongueBoundary:
         return out
 
 
-def _edge_reason(lo, hi, unbounded, below, wmin, wmax):
+def edge_reason(lo, hi, unbounded, below, wmin, wmax):
+    """One row's edges and its reason: the rule every tongue (continuous, sampled) applies.
+
+    Parameters
+    ----------
+    lo, hi : float
+        The lower and upper critical wbar found (hi may be inf).
+    unbounded, below : bool
+        The unstable region has no upper edge; abar is under the tip.
+    wmin, wmax : float
+        The range searched.
+
+    Returns
+    -------
+    (float, float, str or None)
+        wbar_low, wbar_high (NaN where there is none in range) and the reason
+        of `EDGE_REASONS` (None when both edges are in range).
+    """
     if below:
         return math.nan, math.nan, "below_tip"
     reason = None
@@ -262,11 +282,23 @@ def _edge_reason(lo, hi, unbounded, below, wmin, wmax):
     return lo, hi, reason
 
 
-def _edges_arrays(a, bv, br, w0):
-    """Vectorised roots of Delta_3(u) = 0; all arguments broadcast.
+def closed_form_edges(a, bv, br, w0):
+    """Vectorised roots of Delta_3(u) = 0 (the continuous tongue); all arguments broadcast.
 
-    Returns (wbar_low, wbar_high, below_tip, unbounded) as arrays; wbar_high
-    is inf where unbounded, NaN where below the tip.
+    Parameters
+    ----------
+    a : array_like
+        abar.
+    bv, br : array_like
+        Damping rates of the virtual and the real pendulum [1/s].
+    w0 : array_like
+        omega_0 = 2 pi f_r [rad/s].
+
+    Returns
+    -------
+    (ndarray, ndarray, ndarray, ndarray)
+        wbar_low, wbar_high, below_tip, unbounded; wbar_high is inf where
+        unbounded, NaN where below the tip.
     """
     f = _compiled()
     a, bv, br, w0 = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (a, bv, br, w0)))
@@ -329,14 +361,12 @@ def critical_wbar(
     a = np.atleast_1d(np.asarray(abar, dtype=float))
     if np.any(a < 0) or not np.all(np.isfinite(a)):
         raise ValueError("abar: expected finite numbers >= 0")
-    lo, hi, below, unbounded = _edges_arrays(a, bv, br, w0)
+    lo, hi, below, unbounded = closed_form_edges(a, bv, br, w0)
     lows = np.full(a.shape, np.nan)
     highs = np.full(a.shape, np.nan)
     reasons = []
     for i in range(a.size):
-        lows[i], highs[i], r = _edge_reason(
-            lo[i], hi[i], unbounded[i], below[i], wbar_min, wbar_max
-        )
+        lows[i], highs[i], r = edge_reason(lo[i], hi[i], unbounded[i], below[i], wbar_min, wbar_max)
         reasons.append(r)
     return TongueBoundary(a, lows, highs, reasons, 0.0, 0, float(wbar_min), float(wbar_max))
 

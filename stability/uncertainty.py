@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import PAPER, check_nonnegative, check_positive
-from .tongue import TongueBoundary, _edges_arrays, critical_wbar
+from .tongue import TongueBoundary, closed_form_edges, critical_wbar
 
 __all__ = ["BoundaryBand", "boundary_sensitivities", "boundary_band", "Sensitivities"]
 
@@ -208,7 +208,9 @@ def boundary_band(
     fs = np.clip(fs, 1e-9, None)
     w0s = 2 * math.pi * fs[:, None]
     if sampled is None:
-        lows, highs, _below, unb = _edges_arrays(a[None, :], betas[:, None], betas[:, None], w0s)
+        lows, highs, _below, unb = closed_form_edges(
+            a[None, :], betas[:, None], betas[:, None], w0s
+        )
         highs = np.where(unb, np.nan, highs)
         kind = "continuous"
     else:

@@ -75,3 +75,82 @@ def test_repository_stands_alone():
             checked += 1
             assert outside not in text, f"{path.relative_to(ROOT)} refers to a path outside"
     assert checked > 50
+
+
+PACKAGES = ("stability", "ident", "rig", "reports")
+
+
+def _cross_package_names(path, package):
+    """(line, module, name) of each name one package takes from another's modules."""
+    tree = ast.parse(path.read_text())
+    aliases = {}  # local name -> module path, for `import other.mod as m`
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            root = node.module.split(".")[0]
+            if root in PACKAGES and root != package:
+                for a in node.names:
+                    yield node.lineno, node.module, a.name
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                root = a.name.split(".")[0]
+                if root in PACKAGES and root != package:
+                    aliases[a.asname or root] = a.asname and a.name or root
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            chain, base = [node.attr], node.value
+            while isinstance(base, ast.Attribute):
+                chain.append(base.attr)
+                base = base.value
+            if isinstance(base, ast.Name) and base.id in aliases:
+                parts = [aliases[base.id], *reversed(chain)]
+                yield node.lineno, ".".join(parts[:-1]), parts[-1]
+
+
+def _public(module: str, name: str) -> bool:
+    import importlib
+
+    if name.startswith("_"):
+        return False
+    mod = importlib.import_module(module)
+    if name in getattr(mod, "__all__", ()):
+        return True
+    try:  # a submodule is public when its name is
+        importlib.import_module(f"{module}.{name}")
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_private_names_across_packages(package):
+    # One package takes from another only names the other lists in __all__ (of the
+    # package or of the module named): no `from stability.step import PAR_AV` (unlisted),
+    # no `from stability.tongue import _x`, no `stability.tongue._x`.
+    checked = 0
+    bad = []
+    for f in sorted((ROOT / package).rglob("*.py")):
+        for line, module, name in _cross_package_names(f, package):
+            checked += 1
+            if name != "*" and not _public(module, name):
+                bad.append(f"{f.relative_to(ROOT)}:{line}: {module}.{name}")
+    assert not bad, "private or unlisted names across packages:\n" + "\n".join(bad)
+    if package != "stability":  # the ground floor imports nothing of the others
+        assert checked > 10
+
+
+def test_private_name_check_catches_a_private_import(tmp_path):
+    # the check itself: a file taking an unlisted constant, a private helper and an
+    # attribute of a private module of another package is caught on each line
+    f = tmp_path / "m.py"
+    f.write_text(
+        "import stability.tongue\n"
+        "from stability.step import PAR_AV\n"
+        "from stability.tongue import closed_form_edges, _compiled\n"
+        "x = stability.tongue._compiled\n"
+    )
+    found = [(m, n) for _, m, n in _cross_package_names(f, "rig") if not _public(m, n)]
+    assert sorted(found) == [
+        ("stability.step", "PAR_AV"),
+        ("stability.tongue", "_compiled"),
+        ("stability.tongue", "_compiled"),
+    ]
