@@ -188,8 +188,7 @@ def _request(args) -> tuple[TongueRequest, dict]:
     _check_tongue_memory(abar.size, int(delay), dt > 0, sb is not None or sf is not None)
     from stability import AMPLITUDE_OF_INTEREST_RAD, ModelParameters, ParameterUncertainty
 
-    damping, damping_source = damping_of(args, beta, cal)
-    sources["damping"] = damping_source
+    damping, damping_source = damping_of(args, beta, cal)  # its source: in its JSON object
     eq = None if cal is None else cal.equivalent_linear_damping
     try:
         model = ModelParameters(beta, f_r, dt, int(delay), args.velocity, damping)
