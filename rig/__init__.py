@@ -7,10 +7,10 @@ pendulum by eq. (3) through `stability.real_step`. Records are append-only
 CSV with a JSON sidecar (`rig.record`), followed while they grow by
 `RecordFollower` (`rig.follow`); the final state is classified on the
 stream (`rig.classify`). Every public name of the modules is a name of the
-package, its module imported on first use (`stability._lazy`).
+package, its module imported on first use (`stability.lazy`).
 """
 
-from stability._lazy import lazy_package
+from stability.lazy import lazy_package
 
 #: submodules, cheapest first (the order in which a public name is looked up)
 _MODULES = (

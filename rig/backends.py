@@ -45,6 +45,7 @@ __all__ = [
     "BackendError",
     "SimOptions",
     "SimBackend",
+    "sim_damping",
     "BACKENDS",
     "parse_backend",
     "make_backend",
@@ -199,6 +200,25 @@ class SimOptions:
             raise ValueError(f"theta0: expected |theta0| < pi, found {self.theta0_rad!r}")
 
 
+def sim_damping(params: LoopParameters, options: SimOptions) -> DampingModel:
+    """The damping model the simulated pendulum integrates.
+
+    ``params.damping_r`` (a calibration's model, or --quadratic and --coulomb
+    through it), with the options' --true-beta and their non-zero friction
+    terms taking precedence.
+
+    Returns
+    -------
+    stability.DampingModel
+    """
+    d, o = params.damping_r, options
+    return DampingModel(
+        d.beta_per_s if o.true_beta_per_s is None else o.true_beta_per_s,
+        o.quadratic_per_rad or d.quadratic_per_rad,
+        o.coulomb_rad_per_s2 or d.coulomb_rad_per_s2,
+    )
+
+
 @dataclass
 class SimBackend(Backend):
     """The real pendulum replaced by eq. (3), integrated by `stability.real_step`.
@@ -219,11 +239,7 @@ class SimBackend(Backend):
     def __post_init__(self):
         Backend.__init__(self)
         o = self.options
-        beta = self.params.beta_r_per_s if o.true_beta_per_s is None else o.true_beta_per_s
-        self._true = self.params.replace(
-            damping_r=DampingModel(beta, o.quadratic_per_rad, o.coulomb_rad_per_s2),
-            delay_steps=0,
-        )
+        self._true = self.params.replace(damping_r=sim_damping(self.params, o), delay_steps=0)
         self._p = parameter_vector(self._true, true_f_r_hz=o.true_f_r_hz)
         self._rng = np.random.default_rng(o.seed)
         self._x = None

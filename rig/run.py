@@ -130,12 +130,12 @@ class RunSpec:
         (linear beta or --true-beta, --quadratic, --coulomb or a
         calibration's terms); on a device only the virtual pendulum's beta.
         """
-        from stability import DampingModel, simulated_damping
+        from stability import simulated_damping
 
-        o, beta_r = self.sim, self.params.beta_r_per_s
+        from .backends import sim_damping
+
         if self.backend == "sim":
-            beta = beta_r if o.true_beta_per_s is None else o.true_beta_per_s
-            model = DampingModel(beta, o.quadratic_per_rad, o.coulomb_rad_per_s2)
+            model = sim_damping(self.params, self.sim)
             return simulated_damping(model, self.sources.get("damping", "default"))
         return simulated_damping(
             self.params.damping_r, self.sources.get("damping", "default"), simulated=False

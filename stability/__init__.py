@@ -8,11 +8,11 @@ boundary of the actual loop (`sampled`), the uncertainty band
 (`uncertainty`), the criticality of its edges (`criticality`) and the
 whole job (`analysis`). Imports nothing of the other packages of the
 project. Every public name of the modules is a name of the package; each
-module is imported on first use of one of its names (`stability._lazy`), so
+module is imported on first use of one of its names (`stability.lazy`), so
 that importing the package costs nothing.
 """
 
-from ._lazy import lazy_package
+from .lazy import lazy_package
 from .metadata import software_version
 
 __version__ = software_version()

@@ -109,8 +109,8 @@ def _cross_package_names(path, package):
 def _public(module: str, name: str) -> bool:
     import importlib
 
-    if name.startswith("_"):
-        return False
+    if name.startswith("_") or any(part.startswith("_") for part in module.split(".")):
+        return False  # a private name, or a name of a private module
     mod = importlib.import_module(module)
     if name in getattr(mod, "__all__", ()):
         return True
@@ -146,10 +146,12 @@ def test_private_name_check_catches_a_private_import(tmp_path):
         "import stability.tongue\n"
         "from stability.step import PAR_AV\n"
         "from stability.tongue import closed_form_edges, _compiled\n"
+        "from stability._cubic_forms import P0\n"
         "x = stability.tongue._compiled\n"
     )
     found = [(m, n) for _, m, n in _cross_package_names(f, "rig") if not _public(m, n)]
     assert sorted(found) == [
+        ("stability._cubic_forms", "P0"),
         ("stability.step", "PAR_AV"),
         ("stability.tongue", "_compiled"),
         ("stability.tongue", "_compiled"),

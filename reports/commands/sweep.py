@@ -231,14 +231,12 @@ def _damping(args, base, source: str, realism) -> dict:
 
     ``base``: the sweep's LoopParameters; ``source``: where its damping came from.
     """
-    from stability import DampingModel, simulated_damping
+    from rig import SimOptions, sim_damping
+    from stability import simulated_damping
 
     if args.backend.startswith("serial:"):
         return simulated_damping(base.damping_r, source, simulated=False).to_dict()
-    model = base.damping_r
-    if realism is not None:
-        beta = model.beta_per_s if realism.true_beta_per_s is None else realism.true_beta_per_s
-        model = DampingModel(beta, realism.quadratic_per_rad, realism.coulomb_rad_per_s2)
+    model = sim_damping(base, realism or SimOptions())
     return simulated_damping(model, source).to_dict()
 
 
@@ -391,13 +389,6 @@ def run(args) -> int:
             # of recorded runs on the sim backend, whose loop clamps
             from rig import RigDescription, campaign
 
-            if realism is None and args.backend == "sim":  # a drive limit alone
-                from rig import SimOptions
-
-                b = spec.base.damping_r
-                realism = SimOptions(
-                    quadratic_per_rad=b.quadratic_per_rad, coulomb_rad_per_s2=b.coulomb_rad_per_s2
-                )
             rig = rig_of(args) or RigDescription()
             if spec.a_r is None and args.rig is not None:
                 spec = dataclasses.replace(spec, a_r=rig_coupling(args, rig))
