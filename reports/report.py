@@ -37,6 +37,7 @@ from rig import (
 )
 from stability import (
     PAPER,
+    DampingModel,
     FolderOutputs,
     ForeignOutputError,
     LoopParameters,
@@ -48,9 +49,11 @@ from stability import (
     default_output_path,
     foreign_files,
     grid_axis,
+    linear_theory_damping,
     read_calibration,
     sampled_boundaries,
     sha256_file,
+    simulated_damping,
     software_version,
     utc_now,
     written_by_us,
@@ -411,6 +414,11 @@ def _report(
         cal_flag = None
     prm.update(dt=PAPER.dt_s, duration=PAPER.duration_s, phi0=PAPER.phi0_rad)
     src.update(dt="paper", duration="paper", phi0="paper")
+    given = cal if cal is not None else decay_cal
+    damping = (
+        _damping_model(given, prm["beta"]),
+        "default" if given is None else "calibration",
+    )
     phys_flags = cal_flag or f"--beta {prm['beta']!r} --fr {prm['f_r']!r}"
     band_flags = (
         "" if cal_flag else (f" --sigma-beta {prm['sigma_beta']!r} --sigma-fr {prm['sigma_fr']!r}")
@@ -445,7 +453,9 @@ def _report(
     # -- theory and simulation, while the emulator starts up in its own process (a
     #    worker process beside the real-time experiment was tried: it delayed the
     #    loop's replies by 15-45 ms even with the loop at SCHED_FIFO)
-    sim = _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input)
+    sim = _theory_and_simulation(
+        prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input, damping
+    )
     step("theory and simulation computed")
     tongue = None
     if emulate:
@@ -563,6 +573,7 @@ def _report(
             "f_r_sigma": cal.f_r_sigma,
             "damping_model": cal.damping_model,
         },
+        "damping": _damping_dict(theory.request.damping(), damping, theory_cal),
         "theory": theory_d,
         "theory_calibrated": theory_cal,
         "edge_gaps": edge_gaps,
@@ -628,10 +639,14 @@ def _report(
     return ReportResult(out / "report.html", out / "report.pdf", data, figures, elapsed, content)
 
 
-def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input) -> dict:
+def _theory_and_simulation(
+    prm, grids, a_r, out, src, phys_flags, band_flags, sweep_input, damping=(None, "default")
+) -> dict:
     """Theory, simulated sweep, response curves and Fig. 2 runs at the report's parameters.
 
-    They depend on the parameters only, never on the experiment.
+    They depend on the parameters only, never on the experiment. ``damping``:
+    the real pendulum's (DampingModel or None, its source); the theory uses its
+    linear part, the simulation all of it.
 
     Returns
     -------
@@ -641,6 +656,7 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
     t0 = time.perf_counter()
     workers = os.cpu_count() or 1
     # -- theory ------------------------------------------------------------------------
+    model, damping_source = damping
     treq = TongueRequest(
         beta=prm["beta"],
         f_r=prm["f_r"],
@@ -648,6 +664,8 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
         abar=_lin(grids.theory_abar),
         sigma_beta=prm["sigma_beta"],
         sigma_f=prm["sigma_fr"],
+        damping_r=model,
+        damping_source=damping_source,
     )
     theory = compute_tongue(treq, derive_=True)
     commands = {
@@ -657,7 +675,13 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
 
     # -- simulation ----------------------------------------------------------------------
     base = LoopParameters(
-        wbar=1.0, a_v=0.0, a_r=0.0, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
+        wbar=1.0,
+        a_v=0.0,
+        a_r=0.0,
+        beta_v_per_s=prm["beta"],
+        f_r_hz=prm["f_r"],
+        dt_s=prm["dt"],
+        damping_r=model,
     )
     ar_flag = "" if a_r is None else f" --ar {a_r!r}"
     sources = {"beta": src["beta"], "f_r": src["f_r"], "dt": "paper", "a_r": "experiment"}
@@ -712,7 +736,13 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
         o = run_experiment(
             RunSpec(
                 LoopParameters.from_abar(
-                    w, a, a_r=a_r, beta_v_per_s=prm["beta"], f_r_hz=prm["f_r"], dt_s=prm["dt"]
+                    w,
+                    a,
+                    a_r=a_r,
+                    beta_v_per_s=prm["beta"],
+                    f_r_hz=prm["f_r"],
+                    dt_s=prm["dt"],
+                    damping_r=model,
                 ),
                 prm["duration"],
                 prm["phi0"],
@@ -737,6 +767,31 @@ def _theory_and_simulation(prm, grids, a_r, out, src, phys_flags, band_flags, sw
 
 
 # -- helpers ------------------------------------------------------------------------------
+
+
+def _damping_model(calib, beta: float) -> DampingModel | None:
+    """The damping model of a calibration (a file's or the decays'), linear part ``beta``."""
+    if calib is None:
+        return None
+    d = getattr(calib, "damping", None)
+    if d is None:  # ident's CalibrationResult: its file's coefficients
+        c = calib.to_dict().get("damping_coefficients") or {}
+        d = DampingModel(
+            beta, c.get("quadratic_per_rad") or 0.0, c.get("coulomb_rad_per_s2") or 0.0
+        )
+    return DampingModel(beta, d.quadratic_per_rad, d.coulomb_rad_per_s2)
+
+
+def _damping_dict(theory_use, damping, theory_cal) -> dict:
+    """The report's ``damping``: the model, its source, what the theory and the simulation
+    used of it (and the calibrated theory, when a calibration came after the theory)."""
+    sim_use = simulated_damping(theory_use.damping, damping[1])
+    d = theory_use.to_dict()
+    d["used"] = f"theory: {theory_use.used}; simulation: {sim_use.used}"
+    d["theory"] = theory_use.to_dict()
+    d["simulation"] = sim_use.to_dict()
+    d["theory_calibrated"] = None if theory_cal is None else theory_cal.get("damping")
+    return d
 
 
 def _section(failed: list, name: str, recompute: str, log, make):
@@ -952,6 +1007,9 @@ def _calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
         "dt": dt,
         "delay_steps": int(delay_steps),
         "damping_model": getattr(calib, "damping_model", None),
+        "damping": linear_theory_damping(
+            _damping_model(calib, beta_r), "calibration", f_cal
+        ).to_dict(),
         "wbar_axis": "experiment: omega_v / (2 pi f_r nominal)",
         "boundaries": rows(s, abar),
         "continuous": rows(c, abar),

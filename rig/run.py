@@ -248,6 +248,9 @@ def run_text(d: dict) -> str:
         f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
         f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}"
     ]
+    dm = d.get("damping")
+    if dm is not None and dm["model"] != "linear":
+        lines.append(f"damping: {dm['model']} ({dm['source']}): {dm['used']}")
     if d["state"] is None:
         lines.append(f"state: - ({d['reason']})")
     else:

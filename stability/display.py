@@ -50,6 +50,9 @@ def tongue_text(out: dict) -> str:
     if out["delay_steps"]:
         kind += f", delay {out['delay_steps']} steps"
     lines.append(f"Arnold tongue ({kind}); beta = {out['beta']:g} 1/s, f_r = {out['f_r']:g} Hz")
+    dm = out.get("damping")
+    if dm is not None and dm["model"] != "linear":
+        lines.append(f"damping: {dm['model']} ({dm['source']}): uses {dm['used']}")
     t = out["tip"]
     lines.append(f"tip: wbar = {_fmt(t['wbar'])}, abar = {_fmt(t['abar'])}")
     rows = out["boundaries"]
