@@ -376,6 +376,8 @@ def compute_tongue(
     sampled = None
     tip = ctip
     if r.dt > 0:
+        # the tip once, over the tongue's own range, whatever range the rows ask for
+        st = sampled_tip(r.beta, r.f_r, r.dt, delay_steps=r.delay_steps, velocity=r.velocity)
         sampled = sampled_boundaries(
             r.abar,
             r.beta,
@@ -385,8 +387,8 @@ def compute_tongue(
             velocity=r.velocity,
             wbar_min=r.wbar_min,
             wbar_max=r.wbar_max,
+            tip=st,
         )
-        st = sampled_tip(r.beta, r.f_r, r.dt, delay_steps=r.delay_steps, velocity=r.velocity)
         tip = TongueTip(st.wbar, st.abar)
     band = cband = None
     if r.has_band:

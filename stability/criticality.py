@@ -70,7 +70,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from .params import PAPER, CouplingSplit, check_nonnegative, check_positive
+from .params import PAPER, CouplingSplit, ModelParameters, check_nonnegative, check_positive
 from .step import (
     PAR_AR,
     PAR_AV,
@@ -442,26 +442,12 @@ def sampled_hopf_coefficients(
         ``l1`` is the equivalent continuous-time coefficient d / theta_0
         (module docstring), ``omega_rad_s`` = theta_0 / dt.
     """
-    from .params import DampingModel, LoopParameters
-
     check_positive("dt", dt)
     w, av, ar = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (wbar, a_v, a_r))
     w, av, ar = np.broadcast_arrays(w, av, ar)
     n = w.size
-    bv = check_nonnegative("beta", beta)
-    br = bv if beta_r is None else check_nonnegative("beta_r", beta_r)
-    base = LoopParameters(
-        wbar=1.0,
-        a_v=0.0,
-        a_r=0.0,
-        beta_v_per_s=bv,
-        f_r_hz=f_r,
-        dt_s=dt,
-        damping_r=DampingModel(br),
-        delay_steps=delay_steps,
-        velocity=velocity,
-    )
-    p0 = parameter_vector(base, linear=True)
+    model = ModelParameters.from_rates(beta, f_r, dt, delay_steps, velocity, beta_r)
+    p0 = parameter_vector(model.at(), linear=True)
     ns = state_size(delay_steps)
     ps = np.tile(p0, (n, 1))
     ps[:, PAR_OMEGA_V2] = p0[PAR_OMEGA_V2] * w * w
@@ -571,48 +557,54 @@ class CriticalityResult:
         return out
 
 
-def _coefficients(wb, av, ar, beta, f_r, dt, delay_steps, velocity, beta_r):
+def _coefficients(wb, av, ar, model: ModelParameters):
     """HopfCoefficients at finite points, NaN elsewhere."""
     ok = np.isfinite(wb)
     n = wb.size
     nan = np.full(n, np.nan)
     res = [nan.copy() for _ in range(4)]
+    m = model
     if ok.any():
-        if dt > 0:
+        if m.dt_s > 0:
             c = sampled_hopf_coefficients(
                 wb[ok],
                 av[ok],
                 ar[ok],
-                beta,
-                f_r,
-                dt,
-                delay_steps=delay_steps,
-                velocity=velocity,
-                beta_r=beta_r,
+                m.beta_per_s,
+                m.f_r_hz,
+                m.dt_s,
+                delay_steps=m.delay_steps,
+                velocity=m.velocity,
+                beta_r=m.beta_r_per_s,
             )
         else:
-            c = hopf_coefficients(wb[ok], av[ok], ar[ok], beta, f_r, beta_r=beta_r)
+            c = hopf_coefficients(
+                wb[ok], av[ok], ar[ok], m.beta_per_s, m.f_r_hz, beta_r=m.beta_r_per_s
+            )
         for r, v in zip(res, (c.omega_rad_s, c.l1, c.dsigma_dwbar, c.amp), strict=True):
             r[ok] = v
-    return HopfCoefficients(wb, av, ar, *res, dt=float(dt))
+    return HopfCoefficients(wb, av, ar, *res, dt=float(m.dt_s))
 
 
-def _edges(abar, beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max):
-    if dt > 0:
+def _edges(abar, model: ModelParameters, wbar_min, wbar_max):
+    m = model
+    if m.dt_s > 0:
         from .sampled import sampled_boundaries
 
         return sampled_boundaries(
             abar,
-            beta,
-            f_r,
-            dt,
-            delay_steps=delay_steps,
-            velocity=velocity,
-            beta_r=beta_r,
+            m.beta_per_s,
+            m.f_r_hz,
+            m.dt_s,
+            delay_steps=m.delay_steps,
+            velocity=m.velocity,
+            beta_r=m.beta_r_per_s,
             wbar_min=wbar_min,
             wbar_max=wbar_max,
         )
-    return critical_wbar(abar, beta, f_r, beta_r=beta_r, wbar_min=wbar_min, wbar_max=wbar_max)
+    return critical_wbar(
+        abar, m.beta_per_s, m.f_r_hz, beta_r=m.beta_r_per_s, wbar_min=wbar_min, wbar_max=wbar_max
+    )
 
 
 def tongue_criticality(
@@ -658,12 +650,12 @@ def tongue_criticality(
     split = split or CouplingSplit()
     a = np.atleast_1d(np.asarray(abar, dtype=float))
     dt = check_nonnegative("dt", dt)
+    model = ModelParameters.from_rates(beta, f_r, dt, delay_steps, velocity, beta_r)
     if boundary is None:
-        boundary = _edges(a, beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max)
+        boundary = _edges(a, model, wbar_min, wbar_max)
     av, ar = split.couplings(a)
-    kw = (beta, f_r, dt, delay_steps, velocity, beta_r)
-    low = _coefficients(boundary.wbar_low, av, ar, *kw)
-    high = _coefficients(boundary.wbar_high, av, ar, *kw)
+    low = _coefficients(boundary.wbar_low, av, ar, model)
+    high = _coefficients(boundary.wbar_high, av, ar, model)
     bautin = []
     for edge, coef in (("low", low), ("high", high)):
         l1 = coef.l1
@@ -671,29 +663,28 @@ def tongue_criticality(
             if np.isfinite(l1[i]) and np.isfinite(l1[i + 1]) and l1[i] * l1[i + 1] < 0:
                 bautin.append(
                     _refine_bautin(
-                        edge, a[i], a[i + 1], l1[i], split, kw, wbar_min, wbar_max, bautin_tol
+                        edge, a[i], a[i + 1], l1[i], split, model, wbar_min, wbar_max, bautin_tol
                     )
                 )
     return CriticalityResult(boundary, split, av, ar, low, high, bautin)
 
 
-def _l1_at(edge, abar, split, kw, wbar_min, wbar_max):
-    beta, f_r, dt, delay_steps, velocity, beta_r = kw
-    b = _edges(np.array([abar]), beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max)
+def _l1_at(edge, abar, split, model: ModelParameters, wbar_min, wbar_max):
+    b = _edges(np.array([abar]), model, wbar_min, wbar_max)
     wb = b.wbar_low if edge == "low" else b.wbar_high
     av, ar = split.couplings(np.array([abar]))
-    c = _coefficients(wb, av, ar, *kw)
+    c = _coefficients(wb, av, ar, model)
     return float(c.l1[0]), float(wb[0])
 
 
-def _refine_bautin(edge, a0, a1, l0, split, kw, wmin, wmax, tol):
+def _refine_bautin(edge, a0, a1, l0, split, model, wmin, wmax, tol):
     s0 = math.copysign(1.0, l0)
     w = math.nan
     for _ in range(60):
         if a1 - a0 <= tol:
             break
         mid = 0.5 * (a0 + a1)
-        lm, w = _l1_at(edge, mid, split, kw, wmin, wmax)
+        lm, w = _l1_at(edge, mid, split, model, wmin, wmax)
         if not math.isfinite(lm):
             break
         if math.copysign(1.0, lm) == s0:
@@ -701,7 +692,7 @@ def _refine_bautin(edge, a0, a1, l0, split, kw, wmin, wmax, tol):
         else:
             a1 = mid
     abar = 0.5 * (a0 + a1)
-    _, w = _l1_at(edge, abar, split, kw, wmin, wmax)
+    _, w = _l1_at(edge, abar, split, model, wmin, wmax)
     return BautinPoint(edge, abar, w)
 
 

@@ -752,6 +752,24 @@ class ModelParameters:
         )
 
     @classmethod
+    def from_rates(
+        cls, beta, f_r, dt=0.0, delay_steps=0, velocity="state", beta_r=None
+    ) -> ModelParameters:
+        """From the theory's argument list ``(beta, f_r, dt, delay_steps, velocity, beta_r)``.
+
+        The one place that list becomes the object: ``beta_r`` (default
+        ``beta``) is the real pendulum's linear damping [1/s].
+        """
+        return cls(
+            beta,
+            f_r,
+            dt,
+            delay_steps,
+            velocity,
+            None if beta_r is None else DampingModel(beta_r),
+        )
+
+    @classmethod
     def of(cls, params: LoopParameters) -> ModelParameters:
         """The model parameters of a `LoopParameters` (its operating point dropped)."""
         return cls(

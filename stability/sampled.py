@@ -22,7 +22,7 @@ import numba
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from .params import PAPER, DampingModel, LoopParameters, check_nonnegative, check_positive
+from .params import PAPER, LoopParameters, ModelParameters, check_nonnegative, check_positive
 from .step import (
     PAR_AR,
     PAR_AV,
@@ -50,7 +50,7 @@ from .step import (
     state_size,
     virtual_step,
 )
-from .tongue import TongueBoundary, critical_wbar, edge_reason
+from .tongue import TongueBoundary, critical_wbar, edge_reason, tongue_tip
 
 if TYPE_CHECKING:
     import control
@@ -62,6 +62,7 @@ __all__ = [
     "discrete_loop",
     "SampledTip",
     "sampled_tip",
+    "tip_search_range",
     "sampled_critical_abar",
     "sampled_boundaries",
     "sampled_sensitivities",
@@ -70,20 +71,6 @@ __all__ = [
 ]
 
 _H = 1e-7
-
-
-def _params(wbar, abar, beta, f_r, dt, delay_steps, velocity, beta_r=None):
-    return LoopParameters(
-        wbar=wbar,
-        a_v=abar,
-        a_r=abar,
-        beta_v_per_s=beta,
-        f_r_hz=f_r,
-        dt_s=dt,
-        damping_r=DampingModel(beta if beta_r is None else beta_r),
-        delay_steps=delay_steps,
-        velocity=velocity,
-    )
 
 
 def loop_matrix(params: LoopParameters) -> np.ndarray:
@@ -109,12 +96,18 @@ def spectral_radius(params: LoopParameters) -> float:
 
 
 class _Loop:
-    """rho(wbar, abar) for fixed beta, f_r, dt, delay, velocity mode."""
+    """rho(wbar, abar) for fixed model parameters (beta, f_r, dt, delay, velocity mode)."""
 
-    def __init__(self, beta, f_r, dt, delay_steps, velocity, beta_r=None):
-        self.base = _params(1.0, 0.0, beta, f_r, dt, delay_steps, velocity, beta_r)
+    def __init__(self, model: ModelParameters):
+        self.model = model
+        self.base = model.at()
         self.p = parameter_vector(self.base, linear=True)
-        self.n = state_size(delay_steps)
+        self.n = state_size(model.delay_steps)
+
+    @classmethod
+    def of(cls, beta, f_r, dt, delay_steps, velocity, beta_r=None) -> _Loop:
+        """The loop of the theory's argument list (`ModelParameters.from_rates`)."""
+        return cls(ModelParameters.from_rates(beta, f_r, dt, delay_steps, velocity, beta_r))
 
     def rho(self, wbars, abar):
         w = np.atleast_1d(np.asarray(wbars, dtype=float))
@@ -251,7 +244,7 @@ def sampled_critical_abar(
         Same shape as ``wbar``; 0 where the loop is unstable even without
         coupling, inf where it stays stable up to abar = 0.999.
     """
-    loop = _Loop(beta, f_r, dt, delay_steps, velocity, beta_r)
+    loop = _Loop.of(beta, f_r, dt, delay_steps, velocity, beta_r)
     w = np.atleast_1d(np.asarray(wbar, dtype=float))
     return _critical_abar_grid(loop, w).reshape(np.shape(wbar))
 
@@ -317,6 +310,24 @@ def _tip(loop: _Loop, wbar_min=0.3, wbar_max=3.0, step=0.02):
     return SampledTip(float(grid[k]), float(ac[k]))
 
 
+def tip_search_range(beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):
+    """The wbar range over which a tongue's tip is searched: the tongue's own.
+
+    From 0.3 to 3 times the wbar of the continuous tip (`tongue_tip`), around
+    which the sampled tongue lies; 0.3 to 3 when the continuous tongue has no
+    tip. Independent of the wbar range of any request's rows, so that ``tip``
+    means the tongue's tip whatever rows were asked for.
+
+    Returns
+    -------
+    (float, float)
+    """
+    w = tongue_tip(beta, f_r, beta_r=beta_r).wbar
+    if not (math.isfinite(w) and w > 0):
+        return 0.3, 3.0
+    return 0.3 * w, 3.0 * w
+
+
 def sampled_tip(
     beta=PAPER.beta_per_s,
     f_r=PAPER.f_r_hz,
@@ -328,12 +339,15 @@ def sampled_tip(
 ) -> SampledTip:
     """Tip of the sampled tongue: the minimum over wbar of the critical abar.
 
+    Searched over the tongue's own range (`tip_search_range`): a scan of
+    0.02 in wbar, then Brent's method.
+
     Returns
     -------
     SampledTip
     """
-    loop = _Loop(beta, f_r, dt, delay_steps, velocity, beta_r)
-    return _tip(loop)
+    loop = _Loop.of(beta, f_r, dt, delay_steps, velocity, beta_r)
+    return _tip(loop, *tip_search_range(beta, f_r, beta_r=beta_r))
 
 
 def sampled_boundaries(
@@ -348,6 +362,7 @@ def sampled_boundaries(
     wbar_min=0.3,
     wbar_max=3.0,
     xtol=1e-9,
+    tip: SampledTip | None = None,
 ) -> TongueBoundary:
     """Edges of the sampled-data tongue: where rho(M(wbar)) crosses 1.
 
@@ -373,6 +388,10 @@ def sampled_boundaries(
         Search range.
     xtol : float
         Absolute tolerance on wbar.
+    tip : SampledTip, optional
+        The tongue's tip (`sampled_tip`), when already computed; rows at or
+        below it have no edges ("below_tip"), rows above it whose unstable
+        wbar lie outside the range are "beyond_range".
 
     Returns
     -------
@@ -384,9 +403,10 @@ def sampled_boundaries(
     check_positive("dt", dt)
     check_nonnegative("beta", beta)
     a = np.atleast_1d(np.asarray(abar, dtype=float))
-    loop = _Loop(beta, f_r, dt, delay_steps, velocity, beta_r)
+    loop = _Loop.of(beta, f_r, dt, delay_steps, velocity, beta_r)
     cont = critical_wbar(a, beta, f_r, beta_r=beta_r, wbar_min=1e-6, wbar_max=1e6)
-    tip = _tip(loop, wbar_min, wbar_max)
+    if tip is None:
+        tip = _tip(loop, *tip_search_range(beta, f_r, beta_r=beta_r))
     br = beta if beta_r is None else beta_r
     grid = np.linspace(wbar_min, wbar_max, int(round((wbar_max - wbar_min) / 0.01)) + 1)
     lows = np.full(a.shape, np.nan)
@@ -401,7 +421,10 @@ def sampled_boundaries(
             # Above the tip but the tip's wbar is stable: very close to it.
             centre = float(grid[np.argmax(loop.rho(grid, ai))])
             if loop.g(centre, ai) <= 0:
-                reasons.append("below_tip")
+                # no unstable wbar found in the range: a row just above a tip inside
+                # the range (its window narrower than the scan), or a tongue outside it
+                inside = wbar_min <= tip.wbar <= wbar_max
+                reasons.append("below_tip" if inside else "beyond_range")
                 continue
         lo = _walk(loop, ai, centre, wbar_min, cont.wbar_low[i], -1, xtol)
         hi = _walk(loop, ai, centre, wbar_max, cont.wbar_high[i], +1, xtol)
@@ -815,8 +838,7 @@ def sampled_edges_many(
     glo = clo + offs[0][None, :]
     ghi = np.where(unb, np.nan, chi + offs[1][None, :])
     # parameter vectors of each set
-    base = _params(1.0, 0.0, 1.0, 1.0, dt, delay_steps, velocity)
-    p0 = parameter_vector(base, linear=True)
+    p0 = parameter_vector(ModelParameters(1.0, 1.0, dt, delay_steps, velocity).at(), linear=True)
     ps_set = np.tile(p0, (k, 1))
     ps_set[:, PAR_BETA_V] = b
     ps_set[:, PAR_BETA_R] = br

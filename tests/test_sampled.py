@@ -115,3 +115,30 @@ def test_vectorised_edges_equal_the_scalar_search():
             assert np.array_equal(np.isfinite(got), np.isfinite(want))
             ok = np.isfinite(want)
             np.testing.assert_allclose(got[ok], want[ok], atol=1e-8)
+
+
+def test_the_sampled_tip_is_searched_once_over_the_tongues_own_range(monkeypatch):
+    import stability.sampled as sampled
+    from stability import LoopParameters, TongueRequest, compute_tongue, spectral_radius
+
+    calls = []
+    real = sampled._tip
+
+    def counted(*args, **kwargs):
+        calls.append(args[1:])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sampled, "_tip", counted)
+    kw = dict(dt=0.035, sigma_beta=0.1, sigma_f=0.01, n_samples_sampled=20)
+    full = compute_tongue(TongueRequest(abar=[0.2], **kw))
+    # rows asked for on 1.5 .. 2.5 only: the tongue's tip (near wbar 1) is outside it
+    part = compute_tongue(TongueRequest(abar=[0.05, 0.15], wbar_min=1.5, wbar_max=2.5, **kw))
+    assert len(calls) == 2  # one search per request, band and all
+    assert part.tip == full.tip  # the tongue's tip, whatever range the rows asked for
+    # the tip is on the boundary: rho(M) = 1 there (the loop's own linearisation)
+    t = full.tip
+    p = LoopParameters(wbar=t.wbar, a_v=t.abar, a_r=t.abar, dt_s=0.035)
+    assert spectral_radius(p) == pytest.approx(1.0, abs=1e-6)
+    assert spectral_radius(p.replace(a_v=t.abar * 0.98, a_r=t.abar * 0.98)) < 1
+    # below the tip no edges; above it, a tongue outside the range asked for
+    assert part.sampled.edge == ["below_tip", "beyond_range"]
