@@ -7,12 +7,21 @@ are returned beside the values.
 
 from __future__ import annotations
 
-from stability import PAPER, LoopParameters, check_dt, split_abar
+from stability import PAPER, LoopParameters, ModelParameters, check_dt, split_abar
 
 from ._common import UsageError, parse_number
 
 __all__ = [
+    "add_calibration_flags",
+    "add_output_flags",
+    "add_uncertainty_flags",
+    "uncertainty_of",
+    "wbar_range",
+    "fixed_split",
     "damping_of",
+    "pick",
+    "positive",
+    "nonnegative",
     "rig_of",
     "calibration_of",
     "add_loop_flags",
@@ -23,6 +32,102 @@ __all__ = [
     "sim_options",
     "whole",
 ]
+
+
+def add_calibration_flags(p, calibration_help: str | None = None) -> None:
+    """--calibration --beta --fr: the pendulum, by CLI.md's precedence."""
+    p.add_argument(
+        "--calibration",
+        metavar="FILE",
+        help=calibration_help
+        or "calibration file (beta, f_r) written by interreality calibrate (default: none)",
+    )
+    p.add_argument(
+        "--beta",
+        help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})",
+    )
+    p.add_argument(
+        "--fr",
+        help="natural frequency of the real pendulum [Hz] (default: the calibration's, "
+        f"else {PAPER.f_r_hz})",
+    )
+
+
+def add_output_flags(
+    p, out: str | None, plot: str | None, force: str = "overwrite existing outputs"
+) -> None:
+    """--out FILE (when ``out`` names it), --force, --plot FILE (when ``plot`` does), --json."""
+    if out is not None:
+        p.add_argument("--out", metavar="FILE", help=out)
+    p.add_argument("--force", action="store_true", help=force)
+    if plot is not None:
+        p.add_argument("--plot", metavar="FILE", help=plot)
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    )
+
+
+def add_uncertainty_flags(p) -> None:
+    """--sigma-beta --sigma-fr: the standard uncertainties of beta and f_r."""
+    for flag, what, unit in (("sigma-beta", "beta", "1/s"), ("sigma-fr", "f_r", "Hz")):
+        p.add_argument(
+            f"--{flag}",
+            help=f"standard uncertainty of {what} [{unit}] (default: the calibration's, else "
+            "none: no band)",
+        )
+
+
+def uncertainty_of(args, cal, sources: dict):
+    """The `stability.ParameterUncertainty` of --sigma-beta/--sigma-fr over a calibration's.
+
+    Records "calibration" in ``sources`` (keys sigma_beta, sigma_fr) where it is used.
+    """
+    from stability import ParameterUncertainty
+
+    values = {}
+    for flag, key, cal_key in (
+        ("sigma-beta", "sigma_beta", "beta_sigma"),
+        ("sigma-fr", "sigma_fr", "f_r_sigma"),
+    ):
+        text = getattr(args, flag.replace("-", "_"), None)
+        if text is not None:
+            v = parse_number(flag, text)
+            nonnegative(flag, v, text)
+        elif cal is not None:
+            v = getattr(cal, cal_key)
+            sources[key] = "calibration"
+        else:
+            v = None
+        values[key] = v
+    return ParameterUncertainty(values["sigma_beta"], values["sigma_fr"])
+
+
+def wbar_range(args, default=(0.3, 3.0)) -> tuple[float, float]:
+    """--wbar-min and --wbar-max, checked (0 < min < max)."""
+    lo, hi = (
+        d if getattr(args, k, None) is None else parse_number(k.replace("_", "-"), getattr(args, k))
+        for k, d in (("wbar_min", default[0]), ("wbar_max", default[1]))
+    )
+    if lo <= 0:
+        raise UsageError(f"--wbar-min: expected a number > 0, found {args.wbar_min!r}")
+    if hi <= lo:
+        raise UsageError(f"--wbar-max: expected a number > --wbar-min ({lo:g}), found {hi:g}")
+    return lo, hi
+
+
+def fixed_split(args, flags=("ar", "av")) -> dict:
+    """--ar / --av of a tongue or a sweep: {"a_r": x} or {"a_v": x} (> 0), at most one."""
+    split = {}
+    for flag in flags:
+        v = getattr(args, flag, None)
+        if v is not None:
+            x = parse_number(flag, v)
+            if x <= 0:
+                raise UsageError(f"--{flag}: expected a number > 0, found {v!r}")
+            split["a_" + flag[1]] = x
+    if len(split) > 1:
+        raise UsageError("--ar: expected at most one of --ar and --av, found both")
+    return split
 
 
 def add_physics_flags(p, *, coupling: bool = True) -> None:
@@ -50,20 +155,7 @@ def add_physics_flags(p, *, coupling: bool = True) -> None:
             "a_r, else abar^2 / a_v, else abar)",
         )
         p.add_argument("--phi0", help=f"initial virtual angle [rad] (default: {PAPER.phi0_rad})")
-    p.add_argument(
-        "--calibration",
-        metavar="FILE",
-        help="calibration file (beta, f_r) written by interreality calibrate (default: none)",
-    )
-    p.add_argument(
-        "--beta",
-        help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})",
-    )
-    p.add_argument(
-        "--fr",
-        help="natural frequency of the real pendulum [Hz] (default: the calibration's, "
-        f"else {PAPER.f_r_hz})",
-    )
+    add_calibration_flags(p)
     p.add_argument("--dt", help=f"loop period [s] (default: {PAPER.dt_s})")
     p.add_argument(
         "--duration",
@@ -240,7 +332,7 @@ def damping_of(args, beta: float, cal=None, beta_r: float | None = None):
         text = getattr(args, flag, None)
         if text is not None:
             x = parse_number(flag, text)
-            _nonneg(flag, x, text)
+            nonnegative(flag, x, text)
             terms[key] = x
             source = "flag"
         else:
@@ -250,7 +342,12 @@ def damping_of(args, beta: float, cal=None, beta_r: float | None = None):
     return DampingModel(beta if beta_r is None else beta_r, **terms), source
 
 
-def _pick(args, flag, name, default, sources, check=None, calibrated=None):
+def pick(args, flag, name, default, sources, check=None, calibrated=None):
+    """The value of --flag, else ``calibrated`` (not None), else ``default``; its source.
+
+    Records "flag", "calibration" or "default" in ``sources[name]``; ``check(flag,
+    value, text)`` refuses a bad value (`positive`, `nonnegative`).
+    """
     v = getattr(args, flag.replace("-", "_"), None)
     if v is None:
         if calibrated is not None:
@@ -265,12 +362,14 @@ def _pick(args, flag, name, default, sources, check=None, calibrated=None):
     return x
 
 
-def _positive(flag, x, text):
+def positive(flag, x, text):
+    """Refuse a value not > 0 of --flag (exit 2)."""
     if x <= 0:
         raise UsageError(f"--{flag}: expected a number > 0, found {text!r}")
 
 
-def _nonneg(flag, x, text):
+def nonnegative(flag, x, text):
+    """Refuse a value not >= 0 of --flag (exit 2)."""
     if x < 0:
         raise UsageError(f"--{flag}: expected a number >= 0, found {text!r}")
 
@@ -298,12 +397,12 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
     """
     src: dict = {}
     cal = calibration_of(args)
-    beta = _pick(
-        args, "beta", "beta", PAPER.beta_per_s, src, _nonneg, None if cal is None else cal.beta
+    beta = pick(
+        args, "beta", "beta", PAPER.beta_per_s, src, nonnegative, None if cal is None else cal.beta
     )
-    f_r = _pick(args, "fr", "f_r", PAPER.f_r_hz, src, _positive, None if cal is None else cal.f_r)
-    dt = _pick(args, "dt", "dt", PAPER.dt_s, src, _positive)
-    duration = _pick(args, "duration", "duration", PAPER.duration_s, src, _positive)
+    f_r = pick(args, "fr", "f_r", PAPER.f_r_hz, src, positive, None if cal is None else cal.f_r)
+    dt = pick(args, "dt", "dt", PAPER.dt_s, src, positive)
+    duration = pick(args, "duration", "duration", PAPER.duration_s, src, positive)
     try:
         check_dt(dt, f_r)
     except ValueError as exc:
@@ -327,24 +426,13 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
         "phi0_rad": 0.0,
         "calibration": None if cal is None else {"path": cal.path, "sha256": cal.sha256},
     }
+    model = ModelParameters(beta, f_r, dt, damping_r=damping)
     if not coupling:
-        return (
-            LoopParameters(
-                wbar=1.0,
-                a_v=0.0,
-                a_r=0.0,
-                beta_v_per_s=beta,
-                f_r_hz=f_r,
-                dt_s=dt,
-                damping_r=damping,
-            ),
-            extra,
-            src,
-        )
+        return model.at(), extra, src
     if args.wbar is None:
         raise UsageError("--wbar: expected a number > 0, found nothing (it is required)")
     wbar = parse_number("wbar", args.wbar)
-    _positive("wbar", wbar, args.wbar)
+    positive("wbar", wbar, args.wbar)
     abar = None if args.abar is None else parse_number("abar", args.abar)
     av = None if args.av is None else parse_number("av", args.av)
     ar = None if args.ar is None else parse_number("ar", args.ar)
@@ -354,27 +442,15 @@ def loop_parameters(args, *, coupling: bool = True, rig=None) -> tuple[LoopParam
         src["a_r_rig"] = rig.coupling_a_r(getattr(args, "rig_ar", "measured"))[1]
     for flag, v, t in (("abar", abar, args.abar), ("av", av, args.av), ("ar", ar, args.ar)):
         if v is not None:
-            _nonneg(flag, v, t)
+            nonnegative(flag, v, t)
     try:
         c = split_abar(abar, a_v=av, a_r=ar)
     except ValueError as exc:
         raise UsageError(f"--{exc}") from exc
     src["a_v"] = "flag" if av is not None else "abar"
     src["a_r"] = "rig" if from_rig else ("flag" if args.ar is not None else "abar")
-    extra["phi0_rad"] = _pick(args, "phi0", "phi0", PAPER.phi0_rad, src)
-    return (
-        LoopParameters(
-            wbar=wbar,
-            a_v=c.a_v,
-            a_r=c.a_r,
-            beta_v_per_s=beta,
-            f_r_hz=f_r,
-            dt_s=dt,
-            damping_r=damping,
-        ),
-        extra,
-        src,
-    )
+    extra["phi0_rad"] = pick(args, "phi0", "phi0", PAPER.phi0_rad, src)
+    return model.at(wbar, c.a_v, c.a_r), extra, src
 
 
 def _term(flag_value, damping, key: str) -> float:
@@ -397,7 +473,7 @@ def sim_options(args, seed, theta0: float = 0.0, damping=None):
     """
     from rig import SimOptions
 
-    def num(flag, check=_nonneg):
+    def num(flag, check=nonnegative):
         v = getattr(args, flag.replace("-", "_"), None)
         if v is None:
             return None
@@ -410,7 +486,7 @@ def sim_options(args, seed, theta0: float = 0.0, damping=None):
     from stability import check_memory
 
     check_memory("--actuator-delay", 16.0 * delay, f"an actuator delay of {delay} steps")
-    limit = num("drive-limit", _positive)
+    limit = num("drive-limit", positive)
     opts = SimOptions(
         counts_per_rev=cpr,
         noise_rad=num("noise") or 0.0,
@@ -418,7 +494,7 @@ def sim_options(args, seed, theta0: float = 0.0, damping=None):
         quadratic_per_rad=_term(num("quadratic"), damping, "quadratic_per_rad"),
         coulomb_rad_per_s2=_term(num("coulomb"), damping, "coulomb_rad_per_s2"),
         true_beta_per_s=num("true-beta"),
-        true_f_r_hz=num("true-fr", _positive),
+        true_f_r_hz=num("true-fr", positive),
         theta0_rad=theta0,
         seed=seed,
     )

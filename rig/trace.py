@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stability import PAPER, LoopParameters, sampled_boundaries
+from stability import PAPER, LoopParameters, ModelParameters, boundary_of
 
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig
@@ -222,15 +222,8 @@ def trace_edges(request: TraceRequest, decide=None) -> TraceResult:
     decide = decide or decide_points
     req = request
     base = req.base
-    theory = sampled_boundaries(
-        np.array(req.abar),
-        base.beta_v_per_s,
-        base.f_r_hz,
-        base.dt_s,
-        delay_steps=base.delay_steps,
-        velocity=base.velocity,
-        wbar_min=req.wbar_min,
-        wbar_max=req.wbar_max,
+    theory = boundary_of(
+        np.array(req.abar), ModelParameters.of(base), wbar_min=req.wbar_min, wbar_max=req.wbar_max
     )
     counter = {"runs": 0, "extended": 0, "rounds": 0}
     lo_b, hi_b = req.wbar_min, req.wbar_max

@@ -27,7 +27,7 @@ from .params import (
     grid_axis,
     linear_theory_damping,
 )
-from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
+from .tongue import TongueBoundary, TongueTip, boundary_of, critical_wbar, tongue_tip
 
 if TYPE_CHECKING:
     from .uncertainty import BoundaryBand
@@ -368,7 +368,7 @@ def compute_tongue(
     # the sampled-data theory (numba, scipy) and the band load only when asked for
     r = request or TongueRequest()
     if r.dt > 0:
-        from .sampled import sampled_boundaries, sampled_sensitivities, sampled_tip
+        from .sampled import sampled_sensitivities, sampled_tip
     if r.has_band:
         from .uncertainty import boundary_band
     cont = critical_wbar(r.abar, r.beta, r.f_r, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
@@ -378,17 +378,7 @@ def compute_tongue(
     if r.dt > 0:
         # the tip once, over the tongue's own range, whatever range the rows ask for
         st = sampled_tip(r.beta, r.f_r, r.dt, delay_steps=r.delay_steps, velocity=r.velocity)
-        sampled = sampled_boundaries(
-            r.abar,
-            r.beta,
-            r.f_r,
-            r.dt,
-            delay_steps=r.delay_steps,
-            velocity=r.velocity,
-            wbar_min=r.wbar_min,
-            wbar_max=r.wbar_max,
-            tip=st,
-        )
+        sampled = boundary_of(r.abar, r.model, wbar_min=r.wbar_min, wbar_max=r.wbar_max, tip=st)
         tip = TongueTip(st.wbar, st.abar)
     band = cband = None
     if r.has_band:

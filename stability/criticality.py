@@ -82,7 +82,7 @@ from .step import (
     parameter_vector,
     state_size,
 )
-from .tongue import TongueBoundary, critical_wbar
+from .tongue import TongueBoundary, boundary_of
 
 __all__ = [
     "HopfCoefficients",
@@ -587,24 +587,7 @@ def _coefficients(wb, av, ar, model: ModelParameters):
 
 
 def _edges(abar, model: ModelParameters, wbar_min, wbar_max):
-    m = model
-    if m.dt_s > 0:
-        from .sampled import sampled_boundaries
-
-        return sampled_boundaries(
-            abar,
-            m.beta_per_s,
-            m.f_r_hz,
-            m.dt_s,
-            delay_steps=m.delay_steps,
-            velocity=m.velocity,
-            beta_r=m.beta_r_per_s,
-            wbar_min=wbar_min,
-            wbar_max=wbar_max,
-        )
-    return critical_wbar(
-        abar, m.beta_per_s, m.f_r_hz, beta_r=m.beta_r_per_s, wbar_min=wbar_min, wbar_max=wbar_max
-    )
+    return boundary_of(abar, model, wbar_min=wbar_min, wbar_max=wbar_max)
 
 
 def tongue_criticality(

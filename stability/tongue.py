@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._derived_cache import derived_functions
-from .params import PAPER, check_nonnegative, check_positive
+from .params import PAPER, ModelParameters, check_nonnegative, check_positive
 
 __all__ = [
     "EDGE_REASONS",
@@ -31,6 +31,7 @@ __all__ = [
     "critical_abar",
     "classify",
     "critical_wbar",
+    "boundary_of",
     "closed_form_edges",
     "edge_reason",
     "tongue_tip",
@@ -369,6 +370,51 @@ def critical_wbar(
         lows[i], highs[i], r = edge_reason(lo[i], hi[i], unbounded[i], below[i], wbar_min, wbar_max)
         reasons.append(r)
     return TongueBoundary(a, lows, highs, reasons, 0.0, 0, float(wbar_min), float(wbar_max))
+
+
+def boundary_of(
+    abar, model: ModelParameters, *, wbar_min=0.3, wbar_max=3.0, tip=None
+) -> TongueBoundary:
+    """The tongue's edges for a model: continuous for dt = 0, sampled for dt > 0.
+
+    One call for what the theory, the criticality, the traced sweep and the
+    figures all ask: `critical_wbar` (closed form, eq. 6) when
+    ``model.dt_s == 0``, else `stability.sampled.sampled_boundaries` (rho(M) =
+    1 of the loop step), with the model's delay, velocity mode and the real
+    pendulum's linear damping.
+
+    Parameters
+    ----------
+    abar : array_like, shape (m,)
+    model : ModelParameters
+    wbar_min, wbar_max : float
+        Range searched.
+    tip : SampledTip, optional
+        The sampled tongue's tip when already computed (dt > 0).
+
+    Returns
+    -------
+    TongueBoundary
+    """
+    m = model
+    if m.dt_s > 0:
+        from .sampled import sampled_boundaries
+
+        return sampled_boundaries(
+            abar,
+            m.beta_per_s,
+            m.f_r_hz,
+            m.dt_s,
+            delay_steps=m.delay_steps,
+            velocity=m.velocity,
+            beta_r=m.beta_r_per_s,
+            wbar_min=wbar_min,
+            wbar_max=wbar_max,
+            tip=tip,
+        )
+    return critical_wbar(
+        abar, m.beta_per_s, m.f_r_hz, beta_r=m.beta_r_per_s, wbar_min=wbar_min, wbar_max=wbar_max
+    )
 
 
 def boundary_frequency(wbar, beta=PAPER.beta_per_s, f_r=PAPER.f_r_hz, *, beta_r=None):

@@ -20,7 +20,7 @@ from stability import (
 )
 
 from .._common import UsageError, check_output, dump_json, parse_number
-from .._params import whole
+from .._params import add_output_flags, whole
 from .._progress import log, progress_bar
 
 if TYPE_CHECKING:
@@ -142,17 +142,10 @@ def add_parser(p) -> None:
         choices=("auto", "linear", "quadratic", "coulomb"),
         help="damping model; auto selects it by the data (information criterion)",
     )
-    p.add_argument(
-        "--out",
-        metavar="FILE",
-        help="calibration file, JSON (default: calibrations/<time>-calibration.json)",
-    )
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.add_argument(
-        "--plot", metavar="FILE", help="fit and residuals, PNG, SVG or PDF (default: none)"
-    )
-    p.add_argument(
-        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    add_output_flags(
+        p,
+        "calibration file, JSON (default: calibrations/<time>-calibration.json)",
+        "fit and residuals, PNG, SVG or PDF (default: none)",
     )
 
 

@@ -12,7 +12,7 @@ import sys
 from stability import PAPER, LoopParameters
 
 from .._common import UsageError, check_output, dump_json, parse_number
-from .._params import calibration_of, rig_of
+from .._params import add_calibration_flags, calibration_of, rig_of
 
 HELP = "bring-up of a rig: handshake, latency, encoder zero, drive sign and a_r"
 
@@ -54,18 +54,7 @@ def add_parser(p) -> None:
         help="write the updated rig here instead of into --rig (default: none)",
     )
     p.add_argument("--force", action="store_true", help="overwrite --out")
-    p.add_argument(
-        "--calibration",
-        metavar="FILE",
-        help="calibration file: beta and f_r of the pendulum (default: none)",
-    )
-    p.add_argument(
-        "--beta", help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})"
-    )
-    p.add_argument(
-        "--fr",
-        help=f"natural frequency [Hz] (default: the calibration's, else {PAPER.f_r_hz})",
-    )
+    add_calibration_flags(p, "calibration file: beta and f_r of the pendulum (default: none)")
     p.add_argument("--dt", default=str(PAPER.dt_s), help="sample period [s]")
     p.add_argument("--pulse", default="0.3", help="drive pulse for the sign and a_r [rad]")
     p.add_argument(

@@ -21,14 +21,17 @@ from stability import check_memory, default_output_path
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import (
+    add_output_flags,
     add_physics_flags,
     add_realism_flags,
     add_rig_ar_flag,
+    fixed_split,
     loop_parameters,
     realism_given,
     rig_coupling,
     rig_of,
     sim_options,
+    wbar_range,
     whole,
 )
 from .._progress import log, progress_bar
@@ -107,7 +110,6 @@ def add_parser(p) -> None:
         help="consecutive late replies tolerated in each run on a serial device [runs] "
         "(default: 5)",
     )
-    p.add_argument("--force", action="store_true", help="overwrite an existing store")
     p.add_argument("--resume", action="store_true", help="finish an interrupted store")
     p.add_argument(
         "--refine",
@@ -152,13 +154,11 @@ def add_parser(p) -> None:
         "--scheduler",
         help="address of a Dask distributed scheduler, HOST:PORT (default: none, local cores)",
     )
-    p.add_argument(
-        "--plot",
-        metavar="FILE",
-        help="state map with the three boundaries, PNG, SVG or PDF (default: none)",
-    )
-    p.add_argument(
-        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    add_output_flags(
+        p,
+        None,
+        "state map with the three boundaries, PNG, SVG or PDF (default: none)",
+        force="overwrite an existing store",
     )
 
 
@@ -176,9 +176,7 @@ def spec_from_args(args) -> SweepSpec:
     points = w.size * a.size
     # the dataset is held in memory as well as written: 5 float64 results, state and done
     check_memory("--wbar/--abar", points * BYTES_PER_POINT, f"a grid of {points} points")
-    ar = None if args.ar is None else parse_number("ar", args.ar)
-    if ar is not None and ar <= 0:
-        raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
+    ar = fixed_split(args, ("ar",)).get("a_r")
     sources["a_r"] = "flag" if ar is not None else "abar"
     check_backend(args.backend)
     return SweepSpec(
@@ -269,16 +267,9 @@ def _run_trace(args, t0: float) -> int:
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
     if a.size > 10000:
         raise UsageError(f"--abar: expected at most 10000 rows for --trace, found {a.size}")
-    ar = None if args.ar is None else parse_number("ar", args.ar)
-    if ar is not None and ar <= 0:
-        raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
-    wmin = 0.3 if args.wbar_min is None else parse_number("wbar-min", args.wbar_min)
-    wmax = 3.0 if args.wbar_max is None else parse_number("wbar-max", args.wbar_max)
+    ar = fixed_split(args, ("ar",)).get("a_r")
+    wmin, wmax = wbar_range(args)
     tol = 2e-3 if args.tol is None else parse_number("tol", args.tol)
-    if wmin <= 0:
-        raise UsageError(f"--wbar-min: expected a number > 0, found {args.wbar_min!r}")
-    if wmax <= wmin:
-        raise UsageError(f"--wbar-max: expected a number > --wbar-min ({wmin:g}), found {wmax:g}")
     if not 1e-6 <= tol < wmax - wmin:
         raise UsageError(
             f"--tol: expected a number from 1e-6 to below the range's width {wmax - wmin:g}, "

@@ -14,7 +14,20 @@ from typing import TYPE_CHECKING
 from stability import PAPER, provenance, tongue_text
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
-from .._params import calibration_of, damping_of
+from .._params import (
+    add_calibration_flags,
+    add_output_flags,
+    add_uncertainty_flags,
+    calibration_of,
+    damping_of,
+    fixed_split,
+    nonnegative,
+    pick,
+    positive,
+    uncertainty_of,
+    wbar_range,
+    whole,
+)
 
 if TYPE_CHECKING:
     from stability import TongueRequest
@@ -38,20 +51,10 @@ examples:
 
 def add_parser(p) -> None:
     """Flags of the subcommand."""
-    p.add_argument(
-        "--calibration",
-        metavar="FILE",
-        help="calibration file (beta, f_r and their standard uncertainties) written by "
+    add_calibration_flags(
+        p,
+        "calibration file (beta, f_r and their standard uncertainties) written by "
         "interreality calibrate (default: none)",
-    )
-    p.add_argument(
-        "--beta",
-        help=f"damping rate [1/s] (default: the calibration's, else {PAPER.beta_per_s})",
-    )
-    p.add_argument(
-        "--fr",
-        help="natural frequency of the real pendulum [Hz] (default: the calibration's, "
-        f"else {PAPER.f_r_hz})",
     )
     p.add_argument("--dt", help="loop period [s]; 0 gives the continuous theory only (default: 0)")
     p.add_argument(
@@ -77,14 +80,7 @@ def add_parser(p) -> None:
     p.add_argument(
         "--wbar-max", default="3", help="highest wbar searched for an edge [dimensionless]"
     )
-    p.add_argument(
-        "--sigma-beta",
-        help="standard uncertainty of beta [1/s] (default: the calibration's, else none: no band)",
-    )
-    p.add_argument(
-        "--sigma-fr",
-        help="standard uncertainty of f_r [Hz] (default: the calibration's, else none: no band)",
-    )
+    add_uncertainty_flags(p)
     p.add_argument(
         "--seed", default="0", help="seed of the Monte-Carlo check of the band, a whole number"
     )
@@ -106,95 +102,41 @@ def add_parser(p) -> None:
     p.add_argument(
         "--csv", metavar="FILE", help="write the edges as CSV, one row per abar (default: none)"
     )
-    p.add_argument(
-        "--plot", metavar="FILE", help="write the tongue as PNG, SVG or PDF (default: none)"
-    )
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.add_argument(
-        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
-    )
+    add_output_flags(p, None, "write the tongue as PNG, SVG or PDF (default: none)")
 
 
 def _request(args) -> tuple[TongueRequest, dict]:
-    from stability import TongueRequest
+    """The TongueRequest of the flags: one ModelParameters and one ParameterUncertainty."""
+    from stability import AMPLITUDE_OF_INTEREST_RAD, ModelParameters, TongueRequest
 
     sources = {}
     cal = calibration_of(args)
-    from_cal = {} if cal is None else {"beta": cal.beta, "f_r": cal.f_r}
-    if cal is not None and getattr(cal, "delay_steps", None) is not None:
-        from_cal["delay_steps"] = float(cal.delay_steps)  # identified from the tongue
-
-    def pick(name, flag, default):
-        v = getattr(args, flag)
-        if v is None:
-            if name in from_cal:
-                sources[name] = "calibration"
-                return from_cal[name]
-            sources[name] = "default"
-            return default
-        sources[name] = "flag"
-        return parse_number(flag.replace("_", "-"), v)
-
-    beta = pick("beta", "beta", PAPER.beta_per_s)
-    f_r = pick("f_r", "fr", PAPER.f_r_hz)
-    dt = pick("dt", "dt", 0.0)
-    if args.delay_steps is None and "delay_steps" in from_cal:
+    beta = pick(args, "beta", "beta", PAPER.beta_per_s, sources, nonnegative, cal and cal.beta)
+    f_r = pick(args, "fr", "f_r", PAPER.f_r_hz, sources, positive, cal and cal.f_r)
+    dt = pick(args, "dt", "dt", 0.0, sources, nonnegative)
+    cal_delay = None if cal is None else getattr(cal, "delay_steps", None)
+    if args.delay_steps is None and cal_delay is not None:
         sources["delay_steps"] = "calibration"  # said only then: the JSON contract's sources
-        delay = from_cal["delay_steps"]
+        delay = cal_delay  # identified from the tongue
     else:
-        delay = parse_number("delay-steps", "0" if args.delay_steps is None else args.delay_steps)
-    if delay != int(delay) or delay < 0:
-        raise UsageError(f"--delay-steps: expected a whole number >= 0, found {args.delay_steps!r}")
+        delay = whole("delay-steps", "0" if args.delay_steps is None else args.delay_steps)
     seed = parse_number("seed", args.seed)
     if seed != int(seed):
         raise UsageError(f"--seed: expected a whole number, found {args.seed!r}")
-    if beta < 0:
-        raise UsageError(f"--beta: expected a number >= 0, found {args.beta!r}")
-    if f_r <= 0:
-        raise UsageError(f"--fr: expected a number > 0, found {args.fr!r}")
-    if dt < 0:
-        raise UsageError(f"--dt: expected a number >= 0, found {args.dt!r}")
     abar = parse_grid("abar", args.abar)
     if (abar < 0).any():
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
-    sb = None if args.sigma_beta is None else parse_number("sigma-beta", args.sigma_beta)
-    sf = None if args.sigma_fr is None else parse_number("sigma-fr", args.sigma_fr)
-    if cal is not None:
-        if sb is None:
-            sb = cal.beta_sigma
-            sources["sigma_beta"] = "calibration"
-        if sf is None:
-            sf = cal.f_r_sigma
-            sources["sigma_fr"] = "calibration"
-    for flag, v in (("sigma-beta", sb), ("sigma-fr", sf)):
-        if v is not None and v < 0:
-            raise UsageError(f"--{flag}: expected a number >= 0, found {v!r}")
-    split = {}
-    for flag in ("ar", "av"):
-        v = getattr(args, flag, None)
-        if v is not None:
-            x = parse_number(flag, v)
-            if x <= 0:
-                raise UsageError(f"--{flag}: expected a number > 0, found {v!r}")
-            split["a_" + flag[1]] = x
-    if len(split) > 1:
-        raise UsageError("--ar: expected at most one of --ar and --av, found both")
-    wmin = parse_number("wbar-min", args.wbar_min)
-    wmax = parse_number("wbar-max", args.wbar_max)
-    if wmin <= 0:
-        raise UsageError(f"--wbar-min: expected a number > 0, found {args.wbar_min!r}")
-    if wmax <= wmin:
-        raise UsageError(f"--wbar-max: expected a number > --wbar-min, found {args.wbar_max!r}")
-    _check_tongue_memory(abar.size, int(delay), dt > 0, sb is not None or sf is not None)
-    from stability import AMPLITUDE_OF_INTEREST_RAD, ModelParameters, ParameterUncertainty
-
+    uncertainty = uncertainty_of(args, cal, sources)
+    split = fixed_split(args)
+    wmin, wmax = wbar_range(args)
+    _check_tongue_memory(abar.size, int(delay), dt > 0, uncertainty.given)
     damping, damping_source = damping_of(args, beta, cal)  # its source: in its JSON object
     eq = None if cal is None else cal.equivalent_linear_damping
     try:
         model = ModelParameters(beta, f_r, dt, int(delay), args.velocity, damping)
         req = TongueRequest.of(
             model,
-            ParameterUncertainty(sb, sf),
+            uncertainty,
             damping_source,
             abar=abar,
             wbar_min=wmin,
