@@ -27,6 +27,7 @@ from stability import (
     split_couplings,
     state_size,
 )
+from stability.states import STATE_CODES
 
 from .classify import (
     ClassifierConfig,
@@ -46,9 +47,6 @@ __all__ = [
     "point_inputs",
     "run_points",
 ]
-
-#: int8 codes of the states in datasets (flag_values / flag_meanings)
-STATE_CODES = {"dual": 0, "mixed": 1, "undetermined": 2, "runaway": 3}
 
 
 #: Points stepped together, stage by stage (`stability.loop_lanes`).

@@ -25,19 +25,6 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 PDFTOPPM = shutil.which("pdftoppm")
 
 
-def _run_cli(*args):
-    """The command line in-process, without capsys (module-scoped fixtures)."""
-    import contextlib
-    import io
-
-    from reports.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(list(args))
-    return code, out.getvalue(), err.getvalue()
-
-
 #: The report's figures as drawn (matplotlib Figures), caught by the `quick` fixture.
 FIGURES = {}
 
@@ -46,19 +33,19 @@ FIGURES = {}
 def quick(tmp_path_factory):
     import reports.compose as compose
 
-    real = compose._figures
+    real = compose.report_figures
 
     def catch(*args, **kwargs):
         figs = real(*args, **kwargs)
         FIGURES.update({name: fig for name, (fig, _) in figs.items()})
         return figs
 
-    compose._figures = catch
+    compose.report_figures = catch
     try:
         out = tmp_path_factory.mktemp("report") / "r"
-        code, so, err = _run_cli("report", "--quick", "--out", str(out), "--json", "-v")
+        code, so, err = _cli(None, "report", "--quick", "--out", str(out), "--json", "-v")
     finally:
-        compose._figures = real
+        compose.report_figures = real
     assert code == 0, err
     d = json.loads(so)
     return d, json.loads(Path(d["data"]).read_text()), err
