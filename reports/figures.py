@@ -180,7 +180,8 @@ def theory_curves(result, n_continuous: int = 120, n_sampled: int = 32) -> Theor
     abar_tip + (abar_max - abar_tip) s^2 with s uniform in (0, 1]; with the
     tip itself, the curve reaches it. Continuous edges: the closed form
     (`stability.critical_wbar`); sampled: `stability.sampled_boundaries`
-    (about 15 ms per abar), merged with the result's own rows.
+    (about 15 ms per abar, from the result's own tip), merged with the result's
+    own rows: the curves pass through every edge of the result's JSON.
 
     Parameters
     ----------
@@ -192,7 +193,7 @@ def theory_curves(result, n_continuous: int = 120, n_sampled: int = 32) -> Theor
     -------
     TheoryCurves
     """
-    from stability import critical_wbar, sampled_boundaries
+    from stability import SampledTip, TongueBoundary, boundary_of, critical_wbar
 
     r = result.request
     amax = float(np.max(r.abar)) if np.max(r.abar) > 0 else 1.0
@@ -212,23 +213,21 @@ def theory_curves(result, n_continuous: int = 120, n_sampled: int = 32) -> Theor
         s_s = np.linspace(0.0, 1.0, n_sampled + 1)[1:] ** 2
         fine = grid(tip, s_s)
         extra = np.setdiff1d(fine, np.asarray(result.sampled.abar, float))
-        sb = sampled_boundaries(
+        # the result's own tip: the fine rows need no search of their own
+        sb = boundary_of(
             extra,
-            r.beta,
-            r.f_r,
-            r.dt,
-            delay_steps=r.delay_steps,
-            velocity=r.velocity,
+            r.model,
             wbar_min=r.wbar_min,
             wbar_max=r.wbar_max,
+            tip=SampledTip(tip.wbar, tip.abar),
         )
-
-        class _B:  # the result's rows and the fine rows, merged
-            abar = np.concatenate([result.sampled.abar, sb.abar])
-            wbar_low = np.concatenate([result.sampled.wbar_low, sb.wbar_low])
-            wbar_high = np.concatenate([result.sampled.wbar_high, sb.wbar_high])
-
-        sw, sa = _through_tip(_B, tip)
+        merged = TongueBoundary(  # the result's rows (the JSON's) and the fine rows
+            np.concatenate([result.sampled.abar, sb.abar]),
+            np.concatenate([result.sampled.wbar_low, sb.wbar_low]),
+            np.concatenate([result.sampled.wbar_high, sb.wbar_high]),
+            [*result.sampled.edge, *sb.edge],
+        )
+        sw, sa = _through_tip(merged, tip)
     return TheoryCurves(cw, ca, sw, sa)
 
 
@@ -717,10 +716,10 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=N
         A sweep (`rig.sweep`).
     path : str or Path, optional
     continuous, sampled : stability.TongueBoundary, optional
-    edges : list of dict, optional
-        The simulated edges to draw (rows with ``abar``, ``wbar_low``, ``wbar_high``, as
-        in the sweep's JSON ``boundaries``; refined ones with ``--refine``); default: the
-        grid's own edges (`rig.grid_edges`).
+    edges : stability.TongueBoundary or list of dict, optional
+        The simulated edges to draw: a boundary, or its rows (``abar``, ``wbar_low``,
+        ``wbar_high``, as in the sweep's JSON ``boundaries``; refined ones with
+        ``--refine``); default: the grid's own edges (`rig.grid_edges`).
     ax : matplotlib.axes.Axes, optional
         Draw into these axes (then nothing is saved).
 
@@ -732,6 +731,7 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=N
     from matplotlib.patches import Patch
 
     from rig import grid_edges
+    from stability import TongueBoundary
 
     own = ax is None
     if own:
@@ -759,13 +759,12 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=N
     refined = edges is not None
     if edges is None:
         edges = grid_edges(ds)
-    ea = [r["abar"] for r in edges]
-    lo = [r["wbar_low"] if r["wbar_low"] is not None else np.nan for r in edges]
-    hi = [r["wbar_high"] if r["wbar_high"] is not None else np.nan for r in edges]
+    if not isinstance(edges, TongueBoundary):
+        edges = TongueBoundary.from_rows(edges)
     s = COLORS["simulation"]
     what = "simulation: mixed edge" + ("" if refined else " (midpoint)")
-    ax.plot(lo, ea, "o", mfc="none", color=s, ms=3.5, label=what)
-    ax.plot(hi, ea, "o", mfc="none", color=s, ms=3.5)
+    ax.plot(edges.wbar_low, edges.abar, "o", mfc="none", color=s, ms=3.5, label=what)
+    ax.plot(edges.wbar_high, edges.abar, "o", mfc="none", color=s, ms=3.5)
     present = {int(v) for v in np.unique(st[np.isfinite(st)])}
     handles = [
         Patch(facecolor=STATE_COLORS[k], edgecolor="0.5", lw=0.4, label=f"final state: {k}")

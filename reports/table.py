@@ -14,7 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stability import critical_wbar, linear_theory_damping, sampled_boundaries
+from stability import (
+    TongueBoundary,
+    boundary_of,
+    critical_wbar,
+    linear_theory_damping,
+    sampled_boundaries,
+)
 
 from .stages import damping_model
 
@@ -67,22 +73,19 @@ def _f(x):
     return None if x is None or not np.isfinite(x) else float(x)
 
 
-def _theory_edges(abars, prm) -> dict:
-    """abar -> (continuous low, high, sampled low, high) at the report's parameters."""
-    if len(abars) == 0:
-        return {}
+def _theory_edges(abars, prm) -> tuple[TongueBoundary, TongueBoundary]:
+    """The continuous and the sampled boundary at the report's parameters, rows ``abars``."""
     a = np.asarray(sorted(abars), float)
-    cont = critical_wbar(a, prm.beta, prm.f_r)
-    samp = sampled_boundaries(a, prm.beta, prm.f_r, prm.dt)
-    return {
-        round(float(x), 9): (
-            _f(cont.wbar_low[k]),
-            _f(cont.wbar_high[k]),
-            _f(samp.wbar_low[k]),
-            _f(samp.wbar_high[k]),
-        )
-        for k, x in enumerate(a)
-    }
+    return boundary_of(a, prm.model.replace(dt_s=0.0)), boundary_of(a, prm.model)
+
+
+def _abar_union(*groups) -> list[float]:
+    """The abar of several row sets, each once (values within 1e-9 of another are one)."""
+    out: list[float] = []
+    for a in sorted(float(x) for g in groups for x in g):
+        if not out or not np.isclose(a, out[-1], rtol=1e-9, atol=1e-12):
+            out.append(a)
+    return out
 
 
 def calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
@@ -149,10 +152,9 @@ def calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
         a = np.array(sorted({float(r["abar"]) for r in exp_rows}), float)
         nom = sampled_boundaries(a, beta_v, f_nom, dt)
         cal_s, _ = edges(a)
-        idx = {round(float(x), 9): k for k, x in enumerate(a)}
         dn, dc = [], []
         for r in exp_rows:
-            k = idx[round(float(r["abar"]), 9)]
+            k = nom.index(r["abar"])  # the row of the experiment's abar (a holds them all)
             for side, lo_hi in (("wbar_low", 0), ("wbar_high", 1)):
                 e = r.get(side)
                 tn = (nom.wbar_low, nom.wbar_high)[lo_hi][k]
@@ -200,27 +202,48 @@ def critical_table(theory_d, sim_rows, exp_sets, prm) -> list[dict]:
     The theory's columns are the theory's own rows where its grid has the abar
     (a computation here for the others).
     """
-    sim = {round(r["abar"], 9): r for r in sim_rows}
-    exp = {}
-    for s in exp_sets["stores"]:
-        for r in s["edges"]:
-            exp.setdefault(round(r["abar"], 9), (r, s["label"]))
-    abars = sorted({*sim, *exp})
-    abars = [a for a in abars if a > 0]
+    sim = TongueBoundary.from_rows(sim_rows)
+    stores = [(TongueBoundary.from_rows(st["edges"]), st["label"]) for st in exp_sets["stores"]]
+    abars = [a for a in _abar_union(sim.abar, *(b.abar for b, _ in stores)) if a > 0]
     if not abars:
         return []
-    known = {}
-    for c, b in zip(theory_d["continuous"], theory_d["boundaries"], strict=True):
-        known[round(b["abar"], 9)] = (c["wbar_low"], c["wbar_high"], b["wbar_low"], b["wbar_high"])
-    known.update(_theory_edges([a for a in abars if a not in known], prm))
+    # the theory's own rows where its grid has the abar, a computation for the others
+    theory = (
+        TongueBoundary.from_rows(theory_d["continuous"]),
+        TongueBoundary.from_rows(theory_d["boundaries"]),
+    )
+    missing = [a for a in abars if theory[1].index(a) is None]
+    extra = _theory_edges(missing, prm) if missing else None
+
+    def theory_at(ab):
+        for cont, samp in (theory,) if extra is None else (theory, extra):
+            k = samp.index(ab)
+            if k is not None:
+                return (
+                    _f(cont.wbar_low[k]),
+                    _f(cont.wbar_high[k]),
+                    _f(samp.wbar_low[k]),
+                    _f(samp.wbar_high[k]),
+                )
+        raise AssertionError(ab)  # every abar is in one of the two
+
+    def at(b, ab, side):
+        k = b.index(ab)
+        return None if k is None else _f(getattr(b, f"wbar_{side}")[k])
+
+    def experiment_of(ab):  # the first store with a row at abar
+        return next(((b, label) for b, label in stores if b.index(ab) is not None), (None, None))
+
     rows = []
     for ab in abars:
         row = {"abar": ab}
+        known = theory_at(ab)
+        store, label = experiment_of(ab)
         for k, side in enumerate(("low", "high")):
-            c = known[ab][k]
-            s = known[ab][2 + k]
-            m = sim.get(ab, {}).get(f"wbar_{side}")
-            e = exp.get(ab, ({}, None))[0].get(f"wbar_{side}")
+            c = known[k]
+            s = known[2 + k]
+            m = at(sim, ab, side)
+            e = None if store is None else at(store, ab, side)
             row.update(
                 {
                     f"continuous_{side}": c,
@@ -233,8 +256,9 @@ def critical_table(theory_d, sim_rows, exp_sets, prm) -> list[dict]:
                     f"experiment_minus_simulation_{side}": _diff(e, m),
                 }
             )
-        row["experiment_source"] = exp.get(ab, ({}, None))[1]
-        row["simulation_edge"] = sim.get(ab, {}).get("edge")
+        row["experiment_source"] = label
+        k = sim.index(ab)
+        row["simulation_edge"] = None if k is None else sim.edge[k]
         rows.append(row)
     return rows
 

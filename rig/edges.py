@@ -1,16 +1,22 @@
 """The edges of the simulated tongue: from a sweep's grid, and refined by bisection.
 
-`grid_edges` reads each abar row of a sweep's states and gives the
-midpoints of the mixed run's ends; `refine_edges` bisects each edge on wbar
-to a tolerance, lengthening the runs that end undetermined.
+`grid_boundary` reads each abar row of a sweep's states and gives the
+midpoints of the mixed run's ends; `refine_boundary` bisects each edge on
+wbar to a tolerance, lengthening the runs that end undetermined. Both give
+one `stability.TongueBoundary` (rows of abar with their edges and reasons),
+the type of every tongue of the project; `grid_edges` and `refine_edges`
+are its JSON rows.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+
+from stability import TongueBoundary
 
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig
@@ -19,41 +25,45 @@ from .run import n_steps_for
 if TYPE_CHECKING:
     from .grid import SweepSpec
 
-__all__ = ["grid_edges", "refine_edges"]
+__all__ = ["grid_boundary", "grid_edges", "RefinedEdges", "refine_boundary", "refine_edges"]
 
 
-def grid_edges(ds: xr.Dataset) -> list[dict]:
+def grid_boundary(ds: xr.Dataset) -> TongueBoundary:
     """Edges of the simulated tongue per abar: midpoints of the mixed run's ends.
 
     Returns
     -------
-    list of dict
-        abar, wbar_low, wbar_high, edge (None, "below_tip" when no point is
-        mixed, "beyond_range" when the mixed run touches the grid's end).
+    stability.TongueBoundary
+        wbar_low, wbar_high (NaN where none) and the reason of each row: None,
+        "below_tip" when no point is mixed, "beyond_range" when the mixed run
+        touches the grid's end.
     """
     w = ds["wbar"].values
-    rows = []
-    for i, a in enumerate(ds["abar"].values):
-        st = ds["state"].values[i]
-        mixed = np.nonzero(st == STATE_CODES["mixed"])[0]
+    a = np.asarray(ds["abar"].values, float)
+    lows, highs = np.full(a.size, np.nan), np.full(a.size, np.nan)
+    reasons = []
+    for i in range(a.size):
+        mixed = np.nonzero(ds["state"].values[i] == STATE_CODES["mixed"])[0]
         if mixed.size == 0:
-            rows.append(
-                {"abar": float(a), "wbar_low": None, "wbar_high": None, "edge": "below_tip"}
-            )
+            reasons.append("below_tip")
             continue
         lo, hi = mixed[0], mixed[-1]
         reason = None
-        wl = wh = None
         if lo == 0:
             reason = "beyond_range"
         else:
-            wl = float(0.5 * (w[lo - 1] + w[lo]))
+            lows[i] = 0.5 * (w[lo - 1] + w[lo])
         if hi == w.size - 1:
             reason = "beyond_range"
         else:
-            wh = float(0.5 * (w[hi] + w[hi + 1]))
-        rows.append({"abar": float(a), "wbar_low": wl, "wbar_high": wh, "edge": reason})
-    return rows
+            highs[i] = 0.5 * (w[hi] + w[hi + 1])
+        reasons.append(reason)
+    return TongueBoundary(a, lows, highs, reasons, wbar_min=float(w[0]), wbar_max=float(w[-1]))
+
+
+def grid_edges(ds: xr.Dataset) -> list[dict]:
+    """The rows of `grid_boundary` (abar, wbar_low, wbar_high, edge; None: no edge)."""
+    return grid_boundary(ds).rows()
 
 
 def _mixed_at(spec: SweepSpec, w: float, a: float, counter: dict) -> bool:
@@ -72,7 +82,33 @@ def _mixed_at(spec: SweepSpec, w: float, a: float, counter: dict) -> bool:
     return False
 
 
-def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
+@dataclass(frozen=True)
+class RefinedEdges:
+    """The simulated edges bisected to a tolerance (`refine_boundary`).
+
+    Attributes
+    ----------
+    boundary : stability.TongueBoundary
+    tolerance : float
+        Width of the final brackets in wbar.
+    lengthened_runs : int
+        Runs lengthened because they ended undetermined.
+    """
+
+    boundary: TongueBoundary
+    tolerance: float
+    lengthened_runs: int
+
+    def to_dict(self) -> dict:
+        """{"boundaries": rows as `grid_edges`, "tolerance", "lengthened_runs"}."""
+        return {
+            "boundaries": self.boundary.rows(),
+            "tolerance": self.tolerance,
+            "lengthened_runs": self.lengthened_runs,
+        }
+
+
+def refine_boundary(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> RefinedEdges:
     """Bisect each edge on wbar to ``tol``, lengthening undetermined runs.
 
     Per abar row: an inside seed (a mixed point, or else the undetermined
@@ -83,18 +119,17 @@ def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
 
     Returns
     -------
-    dict
-        {"boundaries": rows as `grid_edges` (refined), "tolerance": tol,
-        "lengthened_runs": how many runs were lengthened}.
+    RefinedEdges
+        The grid's boundary (`grid_boundary`) with the rows refined.
     """
-    rows = grid_edges(ds)
+    grid = grid_boundary(ds)
+    lows, highs, reasons = grid.wbar_low.copy(), grid.wbar_high.copy(), list(grid.edge)
     w = ds["wbar"].values
     counter = {"lengthened": 0}
-    for i, row in enumerate(rows):
+    for i, a in enumerate(grid.abar):
         st = ds["state"].values[i]
-        a = float(ds["abar"].values[i])
-        mixed = np.nonzero(st == STATE_CODES["mixed"])[0]
-        seeds = list(mixed)
+        a = float(a)
+        seeds = list(np.nonzero(st == STATE_CODES["mixed"])[0])
         if not seeds:
             und = np.nonzero(st == STATE_CODES["undetermined"])[0]
             if und.size:
@@ -103,8 +138,8 @@ def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
                     seeds = [k]
         if not seeds:
             continue
-        row["edge"] = None
-        for key, k_in, side in (("wbar_low", seeds[0], -1), ("wbar_high", seeds[-1], +1)):
+        reasons[i] = None
+        for out, k_in, side in ((lows, seeds[0], -1), (highs, seeds[-1], +1)):
             # the nearest point outward that is not locked (lengthened if undetermined)
             k_out = None
             j = k_in + side
@@ -118,8 +153,8 @@ def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
                 k_in = j
                 j += side
             if k_out is None:
-                row[key] = None
-                row["edge"] = "beyond_range"
+                out[i] = np.nan
+                reasons[i] = "beyond_range"
                 continue
             inside = float(w[k_in])
             outside = float(w[k_out])
@@ -129,5 +164,13 @@ def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
                     inside = mid
                 else:
                     outside = mid
-            row[key] = 0.5 * (inside + outside)
-    return {"boundaries": rows, "tolerance": tol, "lengthened_runs": counter["lengthened"]}
+            out[i] = 0.5 * (inside + outside)
+    b = TongueBoundary(
+        grid.abar, lows, highs, reasons, wbar_min=grid.wbar_min, wbar_max=grid.wbar_max
+    )
+    return RefinedEdges(b, tol, counter["lengthened"])
+
+
+def refine_edges(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> dict:
+    """`refine_boundary` as a dict: {"boundaries", "tolerance", "lengthened_runs"}."""
+    return refine_boundary(spec, ds, tol).to_dict()

@@ -234,6 +234,41 @@ class TongueBoundary:
     wbar_min: float = 0.3
     wbar_max: float = 3.0
 
+    @classmethod
+    def from_rows(
+        cls, rows, *, dt: float = 0.0, delay_steps: int = 0, wbar_min=0.3, wbar_max=3.0
+    ) -> TongueBoundary:
+        """The boundary of JSON rows ({"abar", "wbar_low", "wbar_high", "edge"}, null: NaN).
+
+        The inverse of `rows`: ``TongueBoundary.from_rows(b.rows())`` holds b's
+        edges, so that what a command prints and what it draws are one object.
+        """
+        rows = list(rows)
+
+        def col(k):
+            return np.array([math.nan if r[k] is None else float(r[k]) for r in rows], float)
+
+        return cls(
+            col("abar"),
+            col("wbar_low"),
+            col("wbar_high"),
+            [r.get("edge") for r in rows],
+            float(dt),
+            int(delay_steps),
+            wbar_min,
+            wbar_max,
+        )
+
+    def index(self, abar: float, rtol: float = 1e-9) -> int | None:
+        """The row of ``abar`` (to ``rtol``, absolute below 1e-12), None if there is none.
+
+        The one way rows of two boundaries are matched by abar (never by rounding
+        floats to a key).
+        """
+        a = np.asarray(self.abar, float)
+        hit = np.nonzero(np.isclose(a, float(abar), rtol=rtol, atol=1e-12))[0]
+        return int(hit[0]) if hit.size else None
+
     def rows(self) -> list[dict]:
         """One dict per abar, with None (JSON null) for missing edges."""
         out = []

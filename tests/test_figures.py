@@ -248,3 +248,35 @@ def test_brackets_and_gaps():
     assert hi == pytest.approx(np.ones(10), abs=1e-3) and lo == pytest.approx(
         -np.ones(10), abs=1e-3
     )
+
+
+def test_the_tongue_plot_draws_the_edges_its_json_holds(capsys, tmp_path, monkeypatch):
+    # tongue --plot: the sampled curve passes through every edge of the JSON's rows and
+    # through its tip (the finer rows between them are the theory at more abar)
+    import json
+
+    drawn = {}
+    real = F.save_figure
+
+    def keep(fig, path, *a, **k):
+        ax = fig.axes[0]
+        for ln in ax.get_lines():
+            drawn[ln.get_label()] = np.column_stack([ln.get_xdata(), ln.get_ydata()])
+        return real(fig, path, *a, **k)
+
+    monkeypatch.setattr(F, "save_figure", keep)
+    code, out, err = _cli(
+        capsys,
+        *("tongue", "--dt", "0.035", "--abar", "0:0.4:5", "--plot", str(tmp_path / "t.png")),
+        "--json",
+    )
+    assert code == 0, err
+    d = json.loads(out)
+    curve = next(v for k, v in drawn.items() if k.startswith("linear theory, sampled"))
+    vertices = {(float(x), float(y)) for x, y in curve}
+    edges = [
+        (r[k], r["abar"]) for r in d["boundaries"] for k in ("wbar_low", "wbar_high") if r[k]
+    ]
+    assert len(edges) == 8  # abar 0.1 to 0.4, above the sampled tip (abar 0.0997): both edges
+    assert set(edges) <= vertices
+    assert (d["tip"]["wbar"], d["tip"]["abar"]) in vertices
