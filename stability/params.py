@@ -607,8 +607,22 @@ def check_dt(dt: float, f_r: float, wbar_max: float = 1.0) -> float:
 VELOCITY_MODES = ("state", "difference")
 
 
+class _RealPendulum:
+    """What the parameter objects derive from the real pendulum's f_r_hz and damping_r."""
+
+    @property
+    def beta_r_per_s(self) -> float:
+        """Linear damping rate of the real pendulum [1/s]."""
+        return self.damping_r.beta_per_s
+
+    @property
+    def omega0(self) -> float:
+        """omega_0 = 2 pi f_r [rad/s]."""
+        return 2.0 * math.pi * self.f_r_hz
+
+
 @dataclass(frozen=True)
-class LoopParameters:
+class LoopParameters(_RealPendulum):
     """Everything the loop step needs: both pendula, the coupling, the period.
 
     Parameters
@@ -680,16 +694,6 @@ class LoopParameters:
         return math.sqrt(self.a_v * self.a_r)
 
     @property
-    def beta_r_per_s(self) -> float:
-        """Linear damping rate of the real pendulum [1/s]."""
-        return self.damping_r.beta_per_s
-
-    @property
-    def omega0(self) -> float:
-        """omega_0 = 2 pi f_r [rad/s]."""
-        return 2.0 * math.pi * self.f_r_hz
-
-    @property
     def omega_v(self) -> float:
         """Natural angular frequency of the virtual pendulum, wbar omega_0 [rad/s]."""
         return self.wbar * self.omega0
@@ -700,7 +704,7 @@ class LoopParameters:
 
 
 @dataclass(frozen=True)
-class ModelParameters:
+class ModelParameters(_RealPendulum):
     """The loop's parameters but its operating point (wbar, a_v, a_r).
 
     What the theory of the tongue, a sweep and the report share: the
@@ -780,16 +784,6 @@ class ModelParameters:
             params.velocity,
             params.damping_r,
         )
-
-    @property
-    def beta_r_per_s(self) -> float:
-        """Linear damping rate of the real pendulum [1/s]."""
-        return self.damping_r.beta_per_s
-
-    @property
-    def omega0(self) -> float:
-        """omega_0 = 2 pi f_r [rad/s]."""
-        return 2.0 * math.pi * self.f_r_hz
 
     def replace(self, **changes) -> ModelParameters:
         """A copy with some fields changed (validated again)."""
