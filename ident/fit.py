@@ -29,7 +29,7 @@ from .prepare import DecayEvent, PreparedDecay, prepare_decay
 from .ukf import DAMPING_MODELS, UKFFit, ukf_fit
 from .uncertainty import _local_fit, _quantities, _systematics, _window_fits
 
-__all__ = ["FitResult", "calibrate_recording", "ljung_box"]
+__all__ = ["FitResult", "calibrate_recording", "ljung_box", "residual_inflation"]
 
 BIC_MARGIN = 10.0
 WHITE_P = 0.01
@@ -54,6 +54,46 @@ def ljung_box(res: np.ndarray, lags: int = 10) -> float:
 def _lag1(res) -> float:
     x = np.asarray(res, float) - np.mean(res)
     return float(x[:-1] @ x[1:] / (x @ x))
+
+
+def residual_inflation(res, omega0_rad_s: float, dt_s: float) -> float:
+    r"""Factor on the filter's sigmas for residuals correlated like AR(1) noise.
+
+    The estimates of beta and omega_0 are weighted sums of the residuals with
+    weights that oscillate at omega_0 (the sensitivities d theta / d beta and
+    d theta / d omega_0 are t e^{-beta t} times a sinusoid), so their variance
+    scales with the residuals' spectral density at omega_0, not at zero
+    frequency. For AR(1) residuals with lag-1 correlation r1 at the sample
+    interval dt, the density at omega_0 relative to white noise of the same
+    variance is
+
+    .. math::
+
+        s^2 = \frac{1 - r_1^2}{1 - 2 r_1 \cos(\omega_0\,\Delta t) + r_1^2}
+
+    (the factor sqrt((1 + r1) / (1 - r1)) is its value at zero frequency,
+    that of a mean; Box, Jenkins and Reinsel, Time Series Analysis, the AR(1)
+    spectrum). Floored at 1: correlation never shrinks the sigmas.
+
+    Parameters
+    ----------
+    res : array_like
+        Residuals [rad].
+    omega0_rad_s : float
+        Angular frequency of the oscillation [rad/s].
+    dt_s : float
+        Sample interval of the residuals [s].
+
+    Returns
+    -------
+    float
+        s >= 1.
+    """
+    r1 = _lag1(res)
+    if not (0 < r1 < 0.9999) or not (omega0_rad_s > 0 and dt_s > 0):
+        return 1.0
+    s2 = (1 - r1 * r1) / (1 - 2 * r1 * math.cos(omega0_rad_s * dt_s) + r1 * r1)
+    return math.sqrt(max(s2, 1.0))
 
 
 def _warn(kind: str, rank: str, text: str) -> dict:
@@ -142,14 +182,7 @@ class FitResult:
         """The per-decay part of the calibration schema."""
         return {
             "source": self.source,
-            "beta": self.beta,
-            "beta_sigma": self.beta_sigma,
-            "beta_sigma_stat": self.beta_sigma_stat,
-            "beta_sigma_sys": self.beta_sigma_sys,
-            "f_r": self.f_r,
-            "f_r_sigma": self.f_r_sigma,
-            "f_r_sigma_stat": self.f_r_sigma_stat,
-            "f_r_sigma_sys": self.f_r_sigma_sys,
+            **estimate_fields(self),
             "systematics": self.systematics,
             "cov": self.cov.tolist(),
             "damping_model": self.damping_model,
@@ -175,6 +208,18 @@ class FitResult:
             "warnings": self.warnings,
             "warning_details": self.warning_details,
         }
+
+
+#: beta [1/s] and f_r [Hz] with their standard uncertainties (total, statistical,
+#: systematic), as the calibration schema names them, per decay and combined
+ESTIMATE_FIELDS = tuple(
+    f"{q}{s}" for q in ("beta", "f_r") for s in ("", "_sigma", "_sigma_stat", "_sigma_sys")
+)
+
+
+def estimate_fields(result) -> dict:
+    """`ESTIMATE_FIELDS` of a result (a decay's fit or the combination), in the schema's order."""
+    return {k: getattr(result, k) for k in ESTIMATE_FIELDS}
 
 
 def _reading_dict(meta: dict) -> dict:
@@ -330,8 +375,9 @@ def calibrate_recording(
             fits = {chosen: (ref_fit, ref_noise)}
     fit, noise = fits[chosen]
     scored[chosen] = fit
-    r1 = _lag1(fit.residuals)
-    infl = math.sqrt((1 + r1) / (1 - r1)) if 0 < r1 < 0.999 else 1.0
+    infl = residual_inflation(
+        fit.residuals, float(fit.params[1]), float(np.median(np.diff(prep.t_s)))
+    )
     amp = float(at_amplitude_rad)
     # evidence weights over the physical models, the BIC deflated by the inflation;
     # when even the chosen model's residuals are not white, the data reject every

@@ -20,7 +20,10 @@ __version__ = software_version()
 #: submodules, cheapest first (the order in which a public name is looked up)
 _MODULES = (
     "params",
+    "model",
+    "damping",
     "metadata",
+    "limits",
     "outputs",
     "calibration",
     "states",
@@ -28,8 +31,12 @@ _MODULES = (
     "step",
     "tongue",
     "sampled",
+    "sampled_many",
     "uncertainty",
     "criticality",
+    "sampled_hopf",
+    "onset",
+    "orbits",
     "analysis",
     "display",
     "equations",

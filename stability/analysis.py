@@ -15,24 +15,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .damping import linear_theory_damping
 from .display import ResultDisplay, tongue_text
-from .params import (
-    AMPLITUDE_OF_INTEREST_RAD,
-    PAPER,
-    DampingModel,
-    ModelParameters,
-    ParameterUncertainty,
-    check_dt,
-    check_positive,
-    grid_axis,
-    linear_theory_damping,
-)
-from .tongue import TongueBoundary, TongueTip, boundary_of, critical_wbar, tongue_tip
+from .model import ModelParameters, ParameterUncertainty, check_dt
+from .params import AMPLITUDE_OF_INTEREST_RAD, PAPER, DampingModel, check_positive, grid_axis
+from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
 
 if TYPE_CHECKING:
     from .uncertainty import BoundaryBand
 
-__all__ = ["TongueRequest", "TongueResult", "compute_tongue", "derivation_dict"]
+__all__ = ["TongueRequest", "TongueResult", "compute_tongue", "derivation_dict", "boundary_of"]
 
 
 @dataclass(frozen=True)
@@ -175,7 +167,7 @@ class TongueRequest:
     @property
     def split(self):
         """The `stability.CouplingSplit` of the request."""
-        from .params import CouplingSplit
+        from .model import CouplingSplit
 
         return CouplingSplit(a_r=self.a_r, a_v=self.a_v)
 
@@ -316,6 +308,51 @@ def _rows(b: TongueBoundary, band: BoundaryBand | None, crit, request) -> list[d
     return rows
 
 
+def boundary_of(
+    abar, model: ModelParameters, *, wbar_min=0.3, wbar_max=3.0, tip=None
+) -> TongueBoundary:
+    """The tongue's edges for a model: continuous for dt = 0, sampled for dt > 0.
+
+    One call for what the theory, the criticality, the traced sweep and the
+    figures all ask: `critical_wbar` (closed form, eq. 6) when
+    ``model.dt_s == 0``, else `stability.sampled.sampled_boundaries` (rho(M) =
+    1 of the loop step), with the model's delay, velocity mode and the real
+    pendulum's linear damping.
+
+    Parameters
+    ----------
+    abar : array_like, shape (m,)
+    model : ModelParameters
+    wbar_min, wbar_max : float
+        Range searched.
+    tip : SampledTip, optional
+        The sampled tongue's tip when already computed (dt > 0).
+
+    Returns
+    -------
+    TongueBoundary
+    """
+    m = model
+    if m.dt_s > 0:
+        from .sampled import sampled_boundaries
+
+        return sampled_boundaries(
+            abar,
+            m.beta_per_s,
+            m.f_r_hz,
+            m.dt_s,
+            delay_steps=m.delay_steps,
+            velocity=m.velocity,
+            beta_r=m.beta_r_per_s,
+            wbar_min=wbar_min,
+            wbar_max=wbar_max,
+            tip=tip,
+        )
+    return critical_wbar(
+        abar, m.beta_per_s, m.f_r_hz, beta_r=m.beta_r_per_s, wbar_min=wbar_min, wbar_max=wbar_max
+    )
+
+
 def derivation_dict(latex: bool = False) -> dict:
     """The derivation's main results and the errata, as strings.
 
@@ -368,7 +405,8 @@ def compute_tongue(
     # the sampled-data theory (numba, scipy) and the band load only when asked for
     r = request or TongueRequest()
     if r.dt > 0:
-        from .sampled import sampled_sensitivities, sampled_tip
+        from .sampled import sampled_tip
+        from .sampled_many import sampled_sensitivities
     if r.has_band:
         from .uncertainty import boundary_band
     cont = critical_wbar(r.abar, r.beta, r.f_r, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
@@ -416,7 +454,7 @@ def compute_tongue(
     deriv = derivation_dict(latex) if (derive_ or latex) else None
     crit = ccrit = None
     if r.criticality:
-        from .criticality import tongue_criticality
+        from .onset import tongue_criticality
 
         kw = dict(split=r.split, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
         ccrit = tongue_criticality(r.abar, r.beta, r.f_r, 0.0, boundary=cont, **kw)
