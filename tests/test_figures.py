@@ -264,7 +264,7 @@ def test_the_tongue_plot_draws_the_edges_its_json_holds(capsys, tmp_path, monkey
             drawn[ln.get_label()] = np.column_stack([ln.get_xdata(), ln.get_ydata()])
         return real(fig, path, *a, **k)
 
-    monkeypatch.setattr(F, "save_figure", keep)
+    monkeypatch.setattr(F.style, "save_figure", keep)  # every figure saves through it
     code, out, err = _cli(
         capsys,
         *("tongue", "--dt", "0.035", "--abar", "0:0.4:5", "--plot", str(tmp_path / "t.png")),
