@@ -106,6 +106,10 @@ def report_content(s: ReportStages, req, command: str) -> dict:
             "f_r_sigma": cal.f_r_sigma,
             "damping_model": cal.damping_model,
         },
+        "damping": {
+            **s.parameters.damping_use(s.simulation.theory),
+            "theory_calibrated": (s.comparison.theory_calibrated or {}).get("damping"),
+        },
         "theory": s.theory,
         "theory_calibrated": s.comparison.theory_calibrated,
         "edge_gaps": s.comparison.edge_gaps,

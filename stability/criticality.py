@@ -314,7 +314,7 @@ _MOVED = {
     "bautin_points": "onset",
     "PeriodicOrbit": "orbits",
     "periodic_orbit": "orbits",
-    "CouplingSplit": "params",
+    "CouplingSplit": "model",
 }
 
 

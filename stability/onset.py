@@ -15,10 +15,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .analysis import boundary_of
 from .criticality import HopfCoefficients, hopf_coefficients
-from .params import PAPER, CouplingSplit, check_nonnegative
+from .model import CouplingSplit, ModelParameters
+from .params import PAPER, check_nonnegative
 from .sampled_hopf import sampled_hopf_coefficients
-from .tongue import TongueBoundary, critical_wbar
+from .tongue import TongueBoundary
 
 __all__ = ["BautinPoint", "CriticalityResult", "tongue_criticality", "bautin_points"]
 
@@ -88,48 +90,37 @@ class CriticalityResult:
         return out
 
 
-def _coefficients(wb, av, ar, beta, f_r, dt, delay_steps, velocity, beta_r):
+def _coefficients(wb, av, ar, model: ModelParameters):
     """HopfCoefficients at finite points, NaN elsewhere."""
     ok = np.isfinite(wb)
     n = wb.size
     nan = np.full(n, np.nan)
     res = [nan.copy() for _ in range(4)]
+    m = model
     if ok.any():
-        if dt > 0:
+        if m.dt_s > 0:
             c = sampled_hopf_coefficients(
                 wb[ok],
                 av[ok],
                 ar[ok],
-                beta,
-                f_r,
-                dt,
-                delay_steps=delay_steps,
-                velocity=velocity,
-                beta_r=beta_r,
+                m.beta_per_s,
+                m.f_r_hz,
+                m.dt_s,
+                delay_steps=m.delay_steps,
+                velocity=m.velocity,
+                beta_r=m.beta_r_per_s,
             )
         else:
-            c = hopf_coefficients(wb[ok], av[ok], ar[ok], beta, f_r, beta_r=beta_r)
+            c = hopf_coefficients(
+                wb[ok], av[ok], ar[ok], m.beta_per_s, m.f_r_hz, beta_r=m.beta_r_per_s
+            )
         for r, v in zip(res, (c.omega_rad_s, c.l1, c.dsigma_dwbar, c.amp), strict=True):
             r[ok] = v
-    return HopfCoefficients(wb, av, ar, *res, dt=float(dt))
+    return HopfCoefficients(wb, av, ar, *res, dt=float(m.dt_s))
 
 
-def _edges(abar, beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max):
-    if dt > 0:
-        from .sampled import sampled_boundaries
-
-        return sampled_boundaries(
-            abar,
-            beta,
-            f_r,
-            dt,
-            delay_steps=delay_steps,
-            velocity=velocity,
-            beta_r=beta_r,
-            wbar_min=wbar_min,
-            wbar_max=wbar_max,
-        )
-    return critical_wbar(abar, beta, f_r, beta_r=beta_r, wbar_min=wbar_min, wbar_max=wbar_max)
+def _edges(abar, model: ModelParameters, wbar_min, wbar_max):
+    return boundary_of(abar, model, wbar_min=wbar_min, wbar_max=wbar_max)
 
 
 def tongue_criticality(
@@ -175,12 +166,12 @@ def tongue_criticality(
     split = split or CouplingSplit()
     a = np.atleast_1d(np.asarray(abar, dtype=float))
     dt = check_nonnegative("dt", dt)
+    model = ModelParameters.from_rates(beta, f_r, dt, delay_steps, velocity, beta_r)
     if boundary is None:
-        boundary = _edges(a, beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max)
+        boundary = _edges(a, model, wbar_min, wbar_max)
     av, ar = split.couplings(a)
-    kw = (beta, f_r, dt, delay_steps, velocity, beta_r)
-    low = _coefficients(boundary.wbar_low, av, ar, *kw)
-    high = _coefficients(boundary.wbar_high, av, ar, *kw)
+    low = _coefficients(boundary.wbar_low, av, ar, model)
+    high = _coefficients(boundary.wbar_high, av, ar, model)
     bautin = []
     for edge, coef in (("low", low), ("high", high)):
         l1 = coef.l1
@@ -188,29 +179,28 @@ def tongue_criticality(
             if np.isfinite(l1[i]) and np.isfinite(l1[i + 1]) and l1[i] * l1[i + 1] < 0:
                 bautin.append(
                     _refine_bautin(
-                        edge, a[i], a[i + 1], l1[i], split, kw, wbar_min, wbar_max, bautin_tol
+                        edge, a[i], a[i + 1], l1[i], split, model, wbar_min, wbar_max, bautin_tol
                     )
                 )
     return CriticalityResult(boundary, split, av, ar, low, high, bautin)
 
 
-def _l1_at(edge, abar, split, kw, wbar_min, wbar_max):
-    beta, f_r, dt, delay_steps, velocity, beta_r = kw
-    b = _edges(np.array([abar]), beta, f_r, dt, delay_steps, velocity, beta_r, wbar_min, wbar_max)
+def _l1_at(edge, abar, split, model: ModelParameters, wbar_min, wbar_max):
+    b = _edges(np.array([abar]), model, wbar_min, wbar_max)
     wb = b.wbar_low if edge == "low" else b.wbar_high
     av, ar = split.couplings(np.array([abar]))
-    c = _coefficients(wb, av, ar, *kw)
+    c = _coefficients(wb, av, ar, model)
     return float(c.l1[0]), float(wb[0])
 
 
-def _refine_bautin(edge, a0, a1, l0, split, kw, wmin, wmax, tol):
+def _refine_bautin(edge, a0, a1, l0, split, model, wmin, wmax, tol):
     s0 = math.copysign(1.0, l0)
     w = math.nan
     for _ in range(60):
         if a1 - a0 <= tol:
             break
         mid = 0.5 * (a0 + a1)
-        lm, w = _l1_at(edge, mid, split, kw, wmin, wmax)
+        lm, w = _l1_at(edge, mid, split, model, wmin, wmax)
         if not math.isfinite(lm):
             break
         if math.copysign(1.0, lm) == s0:
@@ -218,7 +208,7 @@ def _refine_bautin(edge, a0, a1, l0, split, kw, wmin, wmax, tol):
         else:
             a1 = mid
     abar = 0.5 * (a0 + a1)
-    _, w = _l1_at(edge, abar, split, kw, wmin, wmax)
+    _, w = _l1_at(edge, abar, split, model, wmin, wmax)
     return BautinPoint(edge, abar, w)
 
 
