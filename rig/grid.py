@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from stability import PAPER, STEP_VERSION, LoopParameters, ResultDisplay
+from stability import PAPER, STEP_VERSION, LoopParameters, ModelParameters, ResultDisplay
 from stability.outputs import no_space, swap_in, written_beside
 from stability.states import FLAG_VALUES
 
@@ -85,9 +85,7 @@ class SweepSpec:
         """The parameters as dataset attributes (JSON-able)."""
         b = self.base
         return {
-            "beta": b.beta_v_per_s,
-            "f_r": b.f_r_hz,
-            "dt": b.dt_s,
+            **ModelParameters.of(b).to_dict(),  # beta, f_r, dt, delay_steps, velocity, beta_r
             "duration": self.duration_s,
             "phi0": self.phi0_rad,
             "a_r_fixed": "none" if self.a_r is None else self.a_r,

@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from stability import PAPER, LoopParameters, ResultDisplay, default_output_path, provenance
+from stability import (
+    PAPER,
+    LoopParameters,
+    ModelParameters,
+    ResultDisplay,
+    default_output_path,
+    provenance,
+)
 from stability.records import (
     RecordData,
     RunRecord,
@@ -220,9 +227,7 @@ class RunSpec:
             "abar": p.abar,
             "a_v": p.a_v,
             "a_r": p.a_r,
-            "beta": p.beta_v_per_s,
-            "f_r": p.f_r_hz,
-            "dt": p.dt_s,
+            **ModelParameters.of(p).to_dict(),  # beta, f_r, dt, delay_steps, velocity, beta_r
             "duration": self.duration_s,
             "phi0": self.phi0_rad,
         }

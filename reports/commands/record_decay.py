@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 import sys
 
+from stability import ModelParameters
+
 from .._common import UsageError, parse_number
 from .._params import add_loop_flags, add_physics_flags, loop_parameters, rig_of, sim_options
 from .._progress import log
@@ -88,9 +90,7 @@ def run(args) -> int:
         "theta0_set": not serial,
         "theta_start": outcome.theta_start_rad,
         "theta_final": r.theta_final_rad,
-        "beta": params.beta_v_per_s,
-        "f_r": params.f_r_hz,
-        "dt": params.dt_s,
+        **ModelParameters.of(params).to_dict(),  # beta, f_r, dt, delay_steps, velocity, beta_r
         "duration": extra["duration_s"],
         "backend": args.backend,
         "backend_options": {k: v for k, v in opts.__dict__.items()},

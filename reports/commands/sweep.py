@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from stability import check_memory, default_output_path
+from stability import ModelParameters, check_memory, default_output_path
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import (
@@ -313,9 +313,7 @@ def _run_trace(args, t0: float) -> int:
     d["out"] = None if out is None else str(out)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
-        meta = provenance(
-            {"beta": params.beta_v_per_s, "f_r": params.f_r_hz, "dt": params.dt_s}, sources
-        )
+        meta = provenance(ModelParameters.of(params).to_dict(), sources)
         atomic_write_json(out, {**d, "metadata": meta})
     if args.json:
         dump_json(d)
@@ -324,10 +322,7 @@ def _run_trace(args, t0: float) -> int:
             f"{len(d['boundaries'])} rows traced to {tol:g} with {d['runs']} runs; "
             f"{d['elapsed_s']} s\n"
         )
-        for r in d["boundaries"]:
-            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
-            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
-            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+        _write_rows(d["boundaries"])
     return 0
 
 
@@ -426,21 +421,18 @@ def run(args) -> int:
         d["settle"] = _settle(spec, res, rule, workers)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if plot is not None:
-        from stability import critical_wbar, sampled_boundaries
+        from stability import boundary_of
 
         from ..figures import plot_sweep
 
+        model = ModelParameters.of(spec.base)
+        rows = spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar
         plot_sweep(
             ds,
             plot,
-            continuous=critical_wbar(spec.abar, spec.base.beta_v_per_s, spec.base.f_r_hz),
-            sampled=sampled_boundaries(
-                spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar,
-                spec.base.beta_v_per_s,
-                spec.base.f_r_hz,
-                spec.base.dt_s,
-            ),
-            edges=d["boundaries"],
+            continuous=boundary_of(spec.abar, model.replace(dt_s=0.0)),
+            sampled=boundary_of(rows, model),
+            edges=d["boundaries"],  # exactly the edges of the JSON (refined with --refine)
         )
     d["plot"] = None if plot is None else str(plot)
     if args.json:
@@ -450,11 +442,16 @@ def run(args) -> int:
             f"{d['points']} points ({d['computed']} computed now), {d['mixed']} "
             f"mixed; store: {d['out']}; {d['elapsed_s']} s\n"
         )
-        for r in d["boundaries"]:
-            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
-            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
-            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+        _write_rows(d["boundaries"])
     return 0
+
+
+def _write_rows(rows) -> None:
+    """The summary's edges, one abar row a line."""
+    for r in rows:
+        lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
+        hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
+        sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
 
 
 def _settle_rule(args, spec):
