@@ -361,3 +361,30 @@ def test_pulls_over_seeds_with_a_loss_the_estimator_does_not_model():
         rms = math.sqrt(np.mean(np.square(p)))
         assert 0.7 < rms < 1.5, (name, p)
         assert max(map(abs, p)) < 3, (name, p)
+
+
+def test_residual_inflation_is_the_ar1_variance_at_the_oscillation():
+    """Monte Carlo truth: the amplitudes of a sinusoid at omega_0 fitted by least squares
+    in AR(1) noise scatter by residual_inflation times the white-noise formula's sigma
+    (not by the zero-frequency factor sqrt((1 + r1) / (1 - r1)), that of a mean)."""
+    from ident.fit import residual_inflation
+
+    rng = np.random.default_rng(5)
+    dt, w0, n, r1 = 0.035, 2 * math.pi * 1.57, 400, 0.7
+    t = np.arange(n) * dt
+    x = np.c_[np.sin(w0 * t), np.cos(w0 * t)]
+    white = np.sqrt(np.diag(np.linalg.inv(x.T @ x)))  # per unit noise variance
+    est, s = [], []
+    for _ in range(400):
+        e = np.empty(n)
+        e[0] = rng.normal()
+        for k in range(1, n):  # AR(1) of unit variance
+            e[k] = r1 * e[k - 1] + math.sqrt(1 - r1 * r1) * rng.normal()
+        est.append(np.linalg.lstsq(x, e, rcond=None)[0])
+        s.append(residual_inflation(e, w0, dt))
+    ratio = np.std(est, axis=0) / white  # the true factor, per amplitude
+    # 400 draws: the standard deviation is known to about 1 / sqrt(2 * 400) = 3.5 %
+    np.testing.assert_allclose(ratio, np.median(s), rtol=0.12)
+    assert np.median(s) < 0.75 * math.sqrt((1 + r1) / (1 - r1))
+    # white noise: a factor near 1 (its r1 is within 2 / sqrt(n) = 0.1 of zero)
+    assert residual_inflation(rng.normal(size=n), w0, dt) == pytest.approx(1.0, abs=0.12)
