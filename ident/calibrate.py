@@ -17,7 +17,7 @@ Uncertainty, in two parts kept apart (``_stat`` and ``_sys``; the totals
 * statistical: the filter's final covariance, inflated by s, the AR(1)
   spectral density of the residuals at the oscillation's frequency relative
   to white noise, s^2 = (1 - r1^2) / (1 - 2 r1 cos(omega_0 dt) + r1^2) for a
-  lag-1 correlation r1 (`ident.fit.residual_inflation`): the estimates are
+  lag-1 correlation r1 (`ident.residuals.residual_inflation`): the estimates are
   sums of the residuals weighted by sensitivities that oscillate at omega_0,
   so correlated residuals count at that frequency;
 * systematic, what the data say about the model: (i) the damping models by
@@ -68,7 +68,7 @@ from stability import (
 )
 
 from .checks import check_plausible
-from .fit import CONSEQUENCE, INFO, _warn, calibrate_recording
+from .fit import CONSEQUENCE, INFO, _warn, calibrate_recording, estimate_fields
 from .io import ReadOptions, Recording, RecordingError, read_recording
 from .prepare import split_events
 from .uncertainty import _combine, _pulls, choose_model
@@ -180,14 +180,7 @@ class CalibrationResult(ResultDisplay):
         d = {
             "schema": CALIBRATION_SCHEMA,
             "schema_version": CALIBRATION_SCHEMA_VERSION,
-            "beta": self.beta,
-            "beta_sigma": self.beta_sigma,
-            "beta_sigma_stat": self.beta_sigma_stat,
-            "beta_sigma_sys": self.beta_sigma_sys,
-            "f_r": self.f_r,
-            "f_r_sigma": self.f_r_sigma,
-            "f_r_sigma_stat": self.f_r_sigma_stat,
-            "f_r_sigma_sys": self.f_r_sigma_sys,
+            **estimate_fields(self),
             "cov": self.cov.tolist(),
             "units": {
                 "beta": "1/s",

@@ -40,7 +40,7 @@ def test_fast_equals_realtime_bit_for_bit(tmp_path):
     fast = _run(tmp_path, "fast", 0.98, 0.19, duration_s=2.0)
     rt = _run(tmp_path, "rt", 0.98, 0.19, duration_s=2.0, realtime=True, max_overruns=10**6)
     a, b = read_record(fast.record), read_record(rt.record)
-    assert a.n_rows == b.n_rows == 57
+    assert a.n_rows == b.n_rows == steps(2.0)
     for c in SAMPLES:
         np.testing.assert_array_equal(a[c], b[c])
     assert np.isnan(a["lateness_s"]).all() and np.isfinite(b["lateness_s"]).all()
@@ -149,7 +149,7 @@ def test_quantised_and_noisy_measurement(tmp_path):
 def test_record_opens_with_pandas_and_carries_metadata(tmp_path):
     o = _run(tmp_path, "p", 0.98, 0.19, duration_s=3.0, sim=SimOptions(seed=5))
     df = pd.read_csv(o.record)
-    assert list(df.columns)[:3] == ["n", "t_s", "theta_rad"] and len(df) == 86
+    assert list(df.columns)[:3] == ["n", "t_s", "theta_rad"] and len(df) == steps(3.0)
     meta = json.loads((tmp_path / "p.json").read_text())
     for k in (
         "parameters",
@@ -309,3 +309,20 @@ def test_release_time_of_a_hand_held_start(tmp_path):
     rec.close({"stopped": "completed"})
     d = read_record(tmp_path / "h.csv")
     assert release_time(d["t_s"], d["theta_rad"], q) == pytest.approx(19 * 0.035)  # last held
+
+
+def test_run_spec_holds_one_loop_config():
+    # RunSpec's constructor (positional, as the commands call it) fills one LoopConfig,
+    # which the loop receives as it is: nothing of it copied, nothing dropped
+    spec = RunSpec(LoopParameters(), 10.0, 0.2, "sim", None, True, 0.5, 7, {}, rt_priority=0)
+    want = LoopConfig(steps(10.0), 0.2, True, 0.5, 7, rt_priority=0)
+    assert spec.loop == want and spec.loop_config() is spec.loop
+    assert (spec.n_steps, spec.phi0_rad, spec.realtime) == (steps(10.0), 0.2, True)
+    assert (spec.drive_limit_rad, spec.max_overruns, spec.rt_priority) == (0.5, 7, 0)
+    # a LoopConfig given whole: its step count follows the duration, a field given wins
+    other = RunSpec(LoopParameters(), 1.0, loop=want, max_overruns=3)
+    assert other.loop == LoopConfig(steps(1.0), 0.2, True, 0.5, 3, rt_priority=0)
+    decay = spec.loop_config(zero_drive=True)
+    assert decay.zero_drive and decay.phi0_rad == 0.0 and decay.rt_priority == 0
+    with pytest.raises(ValueError, match="max-overruns"):
+        RunSpec(LoopParameters(), max_overruns=-1)  # checked when the spec is made
