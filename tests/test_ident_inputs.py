@@ -367,7 +367,7 @@ def test_residual_inflation_is_the_ar1_variance_at_the_oscillation():
     """Monte Carlo truth: the amplitudes of a sinusoid at omega_0 fitted by least squares
     in AR(1) noise scatter by residual_inflation times the white-noise formula's sigma
     (not by the zero-frequency factor sqrt((1 + r1) / (1 - r1)), that of a mean)."""
-    from ident.fit import residual_inflation
+    from ident.residuals import residual_inflation
 
     rng = np.random.default_rng(5)
     dt, w0, n, r1 = 0.035, 2 * math.pi * 1.57, 400, 0.7
