@@ -222,6 +222,7 @@ def run_loop(
     record: RunRecord | None = None,
     classifier: ClassifierConfig | None = None,
     on_sample=None,
+    until=None,
     clock=time.perf_counter,
     sleep=time.sleep,
 ) -> LoopResult:
@@ -241,6 +242,11 @@ def run_loop(
     on_sample : callable, optional
         ``on_sample(n, t_s, theta_rad)`` after each recorded step (for example
         a live estimator); it runs inside the loop, so keep it short.
+    until : callable, optional
+        ``until(n, classifier_state) -> bool`` after each classified step
+        (with ``classifier``; `rig.classify.classifier_update`'s state
+        array): True ends the run there, completed after n + 1 steps (a run
+        that stops once it has settled, `rig.trace`).
     clock, sleep : callable
         Time source [s] and sleep function (for tests).
 
@@ -327,6 +333,11 @@ def run_loop(
                     record.append(n, n * dt, theta, phi, fv, fr, drive)
             if cls is not None:
                 cls.update(theta, phi)
+                if until is not None and until(n, cls.state):
+                    n_total = n + 1
+                    if on_sample is not None:
+                        on_sample(n, n * dt, theta)
+                    break
             if on_sample is not None:
                 on_sample(n, n * dt, theta)
             if device_paced:

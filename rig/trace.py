@@ -12,8 +12,17 @@ simulated edges of a list of abar rows directly:
    midpoint as one lane of one call of the batch engine (`run_points`), until
    each bracket is at most ``tol`` wide.
 
-A point is decided by `decide_points` (the stop rule, a hook: another rule
-of "settled" plugs in as ``decide``): a run that ends mixed is inside, one
+With realism options (``TraceRequest.sim``: a true beta and f_r, an
+actuator delay, quadratic or Coulomb friction, encoder counts, noise, and
+the drive clamp of a rig) the points run on the sim backend instead, each
+through the rig's own loop (`rig.run_loop` on a `SimBackend`, as a
+campaign's runs), until they have settled (`decide_settled`, the rule of
+`rig.classify.SettleRule`); the brackets still start at the nominal sampled
+theory and are widened until they hold, so that an edge the realism moves
+is found wherever it went.
+
+A point of the paper's loop is decided by `decide_points` (the stop rule, a
+hook: another rule of "settled" plugs in as ``decide``): a run that ends mixed is inside, one
 that ends at rest (dual) or over the top (runaway) is outside, one whose
 envelope still grows by more than three standard errors is inside (its
 rest state is unstable), and one that still decays goes on, 45 s at a
@@ -33,11 +42,12 @@ import numpy as np
 
 from stability import PAPER, LoopParameters, sampled_boundaries
 
+from .backends import SimOptions
 from .batch import STATE_CODES, run_points
-from .classify import ClassifierConfig
+from .classify import ClassifierConfig, SettleRule
 from .run import n_steps_for
 
-__all__ = ["TraceRequest", "TraceResult", "decide_points", "trace_edges"]
+__all__ = ["TraceRequest", "TraceResult", "decide_points", "decide_settled", "trace_edges"]
 
 _MIXED, _DUAL, _UND, _RUN = (STATE_CODES[k] for k in ("mixed", "dual", "undetermined", "runaway"))
 
@@ -67,6 +77,15 @@ class TraceRequest:
         Initial half-width of the brackets around the theoretical edges.
     max_extensions : int
         How many times a still-decaying run is continued before it counts as outside.
+    sim : SimOptions or None
+        Realism options of the sim backend (None: the paper's loop on the
+        batch engine). With them every point runs through `rig.run_loop`
+        until settled (`decide_settled`).
+    drive_limit_rad : float or None
+        Clamp of |drive| [rad] of the realistic runs (a rig's limit; None: none).
+    settle : SettleRule or None
+        The settle rule of the realistic runs; default `SettleRule` with its
+        cap at ``(1 + max_extensions) duration_s``.
     """
 
     abar: tuple
@@ -79,6 +98,9 @@ class TraceRequest:
     phi0_rad: float = PAPER.phi0_rad
     delta: float = 0.01
     max_extensions: int = 3
+    sim: SimOptions | None = None
+    drive_limit_rad: float | None = None
+    settle: SettleRule | None = None
 
     def __post_init__(self):
         a = tuple(float(x) for x in np.atleast_1d(np.asarray(self.abar, dtype=float)))
@@ -110,6 +132,23 @@ class TraceRequest:
             raise ValueError(
                 f"max_extensions: expected a whole number >= 0, found {self.max_extensions!r}"
             )
+        lim = self.drive_limit_rad
+        if lim is not None and not (math.isfinite(lim) and lim > 0):
+            raise ValueError(f"drive_limit: expected a number > 0, found {lim!r}")
+        if self.sim is not None and not isinstance(self.sim, SimOptions):
+            raise TypeError(f"sim: expected SimOptions, found {type(self.sim).__name__}")
+
+    @property
+    def realistic(self) -> bool:
+        """True when the points run on the sim backend (realism options or a clamp)."""
+        return self.sim is not None or self.drive_limit_rad is not None
+
+    @property
+    def settle_rule(self) -> SettleRule:
+        """The settle rule of the realistic runs (`settle`, or the default with its cap)."""
+        if self.settle is not None:
+            return self.settle
+        return SettleRule(max_duration_s=self.duration_s * (1 + int(self.max_extensions)))
 
 
 @dataclass(frozen=True)
@@ -204,6 +243,103 @@ def decide_points(request: TraceRequest, wbar, abar, counter: dict) -> np.ndarra
     return inside
 
 
+def decide_settled(request: TraceRequest, wbar, abar, counter: dict) -> np.ndarray:
+    """Is each point inside the tongue of the realistic pendulum? One settled run each.
+
+    Each point runs on the sim backend with ``request.sim`` (a `SimBackend`
+    through `rig.run_loop`, the loop of a campaign's runs, with the drive
+    clamped at ``request.drive_limit_rad``), classified with the amplitude
+    floor of its encoder and noise, and stops at the first checkpoint (once
+    a block, after ``duration_s``) where
+
+    * `rig.classify.settle_code` says it has settled: mixed is inside, dual
+      (at rest, or stuck by dry friction) and runaway are outside; a mixed
+      verdict counts only where the rule's relative change of the envelope
+      is at least one encoder count (amplitude * rel_change >= 2 pi /
+      counts): below that a quantised envelope is flat from one count to the
+      next, its growth rate 0 +- 0, whether it decays or not, so such a run
+      goes on; or
+    * its envelope grows by more than ``n_se`` standard errors: inside (the
+      rest state is unstable; growth-rate stop, as `decide_points`);
+
+    and a run that reaches the rule's cap is inside when its envelope still
+    grows, outside when it decays (as `decide_points` after its extensions).
+
+    Parameters
+    ----------
+    request : TraceRequest
+    wbar, abar : array_like, shape (N,)
+    counter : dict
+        "runs" (runs of duration_s: a point counts once per started
+        duration_s) and "extended" are incremented.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+    """
+    from .backends import SimBackend
+    from .classify import classifier_result, settle_code
+    from .loop import LoopConfig, run_loop
+
+    base = request.base
+    dt = base.dt_s
+    rule = request.settle_rule
+    sim = request.sim or SimOptions()
+    n_first = n_steps_for(request.duration_s, dt)
+    n_cap = max(n_first, n_steps_for(rule.max_duration_s, dt))
+    window = rule.periods / base.f_r_hz
+    out = np.zeros(np.size(wbar), bool)
+    for i, (w, a) in enumerate(zip(np.ravel(wbar), np.ravel(abar), strict=True)):
+        if request.a_r is None:
+            params = base.replace(wbar=float(w), a_v=float(a), a_r=float(a))
+        else:
+            params = base.replace(wbar=float(w), a_v=a * a / request.a_r, a_r=request.a_r)
+        backend = SimBackend(params, sim)
+        floor = ClassifierConfig.amplitude_floor(backend.resolution_rad, backend.noise_rad)
+        cfg = ClassifierConfig.for_loop(dt, base.f_r_hz, floor)
+        block = max(1, int(round(cfg.block_s / dt)))
+        q = backend.resolution_rad
+        verdict = {}
+
+        def until(n, cs, verdict=verdict, floor=floor, block=block, q=q, cfg=cfg):
+            if n + 1 < n_first or (n + 1) % block:
+                return False
+            code = settle_code(cs, floor, window, rule.rel_change, rule.n_se)
+            r = classifier_result(cs, cfg)
+            if code == STATE_CODES["mixed"] and q is not None:
+                amp = r.amplitude_rad
+                if amp is None or amp * rule.rel_change < q:
+                    code = -1  # not resolved by the encoder: go on
+            if code >= 0:
+                verdict["inside"] = code == STATE_CODES["mixed"]
+                return True
+            g, se = r.growth_per_s, r.growth_se_per_s
+            if g is not None and se is not None and g > rule.n_se * se and g > cfg.g_tol_per_s:
+                verdict["inside"] = True
+                return True
+            return False
+
+        res = run_loop(
+            backend,
+            params,
+            LoopConfig(
+                n_steps=n_cap, phi0_rad=request.phi0_rad, drive_limit_rad=request.drive_limit_rad
+            ),
+            classifier=cfg,
+            until=until,
+        )
+        segments = -(-int(res.steps) // n_first)
+        counter["runs"] += segments
+        counter["extended"] += segments - 1
+        if "inside" in verdict:
+            out[i] = verdict["inside"]
+        else:  # the cap: growing is inside, decaying outside
+            g = None if res.final is None else res.final.growth_per_s
+            st = None if res.final is None else res.final.state
+            out[i] = st == "mixed" or (g is not None and g > 0 and st != "runaway")
+    return out
+
+
 def trace_edges(request: TraceRequest, decide=None) -> TraceResult:
     """Find the simulated tongue's edges of every abar row (see the module's docstring).
 
@@ -212,14 +348,15 @@ def trace_edges(request: TraceRequest, decide=None) -> TraceResult:
     request : TraceRequest
     decide : callable, optional
         ``decide(request, wbar, abar, counter) -> inside`` (arrays): the rule
-        that decides points; default `decide_points`.
+        that decides points; default `decide_settled` for a realistic
+        request (`TraceRequest.realistic`), else `decide_points`.
 
     Returns
     -------
     TraceResult
     """
     t0 = time.perf_counter()
-    decide = decide or decide_points
+    decide = decide or (decide_settled if request.realistic else decide_points)
     req = request
     base = req.base
     theory = sampled_boundaries(

@@ -54,7 +54,8 @@ tile as the tiles finish, so that an interrupted sweep continues with
 --backend serial:PORT, or with realism flags on the sim backend (an
 emulated experiment), the grid runs as a campaign: one recorded run per
 point, a_r fixed by the rig. With --trace, the edges of the --abar rows are
-found directly, without a grid; with --settle, every point also runs until
+found directly, without a grid (with realism flags, of the emulated
+pendulum: each point run until it has settled); with --settle, every point also runs until
 it has settled. Output under sweeps/ unless --out is given."""
 
 EXAMPLES = """\
@@ -118,7 +119,8 @@ def add_parser(p) -> None:
         "--trace",
         action="store_true",
         help="find the edges of the --abar rows directly (bracketed from the sampled theory, "
-        "bisected in lanes), no grid",
+        "widened until they hold, bisected), no grid; with realism flags or --rig, on the "
+        "emulated pendulum with settled runs",
     )
     p.add_argument(
         "--wbar-min",
@@ -230,7 +232,6 @@ _NOT_WITH_TRACE = {
     "processes": "--trace runs on numba threads (--workers)",
     "scheduler": "--trace runs on numba threads (--workers)",
     "plot": "--trace draws no state map",
-    "rig": "--trace runs the sim backend",
     "max_overruns": "--trace runs the sim backend",
 }
 
@@ -240,11 +241,18 @@ def _run_trace(args, t0: float) -> int:
     for name, why in _NOT_WITH_TRACE.items():
         if getattr(args, name, None) not in (None, False):
             raise UsageError(f"--{name.replace('_', '-')}: not used with --trace; {why}")
-    if not args.backend == "sim" or realism_given(args):
+    if not args.backend == "sim":
         raise UsageError(
-            "--trace: traces the paper's simulated loop; found --backend other than sim or a "
-            "realism flag (run a grid sweep for an emulated experiment)"
+            "--trace: traces on the sim backend (with realism flags: an emulated pendulum); "
+            f"found --backend {args.backend}"
         )
+    sim, limit = None, None
+    if realism_given(args) or args.rig is not None or args.drive_limit is not None:
+        seed = None if args.seed is None else whole("seed", args.seed)
+        sim, limit = sim_options(args, seed)
+    rig = rig_of(args)
+    if rig is not None and limit is None:
+        limit = rig.drive_limit_rad
     params, extra, sources = loop_parameters(args, coupling=False)
     a = parse_grid("abar", args.abar)
     if (a < 0).any():
@@ -254,6 +262,8 @@ def _run_trace(args, t0: float) -> int:
     ar = None if args.ar is None else parse_number("ar", args.ar)
     if ar is not None and ar <= 0:
         raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
+    if ar is None and rig is not None:
+        ar = rig_coupling(args, rig)
     wmin = 0.3 if args.wbar_min is None else parse_number("wbar-min", args.wbar_min)
     wmax = 3.0 if args.wbar_max is None else parse_number("wbar-max", args.wbar_max)
     tol = 2e-3 if args.tol is None else parse_number("tol", args.tol)
@@ -294,12 +304,16 @@ def _run_trace(args, t0: float) -> int:
                 tol,
                 extra["duration_s"],
                 parse_number("phi0", args.phi0),
+                sim=sim,
+                drive_limit_rad=limit,
             )
         )
     finally:
         numba.set_num_threads(old)
     d = res.to_dict()
     d["a_r"] = ar
+    d["realism"] = None if sim is None else dataclasses.asdict(sim)
+    d["drive_limit"] = limit
     d["out"] = None if out is None else str(out)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
