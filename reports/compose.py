@@ -219,21 +219,9 @@ def _build_sections(content: dict) -> list[dict]:
                     f"{len(diffs)} edges of the table.",
                 )
             )
-    gaps = c.get("edge_gaps") or {}
-    gn, gc = gaps.get("experiment_vs_nominal", {}), gaps.get("experiment_vs_calibrated", {})
-    if gn.get("n") and gc.get("n"):
-        tc = c["theory_calibrated"]
-        b.append(
-            (
-                "p",
-                f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
-                f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
-                f"(beta_r = {tc['beta_r']:.4g} 1/s, f_r = {tc['f_r']:.5g} Hz) and the rig's "
-                f"delay ({tc['delay_steps']} steps): within {gc['max']:.4f} "
-                f"(median {gc['median']:.4f}), over {gc['n']} edges (grid edges of the "
-                "experiment, not refined).",
-            )
-        )
+    gap = calibrated_gap_text(c)
+    if gap:
+        b.append(("p", gap))
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(
@@ -950,6 +938,39 @@ def render_pdf(path, title: str, sections, figures: dict, figure_pdfs=None) -> d
 
 
 # -- all of it ------------------------------------------------------------------------
+
+
+def calibrated_gap_text(c: dict) -> str | None:
+    """The summary's sentence on the two gaps: experiment against the nominal theory and
+    against the theory at the calibrated pendulum and the rig's delay (None without them)."""
+    gaps = c.get("edge_gaps") or {}
+    gn, gc = gaps.get("experiment_vs_nominal", {}), gaps.get("experiment_vs_calibrated", {})
+    if not (gn.get("n") and gc.get("n")):
+        return None
+    tc = c["theory_calibrated"]
+    dm = tc.get("damping") or {}
+    dl = tc.get("delay") or {}
+    stores = [e for e in c.get("experiment", {}).get("edges", []) if e.get("boundaries")]
+    refined = [e["refined"]["tolerance"] for e in stores if e.get("refined")]
+    how = (
+        f"experimental edges refined by tracing to {max(refined):g} in wbar"
+        if refined and len(refined) == len(stores)
+        else "experimental edges read off the grid, not refined"
+    )
+    used = {
+        "linear": "the calibration's linear beta",
+        "equivalent_small_amplitude": "the small-amplitude limit of the equivalent linear damping",
+        "equivalent_at_amplitude": f"the equivalent linear damping at {dm.get('amplitude_rad')} "
+        "rad (Coulomb friction: the linear theory does not hold at small amplitude)",
+    }.get(dm.get("used"), "the calibration's beta")
+    src = {"emulator": "the emulator's", "check-rig": "measured by check-rig", "none": "none"}
+    return (
+        f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
+        f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
+        f"(beta_r = {tc['beta_r']:.4g} 1/s, {used}; f_r = {tc['f_r']:.5g} Hz) and the rig's "
+        f"delay ({tc['delay_steps']} steps, {src.get(dl.get('source'), dl.get('source', ''))})"
+        f": within {gc['max']:.4f} (median {gc['median']:.4f}), over {gc['n']} edges ({how})."
+    )
 
 
 def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibration) -> list:

@@ -103,6 +103,9 @@ class ReportGrids:
         the Fig. 2 runs always last 45 s).
     emulator_speed : float
         Clock scale of the emulator (device seconds per host second).
+    experiment_edge_tol : float
+        Final bracket width [wbar] of the emulated tongue's edges, refined
+        by tracing (`reports.experiment_edges`).
     """
 
     theory_abar: tuple = (0.0, 0.4, 41)
@@ -115,6 +118,7 @@ class ReportGrids:
     decay_s: float = 30.0
     experiment_duration_s: float = PAPER.duration_s
     emulator_speed: float = 16.0
+    experiment_edge_tol: float = 2e-3
 
 
 FULL = ReportGrids()
@@ -129,6 +133,7 @@ QUICK = ReportGrids(
     decay_s=8.0,
     experiment_duration_s=30.0,
     emulator_speed=24.0,
+    experiment_edge_tol=5e-3,
 )
 
 
@@ -531,13 +536,15 @@ def _report(
             notes += e.notes
     # -- experiment ------------------------------------------------------------------------
     exp_sets = _experiment_sets(used_exps)
+    if tongue is not None:
+        _refine_tongue_edges(failed, command, log, exp_sets, tongue, emulator, grids, commands)
     if emulated is not None:
         commands.update({f"experiment {k}": v for k, v in emulated.commands.items()})
     if decay_cal is not None:
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
     # -- the theory at the calibrated pendulum and the rig's delay ------------------------
-    delay = emulator.emulated.actuator_delay_steps if emulate else 0
+    delay = _rig_delay(emulator, exp_sets, cal)
     theory_cal, edge_gaps = _calibrated_theory(
         prm, decay_cal if decay_cal is not None else cal, delay, theory_d, exp_sets
     )
@@ -583,7 +590,12 @@ def _report(
             },
             "inputs": [_describe(e) for e in used_exps],
             "edges": [
-                {"label": s["label"], "path": s["path"], "boundaries": s["edges"]}
+                {
+                    "label": s["label"],
+                    "path": s["path"],
+                    "boundaries": s["edges"],
+                    "refined": s.get("refined"),
+                }
                 for s in exp_sets["stores"]
                 if s["edges"]
             ],
@@ -899,105 +911,66 @@ def _theory_edges(abars, prm) -> dict:
     }
 
 
-def _calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
-    """The sampled theory at the calibrated pendulum and the rig's delay, and the edge gaps.
+def _refine_tongue_edges(failed, command, log, exp_sets, tongue, emulator, grids, commands):
+    """The emulated tongue's edges refined by tracing (`reports.experiment_edges`), in place."""
+    from .experiment_edges import apply_refined_edges, refine_emulated_edges
 
-    The experiment's virtual pendulum runs at the nominal beta and sets omega_v =
-    wbar 2 pi f_r(nominal); the real pendulum has the calibrated beta_r and f_r.
-    The loop's spectrum depends on omega_v and omega_r, so the calibrated edges,
-    found at f_r(calibrated) as wbar_cal = omega_v / omega_r(calibrated), are given
-    on the experiment's axis: wbar = wbar_cal f_r(calibrated) / f_r(nominal).
+    store = next((s for s in exp_sets["stores"] if str(s["path"]) == str(tongue.path)), None)
+    if store is None:
+        return
+    nominal = LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s)
+    ref = _section(
+        failed,
+        "refined experimental edges (sim backend, same realism)",
+        command,
+        log,
+        lambda: refine_emulated_edges(
+            emulator.emulated,
+            nominal,
+            store["data"],
+            tol=grids.experiment_edge_tol,
+            duration_s=grids.experiment_duration_s,
+            phi0_rad=PAPER.phi0_rad,
+            rig_file=Path(tongue.path).with_name("rig.toml"),
+        ),
+    )
+    if ref is not None:
+        apply_refined_edges(exp_sets, tongue.path, ref)
+        commands["experiment edges"] = ref.command
+        if log:
+            log(f"      experimental edges traced to {ref.tolerance:g} ({ref.runs} runs)")
 
-    Returns
-    -------
-    (dict or None, dict)
-        ``theory_calibrated`` (None without a calibration) and ``edge_gaps``:
-        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n"}
-        of |experiment - theory| over the experimental edges (sampled theory).
-    """
-    empty = {"max": None, "median": None, "n": 0}
-    gaps = {"experiment_vs_nominal": dict(empty), "experiment_vs_calibrated": dict(empty)}
-    if calib is None:
-        return None, gaps
-    beta_v, f_nom, dt = prm["beta"], prm["f_r"], prm["dt"]
-    beta_r, f_cal = float(calib.beta), float(calib.f_r)
-    scale = f_cal / f_nom
+
+def _rig_delay(emulator, exp_sets, cal):
+    """The delay of the calibrated theory (`reports.calibrated.rig_delay`)."""
+    from .calibrated import rig_delay
+
+    runs = [(r["path"], r["data"].metadata) for r in exp_sets["runs"]]
+    return rig_delay(emulated=None if emulator is None else emulator.emulated, runs=runs, calib=cal)
+
+
+def _calibrated_theory(prm, calib, delay, theory_d, exp_sets):
+    """``theory_calibrated`` and ``edge_gaps`` (`reports.calibrated.calibrated_theory`)."""
+    from .calibrated import calibrated_theory
+
     abar = np.array([r["abar"] for r in theory_d["boundaries"]], float)
-
-    def edges(a):
-        s = sampled_boundaries(a, beta_v, f_cal, dt, delay_steps=delay_steps, beta_r=beta_r)
-        c = critical_wbar(a, beta_v, f_cal, beta_r=beta_r)
-        return s, c
-
-    def rows(b, a):
-        out = []
-        for k, x in enumerate(a):
-            lo, hi = b.wbar_low[k], b.wbar_high[k]
-            out.append(
-                {
-                    "abar": float(x),
-                    "wbar_low": _f(lo * scale) if np.isfinite(lo) else None,
-                    "wbar_high": _f(hi * scale) if np.isfinite(hi) else None,
-                    "edge": b.edge[k],
-                }
-            )
-        return out
-
-    s, c = edges(abar)
-    theory_cal = {
-        "beta": beta_v,
-        "beta_r": beta_r,
-        "f_r": f_cal,
-        "f_r_nominal": f_nom,
-        "dt": dt,
-        "delay_steps": int(delay_steps),
-        "damping_model": getattr(calib, "damping_model", None),
-        "wbar_axis": "experiment: omega_v / (2 pi f_r nominal)",
-        "boundaries": rows(s, abar),
-        "continuous": rows(c, abar),
-    }
     exp_rows = [r for st in exp_sets["stores"] for r in st["edges"]]
-    if exp_rows:
-        a = np.array(sorted({float(r["abar"]) for r in exp_rows}), float)
-        nom = sampled_boundaries(a, beta_v, f_nom, dt)
-        cal_s, _ = edges(a)
-        idx = {round(float(x), 9): k for k, x in enumerate(a)}
-        dn, dc = [], []
-        for r in exp_rows:
-            k = idx[round(float(r["abar"]), 9)]
-            for side, lo_hi in (("wbar_low", 0), ("wbar_high", 1)):
-                e = r.get(side)
-                tn = (nom.wbar_low, nom.wbar_high)[lo_hi][k]
-                tc = (cal_s.wbar_low, cal_s.wbar_high)[lo_hi][k] * scale
-                if e is None or not (np.isfinite(tn) and np.isfinite(tc)):
-                    continue
-                dn.append(abs(e - tn))
-                dc.append(abs(e - tc))
-        for key, d in (("experiment_vs_nominal", dn), ("experiment_vs_calibrated", dc)):
-            if d:
-                gaps[key] = {"max": float(max(d)), "median": float(np.median(d)), "n": len(d)}
-    return theory_cal, gaps
+    return calibrated_theory(prm, calib, delay, abar, exp_rows)
 
 
-def _add_calibrated_columns(table, prm, calib, delay_steps) -> None:
+def _add_calibrated_columns(table, prm, calib, delay) -> None:
     """Per table row: ``calibrated_low/high`` (the sampled theory at the calibrated
     pendulum and the rig's delay, on the experiment's axis) and
     ``experiment_minus_calibrated_low/high``; None without a calibration."""
     if not table:
         return
+    from .calibrated import calibrated_edges
+
     a = np.array([r["abar"] for r in table], float)
     if calib is None:
         lo = hi = np.full(a.size, np.nan)
     else:
-        s = sampled_boundaries(
-            a,
-            prm["beta"],
-            float(calib.f_r),
-            prm["dt"],
-            delay_steps=delay_steps,
-            beta_r=float(calib.beta),
-        )
-        scale = float(calib.f_r) / prm["f_r"]
+        s, _, scale = calibrated_edges(a, prm, calib, delay.steps)
         lo, hi = s.wbar_low * scale, s.wbar_high * scale
     for k, row in enumerate(table):
         for side, v in (("low", lo[k]), ("high", hi[k])):

@@ -615,9 +615,54 @@ def test_calibrated_theory_and_edge_gaps(quick):
     )
     scale = tc["f_r"] / tc["f_r_nominal"]
     assert row["wbar_low"] == pytest.approx(ref.wbar_low[0] * scale, abs=1e-9)
+    assert tc["delay"]["source"] == "emulator" and tc["damping"]["used"] == "linear"
     g = c["edge_gaps"]
     assert g["experiment_vs_calibrated"]["n"] == g["experiment_vs_nominal"]["n"] > 0
     assert g["experiment_vs_calibrated"]["max"] <= 0.5 * g["experiment_vs_nominal"]["max"]
+    assert g["experiment_vs_calibrated"]["median"] <= 0.5 * g["experiment_vs_nominal"]["median"]
+
+
+@pytest.mark.slow
+def test_the_gaps_are_taken_on_the_emulated_experiments_refined_edges(quick):
+    """The emulated tongue's edges are traced (not the grid's), and the gaps are those of
+    the refined edges: recomputed here from the refined rows and the two theories."""
+    from stability import sampled_boundaries
+
+    _, c, _ = quick
+    (store,) = [e for e in c["experiment"]["edges"] if e["boundaries"]]
+    ref = store["refined"]
+    assert ref is not None and ref["tolerance"] <= 0.005 and ref["runs"] > 0
+    assert "sweep --trace" in ref["command"] and "--true-fr" in ref["command"]
+    grid = {r["abar"]: r for r in ref["grid_boundaries"]}
+    from reports.report import QUICK
+
+    wgrid = np.linspace(*QUICK.experiment_tongue_wbar)  # the grid the campaign ran on
+    tc = c["theory_calibrated"]
+    scale = tc["f_r"] / tc["f_r_nominal"]
+    dn, dc, off_grid = [], [], 0
+    for r in store["boundaries"]:
+        a = r["abar"]
+        nom = sampled_boundaries([a], 0.45, 1.57, 0.035)
+        cal = sampled_boundaries([a], 0.45, tc["f_r"], 0.035, delay_steps=1, beta_r=tc["beta_r"])
+        # the emulated pendulum's truth (beta_r 0.48, f_r 1.55, one-step delay), independent
+        # of the calibration: the traced edges lie within the final bracket (tol / 2) and
+        # 0.01 of it (nonlinear friction, encoder, noise, 30 s runs; measured up to 0.008)
+        true = sampled_boundaries([a], 0.45, 1.55, 0.035, delay_steps=1, beta_r=0.48)
+        for side in ("wbar_low", "wbar_high"):
+            e = r[side]
+            if e is None:
+                assert grid[a][side] is None
+                continue
+            off_grid += int(np.min(np.abs(wgrid - e)) > 1e-6)
+            assert abs(e - getattr(true, side)[0] * 1.55 / 1.57) <= ref["tolerance"] / 2 + 0.01
+            dn.append(abs(e - getattr(nom, side)[0]))
+            dc.append(abs(e - getattr(cal, side)[0] * scale))
+    g = c["edge_gaps"]
+    assert off_grid == len(dn) == g["experiment_vs_nominal"]["n"] >= 3
+    assert g["experiment_vs_nominal"]["max"] == pytest.approx(max(dn), abs=1e-12)
+    assert g["experiment_vs_calibrated"]["max"] == pytest.approx(max(dc), abs=1e-12)
+    assert g["experiment_vs_calibrated"]["median"] == pytest.approx(np.median(dc), abs=1e-12)
+    assert "refined by tracing" in Path(quick[0]["report"]).read_text()
 
 
 @pytest.mark.slow
