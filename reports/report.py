@@ -160,6 +160,9 @@ class ReportRequest:
         Run records and sweep stores made on a serial device or the emulator.
     sweep : str or None
         A simulated sweep store to use instead of computing one.
+    rig : str or None
+        Rig file of the experiment (its check-rig latency is the calibrated
+        theory's delay).
     out : str or None
         Folder of the report (default report/<time>-report).
     force : bool
@@ -179,6 +182,7 @@ class ReportRequest:
     decays: tuple = ()
     experiments: tuple = ()
     sweep: str | None = None
+    rig: str | None = None
     out: str | None = None
     force: bool = False
     quick: bool = False
@@ -290,6 +294,7 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
 
 def _flagged_inputs(req) -> list:
     ps = [("--calibration", req.calibration)] if req.calibration else []
+    ps += [("--rig", req.rig)] if req.rig else []
     ps += [("--decay", d) for d in req.decays] + [("--experiment", e) for e in req.experiments]
     if req.sweep:
         ps.append(("--sweep", req.sweep))
@@ -351,6 +356,14 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
             cal = read_calibration(req.calibration)
         except ValueError as exc:
             raise InputError(f"--{exc}") from None
+    rig_file = None
+    if req.rig:
+        from rig import read_rig
+
+        try:
+            rig_file = read_rig(req.rig)
+        except ValueError as exc:
+            raise InputError(f"--{exc}") from None
     exps = [load_input(p, "--experiment") for p in req.experiments]
     given_sweep = load_input(req.sweep, "--sweep") if req.sweep else None
     if given_sweep is not None and given_sweep.kind != "store":
@@ -378,7 +391,20 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
                 out / "experiment" / "rig.toml",
             )
         result = _report(
-            req, grids, out, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
+            req,
+            grids,
+            out,
+            step,
+            command,
+            notes,
+            cal,
+            exps,
+            given_sweep,
+            decays,
+            emulator,
+            t0,
+            log,
+            rig_file=rig_file,
         )
     except BaseException:
         outputs.rollback()  # the old report comes back whole; the failed one goes to .failed/
@@ -391,7 +417,20 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
 
 
 def _report(
-    req, grids, out, step, command, notes, cal, exps, given_sweep, decays, emulator, t0, log
+    req,
+    grids,
+    out,
+    step,
+    command,
+    notes,
+    cal,
+    exps,
+    given_sweep,
+    decays,
+    emulator,
+    t0,
+    log,
+    rig_file=None,
 ):
     """The body of `make_report` once the inputs are read."""
     emulate = emulator is not None
@@ -544,7 +583,7 @@ def _report(
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
     # -- the theory at the calibrated pendulum and the rig's delay ------------------------
-    delay = _rig_delay(emulator, exp_sets, cal)
+    delay = _rig_delay(emulator, exp_sets, cal, rig_file, req.rig)
     theory_cal, edge_gaps = _calibrated_theory(
         prm, decay_cal if decay_cal is not None else cal, delay, theory_d, exp_sets
     )
@@ -941,12 +980,18 @@ def _refine_tongue_edges(failed, command, log, exp_sets, tongue, emulator, grids
             log(f"      experimental edges traced to {ref.tolerance:g} ({ref.runs} runs)")
 
 
-def _rig_delay(emulator, exp_sets, cal):
+def _rig_delay(emulator, exp_sets, cal, rig=None, rig_path=None):
     """The delay of the calibrated theory (`reports.calibrated.rig_delay`)."""
     from .calibrated import rig_delay
 
     runs = [(r["path"], r["data"].metadata) for r in exp_sets["runs"]]
-    return rig_delay(emulated=None if emulator is None else emulator.emulated, runs=runs, calib=cal)
+    return rig_delay(
+        emulated=None if emulator is None else emulator.emulated,
+        rig=rig,
+        rig_path=rig_path,
+        runs=runs,
+        calib=cal,
+    )
 
 
 def _calibrated_theory(prm, calib, delay, theory_d, exp_sets):
@@ -1058,6 +1103,8 @@ def _input_paths(req) -> list:
     ps = []
     if req.calibration:
         ps.append(req.calibration)
+    if req.rig:
+        ps.append(req.rig)
     ps += list(req.decays) + list(req.experiments)
     if req.sweep:
         ps.append(req.sweep)

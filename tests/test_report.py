@@ -461,6 +461,8 @@ def test_missing_and_corrupt_inputs_are_refused(capsys, tmp_path):
     (tmp_path / "x.txt").write_text("1 2\n")
     code, out, err = _cli(capsys, "report", "--experiment", str(tmp_path / "x.txt"))
     assert code == 2 and "expected a run record" in _one_line(err)
+    code, out, err = _cli(capsys, "report", "--rig", str(tmp_path / "none.toml"))
+    assert code == 2 and "none.toml" in _one_line(err)
     # nothing was written for a refused report
     assert not (tmp_path / "r").exists()
 
@@ -578,11 +580,20 @@ def test_a_decay_becomes_the_reports_calibration(capsys, tmp_path):
         *("--out", str(decay), "--json"),
     )
     assert code == 0, err
+    # a rig file whose check-rig measured a latency of two loop steps
+    from rig import RigDescription, write_rig
+
+    rig = write_rig(RigDescription(bringup={"delay_steps": 2}), tmp_path / "rig.toml")
     code, so, err = _cli(
-        capsys, "report", "--quick", "--decay", str(decay), "--out", str(tmp_path / "r"), "--json"
+        capsys,
+        *("report", "--quick", "--decay", str(decay), "--rig", str(rig)),
+        *("--out", str(tmp_path / "r"), "--json"),
     )
     assert code == 0, err
     c = json.loads(Path(json.loads(so)["data"]).read_text())
+    tc = c["theory_calibrated"]
+    assert tc["delay"]["source"] == "check-rig" and tc["delay_steps"] == 2
+    assert tc["damping"]["used"] in ("linear", "equivalent_small_amplitude")
     p = c["parameters"]
     assert p["sources"]["beta"] == "calibration of the decays"
     assert p["beta"] == pytest.approx(0.5, abs=0.01) and p["f_r"] == pytest.approx(1.6, abs=1e-3)

@@ -64,6 +64,12 @@ def add_parser(p) -> None:
         metavar="PATH",
         help="a simulated sweep store to use (default: none, swept here)",
     )
+    p.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="rig file of the experiment: the latency check-rig measured sets the calibrated "
+        "theory's delay (default: the rig in the run records, else none)",
+    )
     p.add_argument("--out", metavar="DIR", help="report folder (default: report/<time>-report)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report")
     p.add_argument(
@@ -86,6 +92,7 @@ def run(args) -> int:
         decays=tuple(args.decay),
         experiments=tuple(args.experiment),
         sweep=args.sweep,
+        rig=args.rig,
         out=args.out,
         force=args.force,
         quick=args.quick,
