@@ -93,6 +93,7 @@ __all__ = [
     "hopf_coefficients",
     "sampled_hopf_coefficients",
     "tongue_criticality",
+    "tongue_bautin",
     "bautin_points",
     "PeriodicOrbit",
     "periodic_orbit",
@@ -539,7 +540,9 @@ class CriticalityResult:
     low, high : HopfCoefficients
         At the lower and upper edges (NaN where there is no edge).
     bautin : list of BautinPoint
-        Sign changes of l1 between rows, refined by bisection in abar.
+        Sign changes of l1 along each edge over the tongue's own range, from
+        its tip to abar = `ABAR_MAX` (`tongue_bautin`), whatever rows were
+        asked; refined in abar to 1e-6.
     """
 
     boundary: TongueBoundary
@@ -629,6 +632,7 @@ def tongue_criticality(
     wbar_max=3.0,
     boundary: TongueBoundary | None = None,
     bautin_tol=1e-6,
+    bautin_over="tongue",
 ) -> CriticalityResult:
     """First Lyapunov coefficient along both edges of the tongue.
 
@@ -650,6 +654,10 @@ def tongue_criticality(
         Edges already computed for these rows (the same dt).
     bautin_tol : float
         Tolerance in abar of the Bautin points.
+    bautin_over : {"tongue", "rows"}
+        Search the Bautin points over the tongue's own range (`tongue_bautin`:
+        from its tip to `ABAR_MAX`, whatever rows were asked; the default) or
+        only between the rows asked.
 
     Returns
     -------
@@ -664,6 +672,20 @@ def tongue_criticality(
     kw = (beta, f_r, dt, delay_steps, velocity, beta_r)
     low = _coefficients(boundary.wbar_low, av, ar, *kw)
     high = _coefficients(boundary.wbar_high, av, ar, *kw)
+    if bautin_over not in ("tongue", "rows"):
+        raise ValueError(f"bautin_over: expected 'tongue' or 'rows', found {bautin_over!r}")
+    if bautin_over == "tongue":
+        bautin = tongue_bautin(
+            beta,
+            f_r,
+            dt,
+            split=split,
+            delay_steps=delay_steps,
+            velocity=velocity,
+            beta_r=beta_r,
+            tol=bautin_tol,
+        )
+        return CriticalityResult(boundary, split, av, ar, low, high, bautin)
     bautin = []
     for edge, coef in (("low", low), ("high", high)):
         l1 = coef.l1
@@ -703,6 +725,195 @@ def _refine_bautin(edge, a0, a1, l0, split, kw, wmin, wmax, tol):
     abar = 0.5 * (a0 + a1)
     _, w = _l1_at(edge, abar, split, kw, wmin, wmax)
     return BautinPoint(edge, abar, w)
+
+
+#: Top of the tongue's own range in abar: a_v a_r = abar^2 < 1 keeps the mass
+#: matrix of eqs. (3), (4) invertible (its determinant is 1 - a_v a_r cos theta cos phi).
+ABAR_MAX = 0.999
+
+#: wbar range of the sampled tongue's own edges: the range its tip is searched over
+#: (`stability.sampled.sampled_tip`).
+SAMPLED_WBAR_RANGE = (0.3, 3.0)
+
+
+def _bautin_key(beta, f_r, dt, split, delay_steps, velocity, beta_r, tol, n_scan) -> str:
+    import hashlib
+    import json
+    from pathlib import Path
+
+    here = Path(__file__).resolve()
+    h = hashlib.sha256()
+    for name in ("criticality.py", "sampled.py", "step.py", "tongue.py", "_cubic_forms.py"):
+        h.update(here.with_name(name).read_bytes())
+    h.update(
+        json.dumps(
+            [beta, f_r, dt, split.to_dict(), delay_steps, velocity, beta_r, tol, n_scan]
+        ).encode()
+    )
+    return h.hexdigest()[:32]
+
+
+def _bautin_cache(key):
+    """Cached Bautin points of `tongue_bautin` (JSON in the user's cache folder), or None."""
+    import json
+
+    from ._derived_cache import cache_dir
+
+    try:
+        d = json.loads((cache_dir() / f"bautin-{key}.json").read_text())
+        return [BautinPoint(str(b["edge"]), float(b["abar"]), float(b["wbar"])) for b in d]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _bautin_store(key, points) -> None:
+    import json
+    import os
+
+    from ._derived_cache import cache_dir
+
+    try:
+        folder = cache_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f"bautin-{key}.json.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps([b.to_dict() for b in points]))
+        os.replace(tmp, folder / f"bautin-{key}.json")
+    except OSError:
+        pass  # no writable cache folder: computed each time
+
+
+def tongue_bautin(
+    beta=PAPER.beta_per_s,
+    f_r=PAPER.f_r_hz,
+    dt=0.0,
+    *,
+    split: CouplingSplit | None = None,
+    delay_steps=0,
+    velocity="state",
+    beta_r=None,
+    tol=1e-6,
+    n_scan=None,
+    cache=True,
+) -> list:
+    """Bautin points of the tongue over its own range, whatever rows are asked.
+
+    Along each edge, from the tongue's tip (the closed-form tip of the
+    continuous tongue, `stability.tongue.tongue_tip`; the sampled tip of
+    `stability.sampled.sampled_tip` when dt > 0) to abar = `ABAR_MAX`, l1 is
+    scanned on ``n_scan`` rows and every sign change refined in abar to
+    ``tol`` (bisection for the continuous model; Brent's method on l1 along
+    the sampled edge, each edge point by `stability.sampled_edges_many`).
+    The sampled edges are those in the range the sampled tip is searched
+    over (`SAMPLED_WBAR_RANGE`), the continuous ones anywhere. The result
+    is cached in the user's cache folder (keyed by the parameters and the
+    code of the theory), so that a repeated request costs a file read.
+
+    Parameters
+    ----------
+    beta, f_r, dt, split, delay_steps, velocity, beta_r
+        As in `tongue_criticality`.
+    tol : float
+        Tolerance in abar.
+    n_scan : int, optional
+        Rows of the scan (default 200 continuous, 60 sampled).
+    cache : bool
+        Read and write the cache.
+
+    Returns
+    -------
+    list of BautinPoint
+        Sorted by edge ("low" first) and abar.
+    """
+    split = split or CouplingSplit()
+    dt = check_nonnegative("dt", dt)
+    n_scan = int(n_scan or (60 if dt > 0 else 200))
+    key = _bautin_key(beta, f_r, dt, split, delay_steps, velocity, beta_r, tol, n_scan)
+    if cache:
+        hit = _bautin_cache(key)
+        if hit is not None:
+            return hit
+    kw = (beta, f_r, dt, delay_steps, velocity, beta_r)
+    out = []
+    if dt == 0:
+        from .tongue import tongue_tip
+
+        tip = tongue_tip(beta, f_r, beta_r=beta_r).abar
+        rows = np.linspace(tip * (1 + 1e-6) + 1e-9, ABAR_MAX, n_scan)
+        res = tongue_criticality(
+            rows,
+            beta,
+            f_r,
+            0.0,
+            split=split,
+            beta_r=beta_r,
+            wbar_min=1e-6,
+            wbar_max=1e6,
+            bautin_tol=tol,
+            bautin_over="rows",
+        )
+        out = list(res.bautin)
+    else:
+        from scipy.optimize import brentq
+
+        from .sampled import sampled_boundaries, sampled_edges_many, sampled_tip
+
+        wmin, wmax = SAMPLED_WBAR_RANGE
+        tip = sampled_tip(beta, f_r, dt, delay_steps=delay_steps, velocity=velocity, beta_r=beta_r)
+        if math.isfinite(tip.abar) and tip.abar < ABAR_MAX:
+            rows = np.linspace(tip.abar * (1 + 1e-6) + 1e-9, ABAR_MAX, n_scan)
+            ref = sampled_boundaries(
+                rows[:: max(1, n_scan // 12)],
+                beta,
+                f_r,
+                dt,
+                delay_steps=delay_steps,
+                velocity=velocity,
+                beta_r=beta_r,
+                wbar_min=wmin,
+                wbar_max=wmax,
+            )
+
+            def edges(a):
+                e = sampled_edges_many(
+                    a,
+                    [beta],
+                    [f_r],
+                    dt,
+                    delay_steps=delay_steps,
+                    velocity=velocity,
+                    beta_r=None if beta_r is None else [beta_r],
+                    reference=ref,
+                    wbar_min=wmin,
+                    wbar_max=wmax,
+                )
+                return e.wbar_low[0], e.wbar_high[0]
+
+            def l1_of(edge, a):
+                lo, hi = edges(np.array([a]))
+                wb = lo if edge == "low" else hi
+                av, ar = split.couplings(np.array([a]))
+                return float(_coefficients(wb, av, ar, *kw).l1[0]), float(wb[0])
+
+            lo, hi = edges(rows)
+            av, ar = split.couplings(rows)
+            for edge, wb in (("low", lo), ("high", hi)):
+                l1 = _coefficients(wb, av, ar, *kw).l1
+                for i in range(rows.size - 1):
+                    if not (np.isfinite(l1[i]) and np.isfinite(l1[i + 1])):
+                        continue
+                    if l1[i] * l1[i + 1] >= 0:
+                        continue
+
+                    def f(a, edge=edge):
+                        v = l1_of(edge, a)[0]
+                        return v if math.isfinite(v) else 0.0
+
+                    a0 = brentq(f, rows[i], rows[i + 1], xtol=tol)
+                    out.append(BautinPoint(edge, float(a0), l1_of(edge, a0)[1]))
+    out.sort(key=lambda b: (b.edge != "low", b.abar))
+    if cache:
+        _bautin_store(key, out)
+    return out
 
 
 def bautin_points(
@@ -747,6 +958,7 @@ def bautin_points(
             beta_r=beta_r,
             wbar_min=1e-6,
             wbar_max=1e6,
+            bautin_over="rows",
         )
         out[float(r)] = res.bautin
     return out

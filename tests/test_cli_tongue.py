@@ -75,8 +75,12 @@ def test_criticality_with_a_split(capsys):
     assert row["wbar_low"] == pytest.approx(critical_wbar([0.2]).wbar_low[0])
     # with a_r = 0.6 the lower edge turns from hard (near the tip) to soft
     assert d["boundaries"][1]["l1_low"] > 0 > d["boundaries"][6]["l1_low"]
-    (b,) = [b for b in d["bautin"] if b["edge"] == "low"]
-    assert 0.15 < b["abar"] < 0.4 and set(b) == {"edge", "abar", "wbar"}
+    # the Bautin points of the tongue's own range (tip to abar 0.999): one between the
+    # rows asked, where l1_low changes sign, and one near the tip, below the first row
+    low = [b for b in d["bautin"] if b["edge"] == "low"]
+    assert all(set(b) == {"edge", "abar", "wbar"} for b in d["bautin"])
+    assert [b for b in low if 0.2 < b["abar"] < 0.25]  # l1_low: + at 0.2, - at 0.25
+    assert [b for b in low if d["tip"]["abar"] < b["abar"] < 0.1]
     code, _, err = run(capsys, "tongue", "--criticality", "--ar", "0.6", "--av", "0.3")
     assert code == 2 and "--ar" in err and "Traceback" not in err
 

@@ -191,3 +191,52 @@ def test_generated_forms_are_the_derivation():
 
     path = Path(stability.__file__).parent / "_cubic_forms.py"
     assert path.read_text() == generate_cubic_source()
+
+
+def test_bautin_points_are_the_tongues_whatever_rows_are_asked():
+    # the Bautin list of `tongue_criticality` is searched along each edge from the tip
+    # to abar 0.999, so rows 0.3..0.4 (no sign change of l1 among them) and rows
+    # 0.1..0.4 give the same list; the reference is a dense scan of 2000 rows from the
+    # tip, refined between rows (bautin_over="rows"), found independently here
+    from stability.criticality import ABAR_MAX, CouplingSplit, tongue_criticality
+    from stability.tongue import tongue_tip
+
+    split = CouplingSplit(a_r=0.6)
+    few = tongue_criticality([0.3, 0.35, 0.4], split=split).bautin
+    more = tongue_criticality(np.linspace(0.1, 0.4, 7), split=split).bautin
+    tip = tongue_tip().abar
+    dense = tongue_criticality(
+        np.linspace(tip * (1 + 1e-6) + 1e-9, ABAR_MAX, 2000),
+        split=split,
+        wbar_min=1e-6,
+        wbar_max=1e6,
+        bautin_over="rows",
+    ).bautin
+    assert len(dense) >= 2 and [b.edge for b in few] == [b.edge for b in dense]
+    for a, b, c in zip(few, more, dense, strict=True):
+        assert a == b
+        assert abs(a.abar - c.abar) < 1e-5 and abs(a.wbar - c.wbar) < 1e-4
+    assert min(b.abar for b in few) < 0.1  # below the first row asked: near the tip
+
+
+def test_sampled_bautin_points_over_the_tongue_and_their_cache(tmp_path, monkeypatch):
+    # the sampled loop (dt = 35 ms), a_r = 0.364 (the emulated rig's lever): the points
+    # that rows 0.3..0.4 do not bracket are found, they match a dense scan of 200 rows
+    # between 0.1 and 0.2 (refined between rows), and a second request reads the cache
+    import time
+
+    from stability.criticality import CouplingSplit, tongue_bautin, tongue_criticality
+
+    monkeypatch.setenv("INTERREALITY_CACHE_DIR", str(tmp_path))
+    split = CouplingSplit(a_r=0.364)
+    pts = tongue_bautin(0.45, 1.57, 0.035, split=split)
+    assert list(tmp_path.glob("bautin-*.json"))
+    ref = tongue_criticality(
+        np.linspace(0.1, 0.2, 200), 0.45, 1.57, 0.035, split=split, bautin_over="rows"
+    ).bautin
+    assert len(pts) == len(ref) >= 1
+    for a, b in zip(pts, ref, strict=True):
+        assert a.edge == b.edge and abs(a.abar - b.abar) < 1e-5
+    t0 = time.perf_counter()
+    again = tongue_criticality([0.3, 0.4], 0.45, 1.57, 0.035, split=split).bautin
+    assert again == pts and time.perf_counter() - t0 < 1.0
