@@ -26,6 +26,7 @@ _MODULES = (
     "grid",
     "trace",
     "settle",
+    "onset",
     "serial_backend",
     "emulator",
     "bringup",
