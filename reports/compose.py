@@ -222,6 +222,9 @@ def _build_sections(content: dict) -> list[dict]:
     gap = calibrated_gap_text(c)
     if gap:
         b.append(("p", gap))
+    co = (c.get("linear_theory_limits") or {}).get("coulomb_onset")
+    if co:
+        b.append(("p", co["summary"]))
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(
@@ -389,6 +392,9 @@ def _build_sections(content: dict) -> list[dict]:
         ),
     ]
     S.append({"title": "Critical frequency ratio per coupling", "blocks": b})
+    lim = linear_limits_section(c)
+    if lim is not None:
+        S.append(lim)
 
     # response
     b = [("fig", "response", None)]
@@ -971,6 +977,56 @@ def calibrated_gap_text(c: dict) -> str | None:
         f"delay ({tc['delay_steps']} steps, {src.get(dl.get('source'), dl.get('source', ''))})"
         f": within {gc['max']:.4f} (median {gc['median']:.4f}), over {gc['n']} edges ({how})."
     )
+
+
+def linear_limits_section(c: dict) -> dict | None:
+    """The section "Where the linear theory stops applying" (None without its content).
+
+    From report.json's ``linear_theory_limits``: the onset with Coulomb
+    friction by simulation (`rig.coulomb_onset`): settled states from a tiny
+    and a large kick across the linear tongue, and the smallest kick that
+    locks; and what the encoder and the noise do to the experiment's edges.
+    """
+    lim = c.get("linear_theory_limits")
+    if not lim:
+        return None
+    b = [("p", p) for p in lim.get("notes", [])]
+    co = lim.get("coulomb_onset")
+    if co:
+        b.append(("p", co["summary"]))
+        rows = [
+            [
+                f"{w:.4f}",
+                co["without_coulomb"]["small"][k],
+                co["with_coulomb"]["small"][k],
+                co["with_coulomb"]["large"][k],
+                _g(co["threshold_rad"][k]),
+            ]
+            for k, w in enumerate(co["wbar"])
+        ]
+        b.append(
+            (
+                "table",
+                [
+                    "wbar",
+                    f"kick {co['kick_small_rad']:g} rad, no friction",
+                    f"kick {co['kick_small_rad']:g} rad, Coulomb",
+                    f"kick {co['kick_large_rad']:g} rad, Coulomb",
+                    "smallest kick that locks [rad]",
+                ],
+                rows,
+            )
+        )
+        b.append(
+            (
+                "p",
+                f"Settled runs (the settle rule) at abar = {co['abar']:g}, a_r = "
+                f"{co['a_r']:g}, inside the linear sampled tongue ({co['linear_low']:.4f} .. "
+                f"{co['linear_high']:.4f}); Coulomb friction {co['coulomb_rad_per_s2']:g} "
+                "rad/s^2 on the real pendulum. Recomputed by Provenance 'coulomb onset'.",
+            )
+        )
+    return {"title": "Where the linear theory stops applying", "blocks": b}
 
 
 def write_documents(out, content, *, theory, curve, sim_runs, exp_sets, calibration) -> list:

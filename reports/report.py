@@ -587,6 +587,13 @@ def _report(
     theory_cal, edge_gaps = _calibrated_theory(
         prm, decay_cal if decay_cal is not None else cal, delay, theory_d, exp_sets
     )
+    limits = _section(
+        failed,
+        "where the linear theory stops applying (Coulomb onset)",
+        command,
+        log,
+        lambda: _linear_limits(emulator, decay_cal if decay_cal is not None else cal, commands),
+    )
     # -- the comparison table ----------------------------------------------------------
     table = _critical_table(theory_d, sim_sweep["boundaries"], exp_sets, prm)
     _add_calibrated_columns(table, prm, decay_cal if decay_cal is not None else cal, delay)
@@ -612,6 +619,7 @@ def _report(
         "theory": theory_d,
         "theory_calibrated": theory_cal,
         "edge_gaps": edge_gaps,
+        "linear_theory_limits": limits,
         "simulation": {
             "sweep": sim_sweep,
             "response": curve.to_dict(),
@@ -978,6 +986,53 @@ def _refine_tongue_edges(failed, command, log, exp_sets, tongue, emulator, grids
         commands["experiment edges"] = ref.command
         if log:
             log(f"      experimental edges traced to {ref.tolerance:g} ({ref.runs} runs)")
+
+
+def _linear_limits(emulator, calib, commands) -> dict:
+    """``linear_theory_limits`` of report.json: where the linear sampled theory stops.
+
+    The Coulomb onset by simulation (`rig.coulomb_onset`) at the response line, with
+    the emulated pendulum's Coulomb friction (or a calibration's, when it has one),
+    and what the measurement (encoder, noise) does to the experiment's edges.
+    """
+    from rig import coulomb_onset
+
+    notes = [
+        "The tongue of the theory is the linear instability of the rest state (the "
+        "sampled loop's multipliers). It is the onset the experiment sees where the real "
+        "pendulum's damping is viscous at small amplitude (linear and quadratic damping: "
+        "the quadratic term vanishes at the onset) and the oscillation is measured well "
+        "above the encoder's counts and the noise; the edges are then supercritical or "
+        "subcritical as l1 says (tongue --criticality)."
+    ]
+    cc, a_r, who = 0.0, RESPONSE_ABAR, None
+    if emulator is not None:
+        cc, a_r, who = emulator.emulated.coulomb_rad_per_s2, emulator.emulated.a_r, "emulated"
+    elif calib is not None:
+        from .calibrated import linear_damping
+
+        dm = linear_damping(calib)
+        cc, who = dm.damping.coulomb_rad_per_s2, "calibrated"
+    out = {"notes": notes, "coulomb_onset": None}
+    if cc > 0:
+        base = LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s)
+        r = coulomb_onset(base, RESPONSE_ABAR, a_r=a_r, coulomb_rad_per_s2=cc)
+        out["coulomb_onset"] = {**r.to_dict(), "summary": r.summary(), "friction_of": who}
+        commands["coulomb onset"] = (
+            "python -c 'from rig import coulomb_onset; from stability import LoopParameters; "
+            f"print(coulomb_onset(LoopParameters(), {RESPONSE_ABAR!r}, a_r={a_r!r}, "
+            f"coulomb_rad_per_s2={cc!r}).to_dict())'"
+        )
+        notes.append(
+            "With Coulomb (dry) friction the equivalent viscous damping of a swing grows "
+            "without bound as its amplitude goes to zero (2 c_c / (pi omega_0 A)): the rest "
+            "state sticks, and the linear theory does not describe a pendulum started at "
+            "rest or given a kick below the threshold shown here; above it the onset is the "
+            "linear theory's."
+        )
+    else:
+        notes.append("No Coulomb friction in the calibration: no kick threshold to show.")
+    return out
 
 
 def _rig_delay(emulator, exp_sets, cal, rig=None, rig_path=None):

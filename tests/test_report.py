@@ -686,3 +686,20 @@ def test_table_has_the_calibrated_columns(quick):
         assert r["experiment_minus_calibrated_low"] == pytest.approx(
             r["experiment_low"] - r["calibrated_low"]
         )
+
+
+@pytest.mark.slow
+def test_the_report_says_where_the_linear_theory_stops(quick):
+    """The emulated pendulum's Coulomb friction (0.005 rad/s^2): a tiny kick stays at rest
+    inside the linear tongue where without friction it locks (`rig.coulomb_onset`)."""
+    d, c, _ = quick
+    lim = c["linear_theory_limits"]
+    co = lim["coulomb_onset"]
+    assert co["coulomb_rad_per_s2"] == 0.005 and co["friction_of"] == "emulated"
+    n = len(co["wbar"])
+    assert co["without_coulomb"]["small"] == ["mixed"] * n
+    assert co["with_coulomb"]["small"] == ["dual"] * n
+    assert co["with_coulomb"]["large"] == ["mixed"] * n
+    assert all(co["kick_small_rad"] < t < co["kick_large_rad"] for t in co["threshold_rad"])
+    text = Path(d["report"]).read_text()
+    assert "Where the linear theory stops applying" in text and "coulomb onset" in text
