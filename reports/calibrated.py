@@ -46,6 +46,7 @@ __all__ = [
     "rig_delay",
     "calibrated_theory",
     "calibrated_edges",
+    "linear_theory_limits",
 ]
 
 
@@ -351,3 +352,51 @@ def calibrated_theory(prm: dict, calib, delay: RigDelay, abar, exp_rows) -> tupl
                 dc.append(abs(e - tc))
         gaps = {"experiment_vs_nominal": _gap(dn), "experiment_vs_calibrated": _gap(dc)}
     return theory_cal, gaps
+
+
+def linear_theory_limits(emulator, calib, commands) -> dict:
+    """``linear_theory_limits`` of report.json: where the linear sampled theory stops.
+
+    The Coulomb onset by simulation (`rig.coulomb_onset`) at the response line, with
+    the emulated pendulum's Coulomb friction (or a calibration's, when it has one),
+    and what the measurement (encoder, noise) does to the experiment's edges.
+    """
+    from rig import coulomb_onset
+    from stability import PAPER, LoopParameters
+
+    from .stages import RESPONSE_ABAR
+
+    notes = [
+        "The tongue of the theory is the linear instability of the rest state (the "
+        "sampled loop's multipliers). It is the onset the experiment sees where the real "
+        "pendulum's damping is viscous at small amplitude (linear and quadratic damping: "
+        "the quadratic term vanishes at the onset) and the oscillation is measured well "
+        "above the encoder's counts and the noise; the edges are then supercritical or "
+        "subcritical as l1 says (tongue --criticality)."
+    ]
+    cc, a_r, who = 0.0, RESPONSE_ABAR, None
+    if emulator is not None:
+        cc, a_r, who = emulator.emulated.coulomb_rad_per_s2, emulator.emulated.a_r, "emulated"
+    elif calib is not None:
+        dm = linear_damping(calib)
+        cc, who = dm.damping.coulomb_rad_per_s2, "calibrated"
+    out = {"notes": notes, "coulomb_onset": None}
+    if cc > 0:
+        base = LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s)
+        r = coulomb_onset(base, RESPONSE_ABAR, a_r=a_r, coulomb_rad_per_s2=cc)
+        out["coulomb_onset"] = {**r.to_dict(), "summary": r.summary(), "friction_of": who}
+        commands["coulomb onset"] = (
+            "python -c 'from rig import coulomb_onset; from stability import LoopParameters; "
+            f"print(coulomb_onset(LoopParameters(), {RESPONSE_ABAR!r}, a_r={a_r!r}, "
+            f"coulomb_rad_per_s2={cc!r}).to_dict())'"
+        )
+        notes.append(
+            "With Coulomb (dry) friction the equivalent viscous damping of a swing grows "
+            "without bound as its amplitude goes to zero (2 c_c / (pi omega_0 A)): the rest "
+            "state sticks, and the linear theory does not describe a pendulum started at "
+            "rest or given a kick below the threshold shown here; above it the onset is the "
+            "linear theory's."
+        )
+    else:
+        notes.append("No Coulomb friction in the calibration: no kick threshold to show.")
+    return out

@@ -14,13 +14,14 @@ settled. The grid's own edges are kept beside them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from rig import TraceRequest, grid_edges, trace_edges
 from stability import LoopParameters
 
-__all__ = ["RefinedEdges", "refine_emulated_edges", "apply_refined_edges"]
+__all__ = ["RefinedEdges", "refine_emulated_edges", "apply_refined_edges", "refine_tongue_edges"]
 
 
 @dataclass(frozen=True)
@@ -142,3 +143,40 @@ def apply_refined_edges(exp_sets: dict, path: str, refined: RefinedEdges) -> boo
             s["refined"] = refined.to_dict()
             hit = True
     return hit
+
+
+def refine_tongue_edges(failed, command, log, exp_sets, tongue, emulator, grids, commands):
+    """The emulated tongue's edges refined by tracing (`refine_emulated_edges`), in place.
+
+    A report stage: the store of the emulated tongue in ``exp_sets`` gets its
+    refined edges (`apply_refined_edges`), ``commands`` the command that
+    redoes them; a failure is a failed section (`reports.stages.section`).
+    """
+    from stability import PAPER
+
+    from .stages import section
+
+    store = next((s for s in exp_sets["stores"] if str(s["path"]) == str(tongue.path)), None)
+    if store is None:
+        return
+    nominal = LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s)
+    ref = section(
+        failed,
+        "refined experimental edges (sim backend, same realism)",
+        command,
+        log,
+        lambda: refine_emulated_edges(
+            emulator.emulated,
+            nominal,
+            store["data"],
+            tol=grids.experiment_edge_tol,
+            duration_s=grids.experiment_duration_s,
+            phi0_rad=PAPER.phi0_rad,
+            rig_file=Path(tongue.path).with_name("rig.toml"),
+        ),
+    )
+    if ref is not None:
+        apply_refined_edges(exp_sets, tongue.path, ref)
+        commands["experiment edges"] = ref.command
+        if log:
+            log(f"      experimental edges traced to {ref.tolerance:g} ({ref.runs} runs)")
