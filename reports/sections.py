@@ -465,10 +465,10 @@ SECTIONS = (
     derivation,
     phase_diagram,
     critical_table,
-    linear_limits,
     response,
     time_series,
     calibration,
+    linear_limits,
     inputs,
     provenance,
 )
