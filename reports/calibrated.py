@@ -46,6 +46,7 @@ __all__ = [
     "rig_delay",
     "calibrated_theory",
     "calibrated_edges",
+    "finest_edges",
     "linear_theory_limits",
 ]
 
@@ -265,6 +266,39 @@ def calibrated_edges(
     s = sampled_boundaries(a, prm["beta"], f_cal, prm["dt"], delay_steps=delay_steps, beta_r=br)
     c = critical_wbar(a, prm["beta"], f_cal, beta_r=br)
     return s, c, f_cal / prm["f_r"]
+
+
+def finest_edges(stores) -> tuple[list, str, int]:
+    """The experimental edges the gaps are taken over: the finest the report has.
+
+    A grid's edge is a midpoint, uncertain by half the grid's step (0.05 for
+    the main job's serial response campaign, as large as the gaps compared);
+    a refined edge by half its final bracket. When any store's edges were
+    refined (``"refined"`` in its entry, `reports.experiment_edges`), the
+    gaps are over the refined edges only and the other stores' grid edges
+    are left out (and counted); else over the grid edges.
+
+    Parameters
+    ----------
+    stores : list of dict
+        ``exp_sets["stores"]`` entries (``edges``, optional ``refined``).
+
+    Returns
+    -------
+    (list of dict, str, int)
+        The edge rows, "refined" or "grid", and how many grid edges (each
+        finite wbar_low or wbar_high) were left out.
+    """
+    refined = [st for st in stores if st.get("refined")]
+    if not refined:
+        return [r for st in stores for r in st["edges"]], "grid", 0
+    left = sum(
+        (r.get("wbar_low") is not None) + (r.get("wbar_high") is not None)
+        for st in stores
+        if not st.get("refined")
+        for r in st["edges"]
+    )
+    return [r for st in refined for r in st["edges"]], "refined", int(left)
 
 
 def _f(x):

@@ -30,11 +30,16 @@ def calibrated_gap_text(c: dict) -> str | None:
     dl = tc.get("delay") or {}
     stores = [e for e in c.get("experiment", {}).get("edges", []) if e.get("boundaries")]
     refined = [e["refined"]["tolerance"] for e in stores if e.get("refined")]
-    how = (
-        f"experimental edges refined by tracing to {max(refined):g} in wbar"
-        if refined and len(refined) == len(stores)
-        else "experimental edges read off the grid, not refined"
-    )
+    left = gc.get("grid_edges_left_out") or 0
+    if refined:
+        how = f"experimental edges refined by tracing to {max(refined):g} in wbar"
+        if left:
+            how += (
+                f"; {left} grid edge(s) of other stores left out, their grid step being as "
+                "coarse as the gaps"
+            )
+    else:
+        how = "experimental edges read off the grid, not refined"
     used = {
         "linear": "the calibration's linear beta",
         "equivalent_small_amplitude": "the small-amplitude limit of the equivalent linear damping",

@@ -105,14 +105,22 @@ def calibrated_theory(prm, calib, delay, theory_d, exp_sets):
     -------
     (dict or None, dict)
         ``theory_calibrated`` (None without a calibration) and ``edge_gaps``:
-        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n"}
-        of |experiment - theory| over the experimental edges (sampled theory).
+        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n",
+        "edges", "grid_edges_left_out"} of |experiment - theory| over the experiment's
+        finest edges (`reports.calibrated.finest_edges`: the refined ones when the
+        report refined any, "edges": "refined", the grid edges of the other stores
+        then left out and counted; else the grid's, "edges": "grid").
     """
     from .calibrated import calibrated_theory as theory_at
+    from .calibrated import finest_edges
 
     abar = np.array([r["abar"] for r in theory_d["boundaries"]], float)
-    exp_rows = [r for st in exp_sets["stores"] for r in st["edges"]]
-    return theory_at(prm.to_dict(), calib, _delay(delay), abar, exp_rows)
+    exp_rows, kind, left_out = finest_edges(exp_sets["stores"])
+    theory_cal, gaps = theory_at(prm.to_dict(), calib, _delay(delay), abar, exp_rows)
+    for g in gaps.values():
+        g["edges"] = kind
+        g["grid_edges_left_out"] = left_out
+    return theory_cal, gaps
 
 
 def add_calibrated_columns(table, prm, calib, delay) -> None:

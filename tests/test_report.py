@@ -656,6 +656,7 @@ def test_the_gaps_are_taken_on_the_emulated_experiments_refined_edges(quick):
             dn.append(abs(e - getattr(nom, side)[0]))
             dc.append(abs(e - getattr(cal, side)[0] * scale))
     g = c["edge_gaps"]
+    assert g["experiment_vs_calibrated"]["edges"] == "refined"
     assert off_grid == len(dn) == g["experiment_vs_nominal"]["n"] >= 3
     assert g["experiment_vs_nominal"]["max"] == pytest.approx(max(dn), abs=1e-12)
     assert g["experiment_vs_calibrated"]["max"] == pytest.approx(max(dc), abs=1e-12)
