@@ -33,7 +33,7 @@ _MODULES = (
     "campaigns",
     "trace",
     "settle",
-    "onset",
+    "friction",
     "serial_backend",
     "emulator",
     "bringup",

@@ -198,7 +198,7 @@ def test_bautin_points_are_the_tongues_whatever_rows_are_asked():
     # to abar 0.999, so rows 0.3..0.4 (no sign change of l1 among them) and rows
     # 0.1..0.4 give the same list; the reference is a dense scan of 2000 rows from the
     # tip, refined between rows (bautin_over="rows"), found independently here
-    from stability.criticality import ABAR_MAX, CouplingSplit, tongue_criticality
+    from stability.onset import ABAR_MAX, CouplingSplit, tongue_criticality
     from stability.tongue import tongue_tip
 
     split = CouplingSplit(a_r=0.6)
@@ -225,7 +225,7 @@ def test_sampled_bautin_points_over_the_tongue_and_their_cache(tmp_path, monkeyp
     # between 0.1 and 0.2 (refined between rows), and a second request reads the cache
     import time
 
-    from stability.criticality import CouplingSplit, tongue_bautin, tongue_criticality
+    from stability.onset import CouplingSplit, tongue_bautin, tongue_criticality
 
     monkeypatch.setenv("INTERREALITY_CACHE_DIR", str(tmp_path))
     split = CouplingSplit(a_r=0.364)
