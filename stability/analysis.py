@@ -386,7 +386,8 @@ def compute_tongue(
     if r.criticality:
         from .onset import tongue_criticality
 
-        kw = dict(split=r.split, wbar_min=r.wbar_min, wbar_max=r.wbar_max)
+        # the Bautin points of the tongue's own range, as its tip (stability.onset)
+        kw = dict(split=r.split, wbar_min=r.wbar_min, wbar_max=r.wbar_max, bautin_over="tongue")
         ccrit = tongue_criticality(r.abar, r.beta, r.f_r, 0.0, boundary=cont, **kw)
         crit = ccrit
         if sampled is not None:

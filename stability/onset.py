@@ -63,9 +63,9 @@ class CriticalityResult:
     low, high : HopfCoefficients
         At the lower and upper edges (NaN where there is no edge).
     bautin : list of BautinPoint
-        Sign changes of l1 along each edge over the tongue's own range, from
-        its tip to abar = `ABAR_MAX` (`tongue_bautin`), whatever rows were
-        asked; refined in abar to 1e-6.
+        Sign changes of l1 along each edge, refined in abar to 1e-6: between
+        the rows asked, or (``bautin_over="tongue"``) over the tongue's own
+        range, from its tip to abar = `ABAR_MAX` (`tongue_bautin`).
     """
 
     boundary: TongueBoundary
@@ -155,7 +155,7 @@ def tongue_criticality(
     wbar_max=3.0,
     boundary: TongueBoundary | None = None,
     bautin_tol=1e-6,
-    bautin_over="tongue",
+    bautin_over="rows",
 ) -> CriticalityResult:
     """First Lyapunov coefficient along both edges of the tongue.
 
@@ -177,10 +177,11 @@ def tongue_criticality(
         Edges already computed for these rows (the same dt).
     bautin_tol : float
         Tolerance in abar of the Bautin points.
-    bautin_over : {"tongue", "rows"}
-        Search the Bautin points over the tongue's own range (`tongue_bautin`:
-        from its tip to `ABAR_MAX`, whatever rows were asked; the default) or
-        only between the rows asked.
+    bautin_over : {"rows", "tongue"}
+        Search the Bautin points only between the rows asked (the default), or
+        over the tongue's own range (`tongue_bautin`: from its tip to
+        `ABAR_MAX`, whatever rows were asked; what `stability.compute_tongue`
+        and ``tongue --criticality`` report, as they report the tip).
 
     Returns
     -------

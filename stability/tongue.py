@@ -41,6 +41,7 @@ __all__ = [
 
 EDGE_REASONS = ("below_tip", "unbounded", "beyond_range")
 
+
 @functools.lru_cache(maxsize=1)
 def _compiled():
     return derived_functions("tongue", [__file__], _expressions)

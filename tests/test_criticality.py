@@ -194,16 +194,17 @@ def test_generated_forms_are_the_derivation():
 
 
 def test_bautin_points_are_the_tongues_whatever_rows_are_asked():
-    # the Bautin list of `tongue_criticality` is searched along each edge from the tip
-    # to abar 0.999, so rows 0.3..0.4 (no sign change of l1 among them) and rows
-    # 0.1..0.4 give the same list; the reference is a dense scan of 2000 rows from the
-    # tip, refined between rows (bautin_over="rows"), found independently here
+    # the Bautin list of the tongue (`compute_tongue`, `tongue --criticality`) is
+    # searched along each edge from the tip to abar 0.999, so rows 0.3..0.4 (no sign
+    # change of l1 among them) and rows 0.1..0.4 give the same list; the reference is a
+    # dense scan of 2000 rows from the tip, refined between rows (bautin_over="rows")
     from stability.onset import ABAR_MAX, CouplingSplit, tongue_criticality
     from stability.tongue import tongue_tip
 
     split = CouplingSplit(a_r=0.6)
-    few = tongue_criticality([0.3, 0.35, 0.4], split=split).bautin
-    more = tongue_criticality(np.linspace(0.1, 0.4, 7), split=split).bautin
+    few = tongue_criticality([0.3, 0.35, 0.4], split=split, bautin_over="tongue").bautin
+    more = tongue_criticality(np.linspace(0.1, 0.4, 7), split=split, bautin_over="tongue").bautin
+    assert tongue_criticality([0.3, 0.35, 0.4], split=split).bautin == []  # between rows
     tip = tongue_tip().abar
     dense = tongue_criticality(
         np.linspace(tip * (1 + 1e-6) + 1e-9, ABAR_MAX, 2000),
@@ -238,5 +239,7 @@ def test_sampled_bautin_points_over_the_tongue_and_their_cache(tmp_path, monkeyp
     for a, b in zip(pts, ref, strict=True):
         assert a.edge == b.edge and abs(a.abar - b.abar) < 1e-5
     t0 = time.perf_counter()
-    again = tongue_criticality([0.3, 0.4], 0.45, 1.57, 0.035, split=split).bautin
+    again = tongue_criticality(
+        [0.3, 0.4], 0.45, 1.57, 0.035, split=split, bautin_over="tongue"
+    ).bautin
     assert again == pts and time.perf_counter() - t0 < 1.0
