@@ -195,7 +195,11 @@ def generate_cubic_source() -> str:
 
 @functools.lru_cache(maxsize=1)
 def _forms():
-    from . import _cubic_forms as g
+    # a submodule import, not ``from . import``: the package's lazy __getattr__ would
+    # look the name up in every module first, importing sympy with stability.symbolic
+    import importlib
+
+    g = importlib.import_module(f"{__package__}._cubic_forms")
 
     return {"A": g.jacobian, "dA_dwbar": g.jacobian_dwbar, "C": g.third_derivatives}
 
