@@ -246,13 +246,18 @@ def _run_trace(args, t0: float) -> int:
             "--trace: traces on the sim backend (with realism flags: an emulated pendulum); "
             f"found --backend {args.backend}"
         )
-    sim, limit = None, None
+    # with realism, the emulated pendulum of a campaign (`rig.campaign`): a_r from
+    # --ar or the rig file (the example rig's without one), the drive clamped at
+    # --drive-limit or the rig's limit
+    sim, limit, rig = None, None, None
     if realism_given(args) or args.rig is not None or args.drive_limit is not None:
+        from rig import RigDescription
+
         seed = None if args.seed is None else whole("seed", args.seed)
         sim, limit = sim_options(args, seed)
-    rig = rig_of(args)
-    if rig is not None and limit is None:
-        limit = rig.drive_limit_rad
+        rig = rig_of(args) or RigDescription()
+        if limit is None:
+            limit = rig.drive_limit_rad
     params, extra, sources = loop_parameters(args, coupling=False)
     a = parse_grid("abar", args.abar)
     if (a < 0).any():
@@ -263,7 +268,7 @@ def _run_trace(args, t0: float) -> int:
     if ar is not None and ar <= 0:
         raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
     if ar is None and rig is not None:
-        ar = rig_coupling(args, rig)
+        ar = rig_coupling(args, rig) if args.rig is not None else rig.coupling_a_r()[0]
     wmin = 0.3 if args.wbar_min is None else parse_number("wbar-min", args.wbar_min)
     wmax = 3.0 if args.wbar_max is None else parse_number("wbar-max", args.wbar_max)
     tol = 2e-3 if args.tol is None else parse_number("tol", args.tol)
