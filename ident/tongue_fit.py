@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import ndtr
 
-from stability.sampled import sampled_boundaries, sampled_edges_many
+from stability import sampled_boundaries, sampled_edges_many
 from stability.states import INSIDE_STATES, STATES
 
 __all__ = [

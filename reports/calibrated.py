@@ -7,16 +7,15 @@ the rig delays the drive. `calibrated_theory` gives the sampled-data tongue
 rig's delay, on the experiment's wbar axis, and the gaps between the
 experiment's edges and the nominal and the calibrated theory.
 
-Which damping the linear theory uses (`linear_damping`): the calibration's
-beta when its model is linear; for a nonlinear model the equivalent linear
-damping of `stability.equivalent_linear_beta` (the real-data calibration's
-definition, at the calibration's amplitude): its small-amplitude limit,
-the linear part, when that is finite (quadratic drag vanishes at the
-onset, where the tongue's linear analysis lives), and its value at the
-stated amplitude when the limit diverges (Coulomb friction: the rest state
-sticks, and no linear analysis of it holds at small amplitude; the value
-at the amplitude of the swings is the best linear stand-in, and the output
-says so).
+Which damping the linear theory uses (`linear_damping`, the toolkit's one
+damping object `stability.DampingUse` of `stability.linear_theory_damping`):
+the linear part beta of the calibration's model, the small-amplitude limit of
+its equivalent linear damping (`stability.equivalent_linear_beta`) that a
+linear analysis of the rest state sees: quadratic drag vanishes at the
+onset; Coulomb friction has no linearisation (the rest state sticks:
+``linear_theory_applies`` false, shown by simulation in
+`linear_theory_limits`); the equivalent linear beta at the calibration's
+amplitude is stated beside it.
 
 Which delay (`rig_delay`): the emulator's actuator delay for the emulated
 experiment, else the latency check-rig measured (``[bringup] delay_steps``
@@ -26,21 +25,18 @@ tongue calibration identified, else none (said so).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from stability import (
     AMPLITUDE_OF_INTEREST_RAD,
-    DampingModel,
     critical_wbar,
-    equivalent_linear_beta,
+    linear_theory_damping,
     sampled_boundaries,
 )
 
 __all__ = [
-    "LinearDamping",
     "RigDelay",
     "linear_damping",
     "rig_delay",
@@ -51,79 +47,16 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class LinearDamping:
-    """The damping of a calibration, and the part of it a linear theory uses.
+def linear_damping(calib):
+    """What the calibrated linear theory uses of a calibration's damping model.
 
-    Attributes
-    ----------
-    model : str
-        The calibration's damping model ("linear", "quadratic", "coulomb").
-    damping : DampingModel
-        Its coefficients: beta [1/s], c_q [1/rad], c_c [rad/s^2].
-    beta_per_s : float
-        The linear beta the theory uses [1/s].
-    used : str
-        "linear" (the calibration's beta), "equivalent_small_amplitude" (the
-        small-amplitude limit of the equivalent linear damping: the linear
-        part) or "equivalent_at_amplitude" (the equivalent linear damping at
-        ``amplitude_rad``: Coulomb friction).
-    amplitude_rad : float or None
-        Amplitude of the equivalent damping [rad] (None for a linear model).
-    linear_theory_applies : bool
-        False with Coulomb friction (a stuck rest state).
-    note : str
-    """
-
-    model: str
-    damping: DampingModel
-    beta_per_s: float
-    used: str
-    amplitude_rad: float | None
-    linear_theory_applies: bool
-    note: str
-
-    def to_dict(self, source: str = "calibration") -> dict:
-        """The damping object of the JSON (issue 15's fields, ``used`` what the theory used)."""
-        return {
-            "model": self.model,
-            "beta_per_s": self.damping.beta_per_s,
-            "quadratic_per_rad": self.damping.quadratic_per_rad,
-            "coulomb_rad_per_s2": self.damping.coulomb_rad_per_s2,
-            "source": source,
-            "used": self.used,
-            "linear_beta_per_s": self.beta_per_s,
-            "amplitude_rad": self.amplitude_rad,
-            "linear_theory_applies": self.linear_theory_applies,
-            "note": self.note,
-        }
-
-
-def _coefficients(calib) -> tuple[DampingModel, str, float]:
-    """(DampingModel, model name, amplitude of its equivalent damping [rad]) of a calibration.
-
-    ``calib``: a `stability.Calibration` (file) or an `ident` CalibrationResult.
-    """
-    model = str(getattr(calib, "damping_model", "linear") or "linear")
-    dm = getattr(calib, "damping", None)
-    eq = getattr(calib, "equivalent_linear_damping", None)
-    if eq is None:
-        eq = getattr(calib, "equivalent", None)
-    if not isinstance(dm, DampingModel):
-        c = {}
-        if hasattr(calib, "to_dict"):
-            c = calib.to_dict().get("damping_coefficients") or {}
-        dm = DampingModel(
-            float(calib.beta),
-            float(c.get("quadratic_per_rad") or 0.0),
-            float(c.get("coulomb_rad_per_s2") or 0.0),
-        )
-    amp = (eq or {}).get("amplitude_rad") or AMPLITUDE_OF_INTEREST_RAD
-    return dm, model, float(amp)
-
-
-def linear_damping(calib) -> LinearDamping:
-    """The linear beta a calibration offers the theory (see the module's docstring).
+    `stability.linear_theory_damping` on the calibration's `DampingModel`
+    (`reports.stages.damping_model`): the linear part beta, the quadratic
+    and Coulomb terms named as not applicable to a linear analysis of the
+    rest state, the equivalent linear beta (`stability.equivalent_linear_beta`)
+    at the calibration's amplitude beside it, and ``linear_theory_applies``
+    false with Coulomb friction. One damping object for the whole toolkit
+    (`stability.DampingUse`).
 
     Parameters
     ----------
@@ -131,35 +64,13 @@ def linear_damping(calib) -> LinearDamping:
 
     Returns
     -------
-    LinearDamping
+    stability.DampingUse
     """
-    dm, model, amp = _coefficients(calib)
-    if model == "linear" or dm.is_linear:
-        return LinearDamping(
-            model, dm, float(calib.beta), "linear", None, True, "the calibration's linear beta"
-        )
-    eq = equivalent_linear_beta(dm, amp, 2.0 * math.pi * float(calib.f_r))
-    if eq.small_amplitude_limit_per_s is not None:
-        return LinearDamping(
-            model,
-            dm,
-            float(eq.small_amplitude_limit_per_s),
-            "equivalent_small_amplitude",
-            amp,
-            True,
-            "the small-amplitude limit of the equivalent linear damping (its linear part): "
-            "quadratic drag vanishes at the onset",
-        )
-    return LinearDamping(
-        model,
-        dm,
-        float(eq.beta_per_s),
-        "equivalent_at_amplitude",
-        amp,
-        False,
-        f"the equivalent linear damping at {amp:g} rad: with Coulomb friction the rest "
-        "state sticks and the linear theory does not hold at small amplitude",
-    )
+    from .stages import damping_model
+
+    eq = getattr(calib, "equivalent_linear_damping", None) or getattr(calib, "equivalent", None)
+    amp = (eq or {}).get("amplitude_rad") or AMPLITUDE_OF_INTEREST_RAD
+    return linear_theory_damping(damping_model(calib), "calibration", float(calib.f_r), amp)
 
 
 @dataclass(frozen=True)
@@ -232,9 +143,7 @@ def rig_delay(*, emulated=None, rig=None, rig_path=None, runs=(), calib=None) ->
     return RigDelay(0, "none", "no latency measured (check-rig writes it into the rig file)")
 
 
-def calibrated_edges(
-    abar, prm: dict, calib, delay_steps: int, damping: LinearDamping | None = None
-):
+def calibrated_edges(abar, prm: dict, calib, delay_steps: int, damping=None):
     """The sampled and continuous edges at the calibrated pendulum, on the experiment's axis.
 
     The loop's spectrum depends on omega_v and omega_r, so the calibrated
@@ -250,8 +159,8 @@ def calibrated_edges(
     calib
         The calibration (beta, f_r, damping).
     delay_steps : int
-    damping : LinearDamping, optional
-        Default `linear_damping(calib)`.
+    damping : stability.DampingUse, optional
+        Default `linear_damping(calib)`: the theory's beta_r is its linear part.
 
     Returns
     -------
@@ -262,7 +171,7 @@ def calibrated_edges(
     damping = damping or linear_damping(calib)
     a = np.atleast_1d(np.asarray(abar, float))
     f_cal = float(calib.f_r)
-    br = damping.beta_per_s
+    br = damping.damping.beta_per_s
     s = sampled_boundaries(a, prm["beta"], f_cal, prm["dt"], delay_steps=delay_steps, beta_r=br)
     c = critical_wbar(a, prm["beta"], f_cal, beta_r=br)
     return s, c, f_cal / prm["f_r"]
@@ -356,13 +265,14 @@ def calibrated_theory(prm: dict, calib, delay: RigDelay, abar, exp_rows) -> tupl
     s, c, scale = calibrated_edges(abar, prm, calib, delay.steps, damping)
     theory_cal = {
         "beta": prm["beta"],
-        "beta_r": damping.beta_per_s,
+        "beta_r": damping.damping.beta_per_s,
         "f_r": float(calib.f_r),
         "f_r_nominal": prm["f_r"],
         "dt": prm["dt"],
         "delay_steps": int(delay.steps),
         "delay": delay.to_dict(),
-        "damping_model": damping.model,
+        "damping_model": getattr(calib, "damping_model", None),
+        # what this linear theory uses of the calibration's damping model
         "damping": damping.to_dict(),
         "wbar_axis": "experiment: omega_v / (2 pi f_r nominal)",
         "boundaries": _rows(s, scale),

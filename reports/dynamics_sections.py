@@ -40,17 +40,12 @@ def calibrated_gap_text(c: dict) -> str | None:
             )
     else:
         how = "experimental edges read off the grid, not refined"
-    used = {
-        "linear": "the calibration's linear beta",
-        "equivalent_small_amplitude": "the small-amplitude limit of the equivalent linear damping",
-        "equivalent_at_amplitude": f"the equivalent linear damping at {dm.get('amplitude_rad')} "
-        "rad (Coulomb friction: the linear theory does not hold at small amplitude)",
-    }.get(dm.get("used"), "the calibration's beta")
+    used = dm.get("used") or "the calibration's beta"
     src = {"emulator": "the emulator's", "check-rig": "measured by check-rig", "none": "none"}
     return (
         f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
         f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
-        f"(beta_r = {tc['beta_r']:.4g} 1/s, {used}; f_r = {tc['f_r']:.5g} Hz) and the rig's "
+        f"(beta_r = {tc['beta_r']:.4g} 1/s: {used}; f_r = {tc['f_r']:.5g} Hz) and the rig's "
         f"delay ({tc['delay_steps']} steps, {src.get(dl.get('source'), dl.get('source', ''))})"
         f": within {gc['max']:.4f} (median {gc['median']:.4f}), over {gc['n']} edges ({how})."
     )

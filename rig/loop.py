@@ -305,7 +305,8 @@ def run_loop(
         array): True ends the run there, completed after n + 1 steps (a run
         that stops once it has settled, `rig.trace`).
     clock, sleep : callable
-        Time source [s] and sleep function (for tests).
+        Time source [s] and sleep function of the pacer (`rig.pacing.pacer_for`);
+        a test gives a scripted clock and runs the loop without real time.
 
     Returns
     -------

@@ -19,7 +19,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "grid_axis",
-    "CouplingSplit",
     "PAPER",
     "PaperDefaults",
     "DampingModel",
@@ -104,6 +103,12 @@ class PaperDefaults:
 PAPER = PaperDefaults()
 
 
+def _terms(damping: DampingModel) -> tuple[str, ...]:
+    """("linear", and "quadratic" and "coulomb" where present)."""
+    q, c = damping.quadratic_per_rad, damping.coulomb_rad_per_s2
+    return ("linear",) + tuple(k for k, v in (("quadratic", q), ("coulomb", c)) if v > 0)
+
+
 @dataclass(frozen=True)
 class DampingModel:
     """Damping of a pendulum: linear, plus optional quadratic and Coulomb terms.
@@ -143,6 +148,21 @@ class DampingModel:
     def is_linear(self) -> bool:
         """True when only the linear term is present."""
         return self.quadratic_per_rad == 0.0 and self.coulomb_rad_per_s2 == 0.0
+
+    @property
+    def name(self) -> str:
+        """The terms present: "linear", "quadratic", "coulomb" or "quadratic+coulomb"."""
+        terms = _terms(self)[1:]
+        return "+".join(terms) if terms else "linear"
+
+    def to_dict(self) -> dict:
+        """{"model", "beta_per_s", "quadratic_per_rad", "coulomb_rad_per_s2"}."""
+        return {
+            "model": self.name,
+            "beta_per_s": self.beta_per_s,
+            "quadratic_per_rad": self.quadratic_per_rad,
+            "coulomb_rad_per_s2": self.coulomb_rad_per_s2,
+        }
 
 
 AMPLITUDE_OF_INTEREST_RAD = PAPER.phi0_rad
@@ -379,8 +399,22 @@ def split_abar(
 VELOCITY_MODES = ("state", "difference")
 
 
+class _RealPendulum:
+    """What the parameter objects derive from the real pendulum's f_r_hz and damping_r."""
+
+    @property
+    def beta_r_per_s(self) -> float:
+        """Linear damping rate of the real pendulum [1/s]."""
+        return self.damping_r.beta_per_s
+
+    @property
+    def omega0(self) -> float:
+        """omega_0 = 2 pi f_r [rad/s]."""
+        return 2.0 * math.pi * self.f_r_hz
+
+
 @dataclass(frozen=True)
-class LoopParameters:
+class LoopParameters(_RealPendulum):
     """Everything the loop step needs: both pendula, the coupling, the period.
 
     Parameters
@@ -452,16 +486,6 @@ class LoopParameters:
         return math.sqrt(self.a_v * self.a_r)
 
     @property
-    def beta_r_per_s(self) -> float:
-        """Linear damping rate of the real pendulum [1/s]."""
-        return self.damping_r.beta_per_s
-
-    @property
-    def omega0(self) -> float:
-        """omega_0 = 2 pi f_r [rad/s]."""
-        return 2.0 * math.pi * self.f_r_hz
-
-    @property
     def omega_v(self) -> float:
         """Natural angular frequency of the virtual pendulum, wbar omega_0 [rad/s]."""
         return self.wbar * self.omega0
@@ -469,54 +493,6 @@ class LoopParameters:
     def replace(self, **changes) -> LoopParameters:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
-
-
-@dataclass(frozen=True)
-class CouplingSplit:
-    """How abar is split into a_v and a_r along the tongue (CLI.md's rule).
-
-    Parameters
-    ----------
-    a_r : float, optional
-        Fixed a_r: a_v = abar^2 / a_r.
-    a_v : float, optional
-        Fixed a_v: a_r = abar^2 / a_v.
-    ratio : float, optional
-        Fixed a_r / a_v: a_r = abar sqrt(ratio), a_v = abar / sqrt(ratio).
-    With none given, a_v = a_r = abar (ratio 1).
-    """
-
-    a_r: float | None = None
-    a_v: float | None = None
-    ratio: float | None = None
-
-    def __post_init__(self) -> None:
-        given = [k for k in ("a_r", "a_v", "ratio") if getattr(self, k) is not None]
-        if len(given) > 1:
-            raise ValueError(f"split: expected at most one of ar, av, ratio, found {given}")
-        for k in ("a_r", "a_v", "ratio"):
-            v = getattr(self, k)
-            if v is not None:
-                object.__setattr__(self, k, check_positive(k.replace("_", ""), v))
-
-    def couplings(self, abar) -> tuple[np.ndarray, np.ndarray]:
-        """(a_v, a_r) arrays for an array of abar."""
-        import numpy as np  # not at the top: the command line reads params without numpy
-
-        a = np.asarray(abar, dtype=float)
-        if self.a_r is not None:
-            return a * a / self.a_r, np.full(a.shape, self.a_r)
-        if self.a_v is not None:
-            return np.full(a.shape, self.a_v), a * a / self.a_v
-        r = 1.0 if self.ratio is None else self.ratio
-        return a / math.sqrt(r), a * math.sqrt(r)
-
-    def to_dict(self) -> dict:
-        """{"rule": "equal" | "ar" | "av" | "ratio", "value": float or None}."""
-        for k, name in (("a_r", "ar"), ("a_v", "av"), ("ratio", "ratio")):
-            if getattr(self, k) is not None:
-                return {"rule": name, "value": float(getattr(self, k))}
-        return {"rule": "equal", "value": None}
 
 
 def grid_axis(start: float, stop: float, count: int) -> np.ndarray:
@@ -550,3 +526,12 @@ def grid_axis(start: float, stop: float, count: int) -> np.ndarray:
     # 12 significant digits of the axis' largest value: np.round divides by an exact
     # power of ten, giving the double nearest to the 12-digit decimal
     return np.round(raw, 11 - int(np.floor(np.log10(top))))
+
+
+def __getattr__(name):
+    # CouplingSplit moved to stability.model (the split rules); still importable from here
+    if name == "CouplingSplit":
+        from .model import CouplingSplit
+
+        return CouplingSplit
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,7 +21,8 @@ import numba
 import numpy as np
 
 from .criticality import HopfCoefficients, _amp
-from .params import PAPER, check_nonnegative, check_positive
+from .model import ModelParameters
+from .params import PAPER, check_positive
 from .step import (
     PAR_AR,
     PAR_AV,
@@ -138,26 +139,12 @@ def sampled_hopf_coefficients(
         ``l1`` is the equivalent continuous-time coefficient d / theta_0
         (module docstring), ``omega_rad_s`` = theta_0 / dt.
     """
-    from .params import DampingModel, LoopParameters
-
     check_positive("dt", dt)
     w, av, ar = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (wbar, a_v, a_r))
     w, av, ar = np.broadcast_arrays(w, av, ar)
     n = w.size
-    bv = check_nonnegative("beta", beta)
-    br = bv if beta_r is None else check_nonnegative("beta_r", beta_r)
-    base = LoopParameters(
-        wbar=1.0,
-        a_v=0.0,
-        a_r=0.0,
-        beta_v_per_s=bv,
-        f_r_hz=f_r,
-        dt_s=dt,
-        damping_r=DampingModel(br),
-        delay_steps=delay_steps,
-        velocity=velocity,
-    )
-    p0 = parameter_vector(base, linear=True)
+    model = ModelParameters.from_rates(beta, f_r, dt, delay_steps, velocity, beta_r)
+    p0 = parameter_vector(model.at(), linear=True)
     ns = state_size(delay_steps)
     ps = np.tile(p0, (n, 1))
     ps[:, PAR_OMEGA_V2] = p0[PAR_OMEGA_V2] * w * w

@@ -580,7 +580,7 @@ def test_a_decay_becomes_the_reports_calibration(capsys, tmp_path):
     c = json.loads(Path(json.loads(so)["data"]).read_text())
     tc = c["theory_calibrated"]
     assert tc["delay"]["source"] == "check-rig" and tc["delay_steps"] == 2
-    assert tc["damping"]["used"] in ("linear", "equivalent_small_amplitude")
+    assert tc["damping"]["terms_used"] == ["linear"] and tc["damping"]["source"] == "calibration"
     p = c["parameters"]
     assert p["sources"]["beta"] == "calibration of the decays"
     assert p["beta"] == pytest.approx(0.5, abs=0.01) and p["f_r"] == pytest.approx(1.6, abs=1e-3)
@@ -613,7 +613,7 @@ def test_calibrated_theory_and_edge_gaps(quick):
     )
     scale = tc["f_r"] / tc["f_r_nominal"]
     assert row["wbar_low"] == pytest.approx(ref.wbar_low[0] * scale, abs=1e-9)
-    assert tc["delay"]["source"] == "emulator" and tc["damping"]["used"] == "linear"
+    assert tc["delay"]["source"] == "emulator" and tc["damping"]["terms_used"] == ["linear"]
     g = c["edge_gaps"]
     assert g["experiment_vs_calibrated"]["n"] == g["experiment_vs_nominal"]["n"] > 0
     assert g["experiment_vs_calibrated"]["max"] <= 0.5 * g["experiment_vs_nominal"]["max"]

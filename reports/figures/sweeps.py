@@ -21,10 +21,10 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=N
         A sweep (`rig.sweep`).
     path : str or Path, optional
     continuous, sampled : stability.TongueBoundary, optional
-    edges : list of dict, optional
-        The simulated edges to draw (rows with ``abar``, ``wbar_low``, ``wbar_high``, as
-        in the sweep's JSON ``boundaries``; refined ones with ``--refine``); default: the
-        grid's own edges (`rig.grid_edges`).
+    edges : stability.TongueBoundary or list of dict, optional
+        The simulated edges to draw: a boundary, or its rows (``abar``, ``wbar_low``,
+        ``wbar_high``, as in the sweep's JSON ``boundaries``; refined ones with
+        ``--refine``); default: the grid's own edges (`rig.grid_edges`).
     ax : matplotlib.axes.Axes, optional
         Draw into these axes (then nothing is saved).
 
@@ -36,6 +36,7 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=N
     from matplotlib.patches import Patch
 
     from rig import grid_edges
+    from stability import TongueBoundary
 
     fig, ax, own = own_axes(ax, 6.4, 5.4)
     w, a = ds["wbar"].values, ds["abar"].values
@@ -58,13 +59,12 @@ def plot_sweep(ds, path=None, *, continuous=None, sampled=None, edges=None, ax=N
     refined = edges is not None
     if edges is None:
         edges = grid_edges(ds)
-    ea = [r["abar"] for r in edges]
-    lo = [r["wbar_low"] if r["wbar_low"] is not None else np.nan for r in edges]
-    hi = [r["wbar_high"] if r["wbar_high"] is not None else np.nan for r in edges]
+    if not isinstance(edges, TongueBoundary):
+        edges = TongueBoundary.from_rows(edges)
     s = COLORS["simulation"]
     what = "simulation: mixed edge" + ("" if refined else " (midpoint)")
-    ax.plot(lo, ea, "o", mfc="none", color=s, ms=3.5, label=what)
-    ax.plot(hi, ea, "o", mfc="none", color=s, ms=3.5)
+    ax.plot(edges.wbar_low, edges.abar, "o", mfc="none", color=s, ms=3.5, label=what)
+    ax.plot(edges.wbar_high, edges.abar, "o", mfc="none", color=s, ms=3.5)
     present = {int(v) for v in np.unique(st[np.isfinite(st)])}
     handles = [
         Patch(facecolor=STATE_COLORS[k], edgecolor="0.5", lw=0.4, label=f"final state: {k}")
