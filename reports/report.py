@@ -39,8 +39,10 @@ from stability import (
 )
 
 from ._common import json_ready
+from .calibrated import linear_theory_limits, rig_delay
 from .content import ReportStages, report_content
 from .emulated import EmulatedRig, EmulatorProcess
+from .experiment_edges import refine_tongue_edges
 from .experiment_sets import (
     common_a_r,
     experiment_sets,
@@ -54,6 +56,7 @@ from .stages import (
     calibrate_decays,
     emulation,
     report_parameters,
+    section,
     theory_and_simulation,
 )
 from .table import compare
@@ -95,6 +98,9 @@ class ReportGrids:
         the Fig. 2 runs always last 45 s).
     emulator_speed : float
         Clock scale of the emulator (device seconds per host second).
+    experiment_edge_tol : float
+        Final bracket width [wbar] of the emulated tongue's edges, refined
+        by tracing (`reports.experiment_edges`).
     """
 
     theory_abar: tuple = (0.0, 0.4, 41)
@@ -107,6 +113,7 @@ class ReportGrids:
     decay_s: float = 30.0
     experiment_duration_s: float = PAPER.duration_s
     emulator_speed: float = 16.0
+    experiment_edge_tol: float = 2e-3
 
 
 FULL = ReportGrids()
@@ -121,6 +128,7 @@ QUICK = ReportGrids(
     decay_s=8.0,
     experiment_duration_s=30.0,
     emulator_speed=24.0,
+    experiment_edge_tol=5e-3,
 )
 
 
@@ -139,6 +147,9 @@ class ReportRequest:
         Run records and sweep stores made on a serial device or the emulator.
     sweep : str or None
         A simulated sweep store to use instead of computing one.
+    rig : str or None
+        Rig file of the experiment (its check-rig latency is the calibrated
+        theory's delay).
     out : str or None
         Folder of the report (default report/<time>-report).
     force : bool
@@ -158,6 +169,7 @@ class ReportRequest:
     decays: tuple = ()
     experiments: tuple = ()
     sweep: str | None = None
+    rig: str | None = None
     out: str | None = None
     force: bool = False
     quick: bool = False
@@ -269,6 +281,7 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
 
 def _flagged_inputs(req) -> list:
     ps = [("--calibration", req.calibration)] if req.calibration else []
+    ps += [("--rig", req.rig)] if req.rig else []
     ps += [("--decay", d) for d in req.decays] + [("--experiment", e) for e in req.experiments]
     if req.sweep:
         ps.append(("--sweep", req.sweep))
@@ -414,15 +427,32 @@ def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
     set_aside = given.set_aside + sorted_.set_aside
     notes += sorted_.notes
     exp_sets = experiment_sets(used_exps)
+    if emulate and em.tongue is not None:
+        refine_tongue_edges(
+            failed, job.command, job.log, exp_sets, em.tongue, emulator, job.grids, commands
+        )
     if emulated is not None:
         commands.update({f"experiment {k}": v for k, v in emulated.commands.items()})
     if decay_cal is not None:
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
     # -- the comparison table, with the theory at the calibrated pendulum and the rig's delay
-    delay = emulator.emulated.actuator_delay_steps if emulate else 0
     calib = decay_cal if decay_cal is not None else cal
+    delay = rig_delay(
+        emulated=emulator.emulated if emulate else None,
+        rig=inputs.rig,
+        rig_path=req.rig,
+        runs=[(r["path"], r["data"].metadata) for r in exp_sets["runs"]],
+        calib=cal,
+    )
     comparison = compare(prm, calib, delay, theory_d, sim.sweep["boundaries"], exp_sets)
+    limits = section(
+        failed,
+        "where the linear theory stops applying (Coulomb onset)",
+        job.command,
+        job.log,
+        lambda: linear_theory_limits(emulator, calib, commands),
+    )
     step("comparison table")
 
     stages = ReportStages(
@@ -440,6 +470,7 @@ def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
         failed=failed,
         notes=notes,
         commands=commands,
+        linear_theory_limits=limits,
     )
     content = report_content(stages, req, job.command)
 

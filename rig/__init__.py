@@ -33,6 +33,7 @@ _MODULES = (
     "campaigns",
     "trace",
     "settle",
+    "friction",
     "serial_backend",
     "emulator",
     "bringup",
