@@ -8,18 +8,20 @@ the classical cross-checks (`ident.methods`) for each decay
 (`ident.fit`), with the systematic terms and the combination of decays of
 `ident.uncertainty`. `OnlineEstimator` follows a
 decay sample by sample. `fit_tongue` identifies f_r, beta and the
-latency from where coupled runs lock (`ident.tongue_fit`). ident/ does not
+latency from where coupled runs lock (`ident.tongue_fit`); `TongueDesign`
+chooses the next run of an adaptive campaign (`ident.tongue_design`). ident/ does not
 import rig/.
 """
 
 from . import calibrate as _calibrate
-from . import checks, fit, io, methods, prepare, tongue_fit, ukf, uncertainty
+from . import checks, fit, io, methods, prepare, tongue_design, tongue_fit, ukf, uncertainty
 from .calibrate import *  # noqa: F403
 from .checks import *  # noqa: F403
 from .fit import *  # noqa: F403
 from .io import *  # noqa: F403
 from .methods import *  # noqa: F403
 from .prepare import *  # noqa: F403
+from .tongue_design import *  # noqa: F403
 from .tongue_fit import *  # noqa: F403
 from .ukf import *  # noqa: F403
 from .uncertainty import *  # noqa: F403
@@ -31,6 +33,7 @@ __all__ = [
     *io.__all__,
     *methods.__all__,
     *prepare.__all__,
+    *tongue_design.__all__,
     *tongue_fit.__all__,
     *ukf.__all__,
     *uncertainty.__all__,

@@ -52,6 +52,7 @@ from scipy.special import ndtr
 from stability.sampled import sampled_boundaries, sampled_edges_many
 
 __all__ = [
+    "SATURATED_RAD",
     "STATES",
     "next_point",
     "TongueData",
@@ -92,6 +93,10 @@ class TongueData:
         Loop period [s].
     a_v, a_r : float or None
         The nominal lever (reported back; None when a_v = a_r = abar).
+    X_rad : array_like, shape (n,), optional
+        The paper's X of each run [rad] (NaN where undefined): with
+        ``evidence="growth"`` a mixed run of X >= `SATURATED_RAD` counts as
+        inside by its label (a locked oscillation grown to its limit cycle).
     """
 
     wbar: np.ndarray
@@ -104,6 +109,7 @@ class TongueData:
     dt_s: float = 0.035
     a_v: float | None = None
     a_r: float | None = None
+    X_rad: np.ndarray | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -128,8 +134,10 @@ class TongueData:
         nan = np.full(n, np.nan)
         g = nan if self.growth_per_s is None else np.asarray(self.growth_per_s, float)
         se = nan if self.growth_se_per_s is None else np.asarray(self.growth_se_per_s, float)
-        if g.shape != w.shape or se.shape != w.shape:
-            raise ValueError("growth_per_s, growth_se_per_s: expected one value per run")
+        x = nan if self.X_rad is None else np.asarray(self.X_rad, float)
+        if g.shape != w.shape or se.shape != w.shape or x.shape != w.shape:
+            raise ValueError("growth_per_s, growth_se_per_s, X_rad: expected one value per run")
+        set_(self, "X_rad", x)
         for name in ("beta_nominal", "f_r_nominal", "dt_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -180,6 +188,12 @@ class TongueFit:
     a_v, a_r : float or None
     converged : bool
         The optimiser converged and the Hessian was positive definite.
+    evidence : str
+        What mixed runs counted for ("labels" or "growth", see `fit_tongue`).
+    u_by_delay : dict
+        The optimum in the internal coordinates u at each delay tried,
+        {delay: ndarray (5,)}: warm starts for the next fit (``start`` of
+        `fit_tongue`).
     """
 
     f_r: float
@@ -205,6 +219,8 @@ class TongueFit:
     label_offset: float = 0.0
     label_offset_sigma: float = 0.0
     converged: bool = True
+    evidence: str = "labels"
+    u_by_delay: dict = field(default_factory=dict, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         """The JSON fields of ``interreality identify`` (no NaN: undefined values are None)."""
@@ -239,13 +255,16 @@ class TongueFit:
             "covariance": [[num(x) for x in row] for row in np.asarray(self.covariance)],
             "covariance_order": ["f_r", "beta", "a_r_scale", "edge_width", "label_offset"],
             "converged": bool(self.converged),
+            "evidence": self.evidence,
         }
 
 
 class _Model:
     """The likelihood of one data set at one delay, for many parameter vectors u at once."""
 
-    def __init__(self, data, delay: int, lapse: float, wbar_max: float, w_min: float):
+    def __init__(
+        self, data, delay: int, lapse: float, wbar_max: float, w_min: float, evidence="labels"
+    ):
         keep = data.usable()
         self.d = data
         self.delay = int(delay)
@@ -253,10 +272,10 @@ class _Model:
         self.w = data.wbar[keep]
         self.rows, self.row = np.unique(data.abar[keep], return_inverse=True)
         st = data.state[keep]
-        self.inside = np.isin(st, ("mixed", "runaway"))
-        self.outside = st == "dual"
-        self.und = st == "undetermined"
         g, se = data.growth_per_s[keep], data.growth_se_per_s[keep]
+        self.und = _by_growth(st, g, se, evidence, data.X_rad[keep])
+        self.inside = np.isin(st, ("mixed", "runaway")) & ~self.und
+        self.outside = st == "dual"
         self.q = np.where(
             self.und, ndtr(np.where(self.und, g / np.where(se > 0, se, 1.0), 0.0)), 0.5
         )
@@ -336,6 +355,31 @@ class _Model:
         return p, p_lab, ok
 
 
+#: what a run's growth rate counts for (`fit_tongue`'s ``evidence``)
+EVIDENCE = ("labels", "growth")
+
+
+#: with evidence "growth", a mixed run of X at least this [rad] counts as inside by its label:
+#: started at phi0 = 0.03 rad, runs within 0.01 of an edge reach X of 0.01-0.07 rad in 45 s,
+#: runs locked deep inside 0.15-0.3 rad (sim backend, abar 0.25 and 0.4, paper's parameters)
+SATURATED_RAD = 0.1
+
+
+def _by_growth(st, g, se, evidence, x=None) -> np.ndarray:
+    """Runs that enter through the sign of their growth rate (q = Phi(g / se))."""
+    ok = np.isfinite(g) & np.isfinite(se) & (se > 0)
+    if evidence == "growth":
+        small = np.ones(st.shape, bool) if x is None else ~(x >= SATURATED_RAD)
+        return ((st == "mixed") & small | (st == "undetermined")) & ok
+    return st == "undetermined"
+
+
+def _inside(st, g, se, evidence, x=None) -> np.ndarray:
+    """The side of each run for the checks and brackets: inside the tongue or not."""
+    by_g = _by_growth(st, g, se, evidence, x)
+    return (np.isin(st, ("mixed", "runaway")) & ~by_g) | (by_g & (np.nan_to_num(g) > 0))
+
+
 def _stencil(u, h) -> np.ndarray:
     """Points of the central-difference stencil of gradient and Hessian about u."""
     n = u.size
@@ -378,6 +422,8 @@ def _newton(fun, u, h, max_iter=40):
     alphas = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.01])
     for it in range(max_iter):
         f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
+        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(H))):
+            return u, f0, g, H, False, it + 1  # off the model's domain: no derivatives
         scale = np.sqrt(np.abs(np.diag(H))) + 1e-12
         Hs = H / np.outer(scale, scale)
         gs = g / scale
@@ -452,6 +498,8 @@ def fit_tongue(
     wbar_max: float = 3.0,
     edge_width_min: float | None = None,
     fit_label_offset: bool = False,
+    start: dict | None = None,
+    evidence: str = "labels",
 ) -> TongueFit:
     """Maximum-likelihood f_r, beta, a_r scale, edge width and delay from coupled runs.
 
@@ -486,6 +534,21 @@ def fit_tongue(
         maximum would be 0. The floor turns the bracket into a curvature of
         its size (a uniform bracket of length L has standard deviation
         L / sqrt(12), a probit of width L/2 one of about the same size).
+    evidence : {"labels", "growth"}
+        What mixed runs count for. "labels": their label (inside);
+        "growth": like undetermined runs, the sign of their growth rate
+        (q = Phi(g / se)) whenever they have one and their X is below
+        `SATURATED_RAD` (a locked run grown to its limit cycle keeps its
+        label). Runs started near rest
+        (a small phi0) measure the rest state's own growth rate, whose sign
+        says the side of the edge (rho(M) > 1 inside) even where a 45 s
+        label does not: near an edge the classifier calls "mixed" every run
+        whose |g| is below 3 SE, on both sides.
+    start : dict, optional
+        Warm starts {delay: u}, e.g. ``previous_fit.u_by_delay`` after one
+        run more: Newton starts there instead of at the best point of the
+        starting grid (evaluated only for the delays not given); a width
+        that sat on its floor stays there.
 
     Returns
     -------
@@ -507,9 +570,14 @@ def fit_tongue(
         raise ValueError(
             "runs: no usable coupled run (undetermined runs need a growth rate and its SE)"
         )
-    st = data.state[keep]
-    in_ = np.isin(st, ("mixed", "runaway")) | (
-        (st == "undetermined") & (data.growth_per_s[keep] > 0)
+    if evidence not in EVIDENCE:
+        raise ValueError(f"evidence: expected one of {', '.join(EVIDENCE)}, found {evidence!r}")
+    in_ = _inside(
+        data.state[keep],
+        data.growth_per_s[keep],
+        data.growth_se_per_s[keep],
+        evidence,
+        data.X_rad[keep],
     )
     if in_.all() or (~in_).all():
         side = "inside the tongue (mixed/runaway)" if in_.all() else "outside (dual)"
@@ -517,33 +585,48 @@ def fit_tongue(
             f"runs: all {n_used} runs are {side}; the edges are not bracketed: "
             "expected runs on both sides of the tongue's edge"
         )
-    w_min = _width_floor(data, keep) if edge_width_min is None else float(edge_width_min)
+    w_min = (
+        _width_floor(data, keep, evidence) if edge_width_min is None else float(edge_width_min)
+    )
     if not (math.isfinite(w_min) and 0 <= w_min < _W_MAX):
         raise ValueError(f"edge-width-min: expected 0 <= w < {_W_MAX}, found {w_min!r}")
     results = {}
+    starts = {} if start is None else dict(start)
     for d in range(int(delay_max) + 1):
-        model = _Model(data, d, lapse, wbar_max, w_min)
-        # start: a grid over f_r and beta at the nominal a_r and a wide edge
-        fg = np.linspace(-f_r_range, f_r_range, 41)
-        bg = np.log(np.linspace(0.4, 2.0, 9))
-        FG, BG = np.meshgrid(fg, bg, indexing="ij")
-        U0 = np.zeros((FG.size, 5))
-        U0[:, 0], U0[:, 1], U0[:, 3] = FG.ravel(), BG.ravel(), math.log(0.02)
-        start = U0[int(np.argmin(model.nll(U0)))]
+        model = _Model(data, d, lapse, wbar_max, w_min, evidence)
         free = [True, True, bool(fit_a_r_scale), True, bool(fit_label_offset)]
-        res = _fit_free(model, start, free)
-        if res[0][3] < math.log(0.05 * max(w_min, 1e-12)):
+        u0 = None
+        if d in starts:
+            u0 = np.array(starts[d], float).copy()
+            if not (u0.shape == (5,) and np.all(np.isfinite(u0))):
+                raise ValueError(f"start: expected a finite vector of 5 for delay {d}")
+            u0[2] = u0[2] if fit_a_r_scale else 0.0
+            u0[4] = u0[4] if fit_label_offset else 0.0
+            free[3] = bool(u0[3] > -49.0)  # a width on its floor stays there
+        if u0 is None:
+            # start: a grid over f_r and beta at the nominal a_r and a wide edge
+            fg = np.linspace(-f_r_range, f_r_range, 41)
+            bg = np.log(np.linspace(0.4, 2.0, 9))
+            FG, BG = np.meshgrid(fg, bg, indexing="ij")
+            U0 = np.zeros((FG.size, 5))
+            U0[:, 0], U0[:, 1], U0[:, 3] = FG.ravel(), BG.ravel(), math.log(0.02)
+            u0 = U0[int(np.argmin(model.nll(U0)))]
+        res = _fit_free(model, u0, free)
+        if free[3] and res[0][3] < math.log(0.05 * max(w_min, 1e-12)):
             # the width collapsed onto its floor (runs separated without overlap): keep
             # it there and fit the rest
-            start = res[0].copy()
-            start[3] = -50.0
+            u1 = res[0].copy()
+            u1[3] = -50.0
             free[3] = False
-            res = _fit_free(model, start, free)
+            res = _fit_free(model, u1, free)
         results[d] = (model, free) + res
+        starts[d] = res[0]
     d_best = min(results, key=lambda d: results[d][3])
     model, free, U, f_min, H, converged = results[d_best]
     idx = np.nonzero(free)[0]
     try:
+        if not np.all(np.isfinite(H)):
+            raise np.linalg.LinAlgError("the Hessian is not finite")
         np.linalg.cholesky(H)
         C_u = np.linalg.inv(H)
     except np.linalg.LinAlgError:
@@ -585,6 +668,8 @@ def fit_tongue(
         a_r=data.a_r,
         edge_width_min=w_min,
         converged=bool(converged),
+        evidence=evidence,
+        u_by_delay={d: r[2].copy() for d, r in results.items()},
     )
 
 
@@ -608,16 +693,19 @@ def _fit_free(model, start, free):
     return u, f0, H, ok
 
 
-def _width_floor(data, keep) -> float:
+def _width_floor(data, keep, evidence="labels") -> float:
     """Half the median wbar step between neighbouring runs of a row on opposite sides.
 
     A run is inside when mixed or runaway, or undetermined with a growth rate
     > 0; the brackets are the neighbours (in wbar, within a row) whose sides
     differ; 0 when there is none.
     """
-    st = data.state[keep]
-    inside = np.isin(st, ("mixed", "runaway")) | (
-        (st == "undetermined") & (data.growth_per_s[keep] > 0)
+    inside = _inside(
+        data.state[keep],
+        data.growth_per_s[keep],
+        data.growth_se_per_s[keep],
+        evidence,
+        data.X_rad[keep],
     )
     w, a = data.wbar[keep], data.abar[keep]
     steps = []

@@ -50,6 +50,7 @@ MAGNITUDE_LIMITS = {
     "sigma-fr": 1e6,
     "true-beta": 1e6,
     "true-fr": 1e6,
+    "true-ar": 1e6,
     "noise": 1e3,
     "quadratic": 1e6,
     "coulomb": 1e9,

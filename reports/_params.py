@@ -85,6 +85,7 @@ PENDULUM_REALISM = (
     "coulomb",
     "true_beta",
     "true_fr",
+    "true_ar",
 )
 
 
@@ -117,6 +118,11 @@ def add_realism_flags(p) -> None:
         "--true-fr",
         help="natural frequency of the simulated pendulum when it differs from --fr [Hz] "
         "(default: --fr)",
+    )
+    g.add_argument(
+        "--true-ar",
+        help="the lever's true a_r of the simulated pendulum when it differs from the nominal "
+        "a_r [dimensionless] (default: the nominal)",
     )
 
 
@@ -361,6 +367,7 @@ def sim_options(args, seed, theta0: float = 0.0):
         coulomb_rad_per_s2=num("coulomb") or 0.0,
         true_beta_per_s=num("true-beta"),
         true_f_r_hz=num("true-fr", _positive),
+        true_a_r=num("true-ar", _positive),
         theta0_rad=theta0,
         seed=seed,
     )

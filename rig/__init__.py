@@ -26,6 +26,7 @@ _MODULES = (
     "grid",
     "trace",
     "settle",
+    "adaptive",
     "serial_backend",
     "emulator",
     "bringup",

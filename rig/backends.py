@@ -164,6 +164,10 @@ class SimOptions:
         nominal beta given to the virtual pendulum.
     true_f_r_hz : float or None
         Natural frequency of the simulated pendulum [Hz], likewise.
+    true_a_r : float or None
+        The lever's true a_r [dimensionless] (eq. (3)'s coupling of the
+        simulated pendulum), if it differs from the nominal a_r the virtual
+        pendulum's a_v is computed with.
     theta0_rad : float
         Initial angle of the simulated pendulum [rad] (at rest).
     seed : int or None
@@ -179,6 +183,7 @@ class SimOptions:
     true_f_r_hz: float | None = None
     theta0_rad: float = 0.0
     seed: int | None = None
+    true_a_r: float | None = None
 
     def __post_init__(self):
         c = self.counts_per_rev
@@ -195,6 +200,9 @@ class SimOptions:
             raise ValueError(f"true-beta: expected a number >= 0, found {self.true_beta_per_s!r}")
         if self.true_f_r_hz is not None and not self.true_f_r_hz > 0:
             raise ValueError(f"true-fr: expected a number > 0, found {self.true_f_r_hz!r}")
+        a = self.true_a_r
+        if a is not None and not (math.isfinite(a) and a > 0):
+            raise ValueError(f"true-ar: expected a number > 0, found {a!r}")
         if not (math.isfinite(self.theta0_rad) and abs(self.theta0_rad) < math.pi):
             raise ValueError(f"theta0: expected |theta0| < pi, found {self.theta0_rad!r}")
 
@@ -223,6 +231,7 @@ class SimBackend(Backend):
         self._true = self.params.replace(
             damping_r=DampingModel(beta, o.quadratic_per_rad, o.coulomb_rad_per_s2),
             delay_steps=0,
+            a_r=self.params.a_r if o.true_a_r is None else o.true_a_r,
         )
         self._p = parameter_vector(self._true, true_f_r_hz=o.true_f_r_hz)
         self._rng = np.random.default_rng(o.seed)
@@ -273,6 +282,7 @@ class SimBackend(Backend):
     def info(self) -> dict:
         d = {"backend": "sim", **asdict(self.options)}
         d["true_beta_per_s"] = self._true.beta_r_per_s
+        d["true_a_r"] = self._true.a_r
         d["true_f_r_hz"] = (
             self.params.f_r_hz if self.options.true_f_r_hz is None else self.options.true_f_r_hz
         )

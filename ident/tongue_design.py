@@ -1,0 +1,318 @@
+"""Adaptive design of tongue identification: the next run that most reduces the uncertainty.
+
+`TongueDesign` is the chooser of an adaptive campaign (rig's
+`adaptive_campaign` asks it for each next point; reports wires the two, so
+that neither ident nor rig imports the other). Its steps:
+
+1. **seed**: per row abar_j, three runs that bracket the tongue whatever the
+   truth within the stated ranges: below the lowest predicted lower edge,
+   in the middle, above the highest upper edge (the nominal sampled edges,
+   `stability.sampled_boundaries`, at every delay 0..delay_max, moved out by
+   the relative range of f_r and a margin);
+2. **bracket**: bisection of the widest bracket of an edge (neighbouring
+   runs of a row on opposite sides) until every edge is bracketed to
+   ``bracket`` in wbar: the likelihood is then well posed;
+3. **d-optimal**: the fit (`fit_tongue`, warm-started from the last one) and
+   `next_point` among candidates about the edges it predicts: the run that
+   maximises ln det(P + I(x)) on (f_r, beta).
+
+It stops when the fit's sigmas are at or below the targets (each target
+given; with none, only the budget stops the campaign).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from stability.sampled import sampled_boundaries
+
+from .tongue_fit import (
+    STATES,
+    TongueData,
+    TongueFit,
+    _inside,
+    edge_points,
+    fit_tongue,
+    next_point,
+)
+
+__all__ = ["DesignStep", "TongueDesign"]
+
+
+@dataclass(frozen=True)
+class DesignStep:
+    """One update of the design and its choice.
+
+    Attributes
+    ----------
+    wbar, abar : float or None
+        The next run (None when ``stop`` or no run is left).
+    phase : str
+        "seed", "bracket", "d-optimal" or "final" (no run left or targets met).
+    stop : bool
+        The targets are met.
+    fit : TongueFit or None
+        The fit of this update (None in the seed phase or when it failed).
+    fit_error : str or None
+        Why there is no fit.
+    elapsed_s : float
+        Time of the update and the choice [s].
+    runs : int
+        Runs the update used.
+    """
+
+    wbar: float | None
+    abar: float | None
+    phase: str
+    stop: bool
+    fit: TongueFit | None
+    fit_error: str | None
+    elapsed_s: float
+    runs: int
+
+    def to_dict(self) -> dict:
+        """The journal's update: point, phase, estimate and sigmas (None where undefined)."""
+
+        def num(x):
+            return None if x is None or not math.isfinite(x) else float(x)
+
+        f = self.fit
+        return {
+            "phase": self.phase,
+            "wbar": num(self.wbar),
+            "abar": num(self.abar),
+            "stop": self.stop,
+            "runs": self.runs,
+            "f_r": None if f is None else num(f.f_r),
+            "f_r_sigma": None if f is None else num(f.f_r_sigma),
+            "beta": None if f is None else num(f.beta),
+            "beta_sigma": None if f is None else num(f.beta_sigma),
+            "delay_steps": None if f is None else int(f.delay_steps),
+            "edge_width": None if f is None else num(f.edge_width),
+            "log_likelihood": None if f is None else num(f.log_likelihood),
+            "fit_error": self.fit_error,
+            "elapsed_s": round(self.elapsed_s, 4),
+        }
+
+
+class TongueDesign:
+    """The chooser of an adaptive identification campaign (module docstring).
+
+    Parameters
+    ----------
+    beta_nominal, f_r_nominal, dt_s : float
+        The virtual pendulum's parameters [1/s], [Hz], [s].
+    rows : sequence of float
+        Nominal couplings abar of the runs (default 0.25 and 0.4: two rows
+        above the tip, whose four edges fix f_r, beta and the delay).
+    delay_max : int
+        Delays 0..delay_max [loop steps] tried by the fit.
+    f_r_range : float
+        Relative range of the true f_r about the nominal that the seed must
+        bracket (default 0.05).
+    margin : float
+        Extra margin of the seed runs beyond the predicted edges [wbar]
+        (beta off by half widens or narrows a row by a few hundredths).
+    bracket : float
+        Bisect until every edge is bracketed to this [wbar].
+    target_sigma_fr, target_sigma_beta : float, optional
+        Stop when f_r_sigma [Hz] and beta_sigma [1/s] are at or below these.
+    n_candidates : int
+        Candidates per predicted edge for the D-optimal choice.
+    evidence : {"growth", "labels"}
+        What mixed runs count for in the fit (`fit_tongue`); "growth" asks
+        for runs started near rest (phi0 of a few hundredths of a rad).
+    fit_options : dict, optional
+        More keywords of `fit_tongue`.
+    """
+
+    def __init__(
+        self,
+        beta_nominal: float,
+        f_r_nominal: float,
+        dt_s: float,
+        *,
+        rows=(0.25, 0.4),
+        delay_max: int = 2,
+        f_r_range: float = 0.05,
+        margin: float = 0.03,
+        bracket: float = 0.03,
+        target_sigma_fr: float | None = None,
+        target_sigma_beta: float | None = None,
+        n_candidates: int = 13,
+        evidence: str = "growth",
+        fit_options: dict | None = None,
+    ):
+        self.beta_nominal, self.f_r_nominal, self.dt_s = (
+            float(beta_nominal),
+            float(f_r_nominal),
+            float(dt_s),
+        )
+        self.rows = np.atleast_1d(np.asarray(rows, float))
+        if self.rows.size == 0 or not np.all(np.isfinite(self.rows) & (self.rows > 0)):
+            raise ValueError(f"rows: expected couplings abar > 0, found {list(self.rows)}")
+        for name, v in (("target-sigma-fr", target_sigma_fr), ("target-sigma-beta", target_sigma_beta)):
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a number > 0, found {v!r}")
+        if not 0 < f_r_range < 0.5:
+            raise ValueError(f"f_r_range: expected 0 < range < 0.5, found {f_r_range!r}")
+        self.delay_max = int(delay_max)
+        self.f_r_range = float(f_r_range)
+        self.margin = float(margin)
+        self.bracket = float(bracket)
+        self.target_sigma_fr = target_sigma_fr
+        self.target_sigma_beta = target_sigma_beta
+        self.n_candidates = int(n_candidates)
+        self.evidence = evidence
+        self.fit_options = dict(fit_options or {})
+        self._last: TongueFit | None = None
+        self.seed = self._seed_points()
+
+    def _seed_points(self) -> list:
+        lows, highs = [], []
+        for d in range(self.delay_max + 1):
+            b = sampled_boundaries(
+                self.rows, self.beta_nominal, self.f_r_nominal, self.dt_s, delay_steps=d
+            )
+            lows.append(b.wbar_low)
+            highs.append(b.wbar_high)
+        lo, hi = np.array(lows), np.array(highs)
+        pts = []
+        for j, a in enumerate(self.rows):
+            if not np.all(np.isfinite(lo[:, j])) or not np.all(np.isfinite(hi[:, j])):
+                raise ValueError(
+                    f"rows: abar = {a:g} is below the nominal tongue's tip at some delay "
+                    f"0..{self.delay_max}; expected rows with two edges"
+                )
+            w_lo = float(np.min(lo[:, j])) * (1 - self.f_r_range) - self.margin
+            w_hi = float(np.max(hi[:, j])) * (1 + self.f_r_range) + self.margin
+            mid = 0.5 * float(lo[0, j] + hi[0, j])
+            pts += [(w_lo, float(a)), (mid, float(a)), (w_hi, float(a))]
+        return pts
+
+    def _brackets(self, data: TongueData) -> list:
+        """Per row and edge the bracket (w_out, w_in) of neighbouring runs on opposite sides."""
+        inside = _inside(
+            data.state, data.growth_per_s, data.growth_se_per_s, self.evidence, data.X_rad
+        )
+        out = []
+        for a in self.rows:
+            m = np.isclose(data.abar, a)
+            o = np.argsort(data.wbar[m])
+            w, ins = data.wbar[m][o], inside[m][o]
+            flips = np.nonzero(ins[1:] != ins[:-1])[0]
+            if flips.size == 0:
+                # no edge seen yet in this row: the widest gap of its runs
+                if w.size >= 2:
+                    k = int(np.argmax(np.diff(w)))
+                    out.append((float(w[k]), float(w[k + 1]), float(a)))
+                continue
+            for k in {int(flips[0]), int(flips[-1])}:
+                out.append((float(w[k]), float(w[k + 1]), float(a)))
+        return out
+
+    def step(
+        self, wbar, abar, state, growth_per_s=None, growth_se_per_s=None, remaining=1, X_rad=None
+    ):
+        """Update on the runs so far and choose the next one.
+
+        Parameters
+        ----------
+        wbar, abar : array_like, shape (n,)
+            Nominal points of the runs made.
+        state : array_like of str, shape (n,)
+            Their final states (runs without one are left out by the caller).
+        growth_per_s, growth_se_per_s : array_like, shape (n,), optional
+            Growth rates and SEs [1/s] (NaN where undefined).
+        remaining : int
+            Runs left in the budget (0: update only).
+        X_rad : array_like, shape (n,), optional
+            The paper's X of each run [rad] (`TongueData`).
+
+        Returns
+        -------
+        DesignStep
+        """
+        t0 = time.perf_counter()
+        w = np.atleast_1d(np.asarray(wbar, float))
+        n = w.size
+        if n < len(self.seed) and remaining > 0:
+            done = {(round(x, 9), round(y, 9)) for x, y in zip(w, np.atleast_1d(abar))}
+            for p in self.seed:
+                if (round(p[0], 9), round(p[1], 9)) not in done:
+                    return DesignStep(
+                        p[0], p[1], "seed", False, None, None, time.perf_counter() - t0, n
+                    )
+        data = None
+        if n:
+            st = [s if s in STATES else "undetermined" for s in np.atleast_1d(state)]
+            data = TongueData(
+                w,
+                abar,
+                st,
+                growth_per_s,
+                growth_se_per_s,
+                self.beta_nominal,
+                self.f_r_nominal,
+                self.dt_s,
+                X_rad=X_rad,
+            )
+        fit, err = None, None
+        if data is not None:
+            try:
+                start = None if self._last is None else self._last.u_by_delay
+                fit = fit_tongue(
+                    data,
+                    delay_max=self.delay_max,
+                    start=start,
+                    evidence=self.evidence,
+                    **self.fit_options,
+                )
+            except ValueError as exc:
+                err = str(exc)
+        ok = (
+            fit is not None
+            and fit.converged
+            and math.isfinite(fit.f_r_sigma)
+            and math.isfinite(fit.beta_sigma)
+            and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
+        )
+        # a fit off the plausible range is no warm start (the next one starts from the grid)
+        self._last = fit if ok else None
+        targets = [t for t in (self.target_sigma_fr, self.target_sigma_beta) if t is not None]
+        met = (
+            ok
+            and bool(targets)
+            and (self.target_sigma_fr is None or fit.f_r_sigma <= self.target_sigma_fr)
+            and (self.target_sigma_beta is None or fit.beta_sigma <= self.target_sigma_beta)
+        )
+        if met or remaining <= 0:
+            return DesignStep(None, None, "final", met, fit, err, time.perf_counter() - t0, n)
+        br = [] if data is None else self._brackets(data)
+        wide = [b for b in br if abs(b[1] - b[0]) > self.bracket]
+        if wide or not ok:
+            pool = wide or br
+            if pool:
+                b = max(pool, key=lambda b: abs(b[1] - b[0]))
+                return DesignStep(
+                    0.5 * (b[0] + b[1]), b[2], "bracket", False, fit, err, time.perf_counter() - t0, n
+                )
+        # the D-optimal run among candidates about the predicted edges
+        e_w, e_a = edge_points(fit, self.rows, offsets=(0.0,))
+        if e_w.size == 0:  # no edge at the estimate in any row: bisect instead
+            b = max(br, key=lambda b: abs(b[1] - b[0]))
+            return DesignStep(
+                0.5 * (b[0] + b[1]), b[2], "bracket", False, fit, err, time.perf_counter() - t0, n
+            )
+        s = max(fit.edge_width, fit.f_r_sigma / fit.f_r * float(np.max(e_w)), 1e-3)
+        off = s * np.linspace(-3.0, 3.0, self.n_candidates)
+        cw = (e_w[:, None] + off[None, :]).ravel()
+        ca = np.repeat(e_a, off.size)
+        c = next_point(fit, cw, ca)
+        return DesignStep(
+            c["wbar"], c["abar"], "d-optimal", False, fit, err, time.perf_counter() - t0, n
+        )
