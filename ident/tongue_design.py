@@ -155,7 +155,10 @@ class TongueDesign:
         self.rows = np.atleast_1d(np.asarray(rows, float))
         if self.rows.size == 0 or not np.all(np.isfinite(self.rows) & (self.rows > 0)):
             raise ValueError(f"rows: expected couplings abar > 0, found {list(self.rows)}")
-        for name, v in (("target-sigma-fr", target_sigma_fr), ("target-sigma-beta", target_sigma_beta)):
+        for name, v in (
+            ("target-sigma-fr", target_sigma_fr),
+            ("target-sigma-beta", target_sigma_beta),
+        ):
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a number > 0, found {v!r}")
         if not 0 < f_r_range < 0.5:
@@ -299,7 +302,14 @@ class TongueDesign:
             if pool:
                 b = max(pool, key=lambda b: abs(b[1] - b[0]))
                 return DesignStep(
-                    0.5 * (b[0] + b[1]), b[2], "bracket", False, fit, err, time.perf_counter() - t0, n
+                    0.5 * (b[0] + b[1]),
+                    b[2],
+                    "bracket",
+                    False,
+                    fit,
+                    err,
+                    time.perf_counter() - t0,
+                    n,
                 )
         # the D-optimal run among candidates about the predicted edges
         e_w, e_a = edge_points(fit, self.rows, offsets=(0.0,))

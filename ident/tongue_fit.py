@@ -43,13 +43,14 @@ eqs. (1)-(3) and the closing remark on identification from the tongue.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import ndtr
 
-from stability.sampled import sampled_boundaries, sampled_edges_many
+from stability.sampled import sampled_boundaries, sampled_edges_many, spectral_radius_many
 
 __all__ = [
     "SATURATED_RAD",
@@ -259,6 +260,13 @@ class TongueFit:
         }
 
 
+@functools.lru_cache(maxsize=16)
+def _reference_edges(lo, hi, beta, f_r, dt, delay, wbar_max):
+    """Sampled edges at the nominal parameters on 12 rows from lo to hi (cached)."""
+    a = np.geomspace(lo, hi, 12)
+    return sampled_boundaries(a, beta, f_r, dt, delay_steps=delay, wbar_max=wbar_max)
+
+
 class _Model:
     """The likelihood of one data set at one delay, for many parameter vectors u at once."""
 
@@ -276,6 +284,10 @@ class _Model:
         self.und = _by_growth(st, g, se, evidence, data.X_rad[keep])
         self.inside = np.isin(st, ("mixed", "runaway")) & ~self.und
         self.outside = st == "dual"
+        # evidence "growth": the runs of und enter by their growth rate itself (a Gaussian
+        # about the rest state's ln(rho) / dt), the others by their labels
+        self.gauss = self.und if evidence == "growth" else np.zeros(st.size, bool)
+        self.g, self.se = g, se
         self.q = np.where(
             self.und, ndtr(np.where(self.und, g / np.where(se > 0, se, 1.0), 0.0)), 0.5
         )
@@ -287,17 +299,19 @@ class _Model:
     def _reference(self):
         # the sampled edges at the nominal parameters over the rows' range (a_r scales of
         # 1/2 to 2 included): only the starting guesses of the Newton lanes, computed once
+        # for a campaign (`_reference_edges` keeps the last few)
         if self._ref is None:
             d = self.d
             lo = max(self.rows.min(), 1e-3) / 2
-            a = np.geomspace(lo, max(self.rows.max(), lo) * 2.0, 12)
-            self._ref = sampled_boundaries(
-                a,
+            hi = max(self.rows.max(), lo) * 2.0
+            self._ref = _reference_edges(
+                round(lo, 3),
+                round(hi, 3),
                 d.beta_nominal,
                 d.f_r_nominal,
                 d.dt_s,
-                delay_steps=self.delay,
-                wbar_max=self.wbar_max,
+                self.delay,
+                self.wbar_max,
             )
         return self._ref
 
@@ -309,8 +323,40 @@ class _Model:
         lik = np.where(
             self.inside, p_lab, np.where(self.outside, 1.0 - p_lab, q * p + (1 - q) * (1 - p))
         )
-        out = -np.sum(np.log(lik), axis=1)
+        out = -np.sum(np.log(lik[:, ~self.gauss]), axis=1)
+        if self.gauss.any():
+            out = out + self._nll_growth(U, ok)
         return np.where(ok, out, np.inf)
+
+    def _nll_growth(self, U, ok) -> np.ndarray:
+        """-ln L of the runs that enter by their growth rate, at each row of U (inf where not ok).
+
+        g_i ~ (1 - eps) N(gth_i, se_i^2 + s0^2 + (c gth_i)^2) + eps U(-G/2, G/2), gth_i =
+        ln(rho_i) / dt, rho_i of the loop Jacobian at the run's true point
+        (`stability.spectral_radius_many`), s0 = `GROWTH_MODEL_SE` and c =
+        `GROWTH_MODEL_REL` for what linear theory leaves out, G = 1 1/s.
+        """
+        d = self.d
+        out = np.full(U.shape[0], np.inf)
+        idx = np.nonzero(ok)[0]
+        if idx.size == 0:
+            return out
+        u = U[idx]
+        f = d.f_r_nominal * (1.0 + u[:, 0])
+        br = d.beta_nominal * np.exp(u[:, 1])
+        s = np.exp(u[:, 2])
+        m = self.gauss
+        wt = self.w[m][None, :] * (d.f_r_nominal / f)[:, None]
+        at = np.broadcast_to(self.rows[self.row[m]][None, :] * np.sqrt(s)[:, None], wt.shape)
+        rho = spectral_radius_many(
+            wt, at, d.beta_nominal, f[:, None], d.dt_s, delay_steps=self.delay, beta_r=br[:, None]
+        )
+        gth = np.log(rho) / d.dt_s
+        var = self.se[m] ** 2 + GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2
+        dens = np.exp(-0.5 * (self.g[m] - gth) ** 2 / var) / np.sqrt(2 * math.pi * var)
+        eps = self.lapse
+        out[idx] = -np.sum(np.log((1 - eps) * dens + eps), axis=1)
+        return out
 
     def prob(self, U):
         """p_in and p_lab of every run at each row of U: (p, p_lab, ok), shapes (k, n), (k,)."""
@@ -358,6 +404,14 @@ class _Model:
 #: what a run's growth rate counts for (`fit_tongue`'s ``evidence``)
 EVIDENCE = ("labels", "growth")
 
+
+#: model error of the growth rate predicted by linear theory [1/s] (evidence "growth"): beside
+#: the classifier's SE, what the linearisation leaves out (friction beyond linear, transients)
+GROWTH_MODEL_SE = 2e-3
+#: and its relative part: started at phi0 = 0.03 rad, runs with X of 0.05-0.1 rad measure
+#: 70-95 % of ln(rho) / dt (their growth slows as they approach their limit cycle), runs of
+#: smaller X 90-110 % (sim backend, abar 0.25 and 0.4, beta 0.6 1/s, f_r 1.6 Hz, delay 1)
+GROWTH_MODEL_REL = 0.25
 
 #: with evidence "growth", a mixed run of X at least this [rad] counts as inside by its label:
 #: started at phi0 = 0.03 rad, runs within 0.01 of an edge reach X of 0.01-0.07 rad in 45 s,
@@ -536,10 +590,14 @@ def fit_tongue(
         L / sqrt(12), a probit of width L/2 one of about the same size).
     evidence : {"labels", "growth"}
         What mixed runs count for. "labels": their label (inside);
-        "growth": like undetermined runs, the sign of their growth rate
-        (q = Phi(g / se)) whenever they have one and their X is below
-        `SATURATED_RAD` (a locked run grown to its limit cycle keeps its
-        label). Runs started near rest
+        "growth": mixed and undetermined runs with a growth rate and its
+        SE, and X below `SATURATED_RAD` (a locked run grown to its limit
+        cycle keeps its label), enter by the growth rate itself, a Gaussian
+        about the rest state's growth rate ln(rho(M)) / dt at the run's true
+        point (variance se^2 + `GROWTH_MODEL_SE`^2 + (`GROWTH_MODEL_REL`
+        times the predicted rate)^2, mixed with the lapse
+        rate over 1 1/s); dual and runaway runs and the saturated ones by
+        their labels. Runs started near rest
         (a small phi0) measure the rest state's own growth rate, whose sign
         says the side of the edge (rho(M) > 1 inside) even where a 45 s
         label does not: near an edge the classifier calls "mixed" every run
@@ -585,9 +643,7 @@ def fit_tongue(
             f"runs: all {n_used} runs are {side}; the edges are not bracketed: "
             "expected runs on both sides of the tongue's edge"
         )
-    w_min = (
-        _width_floor(data, keep, evidence) if edge_width_min is None else float(edge_width_min)
-    )
+    w_min = _width_floor(data, keep, evidence) if edge_width_min is None else float(edge_width_min)
     if not (math.isfinite(w_min) and 0 <= w_min < _W_MAX):
         raise ValueError(f"edge-width-min: expected 0 <= w < {_W_MAX}, found {w_min!r}")
     results = {}

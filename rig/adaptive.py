@@ -355,7 +355,11 @@ def read_adaptive(path) -> AdaptiveJournal:
         runs.append(r)
     stops = [x for x in lines if x["event"] == "stop"]
     return AdaptiveJournal(
-        lines[0].get("campaign", {}), choices, tuple(runs), stops[-1] if stops else None, tuple(notes)
+        lines[0].get("campaign", {}),
+        choices,
+        tuple(runs),
+        stops[-1] if stops else None,
+        tuple(notes),
     )
 
 
@@ -435,7 +439,9 @@ def adaptive_campaign(
         if not force:
             raise FileExistsError(f"{folder}: exists; expected --force to replace it or --resume")
         if not is_adaptive_campaign(folder):
-            raise FileExistsError(f"{folder}: not an adaptive campaign; --force replaces only those")
+            raise FileExistsError(
+                f"{folder}: not an adaptive campaign; --force replaces only those"
+            )
         shutil.rmtree(folder)
     runs: list = []
     choices: list = []
@@ -482,9 +488,7 @@ def adaptive_campaign(
                 update = dict(choice.update)
                 if remaining <= 0 or choice.stop:
                     stopped = "targets" if choice.stop else "budget"
-                    journal.write(
-                        {"event": "stop", "reason": stopped, "runs": k, "update": update}
-                    )
+                    journal.write({"event": "stop", "reason": stopped, "runs": k, "update": update})
                     break
                 w, a = choice.wbar, choice.abar
                 if not (

@@ -67,6 +67,7 @@ __all__ = [
     "sampled_sensitivities",
     "SampledEdges",
     "sampled_edges_many",
+    "spectral_radius_many",
 ]
 
 _H = 1e-7
@@ -860,3 +861,49 @@ def sampled_edges_many(
     outside = ~((hi >= wbar_min) & (hi <= wbar_max))
     hi[outside] = np.nan
     return SampledEdges(a, b.copy(), f.copy(), lo, hi, float(dt), int(delay_steps), n_fb)
+
+
+def spectral_radius_many(
+    wbar, abar, beta, f_r, dt=PAPER.dt_s, *, delay_steps=0, velocity="state", beta_r=None
+) -> np.ndarray:
+    """rho(M) of the loop Jacobian at many points and parameter sets at once.
+
+    The rest state's multipliers per step: ln(rho) / dt is the growth rate
+    [1/s] of a small oscillation about rest (> 0 inside the sampled tongue),
+    the quantity a run started near rest measures with its envelope.
+
+    Parameters
+    ----------
+    wbar, abar, beta, f_r : array_like
+        Broadcast together to one shape: frequency ratio omega_v / omega_r,
+        coupling, damping [1/s] (> 0) and natural frequency [Hz] (> 0).
+    dt : float
+        Loop period [s].
+    delay_steps : int
+        Output delay [steps] (the same for all points).
+    velocity : {"state", "difference"}
+    beta_r : array_like, optional
+        The real pendulum's damping [1/s] (default beta), broadcast likewise.
+
+    Returns
+    -------
+    ndarray
+        rho(M) of each point, the broadcast shape.
+    """
+    check_positive("dt", dt)
+    arrs = [np.asarray(x, dtype=float) for x in (wbar, abar, beta, f_r)]
+    arrs.append(arrs[2] if beta_r is None else np.asarray(beta_r, dtype=float))
+    w, a, b, f, br = np.broadcast_arrays(*arrs)
+    shape = w.shape
+    w, a, b, f, br = (np.ascontiguousarray(x, dtype=float).ravel() for x in (w, a, b, f, br))
+    if np.any(b < 0) or np.any(br < 0) or np.any(f <= 0):
+        raise ValueError("beta, f_r: expected beta >= 0 and f_r > 0 at every point")
+    base = _params(1.0, 0.0, 1.0, 1.0, dt, delay_steps, velocity)
+    ps = np.tile(parameter_vector(base, linear=True), (w.size, 1))
+    w0 = 2 * math.pi * f
+    ps[:, PAR_BETA_V] = b
+    ps[:, PAR_BETA_R] = br
+    ps[:, PAR_OMEGA_R2] = w0 * w0
+    ps[:, PAR_AV] = a
+    ps[:, PAR_AR] = a
+    return _rho_at(ps, w0 * w0, w).reshape(shape)
