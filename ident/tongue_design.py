@@ -16,8 +16,10 @@ that neither ident nor rig imports the other). Its steps:
    `next_point` among candidates about the edges it predicts: the run that
    maximises ln det(P + I(x)) on (f_r, beta).
 
-It stops when the fit's sigmas are at or below the targets (each target
-given; with none, only the budget stops the campaign).
+It stops when every edge is bracketed, the delay is decided (its ln L ahead
+of every other delay's by ``delay_margin``) and the fit's sigmas are at or below
+the targets (each target given; with none, only the budget stops the
+campaign). No fit is made before the edges are bracketed.
 """
 
 from __future__ import annotations
@@ -126,6 +128,9 @@ class TongueDesign:
     evidence : {"growth", "labels"}
         What mixed runs count for in the fit (`fit_tongue`); "growth" asks
         for runs started near rest (phi0 of a few hundredths of a rad).
+    delay_margin : float
+        The targets count as met only when the chosen delay's ln L exceeds
+        every other delay's by this much (3: a likelihood ratio of 20).
     fit_options : dict, optional
         More keywords of `fit_tongue`.
     """
@@ -145,6 +150,7 @@ class TongueDesign:
         target_sigma_beta: float | None = None,
         n_candidates: int = 13,
         evidence: str = "growth",
+        delay_margin: float = 3.0,
         fit_options: dict | None = None,
     ):
         self.beta_nominal, self.f_r_nominal, self.dt_s = (
@@ -171,6 +177,7 @@ class TongueDesign:
         self.target_sigma_beta = target_sigma_beta
         self.n_candidates = int(n_candidates)
         self.evidence = evidence
+        self.delay_margin = float(delay_margin)
         self.fit_options = dict(fit_options or {})
         self._last: TongueFit | None = None
         self.seed = self._seed_points()
@@ -198,7 +205,10 @@ class TongueDesign:
         return pts
 
     def _brackets(self, data: TongueData) -> list:
-        """Per row and edge the bracket (w_out, w_in) of neighbouring runs on opposite sides."""
+        """Per row and edge the bracket (w_a, w_b, abar, True) of neighbours on opposite sides.
+
+        A row without a change of side gives its widest gap (w_a, w_b, abar, False).
+        """
         inside = _inside(
             data.state, data.growth_per_s, data.growth_se_per_s, self.evidence, data.X_rad
         )
@@ -212,10 +222,10 @@ class TongueDesign:
                 # no edge seen yet in this row: the widest gap of its runs
                 if w.size >= 2:
                     k = int(np.argmax(np.diff(w)))
-                    out.append((float(w[k]), float(w[k + 1]), float(a)))
+                    out.append((float(w[k]), float(w[k + 1]), float(a), False))
                 continue
-            for k in {int(flips[0]), int(flips[-1])}:
-                out.append((float(w[k]), float(w[k + 1]), float(a)))
+            for k in sorted({int(flips[0]), int(flips[-1])}):
+                out.append((float(w[k]), float(w[k + 1]), float(a), True))
         return out
 
     def step(
@@ -244,7 +254,7 @@ class TongueDesign:
         w = np.atleast_1d(np.asarray(wbar, float))
         n = w.size
         if n < len(self.seed) and remaining > 0:
-            done = {(round(x, 9), round(y, 9)) for x, y in zip(w, np.atleast_1d(abar))}
+            done = {(round(x, 9), round(y, 9)) for x, y in zip(w, np.atleast_1d(abar), strict=True)}
             for p in self.seed:
                 if (round(p[0], 9), round(p[1], 9)) not in done:
                     return DesignStep(
@@ -264,6 +274,19 @@ class TongueDesign:
                 self.dt_s,
                 X_rad=X_rad,
             )
+        br = [] if data is None else self._brackets(data)
+        wide = [b for b in br if abs(b[1] - b[0]) > self.bracket or not b[3]]
+        complete = not wide and sum(b[3] for b in br) >= 2 * self.rows.size
+
+        def bisect(fit, err):
+            b = max(wide or br, key=lambda b: abs(b[1] - b[0]))
+            return DesignStep(
+                0.5 * (b[0] + b[1]), b[2], "bracket", False, fit, err, time.perf_counter() - t0, n
+            )
+
+        if not complete and remaining > 0 and br:
+            # bisection first: a likelihood on a few unbracketed runs is not worth its time
+            return bisect(None, "edges not yet bracketed")
         fit, err = None, None
         if data is not None:
             try:
@@ -287,37 +310,24 @@ class TongueDesign:
         # a fit off the plausible range is no warm start (the next one starts from the grid)
         self._last = fit if ok else None
         targets = [t for t in (self.target_sigma_fr, self.target_sigma_beta) if t is not None]
+        lls = sorted(fit.log_likelihood_by_delay.values(), reverse=True) if ok else []
+        decisive = len(lls) < 2 or lls[0] - lls[1] >= self.delay_margin
         met = (
             ok
+            and complete
+            and decisive
             and bool(targets)
             and (self.target_sigma_fr is None or fit.f_r_sigma <= self.target_sigma_fr)
             and (self.target_sigma_beta is None or fit.beta_sigma <= self.target_sigma_beta)
         )
         if met or remaining <= 0:
             return DesignStep(None, None, "final", met, fit, err, time.perf_counter() - t0, n)
-        br = [] if data is None else self._brackets(data)
-        wide = [b for b in br if abs(b[1] - b[0]) > self.bracket]
-        if wide or not ok:
-            pool = wide or br
-            if pool:
-                b = max(pool, key=lambda b: abs(b[1] - b[0]))
-                return DesignStep(
-                    0.5 * (b[0] + b[1]),
-                    b[2],
-                    "bracket",
-                    False,
-                    fit,
-                    err,
-                    time.perf_counter() - t0,
-                    n,
-                )
+        if not ok:
+            return bisect(fit, err or "the fit has no defined sigmas yet")
         # the D-optimal run among candidates about the predicted edges
         e_w, e_a = edge_points(fit, self.rows, offsets=(0.0,))
         if e_w.size == 0:  # no edge at the estimate in any row: bisect instead
-            b = max(br, key=lambda b: abs(b[1] - b[0]))
-            return DesignStep(
-                0.5 * (b[0] + b[1]), b[2], "bracket", False, fit, err, time.perf_counter() - t0, n
-            )
+            return bisect(fit, "no edge at the estimate")
         s = max(fit.edge_width, fit.f_r_sigma / fit.f_r * float(np.max(e_w)), 1e-3)
         off = s * np.linspace(-3.0, 3.0, self.n_candidates)
         cw = (e_w[:, None] + off[None, :]).ravel()

@@ -21,11 +21,13 @@ is ignored.
     First line: the campaign's identity (`AdaptiveSpec.identity`: backend,
     nominal parameters, duration, phi0, a_r, the sim backend's realism). A
     resumed campaign must have the same identity.
-``{"event": "choice", "index": k, "wbar": w, "abar": a, "a_v": ..., "a_r": ..., "record": "runs/run-000k.csv", "update": {...}}``
+``{"event": "choice", "index": k, "wbar": w, "abar": a, "a_v": ..., "a_r": ...,``
+``"record": "runs/run-000k.csv", "update": {...}}``
     Written before run k starts: the point the chooser chose and what its
     update after run k - 1 found (the chooser's own facts, e.g. the current
     estimate and its sigmas).
-``{"event": "run", "index": k, "state": ..., "X_rad": ..., "growth_per_s": ..., "growth_se_per_s": ...}``
+``{"event": "run", "index": k, "state": ..., "X_rad": ..., "growth_per_s": ...,``
+``"growth_se_per_s": ...}``
     Written after run k's record closed: a copy of its final state, for
     readers of the journal alone. The record is the authority (its sidecar's
     ``final_state``): the runs are the records.

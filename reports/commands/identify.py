@@ -21,7 +21,8 @@ from stability import (
     provenance,
 )
 
-from .._common import UsageError, check_output, dump_json
+from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
+from .._params import add_realism_flags, realism_given, rig_of, sim_options, whole
 
 HELP = "identify f_r, beta and the delay from coupled runs (the tongue's edges)"
 
@@ -39,6 +40,10 @@ EXAMPLES = """\
 examples:
   interreality identify --campaign sweeps/band.zarr
   interreality identify --campaign a.zarr --campaign b.zarr --delay-max 3 --out cal.json --json
+  interreality identify --adaptive --budget 40 --target-sigma-fr 0.003 --true-fr 1.6 \\
+      --true-beta 0.6 --actuator-delay 1 --noise 0.002 --counts-per-rev 4096 --seed 1
+  interreality identify --adaptive --budget 30 --backend serial:/dev/ttyACM0 --rig rig.toml \\
+      --decay-calibration cal.json
 """
 
 
@@ -47,9 +52,9 @@ def add_parser(p) -> None:
     p.add_argument(
         "--campaign",
         action="append",
-        required=True,
         metavar="PATH",
-        help="sweep store or campaign folder (Zarr or NetCDF); may be repeated (required)",
+        help="sweep store, campaign folder or adaptive campaign (Zarr, NetCDF or a folder with "
+        "journal.jsonl); may be repeated (required unless --adaptive)",
     )
     p.add_argument(
         "--delay-max", default="2", help="largest actuator delay tried [loop steps] (default 2)"
@@ -57,66 +62,171 @@ def add_parser(p) -> None:
     p.add_argument(
         "--fit-ar-scale", action="store_true", help="estimate the lever's a_r over its nominal"
     )
+    p.add_argument(
+        "--evidence",
+        choices=("labels", "growth"),
+        help="what mixed runs count for: their label, or their growth rate against the rest "
+        "state's (runs started near rest) (default: growth with --adaptive, else labels)",
+    )
+    p.add_argument(
+        "--decay-calibration",
+        metavar="FILE",
+        help="a decay calibration (interreality calibrate) to compare with, in sigmas "
+        "(default: none)",
+    )
+    g = p.add_argument_group("adaptive campaign (each next run chosen by the design)")
+    g.add_argument(
+        "--adaptive",
+        action="store_true",
+        help="run an adaptive campaign: each run at the point that most reduces the "
+        "uncertainty of f_r and beta (D-optimal), until the targets or the budget",
+    )
+    g.add_argument("--budget", help="largest number of runs of the campaign [runs]")
+    g.add_argument(
+        "--backend", default="sim", help="sim (simulated, with the realism flags) or serial:PORT"
+    )
+    g.add_argument(
+        "--rig", metavar="FILE", help="rig description: the lever's a_r and limits (default: none)"
+    )
+    g.add_argument("--target-sigma-fr", help="stop when sigma(f_r) is at most this [Hz]")
+    g.add_argument("--target-sigma-beta", help="stop when sigma(beta) is at most this [1/s]")
+    g.add_argument(
+        "--abar",
+        default="0.25:0.4:2",
+        help="the rows of the campaign [dimensionless], START:STOP:COUNT or one number "
+        "(default 0.25:0.4:2)",
+    )
+    g.add_argument(
+        "--ar",
+        help="the lever's nominal a_r, a_v = abar^2 / a_r [dimensionless] (default: the rig "
+        "file's, else the built-in rig's)",
+    )
+    g.add_argument("--beta", help="the virtual pendulum's damping [1/s] (default 0.45)")
+    g.add_argument("--fr", help="the nominal natural frequency [Hz] (default 1.57)")
+    g.add_argument("--dt", help="loop period [s] (default 0.035)")
+    g.add_argument("--duration", help="length of each run [s] (default 45)")
+    g.add_argument(
+        "--phi0",
+        default="0.03",
+        help="initial virtual angle [rad] (default 0.03: near rest, so that a run's growth "
+        "rate is the rest state's)",
+    )
+    g.add_argument("--seed", help="seed of the sim backend's noise (run k: seed + k)")
+    g.add_argument(
+        "--max-overruns",
+        help="consecutive late replies tolerated per run on a serial device (default 5)",
+    )
+    g.add_argument(
+        "--campaign-out",
+        metavar="DIR",
+        help="the adaptive campaign's folder (default: campaigns/<time>-adaptive)",
+    )
+    g.add_argument("--resume", action="store_true", help="go on with --campaign-out's campaign")
+    add_realism_flags(p)
     p.add_argument("--out", metavar="FILE", help="calibration file (default calibrations/...)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
-def read_runs(paths) -> dict:
-    """The coupled runs of sweep stores as plain arrays (the input of `ident.TongueData`).
+def _adaptive_runs(path: Path) -> dict:
+    """The runs of an adaptive campaign's folder, as `read_runs` gives them."""
+    from rig import read_adaptive
 
-    Raises
-    ------
-    UsageError
-        A path that is not a sweep store, or stores made with other nominal
-        parameters.
-    """
+    try:
+        j = read_adaptive(path)
+    except ValueError as exc:
+        raise UsageError(f"--campaign: {exc}") from exc
+    c = j.campaign
+    runs = [r for r in j.runs if r.state is not None]
+
+    def num(v):
+        return float("nan") if v is None else float(v)
+
+    return {
+        "wbar": [r.wbar for r in runs],
+        "abar": [r.abar for r in runs],
+        "state": [r.state for r in runs],
+        "g": [num(r.growth_per_s) for r in runs],
+        "se": [num(r.growth_se_per_s) for r in runs],
+        "X": [num(r.X_rad) for r in runs],
+        "nominal": (float(c["beta"]), float(c["f_r"]), float(c["dt"])),
+        "a_r": {float(c["a_r"])},
+    }
+
+
+def _store_runs(path: Path) -> dict:
+    """The runs of a sweep store or campaign folder, as `read_runs` gives them."""
     import numpy as np
 
     from rig import ClassifierConfig, classify_series, open_sweep, read_record
 
     names = {0: "dual", 1: "mixed", 2: "undetermined", 3: "runaway"}
-    cols = {k: [] for k in ("wbar", "abar", "state", "g", "se")}
+    cols = {k: [] for k in ("wbar", "abar", "state", "g", "se", "X")}
+    try:
+        ds = open_sweep(path)
+        par = (float(ds.attrs["beta"]), float(ds.attrs["f_r"]), float(ds.attrs["dt"]))
+        st = np.asarray(ds["state"].values)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UsageError(
+            f"--campaign: {path}: expected a sweep store or campaign folder ({exc})"
+        ) from exc
+    runs = path.with_name(path.name + ".runs")
+    cfg = ClassifierConfig.for_loop(par[2], par[1])
+    for i, a in enumerate(ds["abar"].values):
+        for j, w in enumerate(ds["wbar"].values):
+            if st[i, j] < 0:
+                continue
+            g = float(ds["growth_per_s"].values[i, j])
+            se = float("nan")
+            rec = runs / f"a{i:03d}-w{j:03d}.csv"
+            if names[int(st[i, j])] in ("undetermined", "mixed") and rec.exists():
+                r = read_record(rec)
+                f = classify_series(r["theta_rad"], r["phi_rad"], cfg)
+                if f.growth_se_per_s is not None:
+                    g, se = f.growth_per_s, f.growth_se_per_s
+            cols["wbar"].append(float(w))
+            cols["abar"].append(float(a))
+            cols["state"].append(names[int(st[i, j])])
+            cols["g"].append(g)
+            cols["se"].append(se)
+            cols["X"].append(float(ds["X"].values[i, j]))
+    cols["nominal"] = par
+    cols["a_r"] = {float(x) for x in np.unique(ds["a_r"].values)}
+    return cols
+
+
+def read_runs(paths) -> dict:
+    """The coupled runs of sweep stores, campaigns and adaptive campaigns as plain arrays.
+
+    The input of `ident.TongueData`: wbar, abar, state, g, se, X (lists),
+    beta, f_r, dt (the nominal parameters, the same in every input) and a_r
+    (the lever's, or None when the inputs differ).
+
+    Raises
+    ------
+    UsageError
+        A path that is none of these, or inputs made with other nominal
+        parameters.
+    """
+    from rig import is_adaptive_campaign
+
+    cols = {k: [] for k in ("wbar", "abar", "state", "g", "se", "X")}
     nominal = None
     a_r = set()
     for p in paths:
         path = Path(p)
         if not path.exists():
             raise UsageError(f"--campaign: {p}: not found; expected a sweep store or campaign")
-        try:
-            ds = open_sweep(path)
-            par = (float(ds.attrs["beta"]), float(ds.attrs["f_r"]), float(ds.attrs["dt"]))
-            st = np.asarray(ds["state"].values)
-        except (OSError, ValueError, KeyError) as exc:
+        r = _adaptive_runs(path) if is_adaptive_campaign(path) else _store_runs(path)
+        if nominal is not None and r["nominal"] != nominal:
             raise UsageError(
-                f"--campaign: {p}: expected a sweep store or campaign folder ({exc})"
-            ) from exc
-        if nominal is not None and par != nominal:
-            raise UsageError(
-                f"--campaign: {p}: made with beta, f_r, dt = {par}, the others with {nominal};"
-                " expected campaigns with the same nominal parameters"
+                f"--campaign: {p}: made with beta, f_r, dt = {r['nominal']}, the others with "
+                f"{nominal}; expected campaigns with the same nominal parameters"
             )
-        nominal = par
-        a_r.update(float(x) for x in np.unique(ds["a_r"].values))
-        runs = path.with_name(path.name + ".runs")
-        cfg = ClassifierConfig.for_loop(par[2], par[1])
-        for i, a in enumerate(ds["abar"].values):
-            for j, w in enumerate(ds["wbar"].values):
-                if st[i, j] < 0:
-                    continue
-                g = float(ds["growth_per_s"].values[i, j])
-                se = float("nan")
-                rec = runs / f"a{i:03d}-w{j:03d}.csv"
-                if names[int(st[i, j])] == "undetermined" and rec.exists():
-                    r = read_record(rec)
-                    f = classify_series(r.theta_rad, r.phi_rad, cfg)
-                    if f.growth_se_per_s is not None:
-                        g, se = f.growth_per_s, f.growth_se_per_s
-                cols["wbar"].append(float(w))
-                cols["abar"].append(float(a))
-                cols["state"].append(names[int(st[i, j])])
-                cols["g"].append(g)
-                cols["se"].append(se)
+        nominal = r["nominal"]
+        a_r |= r["a_r"]
+        for k in cols:
+            cols[k] += r[k]
     return {
         **cols,
         "beta": nominal[0],
@@ -126,25 +236,11 @@ def read_runs(paths) -> dict:
     }
 
 
-def run(args) -> int:
-    """Read, fit, write, print."""
-    from ident import TongueData, fit_tongue
+def _tongue_data(r: dict):
+    from ident import TongueData
 
     try:
-        dmax = int(args.delay_max)
-    except ValueError:
-        dmax = -1
-    if not 0 <= dmax <= 20:
-        raise UsageError(f"--delay-max: expected a whole number in 0..20, found {args.delay_max!r}")
-    out = (
-        check_output(args.out, args.force, "--out")
-        if args.out
-        else default_output_path("calibrations", "calibration", ".json")
-    )
-    r = read_runs(args.campaign)
-    a_v = None
-    try:
-        data = TongueData(
+        return TongueData(
             r["wbar"],
             r["abar"],
             r["state"],
@@ -153,17 +249,246 @@ def run(args) -> int:
             r["beta"],
             r["f_r"],
             r["dt"],
-            a_v,
+            None,
             r["a_r"],
+            X_rad=r["X"],
         )
-        fit = fit_tongue(data, delay_max=dmax, fit_a_r_scale=args.fit_ar_scale)
     except ValueError as exc:
         raise UsageError(f"--campaign: {exc}") from exc
+
+
+def _decay_comparison(path, fit) -> tuple[dict, dict]:
+    """decay_calibration and agreement_sigmas: each estimate with its sigma, compared in sigmas."""
+    import math
+
+    from stability import read_calibration
+
+    try:
+        c = read_calibration(path)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"--decay-calibration: {exc}") from exc
+    if c.source != "decay":
+        raise UsageError(
+            f"--decay-calibration: {path}: its source is {c.source!r}; expected a decay "
+            "calibration (interreality calibrate)"
+        )
+
+    def z(a, sa, b, sb):
+        s = math.hypot(sa, sb)
+        if not (math.isfinite(s) and s > 0 and math.isfinite(a - b)):
+            return None
+        return (a - b) / s
+
+    dec = {
+        "path": str(path),
+        "sha256": c.sha256,
+        "f_r": c.f_r,
+        "f_r_sigma": c.f_r_sigma,
+        "beta": c.beta,
+        "beta_sigma": c.beta_sigma,
+        "damping_model": c.damping_model,
+    }
+    agree = {
+        "f_r": z(fit.f_r, fit.f_r_sigma, c.f_r, c.f_r_sigma),
+        "beta": z(fit.beta, fit.beta_sigma, c.beta, c.beta_sigma),
+        "definition": "(tongue - decay) / sqrt(sigma_tongue^2 + sigma_decay^2)",
+    }
+    return dec, agree
+
+
+def _positive_flag(args, name):
+    v = getattr(args, name.replace("-", "_"))
+    if v is None:
+        return None
+    x = parse_number(name, v)
+    if not x > 0:
+        raise UsageError(f"--{name}: expected a number > 0, found {v!r}")
+    return x
+
+
+def _adaptive(args, dmax, evidence, prior):
+    """Run the adaptive campaign; (rig.AdaptiveResult, its folder)."""
+    import math
+
+    import numpy as np
+
+    from ident import TongueDesign
+    from rig import (
+        AdaptiveChoice,
+        AdaptiveSpec,
+        RigDescription,
+        adaptive_campaign,
+        late_reply_limit,
+        parse_backend,
+    )
+    from stability import PAPER, LoopParameters, default_output_path
+
+    from .._progress import log as logger
+
+    log = logger.info
+
+    if args.budget is None:
+        raise UsageError("--budget: expected a whole number of runs >= 1 with --adaptive")
+    budget = whole("budget", args.budget, 1)
+    try:
+        kind, _port = parse_backend(args.backend)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
+    if kind == "serial" and realism_given(args):
+        raise UsageError(
+            "--backend: realism flags describe the sim backend's pendulum; found them with "
+            "a serial device"
+        )
+    rig = rig_of(args)
+    beta = _positive_flag(args, "beta") or PAPER.beta_per_s
+    f_r = _positive_flag(args, "fr") or PAPER.f_r_hz
+    dt = _positive_flag(args, "dt") or PAPER.dt_s
+    duration = _positive_flag(args, "duration") or PAPER.duration_s
+    phi0 = parse_number("phi0", args.phi0)
+    if not (math.isfinite(phi0) and 0 < abs(phi0) < math.pi):
+        raise UsageError(f"--phi0: expected 0 < |phi0| < pi, found {args.phi0!r}")
+    rows = parse_grid("abar", args.abar)
+    if rows.size > 20 or not np.all(rows > 0):
+        raise UsageError(f"--abar: expected 1 to 20 rows > 0, found {args.abar!r}")
+    a_r = _positive_flag(args, "ar")
+    if a_r is None:
+        a_r = (rig or RigDescription()).coupling_a_r()[0]
+    seed = None if args.seed is None else whole("seed", args.seed)
+    sim, limit = sim_options(args, seed) if kind == "sim" else (None, None)
+    overruns = 5 if args.max_overruns is None else whole("max-overruns", args.max_overruns)
+    t_fr, t_beta = (
+        _positive_flag(args, "target-sigma-fr"),
+        _positive_flag(args, "target-sigma-beta"),
+    )
+    folder = (
+        Path(args.campaign_out)
+        if args.campaign_out
+        else default_output_path("campaigns", "adaptive", "")
+    )
+    if args.resume and not args.campaign_out:
+        raise UsageError("--resume: expected --campaign-out DIR, the campaign to go on with")
+    try:
+        spec = AdaptiveSpec(
+            LoopParameters(beta_v_per_s=beta, f_r_hz=f_r, dt_s=dt),
+            args.backend,
+            budget,
+            duration,
+            phi0,
+            a_r,
+            sim,
+            limit,
+            overruns,
+        )
+        design = TongueDesign(
+            beta,
+            f_r,
+            dt,
+            rows=rows,
+            delay_max=dmax,
+            target_sigma_fr=t_fr,
+            target_sigma_beta=t_beta,
+            evidence=evidence,
+        )
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from exc
+    if prior is not None and (prior["beta"], prior["f_r"], prior["dt"]) != (beta, f_r, dt):
+        raise UsageError(
+            f"--campaign: made with beta, f_r, dt = {(prior['beta'], prior['f_r'], prior['dt'])}"
+            f", the adaptive campaign with {(beta, f_r, dt)}; expected the same nominal "
+            "parameters"
+        )
+    if kind == "serial" and args.max_overruns is None:
+        log(
+            f"hint: an emulator at an accelerated clock K needs --max-overruns "
+            f"{late_reply_limit(16)} for K = 16"
+        )
+
+    def num(v):
+        return float("nan") if v is None else float(v)
+
+    def chooser(runs, remaining):
+        done = [r for r in runs if r.state is not None]
+        cols = {
+            k: list(prior[k]) if prior else [] for k in ("wbar", "abar", "state", "g", "se", "X")
+        }
+        for r in done:
+            cols["wbar"].append(r.wbar)
+            cols["abar"].append(r.abar)
+            cols["state"].append(r.state)
+            cols["g"].append(num(r.growth_per_s))
+            cols["se"].append(num(r.growth_se_per_s))
+            cols["X"].append(num(r.X_rad))
+        st = design.step(
+            cols["wbar"], cols["abar"], cols["state"], cols["g"], cols["se"], remaining, cols["X"]
+        )
+        d = st.to_dict()
+        if d["f_r"] is not None:
+            log(
+                f"after {len(runs)} runs ({d['phase']}): f_r {d['f_r']:.5f} +- "
+                f"{d['f_r_sigma'] if d['f_r_sigma'] is not None else float('nan'):.5f} Hz, "
+                f"beta {d['beta']:.4f} 1/s, delay {d['delay_steps']} ({st.elapsed_s:.2f} s)"
+            )
+        return AdaptiveChoice(st.wbar, st.abar, d, st.stop)
+
+    try:
+        res = adaptive_campaign(
+            spec, chooser, folder, rig=rig, resume=args.resume, force=args.force, log=log
+        )
+    except FileExistsError as exc:
+        raise UsageError(f"--campaign-out: {exc}") from exc
+    except ValueError as exc:
+        raise UsageError(f"--campaign-out: {exc}") from exc
+    return res, folder
+
+
+def run(args) -> int:
+    """Read (or run the adaptive campaign), fit, write, print."""
+    from ident import fit_tongue
+
+    try:
+        dmax = int(args.delay_max)
+    except ValueError:
+        dmax = -1
+    if not 0 <= dmax <= 20:
+        raise UsageError(f"--delay-max: expected a whole number in 0..20, found {args.delay_max!r}")
+    if not args.adaptive and not args.campaign:
+        raise UsageError("--campaign: expected at least one (or --adaptive to make the runs)")
+    if not args.adaptive:
+        for flag in ("budget", "target_sigma_fr", "target_sigma_beta", "campaign_out"):
+            if getattr(args, flag) is not None:
+                raise UsageError(f"--{flag.replace('_', '-')}: applies with --adaptive only")
+        if realism_given(args) or args.resume:
+            raise UsageError("realism flags and --resume: apply with --adaptive only")
+    evidence = args.evidence or ("growth" if args.adaptive else "labels")
+    out = (
+        check_output(args.out, args.force, "--out")
+        if args.out
+        else default_output_path("calibrations", "calibration", ".json")
+    )
+    prior = read_runs(args.campaign) if args.campaign else None
+    runs_made, folder, stopped = 0, None, None
+    sources = list(args.campaign or [])
+    if args.adaptive:
+        res, folder = _adaptive(args, dmax, evidence, prior)
+        runs_made, stopped = res.runs_made, res.stopped
+        r = read_runs(sources + [str(folder)])
+    else:
+        r = prior
+    data = _tongue_data(r)
+    try:
+        fit = fit_tongue(data, delay_max=dmax, fit_a_r_scale=args.fit_ar_scale, evidence=evidence)
+    except ValueError as exc:
+        raise UsageError(f"--campaign: {exc}") from exc
+    dec, agree = (None, None)
+    if args.decay_calibration:
+        dec, agree = _decay_comparison(args.decay_calibration, fit)
     meta = provenance(
         {
             "delay_max": dmax,
             "fit_a_r_scale": bool(args.fit_ar_scale),
-            "campaigns": [str(c) for c in args.campaign],  # folders: named, not hashed
+            "evidence": evidence,
+            "campaigns": sources,  # folders: named, not hashed
+            "adaptive": None if folder is None else str(folder),
         },
         {},
         {},
@@ -174,10 +499,11 @@ def run(args) -> int:
         "source": "tongue",
         **fit.to_dict(),
         "damping_model": "linear",
-        "sources": {"campaigns": list(args.campaign)},
-        "runs_made": 0,
-        "decay_calibration": None,
-        "agreement_sigmas": None,
+        "sources": {"campaigns": sources, "adaptive": None if folder is None else str(folder)},
+        "runs_made": runs_made,
+        "stopped": stopped,
+        "decay_calibration": dec,
+        "agreement_sigmas": agree,
         "metadata": meta,
     }
     if d["f_r_sigma"] is None or d["beta_sigma"] is None:
@@ -191,9 +517,15 @@ def run(args) -> int:
     if args.json:
         dump_json(d)
     else:
+        extra = "" if folder is None else f"; {runs_made} runs made in {folder} ({stopped})"
         print(
             f"f_r = {fit.f_r:.5f} +- {fit.f_r_sigma:.5f} Hz, beta = {fit.beta:.4f} +- "
             f"{fit.beta_sigma:.4f} 1/s, delay {fit.delay_steps} steps, "
-            f"{fit.runs_used} runs ({fit.runs_excluded} left out); written to {out}"
+            f"{fit.runs_used} runs ({fit.runs_excluded} left out){extra}; written to {out}"
         )
+        if agree is not None:
+            print(
+                f"against the decay calibration: f_r {agree['f_r']} sigma, "
+                f"beta {agree['beta']} sigma"
+            )
     return 0
