@@ -1,6 +1,7 @@
-"""Benchmark of the calibration (issue: calibration). Prints its figures.
+"""Benchmark of the calibration and of the identification from the tongue. Prints its figures.
 
-    python benchmarks/bench_ident.py
+    python benchmarks/bench_ident.py            # the decay calibration
+    python benchmarks/bench_ident.py --tongue   # adaptive identification from the tongue
 
 One damping model, the full fit (preparation, UKF passes, RTS smoother,
 noise re-estimation, cross-checks), best of three after a warm-up:
@@ -46,7 +47,155 @@ def best(fn, n=3):
     return min(out)
 
 
+#: truths of the tongue benchmark (f_r [Hz], beta [1/s], delay [steps], quadratic [1/rad],
+#: Coulomb [rad/s^2]) against the nominal 1.57 Hz, 0.45 1/s: f_r off 1-3 %, beta off 20-50 %
+TRUTHS = (
+    (1.60, 0.60, 1, 0.0, 0.0),
+    (1.55, 0.35, 0, 0.0, 0.0),
+    (1.61, 0.65, 2, 0.05, 0.0),
+    (1.54, 0.56, 1, 0.0, 0.02),
+    (1.59, 0.30, 2, 0.0, 0.0),
+)
+
+
+def _tongue_data(runs):
+    from ident import TongueData
+
+    def num(v):
+        return np.nan if v is None else v
+
+    r = [x for x in runs if x.state is not None]
+    return TongueData(
+        [x.wbar for x in r],
+        [x.abar for x in r],
+        [x.state for x in r],
+        [num(x.growth_per_s) for x in r],
+        [num(x.growth_se_per_s) for x in r],
+        0.45,
+        1.57,
+        0.035,
+        X_rad=[num(x.X_rad) for x in r],
+    )
+
+
+def _sim(truth, seed):
+    from rig import SimOptions
+
+    f, b, d, q, c = truth
+    return SimOptions(
+        counts_per_rev=4096,
+        noise_rad=2e-3,
+        actuator_delay_steps=d,
+        quadratic_per_rad=q,
+        coulomb_rad_per_s2=c,
+        true_beta_per_s=b,
+        true_f_r_hz=f,
+        seed=seed,
+    )
+
+
+def tongue(budget=60, rel_target=0.002, seed=1, grid_truths=2) -> None:
+    """Adaptive campaigns on the sim backend against the truths; a full grid for the ratio."""
+    import tempfile
+    from pathlib import Path
+
+    from ident import TongueDesign, fit_tongue
+    from rig import AdaptiveChoice, AdaptiveSpec, adaptive_campaign
+    from stability import LoopParameters
+
+    tmp = Path(tempfile.mkdtemp())
+    print(
+        "truth (f_r, beta, delay, quad, coul) | runs to sigma(f_r)/f_r < 0.2 % | f_r err % (z) |"
+        " beta err % (z) | delay | step s median / max"
+    )
+    rows = []
+    for n, truth in enumerate(TRUTHS):
+        design = TongueDesign(0.45, 1.57, 0.035, target_sigma_fr=rel_target * truth[0])
+        times = []
+
+        def chooser(runs, remaining, design=design, times=times):
+            d = _tongue_data(runs) if runs else None
+            args = (
+                ([], [], [])
+                if d is None
+                else (d.wbar, d.abar, d.state, d.growth_per_s, d.growth_se_per_s)
+            )
+            if d is None:
+                st = design.step([], [], [], remaining=remaining)
+            else:
+                st = design.step(*args, remaining=remaining, X_rad=d.X_rad)
+            if st.fit is not None:
+                times.append(st.elapsed_s)
+            return AdaptiveChoice(st.wbar, st.abar, st.to_dict(), st.stop)
+
+        spec = AdaptiveSpec(
+            LoopParameters(), "sim", budget, 45.0, 0.03, 1.0, _sim(truth, 1000 * seed + 97 * n)
+        )
+        res = adaptive_campaign(spec, chooser, tmp / f"a{n}")
+        fit = fit_tongue(_tongue_data(res.runs), evidence="growth")
+        ef = (fit.f_r / truth[0] - 1) * 100
+        eb = (fit.beta / truth[1] - 1) * 100
+        zf = (fit.f_r - truth[0]) / fit.f_r_sigma
+        zb = (fit.beta - truth[1]) / fit.beta_sigma
+        reached = res.stopped == "targets"
+        rows.append((truth, len(res.runs), reached, ef, zf, eb, zb, fit.delay_steps))
+        print(
+            f"{truth} | {len(res.runs)}{'' if reached else ' (budget, not reached)'} | "
+            f"{ef:+.3f} ({zf:+.2f}) | {eb:+.2f} ({zb:+.2f}) | {fit.delay_steps}"
+            f"{' ok' if fit.delay_steps == truth[2] else ' WRONG'} | "
+            f"{np.median(times):.2f} / {max(times):.2f}",
+            flush=True,
+        )
+    # the full grid at step 0.01 in wbar over the same region (the seed's outer runs)
+    for n, truth in enumerate(TRUTHS[:grid_truths]):
+        design = TongueDesign(0.45, 1.57, 0.035)
+        W, A = [], []
+        for j in range(design.rows.size):
+            lo, _mid, hi = design.seed[3 * j : 3 * j + 3]
+            w = np.arange(lo[0], hi[0] + 1e-9, 0.01)
+            W += list(w)
+            A += [lo[1]] * w.size
+        from rig import RunSpec, run_experiment
+
+        runs = []
+        for k, (w, a) in enumerate(zip(W, A, strict=True)):
+            from dataclasses import replace
+
+            sim = replace(_sim(truth, 1000 * seed + 97 * n), seed=k)
+            o = run_experiment(
+                RunSpec(LoopParameters.from_abar(w, a), 45.0, 0.03, sim=sim), None
+            ).result.final
+            runs.append(
+                type(
+                    "R",
+                    (),
+                    dict(
+                        wbar=w,
+                        abar=a,
+                        state=o.state,
+                        growth_per_s=o.growth_per_s,
+                        growth_se_per_s=o.growth_se_per_s,
+                        X_rad=o.X_rad,
+                    ),
+                )
+            )
+        fit = fit_tongue(_tongue_data(runs), evidence="growth")
+        adaptive = rows[n][1]
+        print(
+            f"full grid {truth}: {len(W)} runs, "
+            f"sigma(f_r)/f_r {fit.f_r_sigma / fit.f_r * 100:.3f} %"
+            f" (f_r err {(fit.f_r / truth[0] - 1) * 100:+.3f} %); adaptive {adaptive} runs: "
+            f"{len(W) / adaptive:.1f} times fewer",
+            flush=True,
+        )
+
+
 def main() -> None:
+    import sys
+
+    if "--tongue" in sys.argv:
+        tongue()
+        return
     for label, rec, target in (
         ("15 s at 35 ms", decay(0.035, 15.0), 1.0),
         ("20 s at 1 kHz", decay(0.001, 20.0), 10.0),

@@ -390,7 +390,10 @@ def _adaptive(args, dmax, evidence, prior):
             evidence=evidence,
         )
     except ValueError as exc:
-        raise UsageError(f"--{exc}") from exc
+        msg = str(exc)
+        raise UsageError(
+            f"--abar: {msg.removeprefix('rows: ')}" if msg.startswith("rows:") else f"--{msg}"
+        ) from exc
     if prior is not None and (prior["beta"], prior["f_r"], prior["dt"]) != (beta, f_r, dt):
         raise UsageError(
             f"--campaign: made with beta, f_r, dt = {(prior['beta'], prior['f_r'], prior['dt'])}"
