@@ -131,6 +131,10 @@ class TongueDesign:
     delay_margin : float
         The targets count as met only when the chosen delay's ln L exceeds
         every other delay's by this much (3: a likelihood ratio of 20).
+    full_every : int
+        Every delay is optimised again on every full_every-th update (and
+        at the end and before a stop); in between only the last fit's
+        delay, warm-started (`fit_tongue`'s ``refit``).
     fit_options : dict, optional
         More keywords of `fit_tongue`.
     """
@@ -151,6 +155,7 @@ class TongueDesign:
         n_candidates: int = 13,
         evidence: str = "growth",
         delay_margin: float = 3.0,
+        full_every: int = 4,
         fit_options: dict | None = None,
     ):
         self.beta_nominal, self.f_r_nominal, self.dt_s = (
@@ -178,9 +183,16 @@ class TongueDesign:
         self.n_candidates = int(n_candidates)
         self.evidence = evidence
         self.delay_margin = float(delay_margin)
+        self.full_every = int(full_every)
+        self._updates = 0
         self.fit_options = dict(fit_options or {})
         self._last: TongueFit | None = None
         self.seed = self._seed_points()
+
+    @property
+    def last_fit(self) -> TongueFit | None:
+        """The last fit with defined sigmas (a warm start for a final fit), or None."""
+        return self._last
 
     def _seed_points(self) -> list:
         lows, highs = [], []
@@ -287,39 +299,51 @@ class TongueDesign:
         if not complete and remaining > 0 and br:
             # bisection first: a likelihood on a few unbracketed runs is not worth its time
             return bisect(None, "edges not yet bracketed")
-        fit, err = None, None
-        if data is not None:
+        targets = [t for t in (self.target_sigma_fr, self.target_sigma_beta) if t is not None]
+
+        def update(full):
+            fit, err = None, None
             try:
-                start = None if self._last is None else self._last.u_by_delay
+                last = self._last
                 fit = fit_tongue(
                     data,
                     delay_max=self.delay_max,
-                    start=start,
+                    start=None if last is None else last.u_by_delay,
+                    refit=None if (full or last is None) else {last.delay_steps},
                     evidence=self.evidence,
                     **self.fit_options,
                 )
             except ValueError as exc:
                 err = str(exc)
-        ok = (
-            fit is not None
-            and fit.converged
-            and math.isfinite(fit.f_r_sigma)
-            and math.isfinite(fit.beta_sigma)
-            and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
-        )
+            ok = (
+                fit is not None
+                and fit.converged
+                and math.isfinite(fit.f_r_sigma)
+                and math.isfinite(fit.beta_sigma)
+                and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
+            )
+            lls = sorted(fit.log_likelihood_by_delay.values(), reverse=True) if ok else []
+            decisive = len(lls) < 2 or lls[0] - lls[1] >= self.delay_margin
+            met = (
+                ok
+                and complete
+                and decisive
+                and bool(targets)
+                and (self.target_sigma_fr is None or fit.f_r_sigma <= self.target_sigma_fr)
+                and (self.target_sigma_beta is None or fit.beta_sigma <= self.target_sigma_beta)
+            )
+            return fit, err, ok, met
+
+        # every delay optimised on every FULL_EVERY-th update, at the end and before a stop;
+        # in between only the last fit's delay (the others' ln L at their last optimum)
+        self._updates += 1
+        full = remaining <= 0 or self._updates % self.full_every == 1
+        fit, err, ok, met = update(full)
+        if met and not full:
+            full = True
+            fit, err, ok, met = update(True)
         # a fit off the plausible range is no warm start (the next one starts from the grid)
         self._last = fit if ok else None
-        targets = [t for t in (self.target_sigma_fr, self.target_sigma_beta) if t is not None]
-        lls = sorted(fit.log_likelihood_by_delay.values(), reverse=True) if ok else []
-        decisive = len(lls) < 2 or lls[0] - lls[1] >= self.delay_margin
-        met = (
-            ok
-            and complete
-            and decisive
-            and bool(targets)
-            and (self.target_sigma_fr is None or fit.f_r_sigma <= self.target_sigma_fr)
-            and (self.target_sigma_beta is None or fit.beta_sigma <= self.target_sigma_beta)
-        )
         if met or remaining <= 0:
             return DesignStep(None, None, "final", met, fit, err, time.perf_counter() - t0, n)
         if not ok:

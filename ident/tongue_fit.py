@@ -499,7 +499,9 @@ def _newton(fun, u, h, max_iter=40):
                 lam = lam / 4 if k == 0 else lam
                 break
             lam = max(4 * lam, 1e-3)
-        if not moved or (f0 - ft[k] < 1e-7 and np.all(np.abs(alphas[k] * step) < h)):
+        if not moved:  # u as it was: its stencil's derivatives stand
+            return u, f0, g, H, True, it + 1
+        if f0 - ft[k] < 1e-7 and np.all(np.abs(alphas[k] * step) < h):
             f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
             return u, f0, g, H, True, it + 1
     f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
@@ -554,6 +556,7 @@ def fit_tongue(
     fit_label_offset: bool = False,
     start: dict | None = None,
     evidence: str = "labels",
+    refit=None,
 ) -> TongueFit:
     """Maximum-likelihood f_r, beta, a_r scale, edge width and delay from coupled runs.
 
@@ -607,6 +610,11 @@ def fit_tongue(
         run more: Newton starts there instead of at the best point of the
         starting grid (evaluated only for the delays not given); a width
         that sat on its floor stays there.
+    refit : iterable of int, optional
+        With ``start``: the delays to optimise again; the others are only
+        evaluated at their start (one likelihood each, a lower bound of
+        their maximum), and optimised after all when one of them comes out
+        the most likely. Default: all.
 
     Returns
     -------
@@ -667,17 +675,16 @@ def fit_tongue(
             U0 = np.zeros((FG.size, 5))
             U0[:, 0], U0[:, 1], U0[:, 3] = FG.ravel(), BG.ravel(), math.log(0.02)
             u0 = U0[int(np.argmin(model.nll(U0)))]
-        res = _fit_free(model, u0, free)
-        if free[3] and res[0][3] < math.log(0.05 * max(w_min, 1e-12)):
-            # the width collapsed onto its floor (runs separated without overlap): keep
-            # it there and fit the rest
-            u1 = res[0].copy()
-            u1[3] = -50.0
-            free[3] = False
-            res = _fit_free(model, u1, free)
-        results[d] = (model, free) + res
-        starts[d] = res[0]
+        if refit is not None and d in starts and d not in set(refit):
+            results[d] = (model, free, u0, float(model.nll(u0[None, :])[0]), None, False)
+            continue
+        results[d] = _fit_delay(model, u0, free, w_min)
+        starts[d] = results[d][2]
     d_best = min(results, key=lambda d: results[d][3])
+    if results[d_best][4] is None:  # only evaluated, and the most likely: optimise it
+        model, free, u0 = results[d_best][:3]
+        results[d_best] = _fit_delay(model, u0, free, w_min)
+        d_best = min(results, key=lambda d: results[d][3])
     model, free, U, f_min, H, converged = results[d_best]
     idx = np.nonzero(free)[0]
     try:
@@ -727,6 +734,20 @@ def fit_tongue(
         evidence=evidence,
         u_by_delay={d: r[2].copy() for d, r in results.items()},
     )
+
+
+def _fit_delay(model, u0, free, w_min):
+    """Newton from u0 at one delay; a width that collapses onto its floor is fixed there."""
+    free = list(free)
+    res = _fit_free(model, u0, free)
+    if free[3] and res[0][3] < math.log(0.05 * max(w_min, 1e-12)):
+        # the width collapsed onto its floor (runs separated without overlap): keep
+        # it there and fit the rest
+        u1 = res[0].copy()
+        u1[3] = -50.0
+        free[3] = False
+        res = _fit_free(model, u1, free)
+    return (model, free) + res
 
 
 #: stencil steps in u (f_r relative, ln beta, ln s, ln w)

@@ -441,7 +441,7 @@ def _adaptive(args, dmax, evidence, prior):
         raise UsageError(f"--campaign-out: {exc}") from exc
     except ValueError as exc:
         raise UsageError(f"--campaign-out: {exc}") from exc
-    return res, folder
+    return res, folder, design
 
 
 def run(args) -> int:
@@ -469,10 +469,11 @@ def run(args) -> int:
         else default_output_path("calibrations", "calibration", ".json")
     )
     prior = read_runs(args.campaign) if args.campaign else None
-    runs_made, folder, stopped = 0, None, None
+    runs_made, folder, stopped, last = 0, None, None, None
     sources = list(args.campaign or [])
     if args.adaptive:
-        res, folder = _adaptive(args, dmax, evidence, prior)
+        res, folder, design = _adaptive(args, dmax, evidence, prior)
+        last = design.last_fit
         runs_made, stopped = res.runs_made, res.stopped
         r = read_runs(sources + [str(folder)])
     else:
