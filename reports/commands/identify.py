@@ -480,7 +480,14 @@ def run(args) -> int:
         r = prior
     data = _tongue_data(r)
     try:
-        fit = fit_tongue(data, delay_max=dmax, fit_a_r_scale=args.fit_ar_scale, evidence=evidence)
+        fit = fit_tongue(
+            data,
+            delay_max=dmax,
+            fit_a_r_scale=args.fit_ar_scale,
+            evidence=evidence,
+            # every delay optimised again, from the design's last fit when there is one
+            start=None if last is None or args.fit_ar_scale else last.u_by_delay,
+        )
     except ValueError as exc:
         raise UsageError(f"--campaign: {exc}") from exc
     dec, agree = (None, None)
