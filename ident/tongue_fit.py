@@ -51,6 +51,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from stability.sampled import sampled_boundaries, sampled_edges_many, spectral_radius_many
+from stability.states import INSIDE_STATES, STATES
 
 __all__ = [
     "SATURATED_RAD",
@@ -64,7 +65,6 @@ __all__ = [
 ]
 
 #: states a coupled run can end in (rig.classify's names)
-STATES = ("dual", "mixed", "undetermined", "runaway")
 
 #: parameter names of the internal vector u
 _NAMES = ("f_r_rel", "ln_beta_rel", "ln_a_r_scale", "ln_edge_width")
@@ -282,7 +282,7 @@ class _Model:
         st = data.state[keep]
         g, se = data.growth_per_s[keep], data.growth_se_per_s[keep]
         self.und = _by_growth(st, g, se, evidence, data.X_rad[keep])
-        self.inside = np.isin(st, ("mixed", "runaway")) & ~self.und
+        self.inside = np.isin(st, INSIDE_STATES) & ~self.und
         self.outside = st == "dual"
         # evidence "growth": the runs of und enter by their growth rate itself (a Gaussian
         # about the rest state's ln(rho) / dt), the others by their labels
@@ -431,7 +431,7 @@ def _by_growth(st, g, se, evidence, x=None) -> np.ndarray:
 def _inside(st, g, se, evidence, x=None) -> np.ndarray:
     """The side of each run for the checks and brackets: inside the tongue or not."""
     by_g = _by_growth(st, g, se, evidence, x)
-    return (np.isin(st, ("mixed", "runaway")) & ~by_g) | (by_g & (np.nan_to_num(g) > 0))
+    return (np.isin(st, INSIDE_STATES) & ~by_g) | (by_g & (np.nan_to_num(g) > 0))
 
 
 def _stencil(u, h) -> np.ndarray:
