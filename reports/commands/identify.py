@@ -32,12 +32,9 @@ given; --calibration of the other commands reads it."""
 
 EXAMPLES = """\
 examples:
-  interreality identify --campaign sweeps/band.zarr
-  interreality identify --campaign a.zarr --campaign b.zarr --delay-max 3 --out cal.json --json
-  interreality identify --adaptive --budget 40 --target-sigma-fr 0.003 --true-fr 1.6 \\
-      --true-beta 0.6 --actuator-delay 1 --noise 0.002 --counts-per-rev 4096 --seed 1
-  interreality identify --adaptive --budget 30 --backend serial:/dev/ttyACM0 --rig rig.toml \\
-      --decay-calibration cal.json
+  interreality identify --campaign sweeps/band.zarr --decay-calibration cal.json
+  interreality identify --adaptive --budget 40 --target-sigma-fr 0.003 --true-fr 1.6 --seed 1
+  interreality identify --adaptive --budget 30 --backend serial:/dev/ttyACM0 --rig rig.toml
 """
 
 
@@ -75,15 +72,23 @@ def add_parser(p) -> None:
         help="run an adaptive campaign: each run at the point that most reduces the "
         "uncertainty of f_r and beta (D-optimal), until the targets or the budget",
     )
-    g.add_argument("--budget", help="largest number of runs of the campaign [runs]")
     g.add_argument(
-        "--backend", default="sim", help="sim (simulated, with the realism flags) or serial:PORT"
+        "--budget", help="largest number of runs of the campaign [runs] (required with --adaptive)"
+    )
+    g.add_argument(
+        "--backend",
+        default="sim",
+        help="sim (simulated, with the realism flags) or serial:PORT (default sim)",
     )
     g.add_argument(
         "--rig", metavar="FILE", help="rig description: the lever's a_r and limits (default: none)"
     )
-    g.add_argument("--target-sigma-fr", help="stop when sigma(f_r) is at most this [Hz]")
-    g.add_argument("--target-sigma-beta", help="stop when sigma(beta) is at most this [1/s]")
+    g.add_argument(
+        "--target-sigma-fr", help="stop when sigma(f_r) is at most this [Hz] (default: none)"
+    )
+    g.add_argument(
+        "--target-sigma-beta", help="stop when sigma(beta) is at most this [1/s] (default: none)"
+    )
     g.add_argument(
         "--abar",
         default="0.25:0.4:2",
@@ -105,7 +110,9 @@ def add_parser(p) -> None:
         help="initial virtual angle [rad] (default 0.03: near rest, so that a run's growth "
         "rate is the rest state's)",
     )
-    g.add_argument("--seed", help="seed of the sim backend's noise (run k: seed + k)")
+    g.add_argument(
+        "--seed", help="seed of the sim backend's noise, run k seeded seed + k (default: none)"
+    )
     g.add_argument(
         "--max-overruns",
         help="consecutive late replies tolerated per run on a serial device (default 5)",
@@ -115,7 +122,11 @@ def add_parser(p) -> None:
         metavar="DIR",
         help="the adaptive campaign's folder (default: campaigns/<time>-adaptive)",
     )
-    g.add_argument("--resume", action="store_true", help="go on with --campaign-out's campaign")
+    g.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with --campaign-out's campaign (default: a new one)",
+    )
     add_realism_flags(p)
     p.add_argument("--out", metavar="FILE", help="calibration file (default calibrations/...)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
