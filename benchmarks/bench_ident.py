@@ -2,6 +2,7 @@
 
     python benchmarks/bench_ident.py            # the decay calibration
     python benchmarks/bench_ident.py --tongue   # adaptive identification from the tongue
+    python benchmarks/bench_ident.py --tongue-step   # the time of one inference step
 
 One damping model, the full fit (preparation, UKF passes, RTS smoother,
 noise re-estimation, cross-checks), best of three after a warm-up:
@@ -190,9 +191,67 @@ def tongue(budget=60, rel_target=0.002, seed=1, grid_truths=2) -> None:
         )
 
 
+def tongue_step(n_runs=40) -> None:
+    """Time of one inference step (update + choice), warm, against the row-by-row solver.
+
+    Runs at phi0 = 0.03 rad on a band of +-0.05 (step 0.01) about the truth's edges at
+    abar 0.25 and 0.4 (truth f_r 1.60 Hz, beta 0.60 1/s, delay 1): a cold step first, then
+    three steps each with one run more (warm, the design's path in a campaign). Reference in
+    the same run: one `stability.sampled_boundaries` call for the two rows at one parameter
+    set (the scalar solver the lanes replace; a Newton iteration needs 19-33 sets).
+    """
+    from ident import TongueDesign
+    from rig import RunSpec, run_experiment
+    from stability import LoopParameters, sampled_boundaries
+
+    truth = (1.60, 0.60, 1, 0.0, 0.0)
+    e = sampled_boundaries([0.25, 0.4], 0.45, 1.60, 0.035, delay_steps=1, beta_r=0.60)
+    pts = []
+    for j, a in enumerate((0.25, 0.4)):
+        for edge in (e.wbar_low[j], e.wbar_high[j]):
+            for off in np.arange(-0.05, 0.0501, 0.01):
+                pts.append((edge * 1.60 / 1.57 + off, a))
+    rng = np.random.default_rng(4)
+    rng.shuffle(pts)
+    pts = pts[: n_runs + 3]
+    cols = {k: [] for k in ("w", "a", "s", "g", "se", "x")}
+    for k, (w, a) in enumerate(pts):
+        from dataclasses import replace
+
+        f = run_experiment(
+            RunSpec(
+                LoopParameters.from_abar(w, a), 45.0, 0.03, sim=replace(_sim(truth, 0), seed=k)
+            ),
+            None,
+        ).result.final
+        for key, v in zip(
+            cols,
+            (w, a, f.state, f.growth_per_s, f.growth_se_per_s, f.X_rad),
+            strict=True,
+        ):
+            cols[key].append(np.nan if v is None else v)
+    design = TongueDesign(0.45, 1.57, 0.035, bracket=1.0)
+    times = []
+    for n in range(n_runs, n_runs + 4):
+        t = time.perf_counter()
+        st = design.step(*(c[:n] for c in list(cols.values())[:5]), X_rad=cols["x"][:n])
+        times.append(time.perf_counter() - t)
+        assert st.phase == "d-optimal", st
+    ref = best(lambda: sampled_boundaries([0.25, 0.4], 0.45, 1.6, 0.035, delay_steps=1), n=3)
+    print(
+        f"inference step on {n_runs} runs: cold {times[0]:.2f} s, warm "
+        f"{', '.join(f'{x:.2f}' for x in times[1:])} s (target < 2 s); one row-by-row "
+        f"sampled_boundaries call (2 rows, 1 set) {ref:.3f} s: a warm step costs "
+        f"{np.median(times[1:]) / ref:.1f} such calls"
+    )
+
+
 def main() -> None:
     import sys
 
+    if "--tongue-step" in sys.argv:
+        tongue_step()
+        return
     if "--tongue" in sys.argv:
         tongue()
         return
