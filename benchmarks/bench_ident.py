@@ -95,7 +95,7 @@ def _sim(truth, seed):
     )
 
 
-def tongue(budget=60, rel_target=0.002, seed=1, grid_truths=2) -> None:
+def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1) -> None:
     """Adaptive campaigns on the sim backend against the truths; a full grid for the ratio."""
     import tempfile
     from pathlib import Path

@@ -14,7 +14,9 @@ that neither ident nor rig imports the other). Its steps:
    ``bracket`` in wbar: the likelihood is then well posed;
 3. **d-optimal**: the fit (`fit_tongue`, warm-started from the last one) and
    `next_point` among candidates about the edges it predicts: the run that
-   maximises ln det(P + I(x)) on (f_r, beta).
+   maximises ln det(P + I(x)) on (f_r, beta); while the delay is undecided
+   (evidence "growth"), the run whose growth rate tells the two likeliest
+   delays apart (`discriminating_point`) instead.
 
 It stops when every edge is bracketed, the delay is decided (its ln L ahead
 of every other delay's by ``delay_margin``) and the fit's sigmas are at or below
@@ -37,6 +39,7 @@ from .tongue_fit import (
     TongueData,
     TongueFit,
     _inside,
+    discriminating_point,
     edge_points,
     fit_tongue,
     next_point,
@@ -54,7 +57,8 @@ class DesignStep:
     wbar, abar : float or None
         The next run (None when ``stop`` or no run is left).
     phase : str
-        "seed", "bracket", "d-optimal" or "final" (no run left or targets met).
+        "seed", "bracket", "d-optimal", "delay" (a run that tells the two
+        likeliest delays apart) or "final" (no run left or targets met).
     stop : bool
         The targets are met.
     fit : TongueFit or None
@@ -356,6 +360,21 @@ class TongueDesign:
         off = s * np.linspace(-3.0, 3.0, self.n_candidates)
         cw = (e_w[:, None] + off[None, :]).ravel()
         ca = np.repeat(e_a, off.size)
+        lls = sorted(fit.log_likelihood_by_delay.items(), key=lambda kv: -kv[1])
+        if self.evidence == "growth" and len(lls) > 1 and lls[0][1] - lls[1][1] < self.delay_margin:
+            # the delay undecided: the run whose growth rate tells the two likeliest apart,
+            # among candidates within 0.03 of the predicted edges (where runs started near
+            # rest stay small enough to measure the rest state's rate)
+            near = np.linspace(-0.03, 0.03, 25)
+            c = discriminating_point(
+                fit,
+                (e_w[:, None] + near[None, :]).ravel(),
+                np.repeat(e_a, near.size),
+                (lls[0][0], lls[1][0]),
+            )
+            return DesignStep(
+                c["wbar"], c["abar"], "delay", False, fit, err, time.perf_counter() - t0, n
+            )
         c = next_point(fit, cw, ca)
         return DesignStep(
             c["wbar"], c["abar"], "d-optimal", False, fit, err, time.perf_counter() - t0, n

@@ -54,6 +54,7 @@ from stability.sampled import sampled_boundaries, sampled_edges_many, spectral_r
 from stability.states import INSIDE_STATES, STATES
 
 __all__ = [
+    "discriminating_point",
     "SATURATED_RAD",
     "STATES",
     "next_point",
@@ -913,3 +914,53 @@ def next_point(fit: TongueFit, wbar, abar, *, lapse: float = 1e-3) -> dict:
         "log_det_gain": float(gains[k]),
         "gains": [float(x) for x in gains],
     }
+
+
+def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
+    """The candidate run whose growth rate best tells two delays apart.
+
+    For delays d1 and d2 (their optima in ``fit.u_by_delay``) the rest
+    state's growth rates g_d = ln(rho(M)) / dt at each candidate
+    (`stability.spectral_radius_many`) are compared; the chosen run has the
+    largest |g_d1 - g_d2| / sigma, sigma^2 = s0^2 + (c g_d1)^2 + (c g_d2)^2
+    (the growth model's error, `GROWTH_MODEL_SE`, `GROWTH_MODEL_REL`): where a
+    run's measured rate separates the two models most.
+
+    Parameters
+    ----------
+    fit : TongueFit
+    wbar, abar : array_like, shape (c,)
+        Candidates on the nominal axes.
+    delays : (int, int)
+
+    Returns
+    -------
+    dict
+        ``wbar``, ``abar``, ``index``, ``separation`` (the largest
+        |g_d1 - g_d2| / sigma).
+    """
+    w = np.atleast_1d(np.asarray(wbar, float))
+    a = np.atleast_1d(np.asarray(abar, float))
+    if w.size == 0 or w.shape != a.shape:
+        raise ValueError("candidates: expected wbar and abar of one length >= 1")
+    g = []
+    for d in delays:
+        u = fit.u_by_delay[d]
+        f = fit.f_r_nominal * (1 + u[0])
+        b = fit.beta_nominal * math.exp(u[1])
+        rho = spectral_radius_many(
+            w * fit.f_r_nominal / f,
+            a * math.sqrt(math.exp(u[2])),
+            fit.beta_nominal,
+            f,
+            fit.dt_s,
+            delay_steps=int(d),
+            beta_r=b,
+        )
+        g.append(np.log(rho) / fit.dt_s)
+    sig = np.sqrt(
+        GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * g[0]) ** 2 + (GROWTH_MODEL_REL * g[1]) ** 2
+    )
+    sep = np.abs(g[0] - g[1]) / sig
+    k = int(np.argmax(sep))
+    return {"wbar": float(w[k]), "abar": float(a[k]), "index": k, "separation": float(sep[k])}
