@@ -116,3 +116,26 @@ def test_vectorised_edges_equal_the_scalar_search():
             assert np.array_equal(np.isfinite(got), np.isfinite(want))
             ok = np.isfinite(want)
             np.testing.assert_allclose(got[ok], want[ok], atol=1e-8)
+
+
+def test_spectral_radius_many_matches_the_pointwise_eigenvalues():
+    # independent truth: rho of loop_matrix point by point (numpy eigenvalues of the exact
+    # Jacobian), at parameter sets off the nominal one, delays 0-2, beta_r apart from beta_v
+    from stability.sampled import _params, spectral_radius, spectral_radius_many
+
+    w = np.array([0.9, 1.0, 1.3, 0.7])
+    a = np.array([0.25, 0.4, 0.3, 0.1])
+    b = np.array([0.5, 0.6, 0.45, 0.3])
+    f = np.array([1.5, 1.6, 1.57, 2.0])
+    for d in (0, 1, 2):
+        got = spectral_radius_many(w, a, 0.45, f, 0.035, delay_steps=d, beta_r=b)
+        want = [
+            spectral_radius(_params(w[i], a[i], 0.45, f[i], 0.035, d, "state", b[i]))
+            for i in range(4)
+        ]
+        np.testing.assert_allclose(got, want, rtol=1e-10)
+    # broadcasting: (sets, points)
+    g = spectral_radius_many(w[None, :], a[None, :], 0.45, f[:2, None], 0.035)
+    assert g.shape == (2, 4)
+    with pytest.raises(ValueError, match="f_r"):
+        spectral_radius_many(w, a, 0.45, -1.0)

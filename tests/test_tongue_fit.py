@@ -238,3 +238,45 @@ def test_next_point_is_on_a_predicted_edge():
     assert choice["log_det_gain"] > 0
     deep = int(np.argmin(np.abs(w - 0.5 * (edges[0] + edges[1]))))  # mid-tongue
     assert choice["gains"][deep] < 1e-3 * choice["log_det_gain"]
+
+
+def test_growth_evidence_recovers_a_delayed_pendulum_with_quadratic_friction(tmp_path):
+    # runs started near rest (phi0 = 0.03 rad) in bands of +-0.05 (step 0.01) about the
+    # truth's edges: their growth rates against ln(rho(M)) / dt. Truth f_r +1.3 %, beta
+    # +24 %, two samples late, quadratic friction 0.05 1/rad (the fit's model is linear; with
+    # Coulomb friction the estimate is the equivalent linear damping at the runs' small
+    # amplitude instead: 0.615 1/s for 0.56 1/s and 0.02 rad/s^2, docs/identification.md)
+    f_true, b_true, delay = 1.59, 0.56, 2
+    e = sampled_boundaries(ROWS, B_NOM, f_true, DT, delay_steps=delay, beta_r=b_true)
+    W, A = [], []
+    for i, a in enumerate(ROWS):
+        for edge in (e.wbar_low[i], e.wbar_high[i]):
+            w = edge * f_true / F_NOM + np.arange(-0.05, 0.0501, 0.01)
+            W += list(w)
+            A += [a] * w.size
+    states, g, se, X = [], [], [], []
+    for k, (w, a) in enumerate(zip(W, A, strict=True)):
+        sim = SimOptions(
+            true_f_r_hz=f_true,
+            true_beta_per_s=b_true,
+            actuator_delay_steps=delay,
+            quadratic_per_rad=0.05,
+            noise_rad=2e-3,
+            counts_per_rev=4096,
+            seed=k,
+        )
+        f = run_experiment(
+            RunSpec(LoopParameters.from_abar(w, a), phi0_rad=0.03, sim=sim), None
+        ).result.final
+        states.append(f.state)
+        g.append(np.nan if f.growth_per_s is None else f.growth_per_s)
+        se.append(np.nan if f.growth_se_per_s is None else f.growth_se_per_s)
+        X.append(np.nan if f.X_rad is None else f.X_rad)
+    data = TongueData(W, A, states, g, se, B_NOM, F_NOM, DT, X_rad=X)
+    fit = fit_tongue(data, delay_max=2, evidence="growth")
+    assert fit.converged and fit.delay_steps == delay, fit.log_likelihood_by_delay
+    assert abs(fit.f_r / f_true - 1) < 0.003, fit  # the issue's 0.3 %
+    assert abs(fit.f_r - f_true) < 3 * fit.f_r_sigma, fit
+    assert abs(fit.beta / b_true - 1) < 0.2, fit
+    assert abs(fit.beta - b_true) < 3 * fit.beta_sigma, fit
+    assert fit.to_dict()["evidence"] == "growth"
