@@ -246,3 +246,77 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
     finally:
         emu.send_signal(signal.SIGTERM)
         emu.wait(10)
+
+
+def test_identify_adaptive_on_the_sim_backend_with_a_decay_cross_check(capsys, tmp_path):
+    # one row (abar 0.4), budget 9: 3 seed runs and 6 bisections, then the fit (delay 0 only);
+    # truth f_r 1.60 Hz, beta 0.60 1/s; the decay calibration says 1.6 +- 0.002 Hz and
+    # 0.58 +- 0.01 1/s, so agreement_sigmas is (tongue - decay) / the combined sigma
+    dec = tmp_path / "decay.json"
+    dec.write_text(
+        json.dumps(
+            {
+                "schema": "interreality.calibration",
+                "schema_version": 1,
+                "source": "decay",
+                "beta": 0.58,
+                "beta_sigma": 0.01,
+                "f_r": 1.6,
+                "f_r_sigma": 0.002,
+            }
+        )
+    )
+    args = (
+        "identify",
+        "--adaptive",
+        "--budget",
+        "9",
+        "--abar",
+        "0.4",
+        "--delay-max",
+        "0",
+        "--true-fr",
+        "1.6",
+        "--true-beta",
+        "0.6",
+        "--noise",
+        "0.002",
+        "--seed",
+        "2",
+        "--campaign-out",
+        str(tmp_path / "c"),
+        "--decay-calibration",
+        str(dec),
+        "--json",
+    )
+    code, so, se = _cli(capsys, *args, "--out", str(tmp_path / "cal.json"))
+    assert code == 0, se
+    d = json.loads(so)
+    assert d["runs_made"] == 9 and d["stopped"] == "budget" and d["runs_used"] == 9
+    assert d["decay_calibration"]["f_r"] == 1.6 and d["decay_calibration"]["beta_sigma"] == 0.01
+    z = (d["f_r"] - 1.6) / np.hypot(d["f_r_sigma"], 0.002)
+    assert d["agreement_sigmas"]["f_r"] == pytest.approx(z)
+    assert d["sources"]["adaptive"] == str(tmp_path / "c")
+    # the folder is an input like a sweep store; resuming a finished campaign makes no run
+    code, so2, se = _cli(capsys, *args, "--resume", "--out", str(tmp_path / "cal2.json"))
+    assert code == 0, se
+    d2 = json.loads(so2)
+    assert d2["runs_made"] == 0 and d2["f_r"] == pytest.approx(d["f_r"], rel=1e-9)
+    code, so3, se = _cli(
+        capsys,
+        "identify",
+        "--campaign",
+        str(tmp_path / "c"),
+        "--delay-max",
+        "0",
+        "--evidence",
+        "growth",
+        "--out",
+        str(tmp_path / "cal3.json"),
+        "--json",
+    )
+    assert code == 0 and json.loads(so3)["runs_used"] == 9, se
+    # the same folder again without --resume or --force is refused, nothing lost
+    code, _, se = _cli(capsys, *args, "--out", str(tmp_path / "cal4.json"))
+    assert code == 2 and se.count("\n") == 1 and "--resume" in se
+    assert len(read_adaptive(tmp_path / "c").runs) == 9
