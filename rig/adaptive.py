@@ -15,24 +15,26 @@ Folder layout (``out``)::
 Journal format (defined here once, beside its reader `read_adaptive`): one
 JSON object a line, appended and flushed (and fsynced) line by line, so that
 a kill leaves every finished line readable; a last line without its newline
-is ignored.
+is ignored. The events::
 
-``{"event": "start", "schema": JOURNAL_SCHEMA, "schema_version": 1, "campaign": {...}}``
-    First line: the campaign's identity (`AdaptiveSpec.identity`: backend,
-    nominal parameters, duration, phi0, a_r, the sim backend's realism). A
-    resumed campaign must have the same identity.
-``{"event": "choice", "index": k, "wbar": w, "abar": a, "a_v": ..., "a_r": ...,``
-``"record": "runs/run-000k.csv", "update": {...}}``
-    Written before run k starts: the point the chooser chose and what its
-    update after run k - 1 found (the chooser's own facts, e.g. the current
-    estimate and its sigmas).
-``{"event": "run", "index": k, "state": ..., "X_rad": ..., "growth_per_s": ...,``
-``"growth_se_per_s": ...}``
-    Written after run k's record closed: a copy of its final state, for
-    readers of the journal alone. The record is the authority (its sidecar's
-    ``final_state``): the runs are the records.
-``{"event": "stop", "reason": "targets" | "budget", "runs": n, "update": {...}}``
-    The campaign ended; ``update`` is the chooser's update after the last run.
+    {"event": "start", "schema": JOURNAL_SCHEMA, "schema_version": 1, "campaign": {...}}
+    {"event": "choice", "index": k, "wbar": w, "abar": a, "a_v": ..., "a_r": ...,
+     "record": "runs/run-000k.csv", "update": {...}}
+    {"event": "run", "index": k, "state": ..., "X_rad": ..., "growth_per_s": ...,
+     "growth_se_per_s": ...}
+    {"event": "stop", "reason": "targets" | "budget", "runs": n, "update": {...}}
+
+- start, the first line: the campaign's identity (`AdaptiveSpec.identity`:
+  backend, nominal parameters, duration, phi0, a_r, the sim backend's
+  realism). A resumed campaign must have the same identity.
+- choice, written before run k starts: the point the chooser chose and what
+  its update after run k - 1 found (the chooser's own facts, e.g. the
+  current estimate and its sigmas).
+- run, written after run k's record closed: a copy of its final state, for
+  readers of the journal alone. The record is the authority (its sidecar's
+  ``final_state``): the runs are the records.
+- stop: the campaign ended; ``update`` is the chooser's update after the
+  last run.
 
 Resuming (after SIGKILL as after Ctrl-C): the journal's choices are replayed;
 a choice whose record is complete is a finished run (its final state read
