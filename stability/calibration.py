@@ -17,8 +17,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from .limits import read_input_text
 from .metadata import sha256_file
-from .outputs import atomic_write_json, read_input_text
+from .outputs import atomic_write_json
 from .params import DampingModel
 
 __all__ = [

@@ -121,7 +121,8 @@ def test_vectorised_edges_equal_the_scalar_search():
 def test_spectral_radius_many_matches_the_pointwise_eigenvalues():
     # independent truth: rho of loop_matrix point by point (numpy eigenvalues of the exact
     # Jacobian), at parameter sets off the nominal one, delays 0-2, beta_r apart from beta_v
-    from stability.sampled import _params, spectral_radius, spectral_radius_many
+    from stability.sampled import _params, spectral_radius
+    from stability.sampled_many import spectral_radius_many
 
     w = np.array([0.9, 1.0, 1.3, 0.7])
     a = np.array([0.25, 0.4, 0.3, 0.1])
