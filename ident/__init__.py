@@ -14,7 +14,18 @@ import rig/.
 """
 
 from . import calibrate as _calibrate
-from . import checks, fit, io, methods, prepare, tongue_design, tongue_fit, ukf, uncertainty
+from . import (
+    checks,
+    fit,
+    io,
+    methods,
+    prepare,
+    tongue_design,
+    tongue_fit,
+    tongue_points,
+    ukf,
+    uncertainty,
+)
 from .calibrate import *  # noqa: F403
 from .checks import *  # noqa: F403
 from .fit import *  # noqa: F403
@@ -23,6 +34,7 @@ from .methods import *  # noqa: F403
 from .prepare import *  # noqa: F403
 from .tongue_design import *  # noqa: F403
 from .tongue_fit import *  # noqa: F403
+from .tongue_points import *  # noqa: F403
 from .ukf import *  # noqa: F403
 from .uncertainty import *  # noqa: F403
 
@@ -35,6 +47,7 @@ __all__ = [
     *prepare.__all__,
     *tongue_design.__all__,
     *tongue_fit.__all__,
+    *tongue_points.__all__,
     *ukf.__all__,
     *uncertainty.__all__,
 ]

@@ -34,16 +34,8 @@ import numpy as np
 
 from stability.sampled import sampled_boundaries
 
-from .tongue_fit import (
-    STATES,
-    TongueData,
-    TongueFit,
-    _inside,
-    discriminating_point,
-    edge_points,
-    fit_tongue,
-    next_point,
-)
+from .tongue_fit import STATES, TongueData, TongueFit, _inside, fit_tongue
+from .tongue_points import discriminating_point, edge_points, next_point
 
 __all__ = ["DesignStep", "TongueDesign"]
 

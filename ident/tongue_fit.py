@@ -54,19 +54,16 @@ from stability.sampled import sampled_boundaries
 from stability.sampled_many import sampled_edges_many, spectral_radius_many
 from stability.states import INSIDE_STATES, STATES
 
+from ._newton import _newton
+
 __all__ = [
-    "discriminating_point",
     "SATURATED_RAD",
     "STATES",
-    "next_point",
     "TongueData",
     "TongueFit",
-    "edge_points",
     "fit_tongue",
     "tongue_log_likelihood",
 ]
-
-#: states a coupled run can end in (rig.classify's names)
 
 #: parameter names of the internal vector u
 _NAMES = ("f_r_rel", "ln_beta_rel", "ln_a_r_scale", "ln_edge_width")
@@ -436,80 +433,6 @@ def _inside(st, g, se, evidence, x=None) -> np.ndarray:
     return (np.isin(st, INSIDE_STATES) & ~by_g) | (by_g & (np.nan_to_num(g) > 0))
 
 
-def _stencil(u, h) -> np.ndarray:
-    """Points of the central-difference stencil of gradient and Hessian about u."""
-    n = u.size
-    E = np.eye(n) * h
-    pts = [u]
-    for i in range(n):
-        pts += [u + E[i], u - E[i]]
-    for i in range(n):
-        for j in range(i + 1, n):
-            pts += [u + E[i] + E[j], u + E[i] - E[j], u - E[i] + E[j], u - E[i] - E[j]]
-    return np.array(pts)
-
-
-def _grad_hess(v, h):
-    """f, gradient and Hessian from the values v of fun at `_stencil` (second-order accurate)."""
-    n = h.size
-    f0 = v[0]
-    g = np.array([(v[1 + 2 * i] - v[2 + 2 * i]) / (2 * h[i]) for i in range(n)])
-    H = np.zeros((n, n))
-    for i in range(n):
-        H[i, i] = (v[1 + 2 * i] - 2 * f0 + v[2 + 2 * i]) / h[i] ** 2
-    m = 1 + 2 * n
-    for i in range(n):
-        for j in range(i + 1, n):
-            fpp, fpm, fmp, fmm = v[m : m + 4]
-            H[i, j] = H[j, i] = (fpp - fpm - fmp + fmm) / (4 * h[i] * h[j])
-            m += 4
-    return f0, g, H
-
-
-def _newton(fun, u, h, max_iter=40):
-    """Minimise fun (vectorised over rows) by damped Newton steps on the stencil's derivatives.
-
-    Each iteration is one call of fun on the stencil and one on a batch of
-    step lengths; the Levenberg term grows while the Hessian is not positive
-    definite or no step length lowers fun. Returns (u, f, gradient, Hessian,
-    converged, iterations).
-    """
-    lam = 0.0
-    alphas = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.01])
-    for it in range(max_iter):
-        f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
-        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(H))):
-            return u, f0, g, H, False, it + 1  # off the model's domain: no derivatives
-        scale = np.sqrt(np.abs(np.diag(H))) + 1e-12
-        Hs = H / np.outer(scale, scale)
-        gs = g / scale
-        moved = False
-        for _ in range(8):
-            try:
-                A = Hs + lam * np.eye(u.size)
-                np.linalg.cholesky(A)
-                step = -np.linalg.solve(A, gs) / scale
-            except np.linalg.LinAlgError:
-                lam = max(4 * lam, 1e-3)
-                continue
-            trial = u[None, :] + alphas[:, None] * step[None, :]
-            ft = fun(trial)
-            k = int(np.argmin(ft))
-            if ft[k] < f0 - 1e-9:
-                u = trial[k]
-                moved = True
-                lam = lam / 4 if k == 0 else lam
-                break
-            lam = max(4 * lam, 1e-3)
-        if not moved:  # u as it was: its stencil's derivatives stand
-            return u, f0, g, H, True, it + 1
-        if f0 - ft[k] < 1e-7 and np.all(np.abs(alphas[k] * step) < h):
-            f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
-            return u, f0, g, H, True, it + 1
-    f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
-    return u, f0, g, H, False, max_iter
-
-
 def tongue_log_likelihood(
     data: TongueData,
     f_r,
@@ -795,173 +718,3 @@ def _width_floor(data, keep, evidence="labels") -> float:
         flip = ins[1:] != ins[:-1]
         steps += list(np.diff(ws)[flip & (np.diff(ws) > 0)])
     return 0.5 * float(np.median(steps)) if steps else 0.0
-
-
-def edge_points(fit: TongueFit, abar, offsets=(-0.004, -0.002, 0.0, 0.002, 0.004)):
-    """Runs to make next: nominal (wbar, abar) about the edges the fit predicts.
-
-    The sampled edges at the estimate (`stability.sampled_edges_many` at
-    beta_v = beta_nominal, beta_r = beta, f_r, delay), moved to the nominal
-    axes (wbar_nominal = wbar_true f_r / f_nom, abar_nominal = abar_true /
-    sqrt(s)), plus the offsets: the runs that carry the most information on
-    the edges' places (the probit's slope is largest there).
-
-    Parameters
-    ----------
-    fit : TongueFit
-    abar : array_like, shape (m,)
-        Nominal couplings of the rows.
-    offsets : sequence of float
-        Offsets in nominal wbar from each edge.
-
-    Returns
-    -------
-    wbar, abar : ndarray, shape (p,)
-        The points (rows with no edge at the estimate are skipped).
-    """
-    a = np.atleast_1d(np.asarray(abar, float))
-    off = np.asarray(offsets, float)
-    e = sampled_edges_many(
-        a * math.sqrt(fit.a_r_scale),
-        fit.beta_nominal,
-        fit.f_r,
-        fit.dt_s,
-        delay_steps=fit.delay_steps,
-        beta_r=fit.beta,
-    )
-    W, A = [], []
-    for j in range(a.size):
-        for edge in (e.wbar_low[0, j], e.wbar_high[0, j]):
-            if math.isfinite(edge):
-                W += list(edge * fit.f_r / fit.f_r_nominal + off)
-                A += [a[j]] * off.size
-    return np.array(W), np.array(A)
-
-
-def next_point(fit: TongueFit, wbar, abar, *, lapse: float = 1e-3) -> dict:
-    """The D-optimal next run among candidates, on the fit's Laplace posterior.
-
-    A run at x is a binary observation with p(x) = p_in at the estimate; its
-    expected Fisher information on theta = (f_r, beta) is
-    I(x) = grad p grad p^T / (p (1 - p)) (Bernoulli), and the chosen x
-    maximises ln det(P + I(x)), P the posterior precision of (f_r, beta)
-    (the inverse of the fit's covariance block): the run that shrinks the
-    uncertainty ellipse's area most. The gradient is a central difference
-    (steps of 1e-4 f_r and 1e-2 beta) evaluated with the candidates as one
-    batch of parameter sets.
-
-    Parameters
-    ----------
-    fit : TongueFit
-    wbar, abar : array_like, shape (c,)
-        Candidate runs on the nominal axes.
-    lapse : float
-
-    Returns
-    -------
-    dict
-        ``wbar``, ``abar`` of the choice, ``index`` among the candidates,
-        ``log_det_gain`` (ln det(P + I) - ln det P) and ``gains`` (all
-        candidates', a list).
-    """
-    w = np.atleast_1d(np.asarray(wbar, float))
-    a = np.atleast_1d(np.asarray(abar, float))
-    if w.size == 0 or w.shape != a.shape:
-        raise ValueError("candidates: expected wbar and abar of one length >= 1")
-    C = np.asarray(fit.covariance)[:2, :2]
-    if not np.all(np.isfinite(C)):
-        raise ValueError("fit: its covariance is undefined; expected a converged fit")
-    P = np.linalg.inv(C)
-    data = TongueData(
-        w,
-        a,
-        ["mixed"] * w.size,
-        beta_nominal=fit.beta_nominal,
-        f_r_nominal=fit.f_r_nominal,
-        dt_s=fit.dt_s,
-    )
-    model = _Model(data, fit.delay_steps, lapse, 3.0, 0.0)
-    u = np.array(
-        [
-            fit.f_r / fit.f_r_nominal - 1,
-            math.log(fit.beta / fit.beta_nominal),
-            math.log(fit.a_r_scale),
-            math.log(fit.edge_width),
-        ]
-    )
-    hf, hb = 1e-4, 1e-2
-    U = np.repeat(u[None, :], 5, axis=0)
-    U[1, 0] += hf
-    U[2, 0] -= hf
-    U[3, 1] += hb
-    U[4, 1] -= hb
-    p = model.prob(U)[0]  # (5, c): the runs in the candidates' order
-    dp_df = (p[1] - p[2]) / (2 * hf * fit.f_r_nominal)
-    dp_db = (p[3] - p[4]) / (fit.beta * (math.exp(hb) - math.exp(-hb)))
-    g = np.stack([dp_df, dp_db], axis=1)
-    var = np.clip(p[0] * (1 - p[0]), 1e-12, None)
-    _, ld0 = np.linalg.slogdet(P)
-    gains = np.array(
-        [
-            np.linalg.slogdet(P + np.outer(gi, gi) / vi)[1] - ld0
-            for gi, vi in zip(g, var, strict=True)
-        ]
-    )
-    k = int(np.argmax(gains))
-    return {
-        "wbar": float(w[k]),
-        "abar": float(a[k]),
-        "index": k,
-        "log_det_gain": float(gains[k]),
-        "gains": [float(x) for x in gains],
-    }
-
-
-def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
-    """The candidate run whose growth rate best tells two delays apart.
-
-    For delays d1 and d2 (their optima in ``fit.u_by_delay``) the rest
-    state's growth rates g_d = ln(rho(M)) / dt at each candidate
-    (`stability.spectral_radius_many`) are compared; the chosen run has the
-    largest |g_d1 - g_d2| / sigma, sigma^2 = s0^2 + (c g_d1)^2 + (c g_d2)^2
-    (the growth model's error, `GROWTH_MODEL_SE`, `GROWTH_MODEL_REL`): where a
-    run's measured rate separates the two models most.
-
-    Parameters
-    ----------
-    fit : TongueFit
-    wbar, abar : array_like, shape (c,)
-        Candidates on the nominal axes.
-    delays : (int, int)
-
-    Returns
-    -------
-    dict
-        ``wbar``, ``abar``, ``index``, ``separation`` (the largest
-        |g_d1 - g_d2| / sigma).
-    """
-    w = np.atleast_1d(np.asarray(wbar, float))
-    a = np.atleast_1d(np.asarray(abar, float))
-    if w.size == 0 or w.shape != a.shape:
-        raise ValueError("candidates: expected wbar and abar of one length >= 1")
-    g = []
-    for d in delays:
-        u = fit.u_by_delay[d]
-        f = fit.f_r_nominal * (1 + u[0])
-        b = fit.beta_nominal * math.exp(u[1])
-        rho = spectral_radius_many(
-            w * fit.f_r_nominal / f,
-            a * math.sqrt(math.exp(u[2])),
-            fit.beta_nominal,
-            f,
-            fit.dt_s,
-            delay_steps=int(d),
-            beta_r=b,
-        )
-        g.append(np.log(rho) / fit.dt_s)
-    sig = np.sqrt(
-        GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * g[0]) ** 2 + (GROWTH_MODEL_REL * g[1]) ** 2
-    )
-    sep = np.abs(g[0] - g[1]) / sig
-    k = int(np.argmax(sep))
-    return {"wbar": float(w[k]), "abar": float(a[k]), "index": k, "separation": float(sep[k])}

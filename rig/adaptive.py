@@ -36,6 +36,9 @@ is ignored. The events::
 - stop: the campaign ended; ``update`` is the chooser's update after the
   last run.
 
+Size: the journal's format, its writer, its reader and the loop that keeps
+it are one contract (defined once, beside its reader), kept in one module.
+
 Resuming (after SIGKILL as after Ctrl-C): the journal's choices are replayed;
 a choice whose record is complete is a finished run (its final state read
 from the record's sidecar), a choice without a complete record is run again

@@ -17,6 +17,7 @@ from stability import default_output_path, provenance, write_calibration
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import add_realism_flags, realism_given, rig_of, sim_options, whole
+from ..tongue_inputs import decay_comparison, read_runs, tongue_data
 
 HELP = "identify f_r, beta and the delay from coupled runs (the tongue's edges)"
 
@@ -131,174 +132,6 @@ def add_parser(p) -> None:
     p.add_argument("--out", metavar="FILE", help="calibration file (default calibrations/...)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
-
-
-def _adaptive_runs(path: Path) -> dict:
-    """The runs of an adaptive campaign's folder, as `read_runs` gives them."""
-    from rig import read_adaptive
-
-    try:
-        j = read_adaptive(path)
-    except ValueError as exc:
-        raise UsageError(f"--campaign: {exc}") from exc
-    c = j.campaign
-    runs = [r for r in j.runs if r.state is not None]
-
-    def num(v):
-        return float("nan") if v is None else float(v)
-
-    return {
-        "wbar": [r.wbar for r in runs],
-        "abar": [r.abar for r in runs],
-        "state": [r.state for r in runs],
-        "g": [num(r.growth_per_s) for r in runs],
-        "se": [num(r.growth_se_per_s) for r in runs],
-        "X": [num(r.X_rad) for r in runs],
-        "nominal": (float(c["beta"]), float(c["f_r"]), float(c["dt"])),
-        "a_r": {float(c["a_r"])},
-    }
-
-
-def _store_runs(path: Path) -> dict:
-    """The runs of a sweep store or campaign folder, as `read_runs` gives them."""
-    import numpy as np
-
-    from rig import ClassifierConfig, classify_series, open_sweep, read_record
-
-    names = {0: "dual", 1: "mixed", 2: "undetermined", 3: "runaway"}
-    cols = {k: [] for k in ("wbar", "abar", "state", "g", "se", "X")}
-    try:
-        ds = open_sweep(path)
-        par = (float(ds.attrs["beta"]), float(ds.attrs["f_r"]), float(ds.attrs["dt"]))
-        st = np.asarray(ds["state"].values)
-    except (OSError, ValueError, KeyError) as exc:
-        raise UsageError(
-            f"--campaign: {path}: expected a sweep store or campaign folder ({exc})"
-        ) from exc
-    runs = path.with_name(path.name + ".runs")
-    cfg = ClassifierConfig.for_loop(par[2], par[1])
-    for i, a in enumerate(ds["abar"].values):
-        for j, w in enumerate(ds["wbar"].values):
-            if st[i, j] < 0:
-                continue
-            g = float(ds["growth_per_s"].values[i, j])
-            se = float("nan")
-            rec = runs / f"a{i:03d}-w{j:03d}.csv"
-            if names[int(st[i, j])] in ("undetermined", "mixed") and rec.exists():
-                r = read_record(rec)
-                f = classify_series(r["theta_rad"], r["phi_rad"], cfg)
-                if f.growth_se_per_s is not None:
-                    g, se = f.growth_per_s, f.growth_se_per_s
-            cols["wbar"].append(float(w))
-            cols["abar"].append(float(a))
-            cols["state"].append(names[int(st[i, j])])
-            cols["g"].append(g)
-            cols["se"].append(se)
-            cols["X"].append(float(ds["X"].values[i, j]))
-    cols["nominal"] = par
-    cols["a_r"] = {float(x) for x in np.unique(ds["a_r"].values)}
-    return cols
-
-
-def read_runs(paths) -> dict:
-    """The coupled runs of sweep stores, campaigns and adaptive campaigns as plain arrays.
-
-    The input of `ident.TongueData`: wbar, abar, state, g, se, X (lists),
-    beta, f_r, dt (the nominal parameters, the same in every input) and a_r
-    (the lever's, or None when the inputs differ).
-
-    Raises
-    ------
-    UsageError
-        A path that is none of these, or inputs made with other nominal
-        parameters.
-    """
-    from rig import is_adaptive_campaign
-
-    cols = {k: [] for k in ("wbar", "abar", "state", "g", "se", "X")}
-    nominal = None
-    a_r = set()
-    for p in paths:
-        path = Path(p)
-        if not path.exists():
-            raise UsageError(f"--campaign: {p}: not found; expected a sweep store or campaign")
-        r = _adaptive_runs(path) if is_adaptive_campaign(path) else _store_runs(path)
-        if nominal is not None and r["nominal"] != nominal:
-            raise UsageError(
-                f"--campaign: {p}: made with beta, f_r, dt = {r['nominal']}, the others with "
-                f"{nominal}; expected campaigns with the same nominal parameters"
-            )
-        nominal = r["nominal"]
-        a_r |= r["a_r"]
-        for k in cols:
-            cols[k] += r[k]
-    return {
-        **cols,
-        "beta": nominal[0],
-        "f_r": nominal[1],
-        "dt": nominal[2],
-        "a_r": a_r.pop() if len(a_r) == 1 else None,
-    }
-
-
-def _tongue_data(r: dict):
-    from ident import TongueData
-
-    try:
-        return TongueData(
-            r["wbar"],
-            r["abar"],
-            r["state"],
-            r["g"],
-            r["se"],
-            r["beta"],
-            r["f_r"],
-            r["dt"],
-            None,
-            r["a_r"],
-            X_rad=r["X"],
-        )
-    except ValueError as exc:
-        raise UsageError(f"--campaign: {exc}") from exc
-
-
-def _decay_comparison(path, fit) -> tuple[dict, dict]:
-    """decay_calibration and agreement_sigmas: each estimate with its sigma, compared in sigmas."""
-    import math
-
-    from stability import read_calibration
-
-    try:
-        c = read_calibration(path)
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"--decay-calibration: {exc}") from exc
-    if c.source != "decay":
-        raise UsageError(
-            f"--decay-calibration: {path}: its source is {c.source!r}; expected a decay "
-            "calibration (interreality calibrate)"
-        )
-
-    def z(a, sa, b, sb):
-        s = math.hypot(sa, sb)
-        if not (math.isfinite(s) and s > 0 and math.isfinite(a - b)):
-            return None
-        return (a - b) / s
-
-    dec = {
-        "path": str(path),
-        "sha256": c.sha256,
-        "f_r": c.f_r,
-        "f_r_sigma": c.f_r_sigma,
-        "beta": c.beta,
-        "beta_sigma": c.beta_sigma,
-        "damping_model": c.damping_model,
-    }
-    agree = {
-        "f_r": z(fit.f_r, fit.f_r_sigma, c.f_r, c.f_r_sigma),
-        "beta": z(fit.beta, fit.beta_sigma, c.beta, c.beta_sigma),
-        "definition": "(tongue - decay) / sqrt(sigma_tongue^2 + sigma_decay^2)",
-    }
-    return dec, agree
 
 
 def _positive_flag(args, name):
@@ -483,7 +316,7 @@ def run(args) -> int:
         r = read_runs(sources + [str(folder)])
     else:
         r = prior
-    data = _tongue_data(r)
+    data = tongue_data(r)
     try:
         fit = fit_tongue(
             data,
@@ -497,7 +330,7 @@ def run(args) -> int:
         raise UsageError(f"--campaign: {exc}") from exc
     dec, agree = (None, None)
     if args.decay_calibration:
-        dec, agree = _decay_comparison(args.decay_calibration, fit)
+        dec, agree = decay_comparison(args.decay_calibration, fit)
     meta = provenance(
         {
             "delay_max": dmax,
