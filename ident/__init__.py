@@ -20,6 +20,7 @@ from . import (
     io,
     methods,
     prepare,
+    residuals,
     tongue_design,
     tongue_fit,
     tongue_points,
@@ -32,6 +33,7 @@ from .fit import *  # noqa: F403
 from .io import *  # noqa: F403
 from .methods import *  # noqa: F403
 from .prepare import *  # noqa: F403
+from .residuals import *  # noqa: F403
 from .tongue_design import *  # noqa: F403
 from .tongue_fit import *  # noqa: F403
 from .tongue_points import *  # noqa: F403
@@ -46,6 +48,7 @@ __all__ = [
     *methods.__all__,
     *prepare.__all__,
     *tongue_design.__all__,
+    *residuals.__all__,
     *tongue_fit.__all__,
     *tongue_points.__all__,
     *ukf.__all__,

@@ -50,8 +50,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import ndtr
 
-from stability.sampled import sampled_boundaries
-from stability.sampled_many import sampled_edges_many, spectral_radius_many
+from stability import sampled_boundaries, sampled_edges_many
+from stability.sampled_many import spectral_radius_many
 from stability.states import INSIDE_STATES, STATES
 
 from ._newton import _newton

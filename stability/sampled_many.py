@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .model import ModelParameters
 from .params import PAPER, check_positive
-from .sampled import _H, _params, sampled_boundaries
+from .sampled import _H, sampled_boundaries
 from .step import (
     PAR_AR,
     PAR_AV,
@@ -400,15 +401,14 @@ def sampled_edges_many(
         d = s - c
         good = np.isfinite(d)
         offs.append(np.interp(a, reference.abar[good], d[good]) if good.any() else np.zeros(m))
-    from .tongue import _edges_arrays
+    from .tongue import closed_form_edges
 
     w0 = 2 * math.pi * f
-    clo, chi, below, unb = _edges_arrays(a[None, :], b[:, None], br[:, None], w0[:, None])
+    clo, chi, below, unb = closed_form_edges(a[None, :], b[:, None], br[:, None], w0[:, None])
     glo = clo + offs[0][None, :]
     ghi = np.where(unb, np.nan, chi + offs[1][None, :])
     # parameter vectors of each set
-    base = _params(1.0, 0.0, 1.0, 1.0, dt, delay_steps, velocity)
-    p0 = parameter_vector(base, linear=True)
+    p0 = parameter_vector(ModelParameters(1.0, 1.0, dt, delay_steps, velocity).at(), linear=True)
     ps_set = np.tile(p0, (k, 1))
     ps_set[:, PAR_BETA_V] = b
     ps_set[:, PAR_BETA_R] = br
@@ -489,8 +489,8 @@ def spectral_radius_many(
     w, a, b, f, br = (np.ascontiguousarray(x, dtype=float).ravel() for x in (w, a, b, f, br))
     if np.any(b < 0) or np.any(br < 0) or np.any(f <= 0):
         raise ValueError("beta, f_r: expected beta >= 0 and f_r > 0 at every point")
-    base = _params(1.0, 0.0, 1.0, 1.0, dt, delay_steps, velocity)
-    ps = np.tile(parameter_vector(base, linear=True), (w.size, 1))
+    p0 = parameter_vector(ModelParameters(1.0, 1.0, dt, delay_steps, velocity).at(), linear=True)
+    ps = np.tile(p0, (w.size, 1))
     w0 = 2 * math.pi * f
     ps[:, PAR_BETA_V] = b
     ps[:, PAR_BETA_R] = br

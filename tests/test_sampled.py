@@ -121,8 +121,21 @@ def test_vectorised_edges_equal_the_scalar_search():
 def test_spectral_radius_many_matches_the_pointwise_eigenvalues():
     # independent truth: rho of loop_matrix point by point (numpy eigenvalues of the exact
     # Jacobian), at parameter sets off the nominal one, delays 0-2, beta_r apart from beta_v
-    from stability.sampled import _params, spectral_radius
+    from stability import DampingModel, LoopParameters
+    from stability.sampled import spectral_radius
     from stability.sampled_many import spectral_radius_many
+
+    def params(w, a, f, d, b):
+        return LoopParameters(
+            wbar=w,
+            a_v=a,
+            a_r=a,
+            beta_v_per_s=0.45,
+            f_r_hz=f,
+            dt_s=0.035,
+            damping_r=DampingModel(b),
+            delay_steps=d,
+        )
 
     w = np.array([0.9, 1.0, 1.3, 0.7])
     a = np.array([0.25, 0.4, 0.3, 0.1])
@@ -130,13 +143,37 @@ def test_spectral_radius_many_matches_the_pointwise_eigenvalues():
     f = np.array([1.5, 1.6, 1.57, 2.0])
     for d in (0, 1, 2):
         got = spectral_radius_many(w, a, 0.45, f, 0.035, delay_steps=d, beta_r=b)
-        want = [
-            spectral_radius(_params(w[i], a[i], 0.45, f[i], 0.035, d, "state", b[i]))
-            for i in range(4)
-        ]
+        want = [spectral_radius(params(w[i], a[i], f[i], d, b[i])) for i in range(4)]
         np.testing.assert_allclose(got, want, rtol=1e-10)
     # broadcasting: (sets, points)
     g = spectral_radius_many(w[None, :], a[None, :], 0.45, f[:2, None], 0.035)
     assert g.shape == (2, 4)
     with pytest.raises(ValueError, match="f_r"):
         spectral_radius_many(w, a, 0.45, -1.0)
+
+
+def test_the_sampled_tip_is_searched_once_over_the_tongues_own_range(monkeypatch):
+    import stability.sampled as sampled
+    from stability import LoopParameters, TongueRequest, compute_tongue, spectral_radius
+
+    calls = []
+    real = sampled._tip
+
+    def counted(*args, **kwargs):
+        calls.append(args[1:])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sampled, "_tip", counted)
+    kw = dict(dt=0.035, sigma_beta=0.1, sigma_f=0.01, n_samples_sampled=20)
+    full = compute_tongue(TongueRequest(abar=[0.2], **kw))
+    # rows asked for on 1.5 .. 2.5 only: the tongue's tip (near wbar 1) is outside it
+    part = compute_tongue(TongueRequest(abar=[0.05, 0.15], wbar_min=1.5, wbar_max=2.5, **kw))
+    assert len(calls) == 2  # one search per request, band and all
+    assert part.tip == full.tip  # the tongue's tip, whatever range the rows asked for
+    # the tip is on the boundary: rho(M) = 1 there (the loop's own linearisation)
+    t = full.tip
+    p = LoopParameters(wbar=t.wbar, a_v=t.abar, a_r=t.abar, dt_s=0.035)
+    assert spectral_radius(p) == pytest.approx(1.0, abs=1e-6)
+    assert spectral_radius(p.replace(a_v=t.abar * 0.98, a_r=t.abar * 0.98)) < 1
+    # below the tip no edges; above it, a tongue outside the range asked for
+    assert part.sampled.edge == ["below_tip", "beyond_range"]

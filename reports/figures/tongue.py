@@ -76,7 +76,8 @@ def theory_curves(result, n_continuous: int = 120, n_sampled: int = 32) -> Theor
     abar_tip + (abar_max - abar_tip) s^2 with s uniform in (0, 1]; with the
     tip itself, the curve reaches it. Continuous edges: the closed form
     (`stability.critical_wbar`); sampled: `stability.sampled_boundaries`
-    (about 15 ms per abar), merged with the result's own rows.
+    (about 15 ms per abar, from the result's own tip), merged with the result's
+    own rows: the curves pass through every edge of the result's JSON.
 
     Parameters
     ----------
@@ -88,7 +89,7 @@ def theory_curves(result, n_continuous: int = 120, n_sampled: int = 32) -> Theor
     -------
     TheoryCurves
     """
-    from stability import critical_wbar, sampled_boundaries
+    from stability import SampledTip, TongueBoundary, boundary_of, critical_wbar
 
     r = result.request
     amax = float(np.max(r.abar)) if np.max(r.abar) > 0 else 1.0
@@ -108,23 +109,21 @@ def theory_curves(result, n_continuous: int = 120, n_sampled: int = 32) -> Theor
         s_s = np.linspace(0.0, 1.0, n_sampled + 1)[1:] ** 2
         fine = grid(tip, s_s)
         extra = np.setdiff1d(fine, np.asarray(result.sampled.abar, float))
-        sb = sampled_boundaries(
+        # the result's own tip: the fine rows need no search of their own
+        sb = boundary_of(
             extra,
-            r.beta,
-            r.f_r,
-            r.dt,
-            delay_steps=r.delay_steps,
-            velocity=r.velocity,
+            r.model,
             wbar_min=r.wbar_min,
             wbar_max=r.wbar_max,
+            tip=SampledTip(tip.wbar, tip.abar),
         )
-
-        class _B:  # the result's rows and the fine rows, merged
-            abar = np.concatenate([result.sampled.abar, sb.abar])
-            wbar_low = np.concatenate([result.sampled.wbar_low, sb.wbar_low])
-            wbar_high = np.concatenate([result.sampled.wbar_high, sb.wbar_high])
-
-        sw, sa = _through_tip(_B, tip)
+        merged = TongueBoundary(  # the result's rows (the JSON's) and the fine rows
+            np.concatenate([result.sampled.abar, sb.abar]),
+            np.concatenate([result.sampled.wbar_low, sb.wbar_low]),
+            np.concatenate([result.sampled.wbar_high, sb.wbar_high]),
+            [*result.sampled.edge, *sb.edge],
+        )
+        sw, sa = _through_tip(merged, tip)
     return TheoryCurves(cw, ca, sw, sa)
 
 
