@@ -34,6 +34,7 @@ _MODULES = (
     "trace",
     "settle",
     "friction",
+    "adaptive",
     "serial_backend",
     "emulator",
     "bringup",
