@@ -51,8 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stability.limits import CLOCK_RANGE_S, check_reading_memory
-from stability.outputs import complete_length, head_stream, partial_line_note
+from stability import limits as _limits
+from stability.limits import complete_length, head_stream, partial_line_note
 from stability.records import is_record_header, read_record
 
 __all__ = [
@@ -164,7 +164,7 @@ class ReadOptions:
             raise RecordingError(
                 f"counts-per-rev: expected a whole number > 0, found {self.counts_per_rev!r}"
             )
-        lo, hi, rate = *CLOCK_RANGE_S, self.sample_rate_hz  # a clock outside: a typo
+        lo, hi, rate = *_limits.CLOCK_RANGE_S, self.sample_rate_hz  # a clock outside: a typo
         if rate is not None and not (math.isfinite(rate) and 1 / hi <= rate <= 1 / lo):
             raise RecordingError(f"sample-rate: expected {1 / hi:g} to {1 / lo:g} Hz, not {rate!r}")
         if not (math.isfinite(self.angle_scale) and self.angle_scale != 0):
@@ -642,7 +642,7 @@ def read_recording(path, options: ReadOptions | None = None) -> list[Recording]:
         raise RecordingError(f"{p}: {kind}; expected a recording file")
     if not os.access(p, os.R_OK):
         raise RecordingError(f"{p}: cannot be read (permission denied)")
-    check_reading_memory(p, str(p))
+    _limits.check_reading_memory(p, str(p))
     fmt = opts.format
     if fmt == "auto":
         with open(p, "rb") as f:

@@ -43,26 +43,27 @@ eqs. (1)-(3) and the closing remark on identification from the tongue.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import ndtr
 
-from stability.sampled import sampled_boundaries, sampled_edges_many
+from stability import sampled_boundaries, sampled_edges_many
+from stability.sampled_many import spectral_radius_many
 from stability.states import INSIDE_STATES, STATES
 
+from ._newton import _newton
+
 __all__ = [
+    "SATURATED_RAD",
     "STATES",
-    "next_point",
     "TongueData",
     "TongueFit",
-    "edge_points",
     "fit_tongue",
     "tongue_log_likelihood",
 ]
-
-#: states a coupled run can end in (rig.classify's names)
 
 #: parameter names of the internal vector u
 _NAMES = ("f_r_rel", "ln_beta_rel", "ln_a_r_scale", "ln_edge_width")
@@ -92,6 +93,10 @@ class TongueData:
         Loop period [s].
     a_v, a_r : float or None
         The nominal lever (reported back; None when a_v = a_r = abar).
+    X_rad : array_like, shape (n,), optional
+        The paper's X of each run [rad] (NaN where undefined): with
+        ``evidence="growth"`` a mixed run of X >= `SATURATED_RAD` counts as
+        inside by its label (a locked oscillation grown to its limit cycle).
     """
 
     wbar: np.ndarray
@@ -104,6 +109,7 @@ class TongueData:
     dt_s: float = 0.035
     a_v: float | None = None
     a_r: float | None = None
+    X_rad: np.ndarray | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -128,8 +134,10 @@ class TongueData:
         nan = np.full(n, np.nan)
         g = nan if self.growth_per_s is None else np.asarray(self.growth_per_s, float)
         se = nan if self.growth_se_per_s is None else np.asarray(self.growth_se_per_s, float)
-        if g.shape != w.shape or se.shape != w.shape:
-            raise ValueError("growth_per_s, growth_se_per_s: expected one value per run")
+        x = nan if self.X_rad is None else np.asarray(self.X_rad, float)
+        if g.shape != w.shape or se.shape != w.shape or x.shape != w.shape:
+            raise ValueError("growth_per_s, growth_se_per_s, X_rad: expected one value per run")
+        set_(self, "X_rad", x)
         for name in ("beta_nominal", "f_r_nominal", "dt_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -180,6 +188,12 @@ class TongueFit:
     a_v, a_r : float or None
     converged : bool
         The optimiser converged and the Hessian was positive definite.
+    evidence : str
+        What mixed runs counted for ("labels" or "growth", see `fit_tongue`).
+    u_by_delay : dict
+        The optimum in the internal coordinates u at each delay tried,
+        {delay: ndarray (5,)}: warm starts for the next fit (``start`` of
+        `fit_tongue`).
     """
 
     f_r: float
@@ -205,6 +219,8 @@ class TongueFit:
     label_offset: float = 0.0
     label_offset_sigma: float = 0.0
     converged: bool = True
+    evidence: str = "labels"
+    u_by_delay: dict = field(default_factory=dict, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         """The JSON fields of ``interreality identify`` (no NaN: undefined values are None)."""
@@ -239,13 +255,23 @@ class TongueFit:
             "covariance": [[num(x) for x in row] for row in np.asarray(self.covariance)],
             "covariance_order": ["f_r", "beta", "a_r_scale", "edge_width", "label_offset"],
             "converged": bool(self.converged),
+            "evidence": self.evidence,
         }
+
+
+@functools.lru_cache(maxsize=16)
+def _reference_edges(lo, hi, beta, f_r, dt, delay, wbar_max):
+    """Sampled edges at the nominal parameters on 12 rows from lo to hi (cached)."""
+    a = np.geomspace(lo, hi, 12)
+    return sampled_boundaries(a, beta, f_r, dt, delay_steps=delay, wbar_max=wbar_max)
 
 
 class _Model:
     """The likelihood of one data set at one delay, for many parameter vectors u at once."""
 
-    def __init__(self, data, delay: int, lapse: float, wbar_max: float, w_min: float):
+    def __init__(
+        self, data, delay: int, lapse: float, wbar_max: float, w_min: float, evidence="labels"
+    ):
         keep = data.usable()
         self.d = data
         self.delay = int(delay)
@@ -253,10 +279,14 @@ class _Model:
         self.w = data.wbar[keep]
         self.rows, self.row = np.unique(data.abar[keep], return_inverse=True)
         st = data.state[keep]
-        self.inside = np.isin(st, INSIDE_STATES)
-        self.outside = st == "dual"
-        self.und = st == "undetermined"
         g, se = data.growth_per_s[keep], data.growth_se_per_s[keep]
+        self.und = _by_growth(st, g, se, evidence, data.X_rad[keep])
+        self.inside = np.isin(st, INSIDE_STATES) & ~self.und
+        self.outside = st == "dual"
+        # evidence "growth": the runs of und enter by their growth rate itself (a Gaussian
+        # about the rest state's ln(rho) / dt), the others by their labels
+        self.gauss = self.und if evidence == "growth" else np.zeros(st.size, bool)
+        self.g, self.se = g, se
         self.q = np.where(
             self.und, ndtr(np.where(self.und, g / np.where(se > 0, se, 1.0), 0.0)), 0.5
         )
@@ -268,17 +298,19 @@ class _Model:
     def _reference(self):
         # the sampled edges at the nominal parameters over the rows' range (a_r scales of
         # 1/2 to 2 included): only the starting guesses of the Newton lanes, computed once
+        # for a campaign (`_reference_edges` keeps the last few)
         if self._ref is None:
             d = self.d
             lo = max(self.rows.min(), 1e-3) / 2
-            a = np.geomspace(lo, max(self.rows.max(), lo) * 2.0, 12)
-            self._ref = sampled_boundaries(
-                a,
+            hi = max(self.rows.max(), lo) * 2.0
+            self._ref = _reference_edges(
+                round(lo, 3),
+                round(hi, 3),
                 d.beta_nominal,
                 d.f_r_nominal,
                 d.dt_s,
-                delay_steps=self.delay,
-                wbar_max=self.wbar_max,
+                self.delay,
+                self.wbar_max,
             )
         return self._ref
 
@@ -290,8 +322,40 @@ class _Model:
         lik = np.where(
             self.inside, p_lab, np.where(self.outside, 1.0 - p_lab, q * p + (1 - q) * (1 - p))
         )
-        out = -np.sum(np.log(lik), axis=1)
+        out = -np.sum(np.log(lik[:, ~self.gauss]), axis=1)
+        if self.gauss.any():
+            out = out + self._nll_growth(U, ok)
         return np.where(ok, out, np.inf)
+
+    def _nll_growth(self, U, ok) -> np.ndarray:
+        """-ln L of the runs that enter by their growth rate, at each row of U (inf where not ok).
+
+        g_i ~ (1 - eps) N(gth_i, se_i^2 + s0^2 + (c gth_i)^2) + eps U(-G/2, G/2), gth_i =
+        ln(rho_i) / dt, rho_i of the loop Jacobian at the run's true point
+        (`stability.spectral_radius_many`), s0 = `GROWTH_MODEL_SE` and c =
+        `GROWTH_MODEL_REL` for what linear theory leaves out, G = 1 1/s.
+        """
+        d = self.d
+        out = np.full(U.shape[0], np.inf)
+        idx = np.nonzero(ok)[0]
+        if idx.size == 0:
+            return out
+        u = U[idx]
+        f = d.f_r_nominal * (1.0 + u[:, 0])
+        br = d.beta_nominal * np.exp(u[:, 1])
+        s = np.exp(u[:, 2])
+        m = self.gauss
+        wt = self.w[m][None, :] * (d.f_r_nominal / f)[:, None]
+        at = np.broadcast_to(self.rows[self.row[m]][None, :] * np.sqrt(s)[:, None], wt.shape)
+        rho = spectral_radius_many(
+            wt, at, d.beta_nominal, f[:, None], d.dt_s, delay_steps=self.delay, beta_r=br[:, None]
+        )
+        gth = np.log(rho) / d.dt_s
+        var = self.se[m] ** 2 + GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2
+        dens = np.exp(-0.5 * (self.g[m] - gth) ** 2 / var) / np.sqrt(2 * math.pi * var)
+        eps = self.lapse
+        out[idx] = -np.sum(np.log((1 - eps) * dens + eps), axis=1)
+        return out
 
     def prob(self, U):
         """p_in and p_lab of every run at each row of U: (p, p_lab, ok), shapes (k, n), (k,)."""
@@ -336,74 +400,37 @@ class _Model:
         return p, p_lab, ok
 
 
-def _stencil(u, h) -> np.ndarray:
-    """Points of the central-difference stencil of gradient and Hessian about u."""
-    n = u.size
-    E = np.eye(n) * h
-    pts = [u]
-    for i in range(n):
-        pts += [u + E[i], u - E[i]]
-    for i in range(n):
-        for j in range(i + 1, n):
-            pts += [u + E[i] + E[j], u + E[i] - E[j], u - E[i] + E[j], u - E[i] - E[j]]
-    return np.array(pts)
+#: what a run's growth rate counts for (`fit_tongue`'s ``evidence``)
+EVIDENCE = ("labels", "growth")
 
 
-def _grad_hess(v, h):
-    """f, gradient and Hessian from the values v of fun at `_stencil` (second-order accurate)."""
-    n = h.size
-    f0 = v[0]
-    g = np.array([(v[1 + 2 * i] - v[2 + 2 * i]) / (2 * h[i]) for i in range(n)])
-    H = np.zeros((n, n))
-    for i in range(n):
-        H[i, i] = (v[1 + 2 * i] - 2 * f0 + v[2 + 2 * i]) / h[i] ** 2
-    m = 1 + 2 * n
-    for i in range(n):
-        for j in range(i + 1, n):
-            fpp, fpm, fmp, fmm = v[m : m + 4]
-            H[i, j] = H[j, i] = (fpp - fpm - fmp + fmm) / (4 * h[i] * h[j])
-            m += 4
-    return f0, g, H
+#: model error of the growth rate predicted by linear theory [1/s] (evidence "growth"): beside
+#: the classifier's SE, what the linearisation leaves out (friction beyond linear, transients)
+GROWTH_MODEL_SE = 2e-3
+#: and its relative part: started at phi0 = 0.03 rad, runs with X of 0.05-0.1 rad measure
+#: 70-95 % of ln(rho) / dt (their growth slows as they approach their limit cycle), runs of
+#: smaller X 90-110 % (sim backend, abar 0.25 and 0.4, beta 0.6 1/s, f_r 1.6 Hz, delay 1)
+GROWTH_MODEL_REL = 0.25
+
+#: with evidence "growth", a mixed run of X at least this [rad] counts as inside by its label:
+#: started at phi0 = 0.03 rad, runs within 0.01 of an edge reach X of 0.01-0.07 rad in 45 s,
+#: runs locked deep inside 0.15-0.3 rad (sim backend, abar 0.25 and 0.4, paper's parameters)
+SATURATED_RAD = 0.1
 
 
-def _newton(fun, u, h, max_iter=40):
-    """Minimise fun (vectorised over rows) by damped Newton steps on the stencil's derivatives.
+def _by_growth(st, g, se, evidence, x=None) -> np.ndarray:
+    """Runs that enter through the sign of their growth rate (q = Phi(g / se))."""
+    ok = np.isfinite(g) & np.isfinite(se) & (se > 0)
+    if evidence == "growth":
+        small = np.ones(st.shape, bool) if x is None else ~(x >= SATURATED_RAD)
+        return ((st == "mixed") & small | (st == "undetermined")) & ok
+    return st == "undetermined"
 
-    Each iteration is one call of fun on the stencil and one on a batch of
-    step lengths; the Levenberg term grows while the Hessian is not positive
-    definite or no step length lowers fun. Returns (u, f, gradient, Hessian,
-    converged, iterations).
-    """
-    lam = 0.0
-    alphas = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.01])
-    for it in range(max_iter):
-        f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
-        scale = np.sqrt(np.abs(np.diag(H))) + 1e-12
-        Hs = H / np.outer(scale, scale)
-        gs = g / scale
-        moved = False
-        for _ in range(8):
-            try:
-                A = Hs + lam * np.eye(u.size)
-                np.linalg.cholesky(A)
-                step = -np.linalg.solve(A, gs) / scale
-            except np.linalg.LinAlgError:
-                lam = max(4 * lam, 1e-3)
-                continue
-            trial = u[None, :] + alphas[:, None] * step[None, :]
-            ft = fun(trial)
-            k = int(np.argmin(ft))
-            if ft[k] < f0 - 1e-9:
-                u = trial[k]
-                moved = True
-                lam = lam / 4 if k == 0 else lam
-                break
-            lam = max(4 * lam, 1e-3)
-        if not moved or (f0 - ft[k] < 1e-7 and np.all(np.abs(alphas[k] * step) < h)):
-            f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
-            return u, f0, g, H, True, it + 1
-    f0, g, H = _grad_hess(fun(_stencil(u, h)), h)
-    return u, f0, g, H, False, max_iter
+
+def _inside(st, g, se, evidence, x=None) -> np.ndarray:
+    """The side of each run for the checks and brackets: inside the tongue or not."""
+    by_g = _by_growth(st, g, se, evidence, x)
+    return (np.isin(st, INSIDE_STATES) & ~by_g) | (by_g & (np.nan_to_num(g) > 0))
 
 
 def tongue_log_likelihood(
@@ -452,6 +479,9 @@ def fit_tongue(
     wbar_max: float = 3.0,
     edge_width_min: float | None = None,
     fit_label_offset: bool = False,
+    start: dict | None = None,
+    evidence: str = "labels",
+    refit=None,
 ) -> TongueFit:
     """Maximum-likelihood f_r, beta, a_r scale, edge width and delay from coupled runs.
 
@@ -486,6 +516,30 @@ def fit_tongue(
         maximum would be 0. The floor turns the bracket into a curvature of
         its size (a uniform bracket of length L has standard deviation
         L / sqrt(12), a probit of width L/2 one of about the same size).
+    evidence : {"labels", "growth"}
+        What mixed runs count for. "labels": their label (inside);
+        "growth": mixed and undetermined runs with a growth rate and its
+        SE, and X below `SATURATED_RAD` (a locked run grown to its limit
+        cycle keeps its label), enter by the growth rate itself, a Gaussian
+        about the rest state's growth rate ln(rho(M)) / dt at the run's true
+        point (variance se^2 + `GROWTH_MODEL_SE`^2 + (`GROWTH_MODEL_REL`
+        times the predicted rate)^2, mixed with the lapse
+        rate over 1 1/s); dual and runaway runs and the saturated ones by
+        their labels. Runs started near rest
+        (a small phi0) measure the rest state's own growth rate, whose sign
+        says the side of the edge (rho(M) > 1 inside) even where a 45 s
+        label does not: near an edge the classifier calls "mixed" every run
+        whose |g| is below 3 SE, on both sides.
+    start : dict, optional
+        Warm starts {delay: u}, e.g. ``previous_fit.u_by_delay`` after one
+        run more: Newton starts there instead of at the best point of the
+        starting grid (evaluated only for the delays not given); a width
+        that sat on its floor stays there.
+    refit : iterable of int, optional
+        With ``start``: the delays to optimise again; the others are only
+        evaluated at their start (one likelihood each, a lower bound of
+        their maximum), and optimised after all when one of them comes out
+        the most likely. Default: all.
 
     Returns
     -------
@@ -507,40 +561,60 @@ def fit_tongue(
         raise ValueError(
             "runs: no usable coupled run (undetermined runs need a growth rate and its SE)"
         )
-    in_ = _inside(data, keep)
+    if evidence not in EVIDENCE:
+        raise ValueError(f"evidence: expected one of {', '.join(EVIDENCE)}, found {evidence!r}")
+    in_ = _inside(
+        data.state[keep],
+        data.growth_per_s[keep],
+        data.growth_se_per_s[keep],
+        evidence,
+        data.X_rad[keep],
+    )
     if in_.all() or (~in_).all():
         side = "inside the tongue (mixed/runaway)" if in_.all() else "outside (dual)"
         raise ValueError(
             f"runs: all {n_used} runs are {side}; the edges are not bracketed: "
             "expected runs on both sides of the tongue's edge"
         )
-    w_min = _width_floor(data, keep) if edge_width_min is None else float(edge_width_min)
+    w_min = _width_floor(data, keep, evidence) if edge_width_min is None else float(edge_width_min)
     if not (math.isfinite(w_min) and 0 <= w_min < _W_MAX):
         raise ValueError(f"edge-width-min: expected 0 <= w < {_W_MAX}, found {w_min!r}")
     results = {}
+    starts = {} if start is None else dict(start)
     for d in range(int(delay_max) + 1):
-        model = _Model(data, d, lapse, wbar_max, w_min)
-        # start: a grid over f_r and beta at the nominal a_r and a wide edge
-        fg = np.linspace(-f_r_range, f_r_range, 41)
-        bg = np.log(np.linspace(0.4, 2.0, 9))
-        FG, BG = np.meshgrid(fg, bg, indexing="ij")
-        U0 = np.zeros((FG.size, 5))
-        U0[:, 0], U0[:, 1], U0[:, 3] = FG.ravel(), BG.ravel(), math.log(0.02)
-        start = U0[int(np.argmin(model.nll(U0)))]
+        model = _Model(data, d, lapse, wbar_max, w_min, evidence)
         free = [True, True, bool(fit_a_r_scale), True, bool(fit_label_offset)]
-        res = _fit_free(model, start, free)
-        if res[0][3] < math.log(0.05 * max(w_min, 1e-12)):
-            # the width collapsed onto its floor (runs separated without overlap): keep
-            # it there and fit the rest
-            start = res[0].copy()
-            start[3] = -50.0
-            free[3] = False
-            res = _fit_free(model, start, free)
-        results[d] = (model, free) + res
+        u0 = None
+        if d in starts:
+            u0 = np.array(starts[d], float).copy()
+            if not (u0.shape == (5,) and np.all(np.isfinite(u0))):
+                raise ValueError(f"start: expected a finite vector of 5 for delay {d}")
+            u0[2] = u0[2] if fit_a_r_scale else 0.0
+            u0[4] = u0[4] if fit_label_offset else 0.0
+            free[3] = bool(u0[3] > -49.0)  # a width on its floor stays there
+        if u0 is None:
+            # start: a grid over f_r and beta at the nominal a_r and a wide edge
+            fg = np.linspace(-f_r_range, f_r_range, 41)
+            bg = np.log(np.linspace(0.4, 2.0, 9))
+            FG, BG = np.meshgrid(fg, bg, indexing="ij")
+            U0 = np.zeros((FG.size, 5))
+            U0[:, 0], U0[:, 1], U0[:, 3] = FG.ravel(), BG.ravel(), math.log(0.02)
+            u0 = U0[int(np.argmin(model.nll(U0)))]
+        if refit is not None and d in starts and d not in set(refit):
+            results[d] = (model, free, u0, float(model.nll(u0[None, :])[0]), None, False)
+            continue
+        results[d] = _fit_delay(model, u0, free, w_min)
+        starts[d] = results[d][2]
     d_best = min(results, key=lambda d: results[d][3])
+    if results[d_best][4] is None:  # only evaluated, and the most likely: optimise it
+        model, free, u0 = results[d_best][:3]
+        results[d_best] = _fit_delay(model, u0, free, w_min)
+        d_best = min(results, key=lambda d: results[d][3])
     model, free, U, f_min, H, converged = results[d_best]
     idx = np.nonzero(free)[0]
     try:
+        if not np.all(np.isfinite(H)):
+            raise np.linalg.LinAlgError("the Hessian is not finite")
         np.linalg.cholesky(H)
         C_u = np.linalg.inv(H)
     except np.linalg.LinAlgError:
@@ -582,7 +656,23 @@ def fit_tongue(
         a_r=data.a_r,
         edge_width_min=w_min,
         converged=bool(converged),
+        evidence=evidence,
+        u_by_delay={d: r[2].copy() for d, r in results.items()},
     )
+
+
+def _fit_delay(model, u0, free, w_min):
+    """Newton from u0 at one delay; a width that collapses onto its floor is fixed there."""
+    free = list(free)
+    res = _fit_free(model, u0, free)
+    if free[3] and res[0][3] < math.log(0.05 * max(w_min, 1e-12)):
+        # the width collapsed onto its floor (runs separated without overlap): keep
+        # it there and fit the rest
+        u1 = res[0].copy()
+        u1[3] = -50.0
+        free[3] = False
+        res = _fit_free(model, u1, free)
+    return (model, free) + res
 
 
 #: stencil steps in u (f_r relative, ln beta, ln s, ln w)
@@ -605,20 +695,20 @@ def _fit_free(model, start, free):
     return u, f0, H, ok
 
 
-def _inside(data, keep) -> np.ndarray:
-    """Which usable runs are inside the tongue: mixed or runaway, or undetermined and growing."""
-    st = data.state[keep]
-    return np.isin(st, INSIDE_STATES) | ((st == "undetermined") & (data.growth_per_s[keep] > 0))
-
-
-def _width_floor(data, keep) -> float:
+def _width_floor(data, keep, evidence="labels") -> float:
     """Half the median wbar step between neighbouring runs of a row on opposite sides.
 
     A run is inside when mixed or runaway, or undetermined with a growth rate
     > 0; the brackets are the neighbours (in wbar, within a row) whose sides
     differ; 0 when there is none.
     """
-    inside = _inside(data, keep)
+    inside = _inside(
+        data.state[keep],
+        data.growth_per_s[keep],
+        data.growth_se_per_s[keep],
+        evidence,
+        data.X_rad[keep],
+    )
     w, a = data.wbar[keep], data.abar[keep]
     steps = []
     for row in np.unique(a):
@@ -628,123 +718,3 @@ def _width_floor(data, keep) -> float:
         flip = ins[1:] != ins[:-1]
         steps += list(np.diff(ws)[flip & (np.diff(ws) > 0)])
     return 0.5 * float(np.median(steps)) if steps else 0.0
-
-
-def edge_points(fit: TongueFit, abar, offsets=(-0.004, -0.002, 0.0, 0.002, 0.004)):
-    """Runs to make next: nominal (wbar, abar) about the edges the fit predicts.
-
-    The sampled edges at the estimate (`stability.sampled_edges_many` at
-    beta_v = beta_nominal, beta_r = beta, f_r, delay), moved to the nominal
-    axes (wbar_nominal = wbar_true f_r / f_nom, abar_nominal = abar_true /
-    sqrt(s)), plus the offsets: the runs that carry the most information on
-    the edges' places (the probit's slope is largest there).
-
-    Parameters
-    ----------
-    fit : TongueFit
-    abar : array_like, shape (m,)
-        Nominal couplings of the rows.
-    offsets : sequence of float
-        Offsets in nominal wbar from each edge.
-
-    Returns
-    -------
-    wbar, abar : ndarray, shape (p,)
-        The points (rows with no edge at the estimate are skipped).
-    """
-    a = np.atleast_1d(np.asarray(abar, float))
-    off = np.asarray(offsets, float)
-    e = sampled_edges_many(
-        a * math.sqrt(fit.a_r_scale),
-        fit.beta_nominal,
-        fit.f_r,
-        fit.dt_s,
-        delay_steps=fit.delay_steps,
-        beta_r=fit.beta,
-    )
-    W, A = [], []
-    for j in range(a.size):
-        for edge in (e.wbar_low[0, j], e.wbar_high[0, j]):
-            if math.isfinite(edge):
-                W += list(edge * fit.f_r / fit.f_r_nominal + off)
-                A += [a[j]] * off.size
-    return np.array(W), np.array(A)
-
-
-def next_point(fit: TongueFit, wbar, abar, *, lapse: float = 1e-3) -> dict:
-    """The D-optimal next run among candidates, on the fit's Laplace posterior.
-
-    A run at x is a binary observation with p(x) = p_in at the estimate; its
-    expected Fisher information on theta = (f_r, beta) is
-    I(x) = grad p grad p^T / (p (1 - p)) (Bernoulli), and the chosen x
-    maximises ln det(P + I(x)), P the posterior precision of (f_r, beta)
-    (the inverse of the fit's covariance block): the run that shrinks the
-    uncertainty ellipse's area most. The gradient is a central difference
-    (steps of 1e-4 f_r and 1e-2 beta) evaluated with the candidates as one
-    batch of parameter sets.
-
-    Parameters
-    ----------
-    fit : TongueFit
-    wbar, abar : array_like, shape (c,)
-        Candidate runs on the nominal axes.
-    lapse : float
-
-    Returns
-    -------
-    dict
-        ``wbar``, ``abar`` of the choice, ``index`` among the candidates,
-        ``log_det_gain`` (ln det(P + I) - ln det P) and ``gains`` (all
-        candidates', a list).
-    """
-    w = np.atleast_1d(np.asarray(wbar, float))
-    a = np.atleast_1d(np.asarray(abar, float))
-    if w.size == 0 or w.shape != a.shape:
-        raise ValueError("candidates: expected wbar and abar of one length >= 1")
-    C = np.asarray(fit.covariance)[:2, :2]
-    if not np.all(np.isfinite(C)):
-        raise ValueError("fit: its covariance is undefined; expected a converged fit")
-    P = np.linalg.inv(C)
-    data = TongueData(
-        w,
-        a,
-        ["mixed"] * w.size,
-        beta_nominal=fit.beta_nominal,
-        f_r_nominal=fit.f_r_nominal,
-        dt_s=fit.dt_s,
-    )
-    model = _Model(data, fit.delay_steps, lapse, 3.0, 0.0)
-    u = np.array(
-        [
-            fit.f_r / fit.f_r_nominal - 1,
-            math.log(fit.beta / fit.beta_nominal),
-            math.log(fit.a_r_scale),
-            math.log(fit.edge_width),
-        ]
-    )
-    hf, hb = 1e-4, 1e-2
-    U = np.repeat(u[None, :], 5, axis=0)
-    U[1, 0] += hf
-    U[2, 0] -= hf
-    U[3, 1] += hb
-    U[4, 1] -= hb
-    p = model.prob(U)[0]  # (5, c): the runs in the candidates' order
-    dp_df = (p[1] - p[2]) / (2 * hf * fit.f_r_nominal)
-    dp_db = (p[3] - p[4]) / (fit.beta * (math.exp(hb) - math.exp(-hb)))
-    g = np.stack([dp_df, dp_db], axis=1)
-    var = np.clip(p[0] * (1 - p[0]), 1e-12, None)
-    _, ld0 = np.linalg.slogdet(P)
-    gains = np.array(
-        [
-            np.linalg.slogdet(P + np.outer(gi, gi) / vi)[1] - ld0
-            for gi, vi in zip(g, var, strict=True)
-        ]
-    )
-    k = int(np.argmax(gains))
-    return {
-        "wbar": float(w[k]),
-        "abar": float(a[k]),
-        "index": k,
-        "log_det_gain": float(gains[k]),
-        "gains": [float(x) for x in gains],
-    }

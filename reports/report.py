@@ -20,7 +20,6 @@ behind one ``interreality`` command, and the report names that command.
 
 from __future__ import annotations
 
-import errno
 import os
 import sys
 import time
@@ -36,13 +35,14 @@ from stability import (
     atomic_write_json,
     default_output_path,
     foreign_files,
-    no_space,
     written_by_us,
 )
 
 from ._common import json_ready
+from .calibrated import linear_theory_limits, rig_delay
 from .content import ReportStages, report_content
 from .emulated import EmulatedRig, EmulatorProcess
+from .experiment_edges import refine_tongue_edges
 from .experiment_sets import (
     common_a_r,
     experiment_sets,
@@ -56,6 +56,7 @@ from .stages import (
     calibrate_decays,
     emulation,
     report_parameters,
+    section,
     theory_and_simulation,
 )
 from .table import compare
@@ -97,6 +98,9 @@ class ReportGrids:
         the Fig. 2 runs always last 45 s).
     emulator_speed : float
         Clock scale of the emulator (device seconds per host second).
+    experiment_edge_tol : float
+        Final bracket width [wbar] of the emulated tongue's edges, refined
+        by tracing (`reports.experiment_edges`).
     """
 
     theory_abar: tuple = (0.0, 0.4, 41)
@@ -109,6 +113,7 @@ class ReportGrids:
     decay_s: float = 30.0
     experiment_duration_s: float = PAPER.duration_s
     emulator_speed: float = 16.0
+    experiment_edge_tol: float = 2e-3
 
 
 FULL = ReportGrids()
@@ -123,6 +128,7 @@ QUICK = ReportGrids(
     decay_s=8.0,
     experiment_duration_s=30.0,
     emulator_speed=24.0,
+    experiment_edge_tol=5e-3,
 )
 
 
@@ -141,6 +147,9 @@ class ReportRequest:
         Run records and sweep stores made on a serial device or the emulator.
     sweep : str or None
         A simulated sweep store to use instead of computing one.
+    rig : str or None
+        Rig file of the experiment (its check-rig latency is the calibrated
+        theory's delay).
     out : str or None
         Folder of the report (default report/<time>-report).
     force : bool
@@ -160,6 +169,7 @@ class ReportRequest:
     decays: tuple = ()
     experiments: tuple = ()
     sweep: str | None = None
+    rig: str | None = None
     out: str | None = None
     force: bool = False
     quick: bool = False
@@ -225,8 +235,6 @@ class ReportResult(ResultDisplay):
         }
 
 
-_NO_SPACE = "no space left on device writing "
-
 _OUTPUTS = ("report.html", "report.pdf", "report.json", "figures", "data", "experiment")
 
 
@@ -280,6 +288,7 @@ def _prepare_out(req: ReportRequest) -> tuple[Path, FolderOutputs]:
 
 def _flagged_inputs(req) -> list:
     ps = [("--calibration", req.calibration)] if req.calibration else []
+    ps += [("--rig", req.rig)] if req.rig else []
     ps += [("--decay", d) for d in req.decays] + [("--experiment", e) for e in req.experiments]
     if req.sweep:
         ps.append(("--sweep", req.sweep))
@@ -310,11 +319,8 @@ class _Steps:
 
 @dataclass(frozen=True)
 class _Job:
-    """What every stage of one report shares: the request, grids, folder, progress, log.
-
-    ``out`` is where the stages write (the staging folder of ``outputs``, swapped into
-    the report folder ``outputs.folder`` once the report is complete).
-    """
+    """What every stage of one report shares: the request, grids, folder, progress, log
+    (``out``: the staging folder of ``outputs``, swapped in once the report is complete)."""
 
     req: ReportRequest
     grids: ReportGrids
@@ -367,15 +373,8 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
                 out / "experiment" / "rig.toml",
             )
         result = _report(job, inputs, emulator)
-    except OSError as exc:
-        where = exc.filename or str(exc.strerror or "").removeprefix(_NO_SPACE)
-        where = outputs.relocate(str(where))  # named by its place in the report folder
-        outputs.discard()  # the old report was never moved: it is whole
-        if exc.errno == errno.ENOSPC:
-            raise no_space(where) from exc
-        raise
-    except BaseException:
-        outputs.discard()
+    except BaseException as exc:
+        outputs.discard(exc)  # the old report was never moved: it is whole
         raise
     finally:
         if emulator is not None:
@@ -385,12 +384,8 @@ def make_report(req: ReportRequest, log=None) -> ReportResult:
 
 
 def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
-    """The stages of `make_report` once the inputs are read, in their order.
-
-    Everything is written into the staging folder ``job.out``; the paths the
-    stages record are made to name the report folder (``job.outputs.relocate``,
-    ``relocate_files``) before report.json, report.html and report.pdf are written.
-    """
+    """The stages of `make_report` once the inputs are read, in their order (written into
+    the staging folder ``job.out``, the paths recorded made to name the report folder)."""
     req, out, step = job.req, job.out, job.step
     outputs, final = job.outputs, job.outputs.folder
     emulate = emulator is not None
@@ -444,15 +439,32 @@ def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
     set_aside = given.set_aside + sorted_.set_aside
     notes += sorted_.notes
     exp_sets = experiment_sets(used_exps)
+    if emulate and em.tongue is not None:
+        refine_tongue_edges(
+            failed, job.command, job.log, exp_sets, em.tongue, emulator, job.grids, commands
+        )
     if emulated is not None:
         commands.update({f"experiment {k}": v for k, v in emulated.commands.items()})
     if decay_cal is not None:
         commands["calibration"] = "interreality calibrate " + " ".join(decays) + " --json"
 
     # -- the comparison table, with the theory at the calibrated pendulum and the rig's delay
-    delay = emulator.emulated.actuator_delay_steps if emulate else 0
     calib = decay_cal if decay_cal is not None else cal
+    delay = rig_delay(
+        emulated=emulator.emulated if emulate else None,
+        rig=inputs.rig,
+        rig_path=req.rig,
+        runs=[(r["path"], r["data"].metadata) for r in exp_sets["runs"]],
+        calib=cal,
+    )
     comparison = compare(prm, calib, delay, theory_d, sim.sweep["boundaries"], exp_sets)
+    limits = section(
+        failed,
+        "where the linear theory stops applying (Coulomb onset)",
+        job.command,
+        job.log,
+        lambda: linear_theory_limits(emulator, calib, commands),
+    )
     step("comparison table")
 
     stages = ReportStages(
@@ -470,6 +482,7 @@ def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
         failed=failed,
         notes=notes,
         commands=commands,
+        linear_theory_limits=limits,
     )
     content = outputs.relocate(report_content(stages, req, job.command))
 
@@ -492,11 +505,5 @@ def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
     content["provenance"]["elapsed_s"] = elapsed
     outputs.relocate_files()  # calibration.json, the records' sidecars, the stores' attributes
     atomic_write_json(out / "report.json", json_ready(content))
-    return ReportResult(
-        final / "report.html",
-        final / "report.pdf",
-        final / "report.json",
-        outputs.relocate(list(figures)),
-        elapsed,
-        content,
-    )
+    html, pdf, data = (final / f"report.{x}" for x in ("html", "pdf", "json"))
+    return ReportResult(html, pdf, data, outputs.relocate(list(figures)), elapsed, content)

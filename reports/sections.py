@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .dynamics_sections import calibrated_gap_text, linear_limits
+
 __all__ = ["SECTIONS", "build_sections", "section_files", "simulated_edges"]
 
 
@@ -79,21 +81,12 @@ def summary(c: dict) -> dict:
                     f"{len(diffs)} edges of the table.",
                 )
             )
-    gaps = c.get("edge_gaps") or {}
-    gn, gc = gaps.get("experiment_vs_nominal", {}), gaps.get("experiment_vs_calibrated", {})
-    if gn.get("n") and gc.get("n"):
-        tc = c["theory_calibrated"]
-        b.append(
-            (
-                "p",
-                f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
-                f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
-                f"(beta_r = {tc['beta_r']:.4g} 1/s, f_r = {tc['f_r']:.5g} Hz) and the rig's "
-                f"delay ({tc['delay_steps']} steps): within {gc['max']:.4f} "
-                f"(median {gc['median']:.4f}), over {gc['n']} edges (grid edges of the "
-                "experiment, not refined).",
-            )
-        )
+    gap = calibrated_gap_text(c)
+    if gap:
+        b.append(("p", gap))
+    co = (c.get("linear_theory_limits") or {}).get("coulomb_onset")
+    if co:
+        b.append(("p", co["summary"]))
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(
@@ -475,6 +468,7 @@ SECTIONS = (
     response,
     time_series,
     calibration,
+    linear_limits,
     inputs,
     provenance,
 )
@@ -493,7 +487,7 @@ def build_sections(content: dict) -> list[dict]:
         sec = make(content)
         if sec is None:
             continue
-        used = files.get(sec["title"].split(" at abar")[0])
+        used = files.get(make.__name__)
         if used:
             sec["blocks"].append(("files", used))
         out.append(sec)
@@ -501,7 +495,7 @@ def build_sections(content: dict) -> list[dict]:
 
 
 def section_files(content: dict) -> dict:
-    """Section title -> [(what, path)] of the records and stores it used.
+    """Section (the name of its function in `SECTIONS`) -> [(what, path)] of the files it used.
 
     Sections whose numbers are computed and not stored (the theory, the simulated
     response curves) name the Provenance entry that recomputes them instead
@@ -521,11 +515,11 @@ def section_files(content: dict) -> dict:
     resp = [("simulated response: computed, recomputed by Provenance 'response'", None)]
     resp += [(f"{r['label']} (Zarr store)", r["path"]) for r in ex.get("response", [])]
     out = {
-        "Parameters and their sources": calib + decays,
-        "Phase diagram": theory + sweep + stores + exp_runs,
-        "Critical frequency ratio per coupling": theory + sweep + stores,
-        "Response curves": resp,
-        "Time series (Fig. 2 points)": sim_runs + exp_runs,
-        "Calibration": decays + calib,
+        "parameters": calib + decays,
+        "phase_diagram": theory + sweep + stores + exp_runs,
+        "critical_table": theory + sweep + stores,
+        "response": resp,
+        "time_series": sim_runs + exp_runs,
+        "calibration": decays + calib,
     }
     return {k: [(w, p) for w, p in v if p is not None or w.endswith("'")] for k, v in out.items()}

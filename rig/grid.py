@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from stability import PAPER, STEP_VERSION, LoopParameters, ResultDisplay
+from stability import PAPER, STEP_VERSION, LoopParameters, ModelParameters, ResultDisplay
 from stability.outputs import no_space, written_beside
 from stability.replacing import swap_in
 from stability.states import FLAG_VALUES
@@ -86,9 +86,7 @@ class SweepSpec:
         """The parameters as dataset attributes (JSON-able)."""
         b = self.base
         return {
-            "beta": b.beta_v_per_s,
-            "f_r": b.f_r_hz,
-            "dt": b.dt_s,
+            **ModelParameters.of(b).to_dict(),  # beta, f_r, dt, delay_steps, velocity, beta_r
             "duration": self.duration_s,
             "phi0": self.phi0_rad,
             "a_r_fixed": "none" if self.a_r is None else self.a_r,
@@ -410,3 +408,23 @@ def sweep_summary(spec: SweepSpec, result: SweepResult, refine: bool = False) ->
         d["boundaries"] = ref["boundaries"]
         d["refine"] = {"tolerance": ref["tolerance"], "lengthened_runs": ref["lengthened_runs"]}
     return d
+
+
+#: names that moved to the modules of their job, still importable from here
+_MOVED = {
+    "ResponseCurve": "response",
+    "response_curve": "response",
+    "campaign": "campaigns",
+    "wait_for_rest": "rest",
+    "open_sweep": "store",
+    "create_store": "store",
+    "open_for_resume": "store",
+}
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__package__}.{_MOVED[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

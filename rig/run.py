@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from stability import PAPER, LoopParameters, ResultDisplay, default_output_path, provenance
+from stability import (
+    PAPER,
+    LoopParameters,
+    ModelParameters,
+    ResultDisplay,
+    default_output_path,
+    provenance,
+)
 from stability.records import (
     RecordData,
     RunRecord,
@@ -194,6 +201,24 @@ class RunSpec:
             return self.loop
         return replace(self.loop, phi0_rad=0.0, zero_drive=True)
 
+    def damping(self):
+        """What the run uses of the damping model (`stability.DampingUse`).
+
+        On the sim backend the simulated pendulum integrates the whole model
+        (linear beta or --true-beta, --quadratic, --coulomb or a
+        calibration's terms); on a device only the virtual pendulum's beta.
+        """
+        from stability import simulated_damping
+
+        from .backends import sim_damping
+
+        if self.backend == "sim":
+            model = sim_damping(self.params, self.sim)
+            return simulated_damping(model, self.sources.get("damping", "default"))
+        return simulated_damping(
+            self.params.damping_r, self.sources.get("damping", "default"), simulated=False
+        )
+
     def parameter_dict(self) -> dict:
         """The run's parameters, as records and JSON state them."""
         p = self.params
@@ -202,9 +227,7 @@ class RunSpec:
             "abar": p.abar,
             "a_v": p.a_v,
             "a_r": p.a_r,
-            "beta": p.beta_v_per_s,
-            "f_r": p.f_r_hz,
-            "dt": p.dt_s,
+            **ModelParameters.of(p).to_dict(),  # beta, f_r, dt, delay_steps, velocity, beta_r
             "duration": self.duration_s,
             "phi0": self.phi0_rad,
         }
@@ -227,6 +250,7 @@ class RunSpec:
                 "port": self.backend.partition(":")[2] or None,
                 "rig": None if self.rig is None else asdict(self.rig),
                 "backend_options": asdict(self.sim),
+                "damping": self.damping().to_dict(),
                 "seed": self.sim.seed,
                 "start_time": meta["time"],
             }
@@ -283,6 +307,7 @@ class RunOutcome(ResultDisplay):
             "backend": self.spec.backend,
             "seed": self.spec.sim.seed,
             "sources": dict(self.spec.sources),
+            "damping": self.spec.damping().to_dict(),
             "record": self.record,
             "timing": None if r.timing is None else r.timing.to_dict(),
         }
@@ -299,6 +324,9 @@ def run_text(d: dict) -> str:
         f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
         f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}"
     ]
+    dm = d.get("damping")
+    if dm is not None and dm["model"] != "linear":
+        lines.append(f"damping: {dm['model']} ({dm['source']}): {dm['used']}")
     if d["state"] is None:
         lines.append(f"state: - ({d['reason']})")
     else:

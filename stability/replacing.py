@@ -33,7 +33,10 @@ from .outputs import (
     atomic_write_json,
     atomic_write_text,
     foreign_files,
+    no_space,
 )
+
+_NO_SPACE = "no space left on device writing "
 
 __all__ = ["RENAME_EXCHANGE", "exchange_paths", "swap_in", "FolderOutputs"]
 
@@ -372,8 +375,18 @@ class FolderOutputs:
         self.stage = None
         return made
 
-    def discard(self) -> None:
-        """The job failed: remove what it wrote; the old outputs are as they were."""
+    def discard(self, exc: BaseException | None = None) -> None:
+        """The job failed: remove what it wrote; the old outputs are as they were.
+
+        ``exc``, a full disk naming a file in the staging folder, is raised as
+        `stability.no_space` naming that file's place in the folder.
+        """
+        where = None
+        if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+            where = exc.filename or str(exc.strerror or "").removeprefix(_NO_SPACE)
+            where = self.relocate(str(where))
         if self.stage is not None:
             _unlink_quiet(self.stage)
         self.stage = None
+        if where is not None:
+            raise no_space(where) from exc

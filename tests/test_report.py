@@ -448,6 +448,8 @@ def test_missing_and_corrupt_inputs_are_refused(capsys, tmp_path):
     (tmp_path / "x.txt").write_text("1 2\n")
     code, out, err = _cli(capsys, "report", "--experiment", str(tmp_path / "x.txt"))
     assert code == 2 and "expected a run record" in _one_line(err)
+    code, out, err = _cli(capsys, "report", "--rig", str(tmp_path / "none.toml"))
+    assert code == 2 and "none.toml" in _one_line(err)
     # nothing was written for a refused report
     assert not (tmp_path / "r").exists()
 
@@ -565,11 +567,20 @@ def test_a_decay_becomes_the_reports_calibration(capsys, tmp_path):
         *("--out", str(decay), "--json"),
     )
     assert code == 0, err
+    # a rig file whose check-rig measured a latency of two loop steps
+    from rig import RigDescription, write_rig
+
+    rig = write_rig(RigDescription(bringup={"delay_steps": 2}), tmp_path / "rig.toml")
     code, so, err = _cli(
-        capsys, "report", "--quick", "--decay", str(decay), "--out", str(tmp_path / "r"), "--json"
+        capsys,
+        *("report", "--quick", "--decay", str(decay), "--rig", str(rig)),
+        *("--out", str(tmp_path / "r"), "--json"),
     )
     assert code == 0, err
     c = json.loads(Path(json.loads(so)["data"]).read_text())
+    tc = c["theory_calibrated"]
+    assert tc["delay"]["source"] == "check-rig" and tc["delay_steps"] == 2
+    assert tc["damping"]["terms_used"] == ["linear"] and tc["damping"]["source"] == "calibration"
     p = c["parameters"]
     assert p["sources"]["beta"] == "calibration of the decays"
     assert p["beta"] == pytest.approx(0.5, abs=0.01) and p["f_r"] == pytest.approx(1.6, abs=1e-3)
@@ -602,9 +613,55 @@ def test_calibrated_theory_and_edge_gaps(quick):
     )
     scale = tc["f_r"] / tc["f_r_nominal"]
     assert row["wbar_low"] == pytest.approx(ref.wbar_low[0] * scale, abs=1e-9)
+    assert tc["delay"]["source"] == "emulator" and tc["damping"]["terms_used"] == ["linear"]
     g = c["edge_gaps"]
     assert g["experiment_vs_calibrated"]["n"] == g["experiment_vs_nominal"]["n"] > 0
     assert g["experiment_vs_calibrated"]["max"] <= 0.5 * g["experiment_vs_nominal"]["max"]
+    assert g["experiment_vs_calibrated"]["median"] <= 0.5 * g["experiment_vs_nominal"]["median"]
+
+
+@pytest.mark.slow
+def test_the_gaps_are_taken_on_the_emulated_experiments_refined_edges(quick):
+    """The emulated tongue's edges are traced (not the grid's), and the gaps are those of
+    the refined edges: recomputed here from the refined rows and the two theories."""
+    from stability import sampled_boundaries
+
+    _, c, _ = quick
+    (store,) = [e for e in c["experiment"]["edges"] if e["boundaries"]]
+    ref = store["refined"]
+    assert ref is not None and ref["tolerance"] <= 0.005 and ref["runs"] > 0
+    assert "sweep --trace" in ref["command"] and "--true-fr" in ref["command"]
+    grid = {r["abar"]: r for r in ref["grid_boundaries"]}
+    from reports.report import QUICK
+
+    wgrid = np.linspace(*QUICK.experiment_tongue_wbar)  # the grid the campaign ran on
+    tc = c["theory_calibrated"]
+    scale = tc["f_r"] / tc["f_r_nominal"]
+    dn, dc, off_grid = [], [], 0
+    for r in store["boundaries"]:
+        a = r["abar"]
+        nom = sampled_boundaries([a], 0.45, 1.57, 0.035)
+        cal = sampled_boundaries([a], 0.45, tc["f_r"], 0.035, delay_steps=1, beta_r=tc["beta_r"])
+        # the emulated pendulum's truth (beta_r 0.48, f_r 1.55, one-step delay), independent
+        # of the calibration: the traced edges lie within the final bracket (tol / 2) and
+        # 0.01 of it (nonlinear friction, encoder, noise, 30 s runs; measured up to 0.008)
+        true = sampled_boundaries([a], 0.45, 1.55, 0.035, delay_steps=1, beta_r=0.48)
+        for side in ("wbar_low", "wbar_high"):
+            e = r[side]
+            if e is None:
+                assert grid[a][side] is None
+                continue
+            off_grid += int(np.min(np.abs(wgrid - e)) > 1e-6)
+            assert abs(e - getattr(true, side)[0] * 1.55 / 1.57) <= ref["tolerance"] / 2 + 0.01
+            dn.append(abs(e - getattr(nom, side)[0]))
+            dc.append(abs(e - getattr(cal, side)[0] * scale))
+    g = c["edge_gaps"]
+    assert g["experiment_vs_calibrated"]["edges"] == "refined"
+    assert off_grid == len(dn) == g["experiment_vs_nominal"]["n"] >= 3
+    assert g["experiment_vs_nominal"]["max"] == pytest.approx(max(dn), abs=1e-12)
+    assert g["experiment_vs_calibrated"]["max"] == pytest.approx(max(dc), abs=1e-12)
+    assert g["experiment_vs_calibrated"]["median"] == pytest.approx(np.median(dc), abs=1e-12)
+    assert "refined by tracing" in Path(quick[0]["report"]).read_text()
 
 
 @pytest.mark.slow
@@ -617,3 +674,20 @@ def test_table_has_the_calibrated_columns(quick):
         assert r["experiment_minus_calibrated_low"] == pytest.approx(
             r["experiment_low"] - r["calibrated_low"]
         )
+
+
+@pytest.mark.slow
+def test_the_report_says_where_the_linear_theory_stops(quick):
+    """The emulated pendulum's Coulomb friction (0.005 rad/s^2): a tiny kick stays at rest
+    inside the linear tongue where without friction it locks (`rig.coulomb_onset`)."""
+    d, c, _ = quick
+    lim = c["linear_theory_limits"]
+    co = lim["coulomb_onset"]
+    assert co["coulomb_rad_per_s2"] == 0.005 and co["friction_of"] == "emulated"
+    n = len(co["wbar"])
+    assert co["without_coulomb"]["small"] == ["mixed"] * n
+    assert co["with_coulomb"]["small"] == ["dual"] * n
+    assert co["with_coulomb"]["large"] == ["mixed"] * n
+    assert all(co["kick_small_rad"] < t < co["kick_large_rad"] for t in co["threshold_rad"])
+    text = Path(d["report"]).read_text()
+    assert "Where the linear theory stops applying" in text and "coulomb onset" in text

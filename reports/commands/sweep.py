@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from stability import check_memory, default_output_path
+from stability import ModelParameters, check_memory, default_output_path
 
 from .._common import (
     UsageError,
@@ -28,14 +28,17 @@ from .._common import (
     parse_number,
 )
 from .._params import (
+    add_output_flags,
     add_physics_flags,
     add_realism_flags,
     add_rig_ar_flag,
+    fixed_split,
     loop_parameters,
     realism_given,
     rig_coupling,
     rig_of,
     sim_options,
+    wbar_range,
     whole,
 )
 from .._progress import log, progress_bar
@@ -61,7 +64,8 @@ tile as the tiles finish, so that an interrupted sweep continues with
 --backend serial:PORT, or with realism flags on the sim backend (an
 emulated experiment), the grid runs as a campaign: one recorded run per
 point, a_r fixed by the rig. With --trace, the edges of the --abar rows are
-found directly, without a grid; with --settle, every point also runs until
+found directly, without a grid (with realism flags, of the emulated
+pendulum: each point run until it has settled); with --settle, every point also runs until
 it has settled. Output under sweeps/ unless --out is given."""
 
 EXAMPLES = """\
@@ -114,7 +118,6 @@ def add_parser(p) -> None:
         help="consecutive late replies tolerated in each run on a serial device [runs] "
         "(default: 5)",
     )
-    p.add_argument("--force", action="store_true", help="overwrite an existing store")
     p.add_argument("--resume", action="store_true", help="finish an interrupted store")
     p.add_argument(
         "--refine",
@@ -125,7 +128,8 @@ def add_parser(p) -> None:
         "--trace",
         action="store_true",
         help="find the edges of the --abar rows directly (bracketed from the sampled theory, "
-        "bisected in lanes), no grid",
+        "widened until they hold, bisected), no grid; with realism flags or --rig, on the "
+        "emulated pendulum with settled runs",
     )
     p.add_argument(
         "--wbar-min",
@@ -159,13 +163,11 @@ def add_parser(p) -> None:
         "--scheduler",
         help="address of a Dask distributed scheduler, HOST:PORT (default: none, local cores)",
     )
-    p.add_argument(
-        "--plot",
-        metavar="FILE",
-        help="state map with the three boundaries, PNG, SVG or PDF (default: none)",
-    )
-    p.add_argument(
-        "--json", action="store_true", help="one JSON object on stdout instead of the summary"
+    add_output_flags(
+        p,
+        None,
+        "state map with the three boundaries, PNG, SVG or PDF (default: none)",
+        force="overwrite an existing store",
     )
 
 
@@ -183,9 +185,7 @@ def spec_from_args(args) -> SweepSpec:
         raise UsageError(f"--wbar: expected values > 0, found {args.wbar!r}")
     if (a < 0).any():
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
-    ar = None if args.ar is None else parse_number("ar", args.ar)
-    if ar is not None and ar <= 0:
-        raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
+    ar = fixed_split(args, ("ar",)).get("a_r")
     sources["a_r"] = "flag" if ar is not None else "abar"
     check_backend(args.backend)
     return SweepSpec(
@@ -216,8 +216,12 @@ def _max_overruns(args) -> int:
     return n
 
 
-def _realism(args):
-    """SimOptions when a realism flag is given (a campaign on the sim backend), else None."""
+def _realism(args, spec):
+    """SimOptions when a realism flag is given (a campaign on the sim backend), else None.
+
+    The simulated pendulum's friction is the one of ``spec.base.damping_r``
+    (--quadratic, --coulomb or a calibration's terms).
+    """
     if not realism_given(args):
         return None
     if args.backend.startswith("serial:"):
@@ -226,7 +230,21 @@ def _realism(args):
             "found them with a serial device"
         )
     seed = None if args.seed is None else whole("seed", args.seed)
-    return sim_options(args, seed)[0]
+    return sim_options(args, seed, damping=spec.base.damping_r)[0]
+
+
+def _damping(args, base, source: str, realism) -> dict:
+    """The sweep's ``damping`` object: what the simulated pendulum used of the model.
+
+    ``base``: the sweep's LoopParameters; ``source``: where its damping came from.
+    """
+    from rig import SimOptions, sim_damping
+    from stability import simulated_damping
+
+    if args.backend.startswith("serial:"):
+        return simulated_damping(base.damping_r, source, simulated=False).to_dict()
+    model = sim_damping(base, realism or SimOptions())
+    return simulated_damping(model, source).to_dict()
 
 
 #: flags that have no meaning for --trace (their argparse names and what to say)
@@ -237,7 +255,6 @@ _NOT_WITH_TRACE = {
     "processes": "--trace runs on numba threads (--workers)",
     "scheduler": "--trace runs on numba threads (--workers)",
     "plot": "--trace draws no state map",
-    "rig": "--trace runs the sim backend",
     "max_overruns": "--trace runs the sim backend",
 }
 
@@ -247,27 +264,34 @@ def _run_trace(args, t0: float) -> int:
     for name, why in _NOT_WITH_TRACE.items():
         if getattr(args, name, None) not in (None, False):
             raise UsageError(f"--{name.replace('_', '-')}: not used with --trace; {why}")
-    if not args.backend == "sim" or realism_given(args):
+    if not args.backend == "sim":
         raise UsageError(
-            "--trace: traces the paper's simulated loop; found --backend other than sim or a "
-            "realism flag (run a grid sweep for an emulated experiment)"
+            "--trace: traces on the sim backend (with realism flags: an emulated pendulum); "
+            f"found --backend {args.backend}"
         )
+    # with realism, the emulated pendulum of a campaign (`rig.campaign`): a_r from
+    # --ar or the rig file (the example rig's without one), the drive clamped at
+    # --drive-limit or the rig's limit
+    sim, limit, rig = None, None, None
+    if realism_given(args) or args.rig is not None or args.drive_limit is not None:
+        from rig import RigDescription
+
+        seed = None if args.seed is None else whole("seed", args.seed)
+        sim, limit = sim_options(args, seed)
+        rig = rig_of(args) or RigDescription()
+        if limit is None:
+            limit = rig.drive_limit_rad
     params, extra, sources = loop_parameters(args, coupling=False)
     a = parse_grid("abar", args.abar)
     if (a < 0).any():
         raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
     if a.size > 10000:
         raise UsageError(f"--abar: expected at most 10000 rows for --trace, found {a.size}")
-    ar = None if args.ar is None else parse_number("ar", args.ar)
-    if ar is not None and ar <= 0:
-        raise UsageError(f"--ar: expected a number > 0, found {args.ar!r}")
-    wmin = 0.3 if args.wbar_min is None else parse_number("wbar-min", args.wbar_min)
-    wmax = 3.0 if args.wbar_max is None else parse_number("wbar-max", args.wbar_max)
+    ar = fixed_split(args, ("ar",)).get("a_r")
+    if ar is None and rig is not None:
+        ar = rig_coupling(args, rig) if args.rig is not None else rig.coupling_a_r()[0]
+    wmin, wmax = wbar_range(args)
     tol = 2e-3 if args.tol is None else parse_number("tol", args.tol)
-    if wmin <= 0:
-        raise UsageError(f"--wbar-min: expected a number > 0, found {args.wbar_min!r}")
-    if wmax <= wmin:
-        raise UsageError(f"--wbar-max: expected a number > --wbar-min ({wmin:g}), found {wmax:g}")
     if not 1e-6 <= tol < wmax - wmin:
         raise UsageError(
             f"--tol: expected a number from 1e-6 to below the range's width {wmax - wmin:g}, "
@@ -301,18 +325,21 @@ def _run_trace(args, t0: float) -> int:
                 tol,
                 extra["duration_s"],
                 parse_number("phi0", args.phi0),
+                sim=sim,
+                drive_limit_rad=limit,
             )
         )
     finally:
         numba.set_num_threads(old)
     d = res.to_dict()
     d["a_r"] = ar
+    d["realism"] = None if sim is None else dataclasses.asdict(sim)
+    d["drive_limit"] = limit
+    d["damping"] = _damping(args, params, sources["damping"], sim)
     d["out"] = None if out is None else str(out)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
-        meta = provenance(
-            {"beta": params.beta_v_per_s, "f_r": params.f_r_hz, "dt": params.dt_s}, sources
-        )
+        meta = provenance(ModelParameters.of(params).to_dict(), sources)
         atomic_write_json(out, {**d, "metadata": meta})
     if args.json:
         dump_json(d)
@@ -321,10 +348,7 @@ def _run_trace(args, t0: float) -> int:
             f"{len(d['boundaries'])} rows traced to {tol:g} with {d['runs']} runs; "
             f"{d['elapsed_s']} s\n"
         )
-        for r in d["boundaries"]:
-            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
-            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
-            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+        _write_rows(d["boundaries"])
     return 0
 
 
@@ -341,7 +365,7 @@ def run(args) -> int:
     if args.wbar is None:
         raise UsageError("--wbar: required (START:STOP:COUNT), unless --trace is given")
     spec = spec_from_args(args)
-    realism = _realism(args)
+    realism = _realism(args, spec)
     limit = _drive_limit(args)
     max_overruns = _max_overruns(args)
     rule = _settle_rule(args, spec) if args.settle else None
@@ -418,25 +442,23 @@ def run(args) -> int:
 
     ds = res.dataset
     d = sweep_summary(spec, res, refine=args.refine)
+    d["damping"] = _damping(args, spec.base, spec.sources.get("damping", "default"), realism)
     if args.settle:
         d["settle"] = _settle(spec, res, rule, workers)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if plot is not None:
-        from stability import critical_wbar, sampled_boundaries
+        from stability import boundary_of
 
         from ..figures import plot_sweep
 
+        model = ModelParameters.of(spec.base)
+        rows = spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar
         plot_sweep(
             ds,
             plot,
-            continuous=critical_wbar(spec.abar, spec.base.beta_v_per_s, spec.base.f_r_hz),
-            sampled=sampled_boundaries(
-                spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar,
-                spec.base.beta_v_per_s,
-                spec.base.f_r_hz,
-                spec.base.dt_s,
-            ),
-            edges=d["boundaries"],
+            continuous=boundary_of(spec.abar, model.replace(dt_s=0.0)),
+            sampled=boundary_of(rows, model),
+            edges=d["boundaries"],  # exactly the edges of the JSON (refined with --refine)
         )
     d["plot"] = None if plot is None else str(plot)
     if args.json:
@@ -446,11 +468,16 @@ def run(args) -> int:
             f"{d['points']} points ({d['computed']} computed now), {d['mixed']} "
             f"mixed; store: {d['out']}; {d['elapsed_s']} s\n"
         )
-        for r in d["boundaries"]:
-            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
-            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
-            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+        _write_rows(d["boundaries"])
     return 0
+
+
+def _write_rows(rows) -> None:
+    """The summary's edges, one abar row a line."""
+    for r in rows:
+        lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
+        hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
+        sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
 
 
 def _settle_rule(args, spec):
