@@ -61,6 +61,8 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 from .params import LoopParameters
 
@@ -183,7 +185,7 @@ PAR_SIZE = 11
 #: Version of the loop step's numbers: changed whenever a point's bits change (the
 #: scheme, sin and cos, the order of operations). Stores record it, and a sweep is
 #: resumed only by the step that began it.
-STEP_VERSION = "cash-karp-5/sincos-cw3-fdlibm/2"
+STEP_VERSION = "cash-karp-5/sincos-cw3-fdlibm-fma/3"
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # inlined into their callers (numba IR), so that lane loops calling them vectorise
@@ -200,7 +202,7 @@ def second_difference(x_n, x_n1, x_n2, dt):
 # of at most 33 significant bits and a tail (the constants of FreeBSD's
 # e_rem_pio2.c), then the minimax polynomials of FreeBSD's k_sin.c and k_cos.c
 # on [-pi/4, pi/4] (Sun Microsystems' fdlibm, "freely granted" licence), the
-# quadrant chosen by arithmetic: no branch, no table, no call, so that the
+# quadrant chosen by selects: no branch, no table, no call, so that the
 # compiler can evaluate it for several lanes in one vector instruction.
 _INVPIO2 = 6.36619772367581382433e-01  # 2 / pi
 _PIO2_1 = 1.57079632673412561417e00  # first 31 bits of pi/2
@@ -222,6 +224,22 @@ _C6 = -1.13596475577881948265e-11
 _RND = 6755399441055744.0  # 1.5 * 2**52: (y + _RND) - _RND is y rounded to a whole number
 
 
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a b + c rounded once (the processor's fused multiply-add, ``llvm.fma.f64``).
+
+    Compiled code only. One rounding instead of two, so it gives the same bits
+    in scalar and in packed (vfmadd) instructions, unlike a contraction the
+    compiler may or may not make.
+    """
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
 @_jit_inline
 def _two_sum(a, b):
     # s + e = a + b exactly (Knuth's TwoSum, no branch)
@@ -238,8 +256,9 @@ def sincos(x):
     exact for |n| < 2**20 (|x| < 1.6e6 rad; beyond, an absolute error of about
     |x| 1e-16 rad), pi/2 in four parts (about 160 bits; FreeBSD msun,
     e_rem_pio2.c); sin and cos of y by the minimax polynomials of FreeBSD's
-    k_sin.c and k_cos.c (error < 2**-58 on [-pi/4, pi/4]); the quadrant n mod 4
-    picks and signs them by multiplication with 0, 1 and -1 (exact). Measured
+    k_sin.c and k_cos.c (error < 2**-58 on [-pi/4, pi/4]), their Horner steps
+    as fused multiply-adds (`fma`); the quadrant n mod 4 picks and signs them
+    by selects (packed blends in the generated code, no branch). Measured
     against ``math.sin`` and ``math.cos``: at most 1 ulp apart over |x| <= 1e4
     (tests/test_step.py).
 
@@ -259,22 +278,24 @@ def sincos(x):
     y0, y1 = _two_sum(y0, (e - fn * _PIO2_3) - fn * _PIO2_3T)
     z = y0 * y0
     w = z * z
-    # k_sin.c with the tail y1
-    rs = _S2 + z * (_S3 + z * _S4) + z * w * (_S5 + z * _S6)
+    # k_sin.c with the tail y1, Horner steps as fused multiply-adds
+    rs = fma(z * w, fma(z, _S6, _S5), fma(z, fma(z, _S4, _S3), _S2))
     v = z * y0
-    sk = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * _S1)
+    sk = y0 - fma(-v, _S1, fma(z, fma(-v, rs, 0.5 * y1), -y1))
     # k_cos.c
-    rc = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    rc = fma(w * w, fma(z, fma(z, _C6, _C5), _C4), z * fma(z, fma(z, _C3, _C2), _C1))
     hz = 0.5 * z
     w1 = 1.0 - hz
-    ck = w1 + (((1.0 - w1) - hz) + (z * rc - y0 * y1))
-    # quadrant q = n mod 4 in {0, 1, 2, 3}; odd = q mod 2; hi = q // 2
+    ck = w1 + (((1.0 - w1) - hz) + fma(z, rc, -(y0 * y1)))
+    # quadrant q = n mod 4 in {0, 1, 2, 3}, by arithmetic (exact: whole numbers); the
+    # polynomial and the sign picked by selects (packed blends, no branch)
     q = fn - 4.0 * (((fn - 1.5) * 0.25 + _RND) - _RND)
-    odd = q - 2.0 * (((q - 0.5) * 0.5 + _RND) - _RND)
-    hi = 0.5 * (q - odd)
+    odd = q == 1.0 or q == 3.0
+    sin_x = ck if odd else sk
+    cos_x = sk if odd else ck
     # sin: s, c, -s, -c and cos: c, -s, -c, s for q = 0, 1, 2, 3
-    sin_x = (1.0 - 2.0 * hi) * (odd * ck + (1.0 - odd) * sk)
-    cos_x = (1.0 - 2.0 * (hi + odd - 2.0 * hi * odd)) * (odd * sk + (1.0 - odd) * ck)
+    sin_x = -sin_x if q >= 2.0 else sin_x
+    cos_x = -cos_x if (q == 1.0 or q == 2.0) else cos_x
     return sin_x, cos_x
 
 
@@ -328,85 +349,61 @@ W_THETA, W_DRIVE, W_FV, W_FR = range(20, 24)
 W_ROWS = 24
 
 
+@_jit_inline
+def _rk5(x, v, h, beta, cq, cc, omega2, f):
+    # one lane of the Cash-Karp step: every stage in registers (no stores between stages)
+    k1v = pendulum_accel(x, v, beta, cq, cc, omega2, f)
+    x2 = x + h * (A21 * v)
+    v2 = v + h * (A21 * k1v)
+    k2v = pendulum_accel(x2, v2, beta, cq, cc, omega2, f)
+    x3 = x + h * (A31 * v + A32 * v2)
+    v3 = v + h * (A31 * k1v + A32 * k2v)
+    k3v = pendulum_accel(x3, v3, beta, cq, cc, omega2, f)
+    x4 = x + h * (A41 * v + A42 * v2 + A43 * v3)
+    v4 = v + h * (A41 * k1v + A42 * k2v + A43 * k3v)
+    k4v = pendulum_accel(x4, v4, beta, cq, cc, omega2, f)
+    x5 = x + h * (A51 * v + A52 * v2 + A53 * v3 + A54 * v4)
+    v5 = v + h * (A51 * k1v + A52 * k2v + A53 * k3v + A54 * k4v)
+    k5v = pendulum_accel(x5, v5, beta, cq, cc, omega2, f)
+    x6 = x + h * (A61 * v + A62 * v2 + A63 * v3 + A64 * v4 + A65 * v5)
+    v6 = v + h * (A61 * k1v + A62 * k2v + A63 * k3v + A64 * k4v + A65 * k5v)
+    k6v = pendulum_accel(x6, v6, beta, cq, cc, omega2, f)
+    xn = x + h * (B1 * v + B3 * v3 + B4 * v4 + B6 * v6)
+    vn = v + h * (B1 * k1v + B3 * k3v + B4 * k4v + B6 * k6v)
+    return xn, vn
+
+
 @_jit
 def rk5_lanes(w):
-    """Advance L independent pendula by one Cash-Karp fifth-order step, stage by stage.
+    """Advance L independent pendula by one Cash-Karp fifth-order step.
 
     Integrates y = (x, v), y' = (v, `pendulum_accel`) with the tableau
     `CASH_KARP` and the forcing held constant, for every lane (column) of the
-    scratch array: each stage is evaluated for all lanes before the next, so
-    the lanes' dependency chains (each stage needs the previous one's sin and
-    cos) overlap in the processor. Each lane's arithmetic is the same, in the
-    same order, whatever the number of lanes: one lane gives the same bits as
-    the same lane among many.
+    scratch array. One loop over the lanes holds the whole step, its six
+    stages in registers, branch-free and call-free (sin, cos and the
+    acceleration are inlined), so that the compiler evaluates 4 lanes in
+    one set of packed instructions. Each lane's arithmetic is the same, in
+    the same order, whatever the number of lanes: one lane gives the same
+    bits as the same lane among many.
 
     Parameters
     ----------
     w : ndarray, shape (W_ROWS, L)
         Rows x, v (updated in place), h [s], beta [1/s], cq [1/rad],
-        cc [rad/s^2], omega2 [rad^2/s^2], forcing [rad/s^2]; rows 0..11 are
-        scratch for the stages.
+        cc [rad/s^2], omega2 [rad^2/s^2], forcing [rad/s^2].
     """
-    # w is indexed in two dimensions throughout: a row view per name would cost
-    # a reference count update each, more than the arithmetic
     n = w.shape[1]
     for i in range(n):
-        w[0, i] = w[_W_V, i]
-        w[1, i] = pendulum_accel(
+        xn, vn = _rk5(
             w[_W_X, i],
             w[_W_V, i],
+            w[_W_H, i],
             w[_W_BETA, i],
             w[_W_CQ, i],
             w[_W_CC, i],
             w[_W_OM2, i],
             w[_W_F, i],
         )
-    for i in range(n):
-        x2 = w[_W_X, i] + w[_W_H, i] * (A21 * w[0, i])
-        v2 = w[_W_V, i] + w[_W_H, i] * (A21 * w[1, i])
-        w[2, i] = v2
-        w[3, i] = pendulum_accel(
-            x2, v2, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
-        )
-    for i in range(n):
-        x3 = w[_W_X, i] + w[_W_H, i] * (A31 * w[0, i] + A32 * w[2, i])
-        v3 = w[_W_V, i] + w[_W_H, i] * (A31 * w[1, i] + A32 * w[3, i])
-        w[4, i] = v3
-        w[5, i] = pendulum_accel(
-            x3, v3, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
-        )
-    for i in range(n):
-        x4 = w[_W_X, i] + w[_W_H, i] * (A41 * w[0, i] + A42 * w[2, i] + A43 * w[4, i])
-        v4 = w[_W_V, i] + w[_W_H, i] * (A41 * w[1, i] + A42 * w[3, i] + A43 * w[5, i])
-        w[6, i] = v4
-        w[7, i] = pendulum_accel(
-            x4, v4, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
-        )
-    for i in range(n):
-        x5 = w[_W_X, i] + w[_W_H, i] * (
-            A51 * w[0, i] + A52 * w[2, i] + A53 * w[4, i] + A54 * w[6, i]
-        )
-        v5 = w[_W_V, i] + w[_W_H, i] * (
-            A51 * w[1, i] + A52 * w[3, i] + A53 * w[5, i] + A54 * w[7, i]
-        )
-        w[8, i] = v5
-        w[9, i] = pendulum_accel(
-            x5, v5, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
-        )
-    for i in range(n):
-        x6 = w[_W_X, i] + w[_W_H, i] * (
-            A61 * w[0, i] + A62 * w[2, i] + A63 * w[4, i] + A64 * w[6, i] + A65 * w[8, i]
-        )
-        v6 = w[_W_V, i] + w[_W_H, i] * (
-            A61 * w[1, i] + A62 * w[3, i] + A63 * w[5, i] + A64 * w[7, i] + A65 * w[9, i]
-        )
-        w[10, i] = v6
-        w[11, i] = pendulum_accel(
-            x6, v6, w[_W_BETA, i], w[_W_CQ, i], w[_W_CC, i], w[_W_OM2, i], w[_W_F, i]
-        )
-    for i in range(n):
-        xn = w[_W_X, i] + w[_W_H, i] * (B1 * w[0, i] + B3 * w[4, i] + B4 * w[6, i] + B6 * w[10, i])
-        vn = w[_W_V, i] + w[_W_H, i] * (B1 * w[1, i] + B3 * w[5, i] + B4 * w[7, i] + B6 * w[11, i])
         w[_W_X, i] = xn
         w[_W_V, i] = vn
 

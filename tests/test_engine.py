@@ -98,3 +98,27 @@ def test_the_settle_rule_plugs_in_as_a_stop_rule():
     assert early.any() and (steps >= N_45S).all() and (steps[early] % seg == 0).all()
     assert (codes[early] >= 0).all()
     assert (codes[~early] < 0).all()
+
+
+def test_results_many_is_classifier_result_of_every_row():
+    # the compiled results of a batch against rig.classify.classifier_result, the
+    # reference one point at a time, on the grid with every final state, run to 45 s
+    # and cut short (too short for a state: X only, or nothing before t_from)
+    from rig import classifier_result
+    from rig.batch import STATE_CODES, point_inputs, results_many
+
+    w, a = _grid()
+    p = LoopParameters()
+    cfg = ClassifierConfig.for_loop(p.dt_s, p.f_r_hz)
+    for n_steps in (N_45S, 800, 300):
+        ps, xs = point_inputs(p, w, a)
+        cs = np.repeat(classifier_init(cfg)[None, :], w.size, axis=0)
+        advance_batch(xs, ps, cs, n_steps)
+        X, st, g, f, ph = results_many(cs, cfg)
+        for i in range(w.size):
+            r = classifier_result(cs[i], cfg)
+            assert st[i] == (-1 if r.state is None else STATE_CODES[r.state])
+            for got, want in ((X, r.X_rad), (g, r.growth_per_s), (f, r.freq_hz), (ph, r.phase_rad)):
+                assert (np.isnan(got[i]) and want is None) or got[i] == want
+        if n_steps == N_45S:
+            assert set(np.unique(st)) == {0, 1, 2, 3}
