@@ -14,12 +14,61 @@ atomically, so after a SIGKILL every point marked done holds its data and
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 
 import numpy as np
 
-__all__ = ["StoreWriter", "chunk_rows"]
+__all__ = ["StoreWriter", "chunk_rows", "defer_dask_import"]
+
+
+class _DaskOnDemand:
+    # xarray's record of the dask module (xarray.namedarray.pycompat.DuckArrayModule):
+    # its array type is dask.array.Array once dask.array is imported and nothing
+    # before (no object is a dask array until then); anything else (version, module,
+    # available) makes the real record, which imports dask as xarray would
+    @property
+    def type(self):
+        m = sys.modules.get("dask.array")
+        a = getattr(m, "Array", None)
+        return () if a is None else (a,)
+
+    def __getattr__(self, name):
+        from xarray.namedarray import pycompat
+
+        real = pycompat.DuckArrayModule("dask")
+        pycompat._cached_duck_array_modules["dask"] = real
+        return getattr(real, name)
+
+
+def defer_dask_import() -> bool:
+    """Let xarray build numpy-backed datasets without importing dask.array (1/3 of a start-up).
+
+    xarray asks, for every variable it builds, whether the data is a dask
+    array, and answers by importing dask.array (with scipy.fft, scipy.special
+    and pandas behind it: 0.4 s of CPU, a third of a sweep command's start).
+    This gives xarray a record of dask that answers "not a dask array" until
+    dask.array has been imported by whoever uses it (``open_zarr``, the Dask
+    executor), and the real record from then on. Nothing changes if xarray
+    already holds its record or keeps it elsewhere (another xarray version).
+
+    Returns
+    -------
+    bool
+        Whether the record was installed.
+    """
+    try:
+        from xarray.namedarray import pycompat
+
+        cache = pycompat._cached_duck_array_modules
+    except (ImportError, AttributeError):
+        return False
+    if "dask" in cache or "dask.array" in sys.modules or not isinstance(cache, dict):
+        return False
+    cache["dask"] = _DaskOnDemand()
+    return True
+
 
 #: Points per chunk of a sweep's store (about; whole abar rows when a row is one tile).
 CHUNK_POINTS = 2048

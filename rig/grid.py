@@ -35,7 +35,7 @@ from stability.outputs import (
     written_beside,
 )
 
-from ._store_writer import StoreWriter, chunk_rows
+from ._store_writer import StoreWriter, chunk_rows, defer_dask_import
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig, SettleRule
 from .run import n_steps_for
@@ -59,6 +59,8 @@ __all__ = [
     "open_for_resume",
     "settle_sweep",
 ]
+
+defer_dask_import()  # numpy-backed datasets without importing dask.array (start-up)
 
 FLAG_MEANINGS = " ".join(sorted(STATE_CODES, key=STATE_CODES.get))
 

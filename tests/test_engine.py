@@ -122,3 +122,25 @@ def test_results_many_is_classifier_result_of_every_row():
                 assert (np.isnan(got[i]) and want is None) or got[i] == want
         if n_steps == N_45S:
             assert set(np.unique(st)) == {0, 1, 2, 3}
+
+
+def test_a_sweep_to_a_store_does_not_import_dask_array_and_reads_back_lazily(tmp_path):
+    # start-up: xarray's check "is this a dask array?" imports dask.array (and scipy.fft,
+    # scipy.special behind it) unless rig defers it; a store written without it reads
+    # back through open_sweep as dask arrays, equal to what the sweep computed
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from rig import SweepSpec, sweep, open_sweep\n"
+        "from stability import LoopParameters\n"
+        "spec = SweepSpec(np.array([0.9, 1.0]), np.array([0.2]), LoopParameters(),"
+        " duration_s=30.0)\n"
+        f"r = sweep(spec, {str(tmp_path / 's.zarr')!r})\n"
+        "assert 'dask.array' not in sys.modules, 'dask.array imported'\n"
+        f"ds = open_sweep({str(tmp_path / 's.zarr')!r})\n"
+        "assert type(ds.X.data).__module__.startswith('dask'), type(ds.X.data)\n"
+        "assert np.array_equal(ds.X.values, r.dataset.X.values)\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path)
