@@ -20,7 +20,45 @@ import time
 
 import numpy as np
 
-__all__ = ["StoreWriter", "chunk_rows", "defer_dask_import"]
+__all__ = ["StoreWriter", "chunk_rows", "defer_dask_import", "spawned_with_env"]
+
+
+_ENV_LOCK = threading.Lock()
+
+
+def spawned_with_env(pool, workers: int, env: dict) -> None:
+    """Start every worker of a spawning process pool now, with ``env`` added to its environment.
+
+    A spawned child inherits the environment of the moment it starts, and a
+    `concurrent.futures.ProcessPoolExecutor` starts its workers as jobs
+    arrive; so ``workers`` trivial jobs are submitted (each starts a worker,
+    none being idle yet) and awaited with ``env`` set, and this process's
+    environment is restored before anything else runs in it.
+
+    Parameters
+    ----------
+    pool : concurrent.futures.ProcessPoolExecutor
+        A pool with a "spawn" or "forkserver" context and no worker started yet.
+    workers : int
+        Its max_workers.
+    env : dict of str to str
+        Variables for the workers.
+    """
+    import os
+
+    with _ENV_LOCK:
+        old = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
+        try:
+            futs = [pool.submit(os.getpid) for _ in range(int(workers))]
+            for f in futs:
+                f.result()
+        finally:
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
 
 
 class _DaskOnDemand:

@@ -331,9 +331,12 @@ class _Processes:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        # spawned workers start as ``python -c``: keep the current folder off their sys.path
-        os.environ["PYTHONSAFEPATH"] = "1"
+        from ._store_writer import spawned_with_env
+
+        # spawned workers start as ``python -c``: PYTHONSAFEPATH=1 keeps the current folder
+        # off their sys.path; given to the workers only, this process's environment unchanged
         self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+        spawned_with_env(self.pool, workers, {"PYTHONSAFEPATH": "1"})
 
     def map(self, fn, jobs):
         from concurrent.futures import as_completed

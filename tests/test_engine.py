@@ -144,3 +144,23 @@ def test_a_sweep_to_a_store_does_not_import_dask_array_and_reads_back_lazily(tmp
         "assert np.array_equal(ds.X.values, r.dataset.X.values)\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path)
+
+
+def test_process_workers_get_pythonsafepath_and_this_process_keeps_its_environment(
+    monkeypatch,
+):
+    # sweep --processes: the workers start with PYTHONSAFEPATH=1 (the current folder off
+    # their sys.path), given to them alone; the sweeping process's environment is unchanged
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from rig._store_writer import spawned_with_env
+
+    monkeypatch.delenv("PYTHONSAFEPATH", raising=False)
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        spawned_with_env(pool, 2, {"PYTHONSAFEPATH": "1"})
+        assert "PYTHONSAFEPATH" not in os.environ
+        seen = [pool.submit(os.getenv, "PYTHONSAFEPATH").result() for _ in range(6)]
+        pids = {pool.submit(os.getpid).result() for _ in range(6)}
+    assert seen == ["1"] * 6 and len(pids) <= 2
