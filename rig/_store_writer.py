@@ -5,7 +5,8 @@ Computing and writing overlap: the sweep hands each finished tile to
 once), and a writer thread writes the store's chunks whole, each as soon as
 every point in it is finished (or when the chunk has waited ``flush_s``, or
 at `StoreWriter.close`), through zarr directly (one write per chunk and
-variable, no xarray region machinery). In each chunk the results are written
+variable, no xarray region machinery; a chunk is written again only when
+points came into it since it was last written). In each chunk the results are written
 first and ``done`` last, and zarr's local store replaces a chunk file
 atomically, so after a SIGKILL every point marked done holds its data and
 ``resume`` computes only the rest.
@@ -156,6 +157,7 @@ class StoreWriter:
         self._shape = self._values["done"].shape
         self._flush_s = float(flush_s)
         self._lock = threading.Lock()
+        self._dirty: set = set()  # chunks with points not yet written
         self._queue: queue.Queue = queue.Queue()
         self._error: BaseException | None = None
         self._translate = translate
@@ -173,13 +175,15 @@ class StoreWriter:
         """
         if self._error is not None:
             self._raise()
+        ci, cj = self._chunks
+        keys = [(i // ci, bj) for bj in range(j0 // cj, (j1 - 1) // cj + 1)]
         with self._lock:
             for n, v in zip(self._names, values, strict=True):
                 self._values[n][i, j0:j1] = v
             self._values["done"][i, j0:j1] = 1
-        ci, cj = self._chunks
-        for bj in range(j0 // cj, (j1 - 1) // cj + 1):
-            self._queue.put((i // ci, bj))
+            self._dirty.update(keys)
+        for key in keys:
+            self._queue.put(key)
 
     def close(self) -> None:
         """Write every chunk still waiting and stop the thread; raise what the writer met."""
@@ -210,10 +214,18 @@ class StoreWriter:
     def _write(self, key) -> None:
         r, c = self._region(key)
         with self._lock:  # a consistent copy: results and done of the same moment
+            if key not in self._dirty:  # written already since its last points came
+                return
+            self._dirty.discard(key)
             block = {n: np.array(self._values[n][r, c]) for n in self._arrays}
-        for n in self._names:  # results first, done last: resume trusts done
-            self._arrays[n][r, c] = block[n]
-        self._arrays["done"][r, c] = block["done"]
+        try:
+            for n in self._names:  # results first, done last: resume trusts done
+                self._arrays[n][r, c] = block[n]
+            self._arrays["done"][r, c] = block["done"]
+        except BaseException:
+            with self._lock:
+                self._dirty.add(key)
+            raise
         self.writes += 1
 
     def _work(self) -> None:
@@ -225,11 +237,17 @@ class StoreWriter:
                 if waiting:
                     oldest = min(waiting.values())
                     timeout = max(0.0, oldest + self._flush_s - time.monotonic())
-                item = self._queue.get(timeout=timeout) if not closing else None
-                if item is None:
-                    closing = True
-                else:
-                    waiting.setdefault(item, time.monotonic())
+                items = [self._queue.get(timeout=timeout) if not closing else None]
+                while not closing:  # every notice already queued: one write a chunk
+                    try:
+                        items.append(self._queue.get_nowait())
+                    except queue.Empty:
+                        break
+                for item in items:
+                    if item is None:
+                        closing = True
+                    else:
+                        waiting.setdefault(item, time.monotonic())
             except queue.Empty:
                 pass
             try:

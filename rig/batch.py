@@ -294,7 +294,11 @@ def advance_batch(xs, ps, cs, n_steps: int, *, parallel: bool = False) -> None:
         Use numba's threads over points.
     """
     if parallel:
-        _advance_parallel(xs, ps, cs, int(n_steps), numba.get_num_threads())
+        # blocks handed out one at a time as threads come free (numba's dynamic
+        # chunks): a thread held up by another process, or by the store's writer
+        # thread, delays the sweep by at most one block, not by half its points
+        with numba.parallel_chunksize(1):
+            _advance_parallel(xs, ps, cs, int(n_steps), numba.get_num_threads())
     else:
         _advance(xs, ps, cs, int(n_steps))
 

@@ -164,3 +164,26 @@ def test_process_workers_get_pythonsafepath_and_this_process_keeps_its_environme
         seen = [pool.submit(os.getenv, "PYTHONSAFEPATH").result() for _ in range(6)]
         pids = {pool.submit(os.getpid).result() for _ in range(6)}
     assert seen == ["1"] * 6 and len(pids) <= 2
+
+
+def test_the_store_writer_writes_each_chunk_once_when_its_rows_come_one_by_one(tmp_path):
+    # a 6 x 5 grid in chunks of 4 rows: rows handed over one at a time (as a sweep's
+    # tiles finish) give 2 chunk writes, not one a row, and the store holds every value
+    from rig import SweepSpec, open_sweep
+    from rig._store_writer import StoreWriter
+    from rig.grid import _RESULTS, _empty, create_store
+
+    spec = SweepSpec(np.linspace(0.9, 1.1, 5), np.linspace(0.1, 0.3, 6), LoopParameters())
+    ds = _empty(spec)
+    path = tmp_path / "s.zarr"
+    create_store(ds, path, {v: {"chunks": (4, 5)} for v in (*_RESULTS, "done")})
+    w = StoreWriter(ds, path, _RESULTS, flush_s=600.0)  # no partial chunk on a slow machine
+    rng = np.random.default_rng(1)
+    want = rng.uniform(size=(6, 5))
+    for i in range(6):
+        w.put(i, 0, 5, [want[i], np.ones(5, np.int8), want[i], want[i], want[i]])
+    w.close()
+    assert w.writes == 2
+    got = open_sweep(path)
+    np.testing.assert_array_equal(got["X"].values, want)
+    assert (got["done"].values == 1).all()
