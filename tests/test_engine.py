@@ -5,7 +5,7 @@ import numpy as np
 from rig import ClassifierConfig, advance_batch, advance_pool, classifier_init, run_points
 from stability import LoopParameters, initial_state, parameter_vector
 
-N_45S = 1286  # round(45 / 0.035)
+N_45S = round(45 / 0.035)  # the paper's 45 s at dt = 35 ms
 
 
 def _grid():
@@ -36,7 +36,7 @@ def test_early_exit_gives_the_same_states_and_results_on_a_grid_with_every_state
 
 
 def test_runs_of_different_lengths_in_refilled_lanes_equal_runs_alone():
-    # 11 points of lengths 100..1286 steps in pools of 4 lanes (so lanes are refilled
+    # 11 points of lengths 100..N_45S steps in pools of 4 lanes (so lanes are refilled
     # several times, and in packed and scalar positions): each ends in the state of
     # the same point run alone for its length, bit for bit
     w, a = _grid()
@@ -171,13 +171,13 @@ def test_the_store_writer_writes_each_chunk_once_when_its_rows_come_one_by_one(t
     # tiles finish) give 2 chunk writes, not one a row, and the store holds every value
     from rig import SweepSpec, open_sweep
     from rig._store_writer import StoreWriter
-    from rig.grid import _RESULTS, _empty, create_store
+    from rig.store import RESULTS, create_store, empty_dataset
 
     spec = SweepSpec(np.linspace(0.9, 1.1, 5), np.linspace(0.1, 0.3, 6), LoopParameters())
-    ds = _empty(spec)
+    ds = empty_dataset(spec)
     path = tmp_path / "s.zarr"
-    create_store(ds, path, {v: {"chunks": (4, 5)} for v in (*_RESULTS, "done")})
-    w = StoreWriter(ds, path, _RESULTS, flush_s=600.0)  # no partial chunk on a slow machine
+    create_store(ds, path, {v: {"chunks": (4, 5)} for v in (*RESULTS, "done")})
+    w = StoreWriter(ds, path, RESULTS, flush_s=600.0)  # no partial chunk on a slow machine
     rng = np.random.default_rng(1)
     want = rng.uniform(size=(6, 5))
     for i in range(6):
