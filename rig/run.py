@@ -368,8 +368,10 @@ def run_experiment(spec: RunSpec, out=None, *, force: bool = False) -> RunOutcom
 
         backend.zero_check_rad = ZERO_TOLERANCE_RAD
     path = Path(out)
-    rec = RunRecord(path, spec.metadata("run"), force=force)
     cfg = spec.loop_config()
+    # a run that is not paced (fast mode on the sim backend) writes its lines in batches
+    fast = not cfg.realtime and not getattr(backend, "device_clocked", False)
+    rec = RunRecord(path, spec.metadata("run"), force=force, buffer_rows=4096 if fast else 0)
     with _no_empty_record(rec):
         result = run_loop(
             backend, spec.params, cfg, record=rec, classifier=_classifier_for(spec, backend)

@@ -152,6 +152,38 @@ def _fmt(x) -> str:
     return "" if not math.isfinite(x) else repr(float(x))
 
 
+def format_lines(rows) -> str:
+    """CSV lines of many samples at once: the text `RunRecord.append` writes line by line.
+
+    The step index as a whole number, every other field as ``repr`` of the
+    float (shortest round-trip form) and empty when None or not finite, as
+    `_fmt` does one field at a time; the floats are converted to text in one
+    pass over a flat list (``map(repr, ...)``), not field by field.
+
+    Parameters
+    ----------
+    rows : sequence of tuple
+        (n, t, theta, phi, fv, fr, drive, lateness, compute) each; None for an
+        empty field.
+
+    Returns
+    -------
+    str
+        The lines, each ending in a newline.
+    """
+    if not rows:
+        return ""
+    a = np.array([r[1:] for r in rows], dtype=float)  # None -> NaN
+    flat = a.ravel()
+    text = list(map(repr, flat.tolist()))
+    for k in np.flatnonzero(~np.isfinite(flat)).tolist():
+        text[k] = ""
+    width = a.shape[1]
+    per_row = [text[k : k + width] for k in range(0, len(text), width)]
+    lines = [",".join((str(r[0]), *f)) for r, f in zip(rows, per_row, strict=True)]
+    return "\n".join(lines) + "\n"
+
+
 def _write_json_atomic(path: Path, obj: dict) -> None:
     atomic_write_json(path, obj)
 
@@ -240,16 +272,25 @@ class RunRecord:
         CSV or sidecar is an error (`FileExistsError`). The new record is
         written to `partial_record_path` and renamed over the old one only
         when the run completes.
+    buffer_rows : int
+        Lines kept before they are written together (0: each line is
+        written and flushed as it comes).
 
     Notes
     -----
+    With ``buffer_rows`` > 0 (runs that are not real time: a fast run lasts
+    milliseconds) lines are written ``buffer_rows`` at a time and at `close`,
+    without a flush a line; a run killed before then leaves fewer lines and
+    its sidecar's ``"complete": false``, so the record is complete or visibly
+    incomplete.
+
     The CSV is created with ``O_EXCL | O_NOFOLLOW`` (a planted symbolic
     link is not followed), the sidecar says ``"complete": false`` until
     `close` replaces it atomically, and a full disk raises an `OSError`
     naming the file ("no space left on device writing PATH").
     """
 
-    def __init__(self, path, metadata: dict, *, force: bool = False):
+    def __init__(self, path, metadata: dict, *, force: bool = False, buffer_rows: int = 0):
         self.final = Path(path)
         for p in (self.final, sidecar_path(self.final)):
             check_replace(p, force, "--out", is_record)
@@ -285,6 +326,8 @@ class RunRecord:
         self._write(",".join(COLUMNS) + "\n")
         self.rows = 0
         self.closed = False
+        self._buffer_rows = max(0, int(buffer_rows))
+        self._buf: list = []
 
     def _write(self, line: str) -> None:
         try:
@@ -296,11 +339,39 @@ class RunRecord:
             raise
 
     def append(self, n, t, theta, phi, fv, fr, drive, lateness=None, compute=None) -> None:
-        """Write one sample line and flush it to the operating system."""
+        """Write one sample line and flush it to the operating system (or buffer it).
+
+        With ``buffer_rows``, the line is kept and written with the others of
+        its batch (`flush`), the same text in one write.
+        """
+        if self._buffer_rows:
+            self._buf.append((n, t, theta, phi, fv, fr, drive, lateness, compute))
+            self.rows += 1
+            if len(self._buf) >= self._buffer_rows:
+                self.flush()
+            return
         self._write(
             ",".join(_fmt(v) for v in (n, t, theta, phi, fv, fr, drive, lateness, compute)) + "\n"
         )
         self.rows += 1
+
+    def flush(self) -> None:
+        """Write the buffered lines (`append` with ``buffer_rows``), formatted together.
+
+        Each line goes to the file object as it is (no flush between them), so
+        that a full disk cuts the record at a line, as when lines are written
+        one by one.
+        """
+        if not self._buf:
+            return
+        rows, self._buf = self._buf, []
+        try:
+            for line in format_lines(rows).splitlines(keepends=True):
+                self._f.write(line)
+        except OSError as exc:
+            if exc.errno == errno.ENOSPC:
+                raise no_space(self.path, exc) from exc
+            raise
 
     def close(self, summary: dict) -> None:
         """Close the CSV and replace the sidecar with metadata plus ``summary``.
@@ -310,16 +381,28 @@ class RunRecord:
         if self.closed:
             return
         self.closed = True
+        buffered = bool(self._buf)
         try:
             try:
+                self.flush()
                 self._f.flush()
                 os.fsync(self._f.fileno())
             finally:
                 self._f.close()
         except OSError as exc:
-            if exc.errno == errno.ENOSPC:
-                raise no_space(self.path, exc) from exc
-            raise
+            if exc.errno != errno.ENOSPC:
+                raise
+            err = no_space(self.path, exc)
+            if buffered:  # the run ended before its lines were written: the sidecar says so
+                meta = dict(self.metadata)
+                meta.update(summary)
+                meta.update({"stopped": "fault", "message": str(err), "closed": True})
+                meta["complete"] = False
+                try:
+                    _write_json_atomic(self.sidecar, meta)
+                except OSError:
+                    pass
+            raise err from exc
         meta = dict(self.metadata)
         meta.update(summary)
         meta["rows"] = self.rows

@@ -187,3 +187,31 @@ def test_the_store_writer_writes_each_chunk_once_when_its_rows_come_one_by_one(t
     got = open_sweep(path)
     np.testing.assert_array_equal(got["X"].values, want)
     assert (got["done"].values == 1).all()
+
+
+def test_a_buffered_record_is_the_same_text_as_one_written_line_by_line(tmp_path):
+    # fast runs write their record in batches (stability.records.format_lines): the
+    # file is byte for byte the one RunRecord writes a line at a time, empty fields
+    # (None, NaN, inf) included, and reads back to the same bits
+    from stability.records import RunRecord, read_record
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for n in range(700):
+        v = list(rng.normal(size=7) * 10.0 ** rng.integers(-20, 20, 7))
+        if n % 7 == 0:
+            v[1] = float("nan")
+        if n % 11 == 0:
+            v[4] = float("inf")
+        rows.append((n, n * 0.035, *v[:5], None if n % 2 else v[5], None))
+    paths = []
+    for k, buf in enumerate((0, 256)):
+        p = tmp_path / f"r{k}.csv"
+        rec = RunRecord(p, {"software": "interreality"}, buffer_rows=buf)
+        for r in rows:
+            rec.append(*r)
+        rec.close({"stopped": "completed"})
+        paths.append(p)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    got = read_record(paths[1])
+    np.testing.assert_array_equal(got["theta_rad"], [r[2] for r in rows])
