@@ -4,18 +4,21 @@
 
 Real time: dt = 35 ms for 45 s on the sim backend, best of three runs (by
 p99 lateness); targets p99 < 1 ms, max < 5 ms, drift < 1 ms. Fast mode: one
-45 s run (targets < 0.2 s), best of five, compiled code cached.
+45 s run through `rig.run_experiment` with its record (target < 5 ms), best of
+five, compiled code cached, in wall and CPU time and against the same steps
+in one compiled call (`stability.simulate_loop`) measured in the same run.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
 from rig import RunSpec, run_experiment
-from stability import LoopParameters
+from stability import LoopParameters, simulate_loop
 
 
 def main() -> None:
@@ -26,14 +29,21 @@ def main() -> None:
     p = LoopParameters.from_abar(0.98, 0.19)
     with tempfile.TemporaryDirectory() as d:
         run_experiment(RunSpec(p, duration_s=1.0), Path(d) / "warm.csv")
-        fast = []
+        simulate_loop(p, 1286)
+        fast, cpu, ref = [], [], []
         for k in range(5):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             run_experiment(RunSpec(p), Path(d) / f"fast{k}.csv")
             fast.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
+            t = time.perf_counter()
+            simulate_loop(p, 1286)  # the same 1286 steps in one compiled call, no record
+            ref.append(time.perf_counter() - t)
         print(
-            f"fast mode, one 45 s run (1286 steps, recorded and classified): "
-            f"{min(fast) * 1e3:.1f} ms (target < 200 ms)"
+            f"load average {os.getloadavg()[0]:.1f}; fast mode, one 45 s run (1286 steps, "
+            f"recorded and classified): {min(fast) * 1e3:.1f} ms wall, {min(cpu) * 1e3:.1f} ms "
+            f"CPU (target < 5 ms); {min(fast) / min(ref):.0f} x the same steps in one "
+            f"compiled call ({min(ref) * 1e3:.2f} ms, stability.simulate_loop)"
         )
         rows = []
         for k in range(a.runs):

@@ -18,7 +18,9 @@ abar 0..0.4, 1286 steps a point):
    threads: elapsed and peak resident memory (target < 1 GB).
 
 The machine is shared: each figure is printed for every repeat, so that the
-spread shows.
+spread shows, with the load average, and as wall time and CPU time (user +
+sys of this process and its children): CPU time ratios suffer less from
+other work on the machine than wall time.
 """
 
 from __future__ import annotations
@@ -48,9 +50,28 @@ STEPS = 200 * 200 * 1286
 
 
 def _time(fn):
+    """(wall [s], CPU [s]) of ``fn()``: user + sys of this process and of its children."""
+    c0 = resource.getrusage(resource.RUSAGE_SELF)
+    k0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     fn()
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    c1 = resource.getrusage(resource.RUSAGE_SELF)
+    k1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = sum(
+        getattr(b, f) - getattr(a, f)
+        for a, b in ((c0, c1), (k0, k1))
+        for f in ("ru_utime", "ru_stime")
+    )
+    return wall, cpu
+
+
+def _ratio(name, got, ref, target, unit="x the reference"):
+    """One target line: wall and CPU ratios against the reference of the same run."""
+    return (
+        f"  {name}: wall {got[0]:.2f} s = {got[0] / ref[0]:.3f} {unit}, CPU {got[1]:.2f} s = "
+        f"{got[1] / ref[1]:.3f} (target {target})"
+    )
 
 
 def main() -> None:
@@ -65,6 +86,11 @@ def main() -> None:
     reference_X(w[:4], ab[:4], 10)
     sweep(SweepSpec(np.array([1.0, 1.1]), np.array([0.2]), LoopParameters()), workers=2)
     trace_edges(TraceRequest((0.2,), wbar_min=0.5, wbar_max=1.7))
+    print(
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (CPU time, user + "
+        "sys, suffers less from other work than wall time)",
+        flush=True,
+    )
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         for k in range(a.repeat):
@@ -102,14 +128,27 @@ def main() -> None:
             )
             tcli_tr = json.loads(out.stdout)["elapsed_s"]
             print(
-                f"[{k + 1}] reference kernel {tr:.2f} s ({STEPS / tr / 1e6:.1f} M point-steps/s);"
-                f" `interreality sweep --out` {tc:.2f} s ({STEPS / tc / 1e6:.1f} M/s, "
-                f"{tr / tc:.2f} x the reference); rig.sweep with store {tst:.2f} s "
-                f"({tr / tst:.2f} x), without {tmem:.2f} s ({tr / tmem:.2f} x; the store adds "
-                f"{100 * (tst - tmem) / tmem:+.1f} %); trace of 41 rows {ttr:.2f} s in-process "
-                f"({res.runs} runs, {ttr / tmem:.3f} of the grid's time), {tcli_tr:.2f} s "
-                "inside the command",
+                f"[{k + 1}] load {os.getloadavg()[0]:.1f}; reference kernel wall {tr[0]:.2f} s "
+                f"({STEPS / tr[0] / 1e6:.1f} M point-steps/s), CPU {tr[1]:.2f} s",
                 flush=True,
+            )
+            print(
+                _ratio("`interreality sweep --out` (the user's command)", tc, tr, "<= 0.333")
+                + f"; {STEPS / tc[0] / 1e6:.1f} M point-steps/s (target >= 40)"
+            )
+            print(_ratio("rig.sweep with a store", tst, tr, "-"))
+            print(_ratio("rig.sweep without a store", tmem, tr, "-"))
+            print(
+                f"  the store adds wall {100 * (tst[0] - tmem[0]) / tmem[0]:+.1f} %, CPU "
+                f"{100 * (tst[1] - tmem[1]) / tmem[1]:+.1f} % (target < 5 %); the command's "
+                f"start-up and store creation: wall {tc[0] - tst[0]:+.2f} s, CPU "
+                f"{tc[1] - tst[1]:+.2f} s over rig.sweep with a store"
+            )
+            print(
+                _ratio(
+                    f"trace of 41 rows ({res.runs} runs)", ttr, tmem, "< 0.1", "of the grid's time"
+                )
+                + f"; {tcli_tr:.2f} s inside the command"
             )
         if a.big:
             big = SweepSpec(
