@@ -1,7 +1,7 @@
 """The batch engine: many points of the loop at once, with the very step code.
 
 `advance_batch` runs `stability.loop_lanes` (the loop step, `LANES` points
-at a time, stage by stage) and the streaming classifier
+at a time as lanes) and the streaming classifier
 (`rig.classify.classifier_update`) for every point, compiled by numba
 without fastmath, so each point's samples are bit for bit those of
 ``interreality run`` on the sim backend (tested). Only the loop state and the
@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 
-#: Points stepped together, stage by stage (`stability.loop_lanes`).
+#: Points stepped together as lanes (`stability.loop_lanes`).
 LANES = 32
 
 

@@ -21,19 +21,20 @@ Histories at the start: theta_{-1} = theta_{-2} = 0, phi_{-1} = phi_{-2} =
 phi_0, both pendula at rest.
 
 The step is written in lanes (`rk5_lanes`, `virtual_lanes`, `real_lanes`,
-`loop_lanes`): a block of points advances together, each Runge-Kutta stage
-evaluated for all of them before the next, states, parameters and stages
-stored as structures of arrays (a row a quantity, a column a point), with
-no branch and no call in the loops over the lanes (sin and cos are the
-step's own `sincos`, inlined), so that the compiler evaluates 4 lanes in
-one vector instruction (AVX2; packed ymm instructions in the generated
-code) and the batch engine runs at the speed of the processor. One
+`loop_lanes`): a block of points advances together, states and parameters
+stored as structures of arrays (a row a quantity, a column a point), the
+whole Runge-Kutta step one loop over the lanes with its stages in
+registers, with no branch and no call inside (sin and cos are the step's
+own `sincos`, inlined; the damping terms and the quadrant are selects), so
+that the compiler evaluates 4 lanes in one set of packed instructions
+(AVX2 and FMA; packed ymm instructions in the generated code). One
 point is one lane of the same code (`rk5_pendulum`, `virtual_step`,
 `real_step`, `loop_step`): each lane's arithmetic is the same in the same
 order, so a point gives the same bits alone or in a block.
 
 Everything here is numba-compiled over plain floats and float64 arrays, with
-no fastmath, so that one call gives the same bits wherever it is made.
+no fastmath and fused multiply-adds only where written (`fma`), so that one
+call gives the same bits wherever it is made.
 Compiled functions called from Python return floats or write into arrays they
 are given: a cached compiled function that returns a new array to Python can
 fail to box it once another cached function that inlines it has been loaded
