@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from stability import AMPLITUDE_OF_INTEREST_RAD
 
@@ -26,34 +25,16 @@ from .methods import (
     peak_exponential,
 )
 from .prepare import DecayEvent, PreparedDecay, prepare_decay
+from .residuals import ljung_box, residual_inflation
 from .ukf import DAMPING_MODELS, UKFFit, ukf_fit
 from .uncertainty import _local_fit, _quantities, _systematics, _window_fits
 
-__all__ = ["FitResult", "calibrate_recording", "ljung_box"]
+__all__ = ["FitResult", "calibrate_recording"]
 
 BIC_MARGIN = 10.0
 WHITE_P = 0.01
 """Residuals with a Ljung-Box p below this are not white (the model misses)."""
 CONSEQUENCE, INFO = "consequence", "info"
-
-
-def ljung_box(res: np.ndarray, lags: int = 10) -> float:
-    """p-value of the Ljung-Box test of whiteness of residuals."""
-    x = np.asarray(res, float) - np.mean(res)
-    n = x.size
-    lags = max(1, min(lags, n // 5))
-    c0 = float(x @ x)
-    q = 0.0
-    for k in range(1, lags + 1):
-        rk = float(x[:-k] @ x[k:]) / c0
-        q += rk * rk / (n - k)
-    q *= n * (n + 2)
-    return float(stats.chi2.sf(q, lags))
-
-
-def _lag1(res) -> float:
-    x = np.asarray(res, float) - np.mean(res)
-    return float(x[:-1] @ x[1:] / (x @ x))
 
 
 def _warn(kind: str, rank: str, text: str) -> dict:
@@ -142,14 +123,7 @@ class FitResult:
         """The per-decay part of the calibration schema."""
         return {
             "source": self.source,
-            "beta": self.beta,
-            "beta_sigma": self.beta_sigma,
-            "beta_sigma_stat": self.beta_sigma_stat,
-            "beta_sigma_sys": self.beta_sigma_sys,
-            "f_r": self.f_r,
-            "f_r_sigma": self.f_r_sigma,
-            "f_r_sigma_stat": self.f_r_sigma_stat,
-            "f_r_sigma_sys": self.f_r_sigma_sys,
+            **estimate_fields(self),
             "systematics": self.systematics,
             "cov": self.cov.tolist(),
             "damping_model": self.damping_model,
@@ -175,6 +149,18 @@ class FitResult:
             "warnings": self.warnings,
             "warning_details": self.warning_details,
         }
+
+
+#: beta [1/s] and f_r [Hz] with their standard uncertainties (total, statistical,
+#: systematic), as the calibration schema names them, per decay and combined
+ESTIMATE_FIELDS = tuple(
+    f"{q}{s}" for q in ("beta", "f_r") for s in ("", "_sigma", "_sigma_stat", "_sigma_sys")
+)
+
+
+def estimate_fields(result) -> dict:
+    """`ESTIMATE_FIELDS` of a result (a decay's fit or the combination), in the schema's order."""
+    return {k: getattr(result, k) for k in ESTIMATE_FIELDS}
 
 
 def _reading_dict(meta: dict) -> dict:
@@ -330,8 +316,9 @@ def calibrate_recording(
             fits = {chosen: (ref_fit, ref_noise)}
     fit, noise = fits[chosen]
     scored[chosen] = fit
-    r1 = _lag1(fit.residuals)
-    infl = math.sqrt((1 + r1) / (1 - r1)) if 0 < r1 < 0.999 else 1.0
+    infl = residual_inflation(
+        fit.residuals, float(fit.params[1]), float(np.median(np.diff(prep.t_s)))
+    )
     amp = float(at_amplitude_rad)
     # evidence weights over the physical models, the BIC deflated by the inflation;
     # when even the chosen model's residuals are not white, the data reject every

@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stability.outputs import complete_length, head_stream, partial_line_note
+from stability.limits import complete_length, head_stream, partial_line_note
 from stability.records import is_record_header, read_record
 
 __all__ = [

@@ -36,11 +36,16 @@ from rig import (
 )
 from stability import (
     PAPER,
+    DampingModel,
     LoopParameters,
+    ModelParameters,
+    ParameterUncertainty,
     TongueRequest,
     atomic_write_json,
     compute_tongue,
     grid_axis,
+    simulated_damping,
+    split_abar,
 )
 
 from .emulated import emulated_tongue, run_emulated_experiment
@@ -49,6 +54,7 @@ from .inputs import InputError
 __all__ = [
     "ReportParameters",
     "report_parameters",
+    "damping_model",
     "Simulation",
     "theory_and_simulation",
     "Emulation",
@@ -85,6 +91,11 @@ class ReportParameters:
         Parameter name -> where it came from ("paper", "calibration PATH", ...).
     calibration_flag : str or None
         ``--calibration FILE`` that gives a command these numbers (None: the paper's).
+    damping : stability.DampingModel or None
+        The real pendulum's damping model (a calibration's; its linear part is
+        ``beta``); None: linear with beta.
+    damping_source : str
+        "calibration" or "default".
     """
 
     beta: float
@@ -96,6 +107,29 @@ class ReportParameters:
     phi0: float = PAPER.phi0_rad
     sources: dict = field(default_factory=dict)
     calibration_flag: str | None = None
+    damping: DampingModel | None = None
+    damping_source: str = "default"
+
+    @property
+    def model(self) -> ModelParameters:
+        """beta, f_r, dt and the damping model as one `stability.ModelParameters`."""
+        return ModelParameters(self.beta, self.f_r, self.dt, damping_r=self.damping)
+
+    @property
+    def uncertainty(self) -> ParameterUncertainty:
+        """sigma_beta and sigma_fr as one `stability.ParameterUncertainty`."""
+        return ParameterUncertainty(self.sigma_beta, self.sigma_fr)
+
+    def damping_use(self, theory) -> dict:
+        """report.json's ``damping``: the model, its source, what the theory (its linear
+        part) and the simulation (all of it) used of it."""
+        used = theory.request.damping()
+        sim = simulated_damping(used.damping, self.damping_source)
+        d = used.to_dict()
+        d["used"] = f"theory: {used.used}; simulation: {sim.used}"
+        d["theory"] = used.to_dict()
+        d["simulation"] = sim.to_dict()
+        return d
 
     def to_dict(self) -> dict:
         """beta, f_r, sigma_beta, sigma_fr, dt, duration, phi0 (report.json's ``parameters``)."""
@@ -122,8 +156,9 @@ class ReportParameters:
         return f" --sigma-beta {self.sigma_beta!r} --sigma-fr {self.sigma_fr!r}"
 
     def loop(self, **coupling) -> LoopParameters:
-        """The loop's parameters at these beta, f_r and dt, with ``coupling`` (wbar, a_v, a_r)."""
-        return LoopParameters(beta_v_per_s=self.beta, f_r_hz=self.f_r, dt_s=self.dt, **coupling)
+        """The loop's parameters at these beta, f_r, dt and damping, with ``coupling``
+        (wbar, a_v, a_r)."""
+        return self.model.at(**coupling)
 
 
 def report_parameters(cal, decay_cal, out) -> ReportParameters:
@@ -156,8 +191,34 @@ def report_parameters(cal, decay_cal, out) -> ReportParameters:
         )
     src = dict.fromkeys(("beta", "f_r", "sigma_beta", "sigma_fr"), where)
     return ReportParameters(
-        v.beta, v.f_r, v.beta_sigma, v.f_r_sigma, sources={**src, **paper}, calibration_flag=flag
+        v.beta,
+        v.f_r,
+        v.beta_sigma,
+        v.f_r_sigma,
+        sources={**src, **paper},
+        calibration_flag=flag,
+        damping=damping_model(v),
+        damping_source="calibration",
     )
+
+
+def damping_model(calib) -> DampingModel | None:
+    """The damping model of a calibration (a file's or the decays'), None without one."""
+    if calib is None:
+        return None
+    d = getattr(calib, "damping", None)
+    if d is None:  # ident's calibration of the decays: its file's coefficients
+        c = calib.to_dict().get("damping_coefficients") or {}
+        q, cc = c.get("quadratic_per_rad") or 0.0, c.get("coulomb_rad_per_s2") or 0.0
+    else:
+        q, cc = d.quadratic_per_rad, d.coulomb_rad_per_s2
+    return DampingModel(calib.beta, q, cc)
+
+
+def _split(abar: float, a_r: float | None) -> dict:
+    """{"a_v", "a_r"} of abar by CLI.md's rule (`stability.split_abar`)."""
+    c = split_abar(abar, a_r=a_r)
+    return {"a_v": c.a_v, "a_r": c.a_r}
 
 
 def _lin(g) -> np.ndarray:
@@ -239,13 +300,8 @@ def theory_and_simulation(
     workers = os.cpu_count() or 1
     phys_flags = prm.phys_flags
     # -- theory ------------------------------------------------------------------------
-    treq = TongueRequest(
-        beta=prm.beta,
-        f_r=prm.f_r,
-        dt=prm.dt,
-        abar=_lin(grids.theory_abar),
-        sigma_beta=prm.sigma_beta,
-        sigma_f=prm.sigma_fr,
+    treq = TongueRequest.of(
+        prm.model, prm.uncertainty, prm.damping_source, abar=_lin(grids.theory_abar)
     )
     theory = compute_tongue(treq, derive_=True)
     commands = {
@@ -308,9 +364,7 @@ def theory_and_simulation(
         path = out / "data" / f"run-w{w:g}-a{a:g}.csv"
         o = run_experiment(
             RunSpec(
-                LoopParameters.from_abar(
-                    w, a, a_r=a_r, beta_v_per_s=prm.beta, f_r_hz=prm.f_r, dt_s=prm.dt
-                ),
+                prm.loop(wbar=w, **_split(a, a_r)),
                 prm.duration,
                 prm.phi0,
                 sources=sources,

@@ -24,6 +24,7 @@ import xarray as xr
 
 from stability import PAPER, STEP_VERSION, LoopParameters, ResultDisplay
 from stability.outputs import no_space, swap_in, written_beside
+from stability.states import FLAG_VALUES
 
 from ._store_writer import StoreWriter
 from .batch import STATE_CODES, run_points
@@ -349,7 +350,7 @@ def settle_sweep(
         {
             "long_name": "final state of the run continued until settled",
             "units": "1",
-            "flag_values": [0, 1, 2, 3],
+            "flag_values": FLAG_VALUES,
             "flag_meanings": FLAG_MEANINGS,
             "comment": "run until settled (rig.classify.SettleRule); 2: the cap was reached",
         },
@@ -408,3 +409,23 @@ def sweep_summary(spec: SweepSpec, result: SweepResult, refine: bool = False) ->
         d["boundaries"] = ref["boundaries"]
         d["refine"] = {"tolerance": ref["tolerance"], "lengthened_runs": ref["lengthened_runs"]}
     return d
+
+
+#: names that moved to the modules of their job, still importable from here
+_MOVED = {
+    "ResponseCurve": "response",
+    "response_curve": "response",
+    "campaign": "campaigns",
+    "wait_for_rest": "rest",
+    "open_sweep": "store",
+    "create_store": "store",
+    "open_for_resume": "store",
+}
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__package__}.{_MOVED[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

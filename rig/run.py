@@ -66,6 +66,11 @@ def default_record_path(kind: str, folder: str | Path = "runs") -> Path:
 _GIVEN = object()  # a RunSpec argument not given: the LoopConfig's (or its default)
 
 
+def _from_loop(name: str, doc: str) -> property:
+    """A read-only attribute of RunSpec that is its LoopConfig's ``name``."""
+    return property(lambda self: getattr(self.loop, name), doc=doc)
+
+
 @dataclass(frozen=True, init=False)
 class RunSpec:
     """Everything that defines a run.
@@ -164,35 +169,18 @@ class RunSpec:
         ):
             object.__setattr__(self, k, v)
 
-    @property
-    def n_steps(self) -> int:
-        """round(duration / dt)."""
-        return self.loop.n_steps
-
-    @property
-    def phi0_rad(self) -> float:
-        """Initial virtual angle [rad] (`LoopConfig.phi0_rad`)."""
-        return self.loop.phi0_rad
-
-    @property
-    def realtime(self) -> bool:
-        """Host pacing at dt (`LoopConfig.realtime`)."""
-        return self.loop.realtime
-
-    @property
-    def drive_limit_rad(self) -> float | None:
-        """Clamp of |drive| [rad] (`LoopConfig.drive_limit_rad`)."""
-        return self.loop.drive_limit_rad
-
-    @property
-    def max_overruns(self) -> int:
-        """Consecutive overruns tolerated (`LoopConfig.max_overruns`)."""
-        return self.loop.max_overruns
-
-    @property
-    def rt_priority(self) -> int:
-        """SCHED_FIFO priority asked for in real time (`LoopConfig.rt_priority`)."""
-        return self.loop.rt_priority
+    n_steps = _from_loop("n_steps", "round(duration / dt) (`LoopConfig.n_steps`).")
+    phi0_rad = _from_loop("phi0_rad", "Initial virtual angle [rad] (`LoopConfig.phi0_rad`).")
+    realtime = _from_loop("realtime", "Host pacing at dt (`LoopConfig.realtime`).")
+    drive_limit_rad = _from_loop(
+        "drive_limit_rad", "Clamp of |drive| [rad], or None (`LoopConfig.drive_limit_rad`)."
+    )
+    max_overruns = _from_loop(
+        "max_overruns", "Consecutive overruns tolerated (`LoopConfig.max_overruns`)."
+    )
+    rt_priority = _from_loop(
+        "rt_priority", "SCHED_FIFO priority asked for in real time (`LoopConfig.rt_priority`)."
+    )
 
     def loop_config(self, *, zero_drive: bool = False) -> LoopConfig:
         """The loop's configuration for this run (`loop`; nothing of it is dropped).
@@ -205,6 +193,24 @@ class RunSpec:
         if not zero_drive:
             return self.loop
         return replace(self.loop, phi0_rad=0.0, zero_drive=True)
+
+    def damping(self):
+        """What the run uses of the damping model (`stability.DampingUse`).
+
+        On the sim backend the simulated pendulum integrates the whole model
+        (linear beta or --true-beta, --quadratic, --coulomb or a
+        calibration's terms); on a device only the virtual pendulum's beta.
+        """
+        from stability import simulated_damping
+
+        from .backends import sim_damping
+
+        if self.backend == "sim":
+            model = sim_damping(self.params, self.sim)
+            return simulated_damping(model, self.sources.get("damping", "default"))
+        return simulated_damping(
+            self.params.damping_r, self.sources.get("damping", "default"), simulated=False
+        )
 
     def parameter_dict(self) -> dict:
         """The run's parameters, as records and JSON state them."""
@@ -239,6 +245,7 @@ class RunSpec:
                 "port": self.backend.partition(":")[2] or None,
                 "rig": None if self.rig is None else asdict(self.rig),
                 "backend_options": asdict(self.sim),
+                "damping": self.damping().to_dict(),
                 "seed": self.sim.seed,
                 "start_time": meta["time"],
             }
@@ -295,6 +302,7 @@ class RunOutcome(ResultDisplay):
             "backend": self.spec.backend,
             "seed": self.spec.sim.seed,
             "sources": dict(self.spec.sources),
+            "damping": self.spec.damping().to_dict(),
             "record": self.record,
             "timing": None if r.timing is None else r.timing.to_dict(),
         }
@@ -311,6 +319,9 @@ def run_text(d: dict) -> str:
         f"run at wbar = {d['wbar']:g}, abar = {d['abar']:g} (a_v = {d['a_v']:g}, "
         f"a_r = {d['a_r']:g}), {d['steps']} steps of {d['dt']:g} s on {d['backend']}"
     ]
+    dm = d.get("damping")
+    if dm is not None and dm["model"] != "linear":
+        lines.append(f"damping: {dm['model']} ({dm['source']}): {dm['used']}")
     if d["state"] is None:
         lines.append(f"state: - ({d['reason']})")
     else:

@@ -8,11 +8,11 @@ boundary of the actual loop (`sampled`), the uncertainty band
 (`uncertainty`), the criticality of its edges (`criticality`) and the
 whole job (`analysis`). Imports nothing of the other packages of the
 project. Every public name of the modules is a name of the package; each
-module is imported on first use of one of its names (`stability._lazy`), so
+module is imported on first use of one of its names (`stability.lazy`), so
 that importing the package costs nothing.
 """
 
-from ._lazy import lazy_package
+from .lazy import lazy_package
 from .metadata import software_version
 
 __version__ = software_version()
@@ -20,7 +20,10 @@ __version__ = software_version()
 #: submodules, cheapest first (the order in which a public name is looked up)
 _MODULES = (
     "params",
+    "model",
+    "damping",
     "metadata",
+    "limits",
     "outputs",
     "calibration",
     "states",
@@ -28,8 +31,12 @@ _MODULES = (
     "step",
     "tongue",
     "sampled",
+    "sampled_many",
     "uncertainty",
     "criticality",
+    "sampled_hopf",
+    "onset",
+    "orbits",
     "analysis",
     "display",
     "equations",

@@ -107,7 +107,7 @@ def caught(monkeypatch):
         figs[str(path)] = fig
         return real(fig, path, metadata, close=False)
 
-    monkeypatch.setattr(F, "save_figure", catch)
+    monkeypatch.setattr(F.style, "save_figure", catch)  # every figure saves through it
     return figs
 
 
@@ -241,10 +241,42 @@ def test_brackets_and_gaps():
     grid = np.linspace(0.6, 1.4, 9)  # step 0.1
     assert F.edge_brackets([0.65, 1.25, np.nan], grid)[:2] == pytest.approx([0.05, 0.05])
     # points 0.6, 0.7 and 1.0 of that grid: a line from 0.6 to 0.7, none from 0.7 to 1.0
-    x, y = F._break_gaps([0.6, 0.7, 1.0], [1.0, 2.0, 3.0], grid)
+    x, y = F.response._break_gaps([0.6, 0.7, 1.0], [1.0, 2.0, 3.0], grid)
     assert np.isnan(x[2]) and list(x[[0, 1, 3]]) == [0.6, 0.7, 1.0]
     t = np.arange(0, 10, 0.01)
     tm, lo, hi = F.envelope(t, np.sin(2 * np.pi * t), 1.0)
     assert hi == pytest.approx(np.ones(10), abs=1e-3) and lo == pytest.approx(
         -np.ones(10), abs=1e-3
     )
+
+
+def test_the_tongue_plot_draws_the_edges_its_json_holds(capsys, tmp_path, monkeypatch):
+    # tongue --plot: the sampled curve passes through every edge of the JSON's rows and
+    # through its tip (the finer rows between them are the theory at more abar)
+    import json
+
+    drawn = {}
+    real = F.save_figure
+
+    def keep(fig, path, *a, **k):
+        ax = fig.axes[0]
+        for ln in ax.get_lines():
+            drawn[ln.get_label()] = np.column_stack([ln.get_xdata(), ln.get_ydata()])
+        return real(fig, path, *a, **k)
+
+    monkeypatch.setattr(F.style, "save_figure", keep)  # every figure saves through it
+    code, out, err = _cli(
+        capsys,
+        *("tongue", "--dt", "0.035", "--abar", "0:0.4:5", "--plot", str(tmp_path / "t.png")),
+        "--json",
+    )
+    assert code == 0, err
+    d = json.loads(out)
+    curve = next(v for k, v in drawn.items() if k.startswith("linear theory, sampled"))
+    vertices = {(float(x), float(y)) for x, y in curve}
+    edges = [
+        (r[k], r["abar"]) for r in d["boundaries"] for k in ("wbar_low", "wbar_high") if r[k]
+    ]
+    assert len(edges) == 8  # abar 0.1 to 0.4, above the sampled tip (abar 0.0997): both edges
+    assert set(edges) <= vertices
+    assert (d["tip"]["wbar"], d["tip"]["abar"]) in vertices
