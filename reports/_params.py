@@ -178,6 +178,7 @@ PENDULUM_REALISM = (
     "coulomb",
     "true_beta",
     "true_fr",
+    "true_ar",
 )
 
 
@@ -210,6 +211,11 @@ def add_realism_flags(p) -> None:
         "--true-fr",
         help="natural frequency of the simulated pendulum when it differs from --fr [Hz] "
         "(default: --fr)",
+    )
+    g.add_argument(
+        "--true-ar",
+        help="the lever's true a_r of the simulated pendulum when it differs from the nominal "
+        "a_r [dimensionless] (default: the nominal)",
     )
 
 
@@ -495,6 +501,7 @@ def sim_options(args, seed, theta0: float = 0.0, damping=None):
         coulomb_rad_per_s2=_term(num("coulomb"), damping, "coulomb_rad_per_s2"),
         true_beta_per_s=num("true-beta"),
         true_f_r_hz=num("true-fr", positive),
+        true_a_r=num("true-ar", positive),
         theta0_rad=theta0,
         seed=seed,
     )

@@ -55,6 +55,9 @@ class ReportStages:
     notes : list of str
     commands : dict
         Section -> the ``interreality`` command that recomputes it.
+    linear_theory_limits : dict or None
+        Where the linear theory stops applying (`reports.report`'s Coulomb
+        onset by simulation, `rig.coulomb_onset`); None when not made.
     """
 
     parameters: object
@@ -71,6 +74,7 @@ class ReportStages:
     failed: list
     notes: list
     commands: dict
+    linear_theory_limits: dict | None = None
 
 
 def report_content(s: ReportStages, req, command: str) -> dict:
@@ -113,6 +117,7 @@ def report_content(s: ReportStages, req, command: str) -> dict:
         "theory": s.theory,
         "theory_calibrated": s.comparison.theory_calibrated,
         "edge_gaps": s.comparison.edge_gaps,
+        "linear_theory_limits": s.linear_theory_limits,
         "simulation": {
             "sweep": s.simulation.sweep,
             "response": s.simulation.curve.to_dict(),
@@ -130,7 +135,12 @@ def report_content(s: ReportStages, req, command: str) -> dict:
             },
             "inputs": [describe(e) for e in s.experiments],
             "edges": [
-                {"label": st["label"], "path": st["path"], "boundaries": st["edges"]}
+                {
+                    "label": st["label"],
+                    "path": st["path"],
+                    "boundaries": st["edges"],
+                    "refined": st.get("refined"),
+                }
                 for st in s.exp_sets["stores"]
                 if st["edges"]
             ],
@@ -186,6 +196,8 @@ def _input_paths(req) -> list:
     ps = []
     if req.calibration:
         ps.append(req.calibration)
+    if getattr(req, "rig", None):
+        ps.append(req.rig)
     ps += list(req.decays) + list(req.experiments)
     if req.sweep:
         ps.append(req.sweep)

@@ -260,6 +260,8 @@ class ReportInputs:
         The decay recordings (``--decay``, and decay records given as experiments).
     notes : list of str
         What reading them found (a decay given as an experiment).
+    rig : rig.RigDescription or None
+        The ``--rig`` file (its check-rig latency is the calibrated theory's delay).
     """
 
     calibration: object | None
@@ -267,6 +269,7 @@ class ReportInputs:
     sweep: ReportInput | None
     decays: list
     notes: list = field(default_factory=list)
+    rig: object | None = None
 
 
 def read_inputs(req) -> ReportInputs:
@@ -283,6 +286,14 @@ def read_inputs(req) -> ReportInputs:
             cal = read_calibration(req.calibration)
         except ValueError as exc:
             raise InputError(f"--{exc}") from None
+    rig = None
+    if getattr(req, "rig", None):
+        from rig import read_rig
+
+        try:
+            rig = read_rig(req.rig)
+        except ValueError as exc:
+            raise InputError(f"--{exc}") from None
     exps = [load_input(p, "--experiment") for p in req.experiments]
     given_sweep = load_input(req.sweep, "--sweep") if req.sweep else None
     if given_sweep is not None and given_sweep.kind != "store":
@@ -297,4 +308,4 @@ def read_inputs(req) -> ReportInputs:
     for d in req.decays:
         if not Path(d).exists():
             raise InputError(f"--decay {d}: no such file")
-    return ReportInputs(cal, exps, given_sweep, decays, notes)
+    return ReportInputs(cal, exps, given_sweep, decays, notes, rig)

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .dynamics_sections import calibrated_gap_text, linear_limits
+
 __all__ = ["SECTIONS", "build_sections", "section_files", "simulated_edges"]
 
 
@@ -79,21 +81,12 @@ def summary(c: dict) -> dict:
                     f"{len(diffs)} edges of the table.",
                 )
             )
-    gaps = c.get("edge_gaps") or {}
-    gn, gc = gaps.get("experiment_vs_nominal", {}), gaps.get("experiment_vs_calibrated", {})
-    if gn.get("n") and gc.get("n"):
-        tc = c["theory_calibrated"]
-        b.append(
-            (
-                "p",
-                f"Experiment against the nominal sampled theory: edges within {gn['max']:.4f} "
-                f"(median {gn['median']:.4f}); against the theory at the calibrated pendulum "
-                f"(beta_r = {tc['beta_r']:.4g} 1/s, f_r = {tc['f_r']:.5g} Hz) and the rig's "
-                f"delay ({tc['delay_steps']} steps): within {gc['max']:.4f} "
-                f"(median {gc['median']:.4f}), over {gc['n']} edges (grid edges of the "
-                "experiment, not refined).",
-            )
-        )
+    gap = calibrated_gap_text(c)
+    if gap:
+        b.append(("p", gap))
+    co = (c.get("linear_theory_limits") or {}).get("coulomb_onset")
+    if co:
+        b.append(("p", co["summary"]))
     resp = sim["response"]
     hy = resp["hysteresis"]
     b.append(
@@ -475,6 +468,7 @@ SECTIONS = (
     response,
     time_series,
     calibration,
+    linear_limits,
     inputs,
     provenance,
 )

@@ -17,12 +17,7 @@ import numpy as np
 from stability import (
     TongueBoundary,
     boundary_of,
-    critical_wbar,
-    linear_theory_damping,
-    sampled_boundaries,
 )
-
-from .stages import damping_model
 
 __all__ = ["Comparison", "compare", "critical_table", "calibrated_theory"]
 
@@ -46,7 +41,7 @@ class Comparison:
     edge_gaps: dict
 
 
-def compare(prm, calib, delay_steps: int, theory_d: dict, sim_rows, exp_sets) -> Comparison:
+def compare(prm, calib, delay, theory_d: dict, sim_rows, exp_sets) -> Comparison:
     """The table and the calibrated theory of a report.
 
     Parameters
@@ -54,8 +49,8 @@ def compare(prm, calib, delay_steps: int, theory_d: dict, sim_rows, exp_sets) ->
     prm : reports.stages.ReportParameters
     calib : calibration or None
         The decays' calibration, else the calibration file's (its beta, f_r).
-    delay_steps : int
-        The rig's actuator delay [loop steps].
+    delay : reports.calibrated.RigDelay or int
+        The rig's delay (and where it came from) or a number of loop steps.
     theory_d : dict
         The theory's JSON (`stability.TongueResult.to_dict`).
     sim_rows : list of dict
@@ -63,9 +58,9 @@ def compare(prm, calib, delay_steps: int, theory_d: dict, sim_rows, exp_sets) ->
     exp_sets : dict
         `reports.experiment_sets.experiment_sets` of the used experiments.
     """
-    theory_cal, gaps = calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets)
+    theory_cal, gaps = calibrated_theory(prm, calib, delay, theory_d, exp_sets)
     table = critical_table(theory_d, sim_rows, exp_sets, prm)
-    add_calibrated_columns(table, prm, calib, delay_steps)
+    add_calibrated_columns(table, prm, calib, delay)
     return Comparison(table, theory_cal, gaps)
 
 
@@ -88,106 +83,59 @@ def _abar_union(*groups) -> list[float]:
     return out
 
 
-def calibrated_theory(prm, calib, delay_steps, theory_d, exp_sets):
+def _delay(delay):
+    """A `reports.calibrated.RigDelay` from one, or from a whole number of steps."""
+    from .calibrated import RigDelay
+
+    if isinstance(delay, RigDelay):
+        return delay
+    return RigDelay(int(delay), "given", "a delay given in steps")
+
+
+def calibrated_theory(prm, calib, delay, theory_d, exp_sets):
     """The sampled theory at the calibrated pendulum and the rig's delay, and the edge gaps.
 
-    The experiment's virtual pendulum runs at the nominal beta and sets omega_v =
-    wbar 2 pi f_r(nominal); the real pendulum has the calibrated beta_r and f_r.
-    The loop's spectrum depends on omega_v and omega_r, so the calibrated edges,
-    found at f_r(calibrated) as wbar_cal = omega_v / omega_r(calibrated), are given
-    on the experiment's axis: wbar = wbar_cal f_r(calibrated) / f_r(nominal).
+    `reports.calibrated.calibrated_theory` over the theory's rows and the
+    experimental edges of ``exp_sets`` (refined where the report refined
+    them): the virtual pendulum at the nominal beta, the real one at the
+    calibration's f_r and linear damping (`reports.calibrated.linear_damping`),
+    the rig's delay; wbar on the experiment's axis.
 
     Returns
     -------
     (dict or None, dict)
         ``theory_calibrated`` (None without a calibration) and ``edge_gaps``:
-        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n"}
-        of |experiment - theory| over the experimental edges (sampled theory).
+        {"experiment_vs_nominal", "experiment_vs_calibrated"}: {"max", "median", "n",
+        "edges", "grid_edges_left_out"} of |experiment - theory| over the experiment's
+        finest edges (`reports.calibrated.finest_edges`: the refined ones when the
+        report refined any, "edges": "refined", the grid edges of the other stores
+        then left out and counted; else the grid's, "edges": "grid").
     """
-    empty = {"max": None, "median": None, "n": 0}
-    gaps = {"experiment_vs_nominal": dict(empty), "experiment_vs_calibrated": dict(empty)}
-    if calib is None:
-        return None, gaps
-    beta_v, f_nom, dt = prm.beta, prm.f_r, prm.dt
-    beta_r, f_cal = float(calib.beta), float(calib.f_r)
-    scale = f_cal / f_nom
+    from .calibrated import calibrated_theory as theory_at
+    from .calibrated import finest_edges
+
     abar = np.array([r["abar"] for r in theory_d["boundaries"]], float)
-
-    def edges(a):
-        s = sampled_boundaries(a, beta_v, f_cal, dt, delay_steps=delay_steps, beta_r=beta_r)
-        c = critical_wbar(a, beta_v, f_cal, beta_r=beta_r)
-        return s, c
-
-    def rows(b, a):
-        out = []
-        for k, x in enumerate(a):
-            lo, hi = b.wbar_low[k], b.wbar_high[k]
-            out.append(
-                {
-                    "abar": float(x),
-                    "wbar_low": _f(lo * scale) if np.isfinite(lo) else None,
-                    "wbar_high": _f(hi * scale) if np.isfinite(hi) else None,
-                    "edge": b.edge[k],
-                }
-            )
-        return out
-
-    s, c = edges(abar)
-    theory_cal = {
-        "beta": beta_v,
-        "beta_r": beta_r,
-        "f_r": f_cal,
-        "f_r_nominal": f_nom,
-        "dt": dt,
-        "delay_steps": int(delay_steps),
-        "damping_model": getattr(calib, "damping_model", None),
-        # what this linear theory uses of the calibration's damping model
-        "damping": linear_theory_damping(damping_model(calib), "calibration", f_cal).to_dict(),
-        "wbar_axis": "experiment: omega_v / (2 pi f_r nominal)",
-        "boundaries": rows(s, abar),
-        "continuous": rows(c, abar),
-    }
-    exp_rows = [r for st in exp_sets["stores"] for r in st["edges"]]
-    if exp_rows:
-        a = np.array(sorted({float(r["abar"]) for r in exp_rows}), float)
-        nom = sampled_boundaries(a, beta_v, f_nom, dt)
-        cal_s, _ = edges(a)
-        dn, dc = [], []
-        for r in exp_rows:
-            k = nom.index(r["abar"])  # the row of the experiment's abar (a holds them all)
-            for side, lo_hi in (("wbar_low", 0), ("wbar_high", 1)):
-                e = r.get(side)
-                tn = (nom.wbar_low, nom.wbar_high)[lo_hi][k]
-                tc = (cal_s.wbar_low, cal_s.wbar_high)[lo_hi][k] * scale
-                if e is None or not (np.isfinite(tn) and np.isfinite(tc)):
-                    continue
-                dn.append(abs(e - tn))
-                dc.append(abs(e - tc))
-        for key, d in (("experiment_vs_nominal", dn), ("experiment_vs_calibrated", dc)):
-            if d:
-                gaps[key] = {"max": float(max(d)), "median": float(np.median(d)), "n": len(d)}
+    exp_rows, kind, left_out = finest_edges(exp_sets["stores"])
+    theory_cal, gaps = theory_at(prm.to_dict(), calib, _delay(delay), abar, exp_rows)
+    for g in gaps.values():
+        g["edges"] = kind
+        g["grid_edges_left_out"] = left_out
     return theory_cal, gaps
 
 
-def add_calibrated_columns(table, prm, calib, delay_steps) -> None:
+def add_calibrated_columns(table, prm, calib, delay) -> None:
     """Per table row: ``calibrated_low/high`` (the sampled theory at the calibrated
     pendulum and the rig's delay, on the experiment's axis) and
     ``experiment_minus_calibrated_low/high``; None without a calibration."""
     if not table:
         return
+    from .calibrated import calibrated_edges
+
     a = np.array([r["abar"] for r in table], float)
     if calib is None:
         lo = hi = np.full(a.size, np.nan)
     else:
-        s = sampled_boundaries(
-            a,
-            prm.beta,
-            float(calib.f_r),
-            prm.dt,
-            delay_steps=delay_steps,
-            beta_r=float(calib.beta),
-        )
-        scale = float(calib.f_r) / prm.f_r
+        s, _, scale = calibrated_edges(a, prm.to_dict(), calib, _delay(delay).steps)
         lo, hi = s.wbar_low * scale, s.wbar_high * scale
     for k, row in enumerate(table):
         for side, v in (("low", lo[k]), ("high", hi[k])):

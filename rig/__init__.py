@@ -33,6 +33,8 @@ _MODULES = (
     "campaigns",
     "trace",
     "settle",
+    "friction",
+    "adaptive",
     "serial_backend",
     "emulator",
     "bringup",

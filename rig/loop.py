@@ -279,6 +279,7 @@ def run_loop(
     record: RunRecord | None = None,
     classifier: ClassifierConfig | None = None,
     on_sample=None,
+    until=None,
     clock=time.perf_counter,
     sleep=time.sleep,
 ) -> LoopResult:
@@ -298,6 +299,11 @@ def run_loop(
     on_sample : callable, optional
         ``on_sample(n, t_s, theta_rad)`` after each recorded step (for example
         a live estimator); it runs inside the loop, so keep it short.
+    until : callable, optional
+        ``until(n, classifier_state) -> bool`` after each classified step
+        (with ``classifier``; `rig.classify.classifier_update`'s state
+        array): True ends the run there, completed after n + 1 steps (a run
+        that stops once it has settled, `rig.trace`).
     clock, sleep : callable
         Time source [s] and sleep function of the pacer (`rig.pacing.pacer_for`);
         a test gives a scripted clock and runs the loop without real time.
@@ -351,6 +357,11 @@ def run_loop(
                 record.append(n, t_n, theta, phi, fv, fr, drive)
             if cls is not None:
                 cls.update(theta, phi)
+                if until is not None and until(n, cls.state):
+                    n_total = n + 1
+                    if on_sample is not None:
+                        on_sample(n, t_n, theta)
+                    break
             if on_sample is not None:
                 on_sample(n, t_n, theta)
             pacer.done(n, te)

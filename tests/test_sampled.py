@@ -118,6 +118,40 @@ def test_vectorised_edges_equal_the_scalar_search():
             np.testing.assert_allclose(got[ok], want[ok], atol=1e-8)
 
 
+def test_spectral_radius_many_matches_the_pointwise_eigenvalues():
+    # independent truth: rho of loop_matrix point by point (numpy eigenvalues of the exact
+    # Jacobian), at parameter sets off the nominal one, delays 0-2, beta_r apart from beta_v
+    from stability import DampingModel, LoopParameters
+    from stability.sampled import spectral_radius
+    from stability.sampled_many import spectral_radius_many
+
+    def params(w, a, f, d, b):
+        return LoopParameters(
+            wbar=w,
+            a_v=a,
+            a_r=a,
+            beta_v_per_s=0.45,
+            f_r_hz=f,
+            dt_s=0.035,
+            damping_r=DampingModel(b),
+            delay_steps=d,
+        )
+
+    w = np.array([0.9, 1.0, 1.3, 0.7])
+    a = np.array([0.25, 0.4, 0.3, 0.1])
+    b = np.array([0.5, 0.6, 0.45, 0.3])
+    f = np.array([1.5, 1.6, 1.57, 2.0])
+    for d in (0, 1, 2):
+        got = spectral_radius_many(w, a, 0.45, f, 0.035, delay_steps=d, beta_r=b)
+        want = [spectral_radius(params(w[i], a[i], f[i], d, b[i])) for i in range(4)]
+        np.testing.assert_allclose(got, want, rtol=1e-10)
+    # broadcasting: (sets, points)
+    g = spectral_radius_many(w[None, :], a[None, :], 0.45, f[:2, None], 0.035)
+    assert g.shape == (2, 4)
+    with pytest.raises(ValueError, match="f_r"):
+        spectral_radius_many(w, a, 0.45, -1.0)
+
+
 def test_the_sampled_tip_is_searched_once_over_the_tongues_own_range(monkeypatch):
     import stability.sampled as sampled
     from stability import LoopParameters, TongueRequest, compute_tongue, spectral_radius

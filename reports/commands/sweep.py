@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from stability import check_memory, default_output_path
+from stability import ModelParameters, check_memory, default_output_path
 
 from .._common import UsageError, check_output, dump_json, parse_grid, parse_number
 from .._params import (
@@ -57,7 +57,8 @@ tile as the tiles finish, so that an interrupted sweep continues with
 --backend serial:PORT, or with realism flags on the sim backend (an
 emulated experiment), the grid runs as a campaign: one recorded run per
 point, a_r fixed by the rig. With --trace, the edges of the --abar rows are
-found directly, without a grid; with --settle, every point also runs until
+found directly, without a grid (with realism flags, of the emulated
+pendulum: each point run until it has settled); with --settle, every point also runs until
 it has settled. Output under sweeps/ unless --out is given."""
 
 EXAMPLES = """\
@@ -120,7 +121,8 @@ def add_parser(p) -> None:
         "--trace",
         action="store_true",
         help="find the edges of the --abar rows directly (bracketed from the sampled theory, "
-        "bisected in lanes), no grid",
+        "widened until they hold, bisected), no grid; with realism flags or --rig, on the "
+        "emulated pendulum with settled runs",
     )
     p.add_argument(
         "--wbar-min",
@@ -246,7 +248,6 @@ _NOT_WITH_TRACE = {
     "processes": "--trace runs on numba threads (--workers)",
     "scheduler": "--trace runs on numba threads (--workers)",
     "plot": "--trace draws no state map",
-    "rig": "--trace runs the sim backend",
     "max_overruns": "--trace runs the sim backend",
 }
 
@@ -256,11 +257,23 @@ def _run_trace(args, t0: float) -> int:
     for name, why in _NOT_WITH_TRACE.items():
         if getattr(args, name, None) not in (None, False):
             raise UsageError(f"--{name.replace('_', '-')}: not used with --trace; {why}")
-    if not args.backend == "sim" or realism_given(args):
+    if not args.backend == "sim":
         raise UsageError(
-            "--trace: traces the paper's simulated loop; found --backend other than sim or a "
-            "realism flag (run a grid sweep for an emulated experiment)"
+            "--trace: traces on the sim backend (with realism flags: an emulated pendulum); "
+            f"found --backend {args.backend}"
         )
+    # with realism, the emulated pendulum of a campaign (`rig.campaign`): a_r from
+    # --ar or the rig file (the example rig's without one), the drive clamped at
+    # --drive-limit or the rig's limit
+    sim, limit, rig = None, None, None
+    if realism_given(args) or args.rig is not None or args.drive_limit is not None:
+        from rig import RigDescription
+
+        seed = None if args.seed is None else whole("seed", args.seed)
+        sim, limit = sim_options(args, seed)
+        rig = rig_of(args) or RigDescription()
+        if limit is None:
+            limit = rig.drive_limit_rad
     params, extra, sources = loop_parameters(args, coupling=False)
     a = parse_grid("abar", args.abar)
     if (a < 0).any():
@@ -268,6 +281,8 @@ def _run_trace(args, t0: float) -> int:
     if a.size > 10000:
         raise UsageError(f"--abar: expected at most 10000 rows for --trace, found {a.size}")
     ar = fixed_split(args, ("ar",)).get("a_r")
+    if ar is None and rig is not None:
+        ar = rig_coupling(args, rig) if args.rig is not None else rig.coupling_a_r()[0]
     wmin, wmax = wbar_range(args)
     tol = 2e-3 if args.tol is None else parse_number("tol", args.tol)
     if not 1e-6 <= tol < wmax - wmin:
@@ -303,19 +318,21 @@ def _run_trace(args, t0: float) -> int:
                 tol,
                 extra["duration_s"],
                 parse_number("phi0", args.phi0),
+                sim=sim,
+                drive_limit_rad=limit,
             )
         )
     finally:
         numba.set_num_threads(old)
     d = res.to_dict()
     d["a_r"] = ar
-    d["damping"] = _damping(args, params, sources["damping"], None)
+    d["realism"] = None if sim is None else dataclasses.asdict(sim)
+    d["drive_limit"] = limit
+    d["damping"] = _damping(args, params, sources["damping"], sim)
     d["out"] = None if out is None else str(out)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
-        meta = provenance(
-            {"beta": params.beta_v_per_s, "f_r": params.f_r_hz, "dt": params.dt_s}, sources
-        )
+        meta = provenance(ModelParameters.of(params).to_dict(), sources)
         atomic_write_json(out, {**d, "metadata": meta})
     if args.json:
         dump_json(d)
@@ -324,10 +341,7 @@ def _run_trace(args, t0: float) -> int:
             f"{len(d['boundaries'])} rows traced to {tol:g} with {d['runs']} runs; "
             f"{d['elapsed_s']} s\n"
         )
-        for r in d["boundaries"]:
-            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
-            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
-            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+        _write_rows(d["boundaries"])
     return 0
 
 
@@ -426,21 +440,18 @@ def run(args) -> int:
         d["settle"] = _settle(spec, res, rule, workers)
     d["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if plot is not None:
-        from stability import critical_wbar, sampled_boundaries
+        from stability import boundary_of
 
         from ..figures import plot_sweep
 
+        model = ModelParameters.of(spec.base)
+        rows = spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar
         plot_sweep(
             ds,
             plot,
-            continuous=critical_wbar(spec.abar, spec.base.beta_v_per_s, spec.base.f_r_hz),
-            sampled=sampled_boundaries(
-                spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar,
-                spec.base.beta_v_per_s,
-                spec.base.f_r_hz,
-                spec.base.dt_s,
-            ),
-            edges=d["boundaries"],
+            continuous=boundary_of(spec.abar, model.replace(dt_s=0.0)),
+            sampled=boundary_of(rows, model),
+            edges=d["boundaries"],  # exactly the edges of the JSON (refined with --refine)
         )
     d["plot"] = None if plot is None else str(plot)
     if args.json:
@@ -450,11 +461,16 @@ def run(args) -> int:
             f"{d['points']} points ({d['computed']} computed now), {d['mixed']} "
             f"mixed; store: {d['out']}; {d['elapsed_s']} s\n"
         )
-        for r in d["boundaries"]:
-            lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
-            hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
-            sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+        _write_rows(d["boundaries"])
     return 0
+
+
+def _write_rows(rows) -> None:
+    """The summary's edges, one abar row a line."""
+    for r in rows:
+        lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
+        hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
+        sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
 
 
 def _settle_rule(args, spec):
