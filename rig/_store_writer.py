@@ -5,7 +5,8 @@ Computing and writing overlap: the sweep hands each finished tile to
 once), and a writer thread writes the store's chunks whole, each as soon as
 every point in it is finished (or when the chunk has waited ``flush_s``, or
 at `StoreWriter.close`), through zarr directly (one write per chunk and
-variable, no xarray region machinery). In each chunk the results are written
+variable, no xarray region machinery; a chunk is written again only when
+points came into it since it was last written). In each chunk the results are written
 first and ``done`` last, and zarr's local store replaces a chunk file
 atomically, so after a SIGKILL every point marked done holds its data and
 ``resume`` computes only the rest.
@@ -14,12 +15,99 @@ atomically, so after a SIGKILL every point marked done holds its data and
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 
 import numpy as np
 
-__all__ = ["StoreWriter", "chunk_rows"]
+__all__ = ["StoreWriter", "chunk_rows", "defer_dask_import", "spawned_with_env"]
+
+
+_ENV_LOCK = threading.Lock()
+
+
+def spawned_with_env(pool, workers: int, env: dict) -> None:
+    """Start every worker of a spawning process pool now, with ``env`` added to its environment.
+
+    A spawned child inherits the environment of the moment it starts, and a
+    `concurrent.futures.ProcessPoolExecutor` starts its workers as jobs
+    arrive; so ``workers`` trivial jobs are submitted (each starts a worker,
+    none being idle yet) and awaited with ``env`` set, and this process's
+    environment is restored before anything else runs in it.
+
+    Parameters
+    ----------
+    pool : concurrent.futures.ProcessPoolExecutor
+        A pool with a "spawn" or "forkserver" context and no worker started yet.
+    workers : int
+        Its max_workers.
+    env : dict of str to str
+        Variables for the workers.
+    """
+    import os
+
+    with _ENV_LOCK:
+        old = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
+        try:
+            futs = [pool.submit(os.getpid) for _ in range(int(workers))]
+            for f in futs:
+                f.result()
+        finally:
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+
+class _DaskOnDemand:
+    # xarray's record of the dask module (xarray.namedarray.pycompat.DuckArrayModule):
+    # its array type is dask.array.Array once dask.array is imported and nothing
+    # before (no object is a dask array until then); anything else (version, module,
+    # available) makes the real record, which imports dask as xarray would
+    @property
+    def type(self):
+        m = sys.modules.get("dask.array")
+        a = getattr(m, "Array", None)
+        return () if a is None else (a,)
+
+    def __getattr__(self, name):
+        from xarray.namedarray import pycompat
+
+        real = pycompat.DuckArrayModule("dask")
+        pycompat._cached_duck_array_modules["dask"] = real
+        return getattr(real, name)
+
+
+def defer_dask_import() -> bool:
+    """Let xarray build numpy-backed datasets without importing dask.array (1/3 of a start-up).
+
+    xarray asks, for every variable it builds, whether the data is a dask
+    array, and answers by importing dask.array (with scipy.fft, scipy.special
+    and pandas behind it: 0.4 s of CPU, a third of a sweep command's start).
+    This gives xarray a record of dask that answers "not a dask array" until
+    dask.array has been imported by whoever uses it (``open_zarr``, the Dask
+    executor), and the real record from then on. Nothing changes if xarray
+    already holds its record or keeps it elsewhere (another xarray version).
+
+    Returns
+    -------
+    bool
+        Whether the record was installed.
+    """
+    try:
+        from xarray.namedarray import pycompat
+
+        cache = pycompat._cached_duck_array_modules
+    except (ImportError, AttributeError):
+        return False
+    if "dask" in cache or "dask.array" in sys.modules or not isinstance(cache, dict):
+        return False
+    cache["dask"] = _DaskOnDemand()
+    return True
+
 
 #: Points per chunk of a sweep's store (about; whole abar rows when a row is one tile).
 CHUNK_POINTS = 2048
@@ -69,6 +157,7 @@ class StoreWriter:
         self._shape = self._values["done"].shape
         self._flush_s = float(flush_s)
         self._lock = threading.Lock()
+        self._dirty: set = set()  # chunks with points not yet written
         self._queue: queue.Queue = queue.Queue()
         self._error: BaseException | None = None
         self._translate = translate
@@ -86,13 +175,15 @@ class StoreWriter:
         """
         if self._error is not None:
             self._raise()
+        ci, cj = self._chunks
+        keys = [(i // ci, bj) for bj in range(j0 // cj, (j1 - 1) // cj + 1)]
         with self._lock:
             for n, v in zip(self._names, values, strict=True):
                 self._values[n][i, j0:j1] = v
             self._values["done"][i, j0:j1] = 1
-        ci, cj = self._chunks
-        for bj in range(j0 // cj, (j1 - 1) // cj + 1):
-            self._queue.put((i // ci, bj))
+            self._dirty.update(keys)
+        for key in keys:
+            self._queue.put(key)
 
     def close(self) -> None:
         """Write every chunk still waiting and stop the thread; raise what the writer met."""
@@ -123,10 +214,18 @@ class StoreWriter:
     def _write(self, key) -> None:
         r, c = self._region(key)
         with self._lock:  # a consistent copy: results and done of the same moment
+            if key not in self._dirty:  # written already since its last points came
+                return
+            self._dirty.discard(key)
             block = {n: np.array(self._values[n][r, c]) for n in self._arrays}
-        for n in self._names:  # results first, done last: resume trusts done
-            self._arrays[n][r, c] = block[n]
-        self._arrays["done"][r, c] = block["done"]
+        try:
+            for n in self._names:  # results first, done last: resume trusts done
+                self._arrays[n][r, c] = block[n]
+            self._arrays["done"][r, c] = block["done"]
+        except BaseException:
+            with self._lock:
+                self._dirty.add(key)
+            raise
         self.writes += 1
 
     def _work(self) -> None:
@@ -138,11 +237,17 @@ class StoreWriter:
                 if waiting:
                     oldest = min(waiting.values())
                     timeout = max(0.0, oldest + self._flush_s - time.monotonic())
-                item = self._queue.get(timeout=timeout) if not closing else None
-                if item is None:
-                    closing = True
-                else:
-                    waiting.setdefault(item, time.monotonic())
+                items = [self._queue.get(timeout=timeout) if not closing else None]
+                while not closing:  # every notice already queued: one write a chunk
+                    try:
+                        items.append(self._queue.get_nowait())
+                    except queue.Empty:
+                        break
+                for item in items:
+                    if item is None:
+                        closing = True
+                    else:
+                        waiting.setdefault(item, time.monotonic())
             except queue.Empty:
                 pass
             try:

@@ -1,7 +1,7 @@
 """The batch engine: many points of the loop at once, with the very step code.
 
 `advance_batch` runs `stability.loop_lanes` (the loop step, `LANES` points
-at a time, stage by stage) and the streaming classifier
+at a time as lanes) and the streaming classifier
 (`rig.classify.classifier_update`) for every point, compiled by numba
 without fastmath, so each point's samples are bit for bit those of
 ``interreality run`` on the sim backend (tested). Only the loop state and the
@@ -29,11 +29,11 @@ from stability import (
 )
 from stability.states import STATE_CODES
 
+from ._batch_results import _CS_LAST_AMP, _CS_RUNAWAY, results_many
 from .classify import (
     ClassifierConfig,
     _growth,
     classifier_init,
-    classifier_result,
     classifier_update_row,
     settle_code,
 )
@@ -45,11 +45,12 @@ __all__ = [
     "advance_batch",
     "advance_pool",
     "point_inputs",
+    "results_many",
     "run_points",
 ]
 
 
-#: Points stepped together, stage by stage (`stability.loop_lanes`).
+#: Points stepped together as lanes (`stability.loop_lanes`).
 LANES = 32
 
 
@@ -96,9 +97,6 @@ def _advance_parallel(xs, ps, cs, n_steps, t):
 #: Stop rules of `advance_pool` (the hook: a rule is a compiled function of a point's
 #: classifier state, dispatched by `_stop`; a new rule is one more function and code).
 STOP_RULES = {"cap": 0, "runaway": 1, "decided": 2, "settled": 3}
-
-_CS_RUNAWAY = 8  # rig.classify's layout: the runaway flag, sticky once set
-_CS_LAST_AMP = 28  # half peak-to-peak amplitude of the last envelope block [rad]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -296,7 +294,11 @@ def advance_batch(xs, ps, cs, n_steps: int, *, parallel: bool = False) -> None:
         Use numba's threads over points.
     """
     if parallel:
-        _advance_parallel(xs, ps, cs, int(n_steps), numba.get_num_threads())
+        # blocks handed out one at a time as threads come free (numba's dynamic
+        # chunks): a thread held up by another process, or by the store's writer
+        # thread, delays the sweep by at most one block, not by half its points
+        with numba.parallel_chunksize(1):
+            _advance_parallel(xs, ps, cs, int(n_steps), numba.get_num_threads())
     else:
         _advance(xs, ps, cs, int(n_steps))
 
@@ -446,13 +448,5 @@ def run_points(
             ),
             parallel=parallel,
         )
-    out = {k: np.full(n, np.nan) for k in ("X", "g", "f", "ph")}
-    st = np.full(n, -1, dtype=np.int8)
-    for i in range(n):
-        r = classifier_result(cs[i], cfg)
-        if r.state is not None:
-            st[i] = STATE_CODES[r.state]
-        for k, v in (("X", r.X_rad), ("g", r.growth_per_s), ("f", r.freq_hz), ("ph", r.phase_rad)):
-            if v is not None:
-                out[k][i] = v
-    return BatchResult(out["X"], st, out["g"], out["f"], out["ph"], xs, steps)
+    X, st, g, f, ph = results_many(cs, cfg)
+    return BatchResult(X, st, g, f, ph, xs, steps)

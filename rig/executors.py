@@ -8,8 +8,6 @@ and ``group_points``: how many points the sweep gathers into one job
 
 from __future__ import annotations
 
-import os
-
 __all__: list = []
 
 #: Points computed together in this process (several short rows at once).
@@ -61,9 +59,12 @@ class ProcessExecutor:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        # spawned workers start as ``python -c``: keep the current folder off their sys.path
-        os.environ["PYTHONSAFEPATH"] = "1"
+        from ._store_writer import spawned_with_env
+
+        # spawned workers start as ``python -c``: PYTHONSAFEPATH=1 keeps the current folder
+        # off their sys.path; given to the workers only, this process's environment unchanged
         self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+        spawned_with_env(self.pool, workers, {"PYTHONSAFEPATH": "1"})
 
     def map(self, fn, jobs):
         from concurrent.futures import as_completed

@@ -36,7 +36,7 @@ from stability.outputs import (
 )
 from stability.states import FLAG_MEANINGS, FLAG_VALUES
 
-from ._store_writer import chunk_rows
+from ._store_writer import chunk_rows, defer_dask_import
 
 if TYPE_CHECKING:
     from .grid import SweepSpec
@@ -49,6 +49,7 @@ __all__ = [
     "open_for_resume",
 ]
 
+defer_dask_import()  # numpy-backed datasets without importing dask.array (start-up)
 
 #: the result variables of a sweep, written before ``done``
 RESULTS = ("X", "state", "growth_per_s", "freq_hz", "phase_rad")

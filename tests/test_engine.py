@@ -98,3 +98,120 @@ def test_the_settle_rule_plugs_in_as_a_stop_rule():
     assert early.any() and (steps >= N_45S).all() and (steps[early] % seg == 0).all()
     assert (codes[early] >= 0).all()
     assert (codes[~early] < 0).all()
+
+
+def test_results_many_is_classifier_result_of_every_row():
+    # the compiled results of a batch against rig.classify.classifier_result, the
+    # reference one point at a time, on the grid with every final state, run to 45 s
+    # and cut short (too short for a state: X only, or nothing before t_from)
+    from rig import classifier_result
+    from rig.batch import STATE_CODES, point_inputs, results_many
+
+    w, a = _grid()
+    p = LoopParameters()
+    cfg = ClassifierConfig.for_loop(p.dt_s, p.f_r_hz)
+    for n_steps in (N_45S, 800, 300):
+        ps, xs = point_inputs(p, w, a)
+        cs = np.repeat(classifier_init(cfg)[None, :], w.size, axis=0)
+        advance_batch(xs, ps, cs, n_steps)
+        X, st, g, f, ph = results_many(cs, cfg)
+        for i in range(w.size):
+            r = classifier_result(cs[i], cfg)
+            assert st[i] == (-1 if r.state is None else STATE_CODES[r.state])
+            for got, want in ((X, r.X_rad), (g, r.growth_per_s), (f, r.freq_hz), (ph, r.phase_rad)):
+                assert (np.isnan(got[i]) and want is None) or got[i] == want
+        if n_steps == N_45S:
+            assert set(np.unique(st)) == {0, 1, 2, 3}
+
+
+def test_a_sweep_to_a_store_does_not_import_dask_array_and_reads_back_lazily(tmp_path):
+    # start-up: xarray's check "is this a dask array?" imports dask.array (and scipy.fft,
+    # scipy.special behind it) unless rig defers it; a store written without it reads
+    # back through open_sweep as dask arrays, equal to what the sweep computed
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from rig import SweepSpec, sweep, open_sweep\n"
+        "from stability import LoopParameters\n"
+        "spec = SweepSpec(np.array([0.9, 1.0]), np.array([0.2]), LoopParameters(),"
+        " duration_s=30.0)\n"
+        f"r = sweep(spec, {str(tmp_path / 's.zarr')!r})\n"
+        "assert 'dask.array' not in sys.modules, 'dask.array imported'\n"
+        f"ds = open_sweep({str(tmp_path / 's.zarr')!r})\n"
+        "assert type(ds.X.data).__module__.startswith('dask'), type(ds.X.data)\n"
+        "assert np.array_equal(ds.X.values, r.dataset.X.values)\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path)
+
+
+def test_process_workers_get_pythonsafepath_and_this_process_keeps_its_environment(
+    monkeypatch,
+):
+    # sweep --processes: the workers start with PYTHONSAFEPATH=1 (the current folder off
+    # their sys.path), given to them alone; the sweeping process's environment is unchanged
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from rig._store_writer import spawned_with_env
+
+    monkeypatch.delenv("PYTHONSAFEPATH", raising=False)
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        spawned_with_env(pool, 2, {"PYTHONSAFEPATH": "1"})
+        assert "PYTHONSAFEPATH" not in os.environ
+        seen = [pool.submit(os.getenv, "PYTHONSAFEPATH").result() for _ in range(6)]
+        pids = {pool.submit(os.getpid).result() for _ in range(6)}
+    assert seen == ["1"] * 6 and len(pids) <= 2
+
+
+def test_the_store_writer_writes_each_chunk_once_when_its_rows_come_one_by_one(tmp_path):
+    # a 6 x 5 grid in chunks of 4 rows: rows handed over one at a time (as a sweep's
+    # tiles finish) give 2 chunk writes, not one a row, and the store holds every value
+    from rig import SweepSpec, open_sweep
+    from rig._store_writer import StoreWriter
+    from rig.store import RESULTS, create_store, empty_dataset
+
+    spec = SweepSpec(np.linspace(0.9, 1.1, 5), np.linspace(0.1, 0.3, 6), LoopParameters())
+    ds = empty_dataset(spec)
+    path = tmp_path / "s.zarr"
+    create_store(ds, path, {v: {"chunks": (4, 5)} for v in (*RESULTS, "done")})
+    w = StoreWriter(ds, path, RESULTS, flush_s=600.0)  # no partial chunk on a slow machine
+    rng = np.random.default_rng(1)
+    want = rng.uniform(size=(6, 5))
+    for i in range(6):
+        w.put(i, 0, 5, [want[i], np.ones(5, np.int8), want[i], want[i], want[i]])
+    w.close()
+    assert w.writes == 2
+    got = open_sweep(path)
+    np.testing.assert_array_equal(got["X"].values, want)
+    assert (got["done"].values == 1).all()
+
+
+def test_a_buffered_record_is_the_same_text_as_one_written_line_by_line(tmp_path):
+    # fast runs write their record in batches (stability.records.format_lines): the
+    # file is byte for byte the one RunRecord writes a line at a time, empty fields
+    # (None, NaN, inf) included, and reads back to the same bits
+    from stability.records import RunRecord, read_record
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for n in range(700):
+        v = list(rng.normal(size=7) * 10.0 ** rng.integers(-20, 20, 7))
+        if n % 7 == 0:
+            v[1] = float("nan")
+        if n % 11 == 0:
+            v[4] = float("inf")
+        rows.append((n, n * 0.035, *v[:5], None if n % 2 else v[5], None))
+    paths = []
+    for k, buf in enumerate((0, 256)):
+        p = tmp_path / f"r{k}.csv"
+        rec = RunRecord(p, {"software": "interreality"}, buffer_rows=buf)
+        for r in rows:
+            rec.append(*r)
+        rec.close({"stopped": "completed"})
+        paths.append(p)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    got = read_record(paths[1])
+    np.testing.assert_array_equal(got["theta_rad"], [r[2] for r in rows])
