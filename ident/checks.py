@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .io import GAP_FACTOR, Recording, RecordingError
+from .recording import GAP_FACTOR, Recording, RecordingError
 
 __all__ = ["validate", "check_plausible", "PLAUSIBLE_F_HZ", "MAX_SAMPLE_INTERVAL_S"]
 

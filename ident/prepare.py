@@ -38,7 +38,7 @@ from scipy import signal
 
 from stability.limits import check_decimation
 
-from .io import GAP_FACTOR, Recording, RecordingError
+from .recording import GAP_FACTOR, Recording, RecordingError
 
 __all__ = ["PreparedDecay", "prepare_decay", "extrema", "DecayEvent", "split_events"]
 

@@ -34,7 +34,9 @@ import numpy as np
 
 from stability.sampled import sampled_boundaries
 
-from .tongue_fit import STATES, TongueData, TongueFit, _inside, fit_tongue
+from .tongue_data import STATES, TongueData, TongueFit
+from .tongue_fit import fit_tongue
+from .tongue_model import _inside
 from .tongue_points import discriminating_point, edge_points, next_point
 
 __all__ = ["DesignStep", "TongueDesign"]

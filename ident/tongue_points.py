@@ -2,7 +2,7 @@
 the run that tells two delays apart.
 
 Reference: V. Gintautas and A. W. Hubler, Phys. Rev. E 75, 057201 (2007),
-eqs. (1)-(3); the model and its coordinates are `ident.tongue_fit`'s.
+eqs. (1)-(3); the model and its coordinates are `ident.tongue_model`'s.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import numpy as np
 
 from stability.sampled_many import sampled_edges_many, spectral_radius_many
 
-from .tongue_fit import GROWTH_MODEL_REL, GROWTH_MODEL_SE, TongueData, TongueFit, _Model
+from .tongue_data import TongueData, TongueFit
+from .tongue_model import GROWTH_MODEL_REL, GROWTH_MODEL_SE, _Model
 
 __all__ = ["discriminating_point", "edge_points", "next_point"]
 

@@ -20,6 +20,8 @@ __version__ = software_version()
 #: submodules, cheapest first (the order in which a public name is looked up)
 _MODULES = (
     "params",
+    "paper",
+    "damping_model",
     "model",
     "damping",
     "metadata",

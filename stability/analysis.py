@@ -16,9 +16,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .damping import linear_theory_damping
+from .damping_model import AMPLITUDE_OF_INTEREST_RAD, DampingModel
 from .display import ResultDisplay, tongue_text
 from .model import ModelParameters, ParameterUncertainty, check_dt
-from .params import AMPLITUDE_OF_INTEREST_RAD, PAPER, DampingModel, check_positive, grid_axis
+from .paper import PAPER, check_positive
+from .params import grid_axis
 from .tongue import TongueBoundary, TongueTip, critical_wbar, tongue_tip
 
 if TYPE_CHECKING:

@@ -17,10 +17,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from .damping_model import DampingModel
 from .limits import read_input_text
 from .metadata import sha256_file
 from .outputs import atomic_write_json
-from .params import DampingModel
 
 __all__ = [
     "CALIBRATION_SCHEMA",

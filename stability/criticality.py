@@ -57,7 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import PAPER, check_nonnegative, check_positive
+from .paper import PAPER, check_nonnegative, check_positive
 
 __all__ = [
     "HopfCoefficients",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .params import (
+from .damping_model import (
     AMPLITUDE_OF_INTEREST_RAD,
     DampingModel,
     EquivalentDamping,

@@ -15,15 +15,9 @@ import math
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-from .params import (
-    PAPER,
-    DampingModel,
-    LoopParameters,
-    _fail,
-    _RealPendulum,
-    check_nonnegative,
-    check_positive,
-)
+from .damping_model import DampingModel
+from .paper import PAPER, _fail, check_nonnegative, check_positive
+from .params import LoopParameters, _RealPendulum
 
 if TYPE_CHECKING:
     import numpy as np

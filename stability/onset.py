@@ -18,7 +18,7 @@ import numpy as np
 from .analysis import boundary_of
 from .criticality import HopfCoefficients, hopf_coefficients
 from .model import CouplingSplit, ModelParameters
-from .params import PAPER, check_nonnegative
+from .paper import PAPER, check_nonnegative
 from .sampled_hopf import sampled_hopf_coefficients
 from .tongue import TongueBoundary
 

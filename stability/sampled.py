@@ -26,7 +26,8 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from .model import ModelParameters
-from .params import PAPER, LoopParameters, check_nonnegative, check_positive
+from .paper import PAPER, check_nonnegative, check_positive
+from .params import LoopParameters
 from .step import (
     PAR_AR,
     PAR_AV,

@@ -22,7 +22,7 @@ import numpy as np
 
 from .criticality import HopfCoefficients, _amp
 from .model import ModelParameters
-from .params import PAPER, check_positive
+from .paper import PAPER, check_positive
 from .step import (
     PAR_AR,
     PAR_AV,

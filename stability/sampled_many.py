@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 from .model import ModelParameters
-from .params import PAPER, check_positive
+from .paper import PAPER, check_positive
 from .sampled import _H, sampled_boundaries
 from .step import (
     PAR_AR,

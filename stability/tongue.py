@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._derived_cache import derived_functions
-from .params import PAPER, check_nonnegative, check_positive
+from .paper import PAPER, check_nonnegative, check_positive
 
 __all__ = [
     "EDGE_REASONS",

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import PAPER, check_nonnegative, check_positive
+from .paper import PAPER, check_nonnegative, check_positive
 from .tongue import TongueBoundary, closed_form_edges, critical_wbar
 
 __all__ = ["BoundaryBand", "boundary_sensitivities", "boundary_band", "Sensitivities"]
