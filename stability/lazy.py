@@ -2,9 +2,9 @@
 
 A package's ``__init__`` lists its submodules (cheapest first) and gets a
 module ``__getattr__`` (PEP 562): ``from stability import LoopParameters``
-imports `stability.params` (and the two small modules it builds on) only, so that the
-command line starts without
-numba, sympy, python-control or xarray unless the job needs them. The
+imports `stability.params` (and the two small modules it builds on) only,
+so that the command line starts without numba, sympy, python-control or
+xarray unless the job needs them. The
 public names stay those of the submodules' ``__all__``.
 """
 
