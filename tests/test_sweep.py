@@ -59,15 +59,16 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
         "--wbar",
         "0.6:1.5:400",
         "--abar",
-        "0.1:0.4:12",
+        "0.1:0.4:33",
         "--out",
         str(out),
         "--quiet",
         "--json",
     ]
     # rows of 400 points: the local executor computes eleven rows at a time
-    # (rig.executors.GROUP_POINTS) and writes them tile by tile, so a kill after the
-    # first tile lands while rows are still to be computed
+    # (rig.executors.GROUP_POINTS) and the writer stores each group once it is done,
+    # so a kill after the first group lands while two groups are still to be computed
+    total = 400 * 33
     proc = cli_process(*args)
     t = time.time()
     while time.time() - t < 60:
@@ -82,14 +83,14 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
     done = int(open_sweep(out)["done"].values.sum())
-    assert 0 < done < 4800
+    assert 0 < done < total
     r = cli_run(*args[:-2], "--resume", "--quiet", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["computed"] == 4800 - done
+    assert d["computed"] == total - done
     full = sweep(
         # the command line's grid (START:STOP:COUNT to 12 significant digits)
-        SweepSpec(grid_axis(0.6, 1.5, 400), grid_axis(0.1, 0.4, 12), LoopParameters()),
+        SweepSpec(grid_axis(0.6, 1.5, 400), grid_axis(0.1, 0.4, 33), LoopParameters()),
         workers=2,
     ).dataset
     got = open_sweep(out).load()
