@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import emulator
 
 from rig import (
     AdaptiveChoice,
@@ -198,27 +199,8 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
     from rig import RigDescription, write_rig
 
     rig = write_rig(RigDescription(), tmp_path / "rig.toml")
-    emu = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "reports.cli",
-            "emulate",
-            "--speed",
-            "16",
-            "--rig",
-            str(rig),
-            "--fr",
-            "1.6",
-            "--beta",
-            "0.6",
-            "--seed",
-            "3",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    port = emu.stdout.readline().split()[-1]
+    emu = emulator("--speed", "16", "--rig", rig, "--fr", "1.6", "--beta", "0.6", "--seed", "3")
+    port = emu.path
     try:
         code, so, se = _cli(
             capsys,
@@ -253,8 +235,7 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
         assert d["sources"]["adaptive"] == str(tmp_path / "c")
         assert np.isfinite(d["log_likelihood"])
     finally:
-        emu.send_signal(signal.SIGTERM)
-        emu.wait(10)
+        emu.stop()
 
 
 def test_identify_adaptive_on_the_sim_backend_with_a_decay_cross_check(capsys, tmp_path):

@@ -17,7 +17,11 @@ def test_json_contract_continuous(capsys):
         assert k in d
     assert d["beta"] == 0.45 and d["f_r"] == 1.57 and d["dt"] == 0
     assert d["sources"] == {"beta": "default", "f_r": "default", "dt": "default"}
-    assert len(d["boundaries"]) == 41 and d["boundaries"] == d["continuous"]
+    # the number of rows of the command's default abar range (START:STOP:COUNT)
+    from reports.cli import build_parser
+
+    default_rows = int(build_parser().parse_args(["tongue"]).abar.split(":")[2])
+    assert len(d["boundaries"]) == default_rows and d["boundaries"] == d["continuous"]
     row = d["boundaries"][30]
     assert set(row) == {"abar", "wbar_low", "wbar_high", "edge", "a_v", "a_r"}
     assert row["a_v"] == row["a_r"] == row["abar"] and d["split"] == {
