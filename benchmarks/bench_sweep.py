@@ -11,7 +11,10 @@ abar 0..0.4, 1286 steps a point):
 1. the user's command, ``interreality sweep ... --out S.zarr`` (a fresh
    process: start-up, compiled code loaded from numba's cache, the store
    written), and the same in this process through ``rig.sweep(spec, out)``
-   and without a store (``rig.sweep(spec)``): the store's share;
+   and without a store (``rig.sweep(spec)``): the store's share; and the
+   command's fixed start by itself, the same command on a 1 x 1 grid (a
+   fresh process: imports, numba's cache loaded, the store made and
+   written; one point computed);
 2. tracing the edges of 41 rows (abar 0.1..0.5) to 2e-3
    (``interreality sweep --trace``), against the grid's time;
 3. a single 45 s fast run through ``rig.run_experiment`` with its record
@@ -127,6 +130,16 @@ def main() -> None:
                 )
             )
             shutil.rmtree(store)
+            one_pt = d / f"one{k}.zarr"
+            tfix = _time(
+                lambda one_pt=one_pt: subprocess.run(
+                    [*CLI, "sweep", "--wbar", "1", "--abar", "0.2", "--out", str(one_pt)]
+                    + ["--quiet", "--json"],
+                    check=True,
+                    capture_output=True,
+                )
+            )
+            shutil.rmtree(one_pt)
             tmem = _time(lambda: sweep(spec, workers=2))
             tst = _time(lambda k=k: sweep(spec, d / f"lib{k}.zarr", workers=2))
             shutil.rmtree(d / f"lib{k}.zarr")
@@ -159,6 +172,7 @@ def main() -> None:
                 _ratio("`interreality sweep --out` (the user's command)", tc, tr, "<= 0.333")
                 + f"; {STEPS / tc[0] / 1e6:.1f} M point-steps/s (target >= 40)"
             )
+            print(_ratio("the command's fixed start (the command on a 1 x 1 grid)", tfix, tr, "-"))
             print(_ratio("rig.sweep with a store", tst, tr, "-"))
             print(_ratio("rig.sweep without a store", tmem, tr, "-"))
             print(

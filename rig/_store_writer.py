@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-__all__ = ["StoreWriter", "chunk_rows", "defer_dask_import", "spawned_with_env"]
+__all__ = ["StoreMaker", "StoreWriter", "chunk_rows", "defer_dask_import", "spawned_with_env"]
 
 
 _ENV_LOCK = threading.Lock()
@@ -314,3 +314,45 @@ class StoreWriter:
             except BaseException as exc:  # handed to the sweep at its next put or close
                 self._error = exc
                 return
+
+
+class StoreMaker:
+    """``make(*args)`` (a new store: `rig.store.prepare_store`) on a thread of its own.
+
+    The sweep computes its tiles meanwhile (the compiled engine releases the
+    GIL): zarr takes 0.1-0.3 s to import, and the empty store is written
+    whole (`rig.store.create_store`) before any result goes in, so nothing of
+    the store's rules changes.
+
+    Parameters
+    ----------
+    make : callable
+        Makes the store; returns what the sweep fills.
+    *args
+        Its arguments.
+    """
+
+    def __init__(self, make, *args):
+        self._out: list = []
+        self._thread = threading.Thread(
+            target=self._make, args=(make, args), name="sweep-store-maker"
+        )
+        self._thread.start()
+
+    def _make(self, make, args):
+        try:
+            self._out.append(make(*args))
+        except BaseException as exc:  # handed to the sweep by result()
+            self._out.append(exc)
+
+    def ready(self) -> bool:
+        """Whether the store is made (or failed)."""
+        return not self._thread.is_alive()
+
+    def result(self):
+        """What ``make`` returned (the dataset to fill); raises what making the store met."""
+        self._thread.join()
+        got = self._out[0]
+        if isinstance(got, BaseException):
+            raise got
+        return got

@@ -32,6 +32,11 @@ __all__ = ["grid_boundary", "grid_edges", "RefinedEdges", "refine_boundary", "re
 def grid_boundary(ds: xr.Dataset) -> TongueBoundary:
     """Edges of the simulated tongue per abar: midpoints of the mixed run's ends.
 
+    Parameters
+    ----------
+    ds : xarray.Dataset or rig.store.SweepArrays
+        A sweep's grid (its wbar, abar and state).
+
     Returns
     -------
     stability.TongueBoundary

@@ -27,7 +27,7 @@ from stability.outputs import no_space, written_beside
 from stability.replacing import swap_in
 from stability.states import FLAG_VALUES
 
-from ._store_writer import StoreWriter
+from ._store_writer import StoreMaker, StoreWriter
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig, SettleRule
 from .edges import grid_edges, refine_edges
@@ -36,11 +36,12 @@ from .run import n_steps_for
 from .store import (
     FLAG_MEANINGS,
     RESULTS,
-    empty_dataset,
+    SweepArrays,
     is_enospc,
     partial_store_path,
     prepare_store,
     put_points,
+    store_layout,
     store_target,
 )
 
@@ -107,25 +108,47 @@ class SweepSpec:
         }
 
 
-@dataclass(frozen=True, repr=False)
 class SweepResult(ResultDisplay):
     """A finished (or resumed) sweep.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset or rig.store.SweepArrays
+        The grid's variables; arrays are made into a dataset when it is first
+        asked for (importing xarray, which a sweep itself does not need).
+    path : str or None
+    computed : int
 
     Attributes
     ----------
     dataset : xarray.Dataset
+    arrays : rig.store.SweepArrays
+        The same variables as numpy arrays (no xarray).
     path : str or None
     computed : int
         Points computed by this call.
     """
 
-    dataset: xr.Dataset
-    path: str | None
-    computed: int
+    def __init__(self, dataset, path: str | None, computed: int):
+        self._data = dataset
+        self.path = path
+        self.computed = int(computed)
+
+    @property
+    def dataset(self) -> xr.Dataset:
+        """The grid as an xarray.Dataset (made once from the arrays, sharing them)."""
+        if isinstance(self._data, SweepArrays):
+            self._data = self._data.to_dataset()
+        return self._data
+
+    @property
+    def arrays(self) -> SweepArrays:
+        """The grid's variables and attributes as numpy arrays (`rig.store.SweepArrays`)."""
+        return SweepArrays.of(self._data)
 
     def summary(self) -> str:
         """The facts of the sweep: grid, states counted, the edges of the mixed region."""
-        ds = self.dataset
+        ds = self.arrays
         w, a = ds["wbar"].values, ds["abar"].values
         st = ds["state"].values
         lines = [
@@ -250,16 +273,16 @@ def sweep(
     maker = None
     new_store = path is not None and not (resume and path.exists())
     if new_store:
-        # a new store: made (xarray and zarr imported, the empty store written) on a
+        # a new store: made (zarr imported, the empty store written) on a
         # thread of its own while the tiles compute; their results wait for it
         ds = None
         done_pts = 0
         tiles = [(i, js.start, js.stop) for i, js in _tiles(spec)]
     else:
         ds = (
-            empty_dataset(spec)
+            store_layout(spec)
             if path is None
-            else prepare_store(spec, empty_dataset(spec), path, resume, force)
+            else prepare_store(spec, store_layout(spec), path, resume, force)
         )
         done_pts = int(ds["done"].values.sum())
         tiles = [
@@ -281,7 +304,7 @@ def sweep(
     else:
         jobs = [(spec, g) for g in group_tiles(tiles, ex.group_points)]
         if new_store:
-            maker = _StoreMaker(spec, path, resume, force)
+            maker = StoreMaker(_new_store, spec, path, resume, force)
     # the store is written by a thread of its own, whole chunks at a time, while
     # the next tiles are computed (rig._store_writer)
     writer = None
@@ -301,7 +324,7 @@ def sweep(
     try:
         for results in ex.map(compute_tiles, jobs):
             if new_store and maker is None:
-                maker = _StoreMaker(spec, path, resume, force)
+                maker = StoreMaker(_new_store, spec, path, resume, force)
             elif maker is not None and writer is None and maker.ready():
                 ds = maker.result()  # raises what making the store met
                 writer = start_writer(ds)
@@ -324,12 +347,13 @@ def sweep(
                 # every result computed goes into the store, however the loop ended
                 # (Ctrl-C included); what making the store met is raised here
                 if maker is None:
-                    maker = _StoreMaker(spec, path, resume, force)
+                    maker = StoreMaker(_new_store, spec, path, resume, force)
                 ds = maker.result()
                 writer = start_writer(ds)
             if writer is not None:
                 writer.close()
     if final_nc is not None:
+        ds = SweepArrays.of(ds).to_dataset()
         nc = ds.copy()
         nc.attrs = {
             k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in ds.attrs.items()
@@ -345,45 +369,9 @@ def sweep(
     return SweepResult(ds, None if path is None else str(final), computed)
 
 
-class _StoreMaker:
-    """`prepare_store` of a new store on a thread of its own (xarray and zarr imported there).
-
-    The sweep computes its tiles meanwhile (the compiled engine
-    releases the GIL): xarray, pandas and zarr take 0.3-1 s to import, and
-    the empty store is written whole (`create_store`) before any result
-    goes in, so nothing of the store's rules changes.
-    """
-
-    def __init__(self, spec, path, resume, force):
-        import threading
-
-        self._out: list = []
-        self._thread = threading.Thread(
-            target=self._make, args=(spec, path, resume, force), name="sweep-store-maker"
-        )
-        self._thread.start()
-
-    def _make(self, spec, path, resume, force):
-        try:
-            self._out.append(prepare_store(spec, empty_dataset(spec), path, resume, force))
-        except BaseException as exc:  # handed to the sweep by result()
-            self._out.append(exc)
-
-    def ready(self) -> bool:
-        """Whether the store is made (or failed)."""
-        return not self._thread.is_alive()
-
-    def join(self) -> None:
-        """Wait for the thread."""
-        self._thread.join()
-
-    def result(self):
-        """The dataset to fill (`prepare_store`); raises what making the store met."""
-        self._thread.join()
-        got = self._out[0]
-        if isinstance(got, BaseException):
-            raise got
-        return got
+def _new_store(spec: SweepSpec, path: Path, resume: bool, force: bool) -> SweepArrays:
+    """The empty store of ``spec`` made at ``path`` (on the store maker's thread)."""
+    return prepare_store(spec, store_layout(spec), path, resume, force)
 
 
 def settle_sweep(
@@ -479,7 +467,7 @@ def sweep_summary(spec: SweepSpec, result: SweepResult, refine: bool = False) ->
     dict
         points, computed, mixed, boundaries, refine, a_r, out.
     """
-    ds = result.dataset
+    ds = result.arrays
     d = {
         "points": int(spec.wbar.size * spec.abar.size),
         "computed": result.computed,

@@ -1,13 +1,16 @@
 """The Zarr store of a sweep: its layout, its writer's rules and its reader, in one place.
 
-`empty_dataset` lays out a sweep's dataset; `prepare_store` creates the
+`store_layout` lays out a sweep's dataset (numpy arrays, `SweepArrays`;
+`empty_dataset`: the same as an xarray.Dataset); `prepare_store` creates the
 store (whole, beside its place, then renamed in: `create_store`) or reopens
 it to resume (`open_for_resume`, same parameters and grid); `put_points`
 and `flush_points` write finished points, results before ``done``, since
 resume trusts ``done``; `open_sweep` reads a store (or a NetCDF file) back.
 Where a sweep writes and what ``--force`` may replace are `store_target` and
-`partial_store_path`. The writer thread that writes whole chunks while the
-next tiles are computed is `rig._store_writer`.
+`partial_store_path`. A store is written by zarr directly, in the layout
+xarray reads (`create_store`), so that a sweep imports no xarray. The
+writer thread that writes whole chunks while the next tiles are computed
+is `rig._store_writer`.
 
 Dataset: coordinates wbar, abar; variables X [rad], state (int8, flag_values
 0..3 with flag_meanings "dual mixed undetermined runaway", -1 not computed),
@@ -21,7 +24,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -43,6 +46,8 @@ if TYPE_CHECKING:
     from .grid import SweepSpec
 
 __all__ = [
+    "SweepArrays",
+    "store_layout",
     "open_sweep",
     "partial_store_path",
     "store_target",
@@ -52,7 +57,7 @@ __all__ = [
 
 
 def _xarray():
-    """xarray, imported on first use (a sweep's store is made while its first tiles compute)."""
+    """xarray, imported on first use (a sweep's command writes its store without it)."""
     import xarray
 
     defer_dask_import()  # numpy-backed datasets without importing dask.array (start-up)
@@ -62,9 +67,80 @@ def _xarray():
 #: the result variables of a sweep, written before ``done``
 RESULTS = ("X", "state", "growth_per_s", "freq_hz", "phase_rad")
 
+#: the coordinates (dimensions) of a sweep's dataset
+COORDS = ("wbar", "abar")
 
-def empty_dataset(spec: SweepSpec) -> xr.Dataset:
-    """The dataset of ``spec`` with nothing computed: NaN results, state -1, done 0."""
+
+class Variable(NamedTuple):
+    """One variable of `SweepArrays`: its dimensions, its array, its attributes."""
+
+    dims: tuple
+    values: np.ndarray
+    attrs: dict
+
+
+class SweepArrays:
+    """A sweep's dataset as numpy arrays, in the store's layout, without xarray.
+
+    What a sweep fills and writes: ``arrays[name].values`` is the array of a
+    variable or coordinate, as on an `xarray.Dataset`; `to_dataset` gives
+    the `xarray.Dataset` over the same arrays (no copy), and `of` the
+    arrays of a dataset. Building a dataset costs the import of xarray and
+    pandas (0.4-0.5 s of CPU), which the sweep command does not need.
+
+    Parameters
+    ----------
+    variables : dict of str to Variable
+        Coordinates (`COORDS`) and variables, in the dataset's order.
+    attrs : dict
+        The dataset's attributes.
+    """
+
+    def __init__(self, variables: dict, attrs: dict):
+        self.variables = dict(variables)
+        self.attrs = dict(attrs)
+
+    def __getitem__(self, name: str) -> Variable:
+        return self.variables[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.variables
+
+    @property
+    def sizes(self) -> dict:
+        """Length of each dimension."""
+        return {n: self.variables[n].values.size for n in COORDS}
+
+    @classmethod
+    def of(cls, ds) -> SweepArrays:
+        """The arrays of an `xarray.Dataset` (or `SweepArrays`): its variables' own arrays."""
+        if isinstance(ds, SweepArrays):
+            return ds
+        names = [*COORDS, *(n for n in ds.variables if n not in COORDS)]
+        return cls(
+            {n: Variable(tuple(ds[n].dims), ds[n].values, dict(ds[n].attrs)) for n in names},
+            ds.attrs,
+        )
+
+    def to_dataset(self) -> xr.Dataset:
+        """The `xarray.Dataset` of these arrays (sharing them; its attributes copied)."""
+        xr = _xarray()
+        data = {
+            n: (v.dims, v.values, dict(v.attrs))
+            for n, v in self.variables.items()
+            if n not in COORDS
+        }
+        coords = {n: (n, self.variables[n].values, dict(self.variables[n].attrs)) for n in COORDS}
+        return xr.Dataset(data, coords=coords, attrs=dict(self.attrs))
+
+
+def store_layout(spec: SweepSpec) -> SweepArrays:
+    """The dataset of ``spec`` with nothing computed, as `SweepArrays` (the store's layout).
+
+    NaN results, state -1, done 0, the couplings a_v and a_r per abar row,
+    the coordinates, and the attributes: every parameter with its source
+    (`stability.provenance`), then the sweep's own (`SweepSpec.attrs`).
+    """
     m, n = spec.abar.size, spec.wbar.size
     nan = np.full((m, n), np.nan)
     a = np.asarray(spec.abar, float)
@@ -73,75 +149,70 @@ def empty_dataset(spec: SweepSpec) -> xr.Dataset:
     else:
         ar = np.full(m, float(spec.a_r))
         av = a * a / float(spec.a_r)
-    xr = _xarray()
-    ds = xr.Dataset(
-        {
-            "X": (
-                ("abar", "wbar"),
-                nan.copy(),
-                {"units": "rad", "long_name": "amplitude X: max |theta| for t >= 25 s"},
-            ),
-            "state": (
-                ("abar", "wbar"),
-                np.full((m, n), -1, np.int8),
-                {
-                    "long_name": "final state of the coupled pendula",
-                    "units": "1",
-                    "flag_values": FLAG_VALUES,
-                    "flag_meanings": FLAG_MEANINGS,
-                    "comment": "-1: not computed",
-                },
-            ),
-            "growth_per_s": (
-                ("abar", "wbar"),
-                nan.copy(),
-                {"units": "1/s", "long_name": "growth rate of the envelope of theta"},
-            ),
-            "freq_hz": (
-                ("abar", "wbar"),
-                nan.copy(),
-                {"units": "Hz", "long_name": "frequency of the locked motion"},
-            ),
-            "phase_rad": (
-                ("abar", "wbar"),
-                nan.copy(),
-                {"units": "rad", "long_name": "phase of theta - phi in the locked motion"},
-            ),
-            "done": (
-                ("abar", "wbar"),
-                np.zeros((m, n), np.int8),
-                {"units": "1", "long_name": "point computed (1) or not yet (0)"},
-            ),
-            "a_v": (
-                ("abar",),
-                av,
-                {"units": "1", "long_name": "coupling a_v of the virtual pendulum"},
-            ),
-            "a_r": (
-                ("abar",),
-                ar,
-                {"units": "1", "long_name": "coupling a_r of the real pendulum"},
-            ),
-        },
-        coords={
-            "wbar": (
-                "wbar",
-                np.asarray(spec.wbar, float),
-                {"units": "1", "long_name": "frequency ratio omega_v / omega_r"},
-            ),
-            "abar": ("abar", a, {"units": "1", "long_name": "coupling strength sqrt(a_v a_r)"}),
-        },
-    )
+    grid = ("abar", "wbar")
+    v = {
+        "wbar": Variable(
+            ("wbar",),
+            np.asarray(spec.wbar, float),
+            {"units": "1", "long_name": "frequency ratio omega_v / omega_r"},
+        ),
+        "abar": Variable(
+            ("abar",), a, {"units": "1", "long_name": "coupling strength sqrt(a_v a_r)"}
+        ),
+        "X": Variable(
+            grid,
+            nan.copy(),
+            {"units": "rad", "long_name": "amplitude X: max |theta| for t >= 25 s"},
+        ),
+        "state": Variable(
+            grid,
+            np.full((m, n), -1, np.int8),
+            {
+                "long_name": "final state of the coupled pendula",
+                "units": "1",
+                "flag_values": FLAG_VALUES,
+                "flag_meanings": FLAG_MEANINGS,
+                "comment": "-1: not computed",
+            },
+        ),
+        "growth_per_s": Variable(
+            grid,
+            nan.copy(),
+            {"units": "1/s", "long_name": "growth rate of the envelope of theta"},
+        ),
+        "freq_hz": Variable(
+            grid, nan.copy(), {"units": "Hz", "long_name": "frequency of the locked motion"}
+        ),
+        "phase_rad": Variable(
+            grid,
+            nan.copy(),
+            {"units": "rad", "long_name": "phase of theta - phi in the locked motion"},
+        ),
+        "done": Variable(
+            grid,
+            np.zeros((m, n), np.int8),
+            {"units": "1", "long_name": "point computed (1) or not yet (0)"},
+        ),
+        "a_v": Variable(
+            ("abar",), av, {"units": "1", "long_name": "coupling a_v of the virtual pendulum"}
+        ),
+        "a_r": Variable(
+            ("abar",), ar, {"units": "1", "long_name": "coupling a_r of the real pendulum"}
+        ),
+    }
     meta = provenance(spec.attrs(), spec.sources or {})
-    ds.attrs.update(
-        {
-            k: (json.dumps(v) if isinstance(v, (dict, list)) else v)
-            for k, v in meta.items()
-            if v is not None
-        }
-    )
-    ds.attrs.update(spec.attrs())
-    return ds
+    attrs = {
+        k: (json.dumps(x) if isinstance(x, (dict, list)) else x)
+        for k, x in meta.items()
+        if x is not None
+    }
+    attrs.update(spec.attrs())
+    return SweepArrays(v, attrs)
+
+
+def empty_dataset(spec: SweepSpec) -> xr.Dataset:
+    """The dataset of ``spec`` with nothing computed (`store_layout` as an xarray.Dataset)."""
+    return store_layout(spec).to_dataset()
 
 
 def open_sweep(path) -> xr.Dataset:
@@ -155,12 +226,11 @@ def open_sweep(path) -> xr.Dataset:
         return xr.open_zarr(path, consolidated=False)
 
 
-def prepare_store(
-    spec: SweepSpec, ds: xr.Dataset, path: Path, resume: bool, force: bool
-) -> xr.Dataset:
+def prepare_store(spec: SweepSpec, ds, path: Path, resume: bool, force: bool):
     """Create the Zarr store for ``ds``, or reopen it to resume (same parameters and grid).
 
-    Returns the dataset to fill: ``ds`` itself, or the stored one when resuming.
+    ``ds``: `SweepArrays` (`store_layout`) or an xarray.Dataset of that layout.
+    Returns what to fill: ``ds`` itself, or the stored dataset when resuming.
     """
     if path.exists() and resume:
         old = open_for_resume(path)
@@ -178,11 +248,7 @@ def prepare_store(
             raise ValueError(f"resume: {path} holds another grid")
         return old
     chunks = (chunk_rows(spec.wbar.size, spec.tile), min(spec.wbar.size, spec.tile))
-    # a chunk still at its fill value (NaN; done 0) is not written: the store is made
-    # with its metadata and coordinates only (47 files instead of 147 on a 200 x 200
-    # grid), and reads back the same (zarr gives an unwritten chunk its fill value)
-    enc = {v: {"chunks": chunks, "write_empty_chunks": False} for v in (*RESULTS, "done")}
-    create_store(ds, path, enc)
+    create_store(ds, path, {v: {"chunks": chunks} for v in (*RESULTS, "done")})
     return ds
 
 
@@ -239,11 +305,20 @@ def store_target(path, resume: bool, force: bool) -> Path:
     return part
 
 
-def create_store(ds: xr.Dataset, path: Path, encoding: dict) -> None:
+def create_store(ds, path: Path, encoding: dict) -> None:
     """Write the empty store whole beside ``path``, then rename it into place.
 
     A store is never seen with its coordinates or attributes missing: a
     failure (a full disk) removes the half-written copy.
+
+    Parameters
+    ----------
+    ds : SweepArrays or xarray.Dataset
+        What the store holds (`store_layout`, or a dataset of that layout).
+    path : Path
+    encoding : dict
+        ``{name: {"chunks": (rows, columns)}}`` of the variables chunked
+        otherwise than whole (a chunk at its fill value is never written).
     """
     import secrets
     import shutil
@@ -252,10 +327,7 @@ def create_store(ds: xr.Dataset, path: Path, encoding: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
     try:
-        # Zarr format 2 with consolidated metadata: xarray.open_zarr reads it without a
-        # warning (format 3 has no consolidated metadata in its specification yet); the
-        # region writes that follow change data only, never the metadata
-        ds.to_zarr(tmp, mode="w-", encoding=encoding, consolidated=True, zarr_format=2)
+        _write_zarr(SweepArrays.of(ds), tmp, encoding)
         if path.exists():  # an empty folder given with --force, or ours
             remove_ours(path)
         os.rename(tmp, path)
@@ -265,6 +337,64 @@ def create_store(ds: xr.Dataset, path: Path, encoding: dict) -> None:
         if full:
             raise no_space(path, exc) from exc
         raise
+
+
+#: every array's compressor (what zarr gives a format 2 array by default, named here)
+COMPRESSOR = {"id": "blosc", "cname": "lz4", "clevel": 5, "shuffle": 1}
+
+
+def _write_zarr(data: SweepArrays, path: Path, encoding: dict) -> None:
+    """The store of ``data`` written through zarr, in the layout xarray reads and writes.
+
+    Zarr format 2 with consolidated metadata (xarray.open_zarr reads it
+    without a warning; format 3 has no consolidated metadata in its
+    specification yet); each array's dimensions in its ``_ARRAY_DIMENSIONS``
+    attribute, floats with the fill value NaN (xarray's ``_FillValue``),
+    integers with none (read as they are); attributes as JSON (numpy values
+    as lists and numbers). An array or chunk still at its fill value (NaN
+    results, done 0) is not written: zarr gives an unwritten chunk its fill
+    value, so the store reads back the same with 47 files instead of 147 on
+    a 200 x 200 grid. The chunk writes that follow change data only, never
+    the metadata. This is the store ``xarray.Dataset.to_zarr(..., zarr_format=2,
+    consolidated=True)`` writes of the same dataset (tests/test_sweep.py
+    compares them), without importing xarray, pandas and dask (0.5 s of a
+    sweep command's start).
+    """
+    import numcodecs
+    import zarr
+
+    comp = numcodecs.get_codec(dict(COMPRESSOR))
+    group = zarr.open_group(str(path), mode="w-", zarr_format=2, attributes=_json(data.attrs))
+    for name, var in data.variables.items():
+        v = np.asarray(var.values)
+        floating = v.dtype.kind == "f"
+        arr = group.create_array(
+            name,
+            shape=v.shape,
+            dtype=v.dtype,
+            chunks=tuple(encoding.get(name, {}).get("chunks", v.shape)),
+            fill_value=np.nan if floating else None,
+            compressors=comp,
+            attributes={**_json(var.attrs), "_ARRAY_DIMENSIONS": list(var.dims)},
+            config={"write_empty_chunks": False},
+        )
+        if not (np.isnan(v).all() if floating else not v.any()):
+            arr[...] = v
+    zarr.consolidate_metadata(str(path), zarr_format=2)
+
+
+def _json(attrs: dict) -> dict:
+    """Attributes as JSON values: numpy arrays as lists, numpy scalars as numbers (as xarray)."""
+    out = {}
+    for k, v in attrs.items():
+        if isinstance(v, np.ndarray):
+            v = v.tolist()
+        elif isinstance(v, np.generic):
+            v = v.item()
+        elif isinstance(v, tuple):
+            v = list(v)
+        out[k] = v
+    return out
 
 
 def open_for_resume(path) -> xr.Dataset:

@@ -440,7 +440,6 @@ def run(args) -> int:
             bar.close()
     from rig import sweep_summary
 
-    ds = res.dataset
     d = sweep_summary(spec, res, refine=args.refine)
     d["damping"] = _damping(args, spec.base, spec.sources.get("damping", "default"), realism)
     if args.settle:
@@ -454,7 +453,7 @@ def run(args) -> int:
         model = ModelParameters.of(spec.base)
         rows = spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar
         plot_sweep(
-            ds,
+            res.dataset,  # an xarray.Dataset (made here: the sweep itself needs no xarray)
             plot,
             continuous=boundary_of(spec.abar, model.replace(dt_s=0.0)),
             sampled=boundary_of(rows, model),

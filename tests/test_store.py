@@ -1,0 +1,101 @@
+"""The sweep's store written by zarr directly: the store xarray writes, read the same way."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from rig import SweepSpec, open_sweep, sweep
+from rig.store import RESULTS, SweepArrays, create_store, store_layout
+from stability import LoopParameters
+
+
+def _files(root: Path) -> dict:
+    """Every file of a store: its path inside the store and its bytes."""
+    files = sorted(p for p in root.rglob("*") if p.is_file())
+    return {str(p.relative_to(root)): p.read_bytes() for p in files}
+
+
+def _filled(spec):
+    """The layout of ``spec`` with some points finished (their chunks written) and some not."""
+    lay = store_layout(spec)
+    rng = np.random.default_rng(7)
+    m, n = lay["done"].values.shape
+    for name in ("X", "growth_per_s", "freq_hz", "phase_rad"):
+        lay[name].values[:4] = rng.normal(size=(4, n))
+    lay["state"].values[:4] = rng.integers(0, 4, size=(4, n))
+    lay["done"].values[:4] = 1
+    return lay
+
+
+def test_the_store_zarr_writes_is_the_one_xarray_writes(tmp_path):
+    # the truth is xarray's own writer (Dataset.to_zarr, Zarr format 2, consolidated), the
+    # way the store was written before: the same dataset written both ways gives the same
+    # files byte for byte (metadata, attributes, chunk files, the chunks left unwritten)
+    # and reads back identical, encodings (chunks, compressor, fill value) included
+    spec = SweepSpec(
+        np.linspace(0.8, 1.2, 5),
+        np.linspace(0.1, 0.35, 11),
+        LoopParameters(),
+        a_r=0.25,
+        sources={"beta": "flag"},
+    )
+    lay = _filled(spec)
+    enc = {v: {"chunks": (4, 5)} for v in (*RESULTS, "done")}
+    create_store(lay, tmp_path / "zarr.zarr", enc)
+    ds = lay.to_dataset()
+    old = {k: {**v, "write_empty_chunks": False} for k, v in enc.items()}
+    ds.to_zarr(tmp_path / "xarray.zarr", mode="w-", encoding=old, consolidated=True, zarr_format=2)
+    new, ref = _files(tmp_path / "zarr.zarr"), _files(tmp_path / "xarray.zarr")
+    assert new.keys() == ref.keys()
+    assert "X/0.0" in new and "X/2.0" not in new  # chunks of rows 8..10: NaN, not written
+    assert [k for k in new if new[k] != ref[k]] == []
+    got, want = open_sweep(tmp_path / "zarr.zarr"), open_sweep(tmp_path / "xarray.zarr")
+    xr.testing.assert_identical(got, want)
+    for name in want.variables:
+        # repr: the fill value NaN compares unequal to itself
+        assert repr(sorted(got[name].encoding.items())) == repr(
+            sorted(want[name].encoding.items())
+        ), name
+    assert json.loads(got.attrs["sources"]) == {"beta": "flag"}
+
+
+def test_arrays_and_dataset_are_one_layout():
+    # SweepArrays.to_dataset shares the arrays; SweepArrays.of gives them back
+    spec = SweepSpec(np.linspace(0.8, 1.2, 3), np.array([0.2, 0.3]), LoopParameters())
+    lay = store_layout(spec)
+    ds = lay.to_dataset()
+    names = ["X", "state", "growth_per_s", "freq_hz", "phase_rad", "done", "a_v", "a_r"]
+    assert list(ds.data_vars) == names
+    assert ds["state"].attrs["flag_values"] == [0, 1, 2, 3] and ds.attrs == lay.attrs
+    lay["X"].values[1, 2] = 0.5
+    assert ds["X"].values[1, 2] == 0.5  # the same memory
+    back = SweepArrays.of(ds)
+    assert back["X"].values is lay["X"].values and back.sizes == {"wbar": 3, "abar": 2}
+
+
+def test_the_sweep_command_writes_its_store_without_xarray(tmp_path):
+    # the command's start-up: neither xarray nor pandas nor dask is imported on its path
+    # (0.5 s of CPU); the store it writes is the in-process sweep's, read by xarray
+    code = (
+        "import sys\n"
+        "from reports.cli import main\n"
+        f"rc = main(['sweep', '--wbar', '0.9:1.1:3', '--abar', '0.2:0.3:2', '--out', "
+        f"{str(tmp_path / 'c.zarr')!r}, '--quiet', '--json'])\n"
+        "print([m for m in ('xarray', 'pandas', 'dask') if m in sys.modules], rc, "
+        "file=sys.stderr)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert p.stderr.strip().splitlines()[-1] == "[] 0"
+    assert json.loads(p.stdout)["points"] == 6
+    spec = SweepSpec(np.linspace(0.9, 1.1, 3), np.linspace(0.2, 0.3, 2), LoopParameters())
+    mem = sweep(spec).dataset
+    got = open_sweep(tmp_path / "c.zarr").load()
+    for name in (*RESULTS, "done", "a_v", "a_r"):
+        np.testing.assert_array_equal(got[name].values, mem[name].values)
+    same = [k for k in spec.attrs() if k != "sources"]  # the command also names its sources
+    assert {k: got.attrs[k] for k in same} == {k: mem.attrs[k] for k in same}
+    assert got.attrs["software"] == "interreality"
