@@ -74,6 +74,10 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     # store while the first groups compute) and to this test's polling, so that the
     # kill lands while the sweep computes however loaded the machine is
     total = 400 * 33
+    # the reader warmed first (xarray and dask.array imported: seconds on a loaded machine,
+    # longer than the sweep takes to store its first chunks and finish)
+    tiny = SweepSpec(np.array([1.0]), np.array([0.2]), LoopParameters())
+    open_sweep(sweep(tiny, tmp_path / "warm.zarr").path)["done"].values.sum()
     proc = cli_process(*args)
     t = time.time()
     while time.time() - t < 60:
