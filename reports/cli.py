@@ -177,9 +177,12 @@ def main(argv=None) -> int:
     argv : list of str, optional
         Arguments without the program name (default: sys.argv[1:]).
     """
+    process = argv is None  # the console script (or python -m reports.cli): this process's job
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv
     _sigterm_as_interrupt()
+    if process:
+        _quick_exit.arm()
     try:
         args = build_parser().parse_args(argv)
         args.argv = argv  # the command line as given, for the provenance of what it writes
@@ -193,7 +196,10 @@ def main(argv=None) -> int:
             return 2
         configure_logging(args.quiet, args.verbose)
         check_outputs_apart(args)
-        return int(COMMANDS[args.command].run(args) or 0)
+        status = int(COMMANDS[args.command].run(args) or 0)
+        if process and getattr(COMMANDS[args.command], "EXIT_WITHOUT_TEARDOWN", False):
+            _quick_exit.status = status
+        return status
     except KeyboardInterrupt as exc:
         rec = getattr(getattr(exc, "result", None), "record", None)
         kept = f"; record kept: {rec}" if rec else ""
@@ -220,6 +226,52 @@ def main(argv=None) -> int:
         name = "" if type(exc).__name__ in plain else f"{type(exc).__name__}: "
         print(f"interreality: {name}{_one_line(exc)}{kept}", file=sys.stderr)
         return 1
+
+
+class _QuickExit:
+    """The process's end without tearing the interpreter down, for a command that allows it.
+
+    After a sweep, Python's own end (clearing every module and freeing the
+    compiled engine's objects: numba's typing registries, LLVM's modules)
+    takes 0.2-0.4 s of CPU and up to a second of wall time on a loaded
+    machine, a fifth of the command's fixed start. A command module with
+    ``EXIT_WITHOUT_TEARDOWN = True`` (its files all closed when its ``run``
+    returns) ends through `os._exit` once Python has done what matters at
+    exit: threads joined (before any exit handler runs), every exit handler
+    registered after this one run (atexit runs them last in, first out:
+    zarr's, multiprocessing's, weakref finalizers'), and then here logging
+    shut down and stdout and stderr flushed. Armed only when `main` is the
+    process's entry (no ``argv`` given); the status is set only when the
+    command returned, so an exception leaves Python's usual end.
+    """
+
+    def __init__(self):
+        self.status: int | None = None
+        self._armed = False
+
+    def arm(self) -> None:
+        """Register the exit handler (once), before the command imports anything of its own."""
+        if not self._armed:
+            import atexit
+
+            atexit.register(self._end)
+            self._armed = True
+
+    def _end(self) -> None:
+        if self.status is None:
+            return
+        import os
+
+        logging.shutdown()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # closed, or a broken pipe: nothing more to say
+                pass
+        os._exit(self.status)
+
+
+_quick_exit = _QuickExit()
 
 
 def _sigterm_as_interrupt() -> None:

@@ -99,3 +99,41 @@ def test_the_sweep_command_writes_its_store_without_xarray(tmp_path):
     same = [k for k in spec.attrs() if k != "sources"]  # the command also names its sources
     assert {k: got.attrs[k] for k in same} == {k: mem.attrs[k] for k in same}
     assert got.attrs["software"] == "interreality"
+
+
+def test_the_sweep_command_ends_without_teardown_and_loses_nothing(tmp_path):
+    # the console script's end through os._exit (reports.cli._QuickExit): the exit
+    # status, the whole JSON on a pipe, the log messages (-v) and the store are all there;
+    # an exit handler registered while the command runs still runs; a refused command
+    # (status 2) ends as Python ends
+    out = tmp_path / "q.zarr"
+    code = (
+        "import atexit, sys\n"
+        "from reports.cli import main\n"
+        "sys.argv = ['interreality', 'sweep', '--wbar', '0.9:1.1:3', '--abar', '0.2', "
+        f"'--out', {str(out)!r}, '-v', '--json']\n"
+        "import zarr\n"  # zarr's own exit handler, registered before the command's
+        "from reports import cli\n"
+        "real = cli._quick_exit._end\n"
+        "def end():\n"
+        "    if cli._quick_exit.status is not None:\n"
+        "        print('quick exit', file=sys.stderr)\n"
+        "    real()\n"
+        "cli._quick_exit._end = end\n"
+        "orig_run = cli.COMMANDS['sweep'].run\n"
+        "def run(args):\n"
+        "    atexit.register(lambda: print('handler ran', file=sys.stderr))\n"
+        "    return orig_run(args)\n"
+        "cli.COMMANDS['sweep'].run = run\n"
+        "sys.exit(main())\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)  # the whole object, flushed before the end
+    assert d["points"] == 3 and d["out"] == str(out)
+    err = p.stderr.splitlines()
+    assert err.index("handler ran") < err.index("quick exit")
+    assert open_sweep(out)["done"].values.all()
+    again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert again.returncode == 2 and "exists" in again.stderr
+    assert "quick exit" not in again.stderr

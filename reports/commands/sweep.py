@@ -47,6 +47,10 @@ from .run import check_backend
 if TYPE_CHECKING:
     from rig import SweepSpec
 
+#: The command's files are all closed when `run` returns: the process may end without
+#: tearing the interpreter down (`reports.cli`; 0.2-0.4 s of CPU after the compiled engine).
+EXIT_WITHOUT_TEARDOWN = True
+
 #: Planned memory of one grid point of a sweep [bytes]: X, growth, freq, phase (float64),
 #: state, done (int8), and the batch engine's working copy.
 BYTES_PER_POINT = 48
