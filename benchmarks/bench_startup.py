@@ -2,17 +2,22 @@
 
     python benchmarks/bench_startup.py [--repeat N]
 
-Wall time of fresh processes, best and worst of N (targets: ``--help`` and
-``--version`` under 0.3 s, ``tongue --abar 0.364 --json`` under 1 s warm,
-i.e. with the derivation's generated code in the user's cache folder and
-numba's cache filled), against ``python -c "import numpy"`` measured in the
-same run; and a single 45 s fast run through ``rig.run_experiment`` with its
-record written (target < 5 ms).
+Wall time of fresh processes, best and worst of N, and their CPU time
+(user + sys, best and worst) (targets: ``--help`` and ``--version`` under
+0.3 s, ``tongue --abar 0.364 --json`` under 1 s warm, i.e. with the
+derivation's generated code in the user's cache folder and numba's cache
+filled), against ``python -c "import numpy"`` measured in the same run; the
+sweep command's fixed start (``sweep`` of one point written to a new Zarr
+store: imports, numba's cache loaded, the store made, the process ended;
+reported); and a single 45 s fast run through ``rig.run_experiment`` with
+its record written (target < 5 ms).
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
+import shutil
 import sys
 import tempfile
 import time
@@ -31,24 +36,54 @@ CASES = {
         "0.364",
         "--json",
     ],
+    "interreality sweep --wbar 1 --abar 0.2 --out S.zarr --json": [
+        sys.executable,
+        "-m",
+        "reports.cli",
+        "sweep",
+        "--wbar",
+        "1",
+        "--abar",
+        "0.2",
+        "--out",
+        "{out}",
+        "--quiet",
+        "--json",
+    ],
 }
 
 
-def main() -> None:
+def _run(cmd, folder: Path):
+    """(wall [s], CPU [s]) of ``cmd`` in a fresh process; ``{out}`` is a new store in ``folder``."""
     import subprocess
+
+    out = folder / "S.zarr"
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    subprocess.run([a.replace("{out}", str(out)) for a in cmd], check=True, capture_output=True)
+    wall = time.perf_counter() - t
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    shutil.rmtree(out, ignore_errors=True)
+    return wall, c1.ru_utime - c0.ru_utime + c1.ru_stime - c0.ru_stime
+
+
+def main() -> None:
+    import os
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
-    for cmd in CASES.values():  # warm: caches filled
-        subprocess.run(cmd, check=True, capture_output=True)
-    for name, cmd in CASES.items():
-        ts = []
-        for _ in range(a.repeat):
-            t = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            ts.append(time.perf_counter() - t)
-        print(f"{name}: {min(ts):.3f} .. {max(ts):.3f} s", flush=True)
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    with tempfile.TemporaryDirectory() as d:
+        for cmd in CASES.values():  # warm: caches filled
+            _run(cmd, Path(d))
+        for name, cmd in CASES.items():
+            got = [_run(cmd, Path(d)) for _ in range(a.repeat)]
+            w, c = [g[0] for g in got], [g[1] for g in got]
+            print(
+                f"{name}: wall {min(w):.3f} .. {max(w):.3f} s, CPU {min(c):.3f} .. {max(c):.3f} s",
+                flush=True,
+            )
     from rig import RunSpec, run_experiment
     from stability import LoopParameters
 
