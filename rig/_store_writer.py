@@ -109,8 +109,12 @@ def defer_dask_import() -> bool:
     return True
 
 
-#: Points per chunk of a sweep's store (about; whole abar rows when a row is one tile).
-CHUNK_POINTS = 2048
+#: Points per chunk of a sweep's store (about; whole abar rows when a row is one tile):
+#: the points a local group computes together (rig.executors.GROUP_POINTS), so that a
+#: chunk is whole about when a group ends; a chunk write costs 4-5 ms of CPU whatever its
+#: size (6 arrays through zarr's event loop and threads), 2048 points a chunk took 90-100
+#: ms on a 200 x 200 sweep, 4096 take 57-67 ms (load 7)
+CHUNK_POINTS = 4096
 
 
 def chunk_rows(n_wbar: int, tile: int) -> int:

@@ -353,7 +353,7 @@ def _write_zarr(data: SweepArrays, path: Path, encoding: dict) -> None:
     integers with none (read as they are); attributes as JSON (numpy values
     as lists and numbers). An array or chunk still at its fill value (NaN
     results, done 0) is not written: zarr gives an unwritten chunk its fill
-    value, so the store reads back the same with 47 files instead of 147 on
+    value, so the store reads back the same with 37 files instead of 87 on
     a 200 x 200 grid. The chunk writes that follow change data only, never
     the metadata. This is the store ``xarray.Dataset.to_zarr(..., zarr_format=2,
     consolidated=True)`` writes of the same dataset (tests/test_sweep.py
