@@ -129,16 +129,21 @@ class SweepResult(ResultDisplay):
         Points computed by this call.
     """
 
+    __slots__ = ("_data", "path", "computed")
+
     def __init__(self, dataset, path: str | None, computed: int):
-        self._data = dataset
-        self.path = path
-        self.computed = int(computed)
+        object.__setattr__(self, "_data", dataset)
+        object.__setattr__(self, "path", path)
+        object.__setattr__(self, "computed", int(computed))
+
+    def __setattr__(self, name, value):  # frozen, as every result object
+        raise AttributeError(f"SweepResult is frozen: cannot set {name}")
 
     @property
     def dataset(self) -> xr.Dataset:
         """The grid as an xarray.Dataset (made once from the arrays, sharing them)."""
         if isinstance(self._data, SweepArrays):
-            self._data = self._data.to_dataset()
+            object.__setattr__(self, "_data", self._data.to_dataset())
         return self._data
 
     @property

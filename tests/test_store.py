@@ -137,3 +137,17 @@ def test_the_sweep_command_ends_without_teardown_and_loses_nothing(tmp_path):
     again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert again.returncode == 2 and "exists" in again.stderr
     assert "quick exit" not in again.stderr
+
+
+def test_a_sweep_result_gives_its_dataset_over_its_arrays_and_is_frozen(tmp_path):
+    import pytest
+
+    spec = SweepSpec(np.array([1.0, 1.1]), np.array([0.2, 0.25]), LoopParameters())
+    res = sweep(spec, tmp_path / "r.zarr")
+    arrays = res.arrays
+    ds = res.dataset
+    assert isinstance(ds, xr.Dataset) and res.dataset is ds  # made once
+    assert np.shares_memory(ds["state"].values, arrays["state"].values)
+    xr.testing.assert_equal(ds.drop_encoding(), open_sweep(res.path).load().drop_encoding())
+    with pytest.raises(AttributeError):
+        res.computed = 0
