@@ -37,8 +37,9 @@ from stability.sampled_many import sampled_edges_many
 from .tongue_data import STATES, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
-from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
+from .tongue_model import QUANTISED_GROWTH_PER_S, _by_growth, _evidence_arrays, _saturated, _sides
 from .tongue_points import discriminating_point, edge_points, next_point
+from .tongue_rows import known_points, row_edges, widen_point
 
 __all__ = ["DesignStep", "TongueDesign"]
 
@@ -52,8 +53,10 @@ class DesignStep:
     wbar, abar : float or None
         The next run (None when ``stop`` or no run is left).
     phase : str
-        "seed", "bracket", "d-optimal", "delay" (a run that tells the two
-        likeliest delays apart) or "final" (no run left or targets met).
+        "seed", "widen" (a row's outermost run of one side is inside: the
+        next one further out), "bracket", "d-optimal", "delay" (a run that
+        tells the two likeliest delays apart) or "final" (no run left or
+        targets met).
     stop : bool
         The targets are met.
     fit : TongueFit or None
@@ -64,6 +67,10 @@ class DesignStep:
         Time of the update and the choice [s].
     runs : int
         Runs the update used.
+    unbracketed : tuple of (float, str)
+        The edges (abar, "low" or "high") that no pair of settled runs
+        brackets yet; at a "final" step, the edges the budget left
+        unbracketed (the estimate then rests on a row without them).
     """
 
     wbar: float | None
@@ -74,6 +81,7 @@ class DesignStep:
     fit_error: str | None
     elapsed_s: float
     runs: int
+    unbracketed: tuple = ()
 
     def to_dict(self) -> dict:
         """The journal's update: point, phase, estimate and sigmas (None where undefined)."""
@@ -97,6 +105,7 @@ class DesignStep:
             "log_likelihood": None if f is None else num(f.log_likelihood),
             "fit_error": self.fit_error,
             "elapsed_s": round(self.elapsed_s, 4),
+            "unbracketed": [[float(a), str(e)] for a, e in self.unbracketed],
         }
 
 
@@ -164,7 +173,10 @@ class TongueDesign:
         settled_fr: float = 0.004,
         settled_delay: float = 0.95,
         gain_min: float = 0.05,
-        spread: bool = True,
+        spread: bool = False,
+        widen_step: float = 0.05,
+        settled_z: float = 2.0,
+        gap: float = 0.002,
     ):
         if explore not in ("grid", "bisect"):
             raise ValueError(f"explore: expected 'grid' or 'bisect', found {explore!r}")
@@ -204,6 +216,9 @@ class TongueDesign:
         self.settled_delay = float(settled_delay)
         self.gain_min = float(gain_min)
         self.spread = bool(spread)
+        self.widen_step = float(widen_step)
+        self.settled_z = float(settled_z)
+        self.gap = float(gap)
         self._grid = None
         if explore == "grid":
             self._grid = GridPosterior(
@@ -250,27 +265,53 @@ class TongueDesign:
             pts += [(w_lo, float(a)), (mid, float(a)), (w_hi, float(a))]
         return pts
 
-    def _brackets(self, data: TongueData) -> list:
-        """Per row and edge the bracket (w_a, w_b, abar, True) of neighbours on opposite sides.
+    def _sides(self, data: TongueData):
+        """Each run's side (as the likelihood takes it) and whether it is settled.
 
-        A row without a change of side gives its widest gap (w_a, w_b, abar, False).
+        Settled: a label, or a growth rate at least ``settled_z`` SE from zero.
         """
         inside = _sides(data, self.evidence)
-        out = []
-        for a in self.rows:
-            m = np.isclose(data.abar, a)
-            o = np.argsort(data.wbar[m])
-            w, ins = data.wbar[m][o], inside[m][o]
-            flips = np.nonzero(ins[1:] != ins[:-1])[0]
-            if flips.size == 0:
-                # no edge seen yet in this row: the widest gap of its runs
-                if w.size >= 2:
-                    k = int(np.argmax(np.diff(w)))
-                    out.append((float(w[k]), float(w[k + 1]), float(a), False))
+        st, g, se, x = _evidence_arrays(data, None, self.evidence)
+        by_g = _by_growth(st, g, se, self.evidence, x, _saturated(data)) | (st == "undetermined")
+        sure = np.abs(np.nan_to_num(g)) >= self.settled_z * np.nan_to_num(se, nan=np.inf)
+        return inside, ~by_g | sure
+
+    def _brackets(self, data: TongueData):
+        """The rows' brackets, their unbracketed edges and a widening run (`ident.tongue_rows`).
+
+        Returns (br, unbracketed, widen): br a list of (w_a, w_b, abar, True,
+        width) per bracketed edge, (w_a, w_b) the largest gap between runs
+        within its bracket of settled runs and width the bracket's; a row with
+        no settled run inside gives its widest gap (w_a, w_b, abar, False,
+        gap). unbracketed lists (abar, side); widen is the first row's run
+        further out (wbar, abar), or None.
+        """
+        inside, settled = self._sides(data)
+        out, unb, widen = [], [], None
+        for j, r in enumerate(row_edges(data.wbar, data.abar, inside, settled, self.rows)):
+            wr = np.sort(data.wbar[np.isclose(data.abar, r.abar, rtol=0, atol=1e-9)])
+            if not r.has_inside:
+                unb += [(r.abar, "low"), (r.abar, "high")]
+                if wr.size >= 2:
+                    k = int(np.argmax(np.diff(wr)))
+                    out.append((float(wr[k]), float(wr[k + 1]), r.abar, False, 0.0))
                 continue
-            for k in sorted({int(flips[0]), int(flips[-1])}):
-                out.append((float(w[k]), float(w[k + 1]), float(a), True))
-        return out
+            for side, b in (("low", r.low), ("high", r.high)):
+                if b is None:
+                    unb.append((r.abar, side))
+                    seed_w = self.seed[3 * j + (0 if side == "low" else 2)][0]
+                    beyond = wr < seed_w - 1e-9 if side == "low" else wr > seed_w + 1e-9
+                    p = widen_point(
+                        r, side, seed_w, int(beyond.sum()), step0=self.widen_step, w_hi=3.0
+                    )
+                    if widen is None and p is not None:
+                        widen = (p, r.abar)
+                    continue
+                lo, hi = sorted(b)
+                inner = wr[(wr >= lo - 1e-12) & (wr <= hi + 1e-12)]
+                k = int(np.argmax(np.diff(inner)))
+                out.append((float(inner[k]), float(inner[k + 1]), r.abar, True, hi - lo))
+        return out, unb, widen
 
     def step(
         self, wbar, abar, state, growth_per_s=None, growth_se_per_s=None, remaining=1, X_rad=None
@@ -324,14 +365,37 @@ class TongueDesign:
                 X_rad=X_rad,
                 quantum_rad=self.quantum_rad,
             )
-        br = [] if data is None else self._brackets(data)
-        wide = [b for b in br if abs(b[1] - b[0]) > self.bracket or not b[3]]
-        complete = not wide and sum(b[3] for b in br) >= 2 * self.rows.size
+        br, unb, widen = ([], [], None) if data is None else self._brackets(data)
+        unb = tuple(unb)
+        wide = [b for b in br if b[4] > self.bracket or not b[3]]
+        complete = not wide and not unb
 
         def bisect(fit, err):
-            b = max(wide or br, key=lambda b: abs(b[1] - b[0]))
+            b = max(wide or br, key=lambda b: (not b[3], b[4], b[1] - b[0]))
             return DesignStep(
-                0.5 * (b[0] + b[1]), b[2], "bracket", False, fit, err, time.perf_counter() - t0, n
+                0.5 * (b[0] + b[1]),
+                b[2],
+                "bracket",
+                False,
+                fit,
+                err,
+                time.perf_counter() - t0,
+                n,
+                unb,
+            )
+
+        if self._grid is None and widen is not None and remaining > 0:
+            # a row's outermost run of one side is inside: the next one further out
+            return DesignStep(
+                widen[0],
+                widen[1],
+                "widen",
+                False,
+                None,
+                "an edge not yet bracketed",
+                time.perf_counter() - t0,
+                n,
+                unb,
             )
 
         grid_start = None
@@ -381,7 +445,7 @@ class TongueDesign:
                         0.0,
                     ]
                 )
-        if self._grid is None and not complete and remaining > 0 and br:
+        if self._grid is None and wide and remaining > 0:
             # bisection first: a likelihood on a few unbracketed runs is not worth its time
             return bisect(None, "edges not yet bracketed")
         targets = [t for t in (self.target_sigma_fr, self.target_sigma_beta) if t is not None]
@@ -412,6 +476,7 @@ class TongueDesign:
             met = (
                 ok
                 and complete
+                and not unb
                 and decisive
                 and bool(targets)
                 and (self.target_sigma_fr is None or fit.f_r_sigma <= self.target_sigma_fr)
@@ -430,7 +495,7 @@ class TongueDesign:
         # a fit off the plausible range is no warm start (the next one starts from the grid)
         self._last = fit if ok else None
         if met or remaining <= 0:
-            return DesignStep(None, None, "final", met, fit, err, time.perf_counter() - t0, n)
+            return DesignStep(None, None, "final", met, fit, err, time.perf_counter() - t0, n, unb)
         if not ok:
             if self._grid is not None:
                 c = self._grid.choose(*self._cand)
@@ -450,43 +515,45 @@ class TongueDesign:
         if e_w.size == 0:  # no edge at the estimate in any row: bisect instead
             return bisect(fit, "no edge at the estimate")
         s = max(fit.edge_width, fit.f_r_sigma / fit.f_r * float(np.max(e_w)), 1e-3)
-        off = s * np.linspace(-3.0, 3.0, self.n_candidates)
-        if self.quantum_rad is not None:
-            # a noise-free encoder: the informative runs lie in a narrow band just inside
-            # each edge (grown out of the quantisation zone, still near rest); candidates
-            # every 0.0025 within 0.03 of each predicted edge as well
-            off = np.union1d(off, np.linspace(-0.03, 0.03, 25))
-        cw = (e_w[:, None] + off[None, :]).ravel()
-        ca = np.repeat(e_a, off.size)
+        # candidates: +-3 probit widths about each predicted edge, and every 0.0025 within
+        # 0.03 of it (where runs started near rest stay small enough to measure the rest
+        # state's rate); none whose outcome the runs already tell (`known_points`)
+        off = np.union1d(
+            s * np.linspace(-3.0, 3.0, self.n_candidates), np.linspace(-0.03, 0.03, 25)
+        )
+        inside, settled = self._sides(data)
+
+        def fresh(cw, ca):
+            new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap)
+            return (cw[new], ca[new]) if new.any() else (cw, ca)
+
+        cw, ca = fresh((e_w[:, None] + off[None, :]).ravel(), np.repeat(e_a, off.size))
         if self.spread:
-            # the edge with the fewest runs within 3 s of it (the information of a run's
-            # growth rate falls with the runs already made there, which the Bernoulli
-            # information of next_point does not see): its candidates only
+            # the edge with the fewest runs within 3 s of it: its candidates only
             near = np.abs(data.wbar[None, :] - e_w[:, None]) <= 3 * s
             near &= np.isclose(data.abar[None, :], e_a[:, None])
             e = int(np.argmin(near.sum(axis=1)))
-            cw, ca = e_w[e] + off, np.full(off.size, e_a[e])
+            cw, ca = fresh(e_w[e] + off, np.full(off.size, e_a[e]))
         lls = sorted(fit.log_likelihood_by_delay.items(), key=lambda kv: -kv[1])
         if self.evidence == "growth" and len(lls) > 1 and lls[0][1] - lls[1][1] < self.delay_margin:
-            # the delay undecided: the run whose growth rate tells the two likeliest apart,
-            # among candidates within 0.03 of the predicted edges (where runs started near
-            # rest stay small enough to measure the rest state's rate)
-            near = np.linspace(-0.03, 0.03, 25)
-            c = discriminating_point(
-                fit,
-                (e_w[:, None] + near[None, :]).ravel(),
-                np.repeat(e_a, near.size),
-                (lls[0][0], lls[1][0]),
-            )
-            return DesignStep(
-                c["wbar"], c["abar"], "delay", False, fit, err, time.perf_counter() - t0, n
-            )
+            # the delay undecided: the run whose growth rate tells the two likeliest apart
+            # (among the same candidates), unless no candidate separates them by a sigma
+            c = discriminating_point(fit, cw, ca, (lls[0][0], lls[1][0]))
+            if c["separation"] >= 1.0:
+                return DesignStep(
+                    c["wbar"], c["abar"], "delay", False, fit, err, time.perf_counter() - t0, n
+                )
+        se = data.growth_se()[np.isfinite(data.growth_per_s)]
+        se = se[np.isfinite(se) & (se > 0)]
         c = next_point(
             fit,
             cw,
             ca,
             # a noise-free encoder: runs that stay in its quantisation zone tell little
             informative_growth=None if self.quantum_rad is None else QUANTISED_GROWTH_PER_S,
+            growth_se=(float(np.median(se)) if se.size else 2e-3)
+            if self.evidence == "growth"
+            else None,
         )
         return DesignStep(
             c["wbar"], c["abar"], "d-optimal", False, fit, err, time.perf_counter() - t0, n

@@ -16,7 +16,34 @@ from stability.sampled_many import sampled_edges_many, spectral_radius_many
 from .tongue_data import TongueData, TongueFit
 from .tongue_model import GROWTH_MODEL_REL, GROWTH_MODEL_SE, _Model
 
-__all__ = ["discriminating_point", "edge_points", "next_point"]
+__all__ = [
+    "GROWTH_WINDOW_PER_S",
+    "discriminating_point",
+    "edge_points",
+    "growth_window",
+    "next_point",
+]
+
+#: the rest state's growth rates [1/s] of the runs that enter the likelihood by their measured
+#: rate (evidence "growth"): started at phi0 = 0.03 rad and run 45 s, runs of rate above about
+#: 0.01 1/s grew beyond `ident.tongue_model.SATURATED_RAD` (X 0.14-0.44 rad at measured rates
+#: 0.009-0.025 1/s) and count by their label, runs decaying faster than about 0.045 1/s ended
+#: below the classifier's floor ("dual", a label; -0.047 and -0.042 1/s ended undetermined,
+#: -0.049 and -0.065 dual) (sim backend, truths f_r 1.60 / 1.55 Hz, beta 0.60 / 0.35 1/s,
+#: abar 0.25 and 0.4, bench_ident.py --tongue)
+GROWTH_WINDOW_PER_S = (-0.045, 0.01)
+
+
+def growth_window(gth, low=GROWTH_WINDOW_PER_S[0], high=GROWTH_WINDOW_PER_S[1]):
+    """Probability that a run of rest-state rate ``gth`` [1/s] enters by its growth rate.
+
+    Phi((high - gth) / s) Phi((gth - low) / s), s^2 = `GROWTH_MODEL_SE`^2 +
+    (`GROWTH_MODEL_REL` gth)^2 + 0.003^2 (the window's own spread).
+    """
+    from scipy.special import ndtr
+
+    s = np.sqrt(GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2 + 0.003**2)
+    return ndtr((high - gth) / s) * ndtr((gth - low) / s)
 
 
 def edge_points(fit: TongueFit, abar, offsets=(-0.004, -0.002, 0.0, 0.002, 0.004)):
@@ -61,7 +88,13 @@ def edge_points(fit: TongueFit, abar, offsets=(-0.004, -0.002, 0.0, 0.002, 0.004
 
 
 def next_point(
-    fit: TongueFit, wbar, abar, *, lapse: float = 1e-3, informative_growth: float | None = None
+    fit: TongueFit,
+    wbar,
+    abar,
+    *,
+    lapse: float = 1e-3,
+    informative_growth: float | None = None,
+    growth_se: float | None = None,
 ) -> dict:
     """The D-optimal next run among candidates, on the fit's Laplace posterior.
 
@@ -88,6 +121,14 @@ def next_point(
         candidate's information is weighted by Phi((gth - g_c) / s), s^2 =
         `GROWTH_MODEL_SE`^2 + (`GROWTH_MODEL_REL` gth)^2, the probability that
         it grows out of the zone. Default: no weight.
+    growth_se : float, optional
+        The classifier's SE of a run's growth rate [1/s] (evidence
+        "growth"): a run whose rest-state rate gth lies in the window of
+        measured rates (`growth_window`, probability q) is a Gaussian
+        observation of gth, Fisher information grad gth grad gth^T / s^2,
+        s^2 = growth_se^2 + `GROWTH_MODEL_SE`^2 + (`GROWTH_MODEL_REL` gth)^2;
+        the candidate's information is q times that plus (1 - q) times the
+        Bernoulli term (a label). Default: the Bernoulli term only.
 
     Returns
     -------
@@ -147,13 +188,34 @@ def next_point(
         gth = np.log(rho) / fit.dt_s
         sd = np.sqrt(GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2)
         var = var / np.clip(ndtr((gth - informative_growth) / sd), 1e-12, None)
+    info = g[:, :, None] * g[:, None, :] / var[:, None, None]
+    if growth_se is not None:
+        f5 = fit.f_r * np.ones(5)
+        f5[1] += hf * fit.f_r_nominal
+        f5[2] -= hf * fit.f_r_nominal
+        b5 = fit.beta * np.exp(np.array([0.0, 0.0, 0.0, hb, -hb]))
+        rho = spectral_radius_many(
+            w[None, :] * fit.f_r_nominal / f5[:, None],
+            np.broadcast_to(a[None, :] * math.sqrt(fit.a_r_scale), (5, w.size)),
+            fit.beta_nominal,
+            f5[:, None],
+            fit.dt_s,
+            delay_steps=fit.delay_steps,
+            beta_r=b5[:, None],
+        )
+        gth = np.log(rho) / fit.dt_s
+        gg = np.stack(
+            [
+                (gth[1] - gth[2]) / (2 * hf * fit.f_r_nominal),
+                (gth[3] - gth[4]) / (fit.beta * (math.exp(hb) - math.exp(-hb))),
+            ],
+            axis=1,
+        )
+        vg = growth_se**2 + GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth[0]) ** 2
+        q = growth_window(gth[0])[:, None, None]
+        info = q * gg[:, :, None] * gg[:, None, :] / vg[:, None, None] + (1 - q) * info
     _, ld0 = np.linalg.slogdet(P)
-    gains = np.array(
-        [
-            np.linalg.slogdet(P + np.outer(gi, gi) / vi)[1] - ld0
-            for gi, vi in zip(g, var, strict=True)
-        ]
-    )
+    gains = np.linalg.slogdet(P[None, :, :] + info)[1] - ld0
     k = int(np.argmax(gains))
     return {
         "wbar": float(w[k]),
@@ -171,8 +233,10 @@ def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
     state's growth rates g_d = ln(rho(M)) / dt at each candidate
     (`stability.spectral_radius_many`) are compared; the chosen run has the
     largest |g_d1 - g_d2| / sigma, sigma^2 = s0^2 + (c g_d1)^2 + (c g_d2)^2
-    (the growth model's error, `GROWTH_MODEL_SE`, `GROWTH_MODEL_REL`): where a
-    run's measured rate separates the two models most.
+    (the growth model's error, `GROWTH_MODEL_SE`, `GROWTH_MODEL_REL`), times
+    the probability under each delay that the run enters by its rate
+    (`growth_window`: a run that saturates or ends dual tells its label
+    only): where a run's measured rate separates the two models most.
 
     Parameters
     ----------
@@ -185,7 +249,7 @@ def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
     -------
     dict
         ``wbar``, ``abar``, ``index``, ``separation`` (the largest
-        |g_d1 - g_d2| / sigma).
+        weighted |g_d1 - g_d2| / sigma).
     """
     w = np.atleast_1d(np.asarray(wbar, float))
     a = np.atleast_1d(np.asarray(abar, float))
@@ -209,6 +273,7 @@ def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
     sig = np.sqrt(
         GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * g[0]) ** 2 + (GROWTH_MODEL_REL * g[1]) ** 2
     )
-    sep = np.abs(g[0] - g[1]) / sig
+    # only a run that enters by its growth rate under both delays tells them apart by it
+    sep = np.abs(g[0] - g[1]) / sig * growth_window(g[0]) * growth_window(g[1])
     k = int(np.argmax(sep))
     return {"wbar": float(w[k]), "abar": float(a[k]), "index": k, "separation": float(sep[k])}

@@ -1,0 +1,198 @@
+"""The runs of each row of an adaptive campaign: its edges' brackets, the widening of its seeds,
+the points whose outcome is already known.
+
+On a row abar_j the tongue is one interval in wbar (the sampled-data edges
+of `stability.sampled_edges_many`: rho(M) > 1 between wbar_low and
+wbar_high). Given the runs' sides (inside or not, as the likelihood takes
+them, `ident.tongue_model`), each edge of a row is *bracketed* when a settled
+run inside lies next to a settled run outside on that side of the row:
+
+    low edge:   the highest run outside below the lowest run inside,
+    high edge:  the lowest run outside above the highest run inside.
+
+A row whose outermost run on one side is inside has that edge unbracketed:
+the next run of that side lies further out (`widen_point`), by steps that
+grow geometrically (step0 g^k for the k-th widening run of that side),
+clipped to the physically allowed range of wbar (omega_v > 0 and at most the
+edges' search range); a row that reaches the end of the range inside has an
+edge beyond it (said, not guessed).
+
+A run is *settled* when its side is certain: a label of the likelihood
+(dual, runaway, a saturated mixed run) or a growth rate at least ``z`` SE
+from zero (an undetermined run of rate near zero says neither side).
+
+Reference: V. Gintautas and A. W. Hubler, Phys. Rev. E 75, 057201 (2007),
+eqs. (1)-(3) (the tongue of the coupled pendula).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RowEdges", "known_points", "row_edges", "widen_point"]
+
+
+@dataclass(frozen=True)
+class RowEdges:
+    """The brackets of one row's two edges (`row_edges`).
+
+    Attributes
+    ----------
+    abar : float
+        The row's nominal coupling.
+    low, high : (float, float) or None
+        The bracket (w_outside, w_inside) of the low and high edge [nominal
+        wbar]; None when that edge is not bracketed.
+    w_min, w_max : float
+        The row's lowest and highest run (NaN without runs).
+    has_inside : bool
+        A settled run inside exists on the row.
+    """
+
+    abar: float
+    low: tuple | None
+    high: tuple | None
+    w_min: float
+    w_max: float
+    has_inside: bool
+
+    def widths(self) -> list:
+        """Widths of the row's brackets [wbar] (only those that exist)."""
+        return [abs(b[1] - b[0]) for b in (self.low, self.high) if b is not None]
+
+
+def row_edges(wbar, abar, inside, settled, rows) -> list:
+    """The brackets of each row's edges from settled runs (module docstring).
+
+    Parameters
+    ----------
+    wbar, abar : array_like, shape (n,)
+        The runs' nominal points.
+    inside, settled : array_like of bool, shape (n,)
+        Each run's side and whether it is certain.
+    rows : array_like, shape (m,)
+        The rows' nominal couplings.
+
+    Returns
+    -------
+    list of RowEdges, one per row.
+    """
+    w = np.asarray(wbar, float)
+    a = np.asarray(abar, float)
+    ins = np.asarray(inside, bool)
+    ok = np.asarray(settled, bool)
+    out = []
+    for r in np.atleast_1d(np.asarray(rows, float)):
+        on = np.isclose(a, r, rtol=0, atol=1e-9)
+        wr = w[on]
+        w_min = float(wr.min()) if wr.size else math.nan
+        w_max = float(wr.max()) if wr.size else math.nan
+        wi = w[on & ok & ins]
+        wo = w[on & ok & ~ins]
+        if wi.size == 0:
+            out.append(RowEdges(float(r), None, None, w_min, w_max, False))
+            continue
+        below = wo[wo < wi.min()]
+        above = wo[wo > wi.max()]
+        low = (float(below.max()), float(wi.min())) if below.size else None
+        high = (float(above.min()), float(wi.max())) if above.size else None
+        out.append(RowEdges(float(r), low, high, w_min, w_max, True))
+    return out
+
+
+def widen_point(
+    row: RowEdges,
+    side: str,
+    seed_w: float,
+    n_out: int,
+    *,
+    step0=0.05,
+    growth=2.0,
+    w_lo=0.05,
+    w_hi=3.0,
+):
+    """The next run further out on a row whose outermost run of ``side`` is inside.
+
+    Parameters
+    ----------
+    row : RowEdges
+    side : {"low", "high"}
+    seed_w : float
+        The seed run of that side [nominal wbar].
+    n_out : int
+        Runs of the row already beyond the seed on that side (the widening
+        runs made: the k of step0 growth^k).
+    step0, growth : float
+        The first step [wbar] and its growth factor.
+    w_lo, w_hi : float
+        The allowed range of nominal wbar.
+
+    Returns
+    -------
+    float or None
+        The next wbar, or None when the row's outermost run is at the end
+        of the range (the edge lies beyond it).
+    """
+    step = step0 * growth ** max(int(n_out), 0)
+    if side == "low":
+        edge = min(row.w_min, seed_w)
+        if edge <= w_lo * (1 + 1e-9):
+            return None
+        return max(edge - step, w_lo)
+    edge = max(row.w_max, seed_w)
+    if edge >= w_hi * (1 - 1e-9):
+        return None
+    return min(edge + step, w_hi)
+
+
+def known_points(cw, ca, wbar, abar, inside, settled, *, gap=0.002) -> np.ndarray:
+    """Mask of the candidates whose outcome the runs already tell.
+
+    A candidate is known when a run of its row lies within ``gap`` of it in
+    wbar (a repeat), or when it lies between the row's lowest and highest
+    settled runs inside (inside: the tongue is one interval on a row, and
+    deeper inside a run saturates and tells only its label), or beyond the
+    row's outermost settled run outside of a bracket (outside, further from
+    the edge than a run already outside).
+
+    Parameters
+    ----------
+    cw, ca : array_like, shape (c,)
+        The candidates' nominal points.
+    wbar, abar, inside, settled : array_like, shape (n,)
+        The runs (`row_edges`).
+    gap : float
+        The least distance in wbar from a run for a candidate to count as new.
+
+    Returns
+    -------
+    ndarray of bool, shape (c,)
+    """
+    cw = np.atleast_1d(np.asarray(cw, float))
+    ca = np.atleast_1d(np.asarray(ca, float))
+    w = np.asarray(wbar, float)
+    a = np.asarray(abar, float)
+    known = np.zeros(cw.size, bool)
+    if w.size == 0:
+        return known
+    same = np.isclose(ca[:, None], a[None, :], rtol=0, atol=1e-9)
+    known |= np.any(same & (np.abs(cw[:, None] - w[None, :]) < gap), axis=1)
+    for e in row_edges(w, a, inside, settled, np.unique(ca)):
+        on = np.isclose(ca, e.abar, rtol=0, atol=1e-9)
+        if not e.has_inside:
+            continue
+        lo_in = e.low[1] if e.low else None
+        hi_in = e.high[1] if e.high else None
+        ins = np.asarray(inside, bool) & np.asarray(settled, bool)
+        wi = w[np.isclose(a, e.abar, rtol=0, atol=1e-9) & ins]
+        lo_in = wi.min() if lo_in is None else lo_in
+        hi_in = wi.max() if hi_in is None else hi_in
+        known |= on & (cw > lo_in + gap) & (cw < hi_in - gap)
+        if e.low:
+            known |= on & (cw < e.low[0] - gap)
+        if e.high:
+            known |= on & (cw > e.high[0] + gap)
+    return known
