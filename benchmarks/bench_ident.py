@@ -4,6 +4,7 @@
     python benchmarks/bench_ident.py --tongue   # adaptive identification from the tongue
     python benchmarks/bench_ident.py --tongue-step   # the time of one inference step
     python benchmarks/bench_ident.py --tongue --explore-grid   # the grid posterior's design
+    python benchmarks/bench_ident.py --tongue --seed 2 --no-grid   # other noise, no grid run
 
 One damping model, the full fit (preparation, UKF passes, RTS smoother,
 noise re-estimation, cross-checks), best of three after a warm-up:
@@ -107,6 +108,20 @@ def _sim(truth, seed):
     )
 
 
+def _grid_points():
+    """The full grid's runs: every 0.01 in wbar between the design's outer seeds of each row."""
+    from ident import TongueDesign
+
+    design = TongueDesign(0.45, 1.57, 0.035)
+    W, A = [], []
+    for j in range(design.rows.size):
+        lo, _mid, hi = design.seed[3 * j : 3 * j + 3]
+        w = np.arange(lo[0], hi[0] + 1e-9, 0.01)
+        W += list(w)
+        A += [lo[1]] * w.size
+    return W, A
+
+
 def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect") -> None:
     """Adaptive campaigns on the sim backend against the truths; a full grid for the ratio.
 
@@ -130,6 +145,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     )
     rows = []
     traces = []
+    grid_w, grid_a = _grid_points()
     for n, truth in enumerate(TRUTHS):
         design = TongueDesign(
             0.45, 1.57, 0.035, target_sigma_fr=rel_target * truth[0], explore=explore
@@ -159,7 +175,13 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             LoopParameters(), "sim", budget, 45.0, 0.03, 1.0, _sim(truth, 1000 * seed + 97 * n)
         )
         res = adaptive_campaign(spec, chooser, tmp / f"a{n}")
-        fit = fit_tongue(_tongue_data(res.runs), evidence="growth")
+        # the final fit as `identify --adaptive` makes it: every delay, from the design's last fit
+        last = design.last_fit
+        fit = fit_tongue(
+            _tongue_data(res.runs),
+            evidence="growth",
+            start=None if last is None else last.u_by_delay,
+        )
         ef = (fit.f_r / truth[0] - 1) * 100
         zf = (fit.f_r - truth[0]) / fit.f_r_sigma
         # with friction beyond linear, the truth of beta is the equivalent linear damping at
@@ -168,24 +190,34 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
         eb = (fit.beta / b_true - 1) * 100
         zb = (fit.beta - b_true) / fit.beta_sigma
         reached = res.stopped == "targets"
+        unb = res.last_update.get("unbracketed") or []
         rows.append((truth, len(res.runs), reached, ef, zf, eb, zb, fit.delay_steps))
         print(
-            f"{truth} | {len(res.runs)}{'' if reached else ' (budget, not reached)'} | "
+            f"{truth} | {len(res.runs)}{'' if reached else ' (budget, not reached)'}"
+            f" ({len(grid_w)} on the grid: {len(grid_w) / len(res.runs):.1f} x fewer)"
+            + (f" unbracketed {unb}" if unb else "")
+            + " | "
             f"{ef:+.3f} ({zf:+.2f}) | {eb:+.2f} ({zb:+.2f}) against {b_true:.4f} at "
             f"{fit.beta_amplitude_rad or float('nan'):.3f} rad | {fit.delay_steps}"
             f"{' ok' if fit.delay_steps == truth[2] else ' WRONG'} | "
             f"{np.median(times):.2f} / {max(times):.2f}",
             flush=True,
         )
+    runs = [r[1] for r in rows]
+    print(
+        f"runs needed {runs} (median {np.median(runs):g}, most {max(runs)}) against "
+        f"{len(grid_w)} on the full grid: {len(grid_w) / max(runs):.1f} to "
+        f"{len(grid_w) / min(runs):.1f} x fewer (median {len(grid_w) / np.median(runs):.1f}; "
+        f"the aim 10 x: at most {len(grid_w) // 10} runs); all reached the target: "
+        f"{all(r[2] for r in rows)}; f_r within 0.3 % and 3 sigma: "
+        f"{all(abs(r[3]) < 0.3 and abs(r[4]) < 3 for r in rows)}; beta within 20 % and 3 sigma: "
+        f"{all(abs(r[5]) < 20 and abs(r[6]) < 3 for r in rows)}; delays right: "
+        f"{all(r[7] == r[0][2] for r in rows)}",
+        flush=True,
+    )
     # the full grid at step 0.01 in wbar over the same region (the seed's outer runs)
     for n, truth in enumerate(TRUTHS[:grid_truths]):
-        design = TongueDesign(0.45, 1.57, 0.035)
-        W, A = [], []
-        for j in range(design.rows.size):
-            lo, _mid, hi = design.seed[3 * j : 3 * j + 3]
-            w = np.arange(lo[0], hi[0] + 1e-9, 0.01)
-            W += list(w)
-            A += [lo[1]] * w.size
+        W, A = grid_w, grid_a
         from rig import RunSpec, run_experiment
 
         runs = []
@@ -301,7 +333,13 @@ def main() -> None:
         tongue_step()
         return
     if "--tongue" in sys.argv:
-        tongue(explore="grid" if "--explore-grid" in sys.argv else "bisect")
+        seed = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv else 1
+        grid = 0 if "--no-grid" in sys.argv else 1
+        tongue(
+            seed=seed,
+            grid_truths=grid,
+            explore="grid" if "--explore-grid" in sys.argv else "bisect",
+        )
         return
     for label, rec, target in (
         ("15 s at 35 ms", decay(0.035, 15.0), 1.0),

@@ -5,18 +5,24 @@
 that neither ident nor rig imports the other). Its steps:
 
 1. **seed**: per row abar_j, three runs that bracket the tongue whatever the
-   truth within the stated ranges: below the lowest predicted lower edge,
-   in the middle, above the highest upper edge (the nominal sampled edges,
-   `stability.sampled_boundaries`, at every delay 0..delay_max, moved out by
-   the relative range of f_r and a margin);
-2. **bracket**: bisection of the widest bracket of an edge (neighbouring
-   runs of a row on opposite sides) until every edge is bracketed to
-   ``bracket`` in wbar: the likelihood is then well posed;
-3. **d-optimal**: the fit (`fit_tongue`, warm-started from the last one) and
-   `next_point` among candidates about the edges it predicts: the run that
-   maximises ln det(P + I(x)) on (f_r, beta); while the delay is undecided
-   (evidence "growth"), the run whose growth rate tells the two likeliest
-   delays apart (`discriminating_point`) instead.
+   truth within the stated ranges (`ident.tongue_rows.seed_points`);
+2. **widen**: a row whose outermost run of a side is inside gets its next
+   run further out, by steps growing geometrically within wbar 0.05..3
+   (`ident.tongue_rows.widen_point`); an edge beyond that range stays
+   unbracketed, and the targets never count as met (`DesignStep.unbracketed`);
+3. **bracket**: bisection of the widest bracket of settled runs (at the
+   largest gap between the runs inside it) until every edge is bracketed to
+   ``bracket`` in wbar (default 1: once bracketed at all, the fit chooses),
+   and whenever the fit has no defined sigmas;
+4. **d-optimal**: the fit (`fit_tongue`, warm-started from the last one) and
+   `next_point` among candidates about the edges it predicts (none whose
+   outcome the runs already tell, `ident.tongue_rows.known_points`): the
+   run that maximises ln det(P + I(x)) on (f_r, beta), I(x) the expected
+   information of its label and, in the window of rates a run started near
+   rest measures (`ident.tongue_points.growth_window`), of its growth rate;
+   while the delay is undecided (evidence "growth"), the run whose growth
+   rate tells the two likeliest delays apart (`discriminating_point`)
+   instead, unless none separates them by a sigma.
 
 It stops when every edge is bracketed, the delay is decided (its ln L ahead
 of every other delay's by ``delay_margin``) and the fit's sigmas are at or below
@@ -32,14 +38,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stability.sampled_many import sampled_edges_many
-
 from .tongue_data import STATES, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
-from .tongue_model import QUANTISED_GROWTH_PER_S, _by_growth, _evidence_arrays, _saturated, _sides
+from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
 from .tongue_points import discriminating_point, edge_points, next_point
-from .tongue_rows import known_points, row_edges, widen_point
+from .tongue_rows import design_brackets, known_points, run_sides, seed_points
 
 __all__ = ["DesignStep", "TongueDesign"]
 
@@ -128,7 +132,8 @@ class TongueDesign:
         Extra margin of the seed runs beyond the predicted edges [wbar]
         (beta off by half widens or narrows a row by a few hundredths).
     bracket : float
-        Bisect until every edge is bracketed to this [wbar].
+        Bisect until every edge is bracketed to this [wbar] (default 1.0:
+        the fit takes over once every edge is bracketed at all).
     target_sigma_fr, target_sigma_beta : float, optional
         Stop when f_r_sigma [Hz] and beta_sigma [1/s] are at or below these.
     n_candidates : int
@@ -148,6 +153,24 @@ class TongueDesign:
     quantum_rad : float, optional
         The undithered step of the measured angle [rad] (`TongueData`): one
         encoder count on a serial device or a noise-free quantised sim.
+    explore : {"bisect", "grid"}
+        Before the fit: seeds, widening and bisection, or the grid
+        posterior's choice (`ident.tongue_grid`).
+    settled_fr, settled_delay, gain_min : float
+        explore "grid": the grid posterior's relative sigma of f_r and the
+        delay's probability at which the fit takes over, or the least
+        information gain [nats] worth a run of the grid's.
+    spread : bool
+        Candidates only about the predicted edge with the fewest runs within
+        3 probit widths of it (default False: about every edge).
+    widen_step : float
+        The first step outward of a row's widening [wbar] (doubled at each
+        further one).
+    settled_z : float
+        A run entering by its growth rate is settled (counts for a bracket)
+        when its rate is at least this many SE from zero.
+    gap : float
+        Candidates within this [wbar] of a run of their row count as known.
     """
 
     def __init__(
@@ -160,7 +183,7 @@ class TongueDesign:
         delay_max: int = 2,
         f_r_range: float = 0.05,
         margin: float = 0.03,
-        bracket: float = 0.03,
+        bracket: float = 1.0,
         target_sigma_fr: float | None = None,
         target_sigma_beta: float | None = None,
         n_candidates: int = 13,
@@ -210,7 +233,15 @@ class TongueDesign:
         self.fit_options = dict(fit_options or {})
         self.quantum_rad = quantum_rad
         self._last: TongueFit | None = None
-        self.seed = self._seed_points()
+        self.seed = seed_points(
+            self.rows,
+            self.beta_nominal,
+            self.f_r_nominal,
+            self.dt_s,
+            self.delay_max,
+            self.f_r_range,
+            self.margin,
+        )
         self.explore = explore
         self.settled_fr = float(settled_fr)
         self.settled_delay = float(settled_delay)
@@ -243,75 +274,13 @@ class TongueDesign:
         """The last fit with defined sigmas (a warm start for a final fit), or None."""
         return self._last
 
-    def _seed_points(self) -> list:
-        lows, highs = [], []
-        for d in range(self.delay_max + 1):
-            b = sampled_edges_many(
-                self.rows, self.beta_nominal, self.f_r_nominal, self.dt_s, delay_steps=d
-            )
-            lows.append(b.wbar_low[0])
-            highs.append(b.wbar_high[0])
-        lo, hi = np.array(lows), np.array(highs)
-        pts = []
-        for j, a in enumerate(self.rows):
-            if not np.all(np.isfinite(lo[:, j])) or not np.all(np.isfinite(hi[:, j])):
-                raise ValueError(
-                    f"rows: abar = {a:g} is below the nominal tongue's tip at some delay "
-                    f"0..{self.delay_max}; expected rows with two edges"
-                )
-            w_lo = float(np.min(lo[:, j])) * (1 - self.f_r_range) - self.margin
-            w_hi = float(np.max(hi[:, j])) * (1 + self.f_r_range) + self.margin
-            mid = 0.5 * float(lo[0, j] + hi[0, j])
-            pts += [(w_lo, float(a)), (mid, float(a)), (w_hi, float(a))]
-        return pts
-
     def _sides(self, data: TongueData):
-        """Each run's side (as the likelihood takes it) and whether it is settled.
-
-        Settled: a label, or a growth rate at least ``settled_z`` SE from zero.
-        """
-        inside = _sides(data, self.evidence)
-        st, g, se, x = _evidence_arrays(data, None, self.evidence)
-        by_g = _by_growth(st, g, se, self.evidence, x, _saturated(data)) | (st == "undetermined")
-        sure = np.abs(np.nan_to_num(g)) >= self.settled_z * np.nan_to_num(se, nan=np.inf)
-        return inside, ~by_g | sure
+        """Each run's side and whether it is settled (`ident.tongue_rows.run_sides`)."""
+        return run_sides(data, self.evidence, self.settled_z)
 
     def _brackets(self, data: TongueData):
-        """The rows' brackets, their unbracketed edges and a widening run (`ident.tongue_rows`).
-
-        Returns (br, unbracketed, widen): br a list of (w_a, w_b, abar, True,
-        width) per bracketed edge, (w_a, w_b) the largest gap between runs
-        within its bracket of settled runs and width the bracket's; a row with
-        no settled run inside gives its widest gap (w_a, w_b, abar, False,
-        gap). unbracketed lists (abar, side); widen is the first row's run
-        further out (wbar, abar), or None.
-        """
-        inside, settled = self._sides(data)
-        out, unb, widen = [], [], None
-        for j, r in enumerate(row_edges(data.wbar, data.abar, inside, settled, self.rows)):
-            wr = np.sort(data.wbar[np.isclose(data.abar, r.abar, rtol=0, atol=1e-9)])
-            if not r.has_inside:
-                unb += [(r.abar, "low"), (r.abar, "high")]
-                if wr.size >= 2:
-                    k = int(np.argmax(np.diff(wr)))
-                    out.append((float(wr[k]), float(wr[k + 1]), r.abar, False, 0.0))
-                continue
-            for side, b in (("low", r.low), ("high", r.high)):
-                if b is None:
-                    unb.append((r.abar, side))
-                    seed_w = self.seed[3 * j + (0 if side == "low" else 2)][0]
-                    beyond = wr < seed_w - 1e-9 if side == "low" else wr > seed_w + 1e-9
-                    p = widen_point(
-                        r, side, seed_w, int(beyond.sum()), step0=self.widen_step, w_hi=3.0
-                    )
-                    if widen is None and p is not None:
-                        widen = (p, r.abar)
-                    continue
-                lo, hi = sorted(b)
-                inner = wr[(wr >= lo - 1e-12) & (wr <= hi + 1e-12)]
-                k = int(np.argmax(np.diff(inner)))
-                out.append((float(inner[k]), float(inner[k + 1]), r.abar, True, hi - lo))
-        return out, unb, widen
+        """(br, unbracketed, widen) of the runs (`ident.tongue_rows.design_brackets`)."""
+        return design_brackets(data, self.rows, self.seed, *self._sides(data), self.widen_step)
 
     def step(
         self, wbar, abar, state, growth_per_s=None, growth_se_per_s=None, remaining=1, X_rad=None
@@ -370,33 +339,16 @@ class TongueDesign:
         wide = [b for b in br if b[4] > self.bracket or not b[3]]
         complete = not wide and not unb
 
+        def done(w_, a_, phase, fit, err, stop=False):
+            return DesignStep(w_, a_, phase, stop, fit, err, time.perf_counter() - t0, n, unb)
+
         def bisect(fit, err):
             b = max(wide or br, key=lambda b: (not b[3], b[4], b[1] - b[0]))
-            return DesignStep(
-                0.5 * (b[0] + b[1]),
-                b[2],
-                "bracket",
-                False,
-                fit,
-                err,
-                time.perf_counter() - t0,
-                n,
-                unb,
-            )
+            return done(0.5 * (b[0] + b[1]), b[2], "bracket", fit, err)
 
         if self._grid is None and widen is not None and remaining > 0:
             # a row's outermost run of one side is inside: the next one further out
-            return DesignStep(
-                widen[0],
-                widen[1],
-                "widen",
-                False,
-                None,
-                "an edge not yet bracketed",
-                time.perf_counter() - t0,
-                n,
-                unb,
-            )
+            return done(*widen, "widen", None, "an edge not yet bracketed")
 
         grid_start = None
         if self._grid is not None and data is not None:
@@ -495,7 +447,7 @@ class TongueDesign:
         # a fit off the plausible range is no warm start (the next one starts from the grid)
         self._last = fit if ok else None
         if met or remaining <= 0:
-            return DesignStep(None, None, "final", met, fit, err, time.perf_counter() - t0, n, unb)
+            return done(None, None, "final", fit, err, met)
         if not ok:
             if self._grid is not None:
                 c = self._grid.choose(*self._cand)
@@ -540,9 +492,7 @@ class TongueDesign:
             # (among the same candidates), unless no candidate separates them by a sigma
             c = discriminating_point(fit, cw, ca, (lls[0][0], lls[1][0]))
             if c["separation"] >= 1.0:
-                return DesignStep(
-                    c["wbar"], c["abar"], "delay", False, fit, err, time.perf_counter() - t0, n
-                )
+                return done(c["wbar"], c["abar"], "delay", fit, err)
         se = data.growth_se()[np.isfinite(data.growth_per_s)]
         se = se[np.isfinite(se) & (se > 0)]
         c = next_point(
@@ -555,6 +505,4 @@ class TongueDesign:
             if self.evidence == "growth"
             else None,
         )
-        return DesignStep(
-            c["wbar"], c["abar"], "d-optimal", False, fit, err, time.perf_counter() - t0, n
-        )
+        return done(c["wbar"], c["abar"], "d-optimal", fit, err)

@@ -32,7 +32,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RowEdges", "known_points", "row_edges", "widen_point"]
+from stability.sampled_many import sampled_edges_many
+
+from .tongue_data import TongueData
+from .tongue_model import _by_growth, _evidence_arrays, _saturated, _sides
+
+__all__ = [
+    "RowEdges",
+    "design_brackets",
+    "known_points",
+    "row_edges",
+    "run_sides",
+    "seed_points",
+    "widen_point",
+]
 
 
 @dataclass(frozen=True)
@@ -196,3 +209,113 @@ def known_points(cw, ca, wbar, abar, inside, settled, *, gap=0.002) -> np.ndarra
         if e.high:
             known |= on & (cw > e.high[0] + gap)
     return known
+
+
+def run_sides(data: TongueData, evidence: str, z: float = 2.0):
+    """Each run's side (as the likelihood takes it) and whether it is settled.
+
+    Parameters
+    ----------
+    data : TongueData
+    evidence : {"labels", "growth"}
+        As in `ident.fit_tongue`.
+    z : float
+        A run that enters by its growth rate (or an undetermined one) is
+        settled when its rate is at least z SE from zero; a label always is.
+
+    Returns
+    -------
+    inside, settled : ndarray of bool, shape (n,)
+    """
+    inside = _sides(data, evidence)
+    st, g, se, x = _evidence_arrays(data, None, evidence)
+    by_g = _by_growth(st, g, se, evidence, x, _saturated(data)) | (st == "undetermined")
+    sure = np.abs(np.nan_to_num(g)) >= z * np.nan_to_num(se, nan=np.inf)
+    return inside, ~by_g | sure
+
+
+def design_brackets(data: TongueData, rows, seed, inside, settled, widen_step=0.05):
+    """The rows' brackets, their unbracketed edges and a widening run.
+
+    Parameters
+    ----------
+    data : TongueData
+    rows : ndarray, shape (m,)
+        The design's rows.
+    seed : list of (wbar, abar)
+        Its seed runs, three a row (low, middle, high).
+    inside, settled : ndarray of bool
+        `run_sides` of the runs.
+    widen_step : float
+        `widen_point`'s first step [wbar].
+
+    Returns
+    -------
+    br : list of (w_a, w_b, abar, bracketed, width)
+        Per bracketed edge the largest gap (w_a, w_b) between runs within its
+        bracket of settled runs and the bracket's width; a row with no
+        settled run inside gives its widest gap (bracketed False, width 0).
+    unbracketed : list of (abar, side)
+    widen : (wbar, abar) or None
+        The first row's run further out, when one is needed and allowed.
+    """
+    out, unb, widen = [], [], None
+    for j, r in enumerate(row_edges(data.wbar, data.abar, inside, settled, rows)):
+        wr = np.sort(data.wbar[np.isclose(data.abar, r.abar, rtol=0, atol=1e-9)])
+        if not r.has_inside:
+            unb += [(r.abar, "low"), (r.abar, "high")]
+            if wr.size >= 2:
+                k = int(np.argmax(np.diff(wr)))
+                out.append((float(wr[k]), float(wr[k + 1]), r.abar, False, 0.0))
+            continue
+        for side, b in (("low", r.low), ("high", r.high)):
+            if b is None:
+                unb.append((r.abar, side))
+                seed_w = seed[3 * j + (0 if side == "low" else 2)][0]
+                beyond = wr < seed_w - 1e-9 if side == "low" else wr > seed_w + 1e-9
+                p = widen_point(r, side, seed_w, int(beyond.sum()), step0=widen_step, w_hi=3.0)
+                if widen is None and p is not None:
+                    widen = (p, r.abar)
+                continue
+            lo, hi = sorted(b)
+            inner = wr[(wr >= lo - 1e-12) & (wr <= hi + 1e-12)]
+            k = int(np.argmax(np.diff(inner)))
+            out.append((float(inner[k]), float(inner[k + 1]), r.abar, True, hi - lo))
+    return out, unb, widen
+
+
+def seed_points(rows, beta_nominal, f_r_nominal, dt_s, delay_max, f_r_range, margin) -> list:
+    """Three seed runs a row that bracket the tongue whatever the truth within the ranges.
+
+    Below the lowest predicted lower edge, in the middle, above the highest
+    upper edge: the nominal sampled edges (`stability.sampled_edges_many`) at
+    every delay 0..delay_max, moved out by the relative range of f_r and the
+    margin [wbar].
+
+    Returns
+    -------
+    list of (wbar, abar), three a row (low, middle, high).
+
+    Raises
+    ------
+    ValueError
+        A row below the nominal tongue's tip at some delay.
+    """
+    lows, highs = [], []
+    for d in range(int(delay_max) + 1):
+        b = sampled_edges_many(rows, beta_nominal, f_r_nominal, dt_s, delay_steps=d)
+        lows.append(b.wbar_low[0])
+        highs.append(b.wbar_high[0])
+    lo, hi = np.array(lows), np.array(highs)
+    pts = []
+    for j, a in enumerate(rows):
+        if not np.all(np.isfinite(lo[:, j])) or not np.all(np.isfinite(hi[:, j])):
+            raise ValueError(
+                f"rows: abar = {a:g} is below the nominal tongue's tip at some delay "
+                f"0..{int(delay_max)}; expected rows with two edges"
+            )
+        w_lo = float(np.min(lo[:, j])) * (1 - f_r_range) - margin
+        w_hi = float(np.max(hi[:, j])) * (1 + f_r_range) + margin
+        mid = 0.5 * float(lo[0, j] + hi[0, j])
+        pts += [(w_lo, float(a)), (mid, float(a)), (w_hi, float(a))]
+    return pts

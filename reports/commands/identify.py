@@ -346,12 +346,21 @@ def run(args) -> int:
                 f"the runs with {(prior['beta'], prior['f_r'], prior['dt'])}; expected the same "
                 "nominal parameters"
             )
-    runs_made, folder, stopped, last = 0, None, None, None
+    runs_made, folder, stopped, last, unbracketed = 0, None, None, None, None
     sources = list(args.campaign or [])
     if args.adaptive:
         res, folder, design = _adaptive(args, dmax, evidence, prior)
         last = design.last_fit
         runs_made, stopped = res.runs_made, res.stopped
+        unbracketed = list(res.last_update.get("unbracketed") or [])
+        if unbracketed:
+            print(
+                "interreality: warning: the budget ended with edges no pair of settled runs "
+                "brackets (abar, side): "
+                + ", ".join(f"({a:g}, {e})" for a, e in unbracketed)
+                + "; the estimate rests on the other edges",
+                file=sys.stderr,
+            )
         r = read_runs(sources + [str(folder)])
     else:
         r = prior
@@ -393,6 +402,7 @@ def run(args) -> int:
         "sources": {"campaigns": sources, "adaptive": None if folder is None else str(folder)},
         "runs_made": runs_made,
         "stopped": stopped,
+        "unbracketed": unbracketed,
         "decay_calibration": dec,
         "agreement_sigmas": agree,
         "response": r_d,
