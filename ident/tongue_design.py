@@ -10,24 +10,21 @@ that neither ident nor rig imports the other). Its steps:
    run further out, by steps growing geometrically within wbar 0.05..3
    (`ident.tongue_rows.widen_point`); an edge beyond that range stays
    unbracketed, and the targets never count as met (`DesignStep.unbracketed`);
-3. **bracket**: bisection of the widest bracket of settled runs (at the
-   largest gap between the runs inside it) until every edge is bracketed to
-   ``bracket`` in wbar (default 1: once bracketed at all, the fit chooses),
-   and whenever the fit has no defined sigmas;
-4. **d-optimal**: the fit (`fit_tongue`, warm-started from the last one) and
-   `next_point` among candidates about the edges it predicts (none whose
-   outcome the runs already tell, `ident.tongue_rows.known_points`): the
-   run that maximises ln det(P + I(x)) on (f_r, beta), I(x) the expected
-   information of its label and, in the window of rates a run started near
-   rest measures (`ident.tongue_points.growth_window`), of its growth rate;
-   while the delay is undecided (evidence "growth"), the run whose growth
-   rate tells the two likeliest delays apart (`discriminating_point`)
-   instead, unless none separates them by a sigma.
+3. **bracket**: bisection of the widest bracket of settled runs until every
+   edge is bracketed to ``bracket`` in wbar (default 1: once bracketed at
+   all, the fit chooses), and whenever the fit has no defined sigmas;
+4. **d-optimal**: the fit (`fit_tongue`, warm-started) and `next_point` among
+   candidates about its predicted edges, none whose outcome the runs tell
+   (`ident.tongue_rows.known_points`): the run maximising ln det(P + I(x))
+   on (f_r, beta), I(x) the information of its label and, in the window of
+   rates a run from near rest measures, of its rate; while the delay is
+   undecided, the run whose rate tells the two likeliest delays apart
+   (`discriminating_point`), unless none separates them by a sigma.
 
-It stops when every edge is bracketed, the delay is decided (its ln L ahead
-of every other delay's by ``delay_margin``) and the fit's sigmas are at or below
-the targets (each target given; with none, only the budget stops the
-campaign). No fit is made before the edges are bracketed.
+It stops when every edge is bracketed and has a run near it that entered
+by its rate (`ident.tongue_rows.edges_measured`), the delay is decided (its
+ln L ahead of every other's by ``delay_margin``) and the sigmas are at or
+below the targets (with none, only the budget stops it).
 """
 
 from __future__ import annotations
@@ -43,7 +40,7 @@ from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
 from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
 from .tongue_points import discriminating_point, edge_points, next_point
-from .tongue_rows import design_brackets, known_points, run_sides, seed_points
+from .tongue_rows import design_brackets, edges_measured, known_points, run_sides, seed_points
 
 __all__ = ["DesignStep", "TongueDesign"]
 
@@ -162,15 +159,15 @@ class TongueDesign:
         information gain [nats] worth a run of the grid's.
     spread : bool
         Candidates only about the predicted edge with the fewest runs within
-        3 probit widths of it (default False: about every edge).
+        3 probit widths of it (False: about every edge).
     widen_step : float
-        The first step outward of a row's widening [wbar] (doubled at each
-        further one).
+        The first step outward of a row's widening [wbar] (then doubled).
     settled_z : float
-        A run entering by its growth rate is settled (counts for a bracket)
-        when its rate is at least this many SE from zero.
+        A run entering by its rate is settled when it is this many SE from 0.
     gap : float
         Candidates within this [wbar] of a run of their row count as known.
+    measured_edges : bool
+        Stop only when every edge has a run near it that entered by its rate.
     """
 
     def __init__(
@@ -196,10 +193,11 @@ class TongueDesign:
         settled_fr: float = 0.004,
         settled_delay: float = 0.95,
         gain_min: float = 0.05,
-        spread: bool = False,
+        spread: bool = True,
         widen_step: float = 0.05,
         settled_z: float = 2.0,
         gap: float = 0.002,
+        measured_edges: bool = True,
     ):
         if explore not in ("grid", "bisect"):
             raise ValueError(f"explore: expected 'grid' or 'bisect', found {explore!r}")
@@ -250,6 +248,7 @@ class TongueDesign:
         self.widen_step = float(widen_step)
         self.settled_z = float(settled_z)
         self.gap = float(gap)
+        self.measured_edges = bool(measured_edges)
         self._grid = None
         if explore == "grid":
             self._grid = GridPosterior(
@@ -430,6 +429,12 @@ class TongueDesign:
                 and complete
                 and not unb
                 and decisive
+                and (
+                    not self.measured_edges
+                    or edges_measured(
+                        *edge_points(fit, self.rows, offsets=(0.0,)), data, self.evidence
+                    )
+                )
                 and bool(targets)
                 and (self.target_sigma_fr is None or fit.f_r_sigma <= self.target_sigma_fr)
                 and (self.target_sigma_beta is None or fit.beta_sigma <= self.target_sigma_beta)
@@ -448,7 +453,13 @@ class TongueDesign:
         self._last = fit if ok else None
         if met or remaining <= 0:
             return done(None, None, "final", fit, err, met)
-        if not ok:
+        # a fit not converged (the profile's sigmas) still chooses; it only may not stop
+        usable = ok or (
+            fit is not None
+            and np.all(np.isfinite(np.asarray(fit.covariance)[:2, :2]))
+            and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
+        )
+        if not usable:
             if self._grid is not None:
                 c = self._grid.choose(*self._cand)
                 return DesignStep(
@@ -475,17 +486,18 @@ class TongueDesign:
         )
         inside, settled = self._sides(data)
 
-        def fresh(cw, ca):
-            new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap)
-            return (cw[new], ca[new]) if new.any() else (cw, ca)
-
-        cw, ca = fresh((e_w[:, None] + off[None, :]).ravel(), np.repeat(e_a, off.size))
-        if self.spread:
-            # the edge with the fewest runs within 3 s of it: its candidates only
+        cw, ca = (e_w[:, None] + off[None, :]).ravel(), np.repeat(e_a, off.size)
+        new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap)
+        if not new.any():  # every outcome told by the runs: only no repeat
+            new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, self.gap, False)
+        if self.spread and new.any():
+            # the edge with the fewest runs within 3 s of it (among those with new candidates)
             near = np.abs(data.wbar[None, :] - e_w[:, None]) <= 3 * s
             near &= np.isclose(data.abar[None, :], e_a[:, None])
-            e = int(np.argmin(near.sum(axis=1)))
-            cw, ca = fresh(e_w[e] + off, np.full(off.size, e_a[e]))
+            edge = np.repeat(np.arange(e_w.size), off.size)
+            count = np.where(np.bincount(edge[new], minlength=e_w.size) > 0, near.sum(1), np.inf)
+            new &= edge == int(np.argmin(count))
+        cw, ca = (cw[new], ca[new]) if new.any() else (cw, ca)
         lls = sorted(fit.log_likelihood_by_delay.items(), key=lambda kv: -kv[1])
         if self.evidence == "growth" and len(lls) > 1 and lls[0][1] - lls[1][1] < self.delay_margin:
             # the delay undecided: the run whose growth rate tells the two likeliest apart

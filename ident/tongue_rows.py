@@ -40,6 +40,7 @@ from .tongue_model import _by_growth, _evidence_arrays, _saturated, _sides
 __all__ = [
     "RowEdges",
     "design_brackets",
+    "edges_measured",
     "known_points",
     "row_edges",
     "run_sides",
@@ -161,7 +162,7 @@ def widen_point(
     return min(edge + step, w_hi)
 
 
-def known_points(cw, ca, wbar, abar, inside, settled, *, gap=0.002) -> np.ndarray:
+def known_points(cw, ca, wbar, abar, inside, settled, gap=0.002, intervals=True) -> np.ndarray:
     """Mask of the candidates whose outcome the runs already tell.
 
     A candidate is known when a run of its row lies within ``gap`` of it in
@@ -179,6 +180,8 @@ def known_points(cw, ca, wbar, abar, inside, settled, *, gap=0.002) -> np.ndarra
         The runs (`row_edges`).
     gap : float
         The least distance in wbar from a run for a candidate to count as new.
+    intervals : bool
+        Apply the interval rules too (False: repeats only).
 
     Returns
     -------
@@ -193,6 +196,8 @@ def known_points(cw, ca, wbar, abar, inside, settled, *, gap=0.002) -> np.ndarra
         return known
     same = np.isclose(ca[:, None], a[None, :], rtol=0, atol=1e-9)
     known |= np.any(same & (np.abs(cw[:, None] - w[None, :]) < gap), axis=1)
+    if not intervals:
+        return known
     for e in row_edges(w, a, inside, settled, np.unique(ca)):
         on = np.isclose(ca, e.abar, rtol=0, atol=1e-9)
         if not e.has_inside:
@@ -319,3 +324,28 @@ def seed_points(rows, beta_nominal, f_r_nominal, dt_s, delay_max, f_r_range, mar
         mid = 0.5 * float(lo[0, j] + hi[0, j])
         pts += [(w_lo, float(a)), (mid, float(a)), (w_hi, float(a))]
     return pts
+
+
+def edges_measured(edge_w, edge_a, data: TongueData, evidence: str, near: float = 0.03) -> bool:
+    """Every edge has a run within ``near`` [wbar] of it on its row that entered by its rate.
+
+    Parameters
+    ----------
+    edge_w, edge_a : ndarray, shape (e,)
+        The predicted edges on the nominal axes (`ident.tongue_points.edge_points`).
+    data : TongueData
+    evidence : {"labels", "growth"}
+        With "labels" no run enters by its rate: always True.
+    near : float
+
+    Returns
+    -------
+    bool
+    """
+    if evidence != "growth":
+        return True
+    st, g, se, x = _evidence_arrays(data, None, evidence)
+    by_g = _by_growth(st, g, se, evidence, x, _saturated(data))
+    close = np.abs(data.wbar[None, :] - np.asarray(edge_w)[:, None]) <= near
+    close &= np.isclose(data.abar[None, :], np.asarray(edge_a)[:, None]) & by_g[None, :]
+    return bool(close.any(axis=1).all())

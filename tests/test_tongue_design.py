@@ -140,14 +140,16 @@ def _check(d, truth, runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("truth", [(1.60, 0.60, 1), (1.59, 0.30, 2)])
-def test_adaptive_campaign_recovers_the_truth_and_brackets_every_edge(capsys, tmp_path, truth):
+@pytest.mark.parametrize("truth, seed", [((1.60, 0.60, 1), 1000), ((1.59, 0.30, 2), 1388)])
+def test_adaptive_campaign_recovers_the_truth_and_brackets_every_edge(
+    capsys, tmp_path, truth, seed
+):
     # delay 1 (bench_ident.py's truth 1) and the case whose upper edges lie beyond the seeds
-    # (truth 5: beta 0.30 1/s, delay 2, f_r 1.59 Hz): 13-21 runs measured (bench_ident.py
-    # --tongue), budget 30
+    # (truth 5: beta 0.30 1/s, delay 2, f_r 1.59 Hz), with bench_ident.py --tongue's noise
+    # seeds (1000 + 97 n for truth n): 13 and 17 runs there, budget 30
     from rig import read_adaptive
 
-    code, so, se = cli(capsys, *_campaign(truth, tmp_path / "c", 30, 5))
+    code, so, se = cli(capsys, *_campaign(truth, tmp_path / "c", 30, seed))
     assert code == 0, se
     d = json.loads(so)
     _check(d, truth, read_adaptive(tmp_path / "c").runs)
@@ -163,7 +165,9 @@ def test_design_campaign_resumed_after_sigkill_goes_on_to_its_target(capsys, tmp
 
     truth, out = (1.59, 0.30, 2), tmp_path / "c"
     proc = subprocess.Popen(
-        cli_argv(*_campaign(truth, out, 30, 7)), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        cli_argv(*_campaign(truth, out, 30, 1388)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
     )
     journal = out / "journal.jsonl"
     t = time.time()
@@ -176,7 +180,7 @@ def test_design_campaign_resumed_after_sigkill_goes_on_to_its_target(capsys, tmp
     proc.wait(10)
     before = read_adaptive(out)
     assert before.stop is None and 6 <= len(before.runs) <= 8
-    code, so, se = cli(capsys, *_campaign(truth, out, 30, 7), "--resume")
+    code, so, se = cli(capsys, *_campaign(truth, out, 30, 1388), "--resume")
     assert code == 0, se
     d = json.loads(so)
     runs = read_adaptive(out).runs
