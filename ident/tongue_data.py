@@ -18,7 +18,7 @@ import numpy as np
 
 from stability.states import STATES
 
-__all__ = ["TongueData", "TongueFit", "undithered_quantum"]
+__all__ = ["GROWTH_SE_SCALE", "NOISE_ZONE_SIGMAS", "TongueData", "TongueFit", "undithered_quantum"]
 
 #: parameter names of the internal vector u
 _NAMES = ("f_r_rel", "ln_beta_rel", "ln_a_r_scale", "ln_edge_width")
@@ -29,6 +29,27 @@ _W_MIN, _W_MAX = 1e-4, 0.5
 #: blocks of the classifier's growth fit (`rig.ClassifierConfig.fit_blocks`, blocks of
 #: max(1 s, 1.5 / f_r) as `ClassifierConfig.for_loop` sets them)
 GROWTH_FIT_BLOCKS = 10
+
+#: the noise zone's limit in standard deviations of the measurement noise (`TongueData.noise_limit`):
+#: a run that decayed into its noise measures the noise's envelope, not the rest state's rate. Sim
+#: backend, noise 2e-3 rad, 4096 counts, abar 0.4, 32 seeds at each point from phi0 = 0.03 rad (f_r
+#: 1.55 Hz, beta 0.35 1/s, delay 0): outside the lower edge, where the rest state decays at 0.08-0.27
+#: 1/s, runs ended at X 0.006-0.011 rad with rates of -0.03 to +0.02 1/s (mixed, undetermined or
+#: dual), and one of them moved a fit of f_r by -2 % (-5.3 sigma); outside the upper edge runs of X
+#: 0.014 rad measured 33-51 % of ln(rho(M)) / dt, of X 0.017 rad 74 %. A limit of 10 sigma also
+#: took runs at the edges themselves (X 0.018 rad at 1.60 Hz, 0.60 1/s, delay 1), the most
+#: informative ones, and the delay came out wrong in 6 of 32 fits: 6 sigma (0.012 rad) is kept
+NOISE_ZONE_SIGMAS = 6.0
+
+#: the scatter of a growth rate over the classifier's SE (`TongueData.growth_se`): the SE is the
+#: least-squares slope's over the last blocks, as if their log amplitudes scattered independently;
+#: near an edge the loop's own noise-driven envelope wanders slowly and the blocks' residuals are
+#: correlated. Sim backend, noise 2e-3 rad, 4096 counts, phi0 = 0.03 rad, 32 seeds at each point
+#: within 0.03 of the edges: the standard deviation of g over the root mean square SE was 1.24-1.35
+#: at the upper edge of abar 0.4 (f_r 1.55 Hz, beta 0.35 1/s, delay 0) and 1.06-1.37 on both rows
+#: (f_r 1.60 Hz, beta 0.60 1/s, delay 1; pooled 1.29), 2.1 at the lower edge of abar 0.4 where it is
+#: crossed (its small limit cycles, `ident.tongue_model.SATURATED_RAD`)
+GROWTH_SE_SCALE = 1.3
 
 
 def undithered_quantum(counts_per_rev, noise_rad: float = 0.0) -> float | None:
@@ -87,6 +108,11 @@ class TongueData:
         quantisation zone (`quantisation_limit`) are taken as outside, and
         every growth rate's SE has the floor of its quantised envelope
         (`growth_se`); see `ident.tongue_model`.
+    noise_rad : float, optional
+        Standard deviation of the measurement noise of the angle [rad]
+        (None: unknown, taken as none). With it, mixed and undetermined runs
+        whose X lies in the noise zone (`noise_limit`) are taken as decayed
+        into the noise (`in_noise`).
     """
 
     wbar: np.ndarray
@@ -101,6 +127,7 @@ class TongueData:
     a_r: float | None = None
     X_rad: np.ndarray | None = None
     quantum_rad: float | None = None
+    noise_rad: float | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -141,6 +168,11 @@ class TongueData:
             if not (isinstance(q, (int, float)) and math.isfinite(q) and 0 < q < 1):
                 raise ValueError(f"quantum_rad: expected a number in (0, 1) rad, found {q!r}")
             set_(self, "quantum_rad", float(q))
+        n_ = self.noise_rad
+        if n_ is not None:
+            if not (isinstance(n_, (int, float)) and math.isfinite(n_) and 0 <= n_ < 1):
+                raise ValueError(f"noise_rad: expected a number in [0, 1) rad, found {n_!r}")
+            set_(self, "noise_rad", float(n_))
 
     def quantisation_limit(self) -> float:
         """The amplitude below which the loop sees its quantiser more than the swing [rad].
@@ -163,6 +195,25 @@ class TongueData:
             return 0.0
         return q / (2.0 * math.pi * self.f_r_nominal * self.dt_s) ** 2
 
+    def noise_limit(self) -> float:
+        """The amplitude below which a run's envelope is its measurement noise's [rad].
+
+        The classifier's envelope is half the peak-to-peak of the samples in
+        blocks of about a second; with noise of standard deviation sigma it
+        is about A + 2 sigma for a swing of amplitude A (the extremes of 29
+        normal samples), and the slope of its logarithm is the swing's rate
+        times A / (A + 2 sigma) or less: a run that decayed to a few sigma
+        measures the noise, a rate near 0. The limit is
+        `NOISE_ZONE_SIGMAS` sigma (0.012 rad for the sim backend's 2e-3 rad;
+        runs started near rest, phi0 = 0.03 rad, begin above it); 0 without
+        noise.
+        """
+        return NOISE_ZONE_SIGMAS * float(self.noise_rad or 0.0)
+
+    def _moving_below(self, limit: float) -> np.ndarray:
+        moving = np.isin(self.state, ("mixed", "undetermined"))
+        return moving & (np.nan_to_num(self.X_rad, nan=np.inf) < limit)
+
     def quantised(self) -> np.ndarray:
         """Mask of the mixed and undetermined runs whose X lies in the quantisation zone.
 
@@ -171,11 +222,24 @@ class TongueData:
         they count as outside the tongue (the rest state holds to within
         the encoder's resolution), as a dual run does.
         """
-        moving = np.isin(self.state, ("mixed", "undetermined"))
-        return moving & (np.nan_to_num(self.X_rad, nan=np.inf) < self.quantisation_limit())
+        return self._moving_below(self.quantisation_limit())
+
+    def in_noise(self) -> np.ndarray:
+        """Mask of the mixed and undetermined runs whose X lies in the noise zone (not quantised).
+
+        Runs started above the zone (phi0 above `noise_limit`) that end in
+        it have decayed: they count as outside the tongue, censored (their
+        rest state's growth rate below 0, `ident.tongue_model`), whatever
+        the rate of the noise's envelope they measured.
+        """
+        return self._moving_below(self.noise_limit()) & ~self.quantised()
+
+    def zoned(self) -> np.ndarray:
+        """Runs of the quantisation zone or of the noise zone (`quantised` | `in_noise`)."""
+        return self._moving_below(max(self.quantisation_limit(), self.noise_limit()))
 
     def growth_se(self) -> np.ndarray:
-        """Growth rates' SEs with the floor of a quantised envelope [1/s].
+        """Growth rates' standard errors as the likelihood takes them [1/s].
 
         The classifier's envelope is half the peak-to-peak of the samples in
         blocks of about a second; with both extremes rounded to a step q
@@ -188,31 +252,32 @@ class TongueData:
         with X for the amplitude, n = `GROWTH_FIT_BLOCKS` blocks of T =
         max(1 s, 1.5 / f_r_nominal) (S_tt = 82.5 s^2 at 1.57 Hz). A quantised
         envelope that stayed on one count has a least-squares SE of 0: its SE
-        is se_q, not 0. Returned: sqrt(se^2 + se_q^2) (se itself without a
-        quantum).
+        is se_q, not 0. Returned: sqrt((k se)^2 + se_q^2) (k se without a
+        quantum), k = `GROWTH_SE_SCALE` the scatter of growth rates near an
+        edge over the classifier's SE.
         """
         q = self.quantum_rad
         se = self.growth_se_per_s
         if q is None:
-            return se
+            return GROWTH_SE_SCALE * se
         x = np.where(np.isfinite(self.X_rad) & (self.X_rad > 0), self.X_rad, np.nan)
         n, t = GROWTH_FIT_BLOCKS, max(1.0, 1.5 / self.f_r_nominal)
         se_q = q / (math.sqrt(24.0) * x * math.sqrt(n * (n * n - 1) * t * t / 12.0))
-        out = np.sqrt(se * se + np.nan_to_num(se_q) ** 2)
+        out = np.sqrt((GROWTH_SE_SCALE * se) ** 2 + np.nan_to_num(se_q) ** 2)
         # a run with no growth rate stays without one
         return np.where(np.isfinite(self.growth_per_s) & np.isfinite(se), out, se)
 
     def usable(self) -> np.ndarray:
         """Mask of the runs that enter the likelihood (undetermined ones need g and its SE > 0).
 
-        A run of the quantisation zone (`quantised`) enters by its side
-        (outside) whatever its growth rate.
+        A run of the quantisation zone (`quantised`) or of the noise zone
+        (`in_noise`) enters by its side (outside) whatever its growth rate.
         """
         und = self.state == "undetermined"
         se = self.growth_se()
         ok_g = np.isfinite(self.growth_per_s) & np.isfinite(se)
         ok_g &= se > 0
-        return ~und | ok_g | self.quantised()
+        return ~und | ok_g | self.zoned()
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from stability.tongue import TongueBoundary
 
 from .tongue_data import _W_MAX, TongueData
 
-__all__ = ["QUANTISED_GROWTH_PER_S", "SATURATED_RAD", "tongue_log_likelihood"]
+__all__ = ["NOISE_GROWTH_PER_S", "QUANTISED_GROWTH_PER_S", "SATURATED_RAD", "tongue_log_likelihood"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -67,8 +67,10 @@ class _Model:
         self.und = self.gauss | sign
         self.inside = np.isin(st, INSIDE_STATES) & ~self.und
         # evidence "growth": a run of the quantisation zone is censored (its rate did not
-        # exceed QUANTISED_GROWTH_PER_S), not a label; with "labels" it counts as dual
-        self.cens = data.quantised()[keep] if evidence == "growth" else np.zeros(st.size, bool)
+        # exceed QUANTISED_GROWTH_PER_S), one of the noise zone likewise (below
+        # NOISE_GROWTH_PER_S), not a label; with "labels" either counts as dual
+        self.cens = data.zoned()[keep] if evidence == "growth" else np.zeros(st.size, bool)
+        self.g_cens = np.where(data.quantised()[keep], QUANTISED_GROWTH_PER_S, NOISE_GROWTH_PER_S)
         self.outside = (st == "dual") & ~self.cens
         self.g, self.se = g, se
         self.q = np.where(sign, ndtr(np.where(sign, g / np.where(se > 0, se, 1.0), 0.0)), 0.5)
@@ -138,7 +140,8 @@ class _Model:
         `GROWTH_MODEL_REL` for what linear theory leaves out, G = 1 1/s. A run of the
         quantisation zone (censored) contributes (1 - eps) Phi((g_c - gth_i) / s_i) + eps,
         g_c = `QUANTISED_GROWTH_PER_S`, s_i^2 = s0^2 + (c gth_i)^2: the probability that the
-        rest state's rate is below what would have grown the run out of the zone.
+        rest state's rate is below what would have grown the run out of the zone; one of
+        the noise zone likewise with g_c = `NOISE_GROWTH_PER_S` (it decayed into the noise).
         """
         d = self.d
         out = np.full(U.shape[0], np.inf)
@@ -161,7 +164,7 @@ class _Model:
         gm = self.gauss[m]
         var = np.where(gm, np.nan_to_num(self.se[m]) ** 2, 0.0) + model
         dens = np.exp(-0.5 * (np.nan_to_num(g) - gth) ** 2 / var) / np.sqrt(2 * math.pi * var)
-        cens = ndtr((QUANTISED_GROWTH_PER_S - gth) / np.sqrt(model))
+        cens = ndtr((self.g_cens[m] - gth) / np.sqrt(model))
         eps = self.lapse
         lik = np.where(gm, (1 - eps) * dens + eps, (1 - eps) * cens + eps)
         out[idx] = -np.sum(np.log(lik), axis=1)
@@ -200,7 +203,10 @@ class _Model:
         w = self.w_min + np.exp(np.clip(U[:, 3], -50.0, math.log(_W_MAX)))
         lo = np.full((k, self.rows.size), np.nan)
         hi = np.full((k, self.rows.size), np.nan)
-        ok = (f > 0) & np.isfinite(br) & (br > 0)
+        # parameter sets far outside any pendulum (a Newton trial thrown far out) are
+        # impossible, not evaluated: f_r within a factor 2, beta within a factor e^5
+        ok = np.all(np.isfinite(U), axis=1) & (np.abs(U[:, 0]) < 0.5) & (np.abs(U[:, 1]) < 5.0)
+        ok &= (f > 0) & np.isfinite(br) & (br > 0) & (np.abs(U[:, 2]) < 5.0)
         su, inv = np.unique(np.round(s, 12), return_inverse=True)
         for g, sg in enumerate(su):
             idx = np.nonzero((inv == g) & ok)[0]
@@ -250,6 +256,11 @@ GROWTH_MODEL_REL = 0.25
 #: 4096 counts, no noise), 0.06 is that plus twice the growth model's spread there
 QUANTISED_GROWTH_PER_S = 0.06
 
+#: a run of the noise zone (`TongueData.in_noise`) counts as the probability that the rest state's
+#: growth rate is below this [1/s]: started above the zone (phi0 = 0.03 rad, 15 sigma of the sim
+#: backend's noise), it ended below 6 sigma: it decayed (by ln(0.4) over 45 s or more)
+NOISE_GROWTH_PER_S = 0.0
+
 #: with evidence "growth", a mixed or undetermined run of X at least this [rad] counts as inside
 #: by its label: started at phi0 = 0.03 rad, runs within 0.01 of an edge reach X of 0.01-0.07
 #: rad in 45 s, runs locked deep inside 0.15-0.3 rad (sim backend, abar 0.25 and 0.4, paper's
@@ -291,9 +302,10 @@ def _by_growth(st, g, se, evidence, x=None, saturated: float = SATURATED_RAD) ->
 def _evidence_arrays(data: TongueData, keep=None, evidence: str = "labels"):
     """(state, g, se, X) of the runs as the likelihood takes them.
 
-    A run of the quantisation zone (`TongueData.quantised`) is taken as
-    "dual" (outside: the rest state holds to within the encoder's
-    resolution), and every SE has the floor of a quantised envelope
+    A run of the quantisation zone (`TongueData.quantised`) or of the noise
+    zone (`TongueData.in_noise`) is taken as "dual" (outside: the rest state
+    holds to within the encoder's resolution, or the run decayed into its
+    noise), and every SE has the floor of a quantised envelope
     (`TongueData.growth_se`); without a quantum the data as they are. With
     evidence "growth" (runs started near rest), an undetermined run grown to
     X >= `SATURATED_RAD` (`SATURATED_QUANTISED_RAD` with a quantum) is taken as "mixed"
@@ -302,7 +314,7 @@ def _evidence_arrays(data: TongueData, keep=None, evidence: str = "labels"):
     now (an overshoot decays towards its limit cycle).
     """
     keep = slice(None) if keep is None else keep
-    st = np.where(data.quantised(), "dual", data.state)
+    st = np.where(data.zoned(), "dual", data.state)
     if evidence == "growth":
         grown = (st == "undetermined") & (np.nan_to_num(data.X_rad) >= _saturated(data))
         st = np.where(grown, "mixed", st)

@@ -40,7 +40,22 @@ def _adaptive_runs(path: Path) -> dict:
         "nominal": (float(c["beta"]), float(c["f_r"]), float(c["dt"])),
         "a_r": {float(c["a_r"])},
         "quantum": {_record_quantum(r.record) for r in runs},
+        "noise": {_record_noise(r.record) for r in runs},
     }
+
+
+def _record_noise(record) -> float | None:
+    """The measurement noise [rad] of one sim run from its record's sidecar (None otherwise)."""
+    import json
+
+    try:
+        meta = json.loads(Path(record).with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return None
+    if meta.get("backend") != "sim":
+        return None
+    n = (meta.get("backend_options") or {}).get("noise_rad")
+    return float(n) if isinstance(n, (int, float)) and n > 0 else None
 
 
 def backend_quantum(kind: str, sim=None, rig=None) -> float | None:
@@ -118,7 +133,21 @@ def _store_runs(path: Path) -> dict:
     cols["nominal"] = par
     cols["a_r"] = {float(x) for x in np.unique(ds["a_r"].values)}
     cols["quantum"] = {_store_quantum(ds.attrs)}
+    cols["noise"] = {_store_noise(ds.attrs)}
     return cols
+
+
+def _store_noise(attrs) -> float | None:
+    """The measurement noise [rad] of a sim campaign's runs from its store's realism, or None."""
+    import json
+
+    if attrs.get("backend", "sim") != "sim" or not attrs.get("realism"):
+        return None
+    try:
+        n = json.loads(attrs["realism"]).get("noise_rad")
+    except (TypeError, ValueError, AttributeError):
+        return None
+    return float(n) if isinstance(n, (int, float)) and n > 0 else None
 
 
 def _store_quantum(attrs) -> float | None:
@@ -141,8 +170,9 @@ def read_runs(paths) -> dict:
 
     The input of `ident.TongueData`: wbar, abar, state, g, se, X (lists),
     beta, f_r, dt (the nominal parameters, the same in every input), a_r
-    (the lever's, or None when the inputs differ) and quantum (the coarsest
-    undithered encoder step of the runs, `backend_quantum`, or None).
+    (the lever's, or None when the inputs differ), quantum (the coarsest
+    undithered encoder step of the runs, `backend_quantum`, or None) and
+    noise (the largest measurement noise of sim runs [rad], or None).
 
     Raises
     ------
@@ -156,6 +186,7 @@ def read_runs(paths) -> dict:
     nominal = None
     a_r = set()
     quanta = set()
+    noises = set()
     for p in paths:
         path = Path(p)
         if not path.exists():
@@ -169,6 +200,7 @@ def read_runs(paths) -> dict:
         nominal = r["nominal"]
         a_r |= r["a_r"]
         quanta |= r["quantum"]
+        noises |= r["noise"]
         for k in cols:
             cols[k] += r[k]
     return {
@@ -179,6 +211,8 @@ def read_runs(paths) -> dict:
         "a_r": a_r.pop() if len(a_r) == 1 else None,
         # the coarsest undithered encoder step among the runs (None: none quantised)
         "quantum": max((q for q in quanta if q is not None), default=None),
+        # the largest measurement noise of the sim runs (None: unknown or none)
+        "noise": max((n for n in noises if n is not None), default=None),
     }
 
 
@@ -200,6 +234,7 @@ def tongue_data(r: dict):
             r["a_r"],
             X_rad=r["X"],
             quantum_rad=r.get("quantum"),
+            noise_rad=r.get("noise"),
         )
     except ValueError as exc:
         raise UsageError(f"--campaign: {exc}") from exc

@@ -320,7 +320,8 @@ def test_quantisation_zone_and_se_floor():
     )
     se = data.growth_se()
     assert se[0] > 0  # a constant quantised envelope: SE 0 from the fit, its floor here
-    assert se[1] == pytest.approx(np.hypot(0.002, q / (np.sqrt(24 * 82.5) * 0.2)))
+    # the classifier's SE times the scatter it leaves out (GROWTH_SE_SCALE), with the floor
+    assert se[1] == pytest.approx(np.hypot(1.3 * 0.002, q / (np.sqrt(24 * 82.5) * 0.2)))
     assert np.isnan(se[2])
     # the quantisation zone: one count over (omega dt)^2 of the nominal f_r
     assert data.quantisation_limit() == pytest.approx(q / (2 * np.pi * F_NOM * DT) ** 2)
@@ -357,7 +358,8 @@ def _near_rest_campaign(f_true, b_true, delay, seed, rows=ROWS, span=0.04, step=
     from ident import undithered_quantum
 
     q = undithered_quantum(opts["counts_per_rev"], opts["noise_rad"])
-    return TongueData(W, A, states, g, se, B_NOM, F_NOM, DT, X_rad=X, quantum_rad=q)
+    n = opts["noise_rad"] or None
+    return TongueData(W, A, states, g, se, B_NOM, F_NOM, DT, X_rad=X, quantum_rad=q, noise_rad=n)
 
 
 def test_a_noise_free_encoder_campaign_recovers_its_truth():
