@@ -30,15 +30,16 @@ _W_MIN, _W_MAX = 1e-4, 0.5
 #: max(1 s, 1.5 / f_r) as `ClassifierConfig.for_loop` sets them)
 GROWTH_FIT_BLOCKS = 10
 
-#: the noise zone's limit in standard deviations of the measurement noise (`TongueData.noise_limit`):
-#: a run that decayed into its noise measures the noise's envelope, not the rest state's rate. Sim
-#: backend, noise 2e-3 rad, 4096 counts, abar 0.4, 32 seeds at each point from phi0 = 0.03 rad (f_r
-#: 1.55 Hz, beta 0.35 1/s, delay 0): outside the lower edge, where the rest state decays at 0.08-0.27
-#: 1/s, runs ended at X 0.006-0.011 rad with rates of -0.03 to +0.02 1/s (mixed, undetermined or
-#: dual), and one of them moved a fit of f_r by -2 % (-5.3 sigma); outside the upper edge runs of X
-#: 0.014 rad measured 33-51 % of ln(rho(M)) / dt, of X 0.017 rad 74 %. A limit of 10 sigma also
-#: took runs at the edges themselves (X 0.018 rad at 1.60 Hz, 0.60 1/s, delay 1), the most
-#: informative ones, and the delay came out wrong in 6 of 32 fits: 6 sigma (0.012 rad) is kept
+#: the noise zone's limit in standard deviations of the measurement noise
+#: (`TongueData.noise_limit`): a run that decayed into its noise measures the noise's envelope,
+#: not the rest state's rate. Sim backend, noise 2e-3 rad, 4096 counts, abar 0.4, 32 seeds at
+#: each point from phi0 = 0.03 rad (f_r 1.55 Hz, beta 0.35 1/s, delay 0): outside the lower edge,
+#: where the rest state decays at 0.08-0.27 1/s, runs ended at X 0.006-0.011 rad with rates of
+#: -0.03 to +0.02 1/s (mixed, undetermined or dual), and one of them moved a fit of f_r by -2 %
+#: (-5.3 sigma); outside the upper edge runs of X 0.014 rad measured 33-51 % of ln(rho(M)) / dt,
+#: of X 0.017 rad 74 %. A limit of 10 sigma also took runs at the edges themselves (X 0.018 rad
+#: at 1.60 Hz, 0.60 1/s, delay 1), the most informative ones, and the delay came out wrong in 6
+#: of 32 fits: 6 sigma (0.012 rad) is kept
 NOISE_ZONE_SIGMAS = 6.0
 
 #: the scatter of a growth rate over the classifier's SE (`TongueData.growth_se`): the SE is the
