@@ -185,18 +185,19 @@ def test_identify_refusals_one_line(capsys, tmp_path):
 @pytest.mark.slow
 def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys, tmp_path):
     # the emulated pendulum: f_r 1.60 Hz and beta 0.60 1/s against the nominal 1.57 and 0.45
-    # (+1.9 %, +33 %), no actuator delay, the rig's 4096-count encoder without noise (runs
-    # near the edges end in the quantiser's small cycles: the quantisation zone, censored), at
-    # 32 times real time (a reply is late only after the real device's 35 ms). Two rows (abar
-    # 0.25 and 0.4), delay 0 tried: 6 seed runs, about 18 bisections to 0.03 in wbar, then
-    # D-optimal runs until sigma(f_r) <= 0.008 Hz (26-27 runs measured). Before the
-    # quantisation zone and the emulator's clock, campaigns like this stopped at their target
-    # with f_r 20-60 sigma off (1.533, 1.611, 1.620 Hz); asserted: the truth within 3 sigma,
-    # f_r within 1 % and beta within 20 % (the 0.3 % needs sigma(f_r) of 0.1 %, which
-    # a noise-free encoder's runs reach only beyond this budget)
+    # (+1.9 %, +33 %), no actuator delay, a 16384-count encoder without noise (a 4096-line
+    # quadrature encoder; runs near the edges that end in the quantiser's small cycles are
+    # censored: the quantisation zone, A_q = 3.2 mrad), at 32 times real time (a reply is late
+    # only after the real device's 35 ms). Two rows (abar 0.25 and 0.4), delay 0 tried: 6 seed
+    # runs, bisections to 0.03 in wbar, then D-optimal runs until sigma(f_r) <= 0.0032 Hz (0.2
+    # %). Measured: 24 runs, f_r 1.5992 +- 0.0024 Hz (-0.05 %, z -0.33), beta 0.597 +- 0.008
+    # (-0.5 %, z -0.41), about 50 s. With the rig's default 4096 counts (A_q = 12.9 mrad) the
+    # censored runs are weak evidence: 48 runs reach only sigma(f_r) 0.38 % (f_r -0.17 %, z
+    # -0.44), docs/identification.md. Asserted: the f_r within 0.3 % and 3 sigma, beta
+    # within 20 % and 3 sigma
     from rig import RigDescription, write_rig
 
-    rig = write_rig(RigDescription(), tmp_path / "rig.toml")
+    rig = write_rig(RigDescription(counts_per_rev=16384), tmp_path / "rig.toml")
     emu = emulator("--speed", "32", "--rig", rig, "--fr", "1.6", "--beta", "0.6", "--seed", "3")
     port = emu.path
     try:
@@ -217,7 +218,7 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
             "--delay-max",
             "0",
             "--target-sigma-fr",
-            "0.008",
+            "0.0032",
             "--campaign-out",
             str(tmp_path / "c"),
             "--out",
@@ -227,8 +228,8 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
         assert code == 0, se
         d = json.loads(so)
         assert d["stopped"] == "targets" and d["runs_made"] <= 32, d
-        assert d["f_r_sigma"] <= 0.008 and d["delay_steps"] == 0
-        assert abs(d["f_r"] / 1.6 - 1) < 0.01 and abs(d["f_r"] - 1.6) < 3 * d["f_r_sigma"], d
+        assert d["f_r_sigma"] <= 0.0032 and d["delay_steps"] == 0
+        assert abs(d["f_r"] / 1.6 - 1) < 0.003 and abs(d["f_r"] - 1.6) < 3 * d["f_r_sigma"], d
         assert abs(d["beta"] / 0.6 - 1) < 0.2 and abs(d["beta"] - 0.6) < 3 * d["beta_sigma"], d
         assert d["sources"]["adaptive"] == str(tmp_path / "c")
         assert np.isfinite(d["log_likelihood"])
