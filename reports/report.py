@@ -56,6 +56,7 @@ from .experiment_sets import (
     sort_given_sweep,
 )
 from .identification import report_identification
+from .identification_campaign import ADAPTIVE_FULL, ADAPTIVE_QUICK, AdaptivePlan
 from .inputs import InputError, ReportInputs, load_input, read_inputs
 from .stages import (
     FIG2_POINTS,
@@ -108,6 +109,9 @@ class ReportGrids:
     experiment_edge_tol : float
         Final bracket width [wbar] of the emulated tongue's edges, refined
         by tracing (`reports.experiment_edges`).
+    identification : reports.identification_campaign.AdaptivePlan
+        Budget and target of the adaptive identification campaign (sim
+        backend, the emulated pendulum's realism).
     """
 
     theory_abar: tuple = (0.0, 0.4, 41)
@@ -121,6 +125,7 @@ class ReportGrids:
     experiment_duration_s: float = PAPER.duration_s
     emulator_speed: float = 16.0
     experiment_edge_tol: float = 2e-3
+    identification: AdaptivePlan = ADAPTIVE_FULL
 
 
 FULL = ReportGrids()
@@ -136,6 +141,7 @@ QUICK = ReportGrids(
     experiment_duration_s=30.0,
     emulator_speed=24.0,
     experiment_edge_tol=5e-3,
+    identification=ADAPTIVE_QUICK,
 )
 
 
@@ -453,6 +459,8 @@ def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
         else:
             step("emulated experiment failed")
         bs = beside.result()
+        if job.log and bs.elapsed_s is not None:
+            job.log(f"      beside the experiment: {bs.elapsed_s:.1f} s of computation")
         sim = bs.simulation
         step("theory and simulation computed")
         commands = dict(sim.commands)
@@ -516,7 +524,15 @@ def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
         "identification from the tongue",
         job.command,
         job.log,
-        lambda: report_identification(exp_sets, decay_cal, emulator, req.quick, commands, job.log),
+        lambda: report_identification(
+            exp_sets,
+            decay_cal,
+            emulator,
+            req.quick,
+            commands,
+            job.log,
+            campaign=bs.identification if emulate else None,
+        ),
     )
 
     stages = ReportStages(

@@ -162,7 +162,8 @@ def identification(s: FigureSources):
     return fig, (
         "Identification from the tongue. Left: the runs used on the nominal (wbar, abar) "
         "axes they were run on (marker and colour by final state), the adaptive design's "
-        "choices numbered in order when there are any, and the sampled-data edges at the "
+        "choices numbered in the order it chose them, each on a ring from dark (first) to "
+        "light (last), and the sampled-data edges at the "
         "estimate with their +-1 sigma band (the covariance of f_r and beta). Right: the "
         "likelihood in (f_r, beta), the other parameters at their estimate, with contours at "
         "1, 2 and 3 sigma (Delta(-2 ln L) = 2.30, 6.18, 11.83), the estimate and the decay "

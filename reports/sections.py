@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics_sections import calibrated_gap_text, linear_limits
+from .identification import campaign_text
 
 __all__ = ["SECTIONS", "build_sections", "section_files", "simulated_edges"]
 
@@ -424,6 +425,19 @@ def identification(c: dict) -> dict | None:
         ]
         for name, k, fmt in (("f_r [Hz]", "f_r", ".5f"), ("beta [1/s]", "beta", ".4f"))
     ]
+    if tr is not None and tr.get("beta_equivalent_linear") is not None:
+        # beta's truth with friction beyond linear: its equivalent linear value at the
+        # amplitude the fit states beta at (what growth rates near rest measure)
+        rows.append(
+            [
+                f"beta, truth's equivalent linear at {tr['beta_amplitude_rad']:.3g} rad [1/s]",
+                pm(e["beta"], e["beta_sigma"], ".4f"),
+                "-",
+                "-",
+                f"{tr['beta_equivalent_linear']:.4f}",
+                _g(ts.get("beta_equivalent_linear"), "+.2f"),
+            ]
+        )
     rows.append(
         [
             "delay [loop steps]",
@@ -450,7 +464,9 @@ def identification(c: dict) -> dict | None:
             f"(ident.fit_tongue, evidence {e['evidence']}, Laplace covariance); edge width "
             f"{_g(e['edge_width'])} in wbar; ln L by delay: {lnl}. "
             + (
-                f"The adaptive design chose {n_ch} of the runs (numbered in order)."
+                campaign_text(d)
+                if d.get("campaign")
+                else f"The adaptive design chose {n_ch} of the runs (numbered in order)."
                 if n_ch
                 else "The runs are a grid campaign: no adaptive design chose them."
             )
@@ -588,7 +604,12 @@ def section_files(content: dict) -> dict:
         "time_series": sim_runs + exp_runs,
         "calibration": decays + calib,
         "identification": [
-            ("coupled runs (sweep store or campaign)", p)
+            (
+                "adaptive campaign (its journal.jsonl and run records)"
+                if (c.get("identification") or {}).get("campaign")
+                else "coupled runs (sweep store or campaign)",
+                p,
+            )
             for p in (c.get("identification") or {}).get("sources", [])
         ],
     }

@@ -123,6 +123,11 @@ def _ours_file(path: Path) -> bool:
         return False
     if ext in (".png", ".svg", ".pdf", ".html", ".toml", ".nc"):
         return _MARK in head or _MARK in tail
+    if ext == ".jsonl":  # a journal (an adaptive campaign's): its first line says whose
+        try:
+            return _ours_json(json.loads(head.split(b"\n", 1)[0]))
+        except ValueError:
+            return False
     if ext in (".csv", ".txt"):
         first = head.split(b"\n", 1)[0]
         if first.startswith(b"#") and _MARK in first:  # a provenance header line
@@ -136,7 +141,8 @@ def written_by_us(path) -> bool:
     """True when ``path`` is an output this toolkit wrote (or holds nothing to lose).
 
     Recognised: a Zarr store or JSON file with ``software = "interreality"``
-    (or an ``interreality.*`` schema) in its metadata; a report folder whose
+    (or an ``interreality.*`` schema) in its metadata, a JSON-lines journal
+    whose first line says so; a report folder whose
     report.json is ours; a figure (PNG, SVG, PDF), HTML page, rig file or
     NetCDF file carrying the toolkit's name in its metadata; a CSV whose
     first line is a provenance header, or a record whose sidecar names it.

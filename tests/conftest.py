@@ -3,6 +3,39 @@
 import numpy as np
 import pytest
 
+#: The quick report's figures as drawn (matplotlib Figures), caught by `quick_report`.
+QUICK_FIGURES = {}
+
+
+@pytest.fixture(scope="session")
+def quick_report(tmp_path_factory):
+    """``interreality report --quick`` (the main job's quick look), made once per session.
+
+    Returns (the command's JSON, report.json, stderr); its figures as drawn are in
+    `QUICK_FIGURES`.
+    """
+    import json
+    from pathlib import Path
+
+    import reports.compose as compose
+
+    real = compose.report_figures
+
+    def catch(*args, **kwargs):
+        figs = real(*args, **kwargs)
+        QUICK_FIGURES.update({name: fig for name, (fig, _) in figs.items()})
+        return figs
+
+    compose.report_figures = catch
+    try:
+        out = tmp_path_factory.mktemp("report") / "r"
+        code, so, err = cli(None, "report", "--quick", "--out", str(out), "--json", "-v")
+    finally:
+        compose.report_figures = real
+    assert code == 0, err
+    d = json.loads(so)
+    return d, json.loads(Path(d["data"]).read_text()), err
+
 
 @pytest.fixture
 def rng():

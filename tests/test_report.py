@@ -1,10 +1,11 @@
 """interreality report: the end-to-end main job, its documents, its numbers, its refusals.
 
 The quick report (no inputs: the whole pipeline with the emulated experiment)
-is made once for the module. Its numbers are checked against the JSON of the
-`tongue`, `sweep` and `calibrate` commands it names as their recompute
-commands; its HTML is rendered in headless Chromium and its PDF turned into
-PNG pages by poppler, and the figures are looked for by their colours.
+is made once for the session (`conftest.quick_report`). Its numbers are
+checked against the JSON of the `tongue`, `sweep`, `calibrate` and `identify`
+commands it names as their recompute commands; its HTML is rendered in
+headless Chromium and its PDF turned into PNG pages by poppler, and the
+figures are looked for by their colours.
 """
 
 import html
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import QUICK_FIGURES
 from conftest import cli as _cli
 
 from reports.figures import COLORS
@@ -26,29 +28,13 @@ PDFTOPPM = shutil.which("pdftoppm")
 
 
 #: The report's figures as drawn (matplotlib Figures), caught by the `quick` fixture.
-FIGURES = {}
+FIGURES = QUICK_FIGURES
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    import reports.compose as compose
-
-    real = compose.report_figures
-
-    def catch(*args, **kwargs):
-        figs = real(*args, **kwargs)
-        FIGURES.update({name: fig for name, (fig, _) in figs.items()})
-        return figs
-
-    compose.report_figures = catch
-    try:
-        out = tmp_path_factory.mktemp("report") / "r"
-        code, so, err = _cli(None, "report", "--quick", "--out", str(out), "--json", "-v")
-    finally:
-        compose.report_figures = real
-    assert code == 0, err
-    d = json.loads(so)
-    return d, json.loads(Path(d["data"]).read_text()), err
+def quick(quick_report):
+    """The quick report, made once per session (`conftest.quick_report`)."""
+    return quick_report
 
 
 def _command(cmdline: str) -> list[str]:
@@ -67,11 +53,12 @@ def test_report_writes_every_document_and_figure(quick):
     names = {Path(p).name for p in d["figures"]}
     for fig in ("phase_diagram", "response", "time_series", "calibration"):
         assert {f"{fig}.png", f"{fig}.svg"} <= names
-    # identification from the tongue: skipped in a quick look, with the command that makes it
+    # identification from the tongue: an adaptive campaign in the quick look too, with the
+    # command that makes it (tests/test_report_identification.py checks its numbers)
     ident = c["identification"]
-    assert ident["skipped"].startswith("report --quick")
-    assert "identify --campaign" in ident["command"]
-    assert "identification.png" not in names
+    assert ident["design"] == "adaptive" and "estimate" in ident
+    assert "identify --adaptive" in ident["command"]
+    assert {"identification.png", "identification.svg"} <= names
     assert "<h2>Identification from the tongue</h2>" in Path(d["report"]).read_text()
     assert all(Path(p).stat().st_size > 5000 for p in d["figures"])
     # progress on stderr step by step (with --json in a pipe only with -v), each
@@ -158,6 +145,18 @@ def test_report_numbers_equal_the_commands_json(quick, tmp_path, capsys, monkeyp
     k = json.loads(so)
     for key in ("beta", "beta_sigma", "f_r", "f_r_sigma", "damping_model", "per_file"):
         assert c["calibration"][key] == k[key], key
+    # identification: `interreality identify --adaptive ... --json` makes the same campaign
+    # (the sim backend seeded run by run) and finds the same estimate
+    code, so, err = _cli(capsys, *_command(cmds["identification"]))
+    assert code == 0, err
+    i, ident = json.loads(so), c["identification"]
+    for key in ("f_r", "f_r_sigma", "beta", "beta_sigma", "delay_steps", "log_likelihood"):
+        assert ident["estimate"][key] == i[key], key
+    assert i["plot"]["choices"] == ident["choices"]
+    assert (i["runs_made"], i["stopped"]) == (
+        ident["campaign"]["runs_made"],
+        ident["campaign"]["stopped"],
+    )
     # the table's theory columns are the theory's edges at the same abar
     by_abar = {round(b["abar"], 9): b for b in t["boundaries"]}
     for row in c["table"]:
@@ -222,7 +221,7 @@ def test_html_renders_offline_in_headless_chromium(quick, tmp_path):
     refs = re.findall(r'(?:src|href)="([^"]*)"', html)
     images = [r for r in refs if r.startswith("data:image/png;base64,")]
     links = [r for r in refs if r not in images]
-    assert len(images) == 4
+    assert len(images) == 5
     # the other references are the records and stores each section used, addressed
     # relative to the report's folder: a copy of the folder keeps them
     assert links and not any(re.match(r"[a-z]+:|/|\.\.", r) for r in links), links
@@ -242,7 +241,13 @@ def test_html_renders_offline_in_headless_chromium(quick, tmp_path):
     r = _chromium(f"--user-data-dir={tmp_path / 'u1'}", "--dump-dom", probe.as_uri())
     title = re.search(r"<title>(.*?)</title>", r.stdout, re.S).group(1)
     images = json.loads(title.replace("&quot;", '"'))
-    assert {i[0] for i in images} == {"phase_diagram", "response", "time_series", "calibration"}
+    assert {i[0] for i in images} == {
+        "phase_diagram",
+        "response",
+        "time_series",
+        "calibration",
+        "identification",
+    }
     assert all(i[1] and i[2] > 500 and i[3] > 300 for i in images)
     # the rendered page is not blank: each source's colour is on it
     shot = tmp_path / "page.png"
@@ -275,7 +280,13 @@ def test_pdf_pages_carry_the_figures(quick, tmp_path):
 def test_report_figures_keep_legends_off_the_data(quick):
     from test_figures import legend_problems
 
-    assert set(FIGURES) == {"phase_diagram", "response", "time_series", "calibration"}
+    assert set(FIGURES) == {
+        "phase_diagram",
+        "response",
+        "time_series",
+        "calibration",
+        "identification",
+    }
     for name, fig in FIGURES.items():
         assert legend_problems(fig) == [], name
     # the phase diagram: the x-range fits the data, the simulation is drawn as markers only
@@ -355,7 +366,13 @@ def test_pdf_pages_are_a4_with_text_in_its_place(quick, tmp_path):
     # each figure's box holds exactly the figure's own words (those of figures/NAME.pdf, put
     # where the placement puts them): no caption or body text overprints it, nothing of the
     # figure is lost
-    assert set(layout["figures"]) == {"phase_diagram", "response", "time_series", "calibration"}
+    assert set(layout["figures"]) == {
+        "phase_diagram",
+        "response",
+        "time_series",
+        "calibration",
+        "identification",
+    }
     fig_dir = Path(d["pdf"]).parent / "figures"
     figure_words = set()  # (page, index) of the words that belong to a figure
     for name, f in layout["figures"].items():

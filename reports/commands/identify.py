@@ -167,7 +167,6 @@ def _adaptive(args, dmax, evidence, prior):
 
     from ident import TongueDesign
     from rig import (
-        AdaptiveChoice,
         AdaptiveSpec,
         RigDescription,
         adaptive_campaign,
@@ -177,6 +176,7 @@ def _adaptive(args, dmax, evidence, prior):
     from stability import PAPER, LoopParameters, default_output_path
 
     from .._progress import log as logger
+    from ..identification_campaign import design_chooser
 
     log = logger.info
 
@@ -263,32 +263,7 @@ def _adaptive(args, dmax, evidence, prior):
             f"{late_reply_limit(16)} for K = 16"
         )
 
-    def num(v):
-        return float("nan") if v is None else float(v)
-
-    def chooser(runs, remaining):
-        done = [r for r in runs if r.state is not None]
-        cols = {
-            k: list(prior[k]) if prior else [] for k in ("wbar", "abar", "state", "g", "se", "X")
-        }
-        for r in done:
-            cols["wbar"].append(r.wbar)
-            cols["abar"].append(r.abar)
-            cols["state"].append(r.state)
-            cols["g"].append(num(r.growth_per_s))
-            cols["se"].append(num(r.growth_se_per_s))
-            cols["X"].append(num(r.X_rad))
-        st = design.step(
-            cols["wbar"], cols["abar"], cols["state"], cols["g"], cols["se"], remaining, cols["X"]
-        )
-        d = st.to_dict()
-        if d["f_r"] is not None:
-            log(
-                f"after {len(runs)} runs ({d['phase']}): f_r {d['f_r']:.5f} +- "
-                f"{d['f_r_sigma'] if d['f_r_sigma'] is not None else float('nan'):.5f} Hz, "
-                f"beta {d['beta']:.4f} 1/s, delay {d['delay_steps']} ({st.elapsed_s:.2f} s)"
-            )
-        return AdaptiveChoice(st.wbar, st.abar, d, st.stop)
+    chooser = design_chooser(design, prior, log)
 
     try:
         res = adaptive_campaign(

@@ -2,7 +2,8 @@
 
 `plot_identification` draws two panels: the nominal (wbar, abar) plane with
 the runs used (marker and colour by final state), the adaptive design's
-choices in order (numbered, joined by a thin line), and the fitted
+choices in order (numbered, joined by a thin line, each on a ring coloured
+by its place in the order, viridis from dark to light), and the fitted
 sampled-data edges with their 1 sigma band (`ident.fitted_edges`); and the
 (f_r, beta) plane with the fit's likelihood contours at 1, 2 and 3 sigma
 (`ident.likelihood_grid`), the estimate, and beside it a decay calibration
@@ -16,10 +17,12 @@ import numpy as np
 from . import style
 from .style import ABAR_LABEL, COLORS, STATE_COLORS, WBAR_LABEL, legend_below, new_figure
 
-__all__ = ["EDGES_LABEL", "plot_identification"]
+__all__ = ["EDGES_LABEL", "ORDER_LABEL", "plot_identification"]
 
 #: label of the drawn fitted edges (one line each: low and high)
 EDGES_LABEL = "fitted sampled edges"
+#: label of the rings behind the design's choices (their colours: the order)
+ORDER_LABEL = "design's choice, ring dark (first) to light (last)"
 
 _MARKERS = {"mixed": "o", "dual": "s", "undetermined": "^", "runaway": "D"}
 
@@ -112,9 +115,22 @@ def plot_identification(
             )
     if len(choices):
         cw, ca = (np.asarray(x, float) for x in zip(*choices, strict=True))
-        a1.plot(cw, ca, "-", color="#000000", lw=0.4, alpha=0.5, label="design's choices in order")
+        a1.plot(cw, ca, "-", color="#000000", lw=0.3, alpha=0.3, label="design's choices in order")
+        # a ring behind each chosen run, coloured by its place in the order (numbered too)
+        a1.scatter(
+            cw,
+            ca,
+            c=np.arange(1, cw.size + 1),
+            cmap="viridis",
+            s=55,
+            lw=0,
+            zorder=1.5,
+            label=ORDER_LABEL,
+        )
         for i, (x, y) in enumerate(zip(cw, ca, strict=True)):
-            a1.annotate(str(i + 1), (x, y), xytext=(2, 2), textcoords="offset points", fontsize=5)
+            # labels alternate above and below the row: neighbours near an edge stay apart
+            dy = 3 if i % 2 == 0 else -7
+            a1.annotate(str(i + 1), (x, y), xytext=(2, dy), textcoords="offset points", fontsize=5)
     a1.set_xlabel(WBAR_LABEL.replace("frequency ratio", "nominal frequency ratio"))
     a1.set_ylabel(ABAR_LABEL.replace("coupling", "nominal coupling"))
     a1.set_title("runs and fitted edges", fontsize=9)
