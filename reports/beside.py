@@ -4,10 +4,11 @@
 experiment runs in real time (`reports.report` runs it in a forked child,
 `reports._background.Background`): everything that needs no record of the
 serial experiment, i.e. the theory and simulation, the emulated tongue on the
-sim backend, its edges refined by tracing, the Coulomb onset with the
-emulated pendulum's friction and the adaptive identification campaign on the
-sim backend with the same realism (`reports.identification_campaign`). Its
-result, `Beside`, pickles.
+sim backend, its edges refined by tracing and the Coulomb onset with the
+emulated pendulum's friction. Its result, `Beside`, pickles.
+`identification_beside` is the adaptive identification campaign on the sim
+backend with the same realism (`reports.identification_campaign`), which the
+report runs in a second child beside the first.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from .identification_campaign import emulated_identification
 from .inputs import load_input
 from .stages import emulated_tongue_section, section, theory_and_simulation
 
-__all__ = ["Beside", "beside_the_experiment"]
+__all__ = ["Beside", "beside_the_experiment", "identification_beside"]
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,6 @@ class Beside:
     limits: object
     commands: dict
     failed: list
-    identification: object = None
     elapsed_s: float | None = None
 
 
@@ -45,11 +45,8 @@ def beside_the_experiment(prm, grids, a_r, out, sweep_input, emulator, job) -> B
     """The report's computation that needs no record of the serial experiment.
 
     The theory and simulation (`theory_and_simulation`), the emulated tongue on
-    the sim backend, its edges refined by tracing, the Coulomb onset with the
-    emulated pendulum's friction and the adaptive identification campaign
-    (`emulated_identification`, into experiment/identification/, with
-    ``grids.identification``'s budget and target); failures as sections, in
-    ``failed``.
+    the sim backend, its edges refined by tracing and the Coulomb onset with
+    the emulated pendulum's friction; failures as sections, in ``failed``.
     """
     t0 = time.perf_counter()
     failed: list[dict] = []
@@ -81,8 +78,25 @@ def beside_the_experiment(prm, grids, a_r, out, sweep_input, emulator, job) -> B
         None,
         lambda: linear_theory_limits(emulator, None, commands),
     )
+    elapsed = round(time.perf_counter() - t0, 3)
+    return Beside(sim, tongue, refined, limits, commands, failed, elapsed)
+
+
+def identification_beside(emulator, grids, out, job) -> tuple:
+    """The adaptive identification campaign of the main job, as a section.
+
+    `emulated_identification` into experiment/identification/ with
+    ``grids.identification``'s budget and target, on the sim backend with the
+    emulated pendulum's realism: it needs neither the serial experiment's
+    records nor `beside_the_experiment`'s results, so the report runs it in a
+    child of its own beside both (a second core while the host waits on the
+    device). Returns (`reports.identification_campaign.EmulatedIdentification`
+    or None, the failed sections).
+    """
+    failed: list[dict] = []
     experiment = out / "experiment"
-    identification = section(
+    nominal = LoopParameters(beta_v_per_s=PAPER.beta_per_s, f_r_hz=PAPER.f_r_hz, dt_s=PAPER.dt_s)
+    made = section(
         failed,
         "identification from the tongue",
         job.command,
@@ -95,5 +109,4 @@ def beside_the_experiment(prm, grids, a_r, out, sweep_input, emulator, job) -> B
             rig_file=experiment / "rig.toml",
         ),
     )
-    elapsed = round(time.perf_counter() - t0, 3)
-    return Beside(sim, tongue, refined, limits, commands, failed, identification, elapsed)
+    return made, failed

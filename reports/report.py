@@ -44,7 +44,7 @@ from stability import (
 
 from ._background import Background
 from ._common import json_ready
-from .beside import beside_the_experiment
+from .beside import beside_the_experiment, identification_beside
 from .calibrated import linear_theory_limits, rig_delay
 from .content import ReportStages, report_content
 from .emulated import EmulatedRig, EmulatorProcess
@@ -416,21 +416,26 @@ def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
     #    process at a lower priority (`reports._background`), while this one runs the
     #    real-time experiment through the emulator started at the beginning (the host
     #    mostly waits on the device then)
-    beside = None
+    #    the adaptive identification campaign (sim backend) in a second child of its own
+    beside = ident = None
     if emulate:
         beside = Background(
             beside_the_experiment, prm, job.grids, a_r, out, given.sweep_input, emulator, job
         )
+        ident = Background(identification_beside, emulator, job.grids, out, job)
     try:
-        return _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside)
+        return _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, (beside, ident))
     finally:
-        if beside is not None:
-            beside.cancel()  # only if its result was never taken (the report ended early)
+        for bg in (beside, ident):
+            if bg is not None:
+                bg.cancel()  # only if its result was never taken (the report ended early)
 
 
-def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
-    """`_report`'s stages after the parameters (``beside``: the `Background` job of
-    `reports.beside.beside_the_experiment`, with an emulated experiment)."""
+def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, children):
+    """`_report`'s stages after the parameters (``children``: the `Background` jobs of
+    `reports.beside.beside_the_experiment` and `reports.beside.identification_beside`,
+    with an emulated experiment, else Nones)."""
+    beside, ident = children
     req, out, step = job.req, job.out, job.step
     outputs, final = job.outputs, job.outputs.folder
     emulate = emulator is not None
@@ -519,6 +524,10 @@ def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
             lambda: linear_theory_limits(emulator, calib, commands),
         )
     step("comparison table")
+    campaign = None
+    if emulate:
+        campaign, ident_failed = ident.result()
+        failed += ident_failed
     identification = section(
         failed,
         "identification from the tongue",
@@ -531,7 +540,7 @@ def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
             req.quick,
             commands,
             job.log,
-            campaign=bs.identification if emulate else None,
+            campaign=campaign,
         ),
     )
 
