@@ -171,13 +171,16 @@ def identification(s: FigureSources):
     )
 
 
-#: The figures, by the name of their files (figures/NAME.png, .svg, .pdf).
+#: The figures, by the name of their files (figures/NAME.png, .svg, .pdf). In this order
+#: `reports.compose.save_figures` saves every other one in a child: the identification
+#: (about 1 s of CPU in three formats) beside the response, the phase diagram, the time
+#: series and the calibration here (2.8 s against 1.9 s in a quick look)
 FIGURES = (
     ("phase_diagram", phase_diagram),
     ("response", response),
     ("time_series", time_series),
-    ("calibration", calibration),
     ("identification", identification),
+    ("calibration", calibration),
 )
 
 
