@@ -93,7 +93,8 @@ class AdaptivePlan:
     delay_max : int
         Delays 0..delay_max [loop steps] tried.
     rows : tuple of float
-        The couplings abar of the runs (two rows above the tip).
+        The couplings abar of the runs (two rows above the tip), evenly
+        spaced: the command names them ``--abar START:STOP:COUNT``.
     duration_s : float
         Length of each run [s] (the paper's 45 s: a sim run costs milliseconds).
     phi0_rad : float
