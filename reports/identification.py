@@ -5,8 +5,12 @@ with their band on rows through the runs', `ident.fitted_edges`; the
 likelihood grid, `ident.likelihood_grid`) and returns it with the JSON of
 what is drawn; `draw_identification` draws it (`reports.figures.plot_identification`).
 `adaptive_choices` reads the chosen points of any adaptive campaign among the
-inputs (`rig.read_adaptive`). `identification_stage` is the report's stage
-(report.json's ``identification`` object), `draw_from_content` its figure.
+inputs (`rig.read_adaptive`). report.json's ``identification`` object is
+`campaign_stage` in the main job (its adaptive campaign,
+`reports.identification_campaign`, with the choices read back from the
+campaign's journal; `campaign_text` its account in the section) and
+`identification_stage` on given sweep stores; `report_identification` picks
+one, `draw_from_content` draws the figure from the object.
 """
 
 from __future__ import annotations
@@ -150,7 +154,8 @@ def identification_stage(stores, decay=None, *, quick=False, delay_max: int = 2,
     quick : bool
         ``report --quick``: the fit is skipped (it costs seconds, not the
         about 1 s the quick look can spend); the object says so and names
-        the command that makes it.
+        the command that makes it. (The main job's quick look has its
+        adaptive campaign instead, `campaign_stage`.)
     delay_max : int
         Delays 0..delay_max are tried.
     truth : dict, optional
@@ -192,9 +197,9 @@ def identification_stage(stores, decay=None, *, quick=False, delay_max: int = 2,
     out = {"sources": paths, "command": cmd}
     if quick:
         out["skipped"] = (
-            "report --quick: the tongue fit and its figure's grid cost 1.4-2.4 s of CPU on "
-            "the quick look's 18 runs, more than it spends on a section; the main job "
-            "makes it"
+            "report --quick: the tongue fit of the given stores and its figure's grid cost "
+            "seconds of CPU (1.4-2.4 s on 18 runs), more than a quick look spends on a "
+            "section; the report without --quick makes it"
         )
         return out
     t = time.perf_counter()
