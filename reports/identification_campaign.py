@@ -100,6 +100,8 @@ class AdaptivePlan:
     phi0_rad : float
         Initial virtual angle [rad]: near rest, so that a run's growth rate is
         the rest state's (evidence "growth", as ``identify --adaptive``).
+    n_grid : int
+        Points per axis of the figure's likelihood grid (`ident.likelihood_grid`).
     """
 
     budget: int = 40
@@ -108,12 +110,15 @@ class AdaptivePlan:
     rows: tuple = (0.25, 0.4)
     duration_s: float = 45.0
     phi0_rad: float = 0.03
+    n_grid: int = 21
 
 
 #: The main job's campaign: the issue's target, sigma(f_r) / f_r < 0.2 %.
 ADAPTIVE_FULL = AdaptivePlan()
-#: ``report --quick``: a target of 0.5 % and a budget of 30 runs.
-ADAPTIVE_QUICK = AdaptivePlan(budget=30, target_sigma_fr_relative=0.005)
+#: ``report --quick``: a target of 0.5 % and a budget of 20 runs (each update of the
+#: design costs 0.3-1 s of CPU: 20 runs are 6-7 s of it, 28 runs to the main job's target
+#: 8-9 s, which on two cores would lengthen the quick look), a 15 x 15 likelihood grid.
+ADAPTIVE_QUICK = AdaptivePlan(budget=20, target_sigma_fr_relative=0.005, n_grid=15)
 
 
 @dataclass(frozen=True)
@@ -223,7 +228,9 @@ def emulated_identification(emulated, base, folder, plan: AdaptivePlan, rig_file
         evidence="growth",
         start=None if last is None else last.u_by_delay,
     )
-    summary = identification_summary(data, fit, choices=adaptive_choices([folder]), n_grid=21)
+    summary = identification_summary(
+        data, fit, choices=adaptive_choices([folder]), n_grid=plan.n_grid
+    )
     rig_file = folder.with_name("rig.toml") if rig_file is None else rig_file
     return EmulatedIdentification(
         str(folder),
