@@ -298,12 +298,14 @@ def campaign_stage(c, decay=None, truth=None) -> dict:
         campaign's journal, `rig.read_adaptive`), ``design`` "adaptive", and
         ``campaign``: ``path``, ``journal``, ``budget``, ``target_sigma_fr``
         [Hz], ``target_sigma_fr_relative``, ``delay_max``, ``rows``,
-        ``duration_s``, ``phi0_rad``, ``runs_made``, ``stopped`` ("targets" or
-        "budget"), ``steps`` (per run in order: ``index``, ``wbar``, ``abar``,
-        ``phase`` of the design that chose it, ``state``), ``elapsed_s`` and
+        ``duration_s``, ``phi0_rad``, ``bracket`` (the design's bisection
+        width before its fit chooses [wbar]; null: the design's default),
+        ``runs_made``, ``stopped`` ("targets" or "budget"), ``steps`` (per run
+        in order: ``index``, ``wbar``, ``abar``, ``phase`` of the design that
+        chose it, ``state``), ``elapsed_s`` and
         ``cpu_s`` (the campaign, its fit and the figure's grid), ``main_job``
-        (the main job's ``budget`` and ``target_sigma_fr_relative``, which a
-        quick look loosens).
+        (the main job's ``budget``, ``target_sigma_fr_relative`` and
+        ``bracket``, which a quick look changes).
     """
     from rig import read_adaptive
 
@@ -325,6 +327,7 @@ def campaign_stage(c, decay=None, truth=None) -> dict:
         "rows": list(p.rows),
         "duration_s": p.duration_s,
         "phi0_rad": p.phi0_rad,
+        "bracket": p.bracket,
         "runs_made": c.runs_made,
         "stopped": c.stopped,
         "steps": [
@@ -342,6 +345,7 @@ def campaign_stage(c, decay=None, truth=None) -> dict:
         "main_job": {
             "budget": ADAPTIVE_FULL.budget,
             "target_sigma_fr_relative": ADAPTIVE_FULL.target_sigma_fr_relative,
+            "bracket": ADAPTIVE_FULL.bracket,
         },
     }
     out["elapsed_s"] = c.elapsed_s
@@ -375,13 +379,18 @@ def campaign_text(d: dict) -> str:
         f"({cp['cpu_s']:.1f} s CPU) beside the experiment."
     )
     main = cp.get("main_job") or {}
-    if main and (main["budget"], main["target_sigma_fr_relative"]) != (
-        cp["budget"],
-        cp["target_sigma_fr_relative"],
-    ):
+    keys = ("budget", "target_sigma_fr_relative", "bracket")
+    if main and any(main.get(k) != cp.get(k) for k in keys):
         text += (
             f" In a quick look the target is {rel:g} % and the budget {cp['budget']} runs (the "
-            f"main job's: {main['target_sigma_fr_relative'] * 100:g} % and {main['budget']})."
+            f"main job's: {main['target_sigma_fr_relative'] * 100:g} % and {main['budget']})"
+            + (
+                f", and every edge is bisected to {cp['bracket']:g} in wbar before the fit "
+                "chooses (fewer fits: each costs 0.3-1 s of CPU)"
+                if cp.get("bracket") is not None and cp.get("bracket") != main.get("bracket")
+                else ""
+            )
+            + "."
         )
     tr = d.get("truth") or {}
     if tr.get("beta_equivalent_linear") is not None:

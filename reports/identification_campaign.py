@@ -102,6 +102,10 @@ class AdaptivePlan:
         the rest state's (evidence "growth", as ``identify --adaptive``).
     n_grid : int
         Points per axis of the figure's likelihood grid (`ident.likelihood_grid`).
+    bracket : float or None
+        `ident.TongueDesign`'s ``bracket`` [wbar]: bisect until every edge is
+        bracketed to this before the fit chooses (None: the design's default,
+        the fit choosing once every edge is bracketed at all).
     """
 
     budget: int = 40
@@ -111,14 +115,17 @@ class AdaptivePlan:
     duration_s: float = 45.0
     phi0_rad: float = 0.03
     n_grid: int = 21
+    bracket: float | None = None
 
 
-#: The main job's campaign: the issue's target, sigma(f_r) / f_r < 0.2 %.
+#: The main job's campaign: the issue's target, sigma(f_r) / f_r < 0.2 %, the design as it
+#: is (28 runs, 8-10 s of CPU beside a 58 s experiment).
 ADAPTIVE_FULL = AdaptivePlan()
-#: ``report --quick``: a target of 0.5 % and a budget of 20 runs (each update of the
-#: design costs 0.3-1 s of CPU: 20 runs are 6-7 s of it, 28 runs to the main job's target
-#: 8-9 s, which on two cores would lengthen the quick look), a 15 x 15 likelihood grid.
-ADAPTIVE_QUICK = AdaptivePlan(budget=20, target_sigma_fr_relative=0.005, n_grid=15)
+#: ``report --quick``: a target of 0.5 %, a budget of 30 runs, and every edge bisected to
+#: 0.03 in wbar before the fit chooses (the design's fits from the sixth run on cost 0.3-1 s
+#: of CPU each, 6-9 s for 20-28 runs, more than a quick look's 10 s experiment leaves on
+#: two cores; bisected first, 1.5-1.9 s), a 15 x 15 likelihood grid.
+ADAPTIVE_QUICK = AdaptivePlan(budget=30, target_sigma_fr_relative=0.005, n_grid=15, bracket=0.03)
 
 
 @dataclass(frozen=True)
@@ -170,7 +177,9 @@ def _command(emulated, plan, target, a_r, limit, rig_file) -> str:
         f"--counts-per-rev {o.counts_per_rev} --noise {o.noise_rad!r} "
         f"--actuator-delay {o.actuator_delay_steps} --quadratic {o.quadratic_per_rad!r} "
         f"--coulomb {o.coulomb_rad_per_s2!r} --true-beta {o.true_beta_per_s!r} "
-        f"--true-fr {o.true_f_r_hz!r} --seed {o.seed} --plot identification.png --json"
+        f"--true-fr {o.true_f_r_hz!r} --seed {o.seed}"
+        + ("" if plan.bracket is None else f" --bracket {plan.bracket!r}")
+        + " --plot identification.png --json"
     )
 
 
@@ -217,6 +226,7 @@ def emulated_identification(emulated, base, folder, plan: AdaptivePlan, rig_file
         target_sigma_fr=target,
         evidence="growth",
         quantum_rad=backend_quantum("sim", sim, rig),
+        **({} if plan.bracket is None else {"bracket": plan.bracket}),
     )
     res = adaptive_campaign(spec, design_chooser(design), folder, rig=rig, force=True)
     # the runs as any reader of the folder sees them (`identify --campaign FOLDER`)

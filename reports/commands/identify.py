@@ -93,6 +93,12 @@ def add_parser(p) -> None:
         "--target-sigma-beta", help="stop when sigma(beta) is at most this [1/s] (default: none)"
     )
     g.add_argument(
+        "--bracket",
+        help="bisect until every edge is bracketed to this before the fit chooses the runs "
+        "[wbar] (default: the design's, 1: the fit chooses once every edge is bracketed at "
+        "all; 0.03 costs fewer fits)",
+    )
+    g.add_argument(
         "--abar",
         default="0.25:0.4:2",
         help="the rows of the campaign [dimensionless], START:STOP:COUNT or one number "
@@ -213,6 +219,8 @@ def _adaptive(args, dmax, evidence, prior):
         _positive_flag(args, "target-sigma-fr"),
         _positive_flag(args, "target-sigma-beta"),
     )
+    bracket = _positive_flag(args, "bracket")
+    design_options = {} if bracket is None else {"bracket": bracket}
     folder = (
         Path(args.campaign_out)
         if args.campaign_out
@@ -245,6 +253,7 @@ def _adaptive(args, dmax, evidence, prior):
                 (q for q in (backend_quantum(kind, sim, rig), (prior or {}).get("quantum")) if q),
                 default=None,
             ),
+            **design_options,
         )
     except ValueError as exc:
         msg = str(exc)
@@ -291,7 +300,7 @@ def run(args) -> int:
             "--campaign: expected at least one (or --adaptive to make the runs, or --response)"
         )
     if not args.adaptive:
-        for flag in ("budget", "target_sigma_fr", "target_sigma_beta", "campaign_out"):
+        for flag in ("budget", "target_sigma_fr", "target_sigma_beta", "campaign_out", "bracket"):
             if getattr(args, flag) is not None:
                 raise UsageError(f"--{flag.replace('_', '-')}: applies with --adaptive only")
         if realism_given(args) or args.resume:
