@@ -272,7 +272,7 @@ def test_growth_evidence_recovers_a_delayed_pendulum_with_quadratic_friction(tmp
         g.append(np.nan if f.growth_per_s is None else f.growth_per_s)
         se.append(np.nan if f.growth_se_per_s is None else f.growth_se_per_s)
         X.append(np.nan if f.X_rad is None else f.X_rad)
-    data = TongueData(W, A, states, g, se, B_NOM, F_NOM, DT, X_rad=X)
+    data = TongueData(W, A, states, g, se, B_NOM, F_NOM, DT, X_rad=X, noise_rad=2e-3)
     fit = fit_tongue(data, delay_max=2, evidence="growth")
     assert fit.converged and fit.delay_steps == delay, fit.log_likelihood_by_delay
     assert abs(fit.f_r / f_true - 1) < 0.003, fit  # the 0.3 %
