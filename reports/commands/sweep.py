@@ -47,6 +47,10 @@ from .run import check_backend
 if TYPE_CHECKING:
     from rig import SweepSpec
 
+#: The command's files are all closed when `run` returns: the process may end without
+#: tearing the interpreter down (`reports.cli`; 0.2-0.4 s of CPU after the compiled engine).
+EXIT_WITHOUT_TEARDOWN = True
+
 #: Planned memory of one grid point of a sweep [bytes]: X, growth, freq, phase (float64),
 #: state, done (int8), and the batch engine's working copy.
 BYTES_PER_POINT = 48
@@ -440,7 +444,6 @@ def run(args) -> int:
             bar.close()
     from rig import sweep_summary
 
-    ds = res.dataset
     d = sweep_summary(spec, res, refine=args.refine)
     d["damping"] = _damping(args, spec.base, spec.sources.get("damping", "default"), realism)
     if args.settle:
@@ -454,7 +457,7 @@ def run(args) -> int:
         model = ModelParameters.of(spec.base)
         rows = spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar
         plot_sweep(
-            ds,
+            res.dataset,  # an xarray.Dataset (made here: the sweep itself needs no xarray)
             plot,
             continuous=boundary_of(spec.abar, model.replace(dt_s=0.0)),
             sampled=boundary_of(rows, model),
