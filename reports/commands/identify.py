@@ -346,8 +346,10 @@ def run(args) -> int:
             delay_max=dmax,
             fit_a_r_scale=args.fit_ar_scale,
             evidence=evidence,
-            # every delay optimised again, from the design's last fit when there is one
-            start=None if last is None or args.fit_ar_scale else last.u_by_delay,
+            # every delay optimised again, from the design's last fit when there is one and
+            # its likelihood is this one's (the design's runs carry no noise zone: with the
+            # runs' noise known, a fit from its own start, which a resumed campaign repeats)
+            start=None if last is None or args.fit_ar_scale or data.noise_rad else last.u_by_delay,
         )
     except ValueError as exc:
         raise UsageError(f"--campaign: {exc}") from exc
