@@ -190,11 +190,13 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
     # censored: the quantisation zone, A_q = 3.2 mrad), at 32 times real time (a reply is late
     # only after the real device's 35 ms). Two rows (abar 0.25 and 0.4), delay 0 tried: 6 seed
     # runs, bisections to 0.03 in wbar, then D-optimal runs until sigma(f_r) <= 0.0032 Hz (0.2
-    # %). Measured: 24 runs, f_r 1.5992 +- 0.0024 Hz (-0.05 %, z -0.33), beta 0.597 +- 0.008
-    # (-0.5 %, z -0.41), about 50 s. With the rig's default 4096 counts (A_q = 12.9 mrad) the
-    # censored runs are weak evidence: 48 runs reach only sigma(f_r) 0.38 % (f_r -0.17 %, z
-    # -0.44), docs/identification.md. Asserted: the f_r within 0.3 % and 3 sigma, beta
-    # within 20 % and 3 sigma
+    # %). Measured: 15 runs, f_r 1.5985 +- 0.0012 Hz (-0.095 %, z -1.23), beta 0.595 +- 0.004
+    # (-0.9 %, z -1.22), 45 s at load 9 (24 runs, -0.05 %, with the design before). With the
+    # rig's default 4096 counts (A_q = 12.9 mrad) the runs near the edges end censored, the
+    # design's stop (a run by its growth rate within 0.03 of every edge) never comes and the
+    # campaign ends on its budget: 48 runs, f_r +0.09 % (z +1.03), beta +1.5 % (z +1.95), 124 s
+    # (docs/identification.md). Asserted: the f_r within 0.3 % and 3 sigma, beta within
+    # 20 % and 3 sigma
     from rig import RigDescription, write_rig
 
     rig = write_rig(RigDescription(counts_per_rev=16384), tmp_path / "rig.toml")
