@@ -116,6 +116,8 @@ def _campaign(truth, out, budget, seed):
         "0.002",
         "--seed",
         str(seed),
+        "--ar",
+        "1",  # the lever of bench_ident.py --tongue (a_v = abar^2)
         "--target-sigma-fr",
         str(0.002 * f),  # sigma(f_r)/f_r < 0.2 %: the aim
         "--campaign-out",
@@ -155,6 +157,22 @@ def test_adaptive_campaign_recovers_the_truth_and_brackets_every_edge(
     _check(d, truth, read_adaptive(tmp_path / "c").runs)
     # the widened rows: every run within the allowed wbar range
     assert all(0.05 <= r.wbar <= 3.0 for r in read_adaptive(tmp_path / "c").runs)
+    # the folder read back as --campaign: its runs started near rest, so their growth rates
+    # are the evidence by default, and the estimate is the campaign's own
+    code, so, se = cli(
+        capsys,
+        "identify",
+        "--campaign",
+        str(tmp_path / "c"),
+        "--out",
+        str(tmp_path / "again.json"),
+        "--json",
+    )
+    assert code == 0, se
+    again = json.loads(so)
+    assert again["evidence"] == "growth" and again["delay_steps"] == d["delay_steps"]
+    assert again["f_r"] == pytest.approx(d["f_r"], abs=0.5 * d["f_r_sigma"])
+    assert again["beta"] == pytest.approx(d["beta"], abs=0.5 * d["beta_sigma"])
 
 
 @pytest.mark.slow

@@ -60,7 +60,8 @@ def add_parser(p) -> None:
         "--evidence",
         choices=("labels", "growth"),
         help="what mixed runs count for: their label, or their growth rate against the rest "
-        "state's (runs started near rest) (default: growth with --adaptive, else labels)",
+        "state's (runs started near rest) (default: growth with --adaptive or adaptive "
+        "campaigns only, else labels)",
     )
     p.add_argument(
         "--decay-calibration",
@@ -321,7 +322,13 @@ def run(args) -> int:
                 raise UsageError(f"--{flag.replace('_', '-')}: applies with --adaptive only")
         if realism_given(args) or args.resume:
             raise UsageError("realism flags and --resume: apply with --adaptive only")
-    evidence = args.evidence or ("growth" if args.adaptive else "labels")
+    from rig import is_adaptive_campaign
+
+    # an adaptive campaign's runs start near rest: their growth rates are the evidence
+    near_rest = args.adaptive or (
+        bool(args.campaign) and all(is_adaptive_campaign(c) for c in args.campaign)
+    )
+    evidence = args.evidence or ("growth" if near_rest else "labels")
     out = (
         check_output(args.out, args.force, "--out", kind=CALIBRATION_SCHEMA)
         if args.out
