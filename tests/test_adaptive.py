@@ -289,7 +289,11 @@ def test_identify_adaptive_on_the_sim_backend_with_a_decay_cross_check(capsys, t
     code, so2, se = _cli(capsys, *args, "--resume", "--out", str(tmp_path / "cal2.json"))
     assert code == 0, se
     d2 = json.loads(so2)
-    assert d2["runs_made"] == 0 and d2["f_r"] == pytest.approx(d["f_r"], rel=1e-9)
+    # the same maximum: the resumed design fits from its starting grid, the first from its
+    # chain of warm starts (the fit takes over once the edges are bracketed), equal to well
+    # within a thousandth of a sigma (Newton stops at a gain in ln L below 1e-9)
+    assert d2["runs_made"] == 0
+    assert d2["f_r"] == pytest.approx(d["f_r"], abs=1e-3 * d["f_r_sigma"])
     code, so3, se = _cli(
         capsys,
         "identify",
