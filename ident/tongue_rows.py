@@ -329,6 +329,9 @@ def seed_points(rows, beta_nominal, f_r_nominal, dt_s, delay_max, f_r_range, mar
 def edges_measured(edge_w, edge_a, data: TongueData, evidence: str, near: float = 0.03) -> bool:
     """Every edge has a run within ``near`` [wbar] of it on its row that entered by its rate.
 
+    A run of the quantisation zone (`TongueData.quantised`) counts: its rate
+    enters as a censored bound.
+
     Parameters
     ----------
     edge_w, edge_a : ndarray, shape (e,)
@@ -345,7 +348,8 @@ def edges_measured(edge_w, edge_a, data: TongueData, evidence: str, near: float 
     if evidence != "growth":
         return True
     st, g, se, x = _evidence_arrays(data, None, evidence)
-    by_g = _by_growth(st, g, se, evidence, x, _saturated(data))
+    # a run of an undithered encoder's quantisation zone is censored evidence of its rate
+    by_g = _by_growth(st, g, se, evidence, x, _saturated(data)) | data.quantised()
     close = np.abs(data.wbar[None, :] - np.asarray(edge_w)[:, None]) <= near
     close &= np.isclose(data.abar[None, :], np.asarray(edge_a)[:, None]) & by_g[None, :]
     return bool(close.any(axis=1).all())

@@ -188,8 +188,10 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
     # (+1.9 %, +33 %), no actuator delay, the rig's 4096-count encoder without noise (runs
     # near the edges end in the quantiser's small cycles: the quantisation zone, censored), at
     # 32 times real time (a reply is late only after the real device's 35 ms). Two rows (abar
-    # 0.25 and 0.4), delay 0 tried: 6 seed runs, about 18 bisections to 0.03 in wbar, then
-    # D-optimal runs until sigma(f_r) <= 0.008 Hz (26-27 runs measured). Before the
+    # 0.25 and 0.4), delay 0 tried: 6 seed runs, then the fit once every edge is bracketed and
+    # D-optimal runs until sigma(f_r) <= 0.008 Hz (26-27 runs measured when the edges were
+    # first bisected to 0.03 in wbar; every edge needs a run near it that entered by its rate
+    # or, in the quantisation zone, as a censored one). Before the
     # quantisation zone and the emulator's clock, campaigns like this stopped at their target
     # with f_r 20-60 sigma off (1.533, 1.611, 1.620 Hz); asserted: the truth within 3 sigma,
     # f_r within 1 % and beta within 20 % (the 0.3 % needs sigma(f_r) of 0.1 %, which
