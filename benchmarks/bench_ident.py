@@ -141,7 +141,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     tmp = Path(tempfile.mkdtemp())
     print(
         "truth (f_r, beta, delay, quad, coul) | runs to sigma(f_r)/f_r < 0.2 % | f_r err % (z) |"
-        " beta err % (z) | delay | step s median / max"
+        " beta err % (z) | delay | step s median / max, wall (CPU)"
     )
     rows = []
     traces = []
@@ -154,19 +154,23 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
         trace = []  # (runs, sigma(f_r)/f_r) of each update with a fit
         traces.append(trace)
 
-        def chooser(runs, remaining, design=design, times=times, trace=trace):
+        cpus = []
+
+        def chooser(runs, remaining, design=design, times=times, trace=trace, cpus=cpus):
             d = _tongue_data(runs) if runs else None
             args = (
                 ([], [], [])
                 if d is None
                 else (d.wbar, d.abar, d.state, d.growth_per_s, d.growth_se_per_s)
             )
+            c0 = time.process_time()
             if d is None:
                 st = design.step([], [], [], remaining=remaining)
             else:
                 st = design.step(*args, remaining=remaining, X_rad=d.X_rad)
             if st.fit is not None:
                 times.append(st.elapsed_s)
+                cpus.append(time.process_time() - c0)
                 if math.isfinite(st.fit.f_r_sigma):
                     trace.append((len(runs), st.fit.f_r_sigma / st.fit.f_r))
             return AdaptiveChoice(st.wbar, st.abar, st.to_dict(), st.stop)
@@ -200,7 +204,8 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             f"{ef:+.3f} ({zf:+.2f}) | {eb:+.2f} ({zb:+.2f}) against {b_true:.4f} at "
             f"{fit.beta_amplitude_rad or float('nan'):.3f} rad | {fit.delay_steps}"
             f"{' ok' if fit.delay_steps == truth[2] else ' WRONG'} | "
-            f"{np.median(times):.2f} / {max(times):.2f}",
+            f"{np.median(times):.2f} / {max(times):.2f} (CPU {np.median(cpus):.2f} / "
+            f"{max(cpus):.2f})",
             flush=True,
         )
     runs = [r[1] for r in rows]
