@@ -61,6 +61,10 @@ TRUTHS = (
 )
 
 
+#: the simulated encoder's noise [rad] (4096 counts, dithered by it): the fits' noise zone
+NOISE_RAD = 2e-3
+
+
 def _beta_truth(truth, amplitude_rad):
     """The truth's beta as a linear fit measures it: the equivalent linear beta at the amplitude."""
     from stability import DampingModel
@@ -89,6 +93,7 @@ def _tongue_data(runs):
         1.57,
         0.035,
         X_rad=[num(x.X_rad) for x in r],
+        noise_rad=NOISE_RAD,
     )
 
 
@@ -98,7 +103,7 @@ def _sim(truth, seed):
     f, b, d, q, c = truth
     return SimOptions(
         counts_per_rev=4096,
-        noise_rad=2e-3,
+        noise_rad=NOISE_RAD,
         actuator_delay_steps=d,
         quadratic_per_rad=q,
         coulomb_rad_per_s2=c,
@@ -148,7 +153,12 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     grid_w, grid_a = _grid_points()
     for n, truth in enumerate(TRUTHS):
         design = TongueDesign(
-            0.45, 1.57, 0.035, target_sigma_fr=rel_target * truth[0], explore=explore
+            0.45,
+            1.57,
+            0.035,
+            target_sigma_fr=rel_target * truth[0],
+            explore=explore,
+            noise_rad=NOISE_RAD,
         )
         times = []
         trace = []  # (runs, sigma(f_r)/f_r) of each update with a fit

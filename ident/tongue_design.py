@@ -142,21 +142,19 @@ class TongueDesign:
         The targets count as met only when the chosen delay's ln L exceeds
         every other delay's by this much (3: a likelihood ratio of 20).
     full_every : int
-        Every delay is optimised again on every full_every-th update (and
-        at the end and before a stop); in between only the last fit's
-        delay, warm-started (`fit_tongue`'s ``refit``).
+        Every delay is optimised again on every full_every-th update, at the
+        end and before a stop; in between only the last fit's (``refit``).
     fit_options : dict, optional
         More keywords of `fit_tongue`.
-    quantum_rad : float, optional
-        The undithered step of the measured angle [rad] (`TongueData`): one
-        encoder count on a serial device or a noise-free quantised sim.
+    quantum_rad, noise_rad : float, optional
+        The undithered step of the measured angle and its noise's standard
+        deviation [rad] (`TongueData`'s quantisation and noise zones).
     explore : {"bisect", "grid"}
         Before the fit: seeds, widening and bisection, or the grid
         posterior's choice (`ident.tongue_grid`).
     settled_fr, settled_delay, gain_min : float
-        explore "grid": the grid posterior's relative sigma of f_r and the
-        delay's probability at which the fit takes over, or the least
-        information gain [nats] worth a run of the grid's.
+        explore "grid": the fit takes over at this relative sigma of f_r and
+        delay probability, or below this information gain [nats] a run.
     spread : bool
         Candidates only about the predicted edge with the fewest runs within
         3 probit widths of it (False: about every edge).
@@ -189,6 +187,7 @@ class TongueDesign:
         full_every: int = 4,
         fit_options: dict | None = None,
         quantum_rad: float | None = None,
+        noise_rad: float | None = None,
         explore: str = "bisect",
         settled_fr: float = 0.004,
         settled_delay: float = 0.95,
@@ -229,7 +228,7 @@ class TongueDesign:
         self.full_every = int(full_every)
         self._updates = 0
         self.fit_options = dict(fit_options or {})
-        self.quantum_rad = quantum_rad
+        self.quantum_rad, self.noise_rad = quantum_rad, noise_rad
         self._last: TongueFit | None = None
         self.seed = seed_points(
             self.rows,
@@ -332,6 +331,7 @@ class TongueDesign:
                 self.dt_s,
                 X_rad=X_rad,
                 quantum_rad=self.quantum_rad,
+                noise_rad=self.noise_rad,
             )
         br, unb, widen = ([], [], None) if data is None else self._brackets(data)
         unb = tuple(unb)

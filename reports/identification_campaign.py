@@ -212,6 +212,7 @@ def emulated_identification(emulated, base, folder, plan: AdaptivePlan, rig_file
         target_sigma_fr=target,
         evidence="growth",
         quantum_rad=backend_quantum("sim", sim, rig),
+        noise_rad=sim.noise_rad or None,
     )
     res = adaptive_campaign(spec, design_chooser(design), folder, rig=rig, force=True)
     # the runs as any reader of the folder sees them (`identify --campaign FOLDER`)

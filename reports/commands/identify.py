@@ -246,6 +246,9 @@ def _adaptive(args, dmax, evidence, prior):
                 (q for q in (backend_quantum(kind, sim, rig), (prior or {}).get("quantum")) if q),
                 default=None,
             ),
+            # the sim backend's measurement noise: the noise zone of the design's fits, as of
+            # the final fit on the records
+            noise_rad=(sim.noise_rad or None) if sim is not None else None,
         )
     except ValueError as exc:
         msg = str(exc)
