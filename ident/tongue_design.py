@@ -224,9 +224,7 @@ class TongueDesign:
         self.target_sigma_beta = target_sigma_beta
         self.n_candidates = int(n_candidates)
         self.evidence = evidence
-        self.delay_margin = float(delay_margin)
-        self.full_every = int(full_every)
-        self._updates = 0
+        self.delay_margin, self.full_every, self._updates = float(delay_margin), int(full_every), 0
         self.fit_options = dict(fit_options or {})
         self.quantum_rad, self.noise_rad = quantum_rad, noise_rad
         self._last: TongueFit | None = None
@@ -342,7 +340,8 @@ class TongueDesign:
             return DesignStep(w_, a_, phase, stop, fit, err, time.perf_counter() - t0, n, unb)
 
         def bisect(fit, err):
-            b = max(wide or br, key=lambda b: (not b[3], b[4], b[1] - b[0]))
+            new = [b for b in wide or br if b[1] - b[0] >= 2 * self.gap]  # no repeat
+            b = max(new or wide or br, key=lambda b: (not b[3], b[4], b[1] - b[0]))
             return done(0.5 * (b[0] + b[1]), b[2], "bracket", fit, err)
 
         if self._grid is None and widen is not None and remaining > 0:
