@@ -61,6 +61,10 @@ TRUTHS = (
 )
 
 
+#: the simulated encoder's noise [rad] (4096 counts, dithered by it): the fits' noise zone
+NOISE_RAD = 2e-3
+
+
 def _beta_truth(truth, amplitude_rad):
     """The truth's beta as a linear fit measures it: the equivalent linear beta at the amplitude."""
     from stability import DampingModel
@@ -89,6 +93,7 @@ def _tongue_data(runs):
         1.57,
         0.035,
         X_rad=[num(x.X_rad) for x in r],
+        noise_rad=NOISE_RAD,
     )
 
 
@@ -98,7 +103,7 @@ def _sim(truth, seed):
     f, b, d, q, c = truth
     return SimOptions(
         counts_per_rev=4096,
-        noise_rad=2e-3,
+        noise_rad=NOISE_RAD,
         actuator_delay_steps=d,
         quadratic_per_rad=q,
         coulomb_rad_per_s2=c,
@@ -141,32 +146,41 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     tmp = Path(tempfile.mkdtemp())
     print(
         "truth (f_r, beta, delay, quad, coul) | runs to sigma(f_r)/f_r < 0.2 % | f_r err % (z) |"
-        " beta err % (z) | delay | step s median / max"
+        " beta err % (z) | delay | step s median / max, wall (CPU)"
     )
     rows = []
     traces = []
     grid_w, grid_a = _grid_points()
     for n, truth in enumerate(TRUTHS):
         design = TongueDesign(
-            0.45, 1.57, 0.035, target_sigma_fr=rel_target * truth[0], explore=explore
+            0.45,
+            1.57,
+            0.035,
+            target_sigma_fr=rel_target * truth[0],
+            explore=explore,
+            noise_rad=NOISE_RAD,
         )
         times = []
         trace = []  # (runs, sigma(f_r)/f_r) of each update with a fit
         traces.append(trace)
 
-        def chooser(runs, remaining, design=design, times=times, trace=trace):
+        cpus = []
+
+        def chooser(runs, remaining, design=design, times=times, trace=trace, cpus=cpus):
             d = _tongue_data(runs) if runs else None
             args = (
                 ([], [], [])
                 if d is None
                 else (d.wbar, d.abar, d.state, d.growth_per_s, d.growth_se_per_s)
             )
+            c0 = time.process_time()
             if d is None:
                 st = design.step([], [], [], remaining=remaining)
             else:
                 st = design.step(*args, remaining=remaining, X_rad=d.X_rad)
             if st.fit is not None:
                 times.append(st.elapsed_s)
+                cpus.append(time.process_time() - c0)
                 if math.isfinite(st.fit.f_r_sigma):
                     trace.append((len(runs), st.fit.f_r_sigma / st.fit.f_r))
             return AdaptiveChoice(st.wbar, st.abar, st.to_dict(), st.stop)
@@ -200,7 +214,8 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             f"{ef:+.3f} ({zf:+.2f}) | {eb:+.2f} ({zb:+.2f}) against {b_true:.4f} at "
             f"{fit.beta_amplitude_rad or float('nan'):.3f} rad | {fit.delay_steps}"
             f"{' ok' if fit.delay_steps == truth[2] else ' WRONG'} | "
-            f"{np.median(times):.2f} / {max(times):.2f}",
+            f"{np.median(times):.2f} / {max(times):.2f} (CPU {np.median(cpus):.2f} / "
+            f"{max(cpus):.2f})",
             flush=True,
         )
     runs = [r[1] for r in rows]

@@ -189,14 +189,14 @@ def test_adaptive_identification_through_the_emulator_reaches_its_target(capsys,
     # quadrature encoder; runs near the edges that end in the quantiser's small cycles are
     # censored: the quantisation zone, A_q = 3.2 mrad), at 32 times real time (a reply is late
     # only after the real device's 35 ms). Two rows (abar 0.25 and 0.4), delay 0 tried: 6 seed
-    # runs, bisections to 0.03 in wbar, then D-optimal runs until sigma(f_r) <= 0.0032 Hz (0.2
-    # %). Measured: 15 runs, f_r 1.5985 +- 0.0012 Hz (-0.095 %, z -1.23), beta 0.595 +- 0.004
-    # (-0.9 %, z -1.22), 45 s at load 9 (24 runs, -0.05 %, with the design before). With the
-    # rig's default 4096 counts (A_q = 12.9 mrad) the runs near the edges end censored, the
-    # design's stop (a run by its growth rate within 0.03 of every edge) never comes and the
-    # campaign ends on its budget: 48 runs, f_r +0.09 % (z +1.03), beta +1.5 % (z +1.95), 124 s
-    # (docs/identification.md). Asserted: the f_r within 0.3 % and 3 sigma, beta within
-    # 20 % and 3 sigma
+    # runs, then (the fit takes over once every edge is bracketed, and every edge needs a run
+    # near it that entered by its rate or, in the quantisation zone, as a censored one)
+    # D-optimal runs until sigma(f_r) <= 0.0032 Hz (0.2 %). Measured: 15 runs, f_r 1.5985 +-
+    # 0.0012 Hz (-0.095 %, z -1.23), beta 0.595 +- 0.004 (-0.9 %, z -1.22), 45 s at load 9.
+    # With the rig's default 4096 counts (A_q = 12.9 mrad) the runs near the edges end
+    # censored, the design's stop never comes and the campaign ends on its budget: 48 runs,
+    # f_r +0.09 % (z +1.03), beta +1.5 % (z +1.95), 124 s (docs/identification.md).
+    # Asserted: the f_r within 0.3 % and 3 sigma, beta within 20 % and 3 sigma
     from rig import RigDescription, write_rig
 
     rig = write_rig(RigDescription(counts_per_rev=16384), tmp_path / "rig.toml")
@@ -292,7 +292,11 @@ def test_identify_adaptive_on_the_sim_backend_with_a_decay_cross_check(capsys, t
     code, so2, se = _cli(capsys, *args, "--resume", "--out", str(tmp_path / "cal2.json"))
     assert code == 0, se
     d2 = json.loads(so2)
-    assert d2["runs_made"] == 0 and d2["f_r"] == pytest.approx(d["f_r"], rel=1e-9)
+    # the same maximum: the resumed design fits from its starting grid, the first from its
+    # chain of warm starts (the fit takes over once the edges are bracketed), equal to well
+    # within a thousandth of a sigma (Newton stops at a gain in ln L below 1e-9)
+    assert d2["runs_made"] == 0
+    assert d2["f_r"] == pytest.approx(d["f_r"], abs=1e-3 * d["f_r_sigma"])
     code, so3, se = _cli(
         capsys,
         "identify",
