@@ -5,23 +5,26 @@
 that neither ident nor rig imports the other). Its steps:
 
 1. **seed**: per row abar_j, three runs that bracket the tongue whatever the
-   truth within the stated ranges: below the lowest predicted lower edge,
-   in the middle, above the highest upper edge (the nominal sampled edges,
-   `stability.sampled_boundaries`, at every delay 0..delay_max, moved out by
-   the relative range of f_r and a margin);
-2. **bracket**: bisection of the widest bracket of an edge (neighbouring
-   runs of a row on opposite sides) until every edge is bracketed to
-   ``bracket`` in wbar: the likelihood is then well posed;
-3. **d-optimal**: the fit (`fit_tongue`, warm-started from the last one) and
-   `next_point` among candidates about the edges it predicts: the run that
-   maximises ln det(P + I(x)) on (f_r, beta); while the delay is undecided
-   (evidence "growth"), the run whose growth rate tells the two likeliest
-   delays apart (`discriminating_point`) instead.
+   truth within the stated ranges (`ident.tongue_rows.seed_points`);
+2. **widen**: a row whose outermost run of a side is inside gets its next
+   run further out, by steps growing geometrically within wbar 0.05..3
+   (`ident.tongue_rows.widen_point`); an edge beyond that range stays
+   unbracketed, and the targets never count as met (`DesignStep.unbracketed`);
+3. **bracket**: bisection of the widest bracket of settled runs until every
+   edge is bracketed to ``bracket`` in wbar (default 1: once bracketed at
+   all, the fit chooses), and whenever the fit has no defined sigmas;
+4. **d-optimal**: the fit (`fit_tongue`, warm-started) and `next_point` among
+   candidates about its predicted edges, none whose outcome the runs tell
+   (`ident.tongue_rows.known_points`): the run maximising ln det(P + I(x))
+   on (f_r, beta), I(x) the information of its label and, in the window of
+   rates a run from near rest measures, of its rate; while the delay is
+   undecided, the run whose rate tells the two likeliest delays apart
+   (`discriminating_point`), unless none separates them by a sigma.
 
-It stops when every edge is bracketed, the delay is decided (its ln L ahead
-of every other delay's by ``delay_margin``) and the fit's sigmas are at or below
-the targets (each target given; with none, only the budget stops the
-campaign). No fit is made before the edges are bracketed.
+It stops when every edge is bracketed and has a run near it that entered
+by its rate (`ident.tongue_rows.edges_measured`), the delay is decided (its
+ln L ahead of every other's by ``delay_margin``) and the sigmas are at or
+below the targets (with none, only the budget stops it).
 """
 
 from __future__ import annotations
@@ -32,13 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stability.sampled_many import sampled_edges_many
-
 from .tongue_data import STATES, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
 from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
 from .tongue_points import discriminating_point, edge_points, next_point
+from .tongue_rows import design_brackets, edges_measured, known_points, run_sides, seed_points
 
 __all__ = ["DesignStep", "TongueDesign"]
 
@@ -52,8 +54,10 @@ class DesignStep:
     wbar, abar : float or None
         The next run (None when ``stop`` or no run is left).
     phase : str
-        "seed", "bracket", "d-optimal", "delay" (a run that tells the two
-        likeliest delays apart) or "final" (no run left or targets met).
+        "seed", "widen" (a row's outermost run of one side is inside: the
+        next one further out), "bracket", "d-optimal", "delay" (a run that
+        tells the two likeliest delays apart) or "final" (no run left or
+        targets met).
     stop : bool
         The targets are met.
     fit : TongueFit or None
@@ -64,6 +68,10 @@ class DesignStep:
         Time of the update and the choice [s].
     runs : int
         Runs the update used.
+    unbracketed : tuple of (float, str)
+        The edges (abar, "low" or "high") that no pair of settled runs
+        brackets yet; at a "final" step, the edges the budget left
+        unbracketed (the estimate then rests on a row without them).
     """
 
     wbar: float | None
@@ -74,6 +82,7 @@ class DesignStep:
     fit_error: str | None
     elapsed_s: float
     runs: int
+    unbracketed: tuple = ()
 
     def to_dict(self) -> dict:
         """The journal's update: point, phase, estimate and sigmas (None where undefined)."""
@@ -97,6 +106,7 @@ class DesignStep:
             "log_likelihood": None if f is None else num(f.log_likelihood),
             "fit_error": self.fit_error,
             "elapsed_s": round(self.elapsed_s, 4),
+            "unbracketed": [[float(a), str(e)] for a, e in self.unbracketed],
         }
 
 
@@ -119,7 +129,8 @@ class TongueDesign:
         Extra margin of the seed runs beyond the predicted edges [wbar]
         (beta off by half widens or narrows a row by a few hundredths).
     bracket : float
-        Bisect until every edge is bracketed to this [wbar].
+        Bisect until every edge is bracketed to this [wbar] (default 1.0:
+        the fit takes over once every edge is bracketed at all).
     target_sigma_fr, target_sigma_beta : float, optional
         Stop when f_r_sigma [Hz] and beta_sigma [1/s] are at or below these.
     n_candidates : int
@@ -139,6 +150,24 @@ class TongueDesign:
     quantum_rad : float, optional
         The undithered step of the measured angle [rad] (`TongueData`): one
         encoder count on a serial device or a noise-free quantised sim.
+    explore : {"bisect", "grid"}
+        Before the fit: seeds, widening and bisection, or the grid
+        posterior's choice (`ident.tongue_grid`).
+    settled_fr, settled_delay, gain_min : float
+        explore "grid": the grid posterior's relative sigma of f_r and the
+        delay's probability at which the fit takes over, or the least
+        information gain [nats] worth a run of the grid's.
+    spread : bool
+        Candidates only about the predicted edge with the fewest runs within
+        3 probit widths of it (False: about every edge).
+    widen_step : float
+        The first step outward of a row's widening [wbar] (then doubled).
+    settled_z : float
+        A run entering by its rate is settled when it is this many SE from 0.
+    gap : float
+        Candidates within this [wbar] of a run of their row count as known.
+    measured_edges : bool
+        Stop only when every edge has a run near it that entered by its rate.
     """
 
     def __init__(
@@ -151,7 +180,7 @@ class TongueDesign:
         delay_max: int = 2,
         f_r_range: float = 0.05,
         margin: float = 0.03,
-        bracket: float = 0.03,
+        bracket: float = 1.0,
         target_sigma_fr: float | None = None,
         target_sigma_beta: float | None = None,
         n_candidates: int = 13,
@@ -165,6 +194,10 @@ class TongueDesign:
         settled_delay: float = 0.95,
         gain_min: float = 0.05,
         spread: bool = True,
+        widen_step: float = 0.05,
+        settled_z: float = 2.0,
+        gap: float = 0.002,
+        measured_edges: bool = True,
     ):
         if explore not in ("grid", "bisect"):
             raise ValueError(f"explore: expected 'grid' or 'bisect', found {explore!r}")
@@ -198,12 +231,24 @@ class TongueDesign:
         self.fit_options = dict(fit_options or {})
         self.quantum_rad = quantum_rad
         self._last: TongueFit | None = None
-        self.seed = self._seed_points()
+        self.seed = seed_points(
+            self.rows,
+            self.beta_nominal,
+            self.f_r_nominal,
+            self.dt_s,
+            self.delay_max,
+            self.f_r_range,
+            self.margin,
+        )
         self.explore = explore
         self.settled_fr = float(settled_fr)
         self.settled_delay = float(settled_delay)
         self.gain_min = float(gain_min)
         self.spread = bool(spread)
+        self.widen_step = float(widen_step)
+        self.settled_z = float(settled_z)
+        self.gap = float(gap)
+        self.measured_edges = bool(measured_edges)
         self._grid = None
         if explore == "grid":
             self._grid = GridPosterior(
@@ -228,49 +273,13 @@ class TongueDesign:
         """The last fit with defined sigmas (a warm start for a final fit), or None."""
         return self._last
 
-    def _seed_points(self) -> list:
-        lows, highs = [], []
-        for d in range(self.delay_max + 1):
-            b = sampled_edges_many(
-                self.rows, self.beta_nominal, self.f_r_nominal, self.dt_s, delay_steps=d
-            )
-            lows.append(b.wbar_low[0])
-            highs.append(b.wbar_high[0])
-        lo, hi = np.array(lows), np.array(highs)
-        pts = []
-        for j, a in enumerate(self.rows):
-            if not np.all(np.isfinite(lo[:, j])) or not np.all(np.isfinite(hi[:, j])):
-                raise ValueError(
-                    f"rows: abar = {a:g} is below the nominal tongue's tip at some delay "
-                    f"0..{self.delay_max}; expected rows with two edges"
-                )
-            w_lo = float(np.min(lo[:, j])) * (1 - self.f_r_range) - self.margin
-            w_hi = float(np.max(hi[:, j])) * (1 + self.f_r_range) + self.margin
-            mid = 0.5 * float(lo[0, j] + hi[0, j])
-            pts += [(w_lo, float(a)), (mid, float(a)), (w_hi, float(a))]
-        return pts
+    def _sides(self, data: TongueData):
+        """Each run's side and whether it is settled (`ident.tongue_rows.run_sides`)."""
+        return run_sides(data, self.evidence, self.settled_z)
 
-    def _brackets(self, data: TongueData) -> list:
-        """Per row and edge the bracket (w_a, w_b, abar, True) of neighbours on opposite sides.
-
-        A row without a change of side gives its widest gap (w_a, w_b, abar, False).
-        """
-        inside = _sides(data, self.evidence)
-        out = []
-        for a in self.rows:
-            m = np.isclose(data.abar, a)
-            o = np.argsort(data.wbar[m])
-            w, ins = data.wbar[m][o], inside[m][o]
-            flips = np.nonzero(ins[1:] != ins[:-1])[0]
-            if flips.size == 0:
-                # no edge seen yet in this row: the widest gap of its runs
-                if w.size >= 2:
-                    k = int(np.argmax(np.diff(w)))
-                    out.append((float(w[k]), float(w[k + 1]), float(a), False))
-                continue
-            for k in sorted({int(flips[0]), int(flips[-1])}):
-                out.append((float(w[k]), float(w[k + 1]), float(a), True))
-        return out
+    def _brackets(self, data: TongueData):
+        """(br, unbracketed, widen) of the runs (`ident.tongue_rows.design_brackets`)."""
+        return design_brackets(data, self.rows, self.seed, *self._sides(data), self.widen_step)
 
     def step(
         self, wbar, abar, state, growth_per_s=None, growth_se_per_s=None, remaining=1, X_rad=None
@@ -324,15 +333,21 @@ class TongueDesign:
                 X_rad=X_rad,
                 quantum_rad=self.quantum_rad,
             )
-        br = [] if data is None else self._brackets(data)
-        wide = [b for b in br if abs(b[1] - b[0]) > self.bracket or not b[3]]
-        complete = not wide and sum(b[3] for b in br) >= 2 * self.rows.size
+        br, unb, widen = ([], [], None) if data is None else self._brackets(data)
+        unb = tuple(unb)
+        wide = [b for b in br if b[4] > self.bracket or not b[3]]
+        complete = not wide and not unb
+
+        def done(w_, a_, phase, fit, err, stop=False):
+            return DesignStep(w_, a_, phase, stop, fit, err, time.perf_counter() - t0, n, unb)
 
         def bisect(fit, err):
-            b = max(wide or br, key=lambda b: abs(b[1] - b[0]))
-            return DesignStep(
-                0.5 * (b[0] + b[1]), b[2], "bracket", False, fit, err, time.perf_counter() - t0, n
-            )
+            b = max(wide or br, key=lambda b: (not b[3], b[4], b[1] - b[0]))
+            return done(0.5 * (b[0] + b[1]), b[2], "bracket", fit, err)
+
+        if self._grid is None and widen is not None and remaining > 0:
+            # a row's outermost run of one side is inside: the next one further out
+            return done(*widen, "widen", None, "an edge not yet bracketed")
 
         grid_start = None
         if self._grid is not None and data is not None:
@@ -381,7 +396,7 @@ class TongueDesign:
                         0.0,
                     ]
                 )
-        if self._grid is None and not complete and remaining > 0 and br:
+        if self._grid is None and wide and remaining > 0:
             # bisection first: a likelihood on a few unbracketed runs is not worth its time
             return bisect(None, "edges not yet bracketed")
         targets = [t for t in (self.target_sigma_fr, self.target_sigma_beta) if t is not None]
@@ -412,7 +427,14 @@ class TongueDesign:
             met = (
                 ok
                 and complete
+                and not unb
                 and decisive
+                and (
+                    not self.measured_edges
+                    or edges_measured(
+                        *edge_points(fit, self.rows, offsets=(0.0,)), data, self.evidence
+                    )
+                )
                 and bool(targets)
                 and (self.target_sigma_fr is None or fit.f_r_sigma <= self.target_sigma_fr)
                 and (self.target_sigma_beta is None or fit.beta_sigma <= self.target_sigma_beta)
@@ -430,8 +452,14 @@ class TongueDesign:
         # a fit off the plausible range is no warm start (the next one starts from the grid)
         self._last = fit if ok else None
         if met or remaining <= 0:
-            return DesignStep(None, None, "final", met, fit, err, time.perf_counter() - t0, n)
-        if not ok:
+            return done(None, None, "final", fit, err, met)
+        # a fit not converged (the profile's sigmas) still chooses; it only may not stop
+        usable = ok or (
+            fit is not None
+            and np.all(np.isfinite(np.asarray(fit.covariance)[:2, :2]))
+            and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
+        )
+        if not usable:
             if self._grid is not None:
                 c = self._grid.choose(*self._cand)
                 return DesignStep(
@@ -450,44 +478,43 @@ class TongueDesign:
         if e_w.size == 0:  # no edge at the estimate in any row: bisect instead
             return bisect(fit, "no edge at the estimate")
         s = max(fit.edge_width, fit.f_r_sigma / fit.f_r * float(np.max(e_w)), 1e-3)
-        off = s * np.linspace(-3.0, 3.0, self.n_candidates)
-        if self.quantum_rad is not None:
-            # a noise-free encoder: the informative runs lie in a narrow band just inside
-            # each edge (grown out of the quantisation zone, still near rest); candidates
-            # every 0.0025 within 0.03 of each predicted edge as well
-            off = np.union1d(off, np.linspace(-0.03, 0.03, 25))
-        cw = (e_w[:, None] + off[None, :]).ravel()
-        ca = np.repeat(e_a, off.size)
-        if self.spread:
-            # the edge with the fewest runs within 3 s of it (the information of a run's
-            # growth rate falls with the runs already made there, which the Bernoulli
-            # information of next_point does not see): its candidates only
+        # candidates: +-3 probit widths about each predicted edge, and every 0.0025 within
+        # 0.03 of it (where runs started near rest stay small enough to measure the rest
+        # state's rate); none whose outcome the runs already tell (`known_points`)
+        off = np.union1d(
+            s * np.linspace(-3.0, 3.0, self.n_candidates), np.linspace(-0.03, 0.03, 25)
+        )
+        inside, settled = self._sides(data)
+
+        cw, ca = (e_w[:, None] + off[None, :]).ravel(), np.repeat(e_a, off.size)
+        new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap)
+        if not new.any():  # every outcome told by the runs: only no repeat
+            new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, self.gap, False)
+        if self.spread and new.any():
+            # the edge with the fewest runs within 3 s of it (among those with new candidates)
             near = np.abs(data.wbar[None, :] - e_w[:, None]) <= 3 * s
             near &= np.isclose(data.abar[None, :], e_a[:, None])
-            e = int(np.argmin(near.sum(axis=1)))
-            cw, ca = e_w[e] + off, np.full(off.size, e_a[e])
+            edge = np.repeat(np.arange(e_w.size), off.size)
+            count = np.where(np.bincount(edge[new], minlength=e_w.size) > 0, near.sum(1), np.inf)
+            new &= edge == int(np.argmin(count))
+        cw, ca = (cw[new], ca[new]) if new.any() else (cw, ca)
         lls = sorted(fit.log_likelihood_by_delay.items(), key=lambda kv: -kv[1])
         if self.evidence == "growth" and len(lls) > 1 and lls[0][1] - lls[1][1] < self.delay_margin:
-            # the delay undecided: the run whose growth rate tells the two likeliest apart,
-            # among candidates within 0.03 of the predicted edges (where runs started near
-            # rest stay small enough to measure the rest state's rate)
-            near = np.linspace(-0.03, 0.03, 25)
-            c = discriminating_point(
-                fit,
-                (e_w[:, None] + near[None, :]).ravel(),
-                np.repeat(e_a, near.size),
-                (lls[0][0], lls[1][0]),
-            )
-            return DesignStep(
-                c["wbar"], c["abar"], "delay", False, fit, err, time.perf_counter() - t0, n
-            )
+            # the delay undecided: the run whose growth rate tells the two likeliest apart
+            # (among the same candidates), unless no candidate separates them by a sigma
+            c = discriminating_point(fit, cw, ca, (lls[0][0], lls[1][0]))
+            if c["separation"] >= 1.0:
+                return done(c["wbar"], c["abar"], "delay", fit, err)
+        se = data.growth_se()[np.isfinite(data.growth_per_s)]
+        se = se[np.isfinite(se) & (se > 0)]
         c = next_point(
             fit,
             cw,
             ca,
             # a noise-free encoder: runs that stay in its quantisation zone tell little
             informative_growth=None if self.quantum_rad is None else QUANTISED_GROWTH_PER_S,
+            growth_se=(float(np.median(se)) if se.size else 2e-3)
+            if self.evidence == "growth"
+            else None,
         )
-        return DesignStep(
-            c["wbar"], c["abar"], "d-optimal", False, fit, err, time.perf_counter() - t0, n
-        )
+        return done(c["wbar"], c["abar"], "d-optimal", fit, err)
