@@ -278,9 +278,7 @@ def sweep(
     maker = None
     new_store = path is not None and not (resume and path.exists())
     if new_store:
-        # a new store: made (zarr imported, the empty store written) on a
-        # thread of its own while the tiles compute; their results wait for it
-        ds = None
+        ds = None  # a new store, made on a thread of its own (below)
         done_pts = 0
         tiles = [(i, js.start, js.stop) for i, js in _tiles(spec)]
     else:
@@ -301,15 +299,11 @@ def sweep(
         ex = ProcessExecutor(workers)
     else:
         ex = LocalExecutor(workers)
-    if new_store and isinstance(ex, LocalExecutor) and len(tiles) > 1:
-        # the first tile alone, before the store's thread starts: loading the compiled
-        # engine from numba's cache is Python work that holds the GIL, as are the
-        # store's imports, so these are left to overlap computing only
-        jobs = [(spec, tiles[:1])] + [(spec, g) for g in group_tiles(tiles[1:], ex.group_points)]
-    else:
-        jobs = [(spec, g) for g in group_tiles(tiles, ex.group_points)]
-        if new_store:
-            maker = StoreMaker(_new_store, spec, path, resume, force)
+    jobs = [(spec, g) for g in group_tiles(tiles, ex.group_points)]
+    if new_store:
+        # made at once on a thread of its own (zarr imported, the empty store written)
+        # while the first tiles load and compute; their results wait for it
+        maker = StoreMaker(_new_store, spec, path, resume, force)
     # the store is written by a thread of its own, whole chunks at a time, while
     # the next tiles are computed (rig._store_writer)
     writer = None
@@ -328,9 +322,7 @@ def sweep(
         writer = start_writer(ds)
     try:
         for results in ex.map(compute_tiles, jobs):
-            if new_store and maker is None:
-                maker = StoreMaker(_new_store, spec, path, resume, force)
-            elif maker is not None and writer is None and maker.ready():
+            if maker is not None and writer is None and maker.ready():
                 ds = maker.result()  # raises what making the store met
                 writer = start_writer(ds)
             for i, j0, j1, *values in results:
@@ -351,8 +343,6 @@ def sweep(
             if new_store and writer is None:
                 # every result computed goes into the store, however the loop ended
                 # (Ctrl-C included); what making the store met is raised here
-                if maker is None:
-                    maker = StoreMaker(_new_store, spec, path, resume, force)
                 ds = maker.result()
                 writer = start_writer(ds)
             if writer is not None:
