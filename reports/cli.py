@@ -197,7 +197,8 @@ def main(argv=None) -> int:
         configure_logging(args.quiet, args.verbose)
         check_outputs_apart(args)
         status = int(COMMANDS[args.command].run(args) or 0)
-        if process and getattr(COMMANDS[args.command], "EXIT_WITHOUT_TEARDOWN", False):
+        quick = getattr(COMMANDS[args.command], "exit_without_teardown", None)
+        if process and quick is not None and quick(args):
             _quick_exit.status = status
         return status
     except KeyboardInterrupt as exc:
@@ -234,9 +235,9 @@ class _QuickExit:
     After a sweep, Python's own end (clearing every module and freeing the
     compiled engine's objects: numba's typing registries, LLVM's modules)
     takes 0.2-0.4 s of CPU and up to a second of wall time on a loaded
-    machine, a fifth of the command's fixed start. A command module with
-    ``EXIT_WITHOUT_TEARDOWN = True`` (its files all closed when its ``run``
-    returns) ends through `os._exit` once Python has done what matters at
+    machine, a fifth of the command's fixed start. A command whose module's
+    ``exit_without_teardown(args)`` says so (its files all closed when its
+    ``run`` returns) ends through `os._exit` once Python has done what matters at
     exit: threads joined (before any exit handler runs), every exit handler
     registered after this one run (atexit runs them last in, first out:
     zarr's, multiprocessing's, weakref finalizers'), and then here logging

@@ -151,3 +151,17 @@ def test_a_sweep_result_gives_its_dataset_over_its_arrays_and_is_frozen(tmp_path
     xr.testing.assert_equal(ds.drop_encoding(), open_sweep(res.path).load().drop_encoding())
     with pytest.raises(AttributeError):
         res.computed = 0
+
+
+def test_only_a_simulated_sweep_ends_without_teardown():
+    from reports.cli import build_parser
+    from reports.commands import sweep as command
+
+    def quick(*flags):
+        return command.exit_without_teardown(build_parser().parse_args(["sweep", *flags]))
+
+    assert quick("--wbar", "1", "--abar", "0.2")
+    assert quick("--trace", "--abar", "0.2")
+    assert not quick("--wbar", "1", "--abar", "0.2", "--noise", "0.001")  # an emulated campaign
+    assert not quick("--wbar", "1", "--abar", "0.2", "--drive-limit", "0.5")
+    assert not quick("--wbar", "1", "--abar", "0.2", "--backend", "serial:/dev/null")

@@ -47,10 +47,6 @@ from .run import check_backend
 if TYPE_CHECKING:
     from rig import SweepSpec
 
-#: The command's files are all closed when `run` returns: the process may end without
-#: tearing the interpreter down (`reports.cli`; 0.2-0.4 s of CPU after the compiled engine).
-EXIT_WITHOUT_TEARDOWN = True
-
 #: Planned memory of one grid point of a sweep [bytes]: X, growth, freq, phase (float64),
 #: state, done (int8), and the batch engine's working copy.
 BYTES_PER_POINT = 48
@@ -473,6 +469,17 @@ def run(args) -> int:
         )
         _write_rows(d["boundaries"])
     return 0
+
+
+def exit_without_teardown(args) -> bool:
+    """May the process end without tearing the interpreter down once `run` returned?
+
+    Yes for a simulated sweep or trace (its store or JSON file is whole and
+    closed when `run` returns; `reports.cli` then saves the 0.2-0.4 s of CPU
+    that freeing the compiled engine's objects costs); no for a campaign on a
+    device or the emulator, which ends as Python ends.
+    """
+    return args.backend == "sim" and not realism_given(args) and args.drive_limit is None
 
 
 def _write_rows(rows) -> None:
