@@ -2,7 +2,8 @@
 
 `design_chooser` wires an `ident.TongueDesign` to `rig.adaptive_campaign`
 (ident and rig do not import each other; reports joins them): it is the
-chooser of ``identify --adaptive`` and of the report. `emulated_identification`
+chooser of ``identify --adaptive`` and of the report, and `campaign_fit` the
+final fit of both. `emulated_identification`
 is the main job's campaign: the emulated pendulum (`reports.emulated.EmulatedRig`,
 the same realism as the report's emulated tongue) identified on the sim
 backend by an adaptive campaign of `ADAPTIVE_FULL` or, in a quick look,
@@ -24,6 +25,7 @@ __all__ = [
     "ADAPTIVE_QUICK",
     "AdaptivePlan",
     "EmulatedIdentification",
+    "campaign_fit",
     "design_chooser",
     "emulated_identification",
 ]
@@ -77,6 +79,31 @@ def design_chooser(design, prior=None, log=None):
         return AdaptiveChoice(st.wbar, st.abar, d, st.stop)
 
     return chooser
+
+
+def campaign_fit(data, last, delay_max: int, evidence: str, *, fit_a_r_scale: bool = False):
+    """The final fit of the runs (``identify`` and the report's campaign alike).
+
+    Every delay 0..delay_max optimised again (`ident.fit_tongue`), from the
+    design's last fit ``last`` when there is one and its likelihood is this
+    one's: the design's runs carry no noise zone, so with the runs' noise
+    known (``data.noise_rad``) the fit starts from its own grid, which a
+    resumed campaign repeats.
+
+    Returns
+    -------
+    ident.TongueFit
+    """
+    from ident import fit_tongue
+
+    start = None if last is None or fit_a_r_scale or data.noise_rad else last.u_by_delay
+    return fit_tongue(
+        data,
+        delay_max=delay_max,
+        fit_a_r_scale=fit_a_r_scale,
+        evidence=evidence,
+        start=start,
+    )
 
 
 @dataclass(frozen=True)
@@ -204,7 +231,7 @@ def emulated_identification(emulated, base, folder, plan: AdaptivePlan, rig_file
     -------
     EmulatedIdentification
     """
-    from ident import TongueDesign, fit_tongue
+    from ident import TongueDesign
     from rig import AdaptiveSpec, adaptive_campaign
 
     from .identification import adaptive_choices, identification_summary
@@ -226,18 +253,13 @@ def emulated_identification(emulated, base, folder, plan: AdaptivePlan, rig_file
         target_sigma_fr=target,
         evidence="growth",
         quantum_rad=backend_quantum("sim", sim, rig),
+        noise_rad=sim.noise_rad or None,
         **({} if plan.bracket is None else {"bracket": plan.bracket}),
     )
     res = adaptive_campaign(spec, design_chooser(design), folder, rig=rig, force=True)
     # the runs as any reader of the folder sees them (`identify --campaign FOLDER`)
     data = tongue_data(read_runs([str(folder)]))
-    last = design.last_fit
-    fit = fit_tongue(
-        data,
-        delay_max=plan.delay_max,
-        evidence="growth",
-        start=None if last is None else last.u_by_delay,
-    )
+    fit = campaign_fit(data, design.last_fit, plan.delay_max, "growth")
     summary = identification_summary(
         data, fit, choices=adaptive_choices([folder]), n_grid=plan.n_grid
     )

@@ -60,7 +60,8 @@ def add_parser(p) -> None:
         "--evidence",
         choices=("labels", "growth"),
         help="what mixed runs count for: their label, or their growth rate against the rest "
-        "state's (runs started near rest) (default: growth with --adaptive, else labels)",
+        "state's (runs started near rest) (default: growth with --adaptive or adaptive "
+        "campaigns only, else labels)",
     )
     p.add_argument(
         "--decay-calibration",
@@ -253,6 +254,9 @@ def _adaptive(args, dmax, evidence, prior):
                 (q for q in (backend_quantum(kind, sim, rig), (prior or {}).get("quantum")) if q),
                 default=None,
             ),
+            # the sim backend's measurement noise: the noise zone of the design's fits, as of
+            # the final fit on the records
+            noise_rad=(sim.noise_rad or None) if sim is not None else None,
             **design_options,
         )
     except ValueError as exc:
@@ -287,7 +291,7 @@ def _adaptive(args, dmax, evidence, prior):
 
 def run(args) -> int:
     """Read (or run the adaptive campaign), fit, write, print."""
-    from ident import fit_tongue
+    from ..identification_campaign import campaign_fit
 
     try:
         dmax = int(args.delay_max)
@@ -305,7 +309,13 @@ def run(args) -> int:
                 raise UsageError(f"--{flag.replace('_', '-')}: applies with --adaptive only")
         if realism_given(args) or args.resume:
             raise UsageError("realism flags and --resume: apply with --adaptive only")
-    evidence = args.evidence or ("growth" if args.adaptive else "labels")
+    from rig import is_adaptive_campaign
+
+    # an adaptive campaign's runs start near rest: their growth rates are the evidence
+    near_rest = args.adaptive or (
+        bool(args.campaign) and all(is_adaptive_campaign(c) for c in args.campaign)
+    )
+    evidence = args.evidence or ("growth" if near_rest else "labels")
     out = (
         check_output(args.out, args.force, "--out", kind=CALIBRATION_SCHEMA)
         if args.out
@@ -350,14 +360,7 @@ def run(args) -> int:
         r = prior
     data = tongue_data(r)
     try:
-        fit = fit_tongue(
-            data,
-            delay_max=dmax,
-            fit_a_r_scale=args.fit_ar_scale,
-            evidence=evidence,
-            # every delay optimised again, from the design's last fit when there is one
-            start=None if last is None or args.fit_ar_scale else last.u_by_delay,
-        )
+        fit = campaign_fit(data, last, dmax, evidence, fit_a_r_scale=args.fit_ar_scale)
     except ValueError as exc:
         raise UsageError(f"--campaign: {exc}") from exc
     dec, agree = (None, None)
