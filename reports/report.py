@@ -44,7 +44,7 @@ from stability import (
 
 from ._background import Background
 from ._common import json_ready
-from .beside import beside_the_experiment
+from .beside import beside_the_experiment, identification_beside
 from .calibrated import linear_theory_limits, rig_delay
 from .content import ReportStages, report_content
 from .emulated import EmulatedRig, EmulatorProcess
@@ -56,6 +56,7 @@ from .experiment_sets import (
     sort_given_sweep,
 )
 from .identification import report_identification
+from .identification_campaign import ADAPTIVE_FULL, ADAPTIVE_QUICK, AdaptivePlan
 from .inputs import InputError, ReportInputs, load_input, read_inputs
 from .stages import (
     FIG2_POINTS,
@@ -108,6 +109,9 @@ class ReportGrids:
     experiment_edge_tol : float
         Final bracket width [wbar] of the emulated tongue's edges, refined
         by tracing (`reports.experiment_edges`).
+    identification : reports.identification_campaign.AdaptivePlan
+        Budget and target of the adaptive identification campaign (sim
+        backend, the emulated pendulum's realism).
     """
 
     theory_abar: tuple = (0.0, 0.4, 41)
@@ -121,6 +125,7 @@ class ReportGrids:
     experiment_duration_s: float = PAPER.duration_s
     emulator_speed: float = 16.0
     experiment_edge_tol: float = 2e-3
+    identification: AdaptivePlan = ADAPTIVE_FULL
 
 
 FULL = ReportGrids()
@@ -136,6 +141,7 @@ QUICK = ReportGrids(
     experiment_duration_s=30.0,
     emulator_speed=24.0,
     experiment_edge_tol=5e-3,
+    identification=ADAPTIVE_QUICK,
 )
 
 
@@ -410,21 +416,26 @@ def _report(job: _Job, inputs: ReportInputs, emulator) -> ReportResult:
     #    process at a lower priority (`reports._background`), while this one runs the
     #    real-time experiment through the emulator started at the beginning (the host
     #    mostly waits on the device then)
-    beside = None
+    #    the adaptive identification campaign (sim backend) in a second child of its own
+    beside = ident = None
     if emulate:
         beside = Background(
             beside_the_experiment, prm, job.grids, a_r, out, given.sweep_input, emulator, job
         )
+        ident = Background(identification_beside, emulator, job.grids, out, job)
     try:
-        return _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside)
+        return _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, (beside, ident))
     finally:
-        if beside is not None:
-            beside.cancel()  # only if its result was never taken (the report ended early)
+        for bg in (beside, ident):
+            if bg is not None:
+                bg.cancel()  # only if its result was never taken (the report ended early)
 
 
-def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
-    """`_report`'s stages after the parameters (``beside``: the `Background` job of
-    `reports.beside.beside_the_experiment`, with an emulated experiment)."""
+def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, children):
+    """`_report`'s stages after the parameters (``children``: the `Background` jobs of
+    `reports.beside.beside_the_experiment` and `reports.beside.identification_beside`,
+    with an emulated experiment, else Nones)."""
+    beside, ident = children
     req, out, step = job.req, job.out, job.step
     outputs, final = job.outputs, job.outputs.folder
     emulate = emulator is not None
@@ -453,6 +464,8 @@ def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
         else:
             step("emulated experiment failed")
         bs = beside.result()
+        if job.log and bs.elapsed_s is not None:
+            job.log(f"      beside the experiment: {bs.elapsed_s:.1f} s of computation")
         sim = bs.simulation
         step("theory and simulation computed")
         commands = dict(sim.commands)
@@ -511,12 +524,24 @@ def _stages(job, inputs, emulator, prm, a_r, given, notes, decay_cal, beside):
             lambda: linear_theory_limits(emulator, calib, commands),
         )
     step("comparison table")
+    campaign = None
+    if emulate:
+        campaign, ident_failed = ident.result()
+        failed += ident_failed
     identification = section(
         failed,
         "identification from the tongue",
         job.command,
         job.log,
-        lambda: report_identification(exp_sets, decay_cal, emulator, req.quick, commands, job.log),
+        lambda: report_identification(
+            exp_sets,
+            decay_cal,
+            emulator,
+            req.quick,
+            commands,
+            job.log,
+            campaign=campaign,
+        ),
     )
 
     stages = ReportStages(

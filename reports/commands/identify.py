@@ -60,7 +60,8 @@ def add_parser(p) -> None:
         "--evidence",
         choices=("labels", "growth"),
         help="what mixed runs count for: their label, or their growth rate against the rest "
-        "state's (runs started near rest) (default: growth with --adaptive, else labels)",
+        "state's (runs started near rest) (default: growth with --adaptive or adaptive "
+        "campaigns only, else labels)",
     )
     p.add_argument(
         "--decay-calibration",
@@ -167,7 +168,6 @@ def _adaptive(args, dmax, evidence, prior):
 
     from ident import TongueDesign
     from rig import (
-        AdaptiveChoice,
         AdaptiveSpec,
         RigDescription,
         adaptive_campaign,
@@ -177,6 +177,7 @@ def _adaptive(args, dmax, evidence, prior):
     from stability import PAPER, LoopParameters, default_output_path
 
     from .._progress import log as logger
+    from ..identification_campaign import design_chooser
 
     log = logger.info
 
@@ -245,6 +246,9 @@ def _adaptive(args, dmax, evidence, prior):
                 (q for q in (backend_quantum(kind, sim, rig), (prior or {}).get("quantum")) if q),
                 default=None,
             ),
+            # the sim backend's measurement noise: the noise zone of the design's fits, as of
+            # the final fit on the records
+            noise_rad=(sim.noise_rad or None) if sim is not None else None,
         )
     except ValueError as exc:
         msg = str(exc)
@@ -263,32 +267,7 @@ def _adaptive(args, dmax, evidence, prior):
             f"{late_reply_limit(16)} for K = 16"
         )
 
-    def num(v):
-        return float("nan") if v is None else float(v)
-
-    def chooser(runs, remaining):
-        done = [r for r in runs if r.state is not None]
-        cols = {
-            k: list(prior[k]) if prior else [] for k in ("wbar", "abar", "state", "g", "se", "X")
-        }
-        for r in done:
-            cols["wbar"].append(r.wbar)
-            cols["abar"].append(r.abar)
-            cols["state"].append(r.state)
-            cols["g"].append(num(r.growth_per_s))
-            cols["se"].append(num(r.growth_se_per_s))
-            cols["X"].append(num(r.X_rad))
-        st = design.step(
-            cols["wbar"], cols["abar"], cols["state"], cols["g"], cols["se"], remaining, cols["X"]
-        )
-        d = st.to_dict()
-        if d["f_r"] is not None:
-            log(
-                f"after {len(runs)} runs ({d['phase']}): f_r {d['f_r']:.5f} +- "
-                f"{d['f_r_sigma'] if d['f_r_sigma'] is not None else float('nan'):.5f} Hz, "
-                f"beta {d['beta']:.4f} 1/s, delay {d['delay_steps']} ({st.elapsed_s:.2f} s)"
-            )
-        return AdaptiveChoice(st.wbar, st.abar, d, st.stop)
+    chooser = design_chooser(design, prior, log)
 
     try:
         res = adaptive_campaign(
@@ -321,7 +300,13 @@ def run(args) -> int:
                 raise UsageError(f"--{flag.replace('_', '-')}: applies with --adaptive only")
         if realism_given(args) or args.resume:
             raise UsageError("realism flags and --resume: apply with --adaptive only")
-    evidence = args.evidence or ("growth" if args.adaptive else "labels")
+    from rig import is_adaptive_campaign
+
+    # an adaptive campaign's runs start near rest: their growth rates are the evidence
+    near_rest = args.adaptive or (
+        bool(args.campaign) and all(is_adaptive_campaign(c) for c in args.campaign)
+    )
+    evidence = args.evidence or ("growth" if near_rest else "labels")
     out = (
         check_output(args.out, args.force, "--out", kind=CALIBRATION_SCHEMA)
         if args.out
@@ -346,12 +331,21 @@ def run(args) -> int:
                 f"the runs with {(prior['beta'], prior['f_r'], prior['dt'])}; expected the same "
                 "nominal parameters"
             )
-    runs_made, folder, stopped, last = 0, None, None, None
+    runs_made, folder, stopped, last, unbracketed = 0, None, None, None, None
     sources = list(args.campaign or [])
     if args.adaptive:
         res, folder, design = _adaptive(args, dmax, evidence, prior)
         last = design.last_fit
         runs_made, stopped = res.runs_made, res.stopped
+        unbracketed = list(res.last_update.get("unbracketed") or [])
+        if unbracketed:
+            print(
+                "interreality: warning: the budget ended with edges no pair of settled runs "
+                "brackets (abar, side): "
+                + ", ".join(f"({a:g}, {e})" for a, e in unbracketed)
+                + "; the estimate rests on the other edges",
+                file=sys.stderr,
+            )
         r = read_runs(sources + [str(folder)])
     else:
         r = prior
@@ -362,8 +356,10 @@ def run(args) -> int:
             delay_max=dmax,
             fit_a_r_scale=args.fit_ar_scale,
             evidence=evidence,
-            # every delay optimised again, from the design's last fit when there is one
-            start=None if last is None or args.fit_ar_scale else last.u_by_delay,
+            # every delay optimised again, from the design's last fit when there is one and
+            # its likelihood is this one's (the design's runs carry no noise zone: with the
+            # runs' noise known, a fit from its own start, which a resumed campaign repeats)
+            start=None if last is None or args.fit_ar_scale or data.noise_rad else last.u_by_delay,
         )
     except ValueError as exc:
         raise UsageError(f"--campaign: {exc}") from exc
@@ -393,6 +389,7 @@ def run(args) -> int:
         "sources": {"campaigns": sources, "adaptive": None if folder is None else str(folder)},
         "runs_made": runs_made,
         "stopped": stopped,
+        "unbracketed": unbracketed,
         "decay_calibration": dec,
         "agreement_sigmas": agree,
         "response": r_d,

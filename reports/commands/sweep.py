@@ -440,7 +440,6 @@ def run(args) -> int:
             bar.close()
     from rig import sweep_summary
 
-    ds = res.dataset
     d = sweep_summary(spec, res, refine=args.refine)
     d["damping"] = _damping(args, spec.base, spec.sources.get("damping", "default"), realism)
     if args.settle:
@@ -454,7 +453,7 @@ def run(args) -> int:
         model = ModelParameters.of(spec.base)
         rows = spec.abar[spec.abar > 0] if (spec.abar > 0).any() else spec.abar
         plot_sweep(
-            ds,
+            res.dataset,  # an xarray.Dataset (made here: the sweep itself needs no xarray)
             plot,
             continuous=boundary_of(spec.abar, model.replace(dt_s=0.0)),
             sampled=boundary_of(rows, model),
@@ -470,6 +469,17 @@ def run(args) -> int:
         )
         _write_rows(d["boundaries"])
     return 0
+
+
+def exit_without_teardown(args) -> bool:
+    """May the process end without tearing the interpreter down once `run` returned?
+
+    Yes for a simulated sweep or trace (its store or JSON file is whole and
+    closed when `run` returns; `reports.cli` then saves the 0.2-0.4 s of CPU
+    that freeing the compiled engine's objects costs); no for a campaign on a
+    device or the emulator, which ends as Python ends.
+    """
+    return args.backend == "sim" and not realism_given(args) and args.drive_limit is None
 
 
 def _write_rows(rows) -> None:
