@@ -7,6 +7,14 @@ import pytest
 QUICK_FIGURES = {}
 
 
+@pytest.fixture(autouse=True)
+def _cwd_outside_the_checkout(tmp_path_factory, monkeypatch):
+    """Every test runs in a fresh empty folder of its own, so that a command's default
+    outputs (``calibrations/``, ``responses/``, ``sweeps/`` ... in the working folder) land
+    there and never in the checkout; tests find the repository by their own path."""
+    monkeypatch.chdir(tmp_path_factory.mktemp("cwd"))
+
+
 @pytest.fixture(scope="session")
 def quick_report(tmp_path_factory):
     """``interreality report --quick`` (the main job's quick look), made once per session.
