@@ -197,7 +197,10 @@ def test_design_campaign_resumed_after_sigkill_goes_on_to_its_target(capsys, tmp
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
     before = read_adaptive(out)
-    assert before.stop is None and 6 <= len(before.runs) <= 8
+    # killed mid-campaign: at least the 6 seeds run, no stop written, the budget not spent
+    # (how many runs beyond the 8th choice land before the kill depends on the machine's
+    # speed: 4 ms a run on a quiet machine against the 50 ms poll)
+    assert before.stop is None and 6 <= len(before.runs) < 30
     code, so, se = cli(capsys, *_campaign(truth, out, 30, 1388), "--resume")
     assert code == 0, se
     d = json.loads(so)
