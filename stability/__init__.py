@@ -12,8 +12,11 @@ module is imported on first use of one of its names (`stability.lazy`), so
 that importing the package costs nothing.
 """
 
+from ._blas_probe import install as _install_blas_probe
 from .lazy import lazy_package
 from .metadata import software_version
+
+_install_blas_probe()  # numba's BLAS probe without importing scipy.linalg (stability._blas_probe)
 
 __version__ = software_version()
 

@@ -109,3 +109,59 @@ def test_band_and_derivation_text_from_the_cache_need_no_sympy(tmp_path):
     assert run() == first
     d = json.loads(first)
     assert d["derivation"]["errata"] and "abar" in d["derivation"]["critical_wbar_low"]
+
+
+def test_numbas_blas_probe_imports_no_scipy_linalg_and_answers_as_numba_does():
+    # numba's target set-up asks once whether BLAS is there (numba.np.arraymath._HAVE_BLAS)
+    # by importing scipy.linalg (0.11-0.15 s); stability._blas_probe answers from scipy's
+    # files. The truth: numba's own answer in a process without the probe; and numba's
+    # linear algebra compiled afterwards still gives numpy's closed-form results
+    code = (
+        "import sys\n"
+        "import stability\n"
+        "if sys.argv[1] == 'off':\n"
+        "    sys.meta_path.remove(stability._blas_probe._FINDER)\n"
+        "from stability import loop_lanes\n"  # numba and the step imported
+        "import numba, numpy as np\n"
+        "f = numba.njit(lambda x: x + 1.0)\n"
+        "f(1.0)\n"  # the CPU target set up: numba.np.arraymath imported
+        "import numba.np.arraymath as am, numba.np.linalg as la\n"
+        "before = 'scipy.linalg' in sys.modules\n"
+        "a = np.arange(1.0, 101.0)\n"
+        "dot = numba.njit(lambda x, y: np.dot(x, y))(a, np.ones(100))\n"
+        "inv = numba.njit(lambda m: np.linalg.inv(m))(np.array([[2.0, 1.0], [1.0, 1.0]]))\n"
+        "print(am._HAVE_BLAS, before, 'scipy.linalg' in sys.modules, dot, inv.tolist(),\n"
+        "      am.ensure_blas is la.ensure_blas, la.ensure_blas.__module__)\n"
+    )
+
+    def run(mode):
+        return (
+            subprocess.run(
+                [sys.executable, "-c", code, mode], capture_output=True, text=True, check=True
+            )
+            .stdout.strip()
+            .split(maxsplit=4)
+        )
+
+    on, off = run("on"), run("off")
+    assert off[:2] == ["True", "True"]  # numba without the probe: BLAS there, scipy.linalg in
+    assert on[:3] == ["True", "False", "True"]  # the same answer; scipy.linalg imported only
+    # when numba's linear algebra is compiled (its own ensure_blas, put back)
+    # sum of 1..100 = 5050; the inverse of [[2, 1], [1, 1]] is [[1, -1], [-1, 2]]
+    assert on[3:] == off[3:] == ["5050.0", "[[1.0, -1.0], [-1.0, 2.0]] True numba.np.linalg"]
+
+
+def test_the_sweep_command_imports_no_scipy_but_its_package():
+    # a sweep needs no part of scipy (numba's BLAS probe, above) but what importing the
+    # package itself brings (numba reads its version, and scipy.__config__ for BLAS's width)
+    code = (
+        "import sys, tempfile, os\n"
+        "from reports.cli import main\n"
+        "with tempfile.TemporaryDirectory() as d:\n"
+        "    rc = main(['sweep', '--wbar', '0.9:1.1:3', '--abar', '0.2', '--out',\n"
+        "               os.path.join(d, 's.zarr'), '--quiet'])\n"
+        "assert rc == 0\n"
+    )
+    sweep = {m for m in _modules_after(code) if m.split(".")[0] == "scipy"}
+    package = {m for m in _modules_after("import scipy.__config__") if m.split(".")[0] == "scipy"}
+    assert "scipy" in package and sweep <= package, sorted(sweep - package)
