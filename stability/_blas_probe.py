@@ -28,7 +28,6 @@ changes (the bits of every result are the same: tests/test_startup.py).
 
 from __future__ import annotations
 
-import importlib.abc
 import importlib.machinery
 import importlib.util
 import sys
@@ -59,8 +58,12 @@ def _light_ensure_blas():
     sys.modules["numba.np.linalg"]._check_lapack_int_width()
 
 
-class _Loader(importlib.abc.Loader):
-    """The real loader of ``numba.np.arraymath``, run with the light probe in place."""
+class _Loader:
+    """The real loader of ``numba.np.arraymath``, run with the light probe in place.
+
+    (A loader and a finder need only their methods, not `importlib.abc`'s base
+    classes, whose import brings `importlib.resources`.)
+    """
 
     def __init__(self, real):
         self._real = real
@@ -85,7 +88,7 @@ class _Loader(importlib.abc.Loader):
                 module.ensure_blas = real  # its own name for numba's function, put back too
 
 
-class _Finder(importlib.abc.MetaPathFinder):
+class _Finder:
     """Finds ``numba.np.arraymath`` as the path finder does, with `_Loader` around its loader."""
 
     def find_spec(self, fullname, path, target=None):
