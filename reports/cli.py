@@ -196,6 +196,8 @@ def main(argv=None) -> int:
             return 2
         configure_logging(args.quiet, args.verbose)
         check_outputs_apart(args)
+        if process:
+            _one_blas_thread(COMMANDS[args.command], args)
         status = int(COMMANDS[args.command].run(args) or 0)
         quick = getattr(COMMANDS[args.command], "exit_without_teardown", None)
         if process and quick is not None and quick(args):
@@ -273,6 +275,20 @@ class _QuickExit:
 
 
 _quick_exit = _QuickExit()
+
+
+def _one_blas_thread(command, args) -> None:
+    """numpy's OpenBLAS on one thread for a command whose ``one_blas_thread(args)`` says so.
+
+    Only before numpy is imported (its BLAS reads ``OPENBLAS_NUM_THREADS``
+    when it loads) and only when the variable is not set already: a user's
+    setting stands. Child processes the command starts inherit it.
+    """
+    import os
+
+    allowed = getattr(command, "one_blas_thread", None)
+    if allowed is not None and "numpy" not in sys.modules and allowed(args):
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def _sigterm_as_interrupt() -> None:

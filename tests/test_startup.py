@@ -189,3 +189,39 @@ def test_a_new_store_is_made_after_the_engine_is_loaded(tmp_path):
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert p.stdout.split("\n")[-2] == "[(1, 1, False)] 2"
+
+
+def test_a_simulated_sweep_runs_numpys_blas_on_one_thread_unless_the_user_says(tmp_path):
+    # the console script (main() without arguments) sets OPENBLAS_NUM_THREADS=1 before
+    # numpy is imported, for a simulated sweep only; a value already set stands
+    from reports.cli import build_parser
+    from reports.commands import sweep as command
+
+    def one(*flags):
+        return command.one_blas_thread(build_parser().parse_args(["sweep", *flags]))
+
+    assert one("--wbar", "1", "--abar", "0.2") and one("--trace", "--abar", "0.2")
+    assert not one("--wbar", "1", "--abar", "0.2", "--noise", "0.001")  # emulated campaign
+    assert not one("--wbar", "1", "--abar", "0.2", "--backend", "serial:/dev/null")
+    code = (
+        "import os, sys\n"
+        "from reports import cli\n"
+        f"sys.argv = ['interreality', 'sweep', '--wbar', '1', '--abar', '0.2', '--out', "
+        f"{str(tmp_path / 'o.zarr')!r}, '--quiet', '--force']\n"
+        "real = cli.COMMANDS['sweep'].run\n"
+        "def run(args):\n"
+        "    print(os.environ.get('OPENBLAS_NUM_THREADS'), 'numpy' in sys.modules)\n"
+        "    return real(args)\n"
+        "cli.COMMANDS['sweep'].run = run\n"
+        "sys.exit(cli.main())\n"
+    )
+
+    def seen(**env):
+        e = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"} | env
+        p = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=e
+        )
+        return p.stdout.splitlines()[0]
+
+    assert seen() == "1 False"
+    assert seen(OPENBLAS_NUM_THREADS="2") == "2 False"
