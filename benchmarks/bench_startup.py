@@ -67,6 +67,27 @@ def _run(cmd, folder: Path):
     return wall, c1.ru_utime - c0.ru_utime + c1.ru_stime - c0.ru_stime
 
 
+def bytecode_note() -> str:
+    """Whether the project's own modules start from cached bytecode or are compiled each time.
+
+    With ``PYTHONDONTWRITEBYTECODE`` set and no ``.pyc`` beside the sources
+    (an editable install in such an environment), every start compiles them
+    again (40-60 ms of a sweep's start on this machine); an installed package
+    has its ``.pyc``.
+    """
+    import importlib.util
+    import os
+
+    root = Path(__file__).resolve().parents[1]
+    sources = [p for pkg in ("stability", "rig", "reports") for p in (root / pkg).glob("*.py")]
+    cached = sum(Path(importlib.util.cache_from_source(str(p))).is_file() for p in sources)
+    flag = "set" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "not set"
+    return (
+        f"the project's bytecode: {cached} of {len(sources)} modules have a .pyc "
+        f"(PYTHONDONTWRITEBYTECODE {flag})"
+    )
+
+
 def main() -> None:
     import os
 
@@ -74,14 +95,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    print(bytecode_note(), flush=True)
+    bar = None
     with tempfile.TemporaryDirectory() as d:
         for cmd in CASES.values():  # warm: caches filled
             _run(cmd, Path(d))
         for name, cmd in CASES.items():
             got = [_run(cmd, Path(d)) for _ in range(a.repeat)]
             w, c = [g[0] for g in got], [g[1] for g in got]
+            bar = bar or (min(w), min(c))  # the first case, numpy's import
             print(
-                f"{name}: wall {min(w):.3f} .. {max(w):.3f} s, CPU {min(c):.3f} .. {max(c):.3f} s",
+                f"{name}: wall {min(w):.3f} .. {max(w):.3f} s, CPU {min(c):.3f} .. {max(c):.3f} s"
+                f" (best: {min(w) / bar[0]:.2f} x and {min(c) / bar[1]:.2f} x numpy's import; "
+                f"load {os.getloadavg()[0]:.1f})",
                 flush=True,
             )
     from rig import RunSpec, run_experiment

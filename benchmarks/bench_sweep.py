@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_startup import bytecode_note  # noqa: E402
 from reference_kernel import reference_X  # noqa: E402
 
 from rig import RunSpec, SweepSpec, TraceRequest, run_experiment, sweep, trace_edges  # noqa: E402
@@ -117,6 +118,7 @@ def main() -> None:
         "sys, suffers less from other work than wall time)",
         flush=True,
     )
+    print(bytecode_note(), flush=True)
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         for k in range(a.repeat):

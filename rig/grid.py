@@ -221,18 +221,6 @@ def compute_tiles(spec: SweepSpec, tiles, parallel: bool = False) -> list:
     return out
 
 
-def _load_engine(spec: SweepSpec, parallel: bool = False) -> None:
-    """Load the batch engine's compiled code for ``spec``'s tiles in this process.
-
-    One point of the grid advanced by no step and classified: the same calls
-    as `compute_tiles` (numba's target set up, each compiled function loaded
-    from numba's cache), no result kept.
-    """
-    cfg = ClassifierConfig.for_loop(spec.base.dt_s, spec.base.f_r_hz)
-    w, a = spec.wbar[:1], spec.abar[:1]
-    run_points(spec.base, w, a, spec.a_r, n_steps=0, classifier=cfg, parallel=parallel)
-
-
 def sweep(
     spec: SweepSpec,
     out=None,
@@ -313,12 +301,8 @@ def sweep(
         ex = LocalExecutor(workers)
     jobs = [(spec, g) for g in group_tiles(tiles, ex.group_points)]
     if new_store:
-        if isinstance(ex, LocalExecutor) and tiles:
-            # numba's set-up and the engine's cache load (Python under the GIL) first, so
-            # that the store's thread (zarr's import, Python too) does not slow them
-            _load_engine(spec, ex.threads > 1)
-        # made on a thread of its own (zarr imported, the empty store written) while the
-        # tiles compute in compiled code, which releases the GIL; their results wait for it
+        # made at once on a thread of its own (zarr imported, the empty store written)
+        # while the first tiles load and compute; their results wait for it
         maker = StoreMaker(_new_store, spec, path, resume, force)
     # the store is written by a thread of its own, whole chunks at a time, while
     # the next tiles are computed (rig._store_writer)

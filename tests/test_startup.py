@@ -167,30 +167,6 @@ def test_the_sweep_command_imports_no_scipy_but_its_package():
     assert "scipy" in package and sweep <= package, sorted(sweep - package)
 
 
-def test_a_new_store_is_made_after_the_engine_is_loaded(tmp_path):
-    # numba's target set-up and its cache loads are Python work under the GIL, as zarr's
-    # import on the store's thread is: the sweep loads the engine first (rig.grid), in a
-    # fresh process, so that the store's thread runs beside compiled tiles instead
-    code = (
-        "import sys, numpy as np\n"
-        "import rig.grid as g, rig.batch as b, rig._batch_results as r\n"
-        "from rig import SweepSpec\n"
-        "from stability import LoopParameters\n"
-        "seen = []\n"
-        "real = g.StoreMaker\n"
-        "def maker(*a):\n"
-        "    seen.append((len(b._advance_parallel.signatures), len(r._results.signatures),\n"
-        "                 'zarr' in sys.modules))\n"
-        "    return real(*a)\n"
-        "g.StoreMaker = maker\n"
-        "spec = SweepSpec(np.array([1.0, 1.1]), np.array([0.2]), LoopParameters())\n"
-        f"res = g.sweep(spec, {str(tmp_path / 's.zarr')!r}, workers=2)\n"
-        "print(seen, res.computed)\n"
-    )
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert p.stdout.split("\n")[-2] == "[(1, 1, False)] 2"
-
-
 def test_a_simulated_sweep_runs_numpys_blas_on_one_thread_unless_the_user_says(tmp_path):
     # the console script (main() without arguments) sets OPENBLAS_NUM_THREADS=1 before
     # numpy is imported, for a simulated sweep only; a value already set stands
