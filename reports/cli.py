@@ -280,9 +280,14 @@ _quick_exit = _QuickExit()
 def _one_blas_thread(command, args) -> None:
     """numpy's OpenBLAS on one thread for a command whose ``one_blas_thread(args)`` says so.
 
-    Only before numpy is imported (its BLAS reads ``OPENBLAS_NUM_THREADS``
-    when it loads) and only when the variable is not set already: a user's
-    setting stands. Child processes the command starts inherit it.
+    numpy's OpenBLAS starts a worker a core at numpy's import, which spin
+    about 0.1 s of CPU, taken from the start on a busy machine; a command
+    that makes no BLAS call large enough for a second thread (a simulated
+    sweep: the engine is compiled code; a trace's theory factors matrices of a
+    few rows) does not need them. Only before
+    numpy is imported (its BLAS reads ``OPENBLAS_NUM_THREADS`` when it loads)
+    and only when the variable is not set already: a user's setting stands.
+    Child processes the command starts inherit it.
     """
     import os
 

@@ -479,24 +479,11 @@ def exit_without_teardown(args) -> bool:
     that freeing the compiled engine's objects costs); no for a campaign on a
     device or the emulator, which ends as Python ends.
     """
-    return _simulated(args)
-
-
-def one_blas_thread(args) -> bool:
-    """May numpy's BLAS run on one thread in this process (set before numpy is imported)?
-
-    Yes for a simulated sweep or trace: it makes no BLAS call large enough for
-    a second thread (the engine is numba's compiled code; the theory of a
-    trace multiplies and factors matrices of a few rows), and numpy's
-    OpenBLAS, started with one worker a core, has them spin for about 0.1 s
-    of CPU after its import, which on a busy machine is taken from the start.
-    """
-    return _simulated(args)
-
-
-def _simulated(args) -> bool:
-    """A simulated sweep or trace: the sim backend, no realism flag, no drive limit."""
     return args.backend == "sim" and not realism_given(args) and args.drive_limit is None
+
+
+#: numpy's BLAS on one thread for the same jobs (`reports.cli`): none has a call for two
+one_blas_thread = exit_without_teardown
 
 
 def _write_rows(rows) -> None:
