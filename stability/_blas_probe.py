@@ -86,6 +86,8 @@ class _Loader:
             linalg.ensure_blas = real
             if getattr(module, "ensure_blas", None) is _light_ensure_blas:
                 module.ensure_blas = real  # its own name for numba's function, put back too
+        if _FINDER in sys.meta_path:  # done: no import looks at the finder any more
+            sys.meta_path.remove(_FINDER)
 
 
 class _Finder:

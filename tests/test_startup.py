@@ -125,6 +125,7 @@ def test_numbas_blas_probe_imports_no_scipy_linalg_and_answers_as_numba_does():
         "import numba, numpy as np\n"
         "f = numba.njit(lambda x: x + 1.0)\n"
         "f(1.0)\n"  # the CPU target set up: numba.np.arraymath imported
+        "assert stability._blas_probe._FINDER not in sys.meta_path\n"  # gone once used
         "import numba.np.arraymath as am, numba.np.linalg as la\n"
         "before = 'scipy.linalg' in sys.modules\n"
         "a = np.arange(1.0, 101.0)\n"
