@@ -11,7 +11,7 @@ array-API layer, which looks up every attribute of numpy and so imports
 0.6 s start on this machine, for code the loop step never calls.
 
 `install` puts a finder on `sys.meta_path` that waits for
-``numba.np.arraymath``: while that one module executes (after
+``numba.np.arraymath`` (and leaves once that module has run): while that one module executes (after
 ``numba.np.linalg``, in numba's own order), ``numba.np.linalg.ensure_blas``
 is a probe that finds the ``cython_blas`` extension module among scipy's
 files without importing scipy.linalg, and runs numba's own check that the
