@@ -482,6 +482,10 @@ def exit_without_teardown(args) -> bool:
     return args.backend == "sim" and not realism_given(args) and args.drive_limit is None
 
 
+#: numpy's BLAS on one thread for the same jobs (`reports.cli`): none has a call for two
+one_blas_thread = exit_without_teardown
+
+
 def _write_rows(rows) -> None:
     """The summary's edges, one abar row a line."""
     for r in rows:
