@@ -204,15 +204,17 @@ def fit_tongue(
             if ue is not None:
                 U0 = np.vstack([ue[None, :], U0])
             u0 = U0[int(np.argmin(model.nll(U0)))]
+        model.set_landau(u0)
         if refit is not None and d in starts and d not in set(refit):
             results[d] = (model, free, u0, float(model.nll(u0[None, :])[0]), None, False)
             continue
         results[d] = _fit_delay(model, u0, free, w_min)
+        results[d] = _relandau(results[d])
         starts[d] = results[d][2]
     d_best = min(results, key=lambda d: results[d][3])
     if results[d_best][4] is None:  # only evaluated, and the most likely: optimise it
         model, free, u0 = results[d_best][:3]
-        results[d_best] = _fit_delay(model, u0, free, w_min)
+        results[d_best] = _relandau(_fit_delay(model, u0, free, w_min))
         d_best = min(results, key=lambda d: results[d][3])
     results[d_best] = _polish(results[d_best])  # the kept delay only: one scan a fit
     model, free, U, f_min, H, converged = results[d_best]
@@ -237,9 +239,7 @@ def fit_tongue(
     s = math.exp(U[2])
     ew = math.exp(min(U[3], math.log(_W_MAX)))
     w = w_min + ew
-    # Jacobian of (f_r, beta, s, w) with respect to the free u
-    J = np.diag([data.f_r_nominal, b, s, ew, 1.0])[:, idx]
-    C = J @ C_u @ J.T
+    C = _physical_covariance(data, U, idx, C_u)
     dg = np.diag(C)
     sig = np.where(np.isfinite(dg) & (dg >= 0), np.sqrt(np.abs(dg)), np.nan)
     if not free[3]:
@@ -274,6 +274,69 @@ def fit_tongue(
     )
 
 
+def _physical(data, u):
+    """(f_r, beta, a_r scale, edge width over its floor, label offset) of u."""
+    return np.array(
+        [
+            data.f_r_nominal * (1 + u[0]),
+            data.beta_nominal * math.exp(u[1]),
+            math.exp(u[2]),
+            math.exp(min(u[3], math.log(_W_MAX))),
+            u[4],
+        ]
+    )
+
+
+def _physical_covariance(data, u, idx, C_u):
+    """The covariance C_u of the free u carried to (f_r, beta, s, w, offset): J C_u J^T."""
+    p = _physical(data, u)
+    J = np.diag([data.f_r_nominal, p[1], p[2], p[3], 1.0])[:, idx]
+    return J @ C_u @ J.T
+
+
+#: delays whose ln L is within this of the best's enter the covariance's delay mixture
+_DELAY_MIX_LNL = 10.0
+
+
+def _delay_mixture(data, results, d_best, C_best):
+    """The covariance with the delay's uncertainty: the delays' mixture about the estimate.
+
+    With weights w_d = L_d / sum L_d (the maximised likelihoods of the
+    delays, equal priors), the estimate theta_best (the most likely delay's)
+    has the mean squared error
+
+        C = sum_d w_d (C_d + (theta_d - theta_best)(theta_d - theta_best)^T),
+
+    C_d the Laplace covariance at delay d (`_physical_covariance`; C_best
+    where a delay's Hessian is not positive definite). A delay that the runs
+    tell apart (ln L far below the best's) adds nothing; where they do not,
+    the spread between the delays' optima is part of the estimate's error.
+    Delays only evaluated at a warm start (``refit``) have no optimum of
+    their own and are left out.
+    """
+    best = results[d_best][3]
+    t_best = _physical(data, results[d_best][2])
+    C = np.zeros_like(C_best)
+    total = 0.0
+    for d, (_model, free, u, nll, H, _ok) in results.items():
+        if H is None or not (np.isfinite(nll) and nll - best < _DELAY_MIX_LNL):
+            continue
+        wd = math.exp(best - nll)
+        Cd = C_best
+        if d != d_best:
+            idx = np.nonzero(free)[0]
+            try:
+                np.linalg.cholesky(H)
+                Cd = _physical_covariance(data, u, idx, np.linalg.inv(H))
+            except np.linalg.LinAlgError:
+                Cd = C_best
+        delta = _physical(data, u) - t_best
+        delta[3] = 0.0  # the width's floor differs in no delay: compare like with like
+        C = C + wd * (Cd + np.outer(delta, delta))
+        total += wd
+    return C / total if total > 0 else C_best
+
+
 def _fit_delay(model, u0, free, w_min):
     """Newton from u0 at one delay; a width that collapses onto its floor is fixed there.
 
@@ -305,6 +368,21 @@ def _fit_delay(model, u0, free, w_min):
         res2 = _fit_free(model, u2, fixed)
         return (model, fixed) + (res2 if res2[1] < res[1] else res)
     return (model, free) + wide
+
+
+def _relandau(result):
+    """The fit at one delay with the Landau shifts set at its optimum, Newton again from there.
+
+    The shifts of the measured growth rates (`ident.tongue_model.landau_shift`)
+    are evaluated at one parameter vector (`_Model.set_landau`); set at the
+    start, they are evaluated again at the optimum and the fit is continued
+    from it (a step or two: the coefficient varies slowly with the parameters).
+    """
+    model, free, u = result[:3]
+    if not (model.gauss.any() and np.all(np.isfinite(u))):
+        return result
+    model.set_landau(u)
+    return (model, free) + tuple(_fit_free(model, u, free))
 
 
 def _polish(result):

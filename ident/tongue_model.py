@@ -21,14 +21,21 @@ import math
 import numpy as np
 from scipy.special import ndtr
 
-from stability import sampled_edges_many
+from stability import PAPER, sampled_edges_many
+from stability.sampled_hopf import sampled_hopf_coefficients
 from stability.sampled_many import spectral_radius_many
 from stability.states import INSIDE_STATES
 from stability.tongue import TongueBoundary
 
 from .tongue_data import _W_MAX, TongueData
 
-__all__ = ["NOISE_GROWTH_PER_S", "QUANTISED_GROWTH_PER_S", "SATURATED_RAD", "tongue_log_likelihood"]
+__all__ = [
+    "NOISE_GROWTH_PER_S",
+    "QUANTISED_GROWTH_PER_S",
+    "SATURATED_RAD",
+    "landau_shift",
+    "tongue_log_likelihood",
+]
 
 
 @functools.lru_cache(maxsize=16)
@@ -78,6 +85,10 @@ class _Model:
         self.w_min = float(w_min)
         self._ref = None
         self.n_sets = 0
+        # the Landau coefficient's shift of each growth run's measured rate [1/s]
+        # (`set_landau`): 0 until it is set at a parameter vector
+        self.landau = np.zeros(int(np.sum(self.gauss | self.cens)))
+        self.landau_u = None
 
     def _reference(self):
         # the sampled edges at the nominal parameters over the rows' range (a_r scales of
@@ -110,6 +121,60 @@ class _Model:
         if self.gauss.any() or self.cens.any():
             out = out + self._nll_growth(U, ok)
         return np.where(ok, out, np.inf)
+
+    def set_landau(self, u) -> None:
+        """Evaluate the growth runs' Landau shifts (`landau_shift`) at the parameter vector u.
+
+        c = omega l1 / 4 of the sampled map at the edge nearer to each run
+        (`stability.sampled_hopf_coefficients` at the edges of u), times the
+        run's window mean of A^2 (`_window_a2`). The coefficient varies
+        slowly with the parameters: `ident.fit_tongue` sets it at its start
+        and again at the optimum (and optimises once more from there), so
+        that it is the coefficient of the estimate. Rows without an edge at
+        u keep a shift of 0.
+        """
+        u = np.asarray(u, float).ravel()
+        m = self.gauss | self.cens
+        self.landau_u = u.copy()
+        if not m.any():
+            return
+        d = self.d
+        f = d.f_r_nominal * (1.0 + u[0])
+        br = d.beta_nominal * math.exp(u[1])
+        s = math.exp(u[2]) if u.size > 2 else 1.0
+        abar_t = self.rows * math.sqrt(s)
+        e = sampled_edges_many(
+            abar_t,
+            d.beta_nominal,
+            f,
+            d.dt_s,
+            delay_steps=self.delay,
+            beta_r=br,
+            reference=self._reference(),
+            wbar_max=self.wbar_max,
+        )
+        lo, hi = e.wbar_low[0], e.wbar_high[0]
+        # the lever apart: a_v as given (or abar), a_r = abar^2 / a_v, both on the true axes
+        a_v = abar_t if d.a_v is None else np.full(abar_t.shape, float(d.a_v))
+        a_r = abar_t**2 / a_v
+        c = np.zeros((self.rows.size, 2))
+        for k, edge in enumerate((lo, hi)):
+            ok = np.isfinite(edge)
+            if ok.any():
+                h = sampled_hopf_coefficients(
+                    edge[ok], a_v[ok], a_r[ok], d.beta_nominal, f, d.dt_s,
+                    delay_steps=self.delay, beta_r=br,
+                )
+                c[ok, k] = h.omega_rad_s * h.l1 / 4.0
+        c = np.nan_to_num(c)
+        wt = self.w[m] * d.f_r_nominal / f
+        r = self.row[m]
+        near_hi = np.isfinite(hi[r]) & (np.abs(wt - np.nan_to_num(hi[r])) < np.abs(wt - lo[r]))
+        cr = np.where(near_hi, c[r, 1], c[r, 0])
+        x = d.X_rad[d.usable()][m]
+        self.landau = np.where(
+            self.gauss[m], landau_shift(cr, x, self.g[m], d.f_r_nominal), 0.0
+        )
 
     def growth_amplitude(self) -> float | None:
         """The amplitude the growth rates were measured at [rad]: their weighted geometric mean X.
@@ -160,6 +225,9 @@ class _Model:
         )
         gth = np.log(rho) / d.dt_s
         model = GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2
+        # what the envelope measures: the rest state's rate slowed by the cubic terms at
+        # the run's amplitude (`landau_shift`; 0 where not set)
+        gth = gth + self.landau[None, :]
         g = self.g[m]
         gm = self.gauss[m]
         var = np.where(gm, np.nan_to_num(self.se[m]) ** 2, 0.0) + model
@@ -236,6 +304,61 @@ class _Model:
         p = eps + (1.0 - 2.0 * eps) * ndtr(dist / wt_)  # the rest state unstable
         p_lab = eps + (1.0 - 2.0 * eps) * ndtr((dist + shift) / wt_)  # labelled mixed
         return p, p_lab, ok
+
+
+def _window_a2(x, g, f_r_nominal):
+    """Mean of A^2 over the growth fit's window [rad^2], from X and the measured rate.
+
+    The envelope A(t) = X exp(g (t - t_X)) with t_X the time of X: the end
+    of the run (t_e = `PAPER.duration_s`) when growing (g >= 0), the start
+    of X's window (`PAPER.x_from_s`) when decaying; the window is the last
+    n T seconds, n = `GROWTH_FIT_BLOCKS` blocks of T = max(1 s, 1.5 /
+    f_nom) (`ident.tongue_data.growth_se`). Its mean:
+
+        <A^2> = X^2 exp(2 g (t_0 - t_X)) (exp(2 g L) - 1) / (2 g L),
+
+    t_0 = t_e - L the window's start, L = n T (X^2 exp(2 g (t_0 - t_X)) for
+    g = 0).
+    """
+    from .tongue_data import GROWTH_FIT_BLOCKS
+
+    x = np.nan_to_num(np.asarray(x, float))
+    g = np.nan_to_num(np.asarray(g, float))
+    L = GROWTH_FIT_BLOCKS * max(1.0, 1.5 / f_r_nominal)
+    t_e = PAPER.duration_s
+    t0 = t_e - L
+    t_x = np.where(g >= 0, t_e, PAPER.x_from_s)
+    z = 2.0 * g * L
+    mean = np.where(np.abs(z) > 1e-9, np.expm1(z) / np.where(np.abs(z) > 1e-9, z, 1.0), 1.0)
+    return x**2 * np.exp(2.0 * g * (t0 - t_x)) * mean
+
+
+def landau_shift(c, x, g, f_r_nominal):
+    """The cubic terms' shift of a measured growth rate [1/s]: c <A^2>.
+
+    Near the edge the loop map's normal form (Kuznetsov, Elements of Applied
+    Bifurcation Theory, 3rd ed., Springer 2004, eq. (4.22); the equivalent
+    continuous coefficient l1 of `stability.sampled_hopf`) gives z' = (sigma
+    + i omega) z + omega l1 z |z|^2 with theta = 2 Re z, so that the envelope
+    A = 2 |z| grows at
+
+        d ln A / dt = sigma + c A^2,        c = omega l1 / 4   [1/(s rad^2)],
+
+    sigma = ln(rho(M)) / dt the rest state's rate; the slope the classifier
+    fits is sigma + c <A^2>, the mean of A^2 over its window (`_window_a2`,
+    from the run's X and measured rate). l1 < 0 (a soft onset): the run
+    measures less than sigma, the more the larger it is.
+
+    Parameters
+    ----------
+    c : array_like
+        omega l1 / 4 at the run's edge [1/(s rad^2)].
+    x, g : array_like
+        The run's X [rad] and measured growth rate [1/s].
+    f_r_nominal : float
+        [Hz] (the classifier's block length).
+    """
+    return np.asarray(c, float) * _window_a2(x, g, f_r_nominal)
 
 
 #: what a run's growth rate counts for (`fit_tongue`'s ``evidence``)
