@@ -162,8 +162,14 @@ class _Model:
             ok = np.isfinite(edge)
             if ok.any():
                 h = sampled_hopf_coefficients(
-                    edge[ok], a_v[ok], a_r[ok], d.beta_nominal, f, d.dt_s,
-                    delay_steps=self.delay, beta_r=br,
+                    edge[ok],
+                    a_v[ok],
+                    a_r[ok],
+                    d.beta_nominal,
+                    f,
+                    d.dt_s,
+                    delay_steps=self.delay,
+                    beta_r=br,
                 )
                 c[ok, k] = h.omega_rad_s * h.l1 / 4.0
         c = np.nan_to_num(c)
@@ -172,9 +178,7 @@ class _Model:
         near_hi = np.isfinite(hi[r]) & (np.abs(wt - np.nan_to_num(hi[r])) < np.abs(wt - lo[r]))
         cr = np.where(near_hi, c[r, 1], c[r, 0])
         x = d.X_rad[d.usable()][m]
-        self.landau = np.where(
-            self.gauss[m], landau_shift(cr, x, self.g[m], d.f_r_nominal), 0.0
-        )
+        self.landau = np.where(self.gauss[m], landau_shift(cr, x, self.g[m], d.f_r_nominal), 0.0)
 
     def growth_amplitude(self) -> float | None:
         """The amplitude the growth rates were measured at [rad]: their weighted geometric mean X.
