@@ -22,9 +22,21 @@ import numpy as np
 from scipy.special import ndtr
 
 from stability import PAPER, sampled_edges_many
+from stability.model import ModelParameters
 from stability.sampled_hopf import sampled_hopf_coefficients
 from stability.sampled_many import spectral_radius_many
 from stability.states import INSIDE_STATES
+from stability.step import (
+    PAR_AR,
+    PAR_AV,
+    PAR_OMEGA_V2,
+    STATE_TH,
+    loop_jacobian,
+    parameter_vector,
+    real_step,
+    state_size,
+    virtual_step,
+)
 from stability.tongue import TongueBoundary
 
 from .tongue_data import _W_MAX, TongueData
@@ -34,6 +46,7 @@ __all__ = [
     "QUANTISED_GROWTH_PER_S",
     "SATURATED_RAD",
     "landau_shift",
+    "noise_kick",
     "tongue_log_likelihood",
 ]
 
@@ -88,6 +101,9 @@ class _Model:
         # the Landau coefficient's shift of each growth run's measured rate [1/s]
         # (`set_landau`): 0 until it is set at a parameter vector
         self.landau = np.zeros(int(np.sum(self.gauss | self.cens)))
+        # and the variance of each growth run's rate from the noise-driven wander of its
+        # envelope [1/s^2] (`wander_variance`; 0 until set, and without a noise level)
+        self.wander = np.zeros(self.landau.size)
         self.landau_u = None
 
     def _reference(self):
@@ -158,8 +174,13 @@ class _Model:
         a_v = abar_t if d.a_v is None else np.full(abar_t.shape, float(d.a_v))
         a_r = abar_t**2 / a_v
         c = np.zeros((self.rows.size, 2))
+        kick = np.zeros((self.rows.size, 2))
         for k, edge in enumerate((lo, hi)):
             ok = np.isfinite(edge)
+            if ok.any() and d.noise_rad:
+                kick[ok, k] = noise_kick(
+                    edge[ok], a_v[ok], a_r[ok], d.beta_nominal, f, d.dt_s, self.delay, br
+                )
             if ok.any():
                 h = sampled_hopf_coefficients(
                     edge[ok],
@@ -179,6 +200,11 @@ class _Model:
         cr = np.where(near_hi, c[r, 1], c[r, 0])
         x = d.X_rad[d.usable()][m]
         self.landau = np.where(self.gauss[m], landau_shift(cr, x, self.g[m], d.f_r_nominal), 0.0)
+        if d.noise_rad:
+            kr = np.where(near_hi, kick[r, 1], kick[r, 0])
+            a2 = _window_a2(x, self.g[m], d.f_r_nominal)
+            v = wander_variance(kr, float(d.noise_rad), a2, d.dt_s, d.f_r_nominal)
+            self.wander = np.where(self.gauss[m], np.nan_to_num(v), 0.0)
 
     def growth_amplitude(self) -> float | None:
         """The amplitude the growth rates were measured at [rad]: their weighted geometric mean X.
@@ -234,7 +260,7 @@ class _Model:
         gth = gth + self.landau[None, :]
         g = self.g[m]
         gm = self.gauss[m]
-        var = np.where(gm, np.nan_to_num(self.se[m]) ** 2, 0.0) + model
+        var = np.where(gm, np.nan_to_num(self.se[m]) ** 2 + self.wander, 0.0) + model
         dens = np.exp(-0.5 * (np.nan_to_num(g) - gth) ** 2 / var) / np.sqrt(2 * math.pi * var)
         cens = ndtr((self.g_cens[m] - gth) / np.sqrt(model))
         eps = self.lapse
@@ -363,6 +389,91 @@ def landau_shift(c, x, g, f_r_nominal):
         [Hz] (the classifier's block length).
     """
     return np.asarray(c, float) * _window_a2(x, g, f_r_nominal)
+
+
+def noise_kick(wbar, a_v, a_r, beta_v, f_r, dt, delay, beta_r) -> np.ndarray:
+    """|p^H b|^2 of the critical mode at points of the sampled edge (dimensionless).
+
+    The measured angle theta_n + nu_n (nu the measurement noise) drives the
+    virtual pendulum through its second difference (eq. (2)); to first order
+    the loop map is x_{n+1} = M x_n + b nu_n, M the step's Jacobian at rest
+    (`stability.step.loop_jacobian`) and b the derivative of one step
+    (`stability.step.virtual_step` then `real_step`) in the measured angle
+    alone, by central differences. The critical mode's amplitude z = p^H x
+    (M q = mu q, |mu| largest with Im mu > 0, q's theta component 1,
+    M^T p = conj(mu) p, <p, q> = 1, so that theta = 2 Re z) receives the
+    kick p^H b nu_n each step.
+
+    Parameters
+    ----------
+    wbar, a_v, a_r : array_like, shape (n,)
+        Points on the sampled edge (true axes) and the lever.
+    beta_v, f_r, dt : float
+        [1/s], [Hz], [s].
+    delay : int
+        [steps].
+    beta_r : float
+        [1/s].
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    model = ModelParameters.from_rates(beta_v, f_r, dt, int(delay), "state", beta_r)
+    p0 = parameter_vector(model.at(), linear=True)
+    ns = state_size(int(delay))
+    out = np.empty(np.size(wbar))
+    h = 1e-7
+    for i, (w, av, ar) in enumerate(zip(np.ravel(wbar), np.ravel(a_v), np.ravel(a_r), strict=True)):
+        p = p0.copy()
+        p[PAR_OMEGA_V2] = p0[PAR_OMEGA_V2] * w * w
+        p[PAR_AV], p[PAR_AR] = av, ar
+        M = loop_jacobian(p, ns)
+        b = np.empty(ns)
+        xs = []
+        for sgn in (1.0, -1.0):
+            x = np.zeros(ns)
+            drive, _fv = virtual_step(x, p, sgn * h)
+            real_step(x, p, drive)
+            xs.append(x)
+        b = (xs[0] - xs[1]) / (2 * h)
+        lam, vr = np.linalg.eig(M)
+        k = int(np.argmax(np.where(lam.imag > 0, np.abs(lam), -np.inf)))
+        q = vr[:, k] / vr[STATE_TH, k]
+        lt, vl = np.linalg.eig(M.T)
+        pl = vl[:, int(np.argmin(np.abs(lt - np.conj(lam[k]))))]
+        pl = pl / np.conj(np.vdot(pl, q))
+        out[i] = abs(np.vdot(pl, b)) ** 2
+    return out
+
+
+def wander_variance(kick, sigma, a2, dt, f_r_nominal):
+    """Variance of a measured growth rate from the noise-driven wander of the envelope [1/s^2].
+
+    The kicks p^H b nu_n (`noise_kick`, nu of standard deviation sigma) move
+    |z| = A / 2 at random: across the phase, ln A takes a step of variance
+    E|p^H b nu|^2 / (2 |z|^2) = 2 k sigma^2 / A^2 a loop step, a random walk
+    of diffusion D = 2 k sigma^2 / (A^2 dt) [1/s] whose least-squares slope
+    over the classifier's block times t_i (n = `GROWTH_FIT_BLOCKS` blocks of
+    T = max(1 s, 1.5 / f_nom)) has the variance
+
+        var g = D sum_ij c_i c_j min(t_i, t_j),   c_i = (t_i - t_mean) / S_tt.
+
+    Its residuals about the fitted line are smooth, so the classifier's SE
+    (from the residuals) leaves most of it out; A^2 is the window's mean
+    (`_window_a2`). Exact for a neutral mode (at the edge); within e^(2|g|L)
+    of it for a growing or decaying one.
+    """
+    from .tongue_data import GROWTH_FIT_BLOCKS
+
+    n, T = GROWTH_FIT_BLOCKS, max(1.0, 1.5 / f_r_nominal)
+    t = T * np.arange(1, n + 1)
+    c = (t - t.mean()) / np.sum((t - t.mean()) ** 2)
+    form = float(c @ np.minimum.outer(t, t) @ c)
+    a2 = np.asarray(a2, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        D = 2.0 * np.asarray(kick, float) * sigma**2 / (np.where(a2 > 0, a2, np.nan) * dt)
+    return D * form
 
 
 #: what a run's growth rate counts for (`fit_tongue`'s ``evidence``)
