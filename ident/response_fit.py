@@ -300,6 +300,7 @@ def fit_response(
             u, S = trial[k].copy(), float(St[k])
         else:
             step = step / 2
+
     def linearised(u):
         # residuals, their sum of squares and the central-difference Jacobian at u
         # (one batch of five parameter sets)

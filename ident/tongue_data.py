@@ -42,15 +42,14 @@ GROWTH_FIT_BLOCKS = 10
 #: of 32 fits: 6 sigma (0.012 rad) is kept
 NOISE_ZONE_SIGMAS = 6.0
 
-#: the scatter of a growth rate over the classifier's SE (`TongueData.growth_se`): the SE is the
-#: least-squares slope's over the last blocks, as if their log amplitudes scattered independently;
-#: near an edge the loop's own noise-driven envelope wanders slowly and the blocks' residuals are
-#: correlated. Sim backend, noise 2e-3 rad, 4096 counts, phi0 = 0.03 rad, 32 seeds at each point
-#: within 0.03 of the edges: the standard deviation of g over the root mean square SE was 1.24-1.35
-#: at the upper edge of abar 0.4 (f_r 1.55 Hz, beta 0.35 1/s, delay 0) and 1.06-1.37 on both rows
-#: (f_r 1.60 Hz, beta 0.60 1/s, delay 1; pooled 1.29), 2.1 at the lower edge of abar 0.4 where it is
-#: crossed (its small limit cycles, `ident.tongue_model.SATURATED_RAD`)
-GROWTH_SE_SCALE = 1.3
+#: the scale of the classifier's SE of a growth rate (`TongueData.growth_se`): 1. The excess
+#: scatter near the edges (the standard deviation of g over the root mean square SE was 1.06-1.37
+#: at the upper edge of abar 0.4 and 2.1 at the lower one, sim backend, noise 2e-3 rad, 4096
+#: counts, 32 seeds a point) is the noise-driven wander of the envelope, a random walk of ln A
+#: whose least-squares slope the residual SE misses (it captures 8 % of that variance over 10
+#: blocks); the likelihood adds it from the step code (`ident.tongue_model.wander_variance`)
+#: instead of a scale (1.3 before it)
+GROWTH_SE_SCALE = 1.0
 
 
 def undithered_quantum(counts_per_rev, noise_rad: float = 0.0) -> float | None:

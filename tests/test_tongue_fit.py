@@ -16,6 +16,7 @@ import pytest
 from ident import TongueData, edge_points, fit_tongue, tongue_log_likelihood
 from rig import RunSpec, SimOptions, run_experiment
 from stability import LoopParameters, sampled_boundaries
+from stability.sampled_many import spectral_radius_many
 
 F_NOM, B_NOM, DT = 1.57, 0.45, 0.035  # the paper's nominal parameters
 ROWS = np.array([0.25, 0.4])
@@ -320,8 +321,8 @@ def test_quantisation_zone_and_se_floor():
     )
     se = data.growth_se()
     assert se[0] > 0  # a constant quantised envelope: SE 0 from the fit, its floor here
-    # the classifier's SE times the scatter it leaves out (GROWTH_SE_SCALE), with the floor
-    assert se[1] == pytest.approx(np.hypot(1.3 * 0.002, q / (np.sqrt(24 * 82.5) * 0.2)))
+    # the classifier's SE (GROWTH_SE_SCALE 1: the wander is the likelihood's), with the floor
+    assert se[1] == pytest.approx(np.hypot(0.002, q / (np.sqrt(24 * 82.5) * 0.2)))
     assert np.isnan(se[2])
     # the quantisation zone: one count over (omega dt)^2 of the nominal f_r
     assert data.quantisation_limit() == pytest.approx(q / (2 * np.pi * F_NOM * DT) ** 2)
@@ -378,25 +379,81 @@ def test_a_noise_free_encoder_campaign_recovers_its_truth():
 
 
 def test_sigmas_are_calibrated_against_the_scatter_over_seeds():
-    # the same design (bands of +-0.04 about the truth's edges, step 0.01, one row) run with 8
+    # the same design (bands of +-0.04 about the truth's edges, step 0.01, one row) run with 16
     # noise seeds: the pulls (estimate - truth) / sigma of f_r and beta are standard normal
-    # when the Laplace sigmas are right, and the RMS of 8 of them lies in [0.52, 1.48] with
-    # 95 % probability (chi-square, 8 degrees of freedom: sqrt(2.18 / 8), sqrt(17.5 / 8)).
+    # when the Laplace sigmas are right, and the RMS of 16 of them lies in [0.65, 1.34] with
+    # 95 % probability (chi-square, 16 degrees of freedom: sqrt(6.91 / 16), sqrt(28.8 / 16)).
     # Truth: the sim backend's pendulum, f_r -1.3 %, beta -22 %, no delay, encoder noise 2e-3.
-    # These 8 seeds give 1.17 and 1.04; over 32 (benchmarks/bench_ident_accuracy.py) the RMS is
-    # 1.45 and 1.36, above that test's own 95 % range (0.76-1.24): the sigmas are still small by
-    # about a third there, a bias of +0.10 % in f_r (mean pull +0.5) and a few runs at the lower
-    # edge, whose growth rates scatter 2.1 times their SE (docs/identification.md). Before the
-    # noise zone and the SE's scale, 1.83 and 1.85 over 32 (1.39 and 1.33 over these 8)
-    f_true, b_true = 1.55, 0.35
+    # The fit is dominated by the run at the lower edge itself, whose growth rate wanders with
+    # the noise-driven envelope (ident.tongue_model.wander_variance): without that variance (the
+    # classifier's SE times 1.3) and without the cubic terms' shift (landau_shift) these seeds
+    # gave 1.78 and 1.60 (4 of them with pulls of +2.3 to +3.5); with both, 1.09 and 1.04
+    # (over 32 seeds, benchmarks/bench_ident_accuracy.py, 0.92 and 0.90)
+    from scipy.stats import chi2
+
+    f_true, b_true, n = 1.55, 0.35, 16
     pulls = []
-    for seed in range(8):
+    for seed in range(n):
         data = _near_rest_campaign(f_true, b_true, 0, 100 + seed, rows=[0.4])
         fit = fit_tongue(data, delay_max=0, evidence="growth")
         assert fit.converged
         pulls.append(((fit.f_r - f_true) / fit.f_r_sigma, (fit.beta - b_true) / fit.beta_sigma))
     rms = np.sqrt(np.mean(np.square(pulls), axis=0))
-    assert np.all(rms > 0.52) and np.all(rms < 1.48), pulls
+    lo, hi = np.sqrt(chi2.ppf([0.025, 0.975], n) / n)
+    assert np.all(rms > lo) and np.all(rms < hi), (rms, pulls)
+
+
+def test_the_growth_model_predicts_the_measured_rate_of_a_grown_run():
+    # a run from phi0 = 0.03 rad just inside the lower edge of abar 0.4 (sim backend, f_r 1.60
+    # Hz, beta 0.60 1/s, one sample late, noise 2e-3 rad, 4096 counts) grows to X of 0.07-0.1
+    # rad, where the cubic terms slow it: over 32 seeds it measured 0.0349 1/s (sd 0.0025)
+    # against ln(rho(M)) / dt = 0.0457 1/s. The model's prediction, ln(rho) / dt plus
+    # landau_shift (omega l1 / 4 of stability.sampled_hopf times the window's mean A^2 from the
+    # run's X), gave 0.0355 there; here over 8 seeds the mean measured rate must lie within
+    # 3 standard errors of the mean predicted one, and outside those of ln(rho) / dt
+    from ident.tongue_model import _Model
+
+    f_true, b_true, d = 1.60, 0.60, 1
+    e = sampled_boundaries([0.4], B_NOM, f_true, DT, delay_steps=d, beta_r=b_true)
+    w = e.wbar_low[0] * f_true / F_NOM + 0.01
+    g, pred, lin = [], [], []
+    for seed in range(8):
+        sim = SimOptions(
+            true_f_r_hz=f_true,
+            true_beta_per_s=b_true,
+            actuator_delay_steps=d,
+            noise_rad=2e-3,
+            counts_per_rev=4096,
+            seed=seed,
+        )
+        f = run_experiment(
+            RunSpec(LoopParameters.from_abar(w, 0.4), phi0_rad=0.03, sim=sim), None
+        ).result.final
+        data = TongueData(
+            [w],
+            [0.4],
+            [f.state],
+            [f.growth_per_s],
+            [f.growth_se_per_s],
+            B_NOM,
+            F_NOM,
+            DT,
+            X_rad=[f.X_rad],
+            noise_rad=2e-3,
+        )
+        m = _Model(data, d, 1e-3, 3.0, 0.0, "growth")
+        assert m.gauss.all(), f  # X below SATURATED_RAD: it enters by its rate
+        u = np.array([f_true / F_NOM - 1, np.log(b_true / B_NOM), 0.0, np.log(0.01), 0.0])
+        m.set_landau(u)
+        rho = spectral_radius_many(
+            w * F_NOM / f_true, 0.4, B_NOM, f_true, DT, delay_steps=d, beta_r=b_true
+        )
+        g.append(f.growth_per_s)
+        lin.append(np.log(rho) / DT)
+        pred.append(lin[-1] + m.landau[0])
+    se = np.std(g, ddof=1) / np.sqrt(len(g))
+    assert abs(np.mean(g) - np.mean(pred)) < 3 * se, (g, pred)
+    assert abs(np.mean(g) - np.mean(lin)) > 3 * se, (g, lin)
 
 
 def test_growth_evidence_recovers_a_coulomb_pendulum(tmp_path):
