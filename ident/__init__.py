@@ -10,7 +10,8 @@ the classical cross-checks (`ident.methods`) for each decay
 `ident.uncertainty`. `OnlineEstimator` follows a
 decay sample by sample. `fit_tongue` identifies f_r, beta and the
 latency from where coupled runs lock (`ident.tongue_fit`, with the data
-and result of `ident.tongue_data` and the likelihood of `ident.tongue_model`); `TongueDesign`
+and result of `ident.tongue_data`, the likelihood of `ident.tongue_model` and what a growth
+run's envelope measures, `ident.tongue_envelope`); `TongueDesign`
 chooses the next run of an adaptive campaign (`ident.tongue_design`);
 `fit_response` identifies f_r and beta from a response curve
 (`ident.response_fit`). ident/ does not import rig/.

@@ -47,7 +47,7 @@ NOISE_ZONE_SIGMAS = 6.0
 #: at the upper edge of abar 0.4 and 2.1 at the lower one, sim backend, noise 2e-3 rad, 4096
 #: counts, 32 seeds a point) is the noise-driven wander of the envelope, a random walk of ln A
 #: whose least-squares slope the residual SE misses (it captures 8 % of that variance over 10
-#: blocks); the likelihood adds it from the step code (`ident.tongue_model.wander_variance`)
+#: blocks); the likelihood adds it from the step code (`ident.tongue_envelope.wander_variance`)
 #: instead of a scale (1.3 before it)
 GROWTH_SE_SCALE = 1.0
 

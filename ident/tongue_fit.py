@@ -239,7 +239,9 @@ def fit_tongue(
     s = math.exp(U[2])
     ew = math.exp(min(U[3], math.log(_W_MAX)))
     w = w_min + ew
-    C = _physical_covariance(data, U, idx, C_u)
+    # Jacobian of (f_r, beta, s, w) with respect to the free u
+    J = np.diag([data.f_r_nominal, b, s, ew, 1.0])[:, idx]
+    C = J @ C_u @ J.T
     dg = np.diag(C)
     sig = np.where(np.isfinite(dg) & (dg >= 0), np.sqrt(np.abs(dg)), np.nan)
     if not free[3]:
@@ -272,69 +274,6 @@ def fit_tongue(
         u_by_delay={d: r[2].copy() for d, r in results.items()},
         beta_amplitude_rad=model.growth_amplitude(),
     )
-
-
-def _physical(data, u):
-    """(f_r, beta, a_r scale, edge width over its floor, label offset) of u."""
-    return np.array(
-        [
-            data.f_r_nominal * (1 + u[0]),
-            data.beta_nominal * math.exp(u[1]),
-            math.exp(u[2]),
-            math.exp(min(u[3], math.log(_W_MAX))),
-            u[4],
-        ]
-    )
-
-
-def _physical_covariance(data, u, idx, C_u):
-    """The covariance C_u of the free u carried to (f_r, beta, s, w, offset): J C_u J^T."""
-    p = _physical(data, u)
-    J = np.diag([data.f_r_nominal, p[1], p[2], p[3], 1.0])[:, idx]
-    return J @ C_u @ J.T
-
-
-#: delays whose ln L is within this of the best's enter the covariance's delay mixture
-_DELAY_MIX_LNL = 10.0
-
-
-def _delay_mixture(data, results, d_best, C_best):
-    """The covariance with the delay's uncertainty: the delays' mixture about the estimate.
-
-    With weights w_d = L_d / sum L_d (the maximised likelihoods of the
-    delays, equal priors), the estimate theta_best (the most likely delay's)
-    has the mean squared error
-
-        C = sum_d w_d (C_d + (theta_d - theta_best)(theta_d - theta_best)^T),
-
-    C_d the Laplace covariance at delay d (`_physical_covariance`; C_best
-    where a delay's Hessian is not positive definite). A delay that the runs
-    tell apart (ln L far below the best's) adds nothing; where they do not,
-    the spread between the delays' optima is part of the estimate's error.
-    Delays only evaluated at a warm start (``refit``) have no optimum of
-    their own and are left out.
-    """
-    best = results[d_best][3]
-    t_best = _physical(data, results[d_best][2])
-    C = np.zeros_like(C_best)
-    total = 0.0
-    for d, (_model, free, u, nll, H, _ok) in results.items():
-        if H is None or not (np.isfinite(nll) and nll - best < _DELAY_MIX_LNL):
-            continue
-        wd = math.exp(best - nll)
-        Cd = C_best
-        if d != d_best:
-            idx = np.nonzero(free)[0]
-            try:
-                np.linalg.cholesky(H)
-                Cd = _physical_covariance(data, u, idx, np.linalg.inv(H))
-            except np.linalg.LinAlgError:
-                Cd = C_best
-        delta = _physical(data, u) - t_best
-        delta[3] = 0.0  # the width's floor differs in no delay: compare like with like
-        C = C + wd * (Cd + np.outer(delta, delta))
-        total += wd
-    return C / total if total > 0 else C_best
 
 
 def _fit_delay(model, u0, free, w_min):
@@ -373,7 +312,7 @@ def _fit_delay(model, u0, free, w_min):
 def _relandau(result):
     """The fit at one delay with the Landau shifts set at its optimum, Newton again from there.
 
-    The shifts of the measured growth rates (`ident.tongue_model.landau_shift`)
+    The shifts of the measured growth rates (`ident.tongue_envelope.landau_shift`)
     are evaluated at one parameter vector (`_Model.set_landau`); set at the
     start, they are evaluated again at the optimum and the fit is continued
     from it (a step or two: the coefficient varies slowly with the parameters).

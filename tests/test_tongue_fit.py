@@ -385,7 +385,7 @@ def test_sigmas_are_calibrated_against_the_scatter_over_seeds():
     # 95 % probability (chi-square, 16 degrees of freedom: sqrt(6.91 / 16), sqrt(28.8 / 16)).
     # Truth: the sim backend's pendulum, f_r -1.3 %, beta -22 %, no delay, encoder noise 2e-3.
     # The fit is dominated by the run at the lower edge itself, whose growth rate wanders with
-    # the noise-driven envelope (ident.tongue_model.wander_variance): without that variance (the
+    # the noise-driven envelope (ident.tongue_envelope.wander_variance): without that variance (the
     # classifier's SE times 1.3) and without the cubic terms' shift (landau_shift) these seeds
     # gave 1.78 and 1.60 (4 of them with pulls of +2.3 to +3.5); with both, 1.09 and 1.04
     # (over 32 seeds, benchmarks/bench_ident_accuracy.py, 0.92 and 0.90)
