@@ -464,10 +464,10 @@ def test_growth_evidence_recovers_a_coulomb_pendulum(tmp_path):
     # measured at (fit.beta_amplitude_rad, the weighted geometric mean X of those runs), and the
     # truth it is compared with is that of the decay calibration's energy balance,
     # stability.equivalent_linear_beta: beta + 2 c / (pi omega_r A) for small A (0.59 1/s at
-    # 0.04 rad). Seed 4 of the twelve measured (0-11): over them the delay was right in 10, f_r
-    # within 0.3 % in 9 (-0.41 to +0.41 %) and within 3 sigma in 10, beta within 20 % of the
-    # equivalent linear value in 12 (-1.8 to +5.6 %) and within 3 sigma in 9: a bias of about
-    # +3 % in beta and +0.15 % in f_r (a linear model of an amplitude-dependent damping)
+    # 0.04 rad). Seed 4 of the twelve measured (0-11): over them the delay was right in 11, f_r
+    # within 0.3 % in 11 (-0.61 to +0.30 %) and within 3 sigma in 11, beta within 20 % of the
+    # equivalent linear value in 12 (-5.2 to +4.1 %) and within 3 sigma in 12: a bias of about
+    # +1.8 % in beta and +0.11 % in f_r (a linear model of an amplitude-dependent damping)
     from stability import DampingModel
     from stability.damping_model import equivalent_linear_beta
 
