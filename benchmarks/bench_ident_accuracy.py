@@ -2,6 +2,7 @@
 
     python benchmarks/bench_ident_accuracy.py              # 32 seeds of three truths
     python benchmarks/bench_ident_accuracy.py --seeds 16   # fewer
+    python benchmarks/bench_ident_accuracy.py --residuals  # the growth model run by run
 
 A fixed design, the one of tests/test_tongue_fit.py's calibration test: runs
 from phi0 = 0.03 rad in bands of +-0.04 (step 0.01) about the truth's own
@@ -12,6 +13,14 @@ and the delays 0..truth's delay. For each truth: the RMS of the pulls
 seeds its 95 % range is sqrt(chi2_n(0.025) / n) to sqrt(chi2_n(0.975) / n)),
 their mean and standard deviation, the errors of f_r and beta (RMS, mean,
 largest) and how often the delay is right.
+
+``--residuals``: at each design point, over the seeds whose run entered by
+its growth rate, the measured rate g against the model's prediction at the
+truth (ln(rho(M)) / dt plus the cubic terms' shift,
+`ident.tongue_envelope.landau_shift`): the mean of g - prediction, the
+standard deviation of g, the RMS of the classifier's SE and of the wander's
+standard deviation (`ident.tongue_envelope.wander_variance`), and the RMS of
+(g - prediction) / sqrt(se^2 + v_wander) (1 when both are right).
 """
 
 from __future__ import annotations
@@ -71,10 +80,60 @@ def campaign(f_true, b_true, delay, seed, rows=(0.4,), span=0.04, step=0.01, noi
     )
 
 
+def residuals(n: int) -> None:
+    """The growth model run by run at each truth (the module's ``--residuals``)."""
+    from ident.tongue_model import _Model
+    from stability.sampled_many import spectral_radius_many
+
+    for f_true, b_true, delay in TRUTHS:
+        print(f"truth {f_true} Hz, {b_true} 1/s, delay {delay}:")
+        u = np.array([f_true / F_NOM - 1, np.log(b_true / B_NOM), 0.0, np.log(0.01), 0.0])
+        rows = {}
+        for s in range(n):
+            data = campaign(f_true, b_true, delay, 100 + s)
+            m = _Model(data, delay, 1e-3, 3.0, 0.0, "growth")
+            m.set_landau(u)
+            mm = m.gauss | m.cens
+            w = m.w[mm]
+            gth = (
+                np.log(
+                    spectral_radius_many(
+                        w * F_NOM / f_true,
+                        m.rows[m.row[mm]],
+                        B_NOM,
+                        f_true,
+                        DT,
+                        delay_steps=delay,
+                        beta_r=b_true,
+                    )
+                )
+                / DT
+            )
+            for k in np.nonzero(m.gauss[mm])[0]:
+                rows.setdefault(round(float(w[k]), 4), []).append(
+                    (m.g[mm][k], m.se[mm][k], gth[k] + m.landau[k], m.wander[k], gth[k])
+                )
+        for w in sorted(rows):
+            g, se, pred, wv, lin = np.array(rows[w]).T
+            z = (g - pred) / np.sqrt(se**2 + wv)
+            print(
+                f"  wbar {w:.4f}: {g.size:2d} runs, ln(rho)/dt {lin[0]:+.4f}, predicted "
+                f"{pred.mean():+.4f}, g - prediction {np.mean(g - pred):+.4f}, sd g "
+                f"{np.std(g, ddof=1) if g.size > 1 else np.nan:.4f}, RMS se "
+                f"{np.sqrt(np.mean(se**2)):.4f}, wander {np.sqrt(np.mean(wv)):.4f} | z RMS "
+                f"{np.sqrt(np.mean(z**2)):.2f}",
+                flush=True,
+            )
+
+
 def main() -> None:
     from ident import fit_tongue
 
     n = int(sys.argv[sys.argv.index("--seeds") + 1]) if "--seeds" in sys.argv else 32
+    if "--residuals" in sys.argv:
+        print(f"{n} seeds a truth; load average {os.getloadavg()[0]:.1f}")
+        residuals(n)
+        return
     lo, hi = np.sqrt(chi2.ppf([0.025, 0.975], n) / n)
     print(
         f"{n} seeds a truth; calibrated sigmas give a pull RMS in [{lo:.2f}, {hi:.2f}] "
