@@ -204,15 +204,17 @@ def fit_tongue(
             if ue is not None:
                 U0 = np.vstack([ue[None, :], U0])
             u0 = U0[int(np.argmin(model.nll(U0)))]
+        model.set_landau(u0)
         if refit is not None and d in starts and d not in set(refit):
             results[d] = (model, free, u0, float(model.nll(u0[None, :])[0]), None, False)
             continue
         results[d] = _fit_delay(model, u0, free, w_min)
+        results[d] = _relandau(results[d])
         starts[d] = results[d][2]
     d_best = min(results, key=lambda d: results[d][3])
     if results[d_best][4] is None:  # only evaluated, and the most likely: optimise it
         model, free, u0 = results[d_best][:3]
-        results[d_best] = _fit_delay(model, u0, free, w_min)
+        results[d_best] = _relandau(_fit_delay(model, u0, free, w_min))
         d_best = min(results, key=lambda d: results[d][3])
     results[d_best] = _polish(results[d_best])  # the kept delay only: one scan a fit
     model, free, U, f_min, H, converged = results[d_best]
@@ -305,6 +307,21 @@ def _fit_delay(model, u0, free, w_min):
         res2 = _fit_free(model, u2, fixed)
         return (model, fixed) + (res2 if res2[1] < res[1] else res)
     return (model, free) + wide
+
+
+def _relandau(result):
+    """The fit at one delay with the Landau shifts set at its optimum, Newton again from there.
+
+    The shifts of the measured growth rates (`ident.tongue_envelope.landau_shift`)
+    are evaluated at one parameter vector (`_Model.set_landau`); set at the
+    start, they are evaluated again at the optimum and the fit is continued
+    from it (a step or two: the coefficient varies slowly with the parameters).
+    """
+    model, free, u = result[:3]
+    if not (model.gauss.any() and np.all(np.isfinite(u))):
+        return result
+    model.set_landau(u)
+    return (model, free) + tuple(_fit_free(model, u, free))
 
 
 def _polish(result):

@@ -22,13 +22,20 @@ import numpy as np
 from scipy.special import ndtr
 
 from stability import sampled_edges_many
+from stability.sampled_hopf import sampled_hopf_coefficients
 from stability.sampled_many import spectral_radius_many
 from stability.states import INSIDE_STATES
 from stability.tongue import TongueBoundary
 
 from .tongue_data import _W_MAX, TongueData
+from .tongue_envelope import _window_a2, landau_shift, noise_kick, wander_variance
 
-__all__ = ["NOISE_GROWTH_PER_S", "QUANTISED_GROWTH_PER_S", "SATURATED_RAD", "tongue_log_likelihood"]
+__all__ = [
+    "NOISE_GROWTH_PER_S",
+    "QUANTISED_GROWTH_PER_S",
+    "SATURATED_RAD",
+    "tongue_log_likelihood",
+]
 
 
 @functools.lru_cache(maxsize=16)
@@ -78,6 +85,13 @@ class _Model:
         self.w_min = float(w_min)
         self._ref = None
         self.n_sets = 0
+        # the Landau coefficient's shift of each growth run's measured rate [1/s]
+        # (`set_landau`): 0 until it is set at a parameter vector
+        self.landau = np.zeros(int(np.sum(self.gauss | self.cens)))
+        # and the variance of each growth run's rate from the noise-driven wander of its
+        # envelope [1/s^2] (`wander_variance`; 0 until set, and without a noise level)
+        self.wander = np.zeros(self.landau.size)
+        self.landau_u = None
 
     def _reference(self):
         # the sampled edges at the nominal parameters over the rows' range (a_r scales of
@@ -110,6 +124,74 @@ class _Model:
         if self.gauss.any() or self.cens.any():
             out = out + self._nll_growth(U, ok)
         return np.where(ok, out, np.inf)
+
+    def set_landau(self, u) -> None:
+        """Evaluate the growth runs' Landau shifts (`landau_shift`) at the parameter vector u.
+
+        c = omega l1 / 4 of the sampled map at the edge nearer to each run
+        (`stability.sampled_hopf_coefficients` at the edges of u), times the
+        run's window mean of A^2 (`_window_a2`). The coefficient varies
+        slowly with the parameters: `ident.fit_tongue` sets it at its start
+        and again at the optimum (and optimises once more from there), so
+        that it is the coefficient of the estimate. Rows without an edge at
+        u keep a shift of 0.
+        """
+        u = np.asarray(u, float).ravel()
+        m = self.gauss | self.cens
+        self.landau_u = u.copy()
+        if not m.any():
+            return
+        d = self.d
+        f = d.f_r_nominal * (1.0 + u[0])
+        br = d.beta_nominal * math.exp(u[1])
+        s = math.exp(u[2]) if u.size > 2 else 1.0
+        abar_t = self.rows * math.sqrt(s)
+        e = sampled_edges_many(
+            abar_t,
+            d.beta_nominal,
+            f,
+            d.dt_s,
+            delay_steps=self.delay,
+            beta_r=br,
+            reference=self._reference(),
+            wbar_max=self.wbar_max,
+        )
+        lo, hi = e.wbar_low[0], e.wbar_high[0]
+        # the lever apart: a_v as given (or abar), a_r = abar^2 / a_v, both on the true axes
+        a_v = abar_t if d.a_v is None else np.full(abar_t.shape, float(d.a_v))
+        a_r = abar_t**2 / a_v
+        c = np.zeros((self.rows.size, 2))
+        kick = np.zeros((self.rows.size, 2))
+        for k, edge in enumerate((lo, hi)):
+            ok = np.isfinite(edge)
+            if ok.any() and d.noise_rad:
+                kick[ok, k] = noise_kick(
+                    edge[ok], a_v[ok], a_r[ok], d.beta_nominal, f, d.dt_s, self.delay, br
+                )
+            if ok.any():
+                h = sampled_hopf_coefficients(
+                    edge[ok],
+                    a_v[ok],
+                    a_r[ok],
+                    d.beta_nominal,
+                    f,
+                    d.dt_s,
+                    delay_steps=self.delay,
+                    beta_r=br,
+                )
+                c[ok, k] = h.omega_rad_s * h.l1 / 4.0
+        c = np.nan_to_num(c)
+        wt = self.w[m] * d.f_r_nominal / f
+        r = self.row[m]
+        near_hi = np.isfinite(hi[r]) & (np.abs(wt - np.nan_to_num(hi[r])) < np.abs(wt - lo[r]))
+        cr = np.where(near_hi, c[r, 1], c[r, 0])
+        x = d.X_rad[d.usable()][m]
+        self.landau = np.where(self.gauss[m], landau_shift(cr, x, self.g[m], d.f_r_nominal), 0.0)
+        if d.noise_rad:
+            kr = np.where(near_hi, kick[r, 1], kick[r, 0])
+            a2 = _window_a2(x, self.g[m], d.f_r_nominal)
+            v = wander_variance(kr, float(d.noise_rad), a2, d.dt_s, d.f_r_nominal)
+            self.wander = np.where(self.gauss[m], np.nan_to_num(v), 0.0)
 
     def growth_amplitude(self) -> float | None:
         """The amplitude the growth rates were measured at [rad]: their weighted geometric mean X.
@@ -160,9 +242,12 @@ class _Model:
         )
         gth = np.log(rho) / d.dt_s
         model = GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2
+        # what the envelope measures: the rest state's rate slowed by the cubic terms at
+        # the run's amplitude (`landau_shift`; 0 where not set)
+        gth = gth + self.landau[None, :]
         g = self.g[m]
         gm = self.gauss[m]
-        var = np.where(gm, np.nan_to_num(self.se[m]) ** 2, 0.0) + model
+        var = np.where(gm, np.nan_to_num(self.se[m]) ** 2 + self.wander, 0.0) + model
         dens = np.exp(-0.5 * (np.nan_to_num(g) - gth) ** 2 / var) / np.sqrt(2 * math.pi * var)
         cens = ndtr((self.g_cens[m] - gth) / np.sqrt(model))
         eps = self.lapse
