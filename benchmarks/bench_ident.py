@@ -136,6 +136,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     sigma(f_r)/f_r < 0.2 %, a lower bound when the grid never gets there) and at equal
     precision (the grid's runs over the design's runs to the grid's own final sigma).
     """
+    import os
     import tempfile
     from pathlib import Path
 
@@ -144,9 +145,11 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     from stability import LoopParameters
 
     tmp = Path(tempfile.mkdtemp())
+    t_start, c_start = time.perf_counter(), time.process_time()
     print(
         "truth (f_r, beta, delay, quad, coul) | runs to sigma(f_r)/f_r < 0.2 % | f_r err % (z) |"
-        " beta err % (z) | delay | step s median / max, wall (CPU)"
+        " beta err % (z) | delay (its ln L margin over the runner-up) | step s median / max,"
+        f" wall (CPU); load average {os.getloadavg()[0]:.1f}"
     )
     rows = []
     traces = []
@@ -159,6 +162,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             target_sigma_fr=rel_target * truth[0],
             explore=explore,
             noise_rad=NOISE_RAD,
+            phi0_rad=0.03,
         )
         times = []
         trace = []  # (runs, sigma(f_r)/f_r) of each update with a fit
@@ -213,7 +217,8 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             + " | "
             f"{ef:+.3f} ({zf:+.2f}) | {eb:+.2f} ({zb:+.2f}) against {b_true:.4f} at "
             f"{fit.beta_amplitude_rad or float('nan'):.3f} rad | {fit.delay_steps}"
-            f"{' ok' if fit.delay_steps == truth[2] else ' WRONG'} | "
+            f"{' ok' if fit.delay_steps == truth[2] else ' WRONG'} (ln L margin "
+            f"{fit.delay_margin:.2f}) | "
             f"{np.median(times):.2f} / {max(times):.2f} (CPU {np.median(cpus):.2f} / "
             f"{max(cpus):.2f})",
             flush=True,
@@ -227,7 +232,8 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
         f"{all(r[2] for r in rows)}; f_r within 0.3 % and 3 sigma: "
         f"{all(abs(r[3]) < 0.3 and abs(r[4]) < 3 for r in rows)}; beta within 20 % and 3 sigma: "
         f"{all(abs(r[5]) < 20 and abs(r[6]) < 3 for r in rows)}; delays right: "
-        f"{all(r[7] == r[0][2] for r in rows)}",
+        f"{all(r[7] == r[0][2] for r in rows)}; wall {time.perf_counter() - t_start:.0f} s, CPU "
+        f"{time.process_time() - c_start:.0f} s, load average {os.getloadavg()[0]:.1f}",
         flush=True,
     )
     # the full grid at step 0.01 in wbar over the same region (the seed's outer runs)

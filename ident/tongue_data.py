@@ -355,6 +355,20 @@ class TongueFit:
     u_by_delay: dict = field(default_factory=dict, repr=False, compare=False)
     beta_amplitude_rad: float | None = None
 
+    @property
+    def delay_margin(self) -> float:
+        """How far the chosen delay leads: ln L of the best delay minus the runner-up's.
+
+        ln L_best - max over the other whole-sample delays d of ln L_d
+        (``log_likelihood_by_delay``): the log of the likelihood ratio of the
+        chosen delay against the next likeliest. NaN with one delay tried.
+        When only the last delay was optimised again (`ident.fit_tongue`'s
+        ``refit``) the others' ln L are at their last optimum, and the margin
+        is an upper bound.
+        """
+        lls = sorted(self.log_likelihood_by_delay.values(), reverse=True)
+        return float(lls[0] - lls[1]) if len(lls) > 1 else math.nan
+
     def to_dict(self) -> dict:
         """The JSON fields of ``interreality identify`` (no NaN: undefined values are None)."""
 
@@ -385,6 +399,7 @@ class TongueFit:
             "log_likelihood_by_delay": {
                 str(k): num(v) for k, v in sorted(self.log_likelihood_by_delay.items())
             },
+            "delay_margin": num(self.delay_margin),
             "covariance": [[num(x) for x in row] for row in np.asarray(self.covariance)],
             "covariance_order": ["f_r", "beta", "a_r_scale", "edge_width", "label_offset"],
             "converged": bool(self.converged),

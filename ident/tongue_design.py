@@ -19,7 +19,10 @@ that neither ident nor rig imports the other). Its steps:
    on (f_r, beta), I(x) the information of its label and, in the window of
    rates a run from near rest measures, of its rate; while the delay is
    undecided, the run whose rate tells the two likeliest delays apart
-   (`discriminating_point`), unless none separates them by a sigma.
+   (`discriminating_point`, weighed by the rate's predicted noise: the
+   classifier's SE and the envelope's wander), unless none separates them
+   by a sigma. The information of a rate includes the wander variance of
+   its envelope (`predicted_wander`), as the fit's likelihood does.
 
 It stops when every edge is bracketed and has a run near it that entered
 by its rate (`ident.tongue_rows.edges_measured`), the delay is decided (its
@@ -35,11 +38,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stability.sampled_many import spectral_radius_many
+
 from .tongue_data import STATES, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
 from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
-from .tongue_points import discriminating_point, edge_points, next_point
+from .tongue_points import discriminating_point, edge_points, next_point, predicted_wander
 from .tongue_rows import design_brackets, edges_measured, known_points, run_sides, seed_points
 
 __all__ = ["DesignStep", "TongueDesign"]
@@ -104,6 +109,7 @@ class DesignStep:
             "delay_steps": None if f is None else int(f.delay_steps),
             "edge_width": None if f is None else num(f.edge_width),
             "log_likelihood": None if f is None else num(f.log_likelihood),
+            "delay_margin": None if f is None else num(f.delay_margin),
             "fit_error": self.fit_error,
             "elapsed_s": round(self.elapsed_s, 4),
             "unbracketed": [[float(a), str(e)] for a, e in self.unbracketed],
@@ -140,7 +146,14 @@ class TongueDesign:
         for runs started near rest (phi0 of a few hundredths of a rad).
     delay_margin : float
         The targets count as met only when the chosen delay's ln L exceeds
-        every other delay's by this much (3: a likelihood ratio of 20).
+        every other delay's by this much (`TongueFit.delay_margin`; default 3, a
+        likelihood ratio of e^3 = 20: in the benchmark's band design the
+        wrong delay wins in 5 of 32 fits when the margin is below 1); while
+        it is short, the chooser takes the run that tells the two
+        likeliest delays apart.
+    phi0_rad : float
+        The runs' start angle [rad] (evidence "growth"): the predicted
+        amplitude, hence the wander, of a run not yet made (`predicted_wander`).
     full_every : int
         Every delay is optimised again on every full_every-th update, at the
         end and before a stop; in between only the last fit's (``refit``).
@@ -197,6 +210,7 @@ class TongueDesign:
         settled_z: float = 2.0,
         gap: float = 0.002,
         measured_edges: bool = True,
+        phi0_rad: float = 0.03,
     ):
         if explore not in ("grid", "bisect"):
             raise ValueError(f"explore: expected 'grid' or 'bisect', found {explore!r}")
@@ -246,6 +260,7 @@ class TongueDesign:
         self.settled_z = float(settled_z)
         self.gap = float(gap)
         self.measured_edges = bool(measured_edges)
+        self.phi0_rad = float(phi0_rad)
         self._grid = None
         if explore == "grid":
             self._grid = GridPosterior(
@@ -421,8 +436,8 @@ class TongueDesign:
                 and math.isfinite(fit.beta_sigma)
                 and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
             )
-            lls = sorted(fit.log_likelihood_by_delay.values(), reverse=True) if ok else []
-            decisive = len(lls) < 2 or lls[0] - lls[1] >= self.delay_margin
+            margin = fit.delay_margin if ok else math.nan
+            decisive = ok and (math.isnan(margin) or margin >= self.delay_margin)
             met = (
                 ok
                 and complete
@@ -497,23 +512,46 @@ class TongueDesign:
             count = np.where(np.bincount(edge[new], minlength=e_w.size) > 0, near.sum(1), np.inf)
             new &= edge == int(np.argmin(count))
         cw, ca = (cw[new], ca[new]) if new.any() else (cw, ca)
+        se = data.growth_se()[np.isfinite(data.growth_per_s)]
+        se = se[np.isfinite(se) & (se > 0)]
+        growth_se = float(np.median(se)) if se.size else 2e-3
         lls = sorted(fit.log_likelihood_by_delay.items(), key=lambda kv: -kv[1])
         if self.evidence == "growth" and len(lls) > 1 and lls[0][1] - lls[1][1] < self.delay_margin:
             # the delay undecided: the run whose growth rate tells the two likeliest apart
             # (among the same candidates), unless no candidate separates them by a sigma
-            c = discriminating_point(fit, cw, ca, (lls[0][0], lls[1][0]))
+            c = discriminating_point(
+                fit,
+                cw,
+                ca,
+                (lls[0][0], lls[1][0]),
+                growth_se=growth_se,
+                noise_rad=self.noise_rad,
+                phi0_rad=self.phi0_rad,
+            )
             if c["separation"] >= 1.0:
                 return done(c["wbar"], c["abar"], "delay", fit, err)
-        se = data.growth_se()[np.isfinite(data.growth_per_s)]
-        se = se[np.isfinite(se) & (se > 0)]
+        wander = None
+        if self.evidence == "growth" and self.noise_rad:
+            rho = spectral_radius_many(
+                cw * fit.f_r_nominal / fit.f_r,
+                ca * math.sqrt(fit.a_r_scale),
+                fit.beta_nominal,
+                fit.f_r,
+                fit.dt_s,
+                delay_steps=fit.delay_steps,
+                beta_r=fit.beta,
+            )
+            gth = np.log(rho) / fit.dt_s
+            wander = predicted_wander(
+                fit, cw, ca, fit.delay_steps, gth, self.noise_rad, self.phi0_rad
+            )
         c = next_point(
             fit,
             cw,
             ca,
             # a noise-free encoder: runs that stay in its quantisation zone tell little
             informative_growth=None if self.quantum_rad is None else QUANTISED_GROWTH_PER_S,
-            growth_se=(float(np.median(se)) if se.size else 2e-3)
-            if self.evidence == "growth"
-            else None,
+            growth_se=growth_se if self.evidence == "growth" else None,
+            growth_var=wander,
         )
         return done(c["wbar"], c["abar"], "d-optimal", fit, err)

@@ -11,10 +11,12 @@ import math
 
 import numpy as np
 
+from stability import PAPER
 from stability.sampled_many import sampled_edges_many, spectral_radius_many
 
 from .tongue_data import TongueData, TongueFit
-from .tongue_model import GROWTH_MODEL_REL, GROWTH_MODEL_SE, _Model
+from .tongue_envelope import _window_a2, noise_kick, wander_variance
+from .tongue_model import GROWTH_MODEL_REL, GROWTH_MODEL_SE, SATURATED_RAD, _Model
 
 __all__ = [
     "GROWTH_WINDOW_PER_S",
@@ -22,6 +24,7 @@ __all__ = [
     "edge_points",
     "growth_window",
     "next_point",
+    "predicted_wander",
 ]
 
 #: the rest state's growth rates [1/s] of the runs that enter the likelihood by their measured
@@ -44,6 +47,61 @@ def growth_window(gth, low=GROWTH_WINDOW_PER_S[0], high=GROWTH_WINDOW_PER_S[1]):
 
     s = np.sqrt(GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2 + 0.003**2)
     return ndtr((high - gth) / s) * ndtr((gth - low) / s)
+
+
+def predicted_wander(fit: TongueFit, wbar, abar, delay, gth, noise_rad, phi0_rad=0.03):
+    """The wander variance of candidate runs' measured growth rates [1/s^2], before they are run.
+
+    The fit's likelihood adds to each measured rate's variance the noise-driven
+    wander of its envelope (`ident.tongue_envelope.wander_variance`, from the
+    run's measured X and rate); for a run not yet made, X is predicted from
+    its start and its rest-state rate gth [1/s] under the parameters of
+    ``delay`` (``fit.u_by_delay``): X = phi0 exp(gth t_X), t_X the end of the
+    run (`PAPER.duration_s`) when growing, the start of X's window
+    (`PAPER.x_from_s`) when decaying, clipped to [noise_rad,
+    `SATURATED_RAD`] (a run decays into the noise, a growing one saturates),
+    and the window's mean A^2 is `_window_a2` of it. The kick of the
+    critical mode (`noise_kick`) is that at the candidate's own point.
+
+    Parameters
+    ----------
+    fit : TongueFit
+    wbar, abar : array_like, shape (c,)
+        Candidates on the nominal axes.
+    delay : int
+        [steps]; its optimum ``fit.u_by_delay[delay]`` (the fit's estimate when absent).
+    gth : array_like, shape (c,)
+        The rest state's rate at the candidates under that delay [1/s].
+    noise_rad : float or None
+        The measurement noise's standard deviation [rad] (None or 0: no wander, zeros).
+    phi0_rad : float
+        The runs' start angle [rad].
+
+    Returns
+    -------
+    ndarray, shape (c,)
+    """
+    w = np.atleast_1d(np.asarray(wbar, float))
+    a = np.atleast_1d(np.asarray(abar, float))
+    if not noise_rad:
+        return np.zeros(w.size)
+    u = fit.u_by_delay.get(int(delay))
+    if u is None:
+        f, b, s = fit.f_r, fit.beta, fit.a_r_scale
+    else:
+        f = fit.f_r_nominal * (1 + u[0])
+        b, s = fit.beta_nominal * math.exp(u[1]), math.exp(u[2])
+    at = a * math.sqrt(s)
+    # the lever apart as in the likelihood: a_v as given (or abar), a_r = abar^2 / a_v
+    a_v = at if fit.a_v is None else np.full(at.shape, float(fit.a_v))
+    kick = noise_kick(
+        w * fit.f_r_nominal / f, a_v, at**2 / a_v, fit.beta_nominal, f, fit.dt_s, int(delay), b
+    )
+    g = np.nan_to_num(np.asarray(gth, float))
+    t_x = np.where(g >= 0, PAPER.duration_s, PAPER.x_from_s)
+    x = np.clip(abs(phi0_rad) * np.exp(np.clip(g * t_x, -50, 50)), noise_rad, SATURATED_RAD)
+    a2 = _window_a2(x, g, fit.f_r_nominal)
+    return np.nan_to_num(wander_variance(kick, float(noise_rad), a2, fit.dt_s, fit.f_r_nominal))
 
 
 def edge_points(fit: TongueFit, abar, offsets=(-0.004, -0.002, 0.0, 0.002, 0.004)):
@@ -95,6 +153,7 @@ def next_point(
     lapse: float = 1e-3,
     informative_growth: float | None = None,
     growth_se: float | None = None,
+    growth_var=None,
 ) -> dict:
     """The D-optimal next run among candidates, on the fit's Laplace posterior.
 
@@ -129,6 +188,10 @@ def next_point(
         s^2 = growth_se^2 + `GROWTH_MODEL_SE`^2 + (`GROWTH_MODEL_REL` gth)^2;
         the candidate's information is q times that plus (1 - q) times the
         Bernoulli term (a label). Default: the Bernoulli term only.
+    growth_var : array_like, shape (c,), optional
+        More variance of each candidate's measured rate [1/s^2], added to s^2:
+        the noise-driven wander of its envelope (`predicted_wander`), as in
+        the fit's likelihood. Default: none.
 
     Returns
     -------
@@ -212,6 +275,8 @@ def next_point(
             axis=1,
         )
         vg = growth_se**2 + GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth[0]) ** 2
+        if growth_var is not None:
+            vg = vg + np.broadcast_to(np.asarray(growth_var, float), vg.shape)
         q = growth_window(gth[0])[:, None, None]
         info = q * gg[:, :, None] * gg[:, None, :] / vg[:, None, None] + (1 - q) * info
     _, ld0 = np.linalg.slogdet(P)
@@ -226,17 +291,27 @@ def next_point(
     }
 
 
-def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
+def discriminating_point(
+    fit: TongueFit, wbar, abar, delays, growth_se=None, noise_rad=None, phi0_rad=0.03
+) -> dict:
     """The candidate run whose growth rate best tells two delays apart.
 
     For delays d1 and d2 (their optima in ``fit.u_by_delay``) the rest
     state's growth rates g_d = ln(rho(M)) / dt at each candidate
     (`stability.spectral_radius_many`) are compared; the chosen run has the
-    largest |g_d1 - g_d2| / sigma, sigma^2 = s0^2 + (c g_d1)^2 + (c g_d2)^2
-    (the growth model's error, `GROWTH_MODEL_SE`, `GROWTH_MODEL_REL`), times
-    the probability under each delay that the run enters by its rate
-    (`growth_window`: a run that saturates or ends dual tells its label
-    only): where a run's measured rate separates the two models most.
+    largest |g_d1 - g_d2| / sigma,
+
+        sigma^2 = se^2 + (v_d1 + v_d2) / 2 + s0^2 + (c g_d1)^2 + (c g_d2)^2,
+
+    se the classifier's SE of a rate (``growth_se``), v_d the wander
+    variance of the run's rate under delay d (`predicted_wander`, with
+    ``noise_rad``), s0 and c the growth model's error (`GROWTH_MODEL_SE`,
+    `GROWTH_MODEL_REL`): the predicted noise of the one measured rate that
+    is to decide between them, as the fit's likelihood has it. That ratio is
+    weighted by the probability under each delay that the run enters by its
+    rate (`growth_window`: a run that saturates or ends dual tells its label
+    only). Half its square is the expected difference in ln L between the
+    two delays the run adds (for a Gaussian rate of that sigma).
 
     Parameters
     ----------
@@ -244,18 +319,25 @@ def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
     wbar, abar : array_like, shape (c,)
         Candidates on the nominal axes.
     delays : (int, int)
+    growth_se : float, optional
+        The classifier's SE of a run's rate [1/s] (default 0).
+    noise_rad : float, optional
+        The measurement noise [rad] (default: no wander).
+    phi0_rad : float
+        The runs' start angle [rad] (`predicted_wander`).
 
     Returns
     -------
     dict
         ``wbar``, ``abar``, ``index``, ``separation`` (the largest
-        weighted |g_d1 - g_d2| / sigma).
+        weighted |g_d1 - g_d2| / sigma) and ``rates`` (g_d1 and g_d2 at the
+        chosen run [1/s]).
     """
     w = np.atleast_1d(np.asarray(wbar, float))
     a = np.atleast_1d(np.asarray(abar, float))
     if w.size == 0 or w.shape != a.shape:
         raise ValueError("candidates: expected wbar and abar of one length >= 1")
-    g = []
+    g, v = [], []
     for d in delays:
         u = fit.u_by_delay[d]
         f = fit.f_r_nominal * (1 + u[0])
@@ -270,10 +352,21 @@ def discriminating_point(fit: TongueFit, wbar, abar, delays) -> dict:
             beta_r=b,
         )
         g.append(np.log(rho) / fit.dt_s)
+        v.append(predicted_wander(fit, w, a, d, g[-1], noise_rad, phi0_rad))
     sig = np.sqrt(
-        GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * g[0]) ** 2 + (GROWTH_MODEL_REL * g[1]) ** 2
+        (growth_se or 0.0) ** 2
+        + 0.5 * (v[0] + v[1])
+        + GROWTH_MODEL_SE**2
+        + (GROWTH_MODEL_REL * g[0]) ** 2
+        + (GROWTH_MODEL_REL * g[1]) ** 2
     )
     # only a run that enters by its growth rate under both delays tells them apart by it
     sep = np.abs(g[0] - g[1]) / sig * growth_window(g[0]) * growth_window(g[1])
     k = int(np.argmax(sep))
-    return {"wbar": float(w[k]), "abar": float(a[k]), "index": k, "separation": float(sep[k])}
+    return {
+        "wbar": float(w[k]),
+        "abar": float(a[k]),
+        "index": k,
+        "separation": float(sep[k]),
+        "rates": (float(g[0][k]), float(g[1][k])),
+    }

@@ -257,6 +257,7 @@ def _adaptive(args, dmax, evidence, prior):
             # the sim backend's measurement noise: the noise zone of the design's fits, as of
             # the final fit on the records
             noise_rad=(sim.noise_rad or None) if sim is not None else None,
+            phi0_rad=phi0,
             **design_options,
         )
     except ValueError as exc:
