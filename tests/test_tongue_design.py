@@ -210,3 +210,136 @@ def test_design_campaign_resumed_after_sigkill_goes_on_to_its_target(capsys, tmp
     ]
     assert d["runs_made"] == len(runs) - len(before.runs)
     _check(d, truth, runs)
+
+
+def _near_rest_band(f_true, b_true, delay, seed, abar=0.4, span=0.04, step=0.01):
+    """Runs from phi0 = 0.03 rad in bands of +-span about the truth's own sampled edges of one
+    row (sim backend, 4096 counts, noise 2e-3 rad): the fixed design of
+    benchmarks/bench_ident_accuracy.py, as (wbar, abar, state, growth, SE, X)."""
+    from rig import RunSpec, SimOptions, run_experiment
+    from stability import LoopParameters, sampled_boundaries
+
+    beta, f_nom, dt = NOMINAL
+    e = sampled_boundaries([abar], beta, f_true, dt, delay_steps=delay, beta_r=b_true)
+    W = [
+        w * f_true / f_nom + off
+        for w in (e.wbar_low[0], e.wbar_high[0])
+        for off in np.arange(-span, span + 1e-9, step)
+    ]
+    cols = [[] for _ in range(4)]
+    for k, w in enumerate(W):
+        sim = SimOptions(
+            true_f_r_hz=f_true,
+            true_beta_per_s=b_true,
+            actuator_delay_steps=delay,
+            seed=seed * 1000 + k,
+            noise_rad=2e-3,
+            counts_per_rev=4096,
+        )
+        f = run_experiment(
+            RunSpec(LoopParameters.from_abar(w, abar), phi0_rad=0.03, sim=sim), None
+        ).result.final
+        for c, v in zip(cols, (f.state, f.growth_per_s, f.growth_se_per_s, f.X_rad), strict=True):
+            c.append(np.nan if v is None else v)
+    return W, [abar] * len(W), *cols
+
+
+@pytest.fixture(scope="module")
+def short_margin():
+    # the third truth of bench_ident_accuracy.py (f_r 1.59 Hz, beta 0.30 1/s, two samples
+    # late), whose delay 2 leads delay 1 by less than 1 in ln L in 25 of 32 seeds of this
+    # design; the design told to stop at any margin (delay_margin 0), every other condition
+    # met: the edges bracketed and measured by growth runs, sigma(f_r) below a loose target
+    from ident import undithered_quantum
+
+    runs = _near_rest_band(1.59, 0.30, 2, 0)
+    kw = dict(
+        rows=(0.4,),
+        target_sigma_fr=0.05,  # [Hz]: loose, met by the band's sigma of a few mHz
+        noise_rad=2e-3,
+        quantum_rad=undithered_quantum(4096, 2e-3),
+    )
+    free = TongueDesign(*NOMINAL, delay_margin=0.0, **kw).step(
+        *runs[:5], remaining=5, X_rad=runs[5]
+    )
+    return runs, kw, free
+
+
+def test_the_design_does_not_stop_while_the_delay_margin_is_short(short_margin):
+    runs, kw, free = short_margin
+    assert free.stop and free.phase == "final"  # nothing but the delay holds it
+    fit = free.fit
+    # the margin from the fit's own ln L by delay (every delay optimised: a first update)
+    lls = sorted(fit.log_likelihood_by_delay.values(), reverse=True)
+    assert len(lls) == 3 and fit.delay_margin == pytest.approx(lls[0] - lls[1])
+    m = fit.delay_margin
+    assert 0 < m < 3.0  # short of the default (a likelihood ratio of 20)
+
+    def step(margin=None):
+        d = TongueDesign(*NOMINAL, **kw, **({} if margin is None else {"delay_margin": margin}))
+        return d.step(*runs[:5], remaining=5, X_rad=runs[5])
+
+    held = step()  # the default margin of 3
+    assert not held.stop and held.wbar is not None and held.phase in ("delay", "d-optimal")
+    assert held.fit.delay_margin == pytest.approx(m)
+    assert held.to_dict()["delay_margin"] == pytest.approx(m)  # the journal's record
+    # just above the fit's margin it goes on; just below it, it stops
+    assert not step(1.01 * m).stop
+    assert step(0.99 * m).stop
+    # with the budget spent it ends, not met
+    last = TongueDesign(*NOMINAL, **kw).step(*runs[:5], remaining=0, X_rad=runs[5])
+    assert last.phase == "final" and not last.stop
+
+
+def test_the_discriminating_run_is_where_the_two_delays_predictions_differ(short_margin):
+    # the rest state's rate under each delay's fit, computed directly from the scalar loop
+    # matrix (stability.spectral_radius of LoopParameters at each candidate, rho -> ln rho / dt)
+    from ident import discriminating_point
+    from ident.tongue_points import growth_window
+    from stability import DampingModel, LoopParameters
+    from stability.sampled import spectral_radius
+
+    runs, _kw, free = short_margin
+    fit = free.fit
+    beta, f_nom, dt = NOMINAL
+    d1, d2 = sorted(fit.log_likelihood_by_delay, key=lambda d: -fit.log_likelihood_by_delay[d])[:2]
+    w = np.concatenate([np.linspace(0.60, 0.76, 33), np.linspace(1.84, 2.00, 33)])
+    a = np.full(w.size, 0.4)
+
+    def rates(d):
+        u = fit.u_by_delay[d]
+        f, b = f_nom * (1 + u[0]), beta * np.exp(u[1])
+        out = []
+        for x in w:
+            p = LoopParameters(
+                wbar=x * f_nom / f,
+                a_v=0.4,
+                a_r=0.4,
+                beta_v_per_s=beta,
+                f_r_hz=f,
+                dt_s=dt,
+                damping_r=DampingModel(beta_per_s=b),
+                delay_steps=d,
+            )
+            out.append(np.log(spectral_radius(p)) / dt)
+        return np.array(out)
+
+    g1, g2 = rates(d1), rates(d2)
+    se = float(np.nanmedian(runs[4]))
+    c = discriminating_point(fit, w, a, (d1, d2), growth_se=se, noise_rad=2e-3)
+    k = c["index"]
+    assert c["rates"] == pytest.approx((g1[k], g2[k]), abs=1e-6)
+    # where both delays predict a measured rate (inside the window of growth runs)
+    both = (growth_window(g1) > 0.5) & (growth_window(g2) > 0.5)
+    assert both[k]
+    gap = np.abs(g1 - g2)
+    # the choice is where the predictions differ most, up to the noise weighting: among the
+    # top quarter of |g1 - g2| of the candidates both delays let measure, and far above the
+    # candidate where the two delays agree best
+    assert gap[k] >= np.quantile(gap[both], 0.75), (gap[k], np.sort(gap[both]))
+    agree = int(np.argmin(np.where(both, gap, np.inf)))
+    sep_agree = discriminating_point(fit, w[[agree]], a[[agree]], (d1, d2), se, 2e-3)
+    assert c["separation"] > 3 * sep_agree["separation"]
+    # more predicted noise, less separation at the same run (the wander adds variance)
+    quiet = discriminating_point(fit, w[[k]], a[[k]], (d1, d2), growth_se=se)
+    assert quiet["separation"] > c["separation"]
