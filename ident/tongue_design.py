@@ -545,13 +545,16 @@ class TongueDesign:
             wander = predicted_wander(
                 fit, cw, ca, fit.delay_steps, gth, self.noise_rad, self.phi0_rad
             )
-        c = next_point(
-            fit,
-            cw,
-            ca,
-            # a noise-free encoder: runs that stay in its quantisation zone tell little
-            informative_growth=None if self.quantum_rad is None else QUANTISED_GROWTH_PER_S,
-            growth_se=growth_se if self.evidence == "growth" else None,
-            growth_var=wander,
-        )
+        try:
+            c = next_point(
+                fit,
+                cw,
+                ca,
+                # a noise-free encoder: runs that stay in its quantisation zone tell little
+                informative_growth=None if self.quantum_rad is None else QUANTISED_GROWTH_PER_S,
+                growth_se=growth_se if self.evidence == "growth" else None,
+                growth_var=wander,
+            )
+        except ValueError as exc:  # a singular covariance (a sigma of 0): bisect instead
+            return bisect(fit, str(exc))
         return done(c["wbar"], c["abar"], "d-optimal", fit, err)

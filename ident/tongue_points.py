@@ -207,7 +207,10 @@ def next_point(
     C = np.asarray(fit.covariance)[:2, :2]
     if not np.all(np.isfinite(C)):
         raise ValueError("fit: its covariance is undefined; expected a converged fit")
-    P = np.linalg.inv(C)
+    try:
+        P = np.linalg.inv(C)
+    except np.linalg.LinAlgError:
+        raise ValueError("fit: its covariance is singular; expected a converged fit") from None
     data = TongueData(
         w,
         a,
