@@ -170,6 +170,9 @@ def test_identify_command_on_a_sweep_store(tmp_path, capsys):
     assert code == 0, se
     d = json.loads(so)
     assert d["source"] == "tongue" and d["delay_steps"] == 0
+    # the delay's margin: its ln L over the runner-up's (the two delays tried)
+    lls = d["log_likelihood_by_delay"]
+    assert d["delay_margin"] == pytest.approx(lls["0"] - lls["1"]) and d["delay_margin"] > 0
     assert abs(d["f_r"] - F_NOM) < 3 * d["f_r_sigma"]
     assert abs(d["beta"] - B_NOM) < 3 * d["beta_sigma"]
     c = read_calibration(out)
