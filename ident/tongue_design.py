@@ -147,8 +147,9 @@ class TongueDesign:
     delay_margin : float
         The targets count as met only when the chosen delay's ln L exceeds
         every other delay's by this much (`TongueFit.delay_margin`; default 3, a
-        likelihood ratio of e^3 = 20: in the benchmark's band design the
-        wrong delay wins in 5 of 32 fits when the margin is below 1); while
+        likelihood ratio of e^3 = 20: in the fixed band design of
+        benchmarks/bench_ident_accuracy.py the third truth's margin is
+        below 1 in 25 of 32 seeds, and the wrong delay wins 5 of them); while
         it is short, the chooser takes the run that tells the two
         likeliest delays apart.
     phi0_rad : float
