@@ -343,3 +343,24 @@ def test_the_discriminating_run_is_where_the_two_delays_predictions_differ(short
     # more predicted noise, less separation at the same run (the wander adds variance)
     quiet = discriminating_point(fit, w[[k]], a[[k]], (d1, d2), growth_se=se)
     assert quiet["separation"] > c["separation"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (
+            ["--adaptive", "--budget", "5", "--delay-margin", "-1"],
+            "--delay-margin: expected a number >= 0",
+        ),
+        (["--adaptive", "--budget", "5", "--delay-margin", "x"], "--delay-margin:"),
+        (
+            ["--campaign", "c.zarr", "--delay-margin", "3"],
+            "--delay-margin: applies with --adaptive only",
+        ),
+    ],
+)
+def test_identify_refuses_a_bad_delay_margin(capsys, tmp_path, args, message):
+    out = ["--campaign-out", str(tmp_path / "c")] if "--adaptive" in args else []
+    code, so, se = cli(capsys, "identify", *args, *out)
+    assert code == 2 and se.count("\n") == 1 and message in se, se
+    assert not (tmp_path / "c").exists()  # refused before any run

@@ -100,6 +100,11 @@ def add_parser(p) -> None:
         "all; 0.03 costs fewer fits)",
     )
     g.add_argument(
+        "--delay-margin",
+        help="stop only when the chosen delay's ln L leads every other delay's by this "
+        "(default 3: a likelihood ratio of 20; 0: no condition on the delay)",
+    )
+    g.add_argument(
         "--abar",
         default="0.25:0.4:2",
         help="the rows of the campaign [dimensionless], START:STOP:COUNT or one number "
@@ -222,6 +227,11 @@ def _adaptive(args, dmax, evidence, prior):
     )
     bracket = _positive_flag(args, "bracket")
     design_options = {} if bracket is None else {"bracket": bracket}
+    if args.delay_margin is not None:
+        m = parse_number("delay-margin", args.delay_margin)
+        if not (math.isfinite(m) and m >= 0):
+            raise UsageError(f"--delay-margin: expected a number >= 0, found {args.delay_margin!r}")
+        design_options["delay_margin"] = m
     folder = (
         Path(args.campaign_out)
         if args.campaign_out
@@ -305,7 +315,14 @@ def run(args) -> int:
             "--campaign: expected at least one (or --adaptive to make the runs, or --response)"
         )
     if not args.adaptive:
-        for flag in ("budget", "target_sigma_fr", "target_sigma_beta", "campaign_out", "bracket"):
+        for flag in (
+            "budget",
+            "target_sigma_fr",
+            "target_sigma_beta",
+            "campaign_out",
+            "bracket",
+            "delay_margin",
+        ):
             if getattr(args, flag) is not None:
                 raise UsageError(f"--{flag.replace('_', '-')}: applies with --adaptive only")
         if realism_given(args) or args.resume:
