@@ -6,7 +6,9 @@ nominal parameters they were run at (f_nom [Hz], beta_nom [1/s], dt [s]);
 `TongueFit` is the estimate of `ident.fit_tongue`: f_r [Hz], beta [1/s], the
 lever's scale s, the edge width, the latency in whole samples, their
 covariance and the likelihood of each delay. The model they are fitted with
-is `ident.tongue_model`'s, the fit `ident.tongue_fit`'s.
+is `ident.tongue_model`'s, the fit `ident.tongue_fit`'s. `DesignStep` is one
+update of an adaptive design (`ident.tongue_design`) and its choice, the
+record of the campaign's journal (`DesignStep.to_dict`).
 """
 
 from __future__ import annotations
@@ -18,7 +20,14 @@ import numpy as np
 
 from stability.states import STATES
 
-__all__ = ["GROWTH_SE_SCALE", "NOISE_ZONE_SIGMAS", "TongueData", "TongueFit", "undithered_quantum"]
+__all__ = [
+    "GROWTH_SE_SCALE",
+    "NOISE_ZONE_SIGMAS",
+    "DesignStep",
+    "TongueData",
+    "TongueFit",
+    "undithered_quantum",
+]
 
 #: parameter names of the internal vector u
 _NAMES = ("f_r_rel", "ln_beta_rel", "ln_a_r_scale", "ln_edge_width")
@@ -405,4 +414,70 @@ class TongueFit:
             "converged": bool(self.converged),
             "evidence": self.evidence,
             "beta_amplitude_rad": num(self.beta_amplitude_rad),
+        }
+
+
+@dataclass(frozen=True)
+class DesignStep:
+    """One update of the design and its choice.
+
+    Attributes
+    ----------
+    wbar, abar : float or None
+        The next run (None when ``stop`` or no run is left).
+    phase : str
+        "seed", "widen" (a row's outermost run of one side is inside: the
+        next one further out), "bracket", "d-optimal", "delay" (a run that
+        tells the two likeliest delays apart) or "final" (no run left or
+        targets met).
+    stop : bool
+        The targets are met.
+    fit : TongueFit or None
+        The fit of this update (None in the seed phase or when it failed).
+    fit_error : str or None
+        Why there is no fit.
+    elapsed_s : float
+        Time of the update and the choice [s].
+    runs : int
+        Runs the update used.
+    unbracketed : tuple of (float, str)
+        The edges (abar, "low" or "high") that no pair of settled runs
+        brackets yet; at a "final" step, the edges the budget left
+        unbracketed (the estimate then rests on a row without them).
+    """
+
+    wbar: float | None
+    abar: float | None
+    phase: str
+    stop: bool
+    fit: TongueFit | None
+    fit_error: str | None
+    elapsed_s: float
+    runs: int
+    unbracketed: tuple = ()
+
+    def to_dict(self) -> dict:
+        """The journal's update: point, phase, estimate and sigmas (None where undefined)."""
+
+        def num(x):
+            return None if x is None or not math.isfinite(x) else float(x)
+
+        f = self.fit
+        return {
+            "phase": self.phase,
+            "wbar": num(self.wbar),
+            "abar": num(self.abar),
+            "stop": self.stop,
+            "runs": self.runs,
+            "f_r": None if f is None else num(f.f_r),
+            "f_r_sigma": None if f is None else num(f.f_r_sigma),
+            "beta": None if f is None else num(f.beta),
+            "beta_sigma": None if f is None else num(f.beta_sigma),
+            "delay_steps": None if f is None else int(f.delay_steps),
+            "edge_width": None if f is None else num(f.edge_width),
+            "log_likelihood": None if f is None else num(f.log_likelihood),
+            "delay_margin": None if f is None else num(f.delay_margin),
+            "fit_error": self.fit_error,
+            "elapsed_s": round(self.elapsed_s, 4),
+            "unbracketed": [[float(a), str(e)] for a, e in self.unbracketed],
         }

@@ -34,86 +34,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from stability.sampled_many import spectral_radius_many
 
-from .tongue_data import STATES, TongueData, TongueFit
+from .tongue_data import STATES, DesignStep, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
 from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
 from .tongue_points import discriminating_point, edge_points, next_point, predicted_wander
 from .tongue_rows import design_brackets, edges_measured, known_points, run_sides, seed_points
 
-__all__ = ["DesignStep", "TongueDesign"]
-
-
-@dataclass(frozen=True)
-class DesignStep:
-    """One update of the design and its choice.
-
-    Attributes
-    ----------
-    wbar, abar : float or None
-        The next run (None when ``stop`` or no run is left).
-    phase : str
-        "seed", "widen" (a row's outermost run of one side is inside: the
-        next one further out), "bracket", "d-optimal", "delay" (a run that
-        tells the two likeliest delays apart) or "final" (no run left or
-        targets met).
-    stop : bool
-        The targets are met.
-    fit : TongueFit or None
-        The fit of this update (None in the seed phase or when it failed).
-    fit_error : str or None
-        Why there is no fit.
-    elapsed_s : float
-        Time of the update and the choice [s].
-    runs : int
-        Runs the update used.
-    unbracketed : tuple of (float, str)
-        The edges (abar, "low" or "high") that no pair of settled runs
-        brackets yet; at a "final" step, the edges the budget left
-        unbracketed (the estimate then rests on a row without them).
-    """
-
-    wbar: float | None
-    abar: float | None
-    phase: str
-    stop: bool
-    fit: TongueFit | None
-    fit_error: str | None
-    elapsed_s: float
-    runs: int
-    unbracketed: tuple = ()
-
-    def to_dict(self) -> dict:
-        """The journal's update: point, phase, estimate and sigmas (None where undefined)."""
-
-        def num(x):
-            return None if x is None or not math.isfinite(x) else float(x)
-
-        f = self.fit
-        return {
-            "phase": self.phase,
-            "wbar": num(self.wbar),
-            "abar": num(self.abar),
-            "stop": self.stop,
-            "runs": self.runs,
-            "f_r": None if f is None else num(f.f_r),
-            "f_r_sigma": None if f is None else num(f.f_r_sigma),
-            "beta": None if f is None else num(f.beta),
-            "beta_sigma": None if f is None else num(f.beta_sigma),
-            "delay_steps": None if f is None else int(f.delay_steps),
-            "edge_width": None if f is None else num(f.edge_width),
-            "log_likelihood": None if f is None else num(f.log_likelihood),
-            "delay_margin": None if f is None else num(f.delay_margin),
-            "fit_error": self.fit_error,
-            "elapsed_s": round(self.elapsed_s, 4),
-            "unbracketed": [[float(a), str(e)] for a, e in self.unbracketed],
-        }
+__all__ = ["TongueDesign"]
 
 
 class TongueDesign:
