@@ -10,7 +10,10 @@ that other work on the shared machine counts less than in wall time):
   of a pendulum's range, |x| < 8, as lanes), and the C library's pair in the
   same loop;
 * the two Runge-Kutta steps of a point-step (`stability.rk5_lanes`, 32 lanes);
-* the whole loop step (`stability.loop_lanes`, blocks of 32 lanes);
+* the whole loop step in one chunk of 32 lanes (`stability.loop_chunk`, the
+  batch engine's kernel, the chunk kept from step to step) and through
+  `stability.loop_lanes` (lane-major arrays copied into a chunk and back at
+  every step);
 * the streaming classifier (`rig.classify`): the engine less the loop step,
   and alone on a block's samples, a point at a time (`classifier_update_row`)
   and in lanes (`classifier_update_lanes`);
@@ -47,8 +50,8 @@ from rig.classify import (  # noqa: E402
     classifier_update_lanes,
     classifier_update_row,
 )
-from stability import LoopParameters, loop_lanes, rk5_lanes, sincos  # noqa: E402
-from stability.step import W_ROWS  # noqa: E402
+from stability import LoopParameters, loop_chunk, loop_lanes, rk5_lanes, sincos  # noqa: E402
+from stability.step import CHUNK_SIZE, PAR_SIZE, STATE_SIZE, W_ROWS, chunk_in  # noqa: E402
 
 STEPS = 1286  # 45 s at 35 ms
 
@@ -80,6 +83,14 @@ def _loop_loop(x0, p, w, reps):
         x = x0.copy()
         for _ in range(STEPS):
             loop_lanes(x, p, w)
+
+
+@numba.njit(cache=True)
+def _chunk_loop(b0, m, reps):
+    for _ in range(reps):
+        b = b0.copy()
+        for _ in range(STEPS):
+            loop_chunk(b, m)
 
 
 @numba.njit(cache=True)
@@ -153,14 +164,23 @@ def measure():
     w = np.empty((W_ROWS, lanes))
     _loop_loop(xt, pt, w, 1)
     reps = 20
-    out["loop step"] = _cpu(lambda: _loop_loop(xt, pt, w, reps)) / (reps * STEPS * lanes) * 1e9
+    out["loop step (loop_lanes)"] = (
+        _cpu(lambda: _loop_loop(xt, pt, w, reps)) / (reps * STEPS * lanes) * 1e9
+    )
+    b = np.zeros(CHUNK_SIZE)
+    chunk_in(np.ascontiguousarray(xs), np.ascontiguousarray(ps), 0, lanes, b)
+    assert xs.shape[1] == STATE_SIZE and ps.shape[1] == PAR_SIZE
+    _chunk_loop(b, lanes, 1)
+    out["loop step (loop_chunk)"] = (
+        _cpu(lambda: _chunk_loop(b, lanes, reps)) / (reps * STEPS * lanes) * 1e9
+    )
 
     cfg = ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
     ps, xs = point_inputs(base, wbar, abar)
     cs = np.repeat(classifier_init(cfg)[None, :], wbar.size, axis=0)
     advance_batch(xs[:1].copy(), ps[:1], cs[:1].copy(), 2)
     out["engine"] = _cpu(lambda: advance_batch(xs, ps, cs, STEPS)) / (STEPS * wbar.size) * 1e9
-    out["classifier (engine - loop step)"] = out["engine"] - out["loop step"]
+    out["classifier (engine - loop_chunk)"] = out["engine"] - out["loop step (loop_chunk)"]
 
     # the classifier alone on a block's samples: 32 runs of the grid's range (theta and
     # phi of the coupled loop, 45 s)

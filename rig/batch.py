@@ -22,12 +22,20 @@ import numba
 import numpy as np
 
 from stability import (
+    CHUNK,
+    CHUNK_SIZE,
     DECAY_INFO_SIZE,
     STATE_PHI,
+    STATE_SIZE,
     W_ROWS,
     W_THETA,
     LoopParameters,
+    chunk_get,
+    chunk_in,
+    chunk_out,
+    chunk_put,
     initial_state,
+    loop_chunk,
     loop_lanes,
     parameter_vectors,
     split_couplings,
@@ -62,28 +70,38 @@ __all__ = [
 ]
 
 
-#: Points stepped together as lanes (`stability.loop_lanes`).
-LANES = 32
+#: Points stepped together as lanes (`stability.loop_chunk`: one chunk).
+LANES = CHUNK
+assert CHUNK == LANE_CHUNK  # a chunk of the step's lanes is one of the classifier's
 
 
 @numba.njit(cache=True, nogil=True)
 def _advance_block(xs, ps, cs, i0, i1, n_steps):
-    # Points i0..i1-1 stepped as lanes of one loop step: each Runge-Kutta stage is
-    # evaluated for all of them before the next, on a copy of their states and
-    # parameters as structures of arrays (a row a quantity, a column a point), so
-    # that the loops over the lanes vectorise; each point's arithmetic is the one
-    # of a single run (one lane), bit for bit.
+    # Points i0..i1-1 (at most LANES) stepped as lanes of one loop step: without a
+    # delay line the block is one chunk of `stability.loop_chunk` (states, parameters
+    # and the step's outputs as rows at fixed distances), copied in and out once; each
+    # point's arithmetic is the one of a single run (one lane), bit for bit.
     # The classifier states too (`classifier_update_lanes`).
     m = i1 - i0
-    x = np.ascontiguousarray(xs[i0:i1].T)
-    p = np.ascontiguousarray(ps[i0:i1].T)
     c = np.empty(classifier_lanes_shape(m))
     classifier_to_lanes(cs, i0, i1, c)
-    w = np.empty((W_ROWS, m))
-    for _ in range(n_steps):
-        loop_lanes(x, p, w)
-        classifier_update_lanes(c, w[W_THETA], x[STATE_PHI], m)
-    xs[i0:i1] = x.T
+    if xs.shape[1] == STATE_SIZE:
+        b = np.empty(CHUNK_SIZE)
+        chunk_in(xs, ps, i0, m, b)
+        th = W_THETA * CHUNK
+        ph = STATE_PHI * CHUNK
+        for _ in range(n_steps):
+            loop_chunk(b, m)
+            classifier_update_lanes(c, b[th : th + m], b[ph : ph + m], m)
+        chunk_out(b, m, xs, i0)
+    else:
+        x = np.ascontiguousarray(xs[i0:i1].T)
+        p = np.ascontiguousarray(ps[i0:i1].T)
+        w = np.empty((W_ROWS, m))
+        for _ in range(n_steps):
+            loop_lanes(x, p, w)
+            classifier_update_lanes(c, w[W_THETA], x[STATE_PHI], m)
+        xs[i0:i1] = x.T
     classifier_from_lanes(c, cs, i0, i1)
 
 
@@ -192,6 +210,12 @@ def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, la
     # the classifier states in lanes too (rig.classify.classifier_update_lanes), each
     # lane's copied out to its row of cs at a checkpoint and at its end
     c = np.empty(classifier_lanes_shape(lanes))
+    # without a delay line the lanes step as chunks of `stability.loop_chunk` (a lane's
+    # column of x is brought up to date from its chunk where the pool reads it)
+    chunked = ns == STATE_SIZE
+    nch = (lanes + CHUNK - 1) // CHUNK if chunked else 0
+    bs = np.zeros((nch, CHUNK_SIZE))
+    th, ph = W_THETA * CHUNK, STATE_PHI * CHUNK
     q = 0
     active = 0
     for lane in range(lanes):
@@ -204,9 +228,17 @@ def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, la
         elif nq > 0:  # an idle lane steps a copy of a real point
             _load(x, p, xs, ps, lane, queue[0])
             _lane_in(cs, queue[0], c, lane)
+        if chunked:
+            chunk_put(bs[lane // CHUNK], lane % CHUNK, x[:, lane], p[:, lane])
     while active > 0:
-        loop_lanes(x, p, w)
-        classifier_update_lanes(c, w[W_THETA], x[STATE_PHI], lanes)
+        if chunked:
+            for j in range(nch):
+                mj = min(CHUNK, lanes - j * CHUNK)
+                loop_chunk(bs[j], mj)
+                classifier_update_lanes(c[j : j + 1], bs[j, th : th + mj], bs[j, ph : ph + mj], mj)
+        else:
+            loop_lanes(x, p, w)
+            classifier_update_lanes(c, w[W_THETA], x[STATE_PHI], lanes)
         for lane in range(lanes):
             if slot[lane] >= 0:
                 steps[lane] += 1
@@ -219,6 +251,8 @@ def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, la
             check = not done and s >= n_min[k] and s % check_every == 0
             if done or check:
                 _lane_out(c, lane, cs, k)
+                if chunked:
+                    chunk_get(bs[lane // CHUNK], lane % CHUNK, x[:, lane])
             if check:
                 if rule == 4:
                     done = stop_decayed(
@@ -245,6 +279,8 @@ def _pool(xs, ps, cs, queue, n_max, n_min, check_every, rule, par, steps_out, la
                 if q < nq:
                     _load(x, p, xs, ps, lane, queue[q])
                     _lane_in(cs, queue[q], c, lane)
+                    if chunked:
+                        chunk_put(bs[lane // CHUNK], lane % CHUNK, x[:, lane], p[:, lane])
                     slot[lane] = queue[q]
                     q += 1
                     steps[lane] = 0

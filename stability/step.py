@@ -20,17 +20,22 @@ step"; see the errata in docs/theory.md).
 Histories at the start: theta_{-1} = theta_{-2} = 0, phi_{-1} = phi_{-2} =
 phi_0, both pendula at rest.
 
-The step is written in lanes (`rk5_lanes`, `virtual_lanes`, `real_lanes`,
-`loop_lanes`): a block of points advances together, states and parameters
-stored as structures of arrays (a row a quantity, a column a point), the
-whole Runge-Kutta step one loop over the lanes with its stages in
-registers, with no branch and no call inside (sin and cos are the step's
-own `sincos`, inlined; the damping terms and the quadrant are selects), so
-that the compiler evaluates 4 lanes in one set of packed instructions
-(AVX2 and FMA; packed ymm instructions in the generated code). One
-point is one lane of the same code (`rk5_pendulum`, `virtual_step`,
-`real_step`, `loop_step`): each lane's arithmetic is the same in the same
-order, so a point gives the same bits alone or in a block.
+The step is written in lanes: its kernel, `loop_chunk`, advances a chunk of
+up to `CHUNK` points held as one flat array (a row a quantity, rows at
+distances that are constants of the compiled code), the whole loop step
+(eq. 2, both pendula's Runge-Kutta steps) one loop over the lanes with its
+stages in registers, with no branch and no call inside (sin and cos are the
+step's own `sincos`, inlined; the damping terms, the velocity mode and the
+quadrant are selects), so that the compiler evaluates 8 lanes (AVX-512) or
+4 (AVX2) in one set of packed instructions, with no run-time overlap
+checks. `loop_lanes`, `virtual_lanes` and `real_lanes` take lane-major
+arrays (a row a quantity, a column a point) and run the same kernel (or its
+virtual and real halves) on chunks copied in and out; the batch engine
+keeps its chunks from step to step. One point is one lane of the same code
+(`virtual_step`, `real_step`, `loop_step`): each lane's arithmetic is the
+same in the same order, so a point gives the same bits alone or in a block.
+`rk5_lanes` (`rk5_pendulum`) is one pendulum's Cash-Karp step in lanes, the
+same `_rk5` the kernel inlines.
 
 Everything here is numba-compiled over plain floats and float64 arrays, with
 no fastmath and fused multiply-adds only where written (`fma`), so that one
@@ -80,6 +85,13 @@ __all__ = [
     "virtual_lanes",
     "real_lanes",
     "loop_lanes",
+    "loop_chunk",
+    "chunk_in",
+    "chunk_out",
+    "chunk_put",
+    "chunk_get",
+    "CHUNK",
+    "CHUNK_SIZE",
     "W_ROWS",
     "W_THETA",
     "W_DRIVE",
@@ -197,9 +209,16 @@ STEP_VERSION = "cash-karp-5/sincos-fma3-fdlibm/4"
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 # inlined into their callers (numba IR), so that lane loops calling them vectorise
 _jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+# the chunk kernels and what they inline: a division by zero gives inf or NaN (IEEE)
+# instead of raising, so that no lane loop holds the branch and call of
+# ZeroDivisionError, which keeps a loop from vectorising (dt > 0 is checked before)
+_jit_lanes = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+_jit_lanes_inline = numba.njit(
+    cache=True, fastmath=False, nogil=True, inline="always", error_model="numpy"
+)
 
 
-@_jit
+@_jit_lanes_inline
 def second_difference(x_n, x_n1, x_n2, dt):
     """f'' of eq. (2): (x_n - 2 x_{n-1} + x_{n-2}) / dt^2 [rad/s^2]."""
     return (x_n - 2.0 * x_n1 + x_n2) / (dt * dt)
@@ -484,12 +503,243 @@ def rk5_pendulum(x, v, h, beta, cq, cc, omega2, forcing):
     return w[_W_X, 0], w[_W_V, 0]
 
 
+# The chunk: a block of at most CHUNK lanes as one flat array, a row a quantity of
+# CHUNK values (row r of lane e at r * CHUNK + e): the loop state's STATE_SIZE rows, the
+# parameters' PAR_SIZE rows, then theta_n, drive_n, f''_v,n and f''_r,n (rows W_THETA
+# ... W_FR, the rows of the same outputs in ``w``). Every row is at a distance from
+# every other that is a constant of the compiled code, so that the compiler proves the
+# lane loop free of overlaps between the rows it reads and writes, and vectorises it
+# with no run-time checks (with rows a run-time stride apart, the one loop of the whole
+# step needs too many of them and stays scalar).
+#: Lanes of a chunk (`loop_chunk`).
+CHUNK = 32
+_B_PAR = STATE_SIZE  # first parameter row of a chunk
+assert W_THETA == STATE_SIZE + PAR_SIZE and W_FR == W_ROWS - 1
+#: Length of a chunk's array (`loop_chunk`).
+CHUNK_SIZE = W_ROWS * CHUNK
+
+
+@_jit_lanes_inline
+def _virtual_lane(b, e):
+    # steps 1-4 of the loop (no delay) for lane e of a chunk: eq. (2), then eq. (1) one
+    # dt on with f''_v held (the virtual pendulum has no quadratic or Coulomb term)
+    k = CHUNK
+    dt = b[(_B_PAR + PAR_DT) * k + e]
+    theta_n = b[W_THETA * k + e]
+    th1 = b[STATE_TH1 * k + e]
+    fv = second_difference(theta_n, th1, b[STATE_TH2 * k + e], dt)
+    b[STATE_TH2 * k + e] = th1
+    b[STATE_TH1 * k + e] = theta_n
+    phi, phid = _rk5(
+        b[STATE_PHI * k + e],
+        b[STATE_PHID * k + e],
+        dt,
+        b[(_B_PAR + PAR_BETA_V) * k + e],
+        0.0,
+        0.0,
+        b[(_B_PAR + PAR_OMEGA_V2) * k + e],
+        b[(_B_PAR + PAR_AV) * k + e] * fv,
+    )
+    b[STATE_PHI * k + e] = phi
+    b[STATE_PHID * k + e] = phid
+    b[W_FV * k + e] = fv
+    b[W_DRIVE * k + e] = phi
+
+
+@_jit_lanes_inline
+def _real_lane(b, e, cq, cc):
+    # step 5 for lane e of a chunk: f''_r of the drive (eq. 2), the velocity mode (a
+    # select), eq. (3) one dt on with f''_r held; cq, cc the damping terms (constants
+    # 0.0 in a linear chunk)
+    k = CHUNK
+    dt = b[(_B_PAR + PAR_DT) * k + e]
+    drive = b[W_DRIVE * k + e]
+    dr1 = b[STATE_DR1 * k + e]
+    fr = second_difference(drive, dr1, b[STATE_DR2 * k + e], dt)
+    b[STATE_DR2 * k + e] = dr1
+    b[STATE_DR1 * k + e] = drive
+    th = b[STATE_TH * k + e]
+    velocity = b[(_B_PAR + PAR_VELOCITY) * k + e]
+    thd = (th - b[STATE_THP * k + e]) / dt if velocity != 0.0 else b[STATE_THD * k + e]
+    b[STATE_THP * k + e] = th
+    thn, thdn = _rk5(
+        th,
+        thd,
+        dt,
+        b[(_B_PAR + PAR_BETA_R) * k + e],
+        cq,
+        cc,
+        b[(_B_PAR + PAR_OMEGA_R2) * k + e],
+        -b[(_B_PAR + PAR_AR) * k + e] * fr,
+    )
+    b[STATE_TH * k + e] = thn
+    b[STATE_THD * k + e] = thdn
+    b[W_FR * k + e] = fr
+
+
+@_jit_lanes_inline
+def _linear(b, m):
+    # no quadratic or Coulomb term in any lane (both +0.0: the paper's loop): the lane
+    # loop with those terms as constants, which the compiler folds where that is exact
+    # (a select of 0.0, x - 0.0): the same bits in 5 instead of 6 parts of the time
+    linear = True
+    for e in range(m):
+        cq = b[(_B_PAR + PAR_CQ_R) * CHUNK + e]
+        cc = b[(_B_PAR + PAR_CC_R) * CHUNK + e]
+        linear = linear & ((_bits(cq) | _bits(cc)) == 0)
+    return linear
+
+
+@_jit_lanes
+def loop_chunk(b, m):
+    """One whole loop step in simulation for the m lanes of a chunk (no delay line).
+
+    The kernel of every simulated loop step: `loop_lanes`, the batch engine
+    and a single run (`loop_step`, one lane) all run it. One loop over the
+    lanes holds the whole step, eq. (2), the virtual pendulum's Cash-Karp
+    step, the drive's second difference and the real pendulum's step, every
+    stage in registers, with no branch and no call (sin and cos are the
+    step's `sincos`), vectorised across the lanes (8 a zmm register with
+    AVX-512, 4 with AVX2). Each lane's arithmetic is the same in the same
+    order, so a point gives the same bits alone or among lanes.
+
+    Parameters
+    ----------
+    b : ndarray, shape (CHUNK_SIZE,)
+        The chunk (`chunk_in`): row r of lane e at ``r * CHUNK + e``, the loop
+        state's STATE_SIZE rows (updated), the parameters' PAR_SIZE rows, and
+        the rows W_THETA, W_DRIVE, W_FV, W_FR, which hold on exit theta_n
+        (before the step) [rad], drive_n [rad], f''_v,n and f''_r,n [rad/s^2].
+    m : int
+        Lanes in use, 0 <= m <= CHUNK.
+    """
+    if _linear(b, m):
+        for e in range(m):
+            b[W_THETA * CHUNK + e] = b[STATE_TH * CHUNK + e]
+            _virtual_lane(b, e)
+            _real_lane(b, e, 0.0, 0.0)
+    else:
+        for e in range(m):
+            b[W_THETA * CHUNK + e] = b[STATE_TH * CHUNK + e]
+            _virtual_lane(b, e)
+            cq = b[(_B_PAR + PAR_CQ_R) * CHUNK + e]
+            cc = b[(_B_PAR + PAR_CC_R) * CHUNK + e]
+            _real_lane(b, e, cq, cc)
+
+
+@_jit_lanes
+def _virtual_chunk(b, m):
+    for e in range(m):
+        _virtual_lane(b, e)
+
+
+@_jit_lanes
+def _real_chunk(b, m):
+    if _linear(b, m):
+        for e in range(m):
+            _real_lane(b, e, 0.0, 0.0)
+    else:
+        for e in range(m):
+            cq = b[(_B_PAR + PAR_CQ_R) * CHUNK + e]
+            cc = b[(_B_PAR + PAR_CC_R) * CHUNK + e]
+            _real_lane(b, e, cq, cc)
+
+
+@_jit_lanes
+def chunk_in(xs, ps, i0, m, b):
+    """Points i0 .. i0 + m - 1 of point-major arrays into a chunk (`loop_chunk`).
+
+    Parameters
+    ----------
+    xs : ndarray, shape (N, STATE_SIZE)
+        Loop states, one row a point (no delay line).
+    ps : ndarray, shape (N, PAR_SIZE)
+        Parameter vectors, one row a point.
+    i0, m : int
+        First point and number of points (m <= CHUNK).
+    b : ndarray, shape (CHUNK_SIZE,)
+        The chunk, written.
+    """
+    for e in range(m):
+        for r in range(STATE_SIZE):
+            b[r * CHUNK + e] = xs[i0 + e, r]
+        for r in range(PAR_SIZE):
+            b[(_B_PAR + r) * CHUNK + e] = ps[i0 + e, r]
+
+
+@_jit_lanes
+def chunk_out(b, m, xs, i0):
+    """The loop states of a chunk's m lanes back into rows i0 .. i0 + m - 1 of ``xs``."""
+    for e in range(m):
+        for r in range(STATE_SIZE):
+            xs[i0 + e, r] = b[r * CHUNK + e]
+
+
+@_jit_lanes
+def chunk_put(b, e, x, p):
+    """One point's loop state ``x`` (STATE_SIZE,) and parameters ``p`` (PAR_SIZE,) into lane e."""
+    for r in range(STATE_SIZE):
+        b[r * CHUNK + e] = x[r]
+    for r in range(PAR_SIZE):
+        b[(_B_PAR + r) * CHUNK + e] = p[r]
+
+
+@_jit_lanes
+def chunk_get(b, e, x):
+    """The loop state of lane e of a chunk into ``x`` (STATE_SIZE,)."""
+    for r in range(STATE_SIZE):
+        x[r] = b[r * CHUNK + e]
+
+
+@_jit_lanes_inline
+def _rows_in(src, r0, nr, row0, i0, m, b):
+    # rows r0 .. r0 + nr - 1 of a lane-major array, lanes i0 .. i0 + m - 1, into chunk
+    # rows row0 ...; a whole chunk with loops of CHUNK iterations, a constant of the
+    # compiled code: whole-register stores, which the kernel's loads then take from the
+    # store buffer (a remainder loop's narrower stores stall them)
+    if m == CHUNK:
+        for r in range(nr):
+            for e in range(CHUNK):
+                b[(row0 + r) * CHUNK + e] = src[r0 + r, i0 + e]
+    else:
+        for r in range(nr):
+            for e in range(m):
+                b[(row0 + r) * CHUNK + e] = src[r0 + r, i0 + e]
+
+
+@_jit_lanes_inline
+def _rows_out(b, row0, nr, m, dst, r0, i0):
+    if m == CHUNK:
+        for r in range(nr):
+            for e in range(CHUNK):
+                dst[r0 + r, i0 + e] = b[(row0 + r) * CHUNK + e]
+    else:
+        for r in range(nr):
+            for e in range(m):
+                dst[r0 + r, i0 + e] = b[(row0 + r) * CHUNK + e]
+
+
+@_jit_lanes
+def _lanes_in(xs, ps, w, i0, m, b, w_rows):
+    # lanes i0 .. i0 + m - 1 of lane-major arrays (a column a point) into a chunk, with
+    # the w_rows rows of w from W_THETA on that a half step reads (theta_n, drive_n)
+    _rows_in(xs, 0, STATE_SIZE, 0, i0, m, b)
+    _rows_in(ps, 0, PAR_SIZE, _B_PAR, i0, m, b)
+    _rows_in(w, W_THETA, w_rows, W_THETA, i0, m, b)
+
+
+@_jit_lanes
+def _lanes_out(b, m, xs, w, i0):
+    _rows_out(b, 0, STATE_SIZE, m, xs, 0, i0)
+    _rows_out(b, W_THETA, W_ROWS - W_THETA, m, w, W_THETA, i0)
+
+
 @_jit
 def virtual_lanes(xs, ps, w):
     """Steps 1-4 of the loop for L points: from measured theta_n to drive_n.
 
-    Structure of arrays: quantity by row, lane by column, so that every loop
-    over the lanes reads and writes contiguous memory and vectorises.
+    Structure of arrays: quantity by row, lane by column. The lanes go
+    through `loop_chunk`'s kernel in chunks of `CHUNK` (its virtual half).
 
     Parameters
     ----------
@@ -504,31 +754,17 @@ def virtual_lanes(xs, ps, w):
         and f''_{v,n} [rad/s^2] of eq. (2).
     """
     n = xs.shape[1]
-    for i in range(n):
-        dt = ps[PAR_DT, i]
-        theta_n = w[W_THETA, i]
-        fv = second_difference(theta_n, xs[STATE_TH1, i], xs[STATE_TH2, i], dt)
-        xs[STATE_TH2, i] = xs[STATE_TH1, i]
-        xs[STATE_TH1, i] = theta_n
-        w[W_FV, i] = fv
-        w[_W_X, i] = xs[STATE_PHI, i]
-        w[_W_V, i] = xs[STATE_PHID, i]
-        w[_W_H, i] = dt
-        w[_W_BETA, i] = ps[PAR_BETA_V, i]
-        w[_W_CQ, i] = 0.0
-        w[_W_CC, i] = 0.0
-        w[_W_OM2, i] = ps[PAR_OMEGA_V2, i]
-        w[_W_F, i] = ps[PAR_AV, i] * fv
-    rk5_lanes(w)
-    for i in range(n):
-        xs[STATE_PHI, i] = w[_W_X, i]
-        xs[STATE_PHID, i] = w[_W_V, i]
-        w[W_DRIVE, i] = w[_W_X, i]
+    b = np.empty(CHUNK_SIZE)
+    for i0 in range(0, n, CHUNK):
+        m = min(CHUNK, n - i0)
+        _lanes_in(xs, ps, w, i0, m, b, 1)  # theta_n
+        _virtual_chunk(b, m)
+        _lanes_out(b, m, xs, w, i0)
     if xs.shape[0] > STATE_SIZE:  # a delay line in some lane: drive_n = phi_{n-d}
         for i in range(n):
             d = int(ps[PAR_DELAY, i])
             if d > 0:
-                phi = w[_W_X, i]
+                phi = xs[STATE_PHI, i]
                 w[W_DRIVE, i] = xs[STATE_SIZE + d - 1, i]
                 for k in range(d - 1, 0, -1):
                     xs[STATE_SIZE + k, i] = xs[STATE_SIZE + k - 1, i]
@@ -538,6 +774,9 @@ def virtual_lanes(xs, ps, w):
 @_jit
 def real_lanes(xs, ps, w):
     """Step 5 of the loop for L points: the simulated real pendulum, eq. (3), one dt on.
+
+    The lanes go through `loop_chunk`'s kernel in chunks of `CHUNK` (its
+    real half).
 
     Parameters
     ----------
@@ -552,43 +791,40 @@ def real_lanes(xs, ps, w):
         holds f''_{r,n} [rad/s^2], the second difference of the drive.
     """
     n = xs.shape[1]
-    for i in range(n):
-        dt = ps[PAR_DT, i]
-        drive = w[W_DRIVE, i]
-        fr = second_difference(drive, xs[STATE_DR1, i], xs[STATE_DR2, i], dt)
-        xs[STATE_DR2, i] = xs[STATE_DR1, i]
-        xs[STATE_DR1, i] = drive
-        th = xs[STATE_TH, i]
-        # the "difference" velocity mode, chosen by a select (no branch)
-        thd = (th - xs[STATE_THP, i]) / dt if ps[PAR_VELOCITY, i] != 0.0 else xs[STATE_THD, i]
-        xs[STATE_THP, i] = th
-        w[W_FR, i] = fr
-        w[_W_X, i] = th
-        w[_W_V, i] = thd
-        w[_W_H, i] = dt
-        w[_W_BETA, i] = ps[PAR_BETA_R, i]
-        w[_W_CQ, i] = ps[PAR_CQ_R, i]
-        w[_W_CC, i] = ps[PAR_CC_R, i]
-        w[_W_OM2, i] = ps[PAR_OMEGA_R2, i]
-        w[_W_F, i] = -ps[PAR_AR, i] * fr
-    rk5_lanes(w)
-    for i in range(n):
-        xs[STATE_TH, i] = w[_W_X, i]
-        xs[STATE_THD, i] = w[_W_V, i]
+    b = np.empty(CHUNK_SIZE)
+    for i0 in range(0, n, CHUNK):
+        m = min(CHUNK, n - i0)
+        _lanes_in(xs, ps, w, i0, m, b, 2)  # theta_n, drive_n
+        _real_chunk(b, m)
+        _lanes_out(b, m, xs, w, i0)
 
 
 @_jit
 def loop_lanes(xs, ps, w):
-    """One whole loop step in simulation for L points: `virtual_lanes` then `real_lanes`.
+    """One whole loop step in simulation for L points (`loop_chunk` in chunks).
 
     ``xs`` (STATE_SIZE + delay, L) and ``ps`` (PAR_SIZE, L) hold a point per
     column. On exit the rows W_THETA, W_DRIVE, W_FV, W_FR of ``w`` hold
     theta_n (before the step), drive_n, f''_v,n and f''_r,n of every lane.
+    With a delay line, `virtual_lanes` then `real_lanes` (the same kernel's
+    two halves, the delay line between them).
     """
-    for i in range(xs.shape[1]):
-        w[W_THETA, i] = xs[STATE_TH, i]
-    virtual_lanes(xs, ps, w)
-    real_lanes(xs, ps, w)
+    n = xs.shape[1]
+    if xs.shape[0] > STATE_SIZE:
+        for i in range(n):
+            w[W_THETA, i] = xs[STATE_TH, i]
+        virtual_lanes(xs, ps, w)
+        real_lanes(xs, ps, w)
+        return
+    b = np.empty(CHUNK_SIZE)
+    for i0 in range(0, n, CHUNK):
+        m = min(CHUNK, n - i0)
+        _lanes_in(xs, ps, w, i0, m, b, 0)
+        if m == CHUNK:  # a whole chunk: the kernel's loops of a constant length
+            loop_chunk(b, CHUNK)
+        else:
+            loop_chunk(b, m)
+        _lanes_out(b, m, xs, w, i0)
 
 
 @_jit

@@ -188,6 +188,53 @@ def test_a_point_gives_the_same_bits_alone_and_among_lanes():
         assert np.array_equal(xs[: x.size, k], x)
 
 
+def test_a_point_gives_the_same_bits_alone_and_in_a_chunk_of_the_batch_kernel():
+    # 37 points without a delay line: one full chunk of 32 lanes (the kernel's packed
+    # loop, 8 lanes a register with AVX-512, 4 with AVX2, and whole-chunk copies) with a
+    # quadratic and Coulomb term in one lane (the general copy of the lane loop), then 5
+    # lanes of the linear copy (the scalar remainder): every lane equals the same point
+    # stepped alone (`loop_step`, one lane), and the batch engine's chunks
+    # (`rig.advance_batch`) end where the single runs end, to the last bit
+    from rig import advance_batch
+    from rig.classify import ClassifierConfig, classifier_init
+    from stability import loop_lanes
+    from stability.step import CHUNK, W_DRIVE, W_FR, W_FV, W_ROWS, W_THETA
+
+    rng = np.random.default_rng(14)
+    n = CHUNK + 5
+    cases = []
+    for k in range(n):
+        wbar, abar = rng.uniform(0.5, 1.7), rng.uniform(0.0, 0.4)
+        if k == 3:
+            cases.append(
+                LoopParameters.from_abar(wbar, abar, damping_r=DampingModel(0.5, 0.02, 0.005))
+            )
+        elif k % 7 == 0:
+            cases.append(LoopParameters.from_abar(wbar, abar, velocity="difference"))
+        elif k % 5 == 0:
+            cases.append(LoopParameters.from_abar(wbar, abar, a_r=0.364))
+        else:
+            cases.append(LoopParameters.from_abar(wbar, abar))
+    ps = np.array([parameter_vector(c) for c in cases])
+    x0 = np.array([initial_state(0.3) for _ in cases])
+    xs = np.ascontiguousarray(x0.T)
+    pt = np.ascontiguousarray(ps.T)
+    w = np.empty((W_ROWS, n))
+    singles = [x.copy() for x in x0]
+    n_steps = 300
+    for _ in range(n_steps):
+        loop_lanes(xs, pt, w)
+        for k, x in enumerate(singles):
+            out = loop_step(x, np.ascontiguousarray(ps[k]))
+            assert out == (w[W_THETA, k], w[W_DRIVE, k], w[W_FV, k], w[W_FR, k])
+    np.testing.assert_array_equal(xs.T, np.array(singles))
+    cfg = ClassifierConfig.for_loop(0.035, 1.57)
+    cs = np.repeat(classifier_init(cfg)[None, :], n, axis=0)
+    xb = x0.copy()
+    advance_batch(xb, ps, cs, n_steps)
+    np.testing.assert_array_equal(xb, np.array(singles))
+
+
 def _ulps(got, ref):
     return np.abs(got - ref) / np.spacing(np.abs(ref))
 
