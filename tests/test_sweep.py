@@ -60,6 +60,8 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
         "0.6:1.5:400",
         "--abar",
         "0.1:0.4:33",
+        "--duration",
+        "180",
         "--workers",
         "1",
         "--out",
@@ -70,6 +72,8 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     # rows of 400 points: the local executor computes eleven rows at a time
     # (rig.executors.GROUP_POINTS) and the writer stores each group once it is done,
     # so a kill after the first group lands while two groups are still to be computed;
+    # runs of 180 s, so that a group takes long enough (about 1 s on one thread of the
+    # chunked kernel; at 45 s the last two were done before the polling saw the first);
     # one numba thread leaves the other core to the store's thread (which makes the
     # store while the first groups compute) and to this test's polling, so that the
     # kill lands while the sweep computes however loaded the machine is
@@ -99,7 +103,9 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     assert d["computed"] == total - done
     full = sweep(
         # the command line's grid (START:STOP:COUNT to 12 significant digits)
-        SweepSpec(grid_axis(0.6, 1.5, 400), grid_axis(0.1, 0.4, 33), LoopParameters()),
+        SweepSpec(
+            grid_axis(0.6, 1.5, 400), grid_axis(0.1, 0.4, 33), LoopParameters(), duration_s=180.0
+        ),
         workers=2,
     ).dataset
     got = open_sweep(out).load()
