@@ -72,7 +72,10 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from llvmlite import binding as _llvm_binding
+from llvmlite import ir as _llvm_ir
 from numba import types
+from numba.core import cgutils as _cgutils
 from numba.extending import intrinsic
 
 from .params import LoopParameters
@@ -214,7 +217,7 @@ _jit_inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always"
 # ZeroDivisionError, which keeps a loop from vectorising (dt > 0 is checked before)
 _jit_lanes = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 _jit_lanes_inline = numba.njit(
-    cache=True, fastmath=False, nogil=True, inline="always", error_model="numpy"
+    cache=True, fastmath=False, nogil=True, error_model="numpy", forceinline=True
 )
 
 
@@ -289,7 +292,7 @@ def _double(typingctx, a):
     return sig, codegen
 
 
-@_jit_inline
+@_jit_lanes_inline
 def _two_sum(a, b):
     # s + e = a + b exactly (Knuth's TwoSum, no branch)
     s = a + b
@@ -297,7 +300,7 @@ def _two_sum(a, b):
     return s, (a - (s - bb)) + (b - bb)
 
 
-@_jit_inline
+@_jit_lanes_inline
 def sincos(x):
     """sin(x) and cos(x) of the loop step, branch-free, within 1 ulp of the C library.
 
@@ -356,7 +359,7 @@ def sincos(x):
     return sin_x, cos_x
 
 
-@_jit_inline
+@_jit_lanes_inline
 def pendulum_accel(x, v, beta, cq, cc, omega2, forcing):
     """Angular acceleration of a horizontally driven damped pendulum.
 
@@ -406,7 +409,7 @@ W_THETA, W_DRIVE, W_FV, W_FR = range(20, 24)
 W_ROWS = 24
 
 
-@_jit_inline
+@_jit_lanes_inline
 def _rk5(x, v, h, beta, cq, cc, omega2, f):
     # one lane of the Cash-Karp step: every stage in registers (no stores between stages)
     k1v = pendulum_accel(x, v, beta, cq, cc, omega2, f)
@@ -590,6 +593,73 @@ def _linear(b, m):
     return linear
 
 
+@_jit_lanes_inline
+def _kernel(b, m, part):
+    # the kernel's body over the m lanes of chunk b: part 0 the whole step, 1 its
+    # virtual half (steps 1-4), 2 its real half (step 5); each half one vectorised loop
+    # over the lanes, the real half with the damping terms as constants 0.0 where no
+    # lane has them (the same bits in 5 instead of 6 parts of the time)
+    if part == 0:
+        for e in range(m):
+            b[W_THETA * CHUNK + e] = b[STATE_TH * CHUNK + e]
+    if part != 2:
+        for e in range(m):
+            _virtual_lane(b, e)
+    if part != 1:
+        if _linear(b, m):
+            for e in range(m):
+                _real_lane(b, e, 0.0, 0.0)
+        else:
+            for e in range(m):
+                cq = b[(_B_PAR + PAR_CQ_R) * CHUNK + e]
+                cc = b[(_B_PAR + PAR_CC_R) * CHUNK + e]
+                _real_lane(b, e, cq, cc)
+
+
+# The kernel is compiled once, as a C function, and called by its address under a
+# symbol of the process (`_call_kernel`): numba links a compiled function's code into
+# every caller's library, re-optimised and re-generated there, and the vectorised
+# kernel's code (about 2000 zmm instructions) is what made a cold first sweep compile
+# for a minute (measured: 55-67 s against 14-16 s; a call costs a few ns a chunk).
+_KERNEL_SYMBOL = "interreality_loop_chunk_" + STEP_VERSION.replace("/", "_").replace("-", "_")
+
+
+@numba.cfunc(
+    types.void(types.CPointer(types.float64), types.int64, types.int64),
+    cache=True,
+    nopython=True,
+    error_model="numpy",
+)
+def _kernel_c(ptr, m, part):
+    _kernel(numba.carray(ptr, (CHUNK_SIZE,)), m, part)
+
+
+_llvm_binding.add_symbol(_KERNEL_SYMBOL, _kernel_c.address)
+
+
+@intrinsic
+def _call_kernel(typingctx, b, m, part):
+    # a call of the compiled kernel by its symbol: b a chunk (float64, 1-D, C), m and
+    # part whole numbers
+    sig = types.void(b, types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        arr = context.make_array(signature.args[0])(context, builder, args[0])
+        i64 = _llvm_ir.IntType(64)
+        fnty = _llvm_ir.FunctionType(
+            _llvm_ir.VoidType(), [_llvm_ir.DoubleType().as_pointer(), i64, i64]
+        )
+        fn = _cgutils.get_or_insert_function(builder.module, fnty, _KERNEL_SYMBOL)
+        m_, part_ = (
+            context.cast(builder, v, t, types.int64)
+            for v, t in zip(args[1:], signature.args[1:], strict=True)
+        )
+        builder.call(fn, [builder.bitcast(arr.data, fnty.args[0]), m_, part_])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @_jit_lanes
 def loop_chunk(b, m):
     """One whole loop step in simulation for the m lanes of a chunk (no delay line).
@@ -613,36 +683,17 @@ def loop_chunk(b, m):
     m : int
         Lanes in use, 0 <= m <= CHUNK.
     """
-    if _linear(b, m):
-        for e in range(m):
-            b[W_THETA * CHUNK + e] = b[STATE_TH * CHUNK + e]
-            _virtual_lane(b, e)
-            _real_lane(b, e, 0.0, 0.0)
-    else:
-        for e in range(m):
-            b[W_THETA * CHUNK + e] = b[STATE_TH * CHUNK + e]
-            _virtual_lane(b, e)
-            cq = b[(_B_PAR + PAR_CQ_R) * CHUNK + e]
-            cc = b[(_B_PAR + PAR_CC_R) * CHUNK + e]
-            _real_lane(b, e, cq, cc)
+    _call_kernel(b, m, 0)
 
 
 @_jit_lanes
 def _virtual_chunk(b, m):
-    for e in range(m):
-        _virtual_lane(b, e)
+    _call_kernel(b, m, 1)
 
 
 @_jit_lanes
 def _real_chunk(b, m):
-    if _linear(b, m):
-        for e in range(m):
-            _real_lane(b, e, 0.0, 0.0)
-    else:
-        for e in range(m):
-            cq = b[(_B_PAR + PAR_CQ_R) * CHUNK + e]
-            cc = b[(_B_PAR + PAR_CC_R) * CHUNK + e]
-            _real_lane(b, e, cq, cc)
+    _call_kernel(b, m, 2)
 
 
 @_jit_lanes
@@ -820,10 +871,7 @@ def loop_lanes(xs, ps, w):
     for i0 in range(0, n, CHUNK):
         m = min(CHUNK, n - i0)
         _lanes_in(xs, ps, w, i0, m, b, 0)
-        if m == CHUNK:  # a whole chunk: the kernel's loops of a constant length
-            loop_chunk(b, CHUNK)
-        else:
-            loop_chunk(b, m)
+        loop_chunk(b, m)  # m an int64 always: one compiled kernel (no second for m = 32)
         _lanes_out(b, m, xs, w, i0)
 
 
