@@ -745,38 +745,27 @@ def chunk_get(b, e, x):
 @_jit_lanes_inline
 def _rows_in(src, r0, nr, row0, i0, m, b):
     # rows r0 .. r0 + nr - 1 of a lane-major array, lanes i0 .. i0 + m - 1, into chunk
-    # rows row0 ...; a whole chunk with loops of CHUNK iterations, a constant of the
-    # compiled code: whole-register stores, which the kernel's loads then take from the
-    # store buffer (a remainder loop's narrower stores stall them)
-    if m == CHUNK:
-        for r in range(nr):
-            for e in range(CHUNK):
-                b[(row0 + r) * CHUNK + e] = src[r0 + r, i0 + e]
-    else:
-        for r in range(nr):
-            for e in range(m):
-                b[(row0 + r) * CHUNK + e] = src[r0 + r, i0 + e]
+    # rows row0 ...
+    for r in range(nr):
+        for e in range(m):
+            b[(row0 + r) * CHUNK + e] = src[r0 + r, i0 + e]
 
 
 @_jit_lanes_inline
 def _rows_out(b, row0, nr, m, dst, r0, i0):
-    if m == CHUNK:
-        for r in range(nr):
-            for e in range(CHUNK):
-                dst[r0 + r, i0 + e] = b[(row0 + r) * CHUNK + e]
-    else:
-        for r in range(nr):
-            for e in range(m):
-                dst[r0 + r, i0 + e] = b[(row0 + r) * CHUNK + e]
+    for r in range(nr):
+        for e in range(m):
+            dst[r0 + r, i0 + e] = b[(row0 + r) * CHUNK + e]
 
 
 @_jit_lanes
-def _lanes_in(xs, ps, w, i0, m, b, w_rows):
+def _lanes_in(xs, ps, w, i0, m, b):
     # lanes i0 .. i0 + m - 1 of lane-major arrays (a column a point) into a chunk, with
-    # the w_rows rows of w from W_THETA on that a half step reads (theta_n, drive_n)
+    # rows W_THETA and W_DRIVE of w (theta_n, drive_n: what a half step reads; a whole
+    # step writes them), so that one compiled copy serves the three callers
     _rows_in(xs, 0, STATE_SIZE, 0, i0, m, b)
     _rows_in(ps, 0, PAR_SIZE, _B_PAR, i0, m, b)
-    _rows_in(w, W_THETA, w_rows, W_THETA, i0, m, b)
+    _rows_in(w, W_THETA, 2, W_THETA, i0, m, b)
 
 
 @_jit_lanes
@@ -808,7 +797,7 @@ def virtual_lanes(xs, ps, w):
     b = np.empty(CHUNK_SIZE)
     for i0 in range(0, n, CHUNK):
         m = min(CHUNK, n - i0)
-        _lanes_in(xs, ps, w, i0, m, b, 1)  # theta_n
+        _lanes_in(xs, ps, w, i0, m, b)
         _virtual_chunk(b, m)
         _lanes_out(b, m, xs, w, i0)
     if xs.shape[0] > STATE_SIZE:  # a delay line in some lane: drive_n = phi_{n-d}
@@ -845,7 +834,7 @@ def real_lanes(xs, ps, w):
     b = np.empty(CHUNK_SIZE)
     for i0 in range(0, n, CHUNK):
         m = min(CHUNK, n - i0)
-        _lanes_in(xs, ps, w, i0, m, b, 2)  # theta_n, drive_n
+        _lanes_in(xs, ps, w, i0, m, b)
         _real_chunk(b, m)
         _lanes_out(b, m, xs, w, i0)
 
@@ -870,7 +859,7 @@ def loop_lanes(xs, ps, w):
     b = np.empty(CHUNK_SIZE)
     for i0 in range(0, n, CHUNK):
         m = min(CHUNK, n - i0)
-        _lanes_in(xs, ps, w, i0, m, b, 0)
+        _lanes_in(xs, ps, w, i0, m, b)
         loop_chunk(b, m)  # m an int64 always: one compiled kernel (no second for m = 32)
         _lanes_out(b, m, xs, w, i0)
 
