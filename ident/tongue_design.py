@@ -37,13 +37,17 @@ import time
 
 import numpy as np
 
-from stability.sampled_many import spectral_radius_many
-
 from .tongue_data import STATES, DesignStep, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
 from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
-from .tongue_points import discriminating_point, edge_points, next_point, predicted_wander
+from .tongue_points import (
+    discriminating_point,
+    edge_points,
+    next_point,
+    predicted_wander,
+    rest_rate,
+)
 from .tongue_rows import design_brackets, edges_measured, known_points, run_sides, seed_points
 
 __all__ = ["TongueDesign"]
@@ -466,16 +470,7 @@ class TongueDesign:
                 return done(c["wbar"], c["abar"], "delay", fit, err)
         wander = None
         if self.evidence == "growth" and self.noise_rad:
-            rho = spectral_radius_many(
-                cw * fit.f_r_nominal / fit.f_r,
-                ca * math.sqrt(fit.a_r_scale),
-                fit.beta_nominal,
-                fit.f_r,
-                fit.dt_s,
-                delay_steps=fit.delay_steps,
-                beta_r=fit.beta,
-            )
-            gth = np.log(rho) / fit.dt_s
+            gth = rest_rate(fit, cw, ca)
             wander = predicted_wander(
                 fit, cw, ca, fit.delay_steps, gth, self.noise_rad, self.phi0_rad
             )

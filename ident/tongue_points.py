@@ -25,6 +25,7 @@ __all__ = [
     "growth_window",
     "next_point",
     "predicted_wander",
+    "rest_rate",
 ]
 
 #: the rest state's growth rates [1/s] of the runs that enter the likelihood by their measured
@@ -47,6 +48,25 @@ def growth_window(gth, low=GROWTH_WINDOW_PER_S[0], high=GROWTH_WINDOW_PER_S[1]):
 
     s = np.sqrt(GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2 + 0.003**2)
     return ndtr((high - gth) / s) * ndtr((gth - low) / s)
+
+
+def rest_rate(fit: TongueFit, wbar, abar) -> np.ndarray:
+    """The rest state's rate sigma = ln(rho(M)) / dt [1/s] at nominal points, at the fit.
+
+    rho(M) the spectral radius of the loop step's Jacobian
+    (`stability.spectral_radius_many`) with the fit's f_r, beta, lever scale
+    and delay, at the true axes wbar f_nom / f_r and abar sqrt(s).
+    """
+    rho = spectral_radius_many(
+        np.asarray(wbar, float) * fit.f_r_nominal / fit.f_r,
+        np.asarray(abar, float) * math.sqrt(fit.a_r_scale),
+        fit.beta_nominal,
+        fit.f_r,
+        fit.dt_s,
+        delay_steps=fit.delay_steps,
+        beta_r=fit.beta,
+    )
+    return np.log(rho) / fit.dt_s
 
 
 def predicted_wander(fit: TongueFit, wbar, abar, delay, gth, noise_rad, phi0_rad=0.03):
@@ -242,16 +262,7 @@ def next_point(
     if informative_growth is not None:
         from scipy.special import ndtr
 
-        rho = spectral_radius_many(
-            w * fit.f_r_nominal / fit.f_r,
-            a * math.sqrt(fit.a_r_scale),
-            fit.beta_nominal,
-            fit.f_r,
-            fit.dt_s,
-            delay_steps=fit.delay_steps,
-            beta_r=fit.beta,
-        )
-        gth = np.log(rho) / fit.dt_s
+        gth = rest_rate(fit, w, a)
         sd = np.sqrt(GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2)
         var = var / np.clip(ndtr((gth - informative_growth) / sd), 1e-12, None)
     info = g[:, :, None] * g[:, None, :] / var[:, None, None]
