@@ -39,17 +39,11 @@ TRUTHS = ((1.55, 0.35, 0), (1.60, 0.60, 1), (1.59, 0.30, 2))
 
 def campaign(f_true, b_true, delay, seed, rows=(0.4,), span=0.04, step=0.01, noise=2e-3):
     """The band design's runs on the sim backend, as `ident.TongueData`."""
-    from ident import TongueData, undithered_quantum
+    from ident import TongueData, band_points, undithered_quantum
     from rig import RunSpec, SimOptions, run_experiment
-    from stability import LoopParameters, sampled_boundaries
+    from stability import LoopParameters
 
-    e = sampled_boundaries(list(rows), B_NOM, f_true, DT, delay_steps=delay, beta_r=b_true)
-    W, A = [], []
-    for i, a in enumerate(rows):
-        for edge in (e.wbar_low[i], e.wbar_high[i]):
-            w = edge * f_true / F_NOM + np.arange(-span, span + 1e-9, step)
-            W += list(w)
-            A += [a] * w.size
+    W, A = band_points(rows, B_NOM, F_NOM, DT, f_true, b_true, delay, span, step)
     cols = {k: [] for k in ("s", "g", "se", "x")}
     for k, (w, a) in enumerate(zip(W, A, strict=True)):
         sim = SimOptions(

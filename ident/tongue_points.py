@@ -20,6 +20,7 @@ from .tongue_model import GROWTH_MODEL_REL, GROWTH_MODEL_SE, SATURATED_RAD, _Mod
 
 __all__ = [
     "GROWTH_WINDOW_PER_S",
+    "band_points",
     "discriminating_point",
     "edge_points",
     "growth_window",
@@ -384,3 +385,45 @@ def discriminating_point(
         "separation": float(sep[k]),
         "rates": (float(g[0][k]), float(g[1][k])),
     }
+
+
+def band_points(
+    rows, beta_nominal, f_r_nominal, dt_s, f_r, beta_r, delay_steps, span=0.04, step=0.01
+):
+    """A fixed band design: runs every ``step`` within ``span`` of the sampled edges of a guess.
+
+    For each row abar_j, the sampled-data edges (`stability.sampled_boundaries`)
+    of the pendulum (f_r, beta_r, delay) coupled to the virtual one at
+    ``beta_nominal``, mapped to the nominal axis the experimenter sets,
+    wbar_nom = wbar_true f_r / f_nom, and the points wbar_nom + k ``step``,
+    |k step| <= ``span``, about each of them.
+
+    Parameters
+    ----------
+    rows : sequence of float
+        Couplings abar.
+    beta_nominal, f_r_nominal, dt_s : float
+        [1/s], [Hz], [s].
+    f_r, beta_r : float
+        The guess (or, in a rehearsal, the truth) [Hz], [1/s].
+    delay_steps : int
+    span, step : float
+        In nominal wbar.
+
+    Returns
+    -------
+    wbar, abar : list of float
+        The runs, row by row, the lower edge's band first.
+    """
+    from stability import sampled_boundaries
+
+    e = sampled_boundaries(
+        list(rows), beta_nominal, f_r, dt_s, delay_steps=delay_steps, beta_r=beta_r
+    )
+    W, A = [], []
+    for i, a in enumerate(rows):
+        for edge in (e.wbar_low[i], e.wbar_high[i]):
+            w = edge * f_r / f_r_nominal + np.arange(-span, span + 1e-9, step)
+            W += list(w)
+            A += [a] * w.size
+    return W, A

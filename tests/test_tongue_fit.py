@@ -13,7 +13,7 @@ within 3 sigma, beta within 20 %, the delay right.
 import numpy as np
 import pytest
 
-from ident import TongueData, edge_points, fit_tongue, tongue_log_likelihood
+from ident import TongueData, band_points, edge_points, fit_tongue, tongue_log_likelihood
 from rig import RunSpec, SimOptions, run_experiment
 from stability import LoopParameters, sampled_boundaries
 from stability.sampled_many import spectral_radius_many
@@ -335,13 +335,7 @@ def test_quantisation_zone_and_se_floor():
 
 def _near_rest_campaign(f_true, b_true, delay, seed, rows=ROWS, span=0.04, step=0.01, **realism):
     """Runs from phi0 = 0.03 rad in bands about the truth's own sampled edges (sim backend)."""
-    e = sampled_boundaries(rows, B_NOM, f_true, DT, delay_steps=delay, beta_r=b_true)
-    W, A = [], []
-    for i, a in enumerate(rows):
-        for edge in (e.wbar_low[i], e.wbar_high[i]):
-            w = edge * f_true / F_NOM + np.arange(-span, span + 1e-9, step)
-            W += list(w)
-            A += [a] * w.size
+    W, A = band_points(rows, B_NOM, F_NOM, DT, f_true, b_true, delay, span, step)
     states, g, se, X = [], [], [], []
     opts = dict(noise_rad=2e-3, counts_per_rev=4096) | realism
     for k, (w, a) in enumerate(zip(W, A, strict=True)):
