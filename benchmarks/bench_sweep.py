@@ -11,7 +11,8 @@ abar 0..0.4, 1286 steps a point):
 1. the user's command, ``interreality sweep ... --out S.zarr`` (a fresh
    process: start-up, compiled code loaded from numba's cache, the store
    written), and the same in this process through ``rig.sweep(spec, out)``
-   and without a store (``rig.sweep(spec)``): the store's share; and the
+   and without a store (``rig.sweep(spec)``): the store's share (the median
+   of three pairs, with and without, one after the other); and the
    command's fixed start by itself, the same command on a 1 x 1 grid (a
    fresh process: imports, numba's cache loaded, the store made and
    written; one point computed);
@@ -142,9 +143,18 @@ def main() -> None:
                 )
             )
             shutil.rmtree(one_pt)
-            tmem = _time(lambda: sweep(spec, workers=2))
-            tst = _time(lambda k=k: sweep(spec, d / f"lib{k}.zarr", workers=2))
-            shutil.rmtree(d / f"lib{k}.zarr")
+            # the store's share: three pairs without and with a store, one after the other
+            # (a share of a few per cent is below a single pair's spread on a shared
+            # machine); the median pair's ratio, and the median pair's own times
+            pairs = []
+            for q in range(3):
+                tm = _time(lambda: sweep(spec, workers=2))
+                ts = _time(lambda k=k, q=q: sweep(spec, d / f"lib{k}-{q}.zarr", workers=2))
+                shutil.rmtree(d / f"lib{k}-{q}.zarr")
+                pairs.append((ts[0] / tm[0], tm, ts))
+            pairs.sort(key=lambda x: x[0])
+            shares = [100 * (r - 1) for r, _, _ in pairs]
+            tmem, tst = pairs[1][1], pairs[1][2]
             ttr = _time(lambda: trace_edges(TraceRequest(rows, wbar_min=0.5, wbar_max=1.7)))
             res = trace_edges(TraceRequest(rows, wbar_min=0.5, wbar_max=1.7))
             out = subprocess.run(
@@ -178,7 +188,8 @@ def main() -> None:
             print(_ratio("rig.sweep with a store", tst, tr, "-"))
             print(_ratio("rig.sweep without a store", tmem, tr, "-"))
             print(
-                f"  the store adds wall {100 * (tst[0] - tmem[0]) / tmem[0]:+.1f} %, CPU "
+                f"  the store adds wall {shares[1]:+.1f} % (median of three pairs; "
+                f"{shares[0]:+.1f} to {shares[2]:+.1f} %), CPU "
                 f"{100 * (tst[1] - tmem[1]) / tmem[1]:+.1f} % (target < 5 %); the command's "
                 f"start-up and store creation: wall {tc[0] - tst[0]:+.2f} s, CPU "
                 f"{tc[1] - tst[1]:+.2f} s over rig.sweep with a store ("

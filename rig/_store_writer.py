@@ -10,10 +10,18 @@ points came into it since it was last written). In each chunk the results are wr
 first and ``done`` last, and zarr's local store replaces a chunk file
 atomically, so after a SIGKILL every point marked done holds its data and
 ``resume`` computes only the rest.
+
+Zarr's asynchronous API hands every codec call and file operation to the
+event loop's thread pool; for a sweep's small chunks the hand-offs cost more
+than the work (the GIL passed back and forth). The store's own loops
+(`private_loop`) run them inline on the store's thread instead: the empty
+200 x 200 store 19-26 ms of CPU against 38-60 ms, the same files.
 """
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import queue
 import sys
 import threading
@@ -21,7 +29,60 @@ import time
 
 import numpy as np
 
-__all__ = ["StoreMaker", "StoreWriter", "chunk_rows", "defer_dask_import", "spawned_with_env"]
+__all__ = [
+    "StoreMaker",
+    "StoreWriter",
+    "chunk_rows",
+    "defer_dask_import",
+    "private_loop",
+    "run_private",
+    "spawned_with_env",
+]
+
+
+class _InlineExecutor(concurrent.futures.ThreadPoolExecutor):
+    """Runs each submitted call at once on the submitting thread (starts no thread).
+
+    A `concurrent.futures.ThreadPoolExecutor` by type, since
+    ``loop.set_default_executor`` accepts no other.
+    """
+
+    def submit(self, fn, /, *args, **kwargs):
+        done = concurrent.futures.Future()
+        try:
+            done.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # the caller's await raises it
+            done.set_exception(exc)
+        return done
+
+
+def private_loop() -> asyncio.AbstractEventLoop:
+    """A new event loop whose ``run_in_executor(None, ...)`` calls run inline on its thread.
+
+    zarr's codecs and its local store's file calls (``asyncio.to_thread``) then
+    stay on the thread that runs the loop.
+    """
+    loop = asyncio.new_event_loop()
+    loop.set_default_executor(_InlineExecutor(max_workers=1))
+    return loop
+
+
+def run_private(make_coro):
+    """``make_coro()`` run to its end on a `private_loop`; returns its result.
+
+    On a thread that already runs an event loop (a notebook's), on a thread
+    of its own, since a thread runs one loop at a time.
+    """
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        loop = private_loop()
+        try:
+            return loop.run_until_complete(make_coro())
+        finally:
+            loop.close()
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sweep-store") as pool:
+        return pool.submit(run_private, make_coro).result()
 
 
 _ENV_LOCK = threading.Lock()
@@ -110,11 +171,12 @@ def defer_dask_import() -> bool:
 
 
 #: Points per chunk of a sweep's store (about; whole abar rows when a row is one tile):
-#: the points a local group computes together (rig.executors.GROUP_POINTS), so that a
-#: chunk is whole about when a group ends; a chunk write costs 4-5 ms of CPU whatever its
-#: size (6 arrays through zarr's event loop and threads), 2048 points a chunk took 90-100
-#: ms on a 200 x 200 sweep, 4096 take 57-67 ms (load 7)
-CHUNK_POINTS = 4096
+#: four of the groups a local executor computes together (rig.executors.GROUP_POINTS).
+#: A chunk write costs 3.5-4 ms of CPU whatever its size (7 files, each written and
+#: renamed into place: 0.3 ms a rename on this disk); a 200 x 200 sweep's 10 chunks of
+#: 4096 points took 35-43 ms, its 3 of 16384 take 16-18 ms. A kill loses at most the
+#: chunks not yet whole (each written at the latest ``flush_s`` after its first points)
+CHUNK_POINTS = 16384
 
 
 def chunk_rows(n_wbar: int, tile: int) -> int:
@@ -135,9 +197,14 @@ def chunk_rows(n_wbar: int, tile: int) -> int:
 class StoreWriter:
     """Writes finished tiles of ``ds`` into the Zarr store at ``path``, whole chunks at a time.
 
+    The store is opened on the writer's own thread (zarr's asynchronous API on
+    a `private_loop`), so that the sweep's thread never waits for zarr: `put`
+    copies a tile into ``ds`` and queues it; the writer maps it to the
+    store's chunks.
+
     Parameters
     ----------
-    ds : xarray.Dataset
+    ds : xarray.Dataset or SweepArrays
         The sweep's dataset in memory (filled by `put`; resumed points already in it).
     path : str or Path
         The Zarr store made for ``ds``.
@@ -151,16 +218,12 @@ class StoreWriter:
     """
 
     def __init__(self, ds, path, names, flush_s: float = 5.0, translate=None):
-        import zarr
-
-        group = zarr.open_group(str(path), mode="r+")
         self._path = str(path)
         self._names = list(names)
-        self._arrays = {n: group[n] for n in (*self._names, "done")}
         self._loop = None  # the writer thread's event loop (zarr's asynchronous API)
-        self._async: dict = {}
+        self._arrays: dict = {}  # name -> zarr AsyncArray, opened by the writer thread
         self._values = {n: ds[n].values for n in (*self._names, "done")}
-        self._chunks = tuple(self._arrays["done"].chunks)
+        self._chunks: tuple = ()
         self._shape = self._values["done"].shape
         self._flush_s = float(flush_s)
         self._lock = threading.Lock()
@@ -182,15 +245,11 @@ class StoreWriter:
         """
         if self._error is not None:
             self._raise()
-        ci, cj = self._chunks
-        keys = [(i // ci, bj) for bj in range(j0 // cj, (j1 - 1) // cj + 1)]
         with self._lock:
             for n, v in zip(self._names, values, strict=True):
                 self._values[n][i, j0:j1] = v
             self._values["done"][i, j0:j1] = 1
-            self._dirty.update(keys)
-        for key in keys:
-            self._queue.put(key)
+        self._queue.put((i, j0, j1))
 
     def close(self) -> None:
         """Write every chunk still waiting and stop the thread; raise what the writer met."""
@@ -205,6 +264,15 @@ class StoreWriter:
         if new is err:
             raise err
         raise new from err
+
+    def _keys(self, tile) -> list:
+        """The chunks a tile ``(i, j0, j1)`` lies in, marked dirty."""
+        i, j0, j1 = tile
+        ci, cj = self._chunks
+        keys = [(i // ci, bj) for bj in range(j0 // cj, (j1 - 1) // cj + 1)]
+        with self._lock:
+            self._dirty.update(keys)
+        return keys
 
     def _complete(self, key) -> bool:
         r, c = self._region(key)
@@ -225,54 +293,41 @@ class StoreWriter:
                 return
             self._dirty.discard(key)
             block = {n: np.array(self._values[n][r, c]) for n in self._arrays}
-        try:
-            if self._async:  # results together, then done: resume trusts done
-                self._gather([(n, (r, c), block[n]) for n in self._names])
-                self._gather([("done", (r, c), block["done"])])
-            else:
-                for n in self._names:  # results first, done last: resume trusts done
-                    self._arrays[n][r, c] = block[n]
-                self._arrays["done"][r, c] = block["done"]
+        try:  # results together, then done: resume trusts done
+            self._gather([(n, (r, c), block[n]) for n in self._names])
+            self._gather([("done", (r, c), block["done"])])
         except BaseException:
             with self._lock:
                 self._dirty.add(key)
             raise
         self.writes += 1
 
-    def _open_async(self) -> None:
-        """The store's arrays through zarr's asynchronous API, on this thread's own event loop.
+    def _open(self) -> None:
+        """The store's arrays through zarr's asynchronous API, on this thread's own loop.
 
         A chunk's variables are then written together, in one pass of the
-        loop: zarr's synchronous API takes about 1.2 ms of CPU a write, most of
-        it the round trip to its event-loop thread; together, 0.75 ms (measured
-        on 20 chunks of 6 variables: 0.09-0.11 s against 0.16-0.19 s). Without
-        that API (zarr 2) the synchronous writes are used.
+        loop, their codec and file calls inline (`private_loop`): 10 chunk
+        writes of 6 variables took 35-43 ms of CPU, against 0.09-0.11 s
+        through zarr's synchronous API (its event-loop thread, a round trip a
+        write).
         """
-        import asyncio
+        import zarr.api.asynchronous as za
 
-        try:
-            import zarr.api.asynchronous as za
-        except ImportError:
-            return
-        loop = asyncio.new_event_loop()
+        self._loop = private_loop()
 
         async def opened():
             g = await za.open_group(self._path, mode="r+")
-            return {n: await g.getitem(n) for n in self._arrays}
+            return {n: await g.getitem(n) for n in (*self._names, "done")}
 
-        try:
-            self._async = loop.run_until_complete(opened())
-            self._loop = loop
-        except Exception:  # the synchronous API then
-            loop.close()
+        self._arrays = self._loop.run_until_complete(opened())
+        self._chunks = tuple(self._arrays["done"].chunks)
 
     def _gather(self, writes) -> None:
         """Write ``(name, region, values)`` together; raise the first error once all are done."""
-        import asyncio
 
         async def all_of():
             return await asyncio.gather(
-                *(self._async[n].setitem(sel, v) for n, sel, v in writes), return_exceptions=True
+                *(self._arrays[n].setitem(sel, v) for n, sel, v in writes), return_exceptions=True
             )
 
         for got in self._loop.run_until_complete(all_of()):
@@ -280,9 +335,11 @@ class StoreWriter:
                 raise got
 
     def _work(self) -> None:
-        self._open_async()
         try:
+            self._open()
             self._serve()
+        except BaseException as exc:  # handed to the sweep at its next put or close
+            self._error = exc
         finally:
             if self._loop is not None:
                 self._loop.close()
@@ -306,18 +363,15 @@ class StoreWriter:
                     if item is None:
                         closing = True
                     else:
-                        waiting.setdefault(item, time.monotonic())
+                        for key in self._keys(item):
+                            waiting.setdefault(key, time.monotonic())
             except queue.Empty:
                 pass
-            try:
-                now = time.monotonic()
-                for key in list(waiting):
-                    if closing or self._complete(key) or now - waiting[key] >= self._flush_s:
-                        del waiting[key]
-                        self._write(key)
-            except BaseException as exc:  # handed to the sweep at its next put or close
-                self._error = exc
-                return
+            now = time.monotonic()
+            for key in list(waiting):
+                if closing or self._complete(key) or now - waiting[key] >= self._flush_s:
+                    del waiting[key]
+                    self._write(key)
 
 
 class StoreMaker:

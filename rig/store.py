@@ -21,6 +21,7 @@ version, the command.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 from pathlib import Path
@@ -38,7 +39,7 @@ from stability.outputs import (
 )
 from stability.states import FLAG_MEANINGS, FLAG_VALUES
 
-from ._store_writer import chunk_rows, defer_dask_import
+from ._store_writer import chunk_rows, defer_dask_import, run_private
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -358,29 +359,39 @@ def _write_zarr(data: SweepArrays, path: Path, encoding: dict) -> None:
     the metadata. This is the store ``xarray.Dataset.to_zarr(..., zarr_format=2,
     consolidated=True)`` writes of the same dataset (tests/test_sweep.py
     compares them), without importing xarray, pandas and dask (0.5 s of a
-    sweep command's start).
+    sweep command's start). The arrays are made together through zarr's
+    asynchronous API on a loop of the store's own (`rig._store_writer.run_private`).
     """
     import numcodecs
-    import zarr
+    import zarr.api.asynchronous as za
 
     comp = numcodecs.get_codec(dict(COMPRESSOR))
-    group = zarr.open_group(str(path), mode="w-", zarr_format=2, attributes=_json(data.attrs))
-    for name, var in data.variables.items():
-        v = np.asarray(var.values)
-        floating = v.dtype.kind == "f"
-        arr = group.create_array(
-            name,
-            shape=v.shape,
-            dtype=v.dtype,
-            chunks=tuple(encoding.get(name, {}).get("chunks", v.shape)),
-            fill_value=np.nan if floating else None,
-            compressors=comp,
-            attributes={**_json(var.attrs), "_ARRAY_DIMENSIONS": list(var.dims)},
-            config={"write_empty_chunks": False},
+
+    async def write():
+        group = await za.open_group(
+            store=str(path), mode="w-", zarr_format=2, attributes=_json(data.attrs)
         )
-        if not (np.isnan(v).all() if floating else not v.any()):
-            arr[...] = v
-    zarr.consolidate_metadata(str(path), zarr_format=2)
+
+        async def one(name, var):
+            v = np.asarray(var.values)
+            floating = v.dtype.kind == "f"
+            arr = await group.create_array(
+                name,
+                shape=v.shape,
+                dtype=v.dtype,
+                chunks=tuple(encoding.get(name, {}).get("chunks", v.shape)),
+                fill_value=np.nan if floating else None,
+                compressors=comp,
+                attributes={**_json(var.attrs), "_ARRAY_DIMENSIONS": list(var.dims)},
+                config={"write_empty_chunks": False},
+            )
+            if not (np.isnan(v).all() if floating else not v.any()):
+                await arr.setitem(Ellipsis, v)
+
+        await asyncio.gather(*(one(n, var) for n, var in data.variables.items()))
+        await za.consolidate_metadata(str(path), zarr_format=2)
+
+    run_private(write)
 
 
 def _json(attrs: dict) -> dict:

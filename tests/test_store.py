@@ -165,3 +165,38 @@ def test_only_a_simulated_sweep_ends_without_teardown():
     assert not quick("--wbar", "1", "--abar", "0.2", "--noise", "0.001")  # an emulated campaign
     assert not quick("--wbar", "1", "--abar", "0.2", "--drive-limit", "0.5")
     assert not quick("--wbar", "1", "--abar", "0.2", "--backend", "serial:/dev/null")
+
+
+def test_a_store_made_and_filled_where_an_event_loop_runs_is_the_same_store(tmp_path):
+    # a notebook's thread runs an asyncio loop: the store's private loop (zarr's
+    # asynchronous API, rig._store_writer.run_private) then runs on a thread of its own,
+    # and the sweep's store is the one a plain call writes, byte for byte
+    import asyncio
+
+    spec = SweepSpec(np.linspace(0.9, 1.1, 3), np.array([0.2, 0.3]), LoopParameters())
+    plain = sweep(spec, tmp_path / "plain.zarr").path
+
+    async def in_a_loop():
+        return sweep(spec, tmp_path / "loop.zarr").path
+
+    looped = asyncio.run(in_a_loop())
+    a, b = _files(Path(plain)), _files(Path(looped))
+    assert a.keys() == b.keys()
+    # the attributes name the time of writing; every other file is the same
+    assert [k for k in a if a[k] != b[k] and not k.endswith((".zattrs", ".zmetadata"))] == []
+    xr.testing.assert_equal(open_sweep(plain), open_sweep(looped))
+
+
+def test_the_store_writer_hands_on_what_opening_its_store_met(tmp_path):
+    # the writer opens the store on its own thread: a store that is not there is
+    # raised by close (and by the next put), not lost on the thread
+    import pytest
+
+    from rig._store_writer import StoreWriter
+
+    spec = SweepSpec(np.linspace(0.9, 1.1, 3), np.array([0.2]), LoopParameters())
+    w = StoreWriter(store_layout(spec), tmp_path / "missing.zarr", RESULTS)
+    w.put(0, 0, 3, [np.zeros(3), np.zeros(3, np.int8), np.zeros(3), np.zeros(3), np.zeros(3)])
+    with pytest.raises(FileNotFoundError):  # zarr's error for a missing group
+        w.close()
+    assert not (tmp_path / "missing.zarr").exists()

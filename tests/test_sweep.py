@@ -59,9 +59,9 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
         "--wbar",
         "0.6:1.5:400",
         "--abar",
-        "0.1:0.4:33",
+        "0.1:0.4:120",
         "--duration",
-        "180",
+        "45",
         "--workers",
         "1",
         "--out",
@@ -69,15 +69,13 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
         "--quiet",
         "--json",
     ]
-    # rows of 400 points: the local executor computes eleven rows at a time
-    # (rig.executors.GROUP_POINTS) and the writer stores each group once it is done,
-    # so a kill after the first group lands while two groups are still to be computed;
-    # runs of 180 s, so that a group takes long enough (about 1 s on one thread of the
-    # chunked kernel; at 45 s the last two were done before the polling saw the first);
-    # one numba thread leaves the other core to the store's thread (which makes the
-    # store while the first groups compute) and to this test's polling, so that the
-    # kill lands while the sweep computes however loaded the machine is
-    total = 400 * 33
+    # rows of 400 points: the store's chunks hold 40 rows (rig._store_writer.CHUNK_POINTS,
+    # 16384 points), three on this grid, and the writer stores each once its points are
+    # done, so a kill after the first chunk lands while one or two are still to be
+    # computed (a chunk takes about 0.8 s on one thread); one numba thread leaves the
+    # other core to the store's threads and to this test's polling, so that the kill
+    # lands while the sweep computes however loaded the machine is
+    total = 400 * 120
     # the reader warmed first (xarray and dask.array imported: seconds on a loaded machine,
     # longer than the sweep takes to store its first chunks and finish)
     tiny = SweepSpec(np.array([1.0]), np.array([0.2]), LoopParameters())
@@ -90,7 +88,7 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
                 n = int(open_sweep(out)["done"].values.sum())
             except Exception:
                 n = 0
-            if n >= 400:
+            if n >= 16000:
                 break
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
@@ -104,7 +102,7 @@ def test_resume_after_sigkill_equals_uninterrupted(tmp_path):
     full = sweep(
         # the command line's grid (START:STOP:COUNT to 12 significant digits)
         SweepSpec(
-            grid_axis(0.6, 1.5, 400), grid_axis(0.1, 0.4, 33), LoopParameters(), duration_s=180.0
+            grid_axis(0.6, 1.5, 400), grid_axis(0.1, 0.4, 120), LoopParameters(), duration_s=45.0
         ),
         workers=2,
     ).dataset
