@@ -5,6 +5,8 @@
     python benchmarks/bench_ident.py --tongue-step   # the time of one inference step
     python benchmarks/bench_ident.py --tongue --explore-grid   # the grid posterior's design
     python benchmarks/bench_ident.py --tongue --seed 2 --no-grid   # other noise, no grid run
+    python benchmarks/bench_ident.py --tongue --no-grid --rel-target 0.001 --budget 120
+                                                # campaigns to sigma(f_r)/f_r < 0.1 %
 
 One damping model, the full fit (preparation, UKF passes, RTS smoother,
 noise re-estimation, cross-checks), best of three after a warm-up:
@@ -147,7 +149,8 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     tmp = Path(tempfile.mkdtemp())
     t_start, c_start = time.perf_counter(), time.process_time()
     print(
-        "truth (f_r, beta, delay, quad, coul) | runs to sigma(f_r)/f_r < 0.2 % | f_r err % (z) |"
+        f"truth (f_r, beta, delay, quad, coul) | runs to sigma(f_r)/f_r < {100 * rel_target:g} %"
+        f" (budget {budget}) | f_r err % (z) |"
         " beta err % (z) | delay (its ln L margin over the runner-up) | step s median / max,"
         f" wall (CPU); load average {os.getloadavg()[0]:.1f}"
     )
@@ -269,14 +272,19 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
         equal = [k for k, sg in traces[n] if sg <= rel]
         at_target = (
             f"{len(W) / adaptive:.1f} times fewer"
-            + (" (a lower bound: the grid never reaches 0.2 %)" if rel > rel_target else "")
+            + (
+                f" (a lower bound: the grid never reaches {100 * rel_target:g} %)"
+                if rel > rel_target
+                else ""
+            )
             if reached
             else "not reached by the design"
         )
         print(
             f"full grid {truth}: {len(W)} runs over the design's region, "
             f"sigma(f_r)/f_r {rel * 100:.3f} % (f_r err {(fit.f_r / truth[0] - 1) * 100:+.3f} %)"
-            f"; design to 0.2 %: {adaptive} runs, {at_target}; design to the grid's "
+            f"; design to {100 * rel_target:g} %: {adaptive} runs, {at_target}; design to the "
+            "grid's "
             f"{rel * 100:.3f} %: "
             + (f"{equal[0]} runs, {len(W) / equal[0]:.1f} times fewer" if equal else "never"),
             flush=True,
@@ -356,7 +364,13 @@ def main() -> None:
     if "--tongue" in sys.argv:
         seed = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv else 1
         grid = 0 if "--no-grid" in sys.argv else 1
+
+        def opt(name, default, kind):
+            return kind(sys.argv[sys.argv.index(name) + 1]) if name in sys.argv else default
+
         tongue(
+            budget=opt("--budget", 45, int),
+            rel_target=opt("--rel-target", 0.002, float),
             seed=seed,
             grid_truths=grid,
             explore="grid" if "--explore-grid" in sys.argv else "bisect",

@@ -359,4 +359,3 @@ def response_curve(
     l1 = _l1_at_edges(spec)
     note = _hysteresis_note(hyst, up, down, l1)
     return ResponseCurve(float(spec.abar[0]), up, down, hyst, kick_rad, settle, note, l1)
-

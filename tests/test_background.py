@@ -77,7 +77,10 @@ def test_after_an_openmp_call_the_job_runs_here_and_its_parallel_call_works():
     # call (the report after an in-process sweep died so): no fork then
     out = subprocess.run(
         [sys.executable, "-c", _AFTER_A_PARALLEL_CALL],
-        capture_output=True, text=True, timeout=300, check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
     ).stdout.split()
     layer, safe, forked, value = out
     assert float(value) == 1000.0

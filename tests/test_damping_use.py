@@ -218,9 +218,7 @@ def test_the_same_calibration_under_two_hash_seeds(tmp_path):
         )
         assert p.returncode == 0, p.stderr
         outs = [_normalised(json.loads(o)) for o in json.loads(p.stdout)]
-        files = [
-            _normalised(json.loads((work / n).read_text())) for n in ("cal.json", "run.json")
-        ]
+        files = [_normalised(json.loads((work / n).read_text())) for n in ("cal.json", "run.json")]
         # the SHA-256 of the calibration file covers its time of writing: set aside (its
         # content, times aside, is compared above)
         files[1]["inputs"]["calibration"].pop("sha256")

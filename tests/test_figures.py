@@ -276,9 +276,7 @@ def test_the_tongue_plot_draws_the_edges_its_json_holds(capsys, tmp_path, monkey
     d = json.loads(out)
     curve = next(v for k, v in drawn.items() if k.startswith("linear theory, sampled"))
     vertices = {(float(x), float(y)) for x, y in curve}
-    edges = [
-        (r[k], r["abar"]) for r in d["boundaries"] for k in ("wbar_low", "wbar_high") if r[k]
-    ]
+    edges = [(r[k], r["abar"]) for r in d["boundaries"] for k in ("wbar_low", "wbar_high") if r[k]]
     assert len(edges) == 8  # abar 0.1 to 0.4, above the sampled tip (abar 0.0997): both edges
     assert set(edges) <= vertices
     assert (d["tip"]["wbar"], d["tip"]["abar"]) in vertices
