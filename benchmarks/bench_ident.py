@@ -65,6 +65,8 @@ TRUTHS = (
 
 #: the simulated encoder's noise [rad] (4096 counts, dithered by it): the fits' noise zone
 NOISE_RAD = 2e-3
+#: the lever's a_r of the campaigns' runs (a_v = abar^2 / a_r), as the design and the fits know it
+A_R = 1.0
 
 
 def _beta_truth(truth, amplitude_rad):
@@ -94,6 +96,7 @@ def _tongue_data(runs):
         0.45,
         1.57,
         0.035,
+        a_r=A_R,
         X_rad=[num(x.X_rad) for x in r],
         noise_rad=NOISE_RAD,
     )
@@ -166,6 +169,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             explore=explore,
             noise_rad=NOISE_RAD,
             phi0_rad=0.03,
+            a_r=A_R,
         )
         times = []
         trace = []  # (runs, sigma(f_r)/f_r) of each update with a fit
@@ -193,7 +197,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             return AdaptiveChoice(st.wbar, st.abar, st.to_dict(), st.stop)
 
         spec = AdaptiveSpec(
-            LoopParameters(), "sim", budget, 45.0, 0.03, 1.0, _sim(truth, 1000 * seed + 97 * n)
+            LoopParameters(), "sim", budget, 45.0, 0.03, A_R, _sim(truth, 1000 * seed + 97 * n)
         )
         res = adaptive_campaign(spec, chooser, tmp / f"a{n}")
         # the final fit as `identify --adaptive` makes it: every delay, from the design's last fit
@@ -250,7 +254,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
 
             sim = replace(_sim(truth, 1000 * seed + 97 * n), seed=k)
             o = run_experiment(
-                RunSpec(LoopParameters.from_abar(w, a), 45.0, 0.03, sim=sim), None
+                RunSpec(LoopParameters.from_abar(w, a, a_r=A_R), 45.0, 0.03, sim=sim), None
             ).result.final
             runs.append(
                 type(

@@ -117,6 +117,10 @@ class TongueDesign:
         Candidates within this [wbar] of a run of their row count as known.
     measured_edges : bool
         Stop only when every edge has a run near it that entered by its rate.
+    a_r : float, optional
+        The lever's nominal a_r of the campaign's runs (a_v = abar^2 / a_r;
+        default a_v = a_r = abar): the split of abar the cubic coefficient and
+        the noise's kick are evaluated at (`ident.tongue_envelope.true_lever`).
     """
 
     def __init__(
@@ -149,6 +153,7 @@ class TongueDesign:
         gap: float = 0.002,
         measured_edges: bool = True,
         phi0_rad: float = 0.03,
+        a_r: float | None = None,
     ):
         if explore not in ("grid", "bisect"):
             raise ValueError(f"explore: expected 'grid' or 'bisect', found {explore!r}")
@@ -179,6 +184,7 @@ class TongueDesign:
         self.delay_margin, self.full_every, self._updates = float(delay_margin), int(full_every), 0
         self.fit_options = dict(fit_options or {})
         self.quantum_rad, self.noise_rad = quantum_rad, noise_rad
+        self.a_r = None if a_r is None else float(a_r)
         self._last: TongueFit | None = None
         self.seed = seed_points(
             self.rows,
@@ -280,6 +286,7 @@ class TongueDesign:
                 self.beta_nominal,
                 self.f_r_nominal,
                 self.dt_s,
+                a_r=self.a_r,
                 X_rad=X_rad,
                 quantum_rad=self.quantum_rad,
                 noise_rad=self.noise_rad,

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from stability import PAPER
-from stability.model import ModelParameters
+from stability.model import ModelParameters, split_couplings
 from stability.step import (
     STATE_TH,
     loop_jacobian,
@@ -35,7 +35,40 @@ from stability.step import (
 
 from .tongue_data import GROWTH_FIT_BLOCKS
 
-__all__ = ["landau_shift", "noise_kick", "wander_variance"]
+__all__ = ["landau_shift", "noise_kick", "true_lever", "wander_variance"]
+
+
+def true_lever(abar_nominal, scale=1.0, a_v=None, a_r=None):
+    """(a_v, a_r) of runs on the true axes: a_v as the experimenter set it, a_r the lever's.
+
+    The nominal split is the toolkit's (`stability.model.split_couplings`):
+    the given a_v, or a_v = abar^2 / a_r with the nominal lever a_r, or
+    a_v = a_r = abar; the lever's true a_r is its nominal one times the
+    scale s, so that the true abar^2 = a_v a_r = s abar_nominal^2. The
+    linear edges depend on abar alone, the cubic coefficient and the noise's
+    kick of the critical mode on the split (the virtual pendulum's share of
+    the motion grows with a_v).
+
+    Parameters
+    ----------
+    abar_nominal : array_like
+        sqrt(a_v a_r_nominal) of each run.
+    scale : float
+        a_r true over nominal.
+    a_v, a_r : float, optional
+        The nominal lever (`ident.TongueData.a_v`, ``a_r``).
+
+    Returns
+    -------
+    (ndarray, ndarray)
+    """
+    a = np.atleast_1d(np.asarray(abar_nominal, float))
+    if a_v is not None:
+        av = np.full(a.shape, float(a_v))
+        ar = np.divide(a**2, av, out=np.zeros(a.shape), where=av > 0)
+    else:
+        av, ar = split_couplings(a, a_r)
+    return av, ar * float(scale)
 
 
 def _window_a2(x, g, f_r_nominal):

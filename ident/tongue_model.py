@@ -28,7 +28,7 @@ from stability.states import INSIDE_STATES
 from stability.tongue import TongueBoundary
 
 from .tongue_data import _W_MAX, TongueData
-from .tongue_envelope import _window_a2, landau_shift, noise_kick, wander_variance
+from .tongue_envelope import _window_a2, landau_shift, noise_kick, true_lever, wander_variance
 
 __all__ = [
     "NOISE_GROWTH_PER_S",
@@ -157,9 +157,8 @@ class _Model:
             wbar_max=self.wbar_max,
         )
         lo, hi = e.wbar_low[0], e.wbar_high[0]
-        # the lever apart: a_v as given (or abar), a_r = abar^2 / a_v, both on the true axes
-        a_v = abar_t if d.a_v is None else np.full(abar_t.shape, float(d.a_v))
-        a_r = abar_t**2 / a_v
+        # the lever apart (`true_lever`): a_v as the experimenter set it, a_r the lever's
+        a_v, a_r = true_lever(self.rows, s, d.a_v, d.a_r)
         c = np.zeros((self.rows.size, 2))
         kick = np.zeros((self.rows.size, 2))
         for k, edge in enumerate((lo, hi)):

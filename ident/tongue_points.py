@@ -15,7 +15,7 @@ from stability import PAPER
 from stability.sampled_many import sampled_edges_many, spectral_radius_many
 
 from .tongue_data import TongueData, TongueFit
-from .tongue_envelope import _window_a2, noise_kick, wander_variance
+from .tongue_envelope import _window_a2, noise_kick, true_lever, wander_variance
 from .tongue_model import GROWTH_MODEL_REL, GROWTH_MODEL_SE, SATURATED_RAD, _Model
 
 __all__ = [
@@ -112,11 +112,10 @@ def predicted_wander(fit: TongueFit, wbar, abar, delay, gth, noise_rad, phi0_rad
     else:
         f = fit.f_r_nominal * (1 + u[0])
         b, s = fit.beta_nominal * math.exp(u[1]), math.exp(u[2])
-    at = a * math.sqrt(s)
-    # the lever apart as in the likelihood: a_v as given (or abar), a_r = abar^2 / a_v
-    a_v = at if fit.a_v is None else np.full(at.shape, float(fit.a_v))
+    # the lever apart as in the likelihood (`true_lever`)
+    a_v, a_r = true_lever(a, s, fit.a_v, fit.a_r)
     kick = noise_kick(
-        w * fit.f_r_nominal / f, a_v, at**2 / a_v, fit.beta_nominal, f, fit.dt_s, int(delay), b
+        w * fit.f_r_nominal / f, a_v, a_r, fit.beta_nominal, f, fit.dt_s, int(delay), b
     )
     g = np.nan_to_num(np.asarray(gth, float))
     t_x = np.where(g >= 0, PAPER.duration_s, PAPER.x_from_s)

@@ -255,6 +255,7 @@ def emulated_identification(emulated, base, folder, plan: AdaptivePlan, rig_file
         quantum_rad=backend_quantum("sim", sim, rig),
         noise_rad=sim.noise_rad or None,
         phi0_rad=plan.phi0_rad,
+        a_r=a_r,
         **({} if plan.bracket is None else {"bracket": plan.bracket}),
     )
     res = adaptive_campaign(spec, design_chooser(design), folder, rig=rig, force=True)

@@ -268,6 +268,7 @@ def _adaptive(args, dmax, evidence, prior):
             # the final fit on the records
             noise_rad=(sim.noise_rad or None) if sim is not None else None,
             phi0_rad=phi0,
+            a_r=a_r,
             **design_options,
         )
     except ValueError as exc:
