@@ -364,3 +364,21 @@ def test_identify_refuses_a_bad_delay_margin(capsys, tmp_path, args, message):
     code, so, se = cli(capsys, "identify", *args, *out)
     assert code == 2 and se.count("\n") == 1 and message in se, se
     assert not (tmp_path / "c").exists()  # refused before any run
+
+
+def test_the_design_fits_with_the_campaigns_lever(short_margin):
+    # the design hands its lever to its fits (ident.tongue_envelope.true_lever): at abar 0.4
+    # the lever a_r = 0.4 is the symmetric split a_v = a_r = abar the band's runs were made
+    # with, so the fit is the one without a lever, number for number, and reports a_r 0.4;
+    # the lever a_r = 1 (a_v = 0.16) moves the cubic shift and the wander, and the fit
+    runs, kw, free = short_margin
+
+    def fit(a_r):
+        d = TongueDesign(*NOMINAL, delay_margin=0.0, a_r=a_r, **kw)
+        return d.step(*runs[:5], remaining=5, X_rad=runs[5]).fit
+
+    same, other = fit(0.4), fit(1.0)
+    assert same.a_r == 0.4 and free.fit.a_r is None
+    assert same.f_r == pytest.approx(free.fit.f_r, rel=1e-9)  # a_v = 0.16 / 0.4 in floating point
+    assert same.beta == pytest.approx(free.fit.beta, rel=1e-9)
+    assert other.a_r == 1.0 and abs(other.f_r - free.fit.f_r) > 1e-4  # measured 1.6e-3 Hz
