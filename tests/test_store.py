@@ -196,7 +196,12 @@ def test_the_store_writer_hands_on_what_opening_its_store_met(tmp_path):
 
     spec = SweepSpec(np.linspace(0.9, 1.1, 3), np.array([0.2]), LoopParameters())
     w = StoreWriter(store_layout(spec), tmp_path / "missing.zarr", RESULTS)
-    w.put(0, 0, 3, [np.zeros(3), np.zeros(3, np.int8), np.zeros(3), np.zeros(3), np.zeros(3)])
+    # the put raises it when the thread has met it already, else the close
     with pytest.raises(FileNotFoundError):  # zarr's error for a missing group
-        w.close()
+        try:
+            w.put(
+                0, 0, 3, [np.zeros(3), np.zeros(3, np.int8), np.zeros(3), np.zeros(3), np.zeros(3)]
+            )
+        finally:
+            w.close()
     assert not (tmp_path / "missing.zarr").exists()
