@@ -159,7 +159,6 @@ def noise_kick(wbar, a_v, a_r, beta_v, f_r, dt, delay, beta_r) -> np.ndarray:
     h = 1e-7
     for i, p in enumerate(ps):
         M = loop_jacobian(p, ns)
-        b = np.empty(ns)
         xs = []
         for sgn in (1.0, -1.0):
             x = np.zeros(ns)

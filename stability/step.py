@@ -523,16 +523,25 @@ CHUNK_SIZE = W_ROWS * CHUNK
 
 
 @_jit_lanes_inline
+def _history_step(b, e, x_n, row1, row2, dt):
+    # f'' of eq. (2) for lane e of a chunk from the new sample x_n and the history in
+    # rows row1 (one sample back) and row2 (two back), then the history moved on by one
+    # sample: the measured angle of the virtual pendulum's drive, the drive of the real
+    k = CHUNK
+    x1 = b[row1 * k + e]
+    f = second_difference(x_n, x1, b[row2 * k + e], dt)
+    b[row2 * k + e] = x1
+    b[row1 * k + e] = x_n
+    return f
+
+
+@_jit_lanes_inline
 def _virtual_lane(b, e):
     # steps 1-4 of the loop (no delay) for lane e of a chunk: eq. (2), then eq. (1) one
     # dt on with f''_v held (the virtual pendulum has no quadratic or Coulomb term)
     k = CHUNK
     dt = b[(_B_PAR + PAR_DT) * k + e]
-    theta_n = b[W_THETA * k + e]
-    th1 = b[STATE_TH1 * k + e]
-    fv = second_difference(theta_n, th1, b[STATE_TH2 * k + e], dt)
-    b[STATE_TH2 * k + e] = th1
-    b[STATE_TH1 * k + e] = theta_n
+    fv = _history_step(b, e, b[W_THETA * k + e], STATE_TH1, STATE_TH2, dt)
     phi, phid = _rk5(
         b[STATE_PHI * k + e],
         b[STATE_PHID * k + e],
@@ -556,11 +565,7 @@ def _real_lane(b, e, cq, cc):
     # 0.0 in a linear chunk)
     k = CHUNK
     dt = b[(_B_PAR + PAR_DT) * k + e]
-    drive = b[W_DRIVE * k + e]
-    dr1 = b[STATE_DR1 * k + e]
-    fr = second_difference(drive, dr1, b[STATE_DR2 * k + e], dt)
-    b[STATE_DR2 * k + e] = dr1
-    b[STATE_DR1 * k + e] = drive
+    fr = _history_step(b, e, b[W_DRIVE * k + e], STATE_DR1, STATE_DR2, dt)
     th = b[STATE_TH * k + e]
     velocity = b[(_B_PAR + PAR_VELOCITY) * k + e]
     thd = (th - b[STATE_THP * k + e]) / dt if velocity != 0.0 else b[STATE_THD * k + e]
