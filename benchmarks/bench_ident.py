@@ -146,6 +146,7 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
     from pathlib import Path
 
     from ident import TongueDesign, fit_tongue
+    from reports.identification_campaign import campaign_fit
     from rig import AdaptiveChoice, AdaptiveSpec, adaptive_campaign
     from stability import LoopParameters
 
@@ -200,13 +201,9 @@ def tongue(budget=45, rel_target=0.002, seed=1, grid_truths=1, explore="bisect")
             LoopParameters(), "sim", budget, 45.0, 0.03, A_R, _sim(truth, 1000 * seed + 97 * n)
         )
         res = adaptive_campaign(spec, chooser, tmp / f"a{n}")
-        # the final fit as `identify --adaptive` makes it: every delay, from the design's last fit
-        last = design.last_fit
-        fit = fit_tongue(
-            _tongue_data(res.runs),
-            evidence="growth",
-            start=None if last is None else last.u_by_delay,
-        )
+        # the final fit as `identify --adaptive` makes it (`campaign_fit`: every delay, from
+        # its own grid since the runs' noise is known)
+        fit = campaign_fit(_tongue_data(res.runs), design.last_fit, 2, "growth")
         ef = (fit.f_r / truth[0] - 1) * 100
         zf = (fit.f_r - truth[0]) / fit.f_r_sigma
         # with friction beyond linear, the truth of beta is the equivalent linear damping at

@@ -17,7 +17,8 @@ largest) and how often the delay is right.
 ``--residuals``: at each design point, over the seeds whose run entered by
 its growth rate, the measured rate g against the model's prediction at the
 truth (ln(rho(M)) / dt plus the cubic terms' shift,
-`ident.tongue_envelope.landau_shift`): the mean of g - prediction, the
+`ident.tongue_envelope.landau_shift`, times the noise's compression,
+`~.noise_compression`): the mean of g - prediction, the
 standard deviation of g, the RMS of the classifier's SE and of the wander's
 standard deviation (`ident.tongue_envelope.wander_variance`), and the RMS of
 (g - prediction) / sqrt(se^2 + v_wander) (1 when both are right).
@@ -105,7 +106,13 @@ def residuals(n: int) -> None:
             )
             for k in np.nonzero(m.gauss[mm])[0]:
                 rows.setdefault(round(float(w[k]), 4), []).append(
-                    (m.g[mm][k], m.se[mm][k], gth[k] + m.landau[k], m.wander[k], gth[k])
+                    (
+                        m.g[mm][k],
+                        m.se[mm][k],
+                        (gth[k] + m.landau[k]) * m.kappa[k],
+                        m.wander[k],
+                        gth[k],
+                    )
                 )
         for w in sorted(rows):
             g, se, pred, wv, lin = np.array(rows[w]).T

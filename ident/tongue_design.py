@@ -446,7 +446,8 @@ class TongueDesign:
         inside, settled = self._sides(data)
 
         cw, ca = (e_w[:, None] + off[None, :]).ravel(), np.repeat(e_a, off.size)
-        new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap)
+        mid = {float(a): float(self.seed[3 * j + 1][0]) for j, a in enumerate(self.rows)}
+        new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap, centre=mid)
         if not new.any():  # every outcome told by the runs: only no repeat
             new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, self.gap, False)
         if self.spread and new.any():

@@ -11,7 +11,11 @@ between them, both taken from the step code:
   measures less than sigma;
 * the measurement noise: it kicks the critical mode every step
   (`noise_kick`), and ln A walks at random about its trend; the slope of a
-  random walk scatters far more than its residuals say (`wander_variance`).
+  random walk scatters far more than its residuals say (`wander_variance`);
+* and it lifts every block's amplitude (the half peak-to-peak of a noisy
+  swing is the swing's plus the noise's excess), so that a run measures its
+  rate compressed towards zero, the more the smaller it is
+  (`noise_compression`).
 
 Reference: Yu. A. Kuznetsov, Elements of Applied Bifurcation Theory, 3rd
 ed., Springer 2004, eq. (4.22) (the Neimark-Sacker normal form);
@@ -35,7 +39,24 @@ from stability.step import (
 
 from .tongue_data import GROWTH_FIT_BLOCKS
 
-__all__ = ["landau_shift", "noise_kick", "true_lever", "wander_variance"]
+__all__ = [
+    "NOISE_EXCESS",
+    "landau_shift",
+    "noise_compression",
+    "noise_kick",
+    "true_lever",
+    "wander_variance",
+]
+
+#: the noise's excess in the envelope over the paper's X, in standard deviations of the
+#: measurement noise (`noise_compression`): the least-squares c of g = (1 - c sigma / X) g_model,
+#: g_model = ln(rho) / dt + `landau_shift`, weighted by 1 / (se^2 + `wander_variance` + (2e-3
+#: 1/s)^2), over 268 decaying sim runs (X above 6 sigma, measured rate below 0): 2.53 +- 0.31;
+#: at noise 1, 2 and 4 mrad alone 2.44, 2.39 and 2.79 (4096 counts; f_r 1.55 Hz, beta 0.35 1/s,
+#: the lever a_r = 1, abar 0.25 and 0.4, 0.003-0.03 outside either edge, six seeds). Runs of
+#: another truth (f_r 1.60 Hz, beta 0.60 1/s, latency 1) gave 2.49 +- 0.48 at 2 mrad and 2.78
+#: +- 0.50 at 3 mrad
+NOISE_EXCESS = 2.5
 
 
 def true_lever(abar_nominal, scale=1.0, a_v=None, a_r=None):
@@ -122,6 +143,51 @@ def landau_shift(c, x, g, f_r_nominal):
         [Hz] (the classifier's block length).
     """
     return np.asarray(c, float) * _window_a2(x, g, f_r_nominal)
+
+
+def noise_compression(x, noise_rad) -> np.ndarray:
+    """The factor by which the measurement noise compresses a decaying run's measured rate.
+
+    The classifier's envelope is the half peak-to-peak amplitude of the
+    measured angle in blocks of about a second; with noise of standard
+    deviation sigma each block's amplitude is the swing's a plus the noise's
+    excess delta (its largest samples near the swing's peaks), so that the
+    fitted slope is
+
+        d ln(a + delta) / dt = g a / (a + delta) = g (1 - delta / A),
+
+    A = a + delta the measured amplitude. Taking delta / A = c sigma / X,
+    X the run's max |theta| after 25 s (the paper's measure, the one
+    amplitude every record keeps) and c = `NOISE_EXCESS` measured:
+
+        kappa = max(0, 1 - c sigma / X).
+
+    Without noise it is 1: noise-free decays of X 0.012-0.05 rad measure
+    0.95-1.04 of the model's rate (sim backend, 4096 counts), those with
+    noise 2 mrad 0.66 at X 0.012-0.02 rad and 0.81 at 0.02-0.03 rad. The
+    likelihood applies it to decaying runs (measured rate below 0), whose X
+    is their amplitude at the window's start, above the envelope the rate
+    is fitted on; a growing run's X is at the end, and c was not measured
+    there (it is taken as 1).
+
+    Parameters
+    ----------
+    x : array_like
+        The runs' X [rad].
+    noise_rad : float or None
+        The measurement noise's standard deviation [rad] (None or 0: none).
+
+    Returns
+    -------
+    ndarray
+        kappa (1 where X is not finite or positive).
+    """
+    x = np.asarray(x, float)
+    if not noise_rad:
+        return np.ones(x.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = 1.0 - NOISE_EXCESS * float(noise_rad) / x
+    return np.where(np.isfinite(x) & (x > 0), np.clip(k, 0.0, 1.0), 1.0)
 
 
 def noise_kick(wbar, a_v, a_r, beta_v, f_r, dt, delay, beta_r) -> np.ndarray:

@@ -28,7 +28,14 @@ from stability.states import INSIDE_STATES
 from stability.tongue import TongueBoundary
 
 from .tongue_data import _W_MAX, TongueData
-from .tongue_envelope import _window_a2, landau_shift, noise_kick, true_lever, wander_variance
+from .tongue_envelope import (
+    _window_a2,
+    landau_shift,
+    noise_compression,
+    noise_kick,
+    true_lever,
+    wander_variance,
+)
 
 __all__ = [
     "NOISE_GROWTH_PER_S",
@@ -91,6 +98,11 @@ class _Model:
         # and the variance of each growth run's rate from the noise-driven wander of its
         # envelope [1/s^2] (`wander_variance`; 0 until set, and without a noise level)
         self.wander = np.zeros(self.landau.size)
+        # and the noise's compression of each decaying growth run's measured rate
+        # (`noise_compression`; 1 without a noise level, for growing runs and censored ones)
+        mg = self.gauss | self.cens
+        dec = self.gauss[mg] & (np.nan_to_num(g[mg]) < 0)
+        self.kappa = np.where(dec, noise_compression(x[mg], data.noise_rad), 1.0)
         self.landau_u = None
 
     def _reference(self):
@@ -215,10 +227,13 @@ class _Model:
     def _nll_growth(self, U, ok) -> np.ndarray:
         """-ln L of the runs that enter by their growth rate, at each row of U (inf where not ok).
 
-        g_i ~ (1 - eps) N(gth_i, se_i^2 + s0^2 + (c gth_i)^2) + eps U(-G/2, G/2), gth_i =
-        ln(rho_i) / dt, rho_i of the loop Jacobian at the run's true point
-        (`stability.spectral_radius_many`), s0 = `GROWTH_MODEL_SE` and c =
-        `GROWTH_MODEL_REL` for what linear theory leaves out, G = 1 1/s. A run of the
+        g_i ~ (1 - eps) N(kappa_i (gth_i + l_i), se_i^2 + w_i + s0^2 + (c gth_i)^2) + eps
+        U(-G/2, G/2), gth_i = ln(rho_i) / dt, rho_i of the loop Jacobian at the run's true
+        point (`stability.spectral_radius_many`), l_i the cubic terms' shift
+        (`ident.tongue_envelope.landau_shift`), w_i the noise's wander
+        (`~.wander_variance`), kappa_i its compression of a decaying run
+        (`~.noise_compression`), s0 = `GROWTH_MODEL_SE` and c = `GROWTH_MODEL_REL` for
+        what linear theory leaves out, G = 1 1/s. A run of the
         quantisation zone (censored) contributes (1 - eps) Phi((g_c - gth_i) / s_i) + eps,
         g_c = `QUANTISED_GROWTH_PER_S`, s_i^2 = s0^2 + (c gth_i)^2: the probability that the
         rest state's rate is below what would have grown the run out of the zone; one of
@@ -242,8 +257,9 @@ class _Model:
         gth = np.log(rho) / d.dt_s
         model = GROWTH_MODEL_SE**2 + (GROWTH_MODEL_REL * gth) ** 2
         # what the envelope measures: the rest state's rate slowed by the cubic terms at
-        # the run's amplitude (`landau_shift`; 0 where not set)
-        gth = gth + self.landau[None, :]
+        # the run's amplitude (`landau_shift`; 0 where not set), compressed by the noise's
+        # lift of the envelope (`noise_compression`)
+        gth = (gth + self.landau[None, :]) * self.kappa[None, :]
         g = self.g[m]
         gm = self.gauss[m]
         var = np.where(gm, np.nan_to_num(self.se[m]) ** 2 + self.wander, 0.0) + model

@@ -78,8 +78,17 @@ class RowEdges:
         return [abs(b[1] - b[0]) for b in (self.low, self.high) if b is not None]
 
 
-def row_edges(wbar, abar, inside, settled, rows) -> list:
+def row_edges(wbar, abar, inside, settled, rows, centre=None) -> list:
     """The brackets of each row's edges from settled runs (module docstring).
+
+    The tongue is one interval on a row: its edges are found from its core,
+    the settled run inside nearest the row's centre, outwards. The high
+    edge's bracket is the first settled run outside above the core and the
+    last run inside below that one; the low edge's likewise. Runs inside
+    beyond a settled run outside belong to no edge of the interval: another
+    instability of the loop (with a latency of 2 samples a second band
+    opens above wbar 2.2 at abar 0.4, f_r 1.59 Hz, beta 0.3 1/s, whose runs
+    grow) or a label the noise has made.
 
     Parameters
     ----------
@@ -89,6 +98,9 @@ def row_edges(wbar, abar, inside, settled, rows) -> list:
         Each run's side and whether it is certain.
     rows : array_like, shape (m,)
         The rows' nominal couplings.
+    centre : array_like, shape (m,), optional
+        Each row's centre [nominal wbar] (the design's middle seed run).
+        Default (or NaN): the median of the row's settled runs inside.
 
     Returns
     -------
@@ -98,8 +110,10 @@ def row_edges(wbar, abar, inside, settled, rows) -> list:
     a = np.asarray(abar, float)
     ins = np.asarray(inside, bool)
     ok = np.asarray(settled, bool)
+    rows = np.atleast_1d(np.asarray(rows, float))
+    mid = None if centre is None else np.broadcast_to(np.asarray(centre, float), rows.shape)
     out = []
-    for r in np.atleast_1d(np.asarray(rows, float)):
+    for j, r in enumerate(rows):
         on = np.isclose(a, r, rtol=0, atol=1e-9)
         wr = w[on]
         w_min = float(wr.min()) if wr.size else math.nan
@@ -109,10 +123,17 @@ def row_edges(wbar, abar, inside, settled, rows) -> list:
         if wi.size == 0:
             out.append(RowEdges(float(r), None, None, w_min, w_max, False))
             continue
-        below = wo[wo < wi.min()]
-        above = wo[wo > wi.max()]
-        low = (float(below.max()), float(wi.min())) if below.size else None
-        high = (float(above.min()), float(wi.max())) if above.size else None
+        c = float(mid[j]) if mid is not None and np.isfinite(mid[j]) else float(np.median(wi))
+        core = wi[np.argmin(np.abs(wi - c))]
+        below = wo[wo < core]
+        above = wo[wo > core]
+        low = high = None
+        if below.size:
+            o = below.max()
+            low = (float(o), float(wi[wi > o].min()))
+        if above.size:
+            o = above.min()
+            high = (float(o), float(wi[wi < o].max()))
         out.append(RowEdges(float(r), low, high, w_min, w_max, True))
     return out
 
@@ -162,12 +183,15 @@ def widen_point(
     return min(edge + step, w_hi)
 
 
-def known_points(cw, ca, wbar, abar, inside, settled, gap=0.002, intervals=True) -> np.ndarray:
+def known_points(
+    cw, ca, wbar, abar, inside, settled, gap=0.002, intervals=True, centre=None
+) -> np.ndarray:
     """Mask of the candidates whose outcome the runs already tell.
 
     A candidate is known when a run of its row lies within ``gap`` of it in
-    wbar (a repeat), or when it lies between the row's lowest and highest
-    settled runs inside (inside: the tongue is one interval on a row, and
+    wbar (a repeat), or when it lies between the inside runs of the row's
+    brackets (`row_edges`; the outermost settled run inside where an edge
+    is not bracketed) (inside: the tongue is one interval on a row, and
     deeper inside a run saturates and tells only its label), or beyond the
     row's outermost settled run outside of a bracket (outside, further from
     the edge than a run already outside).
@@ -182,6 +206,8 @@ def known_points(cw, ca, wbar, abar, inside, settled, gap=0.002, intervals=True)
         The least distance in wbar from a run for a candidate to count as new.
     intervals : bool
         Apply the interval rules too (False: repeats only).
+    centre : dict, optional
+        The rows' centres (`row_edges`), nominal wbar by abar.
 
     Returns
     -------
@@ -198,7 +224,15 @@ def known_points(cw, ca, wbar, abar, inside, settled, gap=0.002, intervals=True)
     known |= np.any(same & (np.abs(cw[:, None] - w[None, :]) < gap), axis=1)
     if not intervals:
         return known
-    for e in row_edges(w, a, inside, settled, np.unique(ca)):
+    rows = np.unique(ca)
+    mids = None
+    if centre:
+        keys = np.array(sorted(centre), float)
+        vals = np.array([centre[k] for k in sorted(centre)], float)
+        k = np.argmin(np.abs(rows[:, None] - keys[None, :]), axis=1)
+        near = np.isclose(keys[k], rows, rtol=0, atol=1e-9)
+        mids = np.where(near, vals[k], np.nan)
+    for e in row_edges(w, a, inside, settled, rows, mids):
         on = np.isclose(ca, e.abar, rtol=0, atol=1e-9)
         if not e.has_inside:
             continue
@@ -265,7 +299,8 @@ def design_brackets(data: TongueData, rows, seed, inside, settled, widen_step=0.
         The first row's run further out, when one is needed and allowed.
     """
     out, unb, widen = [], [], None
-    for j, r in enumerate(row_edges(data.wbar, data.abar, inside, settled, rows)):
+    centre = [seed[3 * j + 1][0] for j in range(len(rows))]
+    for j, r in enumerate(row_edges(data.wbar, data.abar, inside, settled, rows, centre)):
         wr = np.sort(data.wbar[np.isclose(data.abar, r.abar, rtol=0, atol=1e-9)])
         if not r.has_inside:
             unb += [(r.abar, "low"), (r.abar, "high")]

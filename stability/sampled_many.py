@@ -254,36 +254,94 @@ class SampledEdges:
     n_fallback: int
 
 
-def _bracket_bisect(ps, om2, centre, direction, limit, step=0.01, iters=40):
-    """Scalar-free fallback: walk from ``centre`` (rho > 1) outward to rho <= 1, then bisect.
+def _walk(ps, om2, centre, direction, limit, step, chunk):
+    """(inner, outer) of each lane's walk from ``centre`` by ``step`` to its first stable point.
+
+    The walk visits centre + k step direction, k = 1, 2, ... (the first point
+    beyond ``limit`` moved onto it) and stops at the first point of rho <= 1:
+    outer is that point (NaN when there is none up to the limit), inner the
+    point before it. ``chunk`` points of every lane still walking are
+    evaluated in one batch of eigenvalues.
+    """
+    n = centre.size
+    lim = np.broadcast_to(np.asarray(limit, float), (n,))
+    inner = centre.astype(float).copy()
+    outer = np.full(n, np.nan)
+    done = np.zeros(n, dtype=int)  # steps walked
+    active = np.ones(n, dtype=bool)
+    ks = np.arange(1, chunk + 1)
+    while active.any():
+        idx = np.nonzero(active)[0]
+        w = centre[idx, None] + direction * step * (done[idx, None] + ks[None, :])
+        beyond = (w - lim[idx, None]) * direction > 0
+        # the first point beyond the limit is the limit; the points after it are not walked
+        first_beyond = np.where(beyond.any(axis=1), np.argmax(beyond, axis=1), chunk)
+        w = np.where(beyond, lim[idx, None], w)
+        walked = ks[None, :] - 1 <= first_beyond[:, None]
+        r = _rho_at(np.repeat(ps[idx], chunk, axis=0), np.repeat(om2[idx], chunk), w.ravel())
+        stable = (r.reshape(idx.size, chunk) <= 1.0) & walked
+        hit = stable.any(axis=1)
+        k = np.argmax(stable, axis=1)
+        rows = np.arange(idx.size)
+        outer[idx[hit]] = w[rows[hit], k[hit]]
+        prev = np.where(k > 0, w[rows, np.maximum(k - 1, 0)], inner[idx])
+        last = w[rows, np.minimum(first_beyond, chunk - 1)]
+        inner[idx] = np.where(hit, prev, last)
+        active[idx[hit | (first_beyond < chunk)]] = False
+        done[idx] += chunk
+    return inner, outer
+
+
+def _bracket_bisect(ps, om2, centre, direction, limit, step=0.01, iters=22, chunk=16, coarse=5):
+    """Fallback: walk from ``centre`` (rho > 1) outward to rho <= 1, then bisect.
+
+    A walk by ``coarse`` steps (`_walk`) to the first stable point, then one by
+    ``step`` from the point before it to the first stable point there; the
+    bracket (last unstable, first stable) is narrowed twice by ``chunk``
+    interior points in one batch each (to step / (chunk + 1)^2) and bisected
+    ``iters`` times (to about 1e-11 in wbar). A stable gap between two
+    unstable bands narrower than ``coarse`` steps (0.05 in wbar) can be
+    walked over. Each batch of eigenvalues costs about a quarter of a
+    millisecond beyond its matrices; walking by single steps and bisecting
+    one point a batch spent 10-13 s of an early design fit's 13-16 s
+    (benchmarks/bench_ident.py, the fifth truth: most lanes walked 2.25 in
+    wbar to the end of the range).
 
     Returns NaN where rho stays > 1 up to ``limit``.
     """
-    inner = centre.copy()
-    outer = np.full(centre.size, np.nan)
-    active = np.ones(centre.size, dtype=bool)
-    w = centre.copy()
-    while active.any():
-        w[active] = w[active] + direction * step
-        past = active & ((w - limit) * direction > 0)
-        w[past] = limit
-        idx = np.nonzero(active)[0]
-        r = _rho_at(ps[idx], om2[idx], w[idx])
-        stable = r <= 1.0
-        outer[idx[stable]] = w[idx[stable]]
-        inner[idx[~stable]] = w[idx[~stable]]
-        active[idx[stable]] = False
-        active[past] = False
+    n = centre.size
+    ks = np.arange(1, chunk + 1)
+    inner, outer = _walk(ps, om2, centre, direction, limit, coarse * step, chunk)
+    found = np.isfinite(outer)
+    if found.any():
+        idx = np.nonzero(found)[0]
+        lim = outer[idx]
+        i2, o2 = _walk(ps[idx], om2[idx], inner[idx], direction, lim, step, coarse)
+        # the fine walk ends at the coarse stable point at the latest
+        inner[idx] = i2
+        outer[idx] = np.where(np.isfinite(o2), o2, lim)
     found = np.isfinite(outer)
     lo, hi = inner[found], outer[found]
     idx = np.nonzero(found)[0]
-    for _ in range(iters):
-        midp = 0.5 * (lo + hi)
-        r = _rho_at(ps[idx], om2[idx], midp)
-        up = r > 1.0
-        lo = np.where(up, midp, lo)
-        hi = np.where(up, hi, midp)
-    res = np.full(centre.size, np.nan)
+    if idx.size:
+        fr = ks / (chunk + 1.0)
+        for _ in range(2):
+            pts = lo[:, None] + (hi - lo)[:, None] * fr[None, :]
+            r = _rho_at(np.repeat(ps[idx], chunk, axis=0), np.repeat(om2[idx], chunk), pts.ravel())
+            st = r.reshape(idx.size, chunk) <= 1.0
+            # the first stable interior point, else the old outer end
+            k = np.where(st.any(axis=1), np.argmax(st, axis=1), chunk)
+            rows = np.arange(idx.size)
+            new_hi = np.where(k < chunk, pts[rows, np.minimum(k, chunk - 1)], hi)
+            lo = np.where(k > 0, pts[rows, np.maximum(k - 1, 0)], lo)
+            hi = new_hi
+        for _ in range(iters):
+            midp = 0.5 * (lo + hi)
+            r = _rho_at(ps[idx], om2[idx], midp)
+            up = r > 1.0
+            lo = np.where(up, midp, lo)
+            hi = np.where(up, hi, midp)
+    res = np.full(n, np.nan)
     res[idx] = 0.5 * (lo + hi)
     return res
 
@@ -330,8 +388,11 @@ def _reduced(m: np.ndarray) -> np.ndarray:
     m = m.copy()
     zero = ~np.any(m, axis=(0, 1))  # columns zero in every matrix
     keep = [j for j in range(m.shape[1]) if not zero[j]]
-    # rows equal in every matrix, compared once for all pairs
-    same = np.all(m[:, :, None, :] == m[:, None, :, :], axis=(0, 3))
+    # rows equal in every matrix: the pairs equal in the first, checked in all
+    same = np.all(m[0][:, None, :] == m[0][None, :, :], axis=2)
+    for r_, s_ in zip(*np.nonzero(same), strict=True):
+        if r_ != s_ and same[r_, s_]:
+            same[r_, s_] = same[s_, r_] = np.array_equal(m[:, r_], m[:, s_])
     for r in list(keep):
         for s_ in keep:
             if s_ != r and same[r, s_]:

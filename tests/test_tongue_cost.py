@@ -31,6 +31,30 @@ def test_edges_without_a_reference_equal_the_scalar_search_where_the_old_start_l
             np.testing.assert_allclose(got[ok], want[ok], atol=1e-8)
 
 
+def test_the_fallback_alone_finds_every_edge_of_the_scalar_search(monkeypatch):
+    # Newton made to fail in every lane: each edge is then walked to and bisected in
+    # batches (`_bracket_bisect`); against the scalar bracketing search set by set,
+    # including the fifth bench truth's (beta 0.3, latency 2), whose second unstable band
+    # above wbar 2.24 at abar 0.4 the walk must not reach past the tongue's own edge
+    import stability.sampled_many as sm
+
+    def fail(ps, om2, w, th, tol, maxit, ok):
+        ok[:] = False
+
+    monkeypatch.setattr(sm, "_newton_edges", fail)
+    a = np.array([0.15, 0.25, 0.4, 0.5])
+    for bv, f, br, d in ((0.45, 1.59, 0.30, 2), (0.32, 1.498, 0.88, 2), (0.45, 1.6, 0.6, 1)):
+        e = sampled_edges_many(a, bv, f, 0.035, delay_steps=d, beta_r=br)
+        ref = sampled_boundaries(a, bv, f, 0.035, delay_steps=d, beta_r=br)
+        n = 0
+        for got, want in ((e.wbar_low[0], ref.wbar_low), (e.wbar_high[0], ref.wbar_high)):
+            assert np.array_equal(np.isfinite(got), np.isfinite(want)), (bv, f, br, d, got, want)
+            ok = np.isfinite(want)
+            np.testing.assert_allclose(got[ok], want[ok], atol=1e-9)
+            n += ok.sum()
+        assert e.n_fallback >= n  # every edge found came from the fallback
+
+
 def test_grid_posterior_finds_the_set_whose_edges_made_the_sides():
     # noise-free sides made by the exact sampled edges of one grid set (f_r 1.6 Hz, beta
     # 0.45 1/s, delay 0): the posterior's mode is that set, and the run it asks for next is

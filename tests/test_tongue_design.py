@@ -41,6 +41,29 @@ def test_known_points_follow_from_one_interval_a_row():
     assert row_edges(w, a, ins, ok2, [0.25])[0].high is None
 
 
+def test_runs_inside_beyond_an_edge_bracket_nothing():
+    # a campaign of benchmarks/bench_ident.py (f_r 1.59 Hz, beta 0.3 1/s, latency 2, seed 3)
+    # on abar 0.4: the tongue's high edge lies at nominal wbar 1.92, where runs decay (outside)
+    # at 1.944-1.949; the runs at 2.51 (mixed, X 1.2 rad) and 3.0 (runaway) are in the second
+    # band the latency opens above true wbar 2.24. They belonged to no edge, and the edge
+    # had counted as unbracketed for 107 runs, until the budget was spent
+    w = np.array([0.61, 0.68, 1.13, 1.76, 1.91, 1.944, 1.949, 2.51, 3.0])
+    a = np.full(w.size, 0.4)
+    ins = np.array([False, True, True, True, True, False, False, True, True])
+    ok = np.ones(w.size, bool)
+    for centre in (None, [1.13]):
+        (e,) = row_edges(w, a, ins, ok, [0.4], centre)
+        assert e.low == (0.61, 0.68) and e.high == (1.944, 1.91)
+    # the runs between the bracket's inside runs are known inside, those beyond its outside
+    # run known outside (the second band included: it is no edge of the interval)
+    cw = np.array([1.5, 1.93, 2.2, 2.7])
+    got = known_points(cw, np.full(4, 0.4), w, a, ins, ok, gap=0.002, centre={0.4: 1.13})
+    assert got.tolist() == [True, False, True, True]
+    # a centre on a second interval's side finds that interval's edges
+    (e,) = row_edges(w, a, ins, ok, [0.4], [2.8])
+    assert e.low == (1.949, 2.51) and e.high is None
+
+
 def test_widening_steps_grow_geometrically_within_the_range():
     w = np.array([0.7, 1.0, 1.4])
     ins = np.array([False, True, True])
