@@ -184,18 +184,14 @@ def fit_tongue(
         free = [True, True, bool(fit_a_r_scale), True, bool(fit_label_offset)]
         u0 = None
         if d in starts:
-            given = [starts[d]] + [v for k, v in starts.items() if k != d]
-            U0 = np.array([np.array(v, float).ravel() for v in given if np.size(v) == 5])
             if not (np.shape(starts[d]) == (5,) and np.all(np.isfinite(starts[d]))):
                 raise ValueError(f"start: expected a finite vector of 5 for delay {d}")
+            others = [np.ravel(v) for k, v in starts.items() if k != d and np.size(v) == 5]
+            U0 = np.array([np.asarray(starts[d], float), *others], float)
             U0 = U0[np.all(np.isfinite(U0), axis=1)]
-            U0[:, 2] = U0[:, 2] if fit_a_r_scale else 0.0
-            U0[:, 4] = U0[:, 4] if fit_label_offset else 0.0
-            # the delay's own warm start, or another delay's optimum where that is more
-            # likely at this delay: a warm start can sit in a poorer basin (a wide edge)
-            # that the runs since have not left (a campaign of the fifth truth of
-            # benchmarks/bench_ident.py: ln L -192 at the true delay against 244 from
-            # the grid, and the wrong delay chosen by 52)
+            U0[:, 2], U0[:, 4] = U0[:, 2] * fit_a_r_scale, U0[:, 4] * fit_label_offset
+            # the delay's own warm start or another delay's optimum, the more likely here: a
+            # warm start can sit in a poorer basin (docs/identification.md, Estimator)
             nll0 = model.nll(U0)
             u0 = U0[int(np.argmin(np.where(np.isfinite(nll0), nll0, np.inf)))].copy()
             free[3] = bool(u0[3] > -49.0)  # a width on its floor stays there
