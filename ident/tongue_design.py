@@ -195,6 +195,9 @@ class TongueDesign:
             self.f_r_range,
             self.margin,
         )
+        # each row's centre for its brackets (`ident.tongue_rows.row_edges`): its middle seed
+        mids = self.seed[1::3]
+        self._centre = {round(float(a), 9): p[0] for a, p in zip(self.rows, mids, strict=True)}
         self.explore = explore
         self.settled_fr = float(settled_fr)
         self.settled_delay = float(settled_delay)
@@ -446,8 +449,9 @@ class TongueDesign:
         inside, settled = self._sides(data)
 
         cw, ca = (e_w[:, None] + off[None, :]).ravel(), np.repeat(e_a, off.size)
-        mid = {float(a): float(self.seed[3 * j + 1][0]) for j, a in enumerate(self.rows)}
-        new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap, centre=mid)
+        new = ~known_points(
+            cw, ca, data.wbar, data.abar, inside, settled, gap=self.gap, centre=self._centre
+        )
         if not new.any():  # every outcome told by the runs: only no repeat
             new = ~known_points(cw, ca, data.wbar, data.abar, inside, settled, self.gap, False)
         if self.spread and new.any():

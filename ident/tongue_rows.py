@@ -207,7 +207,8 @@ def known_points(
     intervals : bool
         Apply the interval rules too (False: repeats only).
     centre : dict, optional
-        The rows' centres (`row_edges`), nominal wbar by abar.
+        The rows' centres (`row_edges`): nominal wbar by the row's abar rounded
+        to 9 decimals.
 
     Returns
     -------
@@ -225,13 +226,7 @@ def known_points(
     if not intervals:
         return known
     rows = np.unique(ca)
-    mids = None
-    if centre:
-        keys = np.array(sorted(centre), float)
-        vals = np.array([centre[k] for k in sorted(centre)], float)
-        k = np.argmin(np.abs(rows[:, None] - keys[None, :]), axis=1)
-        near = np.isclose(keys[k], rows, rtol=0, atol=1e-9)
-        mids = np.where(near, vals[k], np.nan)
+    mids = [(centre or {}).get(round(float(r), 9), math.nan) for r in rows]
     for e in row_edges(w, a, inside, settled, rows, mids):
         on = np.isclose(ca, e.abar, rtol=0, atol=1e-9)
         if not e.has_inside:

@@ -64,6 +64,26 @@ def random_parameter_sets(n, seed=7):
     ]
 
 
+def sim_finals(wbar, abar, a_r, seeds, **sim):
+    """Final states of 45 s sim runs from phi0 = 0.03 rad, one per (wbar, abar) and seed.
+
+    ``sim`` are `rig.SimOptions` fields (the truth and the realism); returns
+    the lists (state, growth_per_s, growth_se_per_s, X_rad).
+    """
+    from rig import RunSpec, SimOptions, run_experiment
+    from stability import LoopParameters
+
+    cols = ([], [], [], [])
+    for w, a, seed in zip(wbar, abar, seeds, strict=True):
+        spec = RunSpec(
+            LoopParameters.from_abar(w, a, a_r=a_r), 45.0, 0.03, sim=SimOptions(seed=seed, **sim)
+        )
+        f = run_experiment(spec, None).result.final
+        for c, v in zip(cols, (f.state, f.growth_per_s, f.growth_se_per_s, f.X_rad), strict=True):
+            c.append(v)
+    return cols
+
+
 def steps(duration_s, dt_s=0.035):
     """Loop steps of a run: round(duration / dt) (CLI.md; dt defaults to the paper's 35 ms)."""
     return round(duration_s / dt_s)

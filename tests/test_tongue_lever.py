@@ -12,11 +12,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import sim_finals
 
 from ident import TongueData
 from ident.tongue_envelope import true_lever
 from ident.tongue_model import _Model
-from stability import LoopParameters, sampled_boundaries
+from stability import sampled_boundaries
 from stability.model import split_couplings
 from stability.sampled_many import spectral_radius_many
 
@@ -48,18 +49,12 @@ def test_near_edge_rates_are_predicted_with_the_campaigns_own_split(a_r):
     # the other split the residuals are larger: by more than 10 SE in a run of the lever
     # a_r = 1 (a_v = abar^2 = 0.0625, against 0.25 assumed), and more than three times the
     # right split's in the symmetric campaign (whose runs' shift is small at 0.03 rad)
-    from rig import RunSpec, SimOptions, run_experiment
-
     abar = 0.25
     e = sampled_boundaries([abar], B_NOM, F_TRUE, DT, beta_r=B_TRUE)
     W = e.wbar_low[0] * F_TRUE / F_NOM + np.array([-0.004, -0.002, 0.0])
-    cols = [[] for _ in range(4)]
-    for k, w in enumerate(W):
-        sim = SimOptions(true_f_r_hz=F_TRUE, true_beta_per_s=B_TRUE, seed=k)
-        spec = RunSpec(LoopParameters.from_abar(w, abar, a_r=a_r), 45.0, 0.03, sim=sim)
-        f = run_experiment(spec, None).result.final
-        for c, v in zip(cols, (f.state, f.growth_per_s, f.growth_se_per_s, f.X_rad), strict=True):
-            c.append(v)
+    cols = sim_finals(
+        W, [abar] * W.size, a_r, range(W.size), true_f_r_hz=F_TRUE, true_beta_per_s=B_TRUE
+    )
     other = None if a_r is not None else 1.0
     resid = {}
     for split in (a_r, other):

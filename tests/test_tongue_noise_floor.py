@@ -12,11 +12,12 @@ beta 0.60 1/s, one sample of latency) at 3 mrad, a level the fit did not see.
 import math
 
 import numpy as np
+from conftest import sim_finals
 
 from ident import TongueData
 from ident.tongue_envelope import NOISE_EXCESS, noise_compression
 from ident.tongue_model import GROWTH_MODEL_SE, _Model
-from stability import LoopParameters, sampled_boundaries
+from stability import sampled_boundaries
 from stability.sampled_many import spectral_radius_many
 
 F_NOM, B_NOM, DT = 1.57, 0.45, 0.035
@@ -39,8 +40,6 @@ def test_decaying_runs_measure_the_compressed_rate():
     # enter by their rate (X above 6 sigma) scatter about kappa (ln(rho)/dt + Landau shift)
     # (kappa 1 for those measured growing), not about the uncompressed rate, which they
     # exceed on average (measured: mean z 0.82 uncompressed, 0.29 compressed, of 43 runs)
-    from rig import RunSpec, SimOptions, run_experiment
-
     W, A = [], []
     for abar in (0.25, 0.4):
         e = sampled_boundaries([abar], B_NOM, F_TRUE, DT, beta_r=B_TRUE, delay_steps=DELAY)
@@ -48,20 +47,17 @@ def test_decaying_runs_measure_the_compressed_rate():
         for w in np.r_[e.wbar_low[0] - off, e.wbar_high[0] + off] * F_TRUE / F_NOM:
             W += [w] * 3
             A += [abar] * 3
-    cols = [[] for _ in range(4)]
-    for k, (w, a) in enumerate(zip(W, A, strict=True)):
-        sim = SimOptions(
-            true_f_r_hz=F_TRUE,
-            true_beta_per_s=B_TRUE,
-            actuator_delay_steps=DELAY,
-            noise_rad=NOISE,
-            counts_per_rev=4096,
-            seed=9000 + k,
-        )
-        spec = RunSpec(LoopParameters.from_abar(w, a, a_r=1.0), 45.0, 0.03, sim=sim)
-        f = run_experiment(spec, None).result.final
-        for c, v in zip(cols, (f.state, f.growth_per_s, f.growth_se_per_s, f.X_rad), strict=True):
-            c.append(v)
+    cols = sim_finals(
+        W,
+        A,
+        1.0,
+        range(9000, 9000 + len(W)),
+        true_f_r_hz=F_TRUE,
+        true_beta_per_s=B_TRUE,
+        actuator_delay_steps=DELAY,
+        noise_rad=NOISE,
+        counts_per_rev=4096,
+    )
     W, A = np.array(W), np.array(A)
     d = TongueData(W, A, *cols[:3], B_NOM, F_NOM, DT, a_r=1.0, X_rad=cols[3], noise_rad=NOISE)
     m = _Model(d, DELAY, 1e-3, 3.0, 0.0, "growth")
