@@ -68,6 +68,11 @@ class TongueDesign:
     f_r_range : float
         Relative range of the true f_r about the nominal that the seed must
         bracket (default 0.05).
+    beta_range : float
+        The design's fits are confined to f_r within twice ``f_r_range`` of
+        the nominal and beta within this factor of it either way (default 4;
+        `fit_tongue`'s ``plausible``); a fit on that box's wall is neither
+        used to choose nor kept as a warm start.
     margin : float
         Extra margin of the seed runs beyond the predicted edges [wbar]
         (beta off by half widens or narrows a row by a few hundredths).
@@ -132,6 +137,7 @@ class TongueDesign:
         rows=(0.25, 0.4),
         delay_max: int = 2,
         f_r_range: float = 0.05,
+        beta_range: float = 4.0,
         margin: float = 0.03,
         bracket: float = 1.0,
         target_sigma_fr: float | None = None,
@@ -175,6 +181,9 @@ class TongueDesign:
             raise ValueError(f"f_r_range: expected 0 < range < 0.5, found {f_r_range!r}")
         self.delay_max = int(delay_max)
         self.f_r_range = float(f_r_range)
+        if not (math.isfinite(beta_range) and beta_range > 1):
+            raise ValueError(f"beta_range: expected a factor > 1, found {beta_range!r}")
+        self._box = (2 * self.f_r_range, float(beta_range))
         self.margin = float(margin)
         self.bracket = float(bracket)
         self.target_sigma_fr = target_sigma_fr
@@ -231,6 +240,12 @@ class TongueDesign:
     def last_fit(self) -> TongueFit | None:
         """The last fit with defined sigmas (a warm start for a final fit), or None."""
         return self._last
+
+    def _plausible(self, fit: TongueFit) -> bool:
+        """The fit lies within the box of plausible f_r and beta (not on its wall)."""
+        r, b = self._box
+        lnb = math.log(fit.beta / self.beta_nominal)
+        return abs(fit.f_r / self.f_r_nominal - 1) < r and abs(lnb) < math.log(b)
 
     def _sides(self, data: TongueData):
         """Each run's side and whether it is settled (`ident.tongue_rows.run_sides`)."""
@@ -373,6 +388,7 @@ class TongueDesign:
                     start=grid_start if last is None else last.u_by_delay,
                     refit=None if (full or last is None) else {last.delay_steps},
                     evidence=self.evidence,
+                    plausible=self._box,
                     **self.fit_options,
                 )
             except ValueError as exc:
@@ -382,7 +398,7 @@ class TongueDesign:
                 and fit.converged
                 and math.isfinite(fit.f_r_sigma)
                 and math.isfinite(fit.beta_sigma)
-                and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
+                and self._plausible(fit)
             )
             margin = fit.delay_margin if ok else math.nan
             decisive = ok and (math.isnan(margin) or margin >= self.delay_margin)
@@ -419,7 +435,7 @@ class TongueDesign:
         usable = ok or (
             fit is not None
             and np.all(np.isfinite(np.asarray(fit.covariance)[:2, :2]))
-            and abs(fit.f_r / self.f_r_nominal - 1) <= 2 * self.f_r_range
+            and self._plausible(fit)
         )
         if not usable:
             if self._grid is not None:

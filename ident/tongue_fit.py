@@ -43,7 +43,7 @@ eqs. (1)-(3) and the closing remark on identification from the tongue.
 This module holds the fit (`fit_tongue`); the data and the result
 (`TongueData`, `TongueFit`) are `ident.tongue_data`'s, the likelihood
 (`tongue_log_likelihood`) `ident.tongue_model`'s (both still importable
-from here).
+from here), the likelihood's ridge (its scan and profile) `ident.tongue_ridge`'s.
 """
 
 from __future__ import annotations
@@ -66,6 +66,7 @@ from .tongue_model import (  # noqa: F401  (the model's names, importable from h
     _sides,
     tongue_log_likelihood,
 )
+from .tongue_ridge import _profile_sigmas, _ridge_scan
 
 __all__ = [
     "STATES",
@@ -86,6 +87,7 @@ def fit_tongue(
     start: dict | None = None,
     evidence: str = "labels",
     refit=None,
+    plausible: tuple | None = None,
 ) -> TongueFit:
     """Maximum-likelihood f_r, beta, a_r scale, edge width and delay from coupled runs.
 
@@ -144,6 +146,10 @@ def fit_tongue(
         evaluated at their start (one likelihood each, a lower bound of
         their maximum), and optimised after all when one of them comes out
         the most likely. Default: all.
+    plausible : (float, float), optional
+        A box (f_r_rel, beta_factor) of plausible parameters the fit is
+        confined to (`_Model.set_box`; the adaptive design's fits, whose
+        early runs can leave the likelihood nearly flat). Default: none.
 
     Returns
     -------
@@ -181,6 +187,8 @@ def fit_tongue(
     starts = {} if start is None else dict(start)
     for d in range(int(delay_max) + 1):
         model = _Model(data, d, lapse, wbar_max, w_min, evidence)
+        if plausible is not None:
+            model.set_box(*plausible)
         free = [True, True, bool(fit_a_r_scale), True, bool(fit_label_offset)]
         u0 = None
         if d in starts:
@@ -339,74 +347,6 @@ def _polish(result):
             break
         res = _fit_free(model, better, free)
     return (model, free) + tuple(res)
-
-
-def _profile_sigmas(model, u, f_u):
-    """Profile-likelihood sigmas of u_f = f_r / f_nom - 1 and u_b = ln(beta / beta_nom).
-
-    On a grid of 25 values of u_f within +-3 % of u's and, at each, 41 of u_b
-    within +-0.4 about the ridge (the column's best is followed from the
-    middle out), the profile nll_f(u_f) = min over u_b; sigma is half the
-    width of the interval where the profile is within 1/2 of its minimum
-    (the 68 % interval of a likelihood ratio), likewise for u_b, and the
-    correlation that of the points within it. None when an interval reaches
-    the grid's end (the likelihood is flat beyond it).
-    """
-    df = np.linspace(-0.03, 0.03, 25)
-    db = np.linspace(-0.4, 0.4, 41)
-    DF, DB = np.meshgrid(df, db, indexing="ij")
-    U = np.repeat(u[None, :], DF.size, axis=0)
-    U[:, 0] = u[0] + DF.ravel()
-    U[:, 1] = u[1] + DB.ravel()
-    v = model.nll(U).reshape(DF.shape)
-    lo = min(float(np.min(v)), f_u)
-
-    def half_width(prof, x):
-        inside = np.nonzero(prof <= lo + 0.5)[0]
-        if inside.size == 0 or inside[0] == 0 or inside[-1] == x.size - 1:
-            return None
-        return 0.5 * (x[inside[-1]] - x[inside[0]]) + 0.5 * (x[1] - x[0])
-
-    sf = half_width(v.min(axis=1), df)
-    sb = half_width(v.min(axis=0), db)
-    if sf is None or sb is None:
-        return None
-    m = v <= lo + 0.5
-    rho = float(np.corrcoef(DF[m], DB[m])[0, 1]) if m.sum() > 2 else 0.0
-    return sf, sb, rho if np.isfinite(rho) else 0.0
-
-
-#: the ridge scan: relative half span in f_r and points, half span in ln beta and points
-_SCAN_F, _SCAN_NF, _SCAN_B, _SCAN_NB = 0.015, 11, 0.1, 15
-
-
-def _ridge_scan(model, u, H, free, f_u):
-    """A point of the likelihood's f_r-beta ridge better than u by 0.05 in ln L, or None.
-
-    Near a row's two edges f_r and beta are nearly degenerate (both edges
-    move with either): the likelihood is a narrow ridge along which the
-    labels' probit steps leave local minima, where Newton's stencil stops.
-    The scan evaluates one batch of points along the ridge: f_r within
-    +-1.5 % of u's (11 values) and, at each, ln beta within +-0.1 (15 values)
-    about the ridge's line ln beta = ln beta_u + k (f - f_u) / f_nom, k =
-    -H_fb / H_bb from the Hessian at u (0 when it is not usable).
-    """
-    if not (free[0] and free[1]):
-        return None
-    idx = list(np.nonzero(free)[0])
-    i0, i1 = idx.index(0), idx.index(1)
-    k = 0.0
-    if H is not None and np.all(np.isfinite(H)) and H[i1, i1] > 0:
-        k = float(np.clip(-H[i0, i1] / H[i1, i1], -50.0, 50.0))
-    df = np.linspace(-_SCAN_F, _SCAN_F, _SCAN_NF)
-    db = np.linspace(-_SCAN_B, _SCAN_B, _SCAN_NB)
-    DF, DB = np.meshgrid(df, db, indexing="ij")
-    U = np.repeat(u[None, :], DF.size, axis=0)
-    U[:, 0] = u[0] + DF.ravel()
-    U[:, 1] = u[1] + k * DF.ravel() + DB.ravel()
-    v = model.nll(U)
-    j = int(np.argmin(v))
-    return U[j] if v[j] < f_u - 0.05 else None
 
 
 #: stencil steps in u (f_r relative, ln beta, ln s, ln w)

@@ -45,6 +45,10 @@ __all__ = [
 ]
 
 
+#: the box's wall (`_Model.set_box`): its length scale in u_f and in ln beta
+_WALL_H = np.array([1e-3, 1e-2])
+
+
 @functools.lru_cache(maxsize=16)
 def _reference_edges(lo, hi, beta, f_r, dt, delay, wbar_max):
     """Sampled edges at the nominal parameters on 12 rows from lo to hi (cached).
@@ -92,6 +96,8 @@ class _Model:
         self.w_min = float(w_min)
         self._ref = None
         self.n_sets = 0
+        # a box of plausible (u_f, u_b), or None (`set_box`)
+        self.box = None
         # the Landau coefficient's shift of each growth run's measured rate [1/s]
         # (`set_landau`): 0 until it is set at a parameter vector
         self.landau = np.zeros(int(np.sum(self.gauss | self.cens)))
@@ -124,9 +130,29 @@ class _Model:
             )
         return self._ref
 
+    def set_box(self, f_r_rel: float, beta_factor: float) -> None:
+        """Confine the likelihood to a box of plausible f_r and beta (`nll`).
+
+        |f_r / f_nom - 1| <= f_r_rel and beta_nom / beta_factor <= beta <=
+        beta_nom beta_factor. Outside, `nll` is its value at the box's nearest
+        point plus a quadratic wall, 1/2 ((u - u_box) / h)^2 with h = 1e-3 in
+        u_f and 1e-2 in ln beta: the edges are never solved for parameters
+        outside (where the loop's edges can be many times costlier to find),
+        and an optimum on the wall shows that the runs do not yet confine the
+        fit to the box.
+        """
+        r, b = float(f_r_rel), math.log(float(beta_factor))
+        self.box = (np.array([-r, -b]), np.array([r, b]))
+
     def nll(self, U) -> np.ndarray:
         """Negative log likelihood of each row of U, shape (k, 4) or (k, 5)."""
         U = np.atleast_2d(np.asarray(U, float))
+        wall = 0.0
+        if self.box is not None:
+            V = U.copy()
+            V[:, :2] = np.clip(U[:, :2], *self.box)
+            wall = 0.5 * np.sum(((U[:, :2] - V[:, :2]) / _WALL_H) ** 2, axis=1)
+            U = V
         p, p_lab, ok = self.prob(U)
         q = self.q[None, :]
         lik = np.where(
@@ -135,7 +161,7 @@ class _Model:
         out = -np.sum(np.log(lik[:, ~(self.gauss | self.cens)]), axis=1)
         if self.gauss.any() or self.cens.any():
             out = out + self._nll_growth(U, ok)
-        return np.where(ok, out, np.inf)
+        return np.where(ok, out + wall, np.inf)
 
     def set_landau(self, u) -> None:
         """Evaluate the growth runs' Landau shifts (`landau_shift`) at the parameter vector u.

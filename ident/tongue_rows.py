@@ -64,6 +64,9 @@ class RowEdges:
         The row's lowest and highest run (NaN without runs).
     has_inside : bool
         A settled run inside exists on the row.
+    core : float
+        The row's core: its settled run inside nearest the centre [nominal
+        wbar] (NaN without one).
     """
 
     abar: float
@@ -72,6 +75,7 @@ class RowEdges:
     w_min: float
     w_max: float
     has_inside: bool
+    core: float = math.nan
 
     def widths(self) -> list:
         """Widths of the row's brackets [wbar] (only those that exist)."""
@@ -134,7 +138,7 @@ def row_edges(wbar, abar, inside, settled, rows, centre=None) -> list:
         if above.size:
             o = above.min()
             high = (float(o), float(wi[wi < o].max()))
-        out.append(RowEdges(float(r), low, high, w_min, w_max, True))
+        out.append(RowEdges(float(r), low, high, w_min, w_max, True, float(core)))
     return out
 
 
@@ -190,8 +194,10 @@ def known_points(
 
     A candidate is known when a run of its row lies within ``gap`` of it in
     wbar (a repeat), or when it lies between the inside runs of the row's
-    brackets (`row_edges`; the outermost settled run inside where an edge
-    is not bracketed) (inside: the tongue is one interval on a row, and
+    brackets (`row_edges`; the row's core where an edge is not bracketed:
+    runs inside beyond the core on that side may belong to another band of
+    instability, and the edge may lie between them) (inside: the tongue is
+    one interval on a row, and
     deeper inside a run saturates and tells only its label), or beyond the
     row's outermost settled run outside of a bracket (outside, further from
     the edge than a run already outside).
@@ -231,12 +237,8 @@ def known_points(
         on = np.isclose(ca, e.abar, rtol=0, atol=1e-9)
         if not e.has_inside:
             continue
-        lo_in = e.low[1] if e.low else None
-        hi_in = e.high[1] if e.high else None
-        ins = np.asarray(inside, bool) & np.asarray(settled, bool)
-        wi = w[np.isclose(a, e.abar, rtol=0, atol=1e-9) & ins]
-        lo_in = wi.min() if lo_in is None else lo_in
-        hi_in = wi.max() if hi_in is None else hi_in
+        lo_in = e.low[1] if e.low else e.core
+        hi_in = e.high[1] if e.high else e.core
         known |= on & (cw > lo_in + gap) & (cw < hi_in - gap)
         if e.low:
             known |= on & (cw < e.low[0] - gap)

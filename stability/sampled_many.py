@@ -278,8 +278,11 @@ def _walk(ps, om2, centre, direction, limit, step, chunk):
         first_beyond = np.where(beyond.any(axis=1), np.argmax(beyond, axis=1), chunk)
         w = np.where(beyond, lim[idx, None], w)
         walked = ks[None, :] - 1 <= first_beyond[:, None]
-        r = _rho_at(np.repeat(ps[idx], chunk, axis=0), np.repeat(om2[idx], chunk), w.ravel())
-        stable = (r.reshape(idx.size, chunk) <= 1.0) & walked
+        # only the points walked are evaluated (not those after the limit)
+        lane = np.repeat(idx, chunk)[walked.ravel()]
+        r = np.full(walked.shape, np.inf)
+        r[walked] = _rho_at(ps[lane], om2[lane], w[walked])
+        stable = r <= 1.0
         hit = stable.any(axis=1)
         k = np.argmax(stable, axis=1)
         rows = np.arange(idx.size)

@@ -59,6 +59,20 @@ def test_runs_inside_beyond_an_edge_bracket_nothing():
     cw = np.array([1.5, 1.93, 2.2, 2.7])
     got = known_points(cw, np.full(4, 0.4), w, a, ins, ok, gap=0.002, centre={0.4: 1.13})
     assert got.tolist() == [True, False, True, True]
+    # the same campaign before its first run outside above the core (runs 0-12): runs inside
+    # at 1.91, 2.11 (the noise's label), 2.51 and 3.0 and none outside above 1.13. The edge
+    # is unbracketed and may lie between any two of them, so only the runs between the low
+    # bracket and the core are known: the candidates about the predicted edge 1.92 stay
+    # open (when the outermost inside run bounded the known span, none could be chosen
+    # there and the campaign spent its budget of 45 runs on the other rows)
+    w2 = np.array([0.61, 0.68, 1.13, 1.76, 1.91, 2.11, 2.51, 3.0])
+    ins2 = np.array([False, True, True, True, True, True, True, True])
+    a2, ok2 = np.full(w2.size, 0.4), np.ones(w2.size, bool)
+    (e,) = row_edges(w2, a2, ins2, ok2, [0.4], [1.13])
+    assert e.high is None and e.core == 1.13
+    cw = np.array([0.9, 1.5, 1.93, 1.96, 2.3])
+    got = known_points(cw, np.full(5, 0.4), w2, a2, ins2, ok2, centre={0.4: 1.13})
+    assert got.tolist() == [True, False, False, False, False]
     # a centre on a second interval's side finds that interval's edges
     (e,) = row_edges(w, a, ins, ok, [0.4], [2.8])
     assert e.low == (1.949, 2.51) and e.high is None
