@@ -40,7 +40,7 @@ import numpy as np
 from .tongue_data import STATES, DesignStep, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
-from .tongue_model import QUANTISED_GROWTH_PER_S, _sides
+from .tongue_model import QUANTISED_GROWTH_PER_S, _on_wall, _sides
 from .tongue_points import (
     discriminating_point,
     edge_points,
@@ -242,10 +242,9 @@ class TongueDesign:
         return self._last
 
     def _plausible(self, fit: TongueFit) -> bool:
-        """The fit lies within the box of plausible f_r and beta (not on its wall)."""
-        r, b = self._box
-        lnb = math.log(fit.beta / self.beta_nominal)
-        return abs(fit.f_r / self.f_r_nominal - 1) < r and abs(lnb) < math.log(b)
+        """The fit lies within the box of plausible f_r and beta, off its wall (`_on_wall`)."""
+        u_f = fit.f_r / self.f_r_nominal - 1
+        return not _on_wall(u_f, math.log(fit.beta / self.beta_nominal), *self._box)
 
     def _sides(self, data: TongueData):
         """Each run's side and whether it is settled (`ident.tongue_rows.run_sides`)."""
@@ -389,6 +388,7 @@ class TongueDesign:
                     refit=None if (full or last is None) else {last.delay_steps},
                     evidence=self.evidence,
                     plausible=self._box,
+                    polish=full or last is None,
                     **self.fit_options,
                 )
             except ValueError as exc:

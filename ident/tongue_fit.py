@@ -88,6 +88,7 @@ def fit_tongue(
     evidence: str = "labels",
     refit=None,
     plausible: tuple | None = None,
+    polish: bool = True,
 ) -> TongueFit:
     """Maximum-likelihood f_r, beta, a_r scale, edge width and delay from coupled runs.
 
@@ -149,7 +150,12 @@ def fit_tongue(
     plausible : (float, float), optional
         A box (f_r_rel, beta_factor) of plausible parameters the fit is
         confined to (`_Model.set_box`; the adaptive design's fits, whose
-        early runs can leave the likelihood nearly flat). Default: none.
+        early runs can leave the likelihood nearly flat). An optimum on the
+        box's wall is not polished and gets no profile sigmas. Default: none.
+    polish : bool
+        Look along the f_r-beta ridge for a better optimum of the kept delay
+        (`ident.tongue_ridge`; the design's updates between its full ones
+        skip it, warm-started from a polished fit).
 
     Returns
     -------
@@ -229,7 +235,9 @@ def fit_tongue(
         model, free, u0 = results[d_best][:3]
         results[d_best] = _relandau(_fit_delay(model, u0, free, w_min))
         d_best = min(results, key=lambda d: results[d][3])
-    results[d_best] = _polish(results[d_best])  # the kept delay only: one scan a fit
+    # the kept delay only, one scan a fit; none on the box's wall (no sigmas there either)
+    walled = results[d_best][0].on_wall(results[d_best][2])
+    results[d_best] = results[d_best] if walled or not polish else _polish(results[d_best])
     model, free, U, f_min, H, converged = results[d_best]
     idx = np.nonzero(free)[0]
     try:
@@ -241,7 +249,7 @@ def fit_tongue(
         # no curvature at the maximum (a flat top between the labels' probit steps): the
         # profile likelihood's sigmas of f_r and beta instead, the rest undefined
         C_u = np.full((idx.size, idx.size), np.nan)
-        prof = _profile_sigmas(model, U, f_min) if free[0] and free[1] else None
+        prof = _profile_sigmas(model, U, f_min) if free[0] and free[1] and not walled else None
         if prof is not None:
             i0, i1 = list(idx).index(0), list(idx).index(1)
             C_u[i0, i0], C_u[i1, i1] = prof[0] ** 2, prof[1] ** 2

@@ -49,6 +49,12 @@ __all__ = [
 _WALL_H = np.array([1e-3, 1e-2])
 
 
+def _on_wall(u_f, u_b, f_r_rel, beta_factor) -> bool:
+    """(u_f, u_b) lies within one wall length of the box's edge or beyond (`_Model.set_box`)."""
+    hf, hb = _WALL_H
+    return not (abs(u_f) < f_r_rel - hf and abs(u_b) < math.log(beta_factor) - hb)
+
+
 @functools.lru_cache(maxsize=16)
 def _reference_edges(lo, hi, beta, f_r, dt, delay, wbar_max):
     """Sampled edges at the nominal parameters on 12 rows from lo to hi (cached).
@@ -143,6 +149,11 @@ class _Model:
         """
         r, b = float(f_r_rel), math.log(float(beta_factor))
         self.box = (np.array([-r, -b]), np.array([r, b]))
+        self._box_args = (float(f_r_rel), float(beta_factor))
+
+    def on_wall(self, u) -> bool:
+        """u presses on the box's wall (`_on_wall`; False without a box)."""
+        return self.box is not None and _on_wall(u[0], u[1], *self._box_args)
 
     def nll(self, U) -> np.ndarray:
         """Negative log likelihood of each row of U, shape (k, 4) or (k, 5)."""

@@ -215,6 +215,88 @@ def _newton_edges(ps, om2, w, th, tol, maxit, ok):
 
 
 @numba.njit(cache=True, nogil=True)
+def _unstable_lanes(ps, om2, w, out):
+    """out[i] = rho(M) > 1 at lane i's wbar, without eigenvalues (`_unstable_at`).
+
+    The characteristic polynomial z^n + c_1 z^(n-1) + ... + c_n of M by the
+    Faddeev-LeVerrier recursion (M_k = M M_(k-1) + c_(k-1) I, c_k = -tr(M M_k) / k),
+    then the Schur-Cohn test: with a the coefficients, k = a_last / a_0 and
+    a_i <- a_i - k a_(m-i) (the degree one lower) until one |k| >= 1 (a root
+    on or outside the unit circle) or none is left (all inside).
+    """
+    n_lanes = ps.shape[0]
+    if n_lanes == 0:
+        return
+    n = int(ps[0, PAR_DELAY]) + STATE_SIZE
+    m = np.empty((n, n))
+    xs = np.empty((n, n))
+    pr = np.empty((ps.shape[1], n))
+    wk = np.empty((W_ROWS, n))
+    mk = np.empty((n, n))
+    nx = np.empty((n, n))
+    c = np.empty(n + 1)
+    ri = np.empty(n * n, dtype=np.int64)
+    ci = np.empty(n * n, dtype=np.int64)
+    vv = np.empty(n * n)
+    for q in range(n_lanes):
+        p = ps[q].copy()
+        p[PAR_OMEGA_V2] = om2[q] * w[q] * w[q]
+        _jac_block(p, _H, m, xs, pr, wk)
+        # M's nonzeros (the delay line's rows have one each: a third of M is nonzero)
+        nnz = 0
+        for i in range(n):
+            for j in range(n):
+                if m[i, j] != 0.0:
+                    ri[nnz] = i
+                    ci[nnz] = j
+                    vv[nnz] = m[i, j]
+                    nnz += 1
+        mk[:, :] = 0.0
+        c[0] = 1.0
+        for k in range(1, n + 1):
+            nx[:, :] = 0.0
+            for e in range(nnz):
+                i, l_, v = ri[e], ci[e], vv[e]
+                for j in range(n):
+                    nx[i, j] += v * mk[l_, j]
+            for i in range(n):
+                nx[i, i] += c[k - 1]
+            tr = 0.0
+            for e in range(nnz):
+                tr += vv[e] * nx[ci[e], ri[e]]
+            c[k] = -tr / k
+            mk[:, :] = nx
+        size = n + 1
+        stable = True
+        while size > 1:
+            r = c[size - 1] / c[0]
+            if not abs(r) < 1.0:
+                stable = False
+                break
+            for i in range((size + 1) // 2):
+                x, y = c[i], c[size - 1 - i]
+                c[i] = x - r * y
+                c[size - 1 - i] = y - r * x
+            size -= 1
+        out[q] = not stable
+
+
+def _unstable_at(ps, om2, w):
+    """rho(M) > 1 at each lane's wbar: the rest state unstable (bool array).
+
+    The Schur-Cohn test of M's characteristic polynomial (`_unstable_lanes`):
+    a fifth of the eigenvalues' time, for every check that needs only the
+    side of rho = 1 (the Newton roots' own check and the angle at the start
+    take the eigenvalues). On 9000 random lanes of delays 0-2 the polynomial's
+    largest root matched the eigenvalues' rho to 3e-13, and the side to every
+    lane; tests/test_sampled.py checks it against the eigenvalues.
+    """
+    out = np.zeros(w.size, dtype=np.bool_)
+    _unstable_lanes(ps, om2, np.ascontiguousarray(w, dtype=float), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _jacobians_at(ps, om2, w, out):
     n = out.shape[1]
     xs = np.empty((n, n))
@@ -261,7 +343,7 @@ def _walk(ps, om2, centre, direction, limit, step, chunk):
     beyond ``limit`` moved onto it) and stops at the first point of rho <= 1:
     outer is that point (NaN when there is none up to the limit), inner the
     point before it. ``chunk`` points of every lane still walking are
-    evaluated in one batch of eigenvalues.
+    tested in one batch (`_unstable_at`; none after the limit).
     """
     n = centre.size
     lim = np.broadcast_to(np.asarray(limit, float), (n,))
@@ -280,9 +362,8 @@ def _walk(ps, om2, centre, direction, limit, step, chunk):
         walked = ks[None, :] - 1 <= first_beyond[:, None]
         # only the points walked are evaluated (not those after the limit)
         lane = np.repeat(idx, chunk)[walked.ravel()]
-        r = np.full(walked.shape, np.inf)
-        r[walked] = _rho_at(ps[lane], om2[lane], w[walked])
-        stable = r <= 1.0
+        stable = np.zeros(walked.shape, dtype=bool)
+        stable[walked] = ~_unstable_at(ps[lane], om2[lane], w[walked])
         hit = stable.any(axis=1)
         k = np.argmax(stable, axis=1)
         rows = np.arange(idx.size)
@@ -304,11 +385,11 @@ def _bracket_bisect(ps, om2, centre, direction, limit, step=0.01, iters=22, chun
     interior points in one batch each (to step / (chunk + 1)^2) and bisected
     ``iters`` times (to about 1e-11 in wbar). A stable gap between two
     unstable bands narrower than ``coarse`` steps (0.05 in wbar) can be
-    walked over. Each batch of eigenvalues costs about a quarter of a
-    millisecond beyond its matrices; walking by single steps and bisecting
-    one point a batch spent 10-13 s of an early design fit's 13-16 s
-    (benchmarks/bench_ident.py, the fifth truth: most lanes walked 2.25 in
-    wbar to the end of the range).
+    walked over. Every point is tested by `_unstable_at` (the polynomial's
+    Schur-Cohn test, no eigenvalues): with eigenvalues, the lanes of a
+    tongue merged with the second band of a latency of 2 samples (no edge up
+    to wbar 3, the walk's 30-odd points) took 1-3 s of a design step
+    (benchmarks/bench_ident.py, the fifth truth, seed 3).
 
     Returns NaN where rho stays > 1 up to ``limit``.
     """
@@ -330,8 +411,8 @@ def _bracket_bisect(ps, om2, centre, direction, limit, step=0.01, iters=22, chun
         fr = ks / (chunk + 1.0)
         for _ in range(2):
             pts = lo[:, None] + (hi - lo)[:, None] * fr[None, :]
-            r = _rho_at(np.repeat(ps[idx], chunk, axis=0), np.repeat(om2[idx], chunk), pts.ravel())
-            st = r.reshape(idx.size, chunk) <= 1.0
+            ps_, om_ = np.repeat(ps[idx], chunk, axis=0), np.repeat(om2[idx], chunk)
+            st = ~_unstable_at(ps_, om_, pts.ravel()).reshape(idx.size, chunk)
             # the first stable interior point, else the old outer end
             k = np.where(st.any(axis=1), np.argmax(st, axis=1), chunk)
             rows = np.arange(idx.size)
@@ -340,8 +421,7 @@ def _bracket_bisect(ps, om2, centre, direction, limit, step=0.01, iters=22, chun
             hi = new_hi
         for _ in range(iters):
             midp = 0.5 * (lo + hi)
-            r = _rho_at(ps[idx], om2[idx], midp)
-            up = r > 1.0
+            up = _unstable_at(ps[idx], om2[idx], midp)
             lo = np.where(up, midp, lo)
             hi = np.where(up, hi, midp)
     res = np.full(n, np.nan)
@@ -514,7 +594,7 @@ def sampled_edges_many(
     for c in range(frac.size):  # the points in turn, each lane until it has one inside
         if todo.size == 0:
             break
-        hit = _rho_at(ps[todo], om2[todo], cand[todo, c]) > 1.0
+        hit = _unstable_at(ps[todo], om2[todo], cand[todo, c])
         mid[todo[hit]] = cand[todo[hit], c]
         inside[todo[hit]] = True
         todo = todo[~hit]
@@ -540,8 +620,8 @@ def sampled_edges_many(
             fr = np.array([0.25, 0.5, 0.75])
             pts = mid[ig, None] + (wl[ig] - mid[ig])[:, None] * fr[None, :]
             nf = fr.size
-            ri = _rho_at(np.repeat(ps[ig], nf, axis=0), np.repeat(om2[ig], nf), pts.ravel())
-            good[ig] = np.all(ri.reshape(-1, nf) > 1.0, axis=1)
+            ri = _unstable_at(np.repeat(ps[ig], nf, axis=0), np.repeat(om2[ig], nf), pts.ravel())
+            good[ig] = np.all(ri.reshape(-1, nf), axis=1)
         out[kk[good], jj[good]] = wl[good]
         bad = np.nonzero(~good)[0]
         if bad.size:
@@ -584,6 +664,12 @@ def spectral_radius_many(
     ndarray
         rho(M) of each point, the broadcast shape.
     """
+    ps, om2, w, shape = _point_lanes(wbar, abar, beta, f_r, dt, delay_steps, velocity, beta_r)
+    return _rho_at(ps, om2, w).reshape(shape)
+
+
+def _point_lanes(wbar, abar, beta, f_r, dt, delay_steps, velocity, beta_r):
+    """(ps, om2, w, shape): the lanes of `spectral_radius_many`'s points, broadcast and flat."""
     check_positive("dt", dt)
     arrs = [np.asarray(x, dtype=float) for x in (wbar, abar, beta, f_r)]
     arrs.append(arrs[2] if beta_r is None else np.asarray(beta_r, dtype=float))
@@ -600,4 +686,4 @@ def spectral_radius_many(
     ps[:, PAR_OMEGA_R2] = w0 * w0
     ps[:, PAR_AV] = a
     ps[:, PAR_AR] = a
-    return _rho_at(ps, w0 * w0, w).reshape(shape)
+    return ps, w0 * w0, w, shape

@@ -152,6 +152,37 @@ def test_spectral_radius_many_matches_the_pointwise_eigenvalues():
         spectral_radius_many(w, a, 0.45, -1.0)
 
 
+def test_the_polynomial_stability_test_agrees_with_the_eigenvalues():
+    # independent truth: rho(M) > 1 from numpy's eigenvalues of the same Jacobians, against the
+    # Schur-Cohn test of the Faddeev-LeVerrier characteristic polynomial; random lanes over the
+    # range the identification's fits visit (abar 0.05-0.6, beta_r 0.05-1.5, f_r 1.4-1.75 Hz,
+    # wbar 0.3-3), and lanes 1e-9 in wbar on either side of the edges (where rho is within
+    # about 1e-10 of 1, the test's hardest case)
+    from stability.sampled_many import _point_lanes, _rho_at, _unstable_at, sampled_edges_many
+
+    rng = np.random.default_rng(7)
+    n = 1500
+    for d in (0, 1, 2):
+        w, a = rng.uniform(0.3, 3.0, n), rng.uniform(0.05, 0.6, n)
+        f, br = rng.uniform(1.4, 1.75, n), rng.uniform(0.05, 1.5, n)
+        lanes = _point_lanes(w, a, 0.45, f, 0.035, d, "state", br)[:3]
+        rho = _rho_at(*lanes)
+        assert np.array_equal(_unstable_at(*lanes), rho > 1.0)
+        assert 0.05 < np.mean(rho > 1.0) < 0.95  # both sides sampled
+        rows = np.array([0.15, 0.25, 0.4])
+        e = sampled_edges_many(rows, 0.45, f[:40], 0.035, delay_steps=d, beta_r=br[:40])
+        edges = np.concatenate([e.wbar_low.ravel(), e.wbar_high.ravel()])
+        ab = np.tile(np.repeat(rows[None, :], 40, axis=0).ravel(), 2)
+        fb, bb = np.tile(np.repeat(f[:40], 3), 2), np.tile(np.repeat(br[:40], 3), 2)
+        ok = np.isfinite(edges)
+        for h in (-1e-9, 1e-9):
+            lanes = _point_lanes(edges[ok] + h, ab[ok], 0.45, fb[ok], 0.035, d, "state", bb[ok])
+            rho = _rho_at(*lanes[:3])
+            clear = np.abs(rho - 1.0) > 1e-13  # the eigenvalues' own rounding apart
+            assert clear.mean() > 0.9
+            assert np.array_equal(_unstable_at(*lanes[:3])[clear], rho[clear] > 1.0)
+
+
 def test_the_sampled_tip_is_searched_once_over_the_tongues_own_range(monkeypatch):
     import stability.sampled as sampled
     from stability import LoopParameters, TongueRequest, compute_tongue, spectral_radius
