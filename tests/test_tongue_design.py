@@ -419,3 +419,48 @@ def test_the_design_fits_with_the_campaigns_lever(short_margin):
     assert same.f_r == pytest.approx(free.fit.f_r, rel=1e-9)  # a_v = 0.16 / 0.4 in floating point
     assert same.beta == pytest.approx(free.fit.beta, rel=1e-9)
     assert other.a_r == 1.0 and abs(other.f_r - free.fit.f_r) > 1e-4  # measured 1.6e-3 Hz
+
+
+#: the first 13 runs of the campaign above (benchmarks/bench_ident.py, the fifth truth: f_r
+#: 1.59 Hz, beta 0.3 1/s, latency 2, noise 2e-3 rad, seed 3): (wbar, abar, state, growth [1/s],
+#: its SE, X [rad]), the seeds and the widening runs, the second band's runs at 2.11-3.0 among them
+EARLY_RUNS = (
+    (0.7288, 0.25, "dual", 0.014396, 0.021491, 0.0061359),
+    (1.0415, 0.25, "mixed", -3.5199e-05, 0.00028111, 1.6966),
+    (1.3919, 0.25, "undetermined", 0.030862, 0.0010253, 0.28839),
+    (0.6090, 0.4, "dual", 0.0046022, 0.013387, 0.0076699),
+    (1.1300, 0.4, "mixed", 0.0093525, 0.0083314, 2.3056),
+    (1.7640, 0.4, "undetermined", 0.031726, 0.0016168, 0.71023),
+    (1.4419, 0.25, "mixed", 0.00026752, 0.0013242, 0.055223),
+    (1.5419, 0.25, "dual", -0.036912, 0.017764, 0.012272),
+    (1.8140, 0.4, "undetermined", 0.039729, 0.0009975, 0.34975),
+    (1.9140, 0.4, "mixed", 0.0058887, 0.0037688, 0.052155),
+    (2.1140, 0.4, "mixed", 0.048468, 0.01823, 0.012272),
+    (2.5140, 0.4, "mixed", -0.0022282, 0.0015558, 1.1735),
+    (3.0000, 0.4, "runaway", np.nan, np.nan, 274.31),
+)
+
+
+def test_the_designs_fits_stay_in_their_plausible_box():
+    from ident import TongueData, fit_tongue
+    from ident.tongue_model import _on_wall
+
+    w, a, st, g, se, x = (np.array(c) for c in zip(*EARLY_RUNS, strict=True))
+    data = TongueData(w, a, st, g, se, *NOMINAL, a_r=1.0, X_rad=x, noise_rad=2e-3)
+    # unconfined, these runs' most likely delay-0 set lies far off the nominal (the
+    # campaign's fit had f_r 1.10 Hz, -30 %, with beta 0.034 1/s and a wide edge)
+    free = fit_tongue(data, delay_max=0, evidence="growth")
+    assert abs(free.f_r / NOMINAL[1] - 1) > 0.2
+    # the design's box (+-10 % in f_r, a factor of 4 in beta): the same fit pressed on its
+    # wall, with no sigmas (no profile there) and within the wall's length of it
+    boxed = fit_tongue(data, delay_max=0, evidence="growth", plausible=(0.1, 4.0))
+    u_f, u_b = boxed.f_r / NOMINAL[1] - 1, np.log(boxed.beta / NOMINAL[0])
+    assert _on_wall(u_f, u_b, 0.1, 4.0) and not boxed.converged
+    assert abs(u_f) < 0.1 + 1e-3 and abs(u_b) < np.log(4.0) + 1e-2
+    # inside the box the wall is not felt: a fit whose optimum lies inside is the same
+    inner = fit_tongue(data, delay_max=0, evidence="growth", plausible=(0.5, 20.0))
+    assert inner.f_r == pytest.approx(free.f_r, rel=1e-9)
+    # the design bisects instead of choosing from such a fit, and keeps no warm start
+    design = TongueDesign(*NOMINAL, noise_rad=2e-3, a_r=1.0, target_sigma_fr=0.003)
+    step = design.step(w, a, st, g, se, remaining=30, X_rad=x)
+    assert step.phase == "bracket" and design.last_fit is None
