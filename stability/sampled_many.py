@@ -157,6 +157,12 @@ def _jac_block(p, h, m, xs, pr, wk):
 
 
 @numba.njit(cache=True, nogil=True)
+def _jac_work(ps, n):
+    """The work arrays of `_jac_block` for n states: (xs, pr, wk)."""
+    return np.empty((n, n)), np.empty((ps.shape[1], n)), np.empty((W_ROWS, n))
+
+
+@numba.njit(cache=True, nogil=True)
 def _newton_edges(ps, om2, w, th, tol, maxit, ok):
     """Newton on det(M(wbar) - exp(i theta) I) = 0 in (wbar, theta), lane by lane.
 
@@ -171,9 +177,7 @@ def _newton_edges(ps, om2, w, th, tol, maxit, ok):
     m0 = np.empty((n, n))
     m1 = np.empty((n, n))
     work = np.empty((n, n), dtype=np.complex128)
-    xs = np.empty((n, n))
-    pr = np.empty((ps.shape[1], n))
-    wk = np.empty((W_ROWS, n))
+    xs, pr, wk = _jac_work(ps, n)
     for i in range(n_lanes):
         p = ps[i].copy()
         wi = w[i]
@@ -229,9 +233,7 @@ def _unstable_lanes(ps, om2, w, out):
         return
     n = int(ps[0, PAR_DELAY]) + STATE_SIZE
     m = np.empty((n, n))
-    xs = np.empty((n, n))
-    pr = np.empty((ps.shape[1], n))
-    wk = np.empty((W_ROWS, n))
+    xs, pr, wk = _jac_work(ps, n)
     mk = np.empty((n, n))
     nx = np.empty((n, n))
     c = np.empty(n + 1)
@@ -299,9 +301,7 @@ def _unstable_at(ps, om2, w):
 @numba.njit(cache=True, nogil=True)
 def _jacobians_at(ps, om2, w, out):
     n = out.shape[1]
-    xs = np.empty((n, n))
-    pr = np.empty((ps.shape[1], n))
-    wk = np.empty((W_ROWS, n))
+    xs, pr, wk = _jac_work(ps, n)
     for i in range(ps.shape[0]):
         p = ps[i].copy()
         p[PAR_OMEGA_V2] = om2[i] * w[i] * w[i]
