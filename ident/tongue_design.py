@@ -101,7 +101,8 @@ class TongueDesign:
         Every delay is optimised again on every full_every-th update, at the
         end and before a stop; in between only the last fit's (``refit``).
     fit_options : dict, optional
-        More keywords of `fit_tongue`.
+        More keywords of `fit_tongue` (they override the design's own
+        ``plausible`` and ``polish``).
     quantum_rad, noise_rad : float, optional
         The undithered step of the measured angle and its noise's standard
         deviation [rad] (`TongueData`'s quantisation and noise zones).
@@ -387,9 +388,8 @@ class TongueDesign:
                     start=grid_start if last is None else last.u_by_delay,
                     refit=None if (full or last is None) else {last.delay_steps},
                     evidence=self.evidence,
-                    plausible=self._box,
-                    polish=full or last is None,
-                    **self.fit_options,
+                    # the box and the polish unless fit_options says otherwise
+                    **{"plausible": self._box, "polish": full or last is None, **self.fit_options},
                 )
             except ValueError as exc:
                 err = str(exc)

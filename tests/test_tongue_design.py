@@ -464,3 +464,8 @@ def test_the_designs_fits_stay_in_their_plausible_box():
     design = TongueDesign(*NOMINAL, noise_rad=2e-3, a_r=1.0, target_sigma_fr=0.003)
     step = design.step(w, a, st, g, se, remaining=30, X_rad=x)
     assert step.phase == "bracket" and design.last_fit is None
+    assert _on_wall(step.fit.f_r / NOMINAL[1] - 1, np.log(step.fit.beta / NOMINAL[0]), 0.1, 4.0)
+    # fit_options override the box: the design's fit is then as free as fit_tongue's
+    open_ = TongueDesign(*NOMINAL, noise_rad=2e-3, a_r=1.0, fit_options={"plausible": None})
+    step = open_.step(w, a, st, g, se, remaining=30, X_rad=x)
+    assert abs(step.fit.f_r / NOMINAL[1] - 1) > 0.2 and step.phase == "bracket"
