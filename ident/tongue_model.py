@@ -102,7 +102,7 @@ class _Model:
         self.w_min = float(w_min)
         self._ref = None
         self.n_sets = 0
-        # a box of plausible (u_f, u_b), or None (`set_box`)
+        # the box of plausible parameters (f_r_rel, beta_factor), or None (`set_box`)
         self.box = None
         # the Landau coefficient's shift of each growth run's measured rate [1/s]
         # (`set_landau`): 0 until it is set at a parameter vector
@@ -147,21 +147,20 @@ class _Model:
         and an optimum on the wall shows that the runs do not yet confine the
         fit to the box.
         """
-        r, b = float(f_r_rel), math.log(float(beta_factor))
-        self.box = (np.array([-r, -b]), np.array([r, b]))
-        self._box_args = (float(f_r_rel), float(beta_factor))
+        self.box = (float(f_r_rel), float(beta_factor))
 
     def on_wall(self, u) -> bool:
         """u presses on the box's wall (`_on_wall`; False without a box)."""
-        return self.box is not None and _on_wall(u[0], u[1], *self._box_args)
+        return self.box is not None and _on_wall(u[0], u[1], *self.box)
 
     def nll(self, U) -> np.ndarray:
         """Negative log likelihood of each row of U, shape (k, 4) or (k, 5)."""
         U = np.atleast_2d(np.asarray(U, float))
         wall = 0.0
         if self.box is not None:
+            hi = np.array([self.box[0], math.log(self.box[1])])
             V = U.copy()
-            V[:, :2] = np.clip(U[:, :2], *self.box)
+            V[:, :2] = np.clip(U[:, :2], -hi, hi)
             wall = 0.5 * np.sum(((U[:, :2] - V[:, :2]) / _WALL_H) ** 2, axis=1)
             U = V
         p, p_lab, ok = self.prob(U)
