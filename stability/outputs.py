@@ -376,11 +376,12 @@ def _unlink_quiet(p: Path) -> None:
 
 
 @contextlib.contextmanager
-def _into_place(tmp: Path, final: Path):
+def _into_place(tmp: Path, final: Path, durable: bool = True):
     """The body writes ``tmp``; then it is renamed over ``final`` and the folder synced.
 
     On any failure ``tmp`` is removed and ``final`` left as it was; a full disk
-    is raised as `no_space` naming ``final``.
+    is raised as `no_space` naming ``final``. With ``durable`` false the
+    folder is not synced.
     """
     try:
         yield
@@ -393,38 +394,58 @@ def _into_place(tmp: Path, final: Path):
     except BaseException:
         _unlink_quiet(tmp)
         raise
-    _fsync_dir(final.parent)
+    if durable:
+        _fsync_dir(final.parent)
 
 
-def atomic_write_text(path, text: str, encoding: str = "utf-8") -> Path:
+def atomic_write_text(path, text: str, encoding: str = "utf-8", durable: bool = True) -> Path:
     """Write ``text`` to ``path`` atomically: temporary file beside it, fsync, rename.
 
     A reader sees either the old file or the whole new one, never a cut one;
     a full disk raises `no_space` and leaves no temporary file.
 
+    Parameters
+    ----------
+    path : str or Path
+    text : str
+    encoding : str
+    durable : bool
+        Sync the file before the rename and its folder after it (the file is
+        then on the disk when the call returns, through a power cut). False:
+        the rename alone, atomic for every other process (a process killed
+        at any point leaves the old file or the new one) but not through a
+        power cut, which can leave the file empty; for a file that a
+        durable write replaces milliseconds later.
+
     Returns
     -------
     Path
     """
-    return atomic_write_bytes(path, text.encode(encoding))
+    return atomic_write_bytes(path, text.encode(encoding), durable=durable)
 
 
-def atomic_write_bytes(path, data: bytes) -> Path:
+def atomic_write_bytes(path, data: bytes, durable: bool = True) -> Path:
     """`atomic_write_text` for bytes."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(p, keep_suffix=False)
-    with _into_place(tmp, p):
+    with _into_place(tmp, p, durable):
         with open_exclusive(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
     return p
 
 
-def atomic_write_json(path, obj, indent: int | None = 1) -> Path:
-    """Write one JSON object atomically (no NaN or Infinity; they are not JSON)."""
-    return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+def atomic_write_json(path, obj, indent: int | None = 1, durable: bool = True) -> Path:
+    """Write one JSON object atomically (no NaN or Infinity; they are not JSON).
+
+    ``durable`` as in `atomic_write_text`.
+    """
+    return atomic_write_text(
+        path, json.dumps(obj, indent=indent, allow_nan=False) + "\n", durable=durable
+    )
 
 
 @contextlib.contextmanager

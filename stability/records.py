@@ -201,8 +201,8 @@ def format_lines(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_json_atomic(path: Path, obj: dict) -> None:
-    atomic_write_json(path, obj)
+def _write_json_atomic(path: Path, obj: dict, durable: bool = True) -> None:
+    atomic_write_json(path, obj, durable=durable)
 
 
 def read_sidecar(csv_path) -> dict:
@@ -299,7 +299,12 @@ class RunRecord:
     milliseconds) lines are written ``buffer_rows`` at a time and at `close`,
     without a flush a line; a run killed before then leaves fewer lines and
     its sidecar's ``"complete": false``, so the record is complete or visibly
-    incomplete.
+    incomplete. Such a run's first sidecar is renamed into place but not
+    synced to the disk (`stability.outputs.atomic_write_text` with
+    ``durable`` false): `close` syncs the CSV, then the final sidecar and the
+    folder, so a closed record is on the disk as a real-time one is; a power
+    cut during the run itself can leave an empty first sidecar, which the
+    reader reports (a process killed cannot).
 
     The CSV is created with ``O_EXCL | O_NOFOLLOW`` (a planted symbolic
     link is not followed), the sidecar says ``"complete": false`` until
@@ -333,7 +338,10 @@ class RunRecord:
                 "closed": False,
             }
         )
-        _write_json_atomic(self.sidecar, self.metadata)
+        # a run that is not real time (buffered lines) lasts milliseconds, and `close`
+        # syncs the CSV and the final sidecar: its first sidecar is renamed into place
+        # (a process killed leaves it whole) but not synced
+        _write_json_atomic(self.sidecar, self.metadata, durable=not buffer_rows)
         try:
             self._f = open_exclusive(self.path, "w", newline="")
         except FileExistsError:

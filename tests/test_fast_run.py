@@ -102,3 +102,43 @@ def test_a_run_without_classifier_takes_the_compiled_path_too(tmp_path):
     s = run_loop(_PythonSim(p), p, LoopConfig(300))
     assert r.final is None and s.final is None
     assert (r.theta_final_rad, r.phi_final_rad) == (s.theta_final_rad, s.phi_final_rad)
+
+
+def _syncs(monkeypatch):
+    """Record what each os.fsync syncs (the path behind the descriptor), then sync it."""
+    import os
+
+    real, synced = os.fsync, []
+
+    def fsync(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    return synced
+
+
+def test_a_fast_runs_first_sidecar_is_not_synced_and_its_closed_record_is(tmp_path, monkeypatch):
+    # the first sidecar of a run that is not real time (buffered lines, milliseconds) is
+    # renamed into place unsynced; its close syncs the CSV, the final sidecar and the folder,
+    # as a real-time record's close does; a real-time record syncs its first sidecar too
+    synced = _syncs(monkeypatch)
+    for name, rows in (("fast", 4096), ("real", 0)):
+        del synced[:]
+        rec = RunRecord(tmp_path / f"{name}.csv", {"kind": "run"}, buffer_rows=rows)
+        first = list(synced)
+        side = tmp_path / f"{name}.json"
+        assert '"complete": false' in side.read_text()
+        rec.append(0, 0.0, 0.1, 0.2, 0.0, 0.0, 0.0)
+        rec.close({"stopped": "completed"})
+        closing = synced[len(first) :]
+        assert closing == [str(tmp_path / f"{name}.csv"), closing[1], str(tmp_path)]
+        assert closing[1].startswith(str(tmp_path / f".{name}.json."))
+        assert '"complete": true' in side.read_text()
+        assert first == ([] if rows else [first[0], str(tmp_path)])
+        assert rows or first[0].startswith(str(tmp_path / f".{name}.json."))
+        assert sorted(p.name for p in tmp_path.iterdir() if p.stem == name) == [
+            f"{name}.csv",
+            f"{name}.json",
+        ]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
