@@ -150,6 +150,7 @@ BAD = [
     (["--wbar-min", "0"], "--wbar-min: expected a number > 0"),
     (["--wbar-max", "0.2"], "--wbar-max: expected a number > --wbar-min"),
     (["--delay-steps", "1.5"], "--delay-steps: expected a whole number"),
+    (["--delay-steps", "2"], "--delay-steps 2: a delay is one of the sampled loop's"),
     (["--sigma-beta", "-0.2"], "--sigma-beta: expected a number >= 0"),
     (["--plot", "tongue.txt"], "--plot: expected a file ending in .png, .svg or .pdf"),
     (["--velocity", "guess"], "invalid choice"),

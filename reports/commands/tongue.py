@@ -127,6 +127,11 @@ def _request(args) -> tuple[TongueRequest, dict]:
         delay = cal_delay  # identified from the tongue
     else:
         delay = whole("delay-steps", "0" if args.delay_steps is None else args.delay_steps)
+        if delay and dt == 0:  # the continuous theory has no loop and so no delay
+            raise UsageError(
+                f"--delay-steps {args.delay_steps}: a delay is one of the sampled loop's; "
+                "expected --dt > 0 with it (e.g. --dt 0.035), or no --delay-steps"
+            )
     seed = parse_number("seed", args.seed)
     if seed != int(seed):
         raise UsageError(f"--seed: expected a whole number, found {args.seed!r}")
