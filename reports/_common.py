@@ -85,6 +85,12 @@ def _grid_parts(name: str, text: str):
     """(start, stop, count) of START:STOP:COUNT or one number, validated, nothing allocated."""
     parts = str(text).split(":")
     if len(parts) == 1:
+        try:
+            float(parts[0])
+        except ValueError:  # neither a number nor a grid: say both
+            raise UsageError(
+                f"--{name}: expected a number or START:STOP:COUNT, found {text!r}"
+            ) from None
         v = parse_number(name, parts[0])
         return v, v, 1
     if len(parts) != 3:

@@ -187,7 +187,8 @@ def test_sweep_json_and_bad_inputs(capsys, tmp_path):
     bad = [
         (["--wbar", "0.7:1.3", "--abar", "0.2"], "--wbar: expected START:STOP:COUNT"),
         (["--wbar", "0.7:1.3:0", "--abar", "0.2"], "--wbar: expected a COUNT >= 1"),
-        (["--wbar", "0.7:1.3:5", "--abar", "x"], "--abar: expected a number"),
+        (["--wbar", "0.7:1.3:5", "--abar", "x"], "--abar: expected a number or START:STOP:COUNT"),
+        (["--trace", "--abar", "0.1,0.2"], "--abar: expected a number or START:STOP:COUNT"),
         (["--wbar", "0.5:1.5:100000", "--abar", "0:0.4:100000"], "does not fit in memory"),
         (["--wbar", "0.7:1.3:5", "--abar", "0.2", "--out", str(out)], "exists"),
         (
