@@ -169,6 +169,27 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _refuse_empty(argv) -> None:
+    """An empty argument (``--out ""``, ``--calibration=``, a positional ``""``) is refused.
+
+    No flag of any subcommand takes an empty value: one is a script's unset
+    variable, and read as "not given" it would run the job on a default (a
+    report on the embedded data, a record under runs/) instead of the file
+    meant.
+    """
+    for k, tok in enumerate(argv):
+        if tok == "--":
+            break
+        flag = None
+        if tok.startswith("--") and tok.endswith("=") and tok.count("=") == 1:
+            flag = tok[:-1]
+        elif tok == "":
+            prev = argv[k - 1] if k else ""
+            flag = prev if prev.startswith("--") and "=" not in prev else "an argument"
+        if flag is not None:
+            raise UsageError(f"{flag}: expected a value, found an empty one ('')")
+
+
 def main(argv=None) -> int:
     """Run the command line; returns the exit status.
 
@@ -184,6 +205,7 @@ def main(argv=None) -> int:
     if process:
         _quick_exit.arm()
     try:
+        _refuse_empty(argv)
         args = build_parser().parse_args(argv)
         args.argv = argv  # the command line as given, for the provenance of what it writes
         if args.version:

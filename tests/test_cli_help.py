@@ -113,3 +113,28 @@ def test_quiet_and_verbose_on_every_subcommand():
     for name, sp in subs.items():
         flags = {s for a in sp._actions for s in a.option_strings}
         assert {"-q", "--quiet", "-v", "--verbose"} <= flags, name
+
+
+@pytest.mark.parametrize("name", list(COMMANDS))
+def test_an_empty_value_is_refused_for_every_option(name, capsys, tmp_path, monkeypatch):
+    # an empty value (a script's unset variable) is never read as "not given": exit 2, one
+    # line naming the flag, nothing run and nothing written; in both spellings, and as a
+    # positional argument
+    from reports.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    _, subs = _subparsers()
+    flags = [
+        a.option_strings[-1]
+        for a in _options(subs[name])
+        if a.option_strings and a.nargs != 0 and a.option_strings[-1].startswith("--")
+    ]
+    assert flags
+    calls = [([name, f, ""], f) for f in flags] + [([name, f"{f}="], f) for f in flags]
+    calls.append(([name, ""], "an argument"))
+    for argv, flag in calls:
+        assert main(argv) == 2, argv
+        out, err = capsys.readouterr()
+        assert out == ""
+        assert err == f"interreality: {flag}: expected a value, found an empty one ('')\n"
+    assert list(tmp_path.iterdir()) == []
