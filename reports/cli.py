@@ -169,6 +169,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _serve_parent() -> None:
+    """A child started to serve another process (the emulator, the live view) ends with it.
+
+    The parent names itself in the environment (`rig.parent.PARENT_ENV`);
+    the variable is removed here, so that this process's own children do
+    not take it for theirs.
+    """
+    import os
+
+    from rig import PARENT_ENV, exit_with_parent
+
+    pid = os.environ.pop(PARENT_ENV, None)
+    if pid is None:
+        return
+    try:
+        exit_with_parent(int(pid))
+    except ValueError:  # not a process id: nothing to watch
+        pass
+
+
 def _refuse_empty(argv) -> None:
     """An empty argument (``--out ""``, ``--calibration=``, a positional ``""``) is refused.
 
@@ -204,6 +224,7 @@ def main(argv=None) -> int:
     _sigterm_as_interrupt()
     if process:
         _quick_exit.arm()
+        _serve_parent()
     try:
         _refuse_empty(argv)
         args = build_parser().parse_args(argv)

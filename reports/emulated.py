@@ -26,6 +26,7 @@ from rig import (
     SweepSpec,
     campaign,
     late_reply_limit,
+    parent_env,
     record_decay,
     run_experiment,
     wait_for_rest,
@@ -117,28 +118,19 @@ class EmulatedRig:
 
     def emulate_args(self, rig_file) -> list[str]:
         """Arguments of ``interreality emulate`` for this pendulum."""
-        return [
-            "--rig",
-            str(rig_file),
-            "--beta",
-            repr(self.true_beta_per_s),
-            "--fr",
-            repr(self.true_f_r_hz),
-            "--quadratic",
-            repr(self.quadratic_per_rad),
-            "--coulomb",
-            repr(self.coulomb_rad_per_s2),
-            "--noise",
-            repr(self.noise_rad),
-            "--actuator-delay",
-            str(self.actuator_delay_steps),
-            "--theta0",
-            repr(self.theta0_rad),
-            "--speed",
-            repr(self.clock_speed),
-            "--seed",
-            str(self.seed),
-        ]
+        floats = {
+            "--beta": self.true_beta_per_s,
+            "--fr": self.true_f_r_hz,
+            "--quadratic": self.quadratic_per_rad,
+            "--coulomb": self.coulomb_rad_per_s2,
+            "--noise": self.noise_rad,
+        }
+        out = ["--rig", str(rig_file)]
+        for flag, v in floats.items():
+            out += [flag, repr(v)]
+        out += ["--actuator-delay", str(self.actuator_delay_steps)]
+        out += ["--theta0", repr(self.theta0_rad), "--speed", repr(self.clock_speed)]
+        return [*out, "--seed", str(self.seed)]
 
     def to_dict(self) -> dict:
         """The truth, as the report states it."""
@@ -195,6 +187,7 @@ class EmulatorProcess:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
+            env=parent_env(),  # it ends when this process does, even killed (rig.parent)
         )
         self._path = None
 

@@ -419,11 +419,14 @@ class LiveView:
             "--json",
             "-q",
         ]
+        from rig import parent_env
+
         self.process = subprocess.Popen(
             argv,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             stdin=subprocess.DEVNULL,
+            env=parent_env(),  # it ends when the run's process does, even killed (rig.parent)
             start_new_session=True,
             preexec_fn=lambda: os.nice(10),
             text=True,

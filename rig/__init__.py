@@ -14,6 +14,7 @@ from stability.lazy import lazy_package
 
 #: submodules, cheapest first (the order in which a public name is looked up)
 _MODULES = (
+    "parent",
     "protocol",
     "description",
     "record",

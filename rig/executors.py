@@ -57,13 +57,21 @@ class ProcessExecutor:
 
     def __init__(self, workers: int):
         import multiprocessing as mp
+        import os
         from concurrent.futures import ProcessPoolExecutor
 
         from ._store_writer import spawned_with_env
+        from .parent import exit_with_parent
 
         # spawned workers start as ``python -c``: PYTHONSAFEPATH=1 keeps the current folder
-        # off their sys.path; given to the workers only, this process's environment unchanged
-        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+        # off their sys.path; given to the workers only, this process's environment unchanged;
+        # each ends when this process is gone (`rig.parent`: killed, it cannot stop them)
+        self.pool = ProcessPoolExecutor(
+            workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=exit_with_parent,
+            initargs=(os.getpid(),),
+        )
         spawned_with_env(self.pool, workers, {"PYTHONSAFEPATH": "1"})
 
     def map(self, fn, jobs):
