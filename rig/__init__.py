@@ -15,6 +15,7 @@ from stability.lazy import lazy_package
 #: submodules, cheapest first (the order in which a public name is looked up)
 _MODULES = (
     "parent",
+    "locking",
     "protocol",
     "description",
     "record",

@@ -82,6 +82,17 @@ def campaign(
     -------
     SweepResult
     """
+    from .locking import output_lock
+
+    kw = dict(sim=sim, resume=resume, force=force, progress=progress, log=log)
+    with output_lock(out):  # one sweep or campaign at a time writes a store
+        return _campaign(spec, backend, rig, out, drive_limit_rad, max_overruns, **kw)
+
+
+def _campaign(
+    spec, backend, rig, out, drive_limit_rad, max_overruns, *, sim, resume, force, progress, log
+):
+    """`campaign` into ``out``, which this process holds (`rig.locking`)."""
     from dataclasses import asdict
     from dataclasses import replace as _replace
 

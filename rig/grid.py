@@ -261,10 +261,23 @@ def sweep(
     Raises
     ------
     FileExistsError
-        ``out`` exists and neither resume nor force.
+        ``out`` exists and neither resume nor force; `rig.OutputBusyError`:
+        another sweep is writing ``out``.
     ValueError
         ``resume`` against a store made with other parameters or grid.
     """
+    kw = dict(resume=resume, force=force, progress=progress, workers=workers)
+    kw.update(scheduler=scheduler, processes=processes)
+    if out is None:
+        return _sweep(spec, None, **kw)
+    from .locking import output_lock
+
+    with output_lock(out):  # one sweep at a time writes a store (rig.locking)
+        return _sweep(spec, out, **kw)
+
+
+def _sweep(spec, out, *, resume, force, progress, workers, scheduler, processes):
+    """`sweep` of ``spec`` into ``out``, which this process holds (`rig.locking`)."""
     final = None if out is None else Path(out)
     final_nc = None
     if final is not None and final.suffix == ".nc":
