@@ -375,17 +375,43 @@ def _unlink_quiet(p: Path) -> None:
             p.unlink()
 
 
+def _link_new(tmp: Path, final: Path) -> None:
+    """``tmp`` becomes ``final``, which must not exist (`FileExistsError` if it does).
+
+    A hard link, which fails if ``final`` exists however recently it came;
+    on a file system without hard links (FAT, some network mounts) a check
+    and a rename, which leave a window of microseconds.
+    """
+    try:
+        os.link(tmp, final)
+    except FileExistsError:
+        raise
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK):
+            raise
+        if final.exists() or final.is_symlink():
+            raise FileExistsError(errno.EEXIST, "File exists", str(final)) from None
+        os.replace(tmp, final)
+        return
+    os.unlink(tmp)
+
+
 @contextlib.contextmanager
-def _into_place(tmp: Path, final: Path, durable: bool = True):
+def _into_place(tmp: Path, final: Path, durable: bool = True, exclusive: bool = False):
     """The body writes ``tmp``; then it is renamed over ``final`` and the folder synced.
 
     On any failure ``tmp`` is removed and ``final`` left as it was; a full disk
     is raised as `no_space` naming ``final``. With ``durable`` false the
-    folder is not synced.
+    folder is not synced. With ``exclusive`` ``tmp`` is linked as ``final``
+    instead, which fails (`FileExistsError`) if something is there, however
+    recently it came: a new file never replaces another process's.
     """
     try:
         yield
-        os.replace(tmp, final)
+        if exclusive:
+            _link_new(tmp, final)
+        else:
+            os.replace(tmp, final)
     except OSError as exc:
         _unlink_quiet(tmp)
         if exc.errno == errno.ENOSPC:
@@ -398,7 +424,9 @@ def _into_place(tmp: Path, final: Path, durable: bool = True):
         _fsync_dir(final.parent)
 
 
-def atomic_write_text(path, text: str, encoding: str = "utf-8", durable: bool = True) -> Path:
+def atomic_write_text(
+    path, text: str, encoding: str = "utf-8", durable: bool = True, exclusive: bool = False
+) -> Path:
     """Write ``text`` to ``path`` atomically: temporary file beside it, fsync, rename.
 
     A reader sees either the old file or the whole new one, never a cut one;
@@ -416,20 +444,24 @@ def atomic_write_text(path, text: str, encoding: str = "utf-8", durable: bool = 
         at any point leaves the old file or the new one) but not through a
         power cut, which can leave the file empty; for a file that a
         durable write replaces milliseconds later.
+    exclusive : bool
+        A new file: `FileExistsError` if ``path`` exists when the whole file
+        is put there (linked, not renamed), so that two writers never replace
+        each other's.
 
     Returns
     -------
     Path
     """
-    return atomic_write_bytes(path, text.encode(encoding), durable=durable)
+    return atomic_write_bytes(path, text.encode(encoding), durable=durable, exclusive=exclusive)
 
 
-def atomic_write_bytes(path, data: bytes, durable: bool = True) -> Path:
+def atomic_write_bytes(path, data: bytes, durable: bool = True, exclusive: bool = False) -> Path:
     """`atomic_write_text` for bytes."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(p, keep_suffix=False)
-    with _into_place(tmp, p, durable):
+    with _into_place(tmp, p, durable, exclusive):
         with open_exclusive(tmp, "wb") as f:
             f.write(data)
             if durable:
@@ -438,14 +470,15 @@ def atomic_write_bytes(path, data: bytes, durable: bool = True) -> Path:
     return p
 
 
-def atomic_write_json(path, obj, indent: int | None = 1, durable: bool = True) -> Path:
+def atomic_write_json(
+    path, obj, indent: int | None = 1, durable: bool = True, exclusive: bool = False
+) -> Path:
     """Write one JSON object atomically (no NaN or Infinity; they are not JSON).
 
-    ``durable`` as in `atomic_write_text`.
+    ``durable`` and ``exclusive`` as in `atomic_write_text`.
     """
-    return atomic_write_text(
-        path, json.dumps(obj, indent=indent, allow_nan=False) + "\n", durable=durable
-    )
+    text = json.dumps(obj, indent=indent, allow_nan=False) + "\n"
+    return atomic_write_text(path, text, durable=durable, exclusive=exclusive)
 
 
 @contextlib.contextmanager

@@ -201,8 +201,8 @@ def format_lines(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_json_atomic(path: Path, obj: dict, durable: bool = True) -> None:
-    atomic_write_json(path, obj, durable=durable)
+def _write_json_atomic(path: Path, obj: dict, durable: bool = True, exclusive=False) -> None:
+    atomic_write_json(path, obj, durable=durable, exclusive=exclusive)
 
 
 def read_sidecar(csv_path) -> dict:
@@ -341,7 +341,13 @@ class RunRecord:
         # a run that is not real time (buffered lines) lasts milliseconds, and `close`
         # syncs the CSV and the final sidecar: its first sidecar is renamed into place
         # (a process killed leaves it whole) but not synced
-        _write_json_atomic(self.sidecar, self.metadata, durable=not buffer_rows)
+        try:  # a new file: never put over another run's that came since the check above
+            _write_json_atomic(self.sidecar, self.metadata, not buffer_rows, exclusive=True)
+        except FileExistsError:
+            raise FileExistsError(
+                f"--out {self.sidecar}: appeared while this run was starting (another run "
+                "writing the same record?); not replaced"
+            ) from None
         try:
             self._f = open_exclusive(self.path, "w", newline="")
         except FileExistsError:

@@ -4,7 +4,10 @@ The truth is what a second writer of the same --out meets and what the
 store holds afterwards: while a process holds the output, a sweep of it
 (new, --force, --resume) and a campaign are refused at once with one line
 naming the holder, and nothing is made; two sweeps of different parameters
-started together leave one store, whole, of the one that succeeded.
+started together leave one store, whole, of the one that succeeded. A run
+record's first sidecar is put in place exclusively: a run whose record
+appears while it starts (another run of the same --out) stops and leaves
+the other's alone.
 """
 
 from __future__ import annotations
@@ -77,3 +80,51 @@ def test_two_sweeps_of_one_output_leave_the_store_of_the_one_that_succeeded(tmp_
         assert ds.attrs["beta"] == float(winner)
         assert bool(ds["done"].all())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.zarr"]
+
+
+@pytest.mark.parametrize("links", [True, False])
+def test_an_exclusive_atomic_write_never_replaces_a_file_that_came_first(
+    tmp_path, monkeypatch, links
+):
+    # linked into place (or, on a file system without hard links, checked and renamed)
+    import errno
+
+    import stability.outputs as so
+
+    if not links:
+
+        def no_link(*a):
+            raise OSError(errno.EPERM, "Operation not permitted")
+
+        monkeypatch.setattr(so.os, "link", no_link)
+    p = tmp_path / "a.json"
+    so.atomic_write_json(p, {"who": "first"}, exclusive=True)
+    with pytest.raises(FileExistsError):
+        so.atomic_write_json(p, {"who": "second"}, exclusive=True)
+    assert json.loads(p.read_text()) == {"who": "first"}
+    assert [q.name for q in tmp_path.iterdir()] == ["a.json"]  # no temporary left
+    so.atomic_write_json(p, {"who": "third"})  # a replacing write still replaces
+    assert json.loads(p.read_text()) == {"who": "third"}
+
+
+def test_a_run_whose_record_appears_while_it_starts_leaves_the_other_alone(
+    tmp_path, monkeypatch
+):
+    # another run's sidecar arrives between this run's check of the path and its own first
+    # sidecar (two runs given one --out): this run stops, the other's sidecar is untouched,
+    # and no CSV of this run is made
+    import stability.records as sr
+
+    real = sr._write_json_atomic
+    theirs = tmp_path / "r.json"
+
+    def theirs_first(p, *a, **k):
+        if p == theirs and not theirs.exists():
+            theirs.write_text('{"theirs": true}\n')
+        real(p, *a, **k)
+
+    monkeypatch.setattr(sr, "_write_json_atomic", theirs_first)
+    with pytest.raises(FileExistsError, match="appeared while this run was starting"):
+        sr.RunRecord(tmp_path / "r.csv", {"kind": "run"}, buffer_rows=4096)
+    assert theirs.read_text() == '{"theirs": true}\n'
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["r.json"]
