@@ -299,7 +299,7 @@ class RunRecord:
     milliseconds) lines are written ``buffer_rows`` at a time and at `close`,
     without a flush a line; a run killed before then leaves fewer lines and
     its sidecar's ``"complete": false``, so the record is complete or visibly
-    incomplete. Such a run's first sidecar is renamed into place but not
+    incomplete. Such a run's first sidecar is put into place whole but not
     synced to the disk (`stability.outputs.atomic_write_text` with
     ``durable`` false): `close` syncs the CSV, then the final sidecar and the
     folder, so a closed record is on the disk as a real-time one is; a power
@@ -339,7 +339,7 @@ class RunRecord:
             }
         )
         # a run that is not real time (buffered lines) lasts milliseconds, and `close`
-        # syncs the CSV and the final sidecar: its first sidecar is renamed into place
+        # syncs the CSV and the final sidecar: its first sidecar is put into place
         # (a process killed leaves it whole) but not synced
         try:  # a new file: never put over another run's that came since the check above
             _write_json_atomic(self.sidecar, self.metadata, not buffer_rows, exclusive=True)

@@ -120,7 +120,7 @@ def _syncs(monkeypatch):
 
 def test_a_fast_runs_first_sidecar_is_not_synced_and_its_closed_record_is(tmp_path, monkeypatch):
     # the first sidecar of a run that is not real time (buffered lines, milliseconds) is
-    # renamed into place unsynced; its close syncs the CSV, the final sidecar and the folder,
+    # put into place unsynced; its close syncs the CSV, the final sidecar and the folder,
     # as a real-time record's close does; a real-time record syncs its first sidecar too
     synced = _syncs(monkeypatch)
     for name, rows in (("fast", 4096), ("real", 0)):
