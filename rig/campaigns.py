@@ -20,6 +20,7 @@ from stability.replacing import swap_in
 
 from .batch import STATE_CODES
 from .grid import SweepResult, SweepSpec
+from .locking import output_lock
 from .rest import wait_for_rest
 from .store import empty_dataset, flush_points, prepare_store, put_points, store_target
 
@@ -82,15 +83,13 @@ def campaign(
     -------
     SweepResult
     """
-    from .locking import output_lock
-
-    kw = dict(sim=sim, resume=resume, force=force, progress=progress, log=log)
-    with output_lock(out):  # one sweep or campaign at a time writes a store
-        return _campaign(spec, backend, rig, out, drive_limit_rad, max_overruns, **kw)
+    with output_lock(out):  # one sweep or campaign at a time writes a store (rig.locking)
+        args = (sim, resume, force, progress, log, drive_limit_rad, max_overruns)
+        return _campaign(spec, backend, rig, out, *args)
 
 
 def _campaign(
-    spec, backend, rig, out, drive_limit_rad, max_overruns, *, sim, resume, force, progress, log
+    spec, backend, rig, out, sim, resume, force, progress, log, drive_limit_rad, max_overruns
 ):
     """`campaign` into ``out``, which this process holds (`rig.locking`)."""
     from dataclasses import asdict

@@ -15,6 +15,7 @@ edges are `rig.edges`, response curves `rig.response`, experimental sweeps
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +33,7 @@ from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig, SettleRule
 from .edges import grid_edges, refine_edges
 from .executors import DaskExecutor, LocalExecutor, ProcessExecutor, group_tiles
+from .locking import output_lock
 from .run import n_steps_for
 from .store import (
     FLAG_MEANINGS,
@@ -266,17 +268,12 @@ def sweep(
     ValueError
         ``resume`` against a store made with other parameters or grid.
     """
-    kw = dict(resume=resume, force=force, progress=progress, workers=workers)
-    kw.update(scheduler=scheduler, processes=processes)
-    if out is None:
-        return _sweep(spec, None, **kw)
-    from .locking import output_lock
-
-    with output_lock(out):  # one sweep at a time writes a store (rig.locking)
-        return _sweep(spec, out, **kw)
+    held = contextlib.nullcontext() if out is None else output_lock(out)
+    with held:  # one sweep at a time writes a store (rig.locking)
+        return _sweep(spec, out, resume, force, progress, workers, scheduler, processes)
 
 
-def _sweep(spec, out, *, resume, force, progress, workers, scheduler, processes):
+def _sweep(spec, out, resume, force, progress, workers, scheduler, processes):
     """`sweep` of ``spec`` into ``out``, which this process holds (`rig.locking`)."""
     final = None if out is None else Path(out)
     final_nc = None

@@ -10,7 +10,9 @@ on ``.NAME.lock`` beside its output (`fcntl.flock`, released by the kernel
 when the process ends however it ends, SIGKILL included) from before it
 looks at the path until its store is in place; a second one is refused at
 once, naming the holder's process id. The lock file is removed when the
-lock is let go; one left by a killed sweep is taken over by the next.
+lock is let go; one left by a killed sweep is taken over by the next. On a
+file system without locks (``flock`` fails otherwise than "held": NFS
+without a lock service) the output is written unlocked, as before.
 """
 
 from __future__ import annotations
@@ -55,15 +57,18 @@ def output_lock(path, flag: str = "--out"):
     lock = lock_path(path)
     lock.parent.mkdir(parents=True, exist_ok=True)
     flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+    locked = True
     for _ in range(100):  # a lock file removed between our open and our flock: open again
         fd = os.open(lock, flags, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
+            busy = exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK)
             holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
             os.close(fd)
-            if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-                raise
+            if not busy:  # a file system without locks (ENOLCK): written unlocked, as before
+                locked = False
+                break
             raise OutputBusyError(
                 f"{flag} {path}: another sweep (process {holder}) is writing it; wait for it "
                 f"to end, or choose another {flag}"
@@ -77,6 +82,11 @@ def output_lock(path, flag: str = "--out"):
         os.close(fd)
     else:  # pragma: no cover - a lock file replaced a hundred times in a row
         raise OutputBusyError(f"{flag} {path}: its lock {lock} keeps changing; not written")
+    if not locked:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        yield None
+        return
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)

@@ -128,3 +128,21 @@ def test_a_run_whose_record_appears_while_it_starts_leaves_the_other_alone(
         sr.RunRecord(tmp_path / "r.csv", {"kind": "run"}, buffer_rows=4096)
     assert theirs.read_text() == '{"theirs": true}\n'
     assert sorted(q.name for q in tmp_path.iterdir()) == ["r.json"]
+
+
+def test_on_a_file_system_without_locks_the_sweep_is_written_unlocked(tmp_path, monkeypatch):
+    # flock failing otherwise than "held" (ENOLCK: NFS without a lock service) does not stop
+    # the sweep: it is written as it was before the lock, and no lock file is left
+    import errno
+    import fcntl
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    with output_lock(tmp_path / "s.zarr") as lock:
+        assert lock is None
+    spec = SweepSpec(np.array([1.0, 1.1]), np.array([0.2]), LoopParameters(), duration_s=2.0)
+    r = sweep(spec, tmp_path / "s.zarr")
+    assert r.computed == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.zarr"]
