@@ -244,7 +244,7 @@ def critical_table(c: dict) -> dict:
             + "; experiment: midpoints between the grid points of the "
             "experimental sweep(s). Calibrated: the sampled theory at the calibrated "
             "pendulum and the rig's delay, on the experiment's wbar axis. '-': no edge "
-            "(below the tip, or outside the range, or no calibration).",
+            "(below the tip, runs undetermined, outside the range, or no calibration).",
         ),
         (
             "table",

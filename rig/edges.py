@@ -26,7 +26,15 @@ if TYPE_CHECKING:
 
     from .grid import SweepSpec
 
-__all__ = ["grid_boundary", "grid_edges", "RefinedEdges", "refine_boundary", "refine_edges"]
+__all__ = [
+    "grid_boundary",
+    "grid_edges",
+    "RefinedEdges",
+    "refine_boundary",
+    "refine_edges",
+    "state_counts",
+    "with_undetermined",
+]
 
 
 def grid_boundary(ds: xr.Dataset) -> TongueBoundary:
@@ -41,17 +49,22 @@ def grid_boundary(ds: xr.Dataset) -> TongueBoundary:
     -------
     stability.TongueBoundary
         wbar_low, wbar_high (NaN where none) and the reason of each row: None,
-        "below_tip" when no point is mixed, "beyond_range" when the mixed run
-        touches the grid's end.
+        "below_tip" when every point came to rest (or went over the top),
+        "undetermined" when no point is mixed but some ended undetermined (too
+        close to an edge for the run's length: the runs do not say whether the
+        row is below the tip), "beyond_range" when the mixed run touches the
+        grid's end.
     """
     w = ds["wbar"].values
     a = np.asarray(ds["abar"].values, float)
     lows, highs = np.full(a.size, np.nan), np.full(a.size, np.nan)
     reasons = []
     for i in range(a.size):
-        mixed = np.nonzero(ds["state"].values[i] == STATE_CODES["mixed"])[0]
+        row = ds["state"].values[i]
+        mixed = np.nonzero(row == STATE_CODES["mixed"])[0]
         if mixed.size == 0:
-            reasons.append("below_tip")
+            unsure = bool((row == STATE_CODES["undetermined"]).any())
+            reasons.append("undetermined" if unsure else "below_tip")
             continue
         lo, hi = mixed[0], mixed[-1]
         reason = None
@@ -70,6 +83,33 @@ def grid_boundary(ds: xr.Dataset) -> TongueBoundary:
 def grid_edges(ds: xr.Dataset) -> list[dict]:
     """The rows of `grid_boundary` (abar, wbar_low, wbar_high, edge; None: no edge)."""
     return grid_boundary(ds).rows()
+
+
+def state_counts(state) -> dict:
+    """Points of each final state ({"dual", "mixed", "undetermined", "runaway"}: int).
+
+    Parameters
+    ----------
+    state : array_like of int
+        State codes (`rig.batch.STATE_CODES`; -1, not computed, is not counted).
+    """
+    st = np.asarray(state)
+    return {name: int((st == code).sum()) for name, code in STATE_CODES.items()}
+
+
+def with_undetermined(rows: list[dict], state) -> list[dict]:
+    """``rows`` (one per abar row of ``state``), each with ``undetermined``: its count of
+    undetermined points, in place.
+
+    A row's grid edges are the ends of its mixed run; undetermined points
+    beside them (runs too close to an edge to end at rest or locked in their
+    duration) mean that the tongue's edge may lie further out, up to the
+    nearest point at rest (`refine_boundary` decides them).
+    """
+    counts = (np.asarray(state) == STATE_CODES["undetermined"]).sum(axis=-1)
+    for row, k in zip(rows, np.atleast_1d(counts), strict=True):
+        row["undetermined"] = int(k)
+    return rows
 
 
 def _mixed_at(spec: SweepSpec, w: float, a: float, counter: dict) -> bool:

@@ -31,7 +31,7 @@ from stability.states import FLAG_VALUES
 from ._store_writer import StoreMaker, StoreWriter
 from .batch import STATE_CODES, run_points
 from .classify import ClassifierConfig, SettleRule
-from .edges import grid_edges, refine_edges
+from .edges import grid_edges, refine_edges, state_counts, with_undetermined
 from .executors import DaskExecutor, LocalExecutor, ProcessExecutor, group_tiles
 from .locking import output_lock
 from .run import n_steps_for
@@ -163,11 +163,7 @@ class SweepResult(ResultDisplay):
             f"(wbar {w.min():g} .. {w.max():g}, abar {a.min():g} .. {a.max():g}), "
             f"{self.computed} computed by this call",
         ]
-        counts = ", ".join(
-            f"{name} {int((st == code).sum())}"
-            for name, code in STATE_CODES.items()
-            if int((st == code).sum())
-        )
+        counts = ", ".join(f"{name} {n}" for name, n in state_counts(st).items() if n)
         lines.append(f"states: {counts or 'none yet'}")
         mixed = STATE_CODES["mixed"]
         for i, ab in enumerate(a):
@@ -453,7 +449,7 @@ def settle_sweep(
         "max_duration_s": rule.max_duration_s,
         "run_on": int(np.sum(r.duration_s > spec.duration_s + 20 / spec.base.f_r_hz)),
         "undetermined_at_cap": int(np.sum(~r.settled)),
-        "boundaries": grid_edges(view),
+        "boundaries": with_undetermined(grid_edges(view), r.state.reshape(m, n)),
     }
 
 
@@ -470,22 +466,26 @@ def sweep_summary(spec: SweepSpec, result: SweepResult, refine: bool = False) ->
     Returns
     -------
     dict
-        points, computed, mixed, boundaries, refine, a_r, out.
+        points, computed, mixed, boundaries (each row with ``undetermined``,
+        `with_undetermined`), refine, a_r, out, states (`state_counts`).
     """
     ds = result.arrays
+    state = ds["state"].values
     d = {
         "points": int(spec.wbar.size * spec.abar.size),
         "computed": result.computed,
-        "mixed": int((ds["state"].values == STATE_CODES["mixed"]).sum()),
+        "mixed": int((state == STATE_CODES["mixed"]).sum()),
         "boundaries": grid_edges(ds),
         "refine": None,
         "a_r": spec.a_r,
         "out": result.path,
+        "states": state_counts(state),
     }
     if refine:
         ref = refine_edges(spec, ds)
         d["boundaries"] = ref["boundaries"]
         d["refine"] = {"tolerance": ref["tolerance"], "lengthened_runs": ref["lengthened_runs"]}
+    with_undetermined(d["boundaries"], state)
     return d
 
 

@@ -333,6 +333,13 @@ def run_text(d: dict) -> str:
         lines.append(
             f"state: {d['state']}, X = {_g(d['X'])} rad, growth = {_g(d['growth_per_s'])} 1/s"
         )
+    if d["state"] == "undetermined":
+        g = d["growth_per_s"] or 0.0
+        lines.append(
+            f"undetermined: still {'growing' if g > 0 else 'decaying'} after "
+            f"{d['duration']:g} s, too close to an edge to come to rest or lock in that "
+            "time; a longer --duration decides it"
+        )
     if d["state"] == "mixed":
         lines.append(
             f"locked: {_g(d['freq_hz'])} Hz, phase(theta - phi) = {_g(d['phase_rad'])} rad, "

@@ -41,7 +41,8 @@ __all__ = [
     "gain_margin_abar",
 ]
 
-EDGE_REASONS = ("below_tip", "unbounded", "beyond_range")
+#: why a row has no edge pair; "undetermined" only for a grid of runs (`rig.grid_boundary`)
+EDGE_REASONS = ("below_tip", "unbounded", "beyond_range", "undetermined")
 
 
 @functools.lru_cache(maxsize=1)
@@ -216,7 +217,10 @@ class TongueBoundary:
         None when both edges exist in range, else the reason: "below_tip"
         (abar under the tip: no instability), "unbounded" (the unstable
         region extends to arbitrarily large wbar: abar^2 >= beta_v / beta_r),
-        "beyond_range" (an edge lies outside [wbar_min, wbar_max]).
+        "beyond_range" (an edge lies outside [wbar_min, wbar_max]); for
+        edges read off a grid of runs also "undetermined" (no run of the row
+        locked, but some ended undetermined, so the runs do not say whether
+        the row is below the tip).
     dt : float
         Loop period [s] the edges belong to (0: continuous theory).
     delay_steps : int

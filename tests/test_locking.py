@@ -107,9 +107,7 @@ def test_an_exclusive_atomic_write_never_replaces_a_file_that_came_first(
     assert json.loads(p.read_text()) == {"who": "third"}
 
 
-def test_a_run_whose_record_appears_while_it_starts_leaves_the_other_alone(
-    tmp_path, monkeypatch
-):
+def test_a_run_whose_record_appears_while_it_starts_leaves_the_other_alone(tmp_path, monkeypatch):
     # another run's sidecar arrives between this run's check of the path and its own first
     # sidecar (two runs given one --out): this run stops, the other's sidecar is untouched,
     # and no CSV of this run is made

@@ -38,7 +38,6 @@ from .._params import (
     rig_coupling,
     rig_of,
     sim_options,
-    wbar_range,
     whole,
 )
 from .._progress import log, progress_bar
@@ -248,117 +247,15 @@ def _damping(args, base, source: str, realism) -> dict:
 
 
 #: flags that have no meaning for --trace (their argparse names and what to say)
-_NOT_WITH_TRACE = {
-    "wbar": "give the search range with --wbar-min and --wbar-max",
-    "refine": "--trace bisects the edges itself",
-    "resume": "--trace stores no grid to resume",
-    "processes": "--trace runs on numba threads (--workers)",
-    "scheduler": "--trace runs on numba threads (--workers)",
-    "plot": "--trace draws no state map",
-    "max_overruns": "--trace runs the sim backend",
-}
-
-
-def _run_trace(args, t0: float) -> int:
-    """sweep --trace: the simulated edges of the --abar rows (`rig.trace_edges`)."""
-    for name, why in _NOT_WITH_TRACE.items():
-        if getattr(args, name, None) not in (None, False):
-            raise UsageError(f"--{name.replace('_', '-')}: not used with --trace; {why}")
-    if not args.backend == "sim":
-        raise UsageError(
-            "--trace: traces on the sim backend (with realism flags: an emulated pendulum); "
-            f"found --backend {args.backend}"
-        )
-    # with realism, the emulated pendulum of a campaign (`rig.campaign`): a_r from
-    # --ar or the rig file (the example rig's without one), the drive clamped at
-    # --drive-limit or the rig's limit
-    sim, limit, rig = None, None, None
-    if realism_given(args) or args.rig is not None or args.drive_limit is not None:
-        from rig import RigDescription
-
-        seed = None if args.seed is None else whole("seed", args.seed)
-        sim, limit = sim_options(args, seed)
-        rig = rig_of(args) or RigDescription()
-        if limit is None:
-            limit = rig.drive_limit_rad
-    params, extra, sources = loop_parameters(args, coupling=False)
-    a = parse_grid("abar", args.abar)
-    if (a < 0).any():
-        raise UsageError(f"--abar: expected values >= 0, found {args.abar!r}")
-    if a.size > 10000:
-        raise UsageError(f"--abar: expected at most 10000 rows for --trace, found {a.size}")
-    ar = fixed_split(args, ("ar",)).get("a_r")
-    if ar is None and rig is not None:
-        ar = rig_coupling(args, rig) if args.rig is not None else rig.coupling_a_r()[0]
-    wmin, wmax = wbar_range(args)
-    tol = 2e-3 if args.tol is None else parse_number("tol", args.tol)
-    if not 1e-6 <= tol < wmax - wmin:
-        raise UsageError(
-            f"--tol: expected a number from 1e-6 to below the range's width {wmax - wmin:g}, "
-            f"found {args.tol!r}"
-        )
-    out = None
-    if args.out:
-        out = check_output(args.out, args.force, "--out")
-        if out.suffix.lower() != ".json":
-            raise UsageError(
-                f"--out: with --trace, expected a file ending in .json, found {str(out)!r}"
-            )
-    import os
-
-    import numba
-
-    from rig import TraceRequest, trace_edges
-    from stability import atomic_write_json, provenance
-
-    workers = (os.cpu_count() or 1) if args.workers is None else whole("workers", args.workers, 1)
-    old = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(workers, numba.config.NUMBA_NUM_THREADS)))
-    try:
-        res = trace_edges(
-            TraceRequest(
-                tuple(a),
-                params,
-                ar,
-                wmin,
-                wmax,
-                tol,
-                extra["duration_s"],
-                parse_number("phi0", args.phi0),
-                sim=sim,
-                drive_limit_rad=limit,
-            )
-        )
-    finally:
-        numba.set_num_threads(old)
-    d = res.to_dict()
-    d["a_r"] = ar
-    d["realism"] = None if sim is None else dataclasses.asdict(sim)
-    d["drive_limit"] = limit
-    d["damping"] = _damping(args, params, sources["damping"], sim)
-    d["out"] = None if out is None else str(out)
-    d["elapsed_s"] = round(time.perf_counter() - t0, 3)
-    if out is not None:
-        meta = provenance(ModelParameters.of(params).to_dict(), sources)
-        atomic_write_json(out, {**d, "metadata": meta})
-    if args.json:
-        dump_json(d)
-    else:
-        sys.stdout.write(
-            f"{len(d['boundaries'])} rows traced to {tol:g} with {d['runs']} runs; "
-            f"{d['elapsed_s']} s\n"
-        )
-        _write_rows(d["boundaries"])
-    return 0
-
-
 def run(args) -> int:
     """Parse, sweep (or trace), write, print."""
     t0 = time.perf_counter()
     if args.trace:
         if args.settle:
             raise UsageError("--settle: not with --trace (the traced runs are lengthened instead)")
-        return _run_trace(args, t0)
+        from ._sweep_trace import run_trace
+
+        return run_trace(args, t0)
     for name in ("wbar_min", "wbar_max", "tol"):
         if getattr(args, name) is not None:
             raise UsageError(f"--{name.replace('_', '-')}: only used with --trace")
@@ -463,11 +360,18 @@ def run(args) -> int:
     if args.json:
         dump_json(d)
     else:
+        und = d["states"]["undetermined"]
         sys.stdout.write(
             f"{d['points']} points ({d['computed']} computed now), {d['mixed']} "
-            f"mixed; store: {d['out']}; {d['elapsed_s']} s\n"
+            f"mixed, {und} undetermined; store: {d['out']}; {d['elapsed_s']} s\n"
         )
-        _write_rows(d["boundaries"])
+        _write_rows(d["boundaries"], counts=d["refine"] is None)
+        if und and d["refine"] is None:
+            sys.stdout.write(
+                f"  undetermined: {und} runs too close to an edge to come to rest or lock in "
+                f"{spec.duration_s:g} s; a row's edges may lie further out, up to its nearest "
+                "point at rest (--refine or --settle decides them)\n"
+            )
     return 0
 
 
@@ -486,12 +390,18 @@ def exit_without_teardown(args) -> bool:
 one_blas_thread = exit_without_teardown
 
 
-def _write_rows(rows) -> None:
-    """The summary's edges, one abar row a line."""
+def _write_rows(rows, counts: bool = False) -> None:
+    """The summary's edges, one abar row a line; ``counts``: with each row's undetermined
+    points (a grid's edges, not bisected)."""
     for r in rows:
         lo = "-" if r["wbar_low"] is None else f"{r['wbar_low']:.4f}"
         hi = "-" if r["wbar_high"] is None else f"{r['wbar_high']:.4f}"
-        sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {r['edge'] or ''}\n")
+        note = r["edge"] or ""
+        if r.get("undetermined") and (counts or note == "undetermined"):
+            n = r["undetermined"]
+            what = "points" if note == "undetermined" else "undetermined"
+            note = f"{note} ({n} {what})".lstrip()
+        sys.stdout.write(f"  abar {r['abar']:.3f}: {lo} .. {hi} {note}\n")
 
 
 def _settle_rule(args, spec):
