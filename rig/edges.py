@@ -51,9 +51,9 @@ def grid_boundary(ds: xr.Dataset) -> TongueBoundary:
         wbar_low, wbar_high (NaN where none) and the reason of each row: None,
         "below_tip" when every point came to rest (or went over the top),
         "undetermined" when no point is mixed but some ended undetermined (too
-        close to an edge for the run's length: the runs do not say whether the
-        row is below the tip), "beyond_range" when the mixed run touches the
-        grid's end.
+        close to an edge for the run's length) or are not computed yet: the
+        runs do not say whether the row is below the tip; "beyond_range" when
+        the mixed run touches the grid's end.
     """
     w = ds["wbar"].values
     a = np.asarray(ds["abar"].values, float)
@@ -63,7 +63,8 @@ def grid_boundary(ds: xr.Dataset) -> TongueBoundary:
         row = ds["state"].values[i]
         mixed = np.nonzero(row == STATE_CODES["mixed"])[0]
         if mixed.size == 0:
-            unsure = bool((row == STATE_CODES["undetermined"]).any())
+            # an undetermined run, or a point not computed yet (-1), leaves the row open
+            unsure = bool(((row == STATE_CODES["undetermined"]) | (row < 0)).any())
             reasons.append("undetermined" if unsure else "below_tip")
             continue
         lo, hi = mixed[0], mixed[-1]

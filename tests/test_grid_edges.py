@@ -32,10 +32,19 @@ def test_reasons_follow_the_states_of_the_row():
             [D, D, M, M, M, D, D],  # locked, the edges decided to a grid step
             [R, R, R, D, R, R, R],  # over the top or at rest: no locking
             [M, M, M, D, D, D, D],  # the mixed run touches the grid's end
+            [D, D, D, -1, -1, D, D],  # not computed yet (an interrupted store)
         ]
     )
     b = grid_boundary(ds)
-    assert b.edge == ["below_tip", "undetermined", None, None, "below_tip", "beyond_range"]
+    assert b.edge == [
+        "below_tip",
+        "undetermined",
+        None,
+        None,
+        "below_tip",
+        "beyond_range",
+        "undetermined",
+    ]
     assert np.isnan(b.wbar_low[[0, 1, 4]]).all() and np.isnan(b.wbar_high[[0, 1, 4]]).all()
     # the mixed run's ends, halfway to the next grid point (the grid's own definition)
     for i in (2, 3):
