@@ -157,7 +157,7 @@ class TongueData:
             raise ValueError("abar: expected finite numbers >= 0 in every run")
         bad = sorted(set(s) - set(STATES))
         if bad:
-            raise ValueError(f"state: expected one of {', '.join(STATES)}, found {bad[0]!r}")
+            raise ValueError(f"state: expected one of {', '.join(STATES)}, found {str(bad[0])!r}")
         nan = np.full(n, np.nan)
         g = nan if self.growth_per_s is None else np.asarray(self.growth_per_s, float)
         se = nan if self.growth_se_per_s is None else np.asarray(self.growth_se_per_s, float)

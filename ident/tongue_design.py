@@ -37,7 +37,9 @@ import time
 
 import numpy as np
 
-from .tongue_data import STATES, DesignStep, TongueData, TongueFit
+from stability.paper import check_nonnegative, check_positive
+
+from .tongue_data import DesignStep, TongueData, TongueFit
 from .tongue_fit import fit_tongue
 from .tongue_grid import GridPosterior
 from .tongue_model import QUANTISED_GROWTH_PER_S, _on_wall, _sides
@@ -165,9 +167,9 @@ class TongueDesign:
         if explore not in ("grid", "bisect"):
             raise ValueError(f"explore: expected 'grid' or 'bisect', found {explore!r}")
         self.beta_nominal, self.f_r_nominal, self.dt_s = (
-            float(beta_nominal),
-            float(f_r_nominal),
-            float(dt_s),
+            check_nonnegative("beta", beta_nominal),
+            check_positive("f_r", f_r_nominal),
+            check_positive("dt", dt_s),
         )
         self.rows = np.atleast_1d(np.asarray(rows, float))
         if self.rows.size == 0 or not np.all(np.isfinite(self.rows) & (self.rows > 0)):
@@ -280,6 +282,22 @@ class TongueDesign:
         t0 = time.perf_counter()
         w = np.atleast_1d(np.asarray(wbar, float))
         n = w.size
+        data = None
+        if n:  # the runs checked (lengths, states) before anything uses them
+            data = TongueData(
+                w,
+                abar,
+                [str(s) for s in np.atleast_1d(state)],
+                growth_per_s,
+                growth_se_per_s,
+                self.beta_nominal,
+                self.f_r_nominal,
+                self.dt_s,
+                a_r=self.a_r,
+                X_rad=X_rad,
+                quantum_rad=self.quantum_rad,
+                noise_rad=self.noise_rad,
+            )
         if self._grid is not None and n == 0 and remaining > 0:
             c = self._grid.choose(*self._cand)
             return DesignStep(
@@ -292,23 +310,6 @@ class TongueDesign:
                     return DesignStep(
                         p[0], p[1], "seed", False, None, None, time.perf_counter() - t0, n
                     )
-        data = None
-        if n:
-            st = [s if s in STATES else "undetermined" for s in np.atleast_1d(state)]
-            data = TongueData(
-                w,
-                abar,
-                st,
-                growth_per_s,
-                growth_se_per_s,
-                self.beta_nominal,
-                self.f_r_nominal,
-                self.dt_s,
-                a_r=self.a_r,
-                X_rad=X_rad,
-                quantum_rad=self.quantum_rad,
-                noise_rad=self.noise_rad,
-            )
         br, unb, widen = ([], [], None) if data is None else self._brackets(data)
         unb = tuple(unb)
         wide = [b for b in br if b[4] > self.bracket or not b[3]]

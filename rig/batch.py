@@ -471,7 +471,14 @@ def point_inputs(base: LoopParameters, wbar, abar, a_r=None, phi0_rad=0.3, state
         ``ps`` (N, PAR_SIZE) and ``xs`` (N, STATE_SIZE + delay).
     """
     w = np.atleast_1d(np.asarray(wbar, float))
-    n = w.size
+    sizes = (w.size, np.size(abar))
+    if sizes[0] != sizes[1] and 1 not in sizes:
+        raise ValueError(
+            f"wbar, abar: expected one value per point (or one for all), found {sizes[0]} and "
+            f"{sizes[1]} values"
+        )
+    n = int(np.broadcast_shapes(sizes[:1], sizes[1:])[0])
+    w = np.broadcast_to(w.ravel(), (n,))
     av, ar = split_couplings(abar, a_r)
     ps = parameter_vectors(base, w, av, ar)
     size = state_size(base.delay_steps)
@@ -541,7 +548,10 @@ def run_points(
     n = ps.shape[0]
     cfg = classifier or ClassifierConfig.for_loop(base.dt_s, base.f_r_hz)
     cs = np.repeat(classifier_init(cfg)[None, :], n, axis=0)
-    counts = np.broadcast_to(np.asarray(n_steps, np.int64), (n,))
+    steps_in = np.asarray(n_steps, float)
+    if not ((steps_in >= 0) & (steps_in == np.round(steps_in)) & (steps_in < 2**62)).all():
+        raise ValueError(f"n_steps: expected whole numbers >= 0, found {n_steps!r}")
+    counts = np.broadcast_to(steps_in.astype(np.int64), (n,))
     if stop_rule is None and counts.size and (counts == counts[0]).all():
         advance_batch(xs, ps, cs, int(counts[0]) if n else 0, parallel=parallel)
         steps = np.array(counts)

@@ -25,6 +25,7 @@ import numpy as np
 
 from stability import PAPER, STEP_VERSION, LoopParameters, ModelParameters, ResultDisplay
 from stability.outputs import no_space, written_beside
+from stability.params import grid_axes
 from stability.replacing import swap_in
 from stability.states import FLAG_VALUES
 
@@ -36,6 +37,7 @@ from .executors import DaskExecutor, LocalExecutor, ProcessExecutor, group_tiles
 from .locking import output_lock
 from .run import n_steps_for
 from .store import (
+    BYTES_PER_POINT,
     FLAG_MEANINGS,
     RESULTS,
     SweepArrays,
@@ -87,6 +89,12 @@ class SweepSpec:
     phi0_rad: float = PAPER.phi0_rad
     tile: int = 2000
     sources: dict | None = None
+
+    def __post_init__(self):
+        # checked before the grid is allocated
+        w, a = grid_axes(self.wbar, self.abar, BYTES_PER_POINT)
+        object.__setattr__(self, "wbar", w)
+        object.__setattr__(self, "abar", a)
 
     def attrs(self) -> dict:
         """The parameters as dataset attributes (JSON-able)."""

@@ -10,6 +10,7 @@ the hysteresis found beside the first Lyapunov coefficients at the edges
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -334,6 +335,8 @@ def response_curve(
         raise ValueError(f"abar: expected one value for a response curve, found {spec.abar.size}")
     if direction not in ("up", "down", "both"):
         raise ValueError(f"direction: expected up, down or both, found {direction!r}")
+    if not abs(kick_rad) < math.pi:  # NaN included
+        raise ValueError(f"kick: expected an angle [rad] of magnitude below pi, found {kick_rad!r}")
     n = spec.wbar.size
     total = n * (2 if direction == "both" else 1)
     done = [0]

@@ -47,6 +47,7 @@ if TYPE_CHECKING:
     from .grid import SweepSpec
 
 __all__ = [
+    "BYTES_PER_POINT",
     "SweepArrays",
     "store_layout",
     "open_sweep",
@@ -63,6 +64,11 @@ def _xarray():
 
     defer_dask_import()  # numpy-backed datasets without importing dask.array (start-up)
     return xarray
+
+
+#: Planned memory of one grid point of a sweep [bytes]: X, growth, freq, phase (float64),
+#: state, done (int8), and the batch engine's working copy.
+BYTES_PER_POINT = 48
 
 
 #: the result variables of a sweep, written before ``done``

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "grid_axis",
+    "grid_axes",
     "Coupling",
     "split_abar",
     "LoopParameters",
@@ -237,6 +238,47 @@ def grid_axis(start: float, stop: float, count: int) -> np.ndarray:
     # 12 significant digits of the axis' largest value: np.round divides by an exact
     # power of ten, giving the double nearest to the 12-digit decimal
     return np.round(raw, 11 - int(np.floor(np.log10(top))))
+
+
+def grid_axes(wbar, abar, bytes_per_point: float) -> tuple[np.ndarray, np.ndarray]:
+    """A sweep's axes as 1-D float arrays, checked before the grid is allocated.
+
+    Parameters
+    ----------
+    wbar, abar : array_like
+        Frequency ratios (> 0) and coupling strengths (>= 0) [dimensionless].
+    bytes_per_point : float
+        Planned memory of one grid point [bytes] (a sweep's: `rig.store.BYTES_PER_POINT`).
+
+    Returns
+    -------
+    (ndarray, ndarray)
+
+    Raises
+    ------
+    ValueError
+        An axis empty, not 1-D, not finite or out of range;
+        `MemoryLimitError` (a ValueError): the grid's planned memory passes
+        `memory_limit_bytes`.
+    """
+    import numpy as np
+
+    from .limits import check_memory
+
+    axes = []
+    for name, v, low in (("wbar", wbar, "> 0"), ("abar", abar, ">= 0")):
+        x = np.asarray(v, float)
+        if x.ndim != 1 or x.size == 0:
+            raise ValueError(
+                f"{name}: expected a 1-D axis of at least one value, found shape {x.shape}"
+            )
+        bad = ~np.isfinite(x) | ((x <= 0) if low == "> 0" else (x < 0))
+        if bad.any():
+            raise ValueError(f"{name}: expected finite numbers {low}, found {float(x[bad][0])!r}")
+        axes.append(x)
+    points = axes[0].size * axes[1].size
+    check_memory("wbar/abar", points * bytes_per_point, f"a grid of {points} points")
+    return axes[0], axes[1]
 
 
 #: names that moved to smaller modules, still importable from here

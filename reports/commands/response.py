@@ -5,6 +5,7 @@ The command over `rig.response_curve`.
 
 from __future__ import annotations
 
+import math
 import sys
 
 from stability import default_output_path, provenance
@@ -52,7 +53,9 @@ def add_parser(p) -> None:
     p.add_argument("--phi0", default="0.3", help="initial virtual angle of the first run [rad]")
     p.add_argument("--backend", default="sim", help="the simulated pendulum, sim (the only one)")
     p.add_argument(
-        "--kick", default="1e-3", help="angle a state at rest is kicked to before a run [rad]"
+        "--kick",
+        default="1e-3",
+        help="angle a state at rest is kicked to before a run, of magnitude below pi [rad]",
     )
     p.add_argument(
         "--max-duration",
@@ -105,6 +108,11 @@ def run(args) -> int:
         )
     settle = None if args.no_settle else SettleRule(max_duration_s=cap)
     kick = parse_number("kick", args.kick)
+    if not abs(kick) < math.pi:
+        raise UsageError(
+            f"--kick: expected an angle [rad] of magnitude below pi (rest, not over the top), "
+            f"found {args.kick!r}"
+        )
     total = spec.wbar.size * (2 if args.direction == "both" else 1)
     bar = progress_bar(args, total, "run", "response")
 

@@ -46,10 +46,6 @@ from .run import check_backend
 if TYPE_CHECKING:
     from rig import SweepSpec
 
-#: Planned memory of one grid point of a sweep [bytes]: X, growth, freq, phase (float64),
-#: state, done (int8), and the batch engine's working copy.
-BYTES_PER_POINT = 48
-
 #: Most local workers a sweep starts (threads or processes).
 MAX_WORKERS = 1024
 
@@ -177,6 +173,8 @@ def spec_from_args(args) -> SweepSpec:
     params, extra, sources = loop_parameters(args, coupling=False)
     points = grid_count("wbar", args.wbar) * grid_count("abar", args.abar)
     # the dataset is held in memory as well as written: 5 float64 results, state and done
+    from rig.store import BYTES_PER_POINT
+
     check_memory("--wbar/--abar", points * BYTES_PER_POINT, f"a grid of {points} points")
     w = parse_grid("wbar", args.wbar)
     a = parse_grid("abar", args.abar)
