@@ -122,6 +122,8 @@ __all__ = [
     "parameter_vector",
     "initial_state",
     "state_size",
+    "jacobian_state_size",
+    "JACOBIAN_BYTES_PER_ENTRY",
     "LoopTrajectory",
     "simulate_loop",
     "loop_jacobian",
@@ -1009,6 +1011,37 @@ def parameter_vectors(base: LoopParameters, wbar, a_v, a_r) -> np.ndarray:
 def state_size(delay_steps: int) -> int:
     """Length of the loop state for a given output delay [steps]."""
     return STATE_SIZE + int(delay_steps)
+
+
+#: Planned memory of the loop Jacobians per entry [bytes]: each n x n float64 matrix and
+#: the eigenvalue solver's complex work arrays and eigenvectors (six doubles an entry).
+JACOBIAN_BYTES_PER_ENTRY = 48
+
+
+def jacobian_state_size(delay_steps: int, lanes: int = 1, flag: str = "delay_steps") -> int:
+    """`state_size`, checked before ``lanes`` Jacobians of that size are allocated.
+
+    Parameters
+    ----------
+    delay_steps : int
+        Output delay [loop steps]; the Jacobian is (STATE_SIZE + delay)^2.
+    lanes : int
+        Jacobians held at once.
+    flag : str
+        The argument named by the refusal.
+
+    Raises
+    ------
+    stability.MemoryLimitError
+        ``lanes`` x `JACOBIAN_BYTES_PER_ENTRY` x n^2 passes the planned-memory limit.
+    """
+    from .limits import check_memory
+
+    n = state_size(delay_steps)
+    check_memory(
+        flag, JACOBIAN_BYTES_PER_ENTRY * float(lanes) * n * n, f"a loop state of {n} values"
+    )
+    return n
 
 
 def initial_state(phi0_rad: float, delay_steps: int = 0, theta0_rad: float = 0.0) -> np.ndarray:

@@ -103,3 +103,15 @@ def test_a_design_step_refuses_runs_it_cannot_read():
     first = d.step([], [], [], remaining=10)
     assert first.phase == "seed"
     assert d.step([first.wbar], [first.abar], ["dual"], [-0.1], [0.01], 10, [0.01]).phase == "seed"
+
+
+def test_a_delay_whose_jacobian_does_not_fit_is_refused_before_it_is_allocated():
+    # a delay of 1e6 steps: Jacobians of (9 + 1e6)^2 entries, 48 bytes each
+    # (stability.step.JACOBIAN_BYTES_PER_ENTRY), about 44 TiB, above the default 4 GiB
+    from stability import sampled_boundaries, spectral_radius
+
+    match = "delay_steps: a loop state of 1000009 values does not fit in memory"
+    with pytest.raises(MemoryLimitError, match=match):
+        sampled_boundaries([0.3], dt=0.035, delay_steps=10**6)
+    with pytest.raises(MemoryLimitError, match=match):
+        spectral_radius(LoopParameters.from_abar(1.0, 0.3, delay_steps=10**6))

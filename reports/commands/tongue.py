@@ -180,11 +180,9 @@ def _check_tongue_memory(rows: int, delay: int, sampled: bool, band: bool) -> No
     per_row = BYTES_PER_ROW + (BAND_SAMPLES * BAND_ARRAYS * 8 if band else 0)
     check_memory("--abar", rows * per_row, f"a tongue of {rows} abar rows")
     if sampled:
-        from stability.step import state_size  # numba: only for the sampled-data theory
+        from stability.step import jacobian_state_size  # numba: only for the sampled theory
 
-        n = state_size(delay)
-        # the loop's Jacobian (n x n) and the eigenvalue solver's complex work arrays
-        check_memory("--delay-steps", 6.0 * 8 * n * n, f"a loop state of {n} values")
+        jacobian_state_size(delay, flag="--delay-steps")
 
 
 def run(args) -> int:
