@@ -30,6 +30,7 @@ from stability import (
     W_ROWS,
     W_THETA,
     LoopParameters,
+    checked_state_size,
     chunk_get,
     chunk_in,
     chunk_out,
@@ -39,7 +40,6 @@ from stability import (
     loop_lanes,
     parameter_vectors,
     split_couplings,
-    state_size,
 )
 from stability.states import STATE_CODES
 
@@ -481,7 +481,7 @@ def point_inputs(base: LoopParameters, wbar, abar, a_r=None, phi0_rad=0.3, state
     w = np.broadcast_to(w.ravel(), (n,))
     av, ar = split_couplings(abar, a_r)
     ps = parameter_vectors(base, w, av, ar)
-    size = state_size(base.delay_steps)
+    size = checked_state_size(base.delay_steps, n)  # n lanes, checked before allocated
     if states is None:
         xs = np.repeat(initial_state(phi0_rad, base.delay_steps)[None, :], n, axis=0)
     else:

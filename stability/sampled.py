@@ -43,7 +43,7 @@ from .step import (
     STATE_TH2,
     STATE_THD,
     STATE_THP,
-    jacobian_state_size,
+    checked_state_size,
     loop_jacobian,
     loop_jacobian_into,
     parameter_vector,
@@ -84,7 +84,7 @@ def loop_matrix(params: LoopParameters) -> np.ndarray:
     ndarray, shape (STATE_SIZE + delay, STATE_SIZE + delay)
     """
     p = parameter_vector(params, linear=True)
-    return loop_jacobian(p, jacobian_state_size(params.delay_steps), _H)
+    return loop_jacobian(p, checked_state_size(params.delay_steps, jacobian=True), _H)
 
 
 def spectral_radius(params: LoopParameters) -> float:
@@ -99,7 +99,7 @@ class _Loop:
         self.model = model
         self.base = model.at()
         self.p = parameter_vector(self.base, linear=True)
-        self.n = jacobian_state_size(model.delay_steps)
+        self.n = checked_state_size(model.delay_steps, jacobian=True)
 
     @classmethod
     def of(cls, beta, f_r, dt, delay_steps, velocity, beta_r=None) -> _Loop:
@@ -179,7 +179,7 @@ def discrete_loop(params: LoopParameters) -> DiscreteLoop:
     DiscreteLoop
     """
     p = parameter_vector(params, linear=True)
-    n = jacobian_state_size(params.delay_steps)
+    n = checked_state_size(params.delay_steps, jacobian=True)
     dt = params.dt_s
     vidx = [STATE_PHI, STATE_PHID, STATE_TH1, STATE_TH2] + list(range(STATE_SIZE, n))
     ridx = [STATE_TH, STATE_THD, STATE_DR1, STATE_DR2, STATE_THP]

@@ -29,7 +29,7 @@ from .step import (
     PAR_OMEGA_V2,
     STATE_TH,
     W_ROWS,
-    jacobian_state_size,
+    checked_state_size,
     loop_jacobian_into,
     loop_lanes,
     parameter_vector,
@@ -145,7 +145,7 @@ def sampled_hopf_coefficients(
     n = w.size
     model = ModelParameters.from_rates(beta, f_r, dt, delay_steps, velocity, beta_r)
     p0 = parameter_vector(model.at(), linear=True)
-    ns = jacobian_state_size(delay_steps, lanes=2 * n)  # m and its transpose's eig
+    ns = checked_state_size(delay_steps, lanes=2 * n, jacobian=True)  # m and its transpose's eig
     ps = np.tile(p0, (n, 1))
     ps[:, PAR_OMEGA_V2] = p0[PAR_OMEGA_V2] * w * w
     ps[:, PAR_AV] = av

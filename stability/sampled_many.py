@@ -32,7 +32,7 @@ from .step import (
     PAR_OMEGA_V2,
     STATE_SIZE,
     W_ROWS,
-    jacobian_state_size,
+    checked_state_size,
     loop_lanes,
     parameter_vector,
 )
@@ -431,7 +431,7 @@ def _bracket_bisect(ps, om2, centre, direction, limit, step=0.01, iters=22, chun
 
 def _eig_at(ps, om2, w):
     """Eigenvalues of the loop Jacobian at each lane's wbar (the reduced spectrum)."""
-    n = jacobian_state_size(int(ps[0, PAR_DELAY]), lanes=w.size)
+    n = checked_state_size(int(ps[0, PAR_DELAY]), lanes=w.size, jacobian=True)
     m = np.empty((w.size, n, n))
     _jacobians_at(ps, om2, w, m)
     return np.linalg.eigvals(_reduced(m))

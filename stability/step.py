@@ -122,7 +122,7 @@ __all__ = [
     "parameter_vector",
     "initial_state",
     "state_size",
-    "jacobian_state_size",
+    "checked_state_size",
     "JACOBIAN_BYTES_PER_ENTRY",
     "LoopTrajectory",
     "simulate_loop",
@@ -1018,29 +1018,34 @@ def state_size(delay_steps: int) -> int:
 JACOBIAN_BYTES_PER_ENTRY = 48
 
 
-def jacobian_state_size(delay_steps: int, lanes: int = 1, flag: str = "delay_steps") -> int:
-    """`state_size`, checked before ``lanes`` Jacobians of that size are allocated.
+def checked_state_size(
+    delay_steps: int, lanes: int = 1, flag: str = "delay_steps", jacobian: bool = False
+) -> int:
+    """`state_size`, checked before ``lanes`` loop states (or Jacobians) are allocated.
 
     Parameters
     ----------
     delay_steps : int
         Output delay [loop steps]; the Jacobian is (STATE_SIZE + delay)^2.
     lanes : int
-        Jacobians held at once.
+        Jacobians (or loop states) held at once.
     flag : str
         The argument named by the refusal.
+    jacobian : bool
+        Jacobians of the state (else loop states: a float64 an entry, and as
+        much again for a copy).
 
     Raises
     ------
     stability.MemoryLimitError
-        ``lanes`` x `JACOBIAN_BYTES_PER_ENTRY` x n^2 passes the planned-memory limit.
+        ``lanes`` x `JACOBIAN_BYTES_PER_ENTRY` x n^2 (or 16 x n) bytes pass the
+        planned-memory limit.
     """
     from .limits import check_memory
 
     n = state_size(delay_steps)
-    check_memory(
-        flag, JACOBIAN_BYTES_PER_ENTRY * float(lanes) * n * n, f"a loop state of {n} values"
-    )
+    per_lane = JACOBIAN_BYTES_PER_ENTRY * float(n) * n if jacobian else 16.0 * n
+    check_memory(flag, per_lane * lanes, f"a loop state of {n} values")
     return n
 
 
@@ -1055,7 +1060,7 @@ def initial_state(phi0_rad: float, delay_steps: int = 0, theta0_rad: float = 0.0
     -------
     ndarray, shape (STATE_SIZE + delay_steps,)
     """
-    x = np.zeros(state_size(delay_steps))
+    x = np.zeros(checked_state_size(delay_steps))
     x[STATE_PHI] = phi0_rad
     x[STATE_TH] = theta0_rad
     x[STATE_TH1] = theta0_rad

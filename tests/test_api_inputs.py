@@ -9,7 +9,7 @@ import pytest
 from conftest import cli as _cli
 
 from ident import TongueDesign
-from rig import SweepSpec, response_curve, run_points, sweep
+from rig import RunSpec, SweepSpec, response_curve, run_experiment, run_points, sweep
 from stability import LoopParameters, MemoryLimitError
 
 P = LoopParameters()
@@ -115,3 +115,13 @@ def test_a_delay_whose_jacobian_does_not_fit_is_refused_before_it_is_allocated()
         sampled_boundaries([0.3], dt=0.035, delay_steps=10**6)
     with pytest.raises(MemoryLimitError, match=match):
         spectral_radius(LoopParameters.from_abar(1.0, 0.3, delay_steps=10**6))
+
+
+def test_a_delay_line_that_does_not_fit_is_refused_before_it_is_allocated():
+    # a run's state holds its delay line: 1e10 steps of float64 (and a copy), 149 GiB
+    p = LoopParameters.from_abar(1.0, 0.3, delay_steps=10**10)
+    match = "delay_steps: a loop state of 10000000009 values does not fit in memory"
+    with pytest.raises(MemoryLimitError, match=match):
+        run_experiment(RunSpec(p))
+    with pytest.raises(MemoryLimitError, match=match):
+        run_points(p, [1.0], [0.3], n_steps=10)

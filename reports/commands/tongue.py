@@ -180,9 +180,9 @@ def _check_tongue_memory(rows: int, delay: int, sampled: bool, band: bool) -> No
     per_row = BYTES_PER_ROW + (BAND_SAMPLES * BAND_ARRAYS * 8 if band else 0)
     check_memory("--abar", rows * per_row, f"a tongue of {rows} abar rows")
     if sampled:
-        from stability.step import jacobian_state_size  # numba: only for the sampled theory
+        from stability.step import checked_state_size  # numba: only for the sampled theory
 
-        jacobian_state_size(delay, flag="--delay-steps")
+        checked_state_size(delay, flag="--delay-steps", jacobian=True)
 
 
 def run(args) -> int:
