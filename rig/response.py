@@ -39,8 +39,8 @@ class ResponseCurve(ResultDisplay):
         {"wbar": [...], "X": [...], "state": [...]} (state names, None if undefined).
     hysteresis : list of float
         wbar where both sweeps settled and ended in different states, or in
-        mixed states whose amplitudes differ by more than 5 % (with a settle
-        rule); without one, wbar where the 45 s runs end in different states.
+        mixed states whose amplitudes differ by more than 5 % (empty without
+        a settle rule: runs not run until settled are no evidence of it).
     kick_rad : float
         Floor to which a state at rest is kicked before the next point [rad].
     settle : SettleRule or None
@@ -51,6 +51,10 @@ class ResponseCurve(ResultDisplay):
     l1 : dict or None
         {"low", "high"}: first Lyapunov coefficients of the sampled loop at
         the two edges of this abar [1/rad^2] (`stability.tongue_criticality`).
+    unsettled_differences : list of float
+        wbar where the two sweeps end in different states but not both
+        settled (every difference without a settle rule): not evidence of
+        hysteresis.
     """
 
     abar: float
@@ -61,6 +65,7 @@ class ResponseCurve(ResultDisplay):
     settle: SettleRule | None = None
     hysteresis_note: str = ""
     l1: dict | None = None
+    unsettled_differences: list = ()
 
     def summary(self) -> str:
         """The facts ``interreality response`` prints: where each sweep is mixed, hysteresis."""
@@ -91,6 +96,7 @@ class ResponseCurve(ResultDisplay):
             "settled_runs": self.settle is not None,
             "max_duration_s": None if self.settle is None else self.settle.max_duration_s,
             "kick_rad": self.kick_rad,
+            "unsettled_differences": list(self.unsettled_differences),
         }
 
 
@@ -243,15 +249,14 @@ def _l1_at_edges(spec: SweepSpec) -> dict | None:
     }
 
 
-def _hysteresis(up, down, settled: bool) -> list:
-    out = []
+def _hysteresis(up, down, settled: bool) -> tuple[list, list]:
+    """(hysteresis, unsettled differences): wbar of the two kinds of disagreement."""
+    out, open_ = [], []
     for i, w in enumerate(up["wbar"]):
         a, b = up["state"][i], down["state"][i]
-        if not settled:
+        if not (settled and up["settled"][i] and down["settled"][i]):
             if a != b:
-                out.append(w)
-            continue
-        if not (up["settled"][i] and down["settled"][i]):
+                open_.append(w)
             continue
         if a != b:
             out.append(w)
@@ -259,12 +264,21 @@ def _hysteresis(up, down, settled: bool) -> list:
             xa, xb = up["amplitude"][i], down["amplitude"][i]
             if xa is not None and xb is not None and abs(xa - xb) > 0.05 * max(xa, xb):
                 out.append(w)
-    return out
+    return out, open_
 
 
-def _hysteresis_note(hyst, up, down, l1, near=0.05) -> str:
+def _hysteresis_note(hyst, up, down, l1, near=0.05, differ=()) -> str:
     if not (up and down):
         return "one direction only: hysteresis not assessed"
+    if "settled" not in up:
+        note = "hysteresis not assessed: the runs were not run until settled (--no-settle)"
+        if differ:
+            note += (
+                f"; the two directions end differently at {len(differ)} points, wbar = "
+                f"{min(differ):.3f} .. {max(differ):.3f} (no evidence of hysteresis: settled "
+                "runs, without --no-settle, decide it)"
+            )
+        return note
     unsettled = [
         w
         for w, a, b in zip(up["wbar"], up.get("settled", []), down.get("settled", []), strict=False)
@@ -358,7 +372,9 @@ def response_curve(
     for d in (up, down):
         if d is not None:
             d.pop("_final", None)
-    hyst = _hysteresis(up, down, settle is not None) if up and down else []
+    hyst, differ = _hysteresis(up, down, settle is not None) if up and down else ([], [])
     l1 = _l1_at_edges(spec)
-    note = _hysteresis_note(hyst, up, down, l1)
-    return ResponseCurve(float(spec.abar[0]), up, down, hyst, kick_rad, settle, note, l1)
+    note = _hysteresis_note(hyst, up, down, l1, differ=differ)
+    return ResponseCurve(
+        float(spec.abar[0]), up, down, hyst, kick_rad, settle, note, l1, tuple(differ)
+    )

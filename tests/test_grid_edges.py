@@ -85,6 +85,12 @@ def test_sweep_near_the_tip_reports_its_undetermined_rows(capsys, tmp_path):
     assert code == 0
     assert f"0 mixed, {d['states']['undetermined']} undetermined" in text
     assert "abar 0.110: - .. - undetermined (" in text and "--refine or --settle" in text
+    # run on until settled, the rows lock: the text gives the settled edges too
+    code, text, _ = _cli(capsys, *args, "--force", "--settle")
+    assert code == 0
+    settled = text.split("settled (each point run on until settled, at most 600 s)")[1]
+    assert "abar 0.110: 0." in settled and "abar 0.120: 0." in settled
+    assert "--refine or --settle" not in text
     code, text, _ = _cli(capsys, *args, "--force", "--refine", "--json")
     rows = json.loads(text)["boundaries"]
     for i, row in enumerate(rows):
@@ -105,3 +111,24 @@ def test_an_undetermined_run_says_what_would_decide_it(capsys, tmp_path):
     assert "undetermined: still growing after 45 s" in text and "--duration" in text
     code, text, _ = _cli(capsys, *args, "--duration", "90", "--out", str(tmp_path / "b.csv"))
     assert code == 0 and "state: mixed" in text and "undetermined:" not in text
+
+
+def test_a_response_not_run_until_settled_claims_no_hysteresis():
+    # abar = 0.364: the sampled edges are 0.7117 and 1.4977 (docs/python.md); near them the
+    # two directions' 45 s runs end differently (an undetermined run against a settled
+    # one), which the settled response shows is no hysteresis (onset supercritical)
+    from rig import SweepSpec, response_curve
+    from stability import LoopParameters, grid_axis
+
+    spec = SweepSpec(grid_axis(0.65, 1.55, 31), [0.364], LoopParameters())
+    fixed = response_curve(spec, settle=None)
+    edges = (0.7117, 1.4977)
+    near = [w for w in fixed.unsettled_differences if min(abs(w - e) for e in edges) < 0.05]
+    assert near and fixed.hysteresis == []
+    d = fixed.to_dict()
+    assert d["hysteresis"] == [] and d["unsettled_differences"] == list(fixed.unsettled_differences)
+    assert fixed.hysteresis_note.startswith("hysteresis not assessed")
+    assert "hysteresis at" not in fixed.summary()
+    settled = response_curve(spec)
+    assert not [w for w in settled.hysteresis if min(abs(w - e) for e in edges) < 0.05]
+    assert settled.hysteresis_note.startswith("no hysteresis at the edges")

@@ -364,7 +364,14 @@ def run(args) -> int:
             f"mixed, {und} undetermined; store: {d['out']}; {d['elapsed_s']} s\n"
         )
         _write_rows(d["boundaries"], counts=d["refine"] is None)
-        if und and d["refine"] is None:
+        st = d.get("settle")
+        if st is not None:
+            sys.stdout.write(
+                f"settled (each point run on until settled, at most {st['max_duration_s']:g} s): "
+                f"{st['run_on']} run on, {st['undetermined_at_cap']} undetermined at the cap\n"
+            )
+            _write_rows(st["boundaries"], counts=True)
+        elif und and d["refine"] is None:
             sys.stdout.write(
                 f"  undetermined: {und} runs too close to an edge to come to rest or lock in "
                 f"{spec.duration_s:g} s; a row's edges may lie further out, up to its nearest "
