@@ -223,14 +223,32 @@ def empty_dataset(spec: SweepSpec) -> xr.Dataset:
 
 
 def open_sweep(path) -> xr.Dataset:
-    """Open a sweep (Zarr store, or NetCDF file ending in .nc) with xarray."""
+    """Open a sweep (Zarr store, or NetCDF file ending in .nc) with xarray.
+
+    Raises
+    ------
+    ValueError
+        No ``state`` variable, or a state code that is none of `FLAG_VALUES`
+        nor -1 (not computed) in ``state`` or ``state_settled``.
+    """
     xr = _xarray()
     if str(path).endswith(".nc"):
-        return xr.open_dataset(path, engine="scipy")
-    try:
-        return xr.open_zarr(path, consolidated=True)
-    except (KeyError, FileNotFoundError, ValueError):  # a store without consolidated metadata
-        return xr.open_zarr(path, consolidated=False)
+        ds = xr.open_dataset(path, engine="scipy")
+    else:
+        try:
+            ds = xr.open_zarr(path, consolidated=True)
+        except (KeyError, FileNotFoundError, ValueError):  # without consolidated metadata
+            ds = xr.open_zarr(path, consolidated=False)
+    if "state" not in ds:
+        raise ValueError(f"{path}: no state variable; expected a sweep store of interreality")
+    codes = ", ".join(f"{v} {m}" for v, m in zip(FLAG_VALUES, FLAG_MEANINGS.split(), strict=True))
+    for name in ("state", "state_settled"):
+        bad = np.setdiff1d(np.unique(ds[name].values), (-1, *FLAG_VALUES)) if name in ds else []
+        if len(bad):
+            raise ValueError(
+                f"{path}: {name} holds {int(bad[0])}, not a state code (-1 not computed, {codes})"
+            )
+    return ds
 
 
 def prepare_store(spec: SweepSpec, ds, path: Path, resume: bool, force: bool):

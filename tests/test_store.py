@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import xarray as xr
 
 from rig import SweepSpec, open_sweep, sweep
@@ -205,3 +206,23 @@ def test_the_store_writer_hands_on_what_opening_its_store_met(tmp_path):
         finally:
             w.close()
     assert not (tmp_path / "missing.zarr").exists()
+
+
+def test_a_store_with_a_state_that_is_no_state_code_is_refused(tmp_path, capsys):
+    # a store edited by hand (or by another program): a code the format does not have
+    # (rig.batch.STATE_CODES 0..3, -1 not computed) is refused by the reader, and the
+    # commands that read stores say so in one line
+    import zarr
+    from conftest import cli
+
+    out = tmp_path / "s.zarr"
+    sweep(SweepSpec(np.linspace(0.6, 1.5, 4), np.array([0.25, 0.4]), LoopParameters()), out)
+    assert open_sweep(out)["state"].values.min() >= 0  # whole, as written
+    g = zarr.open_group(str(out), mode="r+")
+    st = g["state"][:]
+    st[0, 0] = 7
+    g["state"][:] = st
+    with pytest.raises(ValueError, match=r"state holds 7, not a state code \(-1 not computed, 0"):
+        open_sweep(out)
+    code, _, err = cli(capsys, "identify", "--campaign", str(out), "--out", str(tmp_path / "i"))
+    assert code == 2 and err.count("\n") == 1 and "state holds 7" in err
