@@ -55,6 +55,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from stability import LoopParameters
+from stability.states import STATES
 
 from .backends import SimOptions, parse_backend
 
@@ -304,6 +305,8 @@ def _finished(folder: Path, choice: dict) -> AdaptiveRun | None:
     if not (isinstance(meta, dict) and meta.get("complete") and meta.get("closed")):
         return None
     f = meta.get("final_state") or {}
+    if f.get("state") not in (None, *STATES):
+        raise ValueError(f"{side}: state {f.get('state')!r}; expected one of {', '.join(STATES)}")
     return AdaptiveRun(
         index=int(choice["index"]),
         wbar=float(choice["wbar"]),

@@ -315,3 +315,20 @@ def test_identify_adaptive_on_the_sim_backend_with_a_decay_cross_check(capsys, t
     code, _, se = _cli(capsys, *args, "--out", str(tmp_path / "cal4.json"))
     assert code == 2 and se.count("\n") == 1 and "--resume" in se
     assert len(read_adaptive(tmp_path / "c").runs) == 9
+
+
+def test_a_record_whose_state_is_no_state_is_refused(tmp_path, capsys):
+    # a sidecar edited by hand: its final state must be one of stability.STATES (an
+    # unknown label was read as undetermined by the identification)
+    from conftest import cli
+
+    out = tmp_path / "c"
+    adaptive_campaign(_spec(budget=2, duration=45.0), scripted, out)
+    side = sorted((out / "runs").glob("*.json"))[0]
+    meta = json.loads(side.read_text())
+    meta["final_state"]["state"] = "locked"
+    side.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"run-0000.json: state 'locked'; expected one of dual"):
+        read_adaptive(out)
+    code, _, err = cli(capsys, "identify", "--campaign", str(out), "--out", str(tmp_path / "i"))
+    assert code == 2 and err.count("\n") == 1 and "state 'locked'" in err
