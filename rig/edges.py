@@ -191,8 +191,9 @@ def refine_boundary(spec: SweepSpec, ds: xr.Dataset, tol: float = 0.002) -> Refi
             k_out = None
             j = k_in + side
             while 0 <= j < w.size:
+                # an undetermined point, or one not computed yet (-1), is run to decide it
                 if st[j] in (STATE_CODES["dual"], STATE_CODES["runaway"]) or (
-                    st[j] == STATE_CODES["undetermined"]
+                    (st[j] == STATE_CODES["undetermined"] or st[j] < 0)
                     and not _mixed_at(spec, float(w[j]), a, counter)
                 ):
                     k_out = j

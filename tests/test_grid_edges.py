@@ -132,3 +132,21 @@ def test_a_response_not_run_until_settled_claims_no_hysteresis():
     settled = response_curve(spec)
     assert not [w for w in settled.hysteresis if min(abs(w - e) for e in edges) < 0.05]
     assert settled.hysteresis_note.startswith("no hysteresis at the edges")
+
+
+def test_refining_a_partial_grid_runs_the_points_not_computed():
+    # the points outside the lower edge (about 0.76 at abar 0.3) not computed yet: the
+    # bisection must not take them for inside; its truth is the refined whole grid
+    from rig import SweepSpec, refine_boundary, sweep
+    from stability import LoopParameters, grid_axis
+
+    spec = SweepSpec(grid_axis(0.6, 1.0, 9), [0.3], LoopParameters())
+    ds = sweep(spec).dataset
+    whole = refine_boundary(spec, ds)
+    st = ds["state"].values
+    assert st[0, 2] == D and st[0, 3] in (D, U)  # wbar 0.70 and 0.75 outside
+    part = ds.copy(deep=True)
+    part["state"].values[0, 1:4] = -1
+    got = refine_boundary(spec, part)
+    assert abs(got.boundary.wbar_low[0] - whole.boundary.wbar_low[0]) <= 0.002
+    assert 0.74 < got.boundary.wbar_low[0] < 0.78
