@@ -165,6 +165,9 @@ class TongueRequest:
             raise ValueError(f"abar: expected numbers >= 0, found {a.min()!r}")
         set_(self, "abar", a)
         set_(self, "uncertainty", ParameterUncertainty(self.sigma_beta, self.sigma_f))
+        from .uncertainty import check_samples
+
+        set_(self, "n_samples_sampled", check_samples(self.n_samples_sampled))
 
     @property
     def split(self):

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._derived_cache import derived_functions
+from .limits import check_memory
 from .paper import PAPER, check_nonnegative, check_positive
 from .tongue import TongueBoundary, closed_form_edges, critical_wbar
 
@@ -62,6 +63,14 @@ def _sensitivity_expressions() -> dict:
         "d_beta": (args, sp.diff(ac2, b)),
         "d_omega_0": (args, sp.diff(ac2, w0)),
     }
+
+
+def check_samples(n) -> int:
+    """``n`` as the number of Monte-Carlo samples: a whole number >= 2, else `ValueError`."""
+    ok = not isinstance(n, bool) and isinstance(n, (int, float, np.integer, np.floating))
+    if not (ok and math.isfinite(n) and n == int(n) and n >= 2):
+        raise ValueError(f"n-samples: expected a whole number >= 2, found {n!r}")
+    return int(n)
 
 
 @dataclass(frozen=True)
@@ -201,6 +210,13 @@ def boundary_band(
     sf = check_nonnegative("sigma-fr", sigma_f)
     check_positive("fr", f_r)
     a = np.atleast_1d(np.asarray(abar, dtype=float))
+    n_samples = check_samples(n_samples)
+    # the draws, their edges per row and the percentiles' copies: about 16 float64 a pair
+    check_memory(
+        "n-samples",
+        8.0 * n_samples * (8 + 8 * a.size),
+        f"a Monte Carlo of {n_samples} samples over {a.size} rows",
+    )
     if boundary is None:
         boundary = critical_wbar(a, beta, f_r, wbar_min=wbar_min, wbar_max=wbar_max)
     if sensitivities is None:

@@ -125,3 +125,28 @@ def test_a_delay_line_that_does_not_fit_is_refused_before_it_is_allocated():
         run_experiment(RunSpec(p))
     with pytest.raises(MemoryLimitError, match=match):
         run_points(p, [1.0], [0.3], n_steps=10)
+
+
+@pytest.mark.parametrize("n", [-5, 0, 1, 2.5, float("nan"), True])
+def test_a_band_refuses_a_sample_count_that_is_not_a_whole_number_from_2(n):
+    from stability import TongueRequest, boundary_band
+
+    with pytest.raises(ValueError, match="n-samples: expected a whole number >= 2"):
+        TongueRequest(dt=0.035, sigma_beta=0.2, sigma_f=0.01, n_samples_sampled=n)
+    with pytest.raises(ValueError, match="n-samples: expected a whole number >= 2"):
+        boundary_band([0.3], n_samples=n)
+
+
+def test_a_band_too_big_is_refused_before_its_draws_are_allocated():
+    # 1e10 draws over one row plan 8 * 1e10 * 16 bytes (1.2 TiB); they used to be drawn,
+    # numpy failing to allocate 149 GiB
+    from stability import TongueRequest, boundary_band, compute_tongue
+
+    match = "n-samples: a Monte Carlo of 10000000000 samples over 1 rows does not fit"
+    with pytest.raises(MemoryLimitError, match=match):
+        boundary_band([0.3], n_samples=10**10)
+    req = TongueRequest(
+        dt=0.035, sigma_beta=0.2, sigma_f=0.01, abar=(0.3,), n_samples_sampled=10**10
+    )
+    with pytest.raises(MemoryLimitError, match=match):
+        compute_tongue(req)
