@@ -267,10 +267,10 @@ def _hysteresis(up, down, settled: bool) -> tuple[list, list]:
     return out, open_
 
 
-def _hysteresis_note(hyst, up, down, l1, near=0.05, differ=()) -> str:
+def _hysteresis_note(hyst, up, down, l1, settled: bool, differ=(), near=0.05) -> str:
     if not (up and down):
         return "one direction only: hysteresis not assessed"
-    if "settled" not in up:
+    if not settled:
         note = "hysteresis not assessed: the runs were not run until settled (--no-settle)"
         if differ:
             note += (
@@ -279,11 +279,8 @@ def _hysteresis_note(hyst, up, down, l1, near=0.05, differ=()) -> str:
                 "runs, without --no-settle, decide it)"
             )
         return note
-    unsettled = [
-        w
-        for w, a, b in zip(up["wbar"], up.get("settled", []), down.get("settled", []), strict=False)
-        if not (a and b)
-    ]
+    both = zip(up["wbar"], up["settled"], down["settled"], strict=True)
+    unsettled = [w for w, a, b in both if not (a and b)]
     soft = l1 is not None and all(v is not None and v < 0 for v in (l1["low"], l1["high"]))
     edges = [] if l1 is None else [e for e in (l1["wbar_low"], l1["wbar_high"]) if e is not None]
     at_edges = [w for w in hyst if any(abs(w - e) <= near for e in edges)]
@@ -374,7 +371,7 @@ def response_curve(
             d.pop("_final", None)
     hyst, differ = _hysteresis(up, down, settle is not None) if up and down else ([], [])
     l1 = _l1_at_edges(spec)
-    note = _hysteresis_note(hyst, up, down, l1, differ=differ)
+    note = _hysteresis_note(hyst, up, down, l1, settle is not None, differ)
     return ResponseCurve(
         float(spec.abar[0]), up, down, hyst, kick_rad, settle, note, l1, tuple(differ)
     )
